@@ -1,0 +1,510 @@
+"""rig.toml and the dish catalog → validated, typed, frozen config.
+
+Every error names the file, the key and what was expected, because the person
+reading it is standing next to a rig with a config open in an editor.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rig.devices import Intrinsics
+
+
+class ConfigError(ValueError):
+    def __init__(self, path: Path | str, key: str, message: str) -> None:
+        self.path = str(path)
+        self.key = key
+        super().__init__(f"{path}: [{key}] {message}")
+
+
+# --- small validated readers -----------------------------------------------------------------
+
+
+class _Section:
+    """Reads typed values out of one TOML table and remembers which keys it used,
+    so unknown keys (typos) can be reported instead of silently ignored."""
+
+    def __init__(self, path: Path, prefix: str, table: Any) -> None:
+        if not isinstance(table, Mapping):
+            raise ConfigError(path, prefix, f"expected a table, got {type(table).__name__}")
+        self.path = path
+        self.prefix = prefix
+        self.table = table
+        self.used: set[str] = set()
+
+    def _key(self, name: str) -> str:
+        return f"{self.prefix}.{name}" if self.prefix else name
+
+    def has(self, name: str) -> bool:
+        return name in self.table
+
+    def raw(self, name: str, default: Any = ...) -> Any:
+        self.used.add(name)
+        if name not in self.table:
+            if default is ...:
+                raise ConfigError(self.path, self._key(name), "is required but missing")
+            return default
+        return self.table[name]
+
+    def str(self, name: str, default: Any = ..., choices: tuple[str, ...] | None = None) -> Any:
+        v = self.raw(name, default)
+        if v is None and default is None:
+            return None
+        if not isinstance(v, str):
+            raise ConfigError(self.path, self._key(name), f"expected a string, got {v!r}")
+        if choices is not None and v not in choices:
+            raise ConfigError(
+                self.path, self._key(name), f"expected one of {', '.join(choices)}; got {v!r}"
+            )
+        return v
+
+    def num(
+        self,
+        name: str,
+        default: Any = ...,
+        lo: float | None = None,
+        hi: float | None = None,
+        unit: str = "",
+    ) -> Any:
+        v = self.raw(name, default)
+        if v is None and default is None:
+            return None
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ConfigError(self.path, self._key(name), f"expected a number{unit}, got {v!r}")
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            rng = f"{lo if lo is not None else '-inf'}..{hi if hi is not None else 'inf'}"
+            raise ConfigError(self.path, self._key(name), f"expected {rng}{unit}, got {v!r}")
+        return float(v)
+
+    def int(self, name: str, default: Any = ..., lo: int | None = None, hi: int | None = None) -> Any:
+        v = self.raw(name, default)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ConfigError(self.path, self._key(name), f"expected an integer, got {v!r}")
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            raise ConfigError(self.path, self._key(name), f"expected {lo}..{hi}, got {v!r}")
+        return v
+
+    def bool(self, name: str, default: Any = ...) -> Any:
+        v = self.raw(name, default)
+        if not isinstance(v, bool):
+            raise ConfigError(self.path, self._key(name), f"expected true or false, got {v!r}")
+        return v
+
+    def rgb(self, name: str, default: Any = ...) -> Any:
+        v = self.raw(name, default)
+        if isinstance(v, tuple):
+            v = list(v)
+        if (
+            not isinstance(v, list)
+            or len(v) != 3
+            or not all(isinstance(c, int) and not isinstance(c, bool) and 0 <= c <= 255 for c in v)
+        ):
+            raise ConfigError(
+                self.path, self._key(name), f"expected [r, g, b] with integers 0..255, got {v!r}"
+            )
+        return (v[0], v[1], v[2])
+
+    def sub(self, name: str, required: bool = False) -> _Section:
+        self.used.add(name)
+        if name not in self.table:
+            if required:
+                raise ConfigError(self.path, self._key(name), "table is required but missing")
+            return _Section(self.path, self._key(name), {})
+        return _Section(self.path, self._key(name), self.table[name])
+
+    def done(self) -> None:
+        unknown = sorted(set(self.table) - self.used)
+        if unknown:
+            raise ConfigError(
+                self.path,
+                self._key(unknown[0]),
+                f"unknown key (known here: {', '.join(sorted(self.used)) or 'none'})",
+            )
+
+
+def _load_toml(path: Path) -> dict[str, Any]:
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(path, "", "file not found") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(path, "", f"is not valid TOML: {e}") from None
+
+
+# --- dish catalog ------------------------------------------------------------------------------
+
+KEYPOINT_LAYOUTS = ("grasp", "nine")
+DISH_SHAPES = ("bowl", "plate", "cup")
+
+
+@dataclass(frozen=True)
+class Dish:
+    name: str
+    class_id: int
+    diameter_mm: float
+    height_mm: float
+    weight_g: float
+    ink_rgb: tuple[int, int, int]  # colour the ink glows under UV
+    box_mm: float  # side of the square detection box, on the platform plane
+    keypoints: str  # "grasp": one marker at the grasp point; "nine": 4 rim + 4 pick-rim + grasp
+    shape: str = "bowl"
+    colour_rgb: tuple[int, int, int] = (235, 235, 230)
+    foot_diameter_mm: float = 0.0  # upside down, the foot ring is on top; 0 = derived
+    pick_diameter_mm: float = 0.0  # diameter of the picking area's rim; 0 = derived
+
+    @property
+    def top_diameter_mm(self) -> float:
+        return self.foot_diameter_mm or self.diameter_mm * (0.35 if self.shape == "plate" else 0.45)
+
+    @property
+    def pick_rim_diameter_mm(self) -> float:
+        return self.pick_diameter_mm or self.top_diameter_mm * 0.7
+
+
+@dataclass(frozen=True)
+class Catalog:
+    path: str
+    dishes: tuple[Dish, ...]
+
+    def get(self, name: str) -> Dish:
+        for d in self.dishes:
+            if d.name == name:
+                return d
+        known = ", ".join(d.name for d in self.dishes)
+        raise ConfigError(self.path, "dish", f"no dish named {name!r} (catalog has: {known})")
+
+    def names(self) -> dict[int, str]:
+        return {d.class_id: d.name for d in sorted(self.dishes, key=lambda d: d.class_id)}
+
+
+def load_catalog(path: str | Path) -> Catalog:
+    path = Path(path)
+    top = _Section(path, "", _load_toml(path))
+    entries = top.raw("dish")
+    if not isinstance(entries, list) or not entries:
+        raise ConfigError(path, "dish", "expected one or more [[dish]] tables")
+    dishes: list[Dish] = []
+    for i, entry in enumerate(entries):
+        s = _Section(path, f"dish[{i}]", entry)
+        shape = s.str("shape", "bowl", DISH_SHAPES)
+        diameter = s.num("diameter_mm", lo=10, hi=600, unit=" mm")
+        height = s.num("height_mm", lo=1, hi=300, unit=" mm")
+        d = Dish(
+            name=s.str("name"),
+            class_id=s.int("class_id", lo=0, hi=9999),
+            diameter_mm=diameter,
+            height_mm=height,
+            weight_g=s.num("weight_g", lo=1, hi=20000, unit=" g"),
+            ink_rgb=s.rgb("ink_rgb"),
+            box_mm=s.num("box_mm", lo=1, hi=1000, unit=" mm"),
+            keypoints=s.str("keypoints", "grasp", KEYPOINT_LAYOUTS),
+            shape=shape,
+            colour_rgb=s.rgb("colour_rgb", (235, 235, 230)),
+            foot_diameter_mm=s.num("foot_diameter_mm", 0.0, lo=0, hi=diameter, unit=" mm"),
+            pick_diameter_mm=s.num("pick_diameter_mm", 0.0, lo=0, hi=diameter, unit=" mm"),
+        )
+        s.done()
+        dishes.append(d)
+    top.done()
+    seen_names: dict[str, int] = {}
+    seen_ids: dict[int, str] = {}
+    for i, d in enumerate(dishes):
+        if d.name in seen_names:
+            raise ConfigError(path, f"dish[{i}].name", f"duplicate name {d.name!r}")
+        if d.class_id in seen_ids:
+            raise ConfigError(
+                path, f"dish[{i}].class_id", f"class id {d.class_id} is already {seen_ids[d.class_id]!r}"
+            )
+        seen_names[d.name] = i
+        seen_ids[d.class_id] = d.name
+    return Catalog(path=str(path), dishes=tuple(dishes))
+
+
+# --- rig.toml ------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    url: str = "sim"
+    width: int = 1280
+    height: int = 720
+    fps: float = 30.0
+    hfov_deg: float = 90.0
+    fx: float | None = None
+    fy: float | None = None
+    cx: float | None = None
+    cy: float | None = None
+    exposure_ms: float = 8.0
+    readout_ms: float = 18.4
+    zed_left_eye: bool = False
+    jpeg_quality: int = 92
+
+    def intrinsics(self) -> Intrinsics:
+        fx = self.fx or (self.width / 2) / math.tan(math.radians(self.hfov_deg) / 2)
+        return Intrinsics(
+            fx=fx,
+            fy=self.fy or fx,
+            cx=self.cx if self.cx is not None else (self.width - 1) / 2,
+            cy=self.cy if self.cy is not None else (self.height - 1) / 2,
+        )
+
+
+@dataclass(frozen=True)
+class ArenaConfig:
+    """The platform, in mm, origin under the camera's optical axis, x right, y down in the image."""
+
+    width_mm: float = 500.0
+    depth_mm: float = 320.0
+    guard_mm: float = 10.0  # rail thickness: a robot's body stays this far inside the edge
+
+
+@dataclass(frozen=True)
+class GuideConfig:
+    url: str = "sim"
+    travel_mm: float = 300.0
+    height_at_zero_mm: float = 380.0  # camera above the platform when the guide is at 0
+    sweep_min_mm: float = 0.0
+    sweep_max_mm: float = 300.0
+    speed_mm_s: float = 23.0
+    home_on_connect: bool = False
+
+
+@dataclass(frozen=True)
+class LightsConfig:
+    url: str = "sim"
+    white_port: int = 1
+    uv_port: int = 2
+    every_n_frames: int = 1  # switch after this many frames
+    latency_ms: float = 4.0  # from the switch request until the LEDs change
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    name: str
+    kind: str  # "epuck2" | "khepera4"
+    url: str = "sim"
+    speed_mm_s: float = 60.0
+    axle_mm: float | None = None
+    deadman_s: float = 0.5
+    has_tilt: bool = False
+
+
+@dataclass(frozen=True)
+class TiltConfig:
+    url: str = "sim"
+    max_tilt_deg: float = 15.0
+    rate_dps: float = 30.0
+    sweep_max_deg: float = 15.0
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    seed: int = 1
+    background: str = "green"  # "green" | "black" | "rack"
+    noise_sigma: float = 2.0
+    fog: float = 0.0  # 0..1
+    glare_spots: int = 0
+    motion_blur: bool = False
+    uv_cast_rgb: tuple[int, int, int] = (70, 20, 110)
+    robot_slip: float = 0.0  # fractional wheel-speed error, per wheel
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    lane_mm: float = 0.0  # coverage lane spacing; 0 = derived from the dish size
+    z_period_s: float = 40.0
+    tilt_period_s: float = 23.0
+    flush_every_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    path: str
+    catalog: Catalog
+    camera: CameraConfig
+    arena: ArenaConfig
+    guide: GuideConfig
+    lights: LightsConfig
+    robots: tuple[RobotConfig, ...]
+    tilt: TiltConfig | None
+    sim: SimConfig
+    sweep: SweepConfig
+    raw_toml: str = field(default="", repr=False)
+
+    def robot(self, name: str) -> RobotConfig:
+        for r in self.robots:
+            if r.name == name:
+                return r
+        raise ConfigError(
+            self.path, "robots", f"no robot named {name!r} (have: {', '.join(r.name for r in self.robots)})"
+        )
+
+
+ROBOT_KINDS = ("epuck2", "khepera4")
+BACKGROUNDS = ("green", "black", "rack")
+
+
+def load_config(path: str | Path) -> RigConfig:
+    path = Path(path)
+    data = _load_toml(path)
+    top = _Section(path, "", data)
+
+    rig = top.sub("rig", required=True)
+    catalog_rel = rig.str("catalog")
+    rig.str("name", "rig")
+    rig.done()
+    catalog_path = (path.parent / catalog_rel).resolve() if not Path(catalog_rel).is_absolute() else Path(catalog_rel)
+    try:
+        catalog = load_catalog(catalog_path)
+    except ConfigError as e:
+        if e.key == "" and "file not found" in str(e):
+            raise ConfigError(path, "rig.catalog", f"catalog {catalog_path} not found") from None
+        raise
+
+    c = top.sub("camera")
+    d = CameraConfig()
+    camera = CameraConfig(
+        url=c.str("url", d.url),
+        width=c.int("width", d.width, lo=16, hi=8192),
+        height=c.int("height", d.height, lo=16, hi=8192),
+        fps=c.num("fps", d.fps, lo=0.1, hi=1000, unit=" frames/s"),
+        hfov_deg=c.num("hfov_deg", d.hfov_deg, lo=5, hi=170, unit=" degrees"),
+        fx=c.num("fx", None, lo=1, unit=" px"),
+        fy=c.num("fy", None, lo=1, unit=" px"),
+        cx=c.num("cx", None, unit=" px"),
+        cy=c.num("cy", None, unit=" px"),
+        exposure_ms=c.num("exposure_ms", d.exposure_ms, lo=0.01, hi=1000, unit=" ms"),
+        readout_ms=c.num("readout_ms", d.readout_ms, lo=0, hi=1000, unit=" ms"),
+        zed_left_eye=c.bool("zed_left_eye", d.zed_left_eye),
+        jpeg_quality=c.int("jpeg_quality", d.jpeg_quality, lo=10, hi=100),
+    )
+    c.done()
+    period_ms = 1000.0 / camera.fps
+    if camera.exposure_ms + camera.readout_ms > period_ms * 1.0001 + 1e-9 and camera.url == "sim":
+        raise ConfigError(
+            path,
+            "camera.exposure_ms",
+            f"exposure {camera.exposure_ms} ms + readout {camera.readout_ms} ms exceeds the frame "
+            f"period {period_ms:.2f} ms at {camera.fps} fps",
+        )
+
+    a = top.sub("arena")
+    ad = ArenaConfig()
+    arena = ArenaConfig(
+        width_mm=a.num("width_mm", ad.width_mm, lo=50, hi=5000, unit=" mm"),
+        depth_mm=a.num("depth_mm", ad.depth_mm, lo=50, hi=5000, unit=" mm"),
+        guard_mm=a.num("guard_mm", ad.guard_mm, lo=0, hi=500, unit=" mm"),
+    )
+    a.done()
+
+    g = top.sub("guide")
+    gd = GuideConfig()
+    travel = g.num("travel_mm", gd.travel_mm, lo=1, hi=2000, unit=" mm")
+    guide = GuideConfig(
+        url=g.str("url", gd.url),
+        travel_mm=travel,
+        height_at_zero_mm=g.num("height_at_zero_mm", gd.height_at_zero_mm, lo=10, hi=5000, unit=" mm"),
+        sweep_min_mm=g.num("sweep_min_mm", gd.sweep_min_mm, lo=0, hi=travel, unit=" mm"),
+        sweep_max_mm=g.num("sweep_max_mm", min(gd.sweep_max_mm, travel), lo=0, hi=travel, unit=" mm"),
+        speed_mm_s=g.num("speed_mm_s", gd.speed_mm_s, lo=0.1, hi=500, unit=" mm/s"),
+        home_on_connect=g.bool("home_on_connect", gd.home_on_connect),
+    )
+    g.done()
+    if guide.sweep_min_mm > guide.sweep_max_mm:
+        raise ConfigError(path, "guide.sweep_min_mm", "must not exceed guide.sweep_max_mm")
+
+    li = top.sub("lights")
+    ld = LightsConfig()
+    lights = LightsConfig(
+        url=li.str("url", ld.url),
+        white_port=li.int("white_port", ld.white_port, lo=1, hi=32),
+        uv_port=li.int("uv_port", ld.uv_port, lo=1, hi=32),
+        every_n_frames=li.int("every_n_frames", ld.every_n_frames, lo=1, hi=10000),
+        latency_ms=li.num("latency_ms", ld.latency_ms, lo=0, hi=1000, unit=" ms"),
+    )
+    li.done()
+    if lights.white_port == lights.uv_port:
+        raise ConfigError(path, "lights.uv_port", "must differ from lights.white_port")
+
+    robots_tbl = top.sub("robots", required=True)
+    robots: list[RobotConfig] = []
+    for name in list(robots_tbl.table):
+        r = robots_tbl.sub(name)
+        kind = r.str("kind", choices=ROBOT_KINDS)
+        robots.append(
+            RobotConfig(
+                name=name,
+                kind=kind,
+                url=r.str("url", "sim"),
+                speed_mm_s=r.num("speed_mm_s", 60.0, lo=1, hi=800, unit=" mm/s"),
+                axle_mm=r.num("axle_mm", None, lo=10, hi=500, unit=" mm"),
+                deadman_s=r.num("deadman_s", 0.5, lo=0.05, hi=30, unit=" s"),
+                has_tilt=r.bool("has_tilt", False),
+            )
+        )
+        r.done()
+    robots_tbl.done()
+    if not robots:
+        raise ConfigError(path, "robots", "expected at least one [robots.NAME] table")
+    for r in robots:
+        if r.has_tilt and r.kind != "khepera4":
+            raise ConfigError(path, f"robots.{r.name}.has_tilt", "only a khepera4 carries the tilt platform")
+
+    tilt: TiltConfig | None = None
+    if top.has("tilt"):
+        t = top.sub("tilt")
+        td = TiltConfig()
+        max_tilt = t.num("max_tilt_deg", td.max_tilt_deg, lo=0, hi=15, unit=" degrees")
+        tilt = TiltConfig(
+            url=t.str("url", td.url),
+            max_tilt_deg=max_tilt,
+            rate_dps=t.num("rate_dps", td.rate_dps, lo=0.1, hi=360, unit=" degrees/s"),
+            sweep_max_deg=t.num("sweep_max_deg", min(td.sweep_max_deg, max_tilt), lo=0, hi=max_tilt, unit=" degrees"),
+        )
+        t.done()
+
+    s = top.sub("sim")
+    sd = SimConfig()
+    sim = SimConfig(
+        seed=s.int("seed", sd.seed, lo=0),
+        background=s.str("background", sd.background, BACKGROUNDS),
+        noise_sigma=s.num("noise_sigma", sd.noise_sigma, lo=0, hi=100),
+        fog=s.num("fog", sd.fog, lo=0, hi=1),
+        glare_spots=s.int("glare_spots", sd.glare_spots, lo=0, hi=20),
+        motion_blur=s.bool("motion_blur", sd.motion_blur),
+        uv_cast_rgb=s.rgb("uv_cast_rgb", sd.uv_cast_rgb),
+        robot_slip=s.num("robot_slip", sd.robot_slip, lo=0, hi=0.5),
+    )
+    s.done()
+
+    w = top.sub("sweep")
+    wd = SweepConfig()
+    sweep = SweepConfig(
+        lane_mm=w.num("lane_mm", wd.lane_mm, lo=0, hi=1000, unit=" mm"),
+        z_period_s=w.num("z_period_s", wd.z_period_s, lo=1, hi=3600, unit=" s"),
+        tilt_period_s=w.num("tilt_period_s", wd.tilt_period_s, lo=1, hi=3600, unit=" s"),
+        flush_every_s=w.num("flush_every_s", wd.flush_every_s, lo=0.05, hi=60, unit=" s"),
+    )
+    w.done()
+    top.done()
+
+    return RigConfig(
+        path=str(path),
+        catalog=catalog,
+        camera=camera,
+        arena=arena,
+        guide=guide,
+        lights=lights,
+        robots=tuple(robots),
+        tilt=tilt,
+        sim=sim,
+        sweep=sweep,
+        raw_toml=path.read_text(encoding="utf-8"),
+    )
