@@ -1,0 +1,1 @@
+"""Shared fixtures. Keep tests fast and deterministic; figures go in benchmarks/."""
