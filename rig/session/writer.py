@@ -1,0 +1,118 @@
+"""Append-only MCAP recorder with a bounded flush interval.
+
+A crash loses at most the messages since the last flush: `flush()` closes the
+open chunk and we fsync after it, so a linear reader recovers everything before.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import IO, Any
+
+from mcap.writer import CompressionType, Writer
+
+from rig.session import channels
+
+
+def _ns(t: float) -> int:
+    return max(0, round(t * 1e9))
+
+
+class SessionWriter:
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        flush_every_s: float = 1.0,
+        chunk_size: int = 4 * 1024 * 1024,
+        compression: CompressionType = CompressionType.ZSTD,
+        profile: str = "",
+    ) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f: IO[bytes] = self.path.open("wb")
+        self._w = Writer(self._f, chunk_size=chunk_size, compression=compression)
+        self._w.start(profile=profile, library=f"rig-session/{channels.FORMAT_VERSION}")
+        self._channels: dict[str, int] = {}
+        self._seq: dict[str, int] = {}
+        self.flush_every_s = flush_every_s
+        self._last_flush = time.monotonic()  # wall time on purpose: it bounds real-world loss
+        self.messages = 0
+        self._closed = False
+
+    def _channel(self, topic: str) -> int:
+        cid = self._channels.get(topic)
+        if cid is None:
+            name, schema = channels.SCHEMAS[topic]
+            sid = self._w.register_schema(
+                name=name, encoding="jsonschema", data=json.dumps(schema).encode()
+            )
+            cid = self._w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+            self._channels[topic] = cid
+        return cid
+
+    def metadata(self, name: str, values: Mapping[str, Any]) -> None:
+        self._w.add_metadata(name, {str(k): str(v) for k, v in values.items()})
+
+    def write(self, topic: str, t: float, message: Mapping[str, Any]) -> None:
+        cid = self._channel(topic)
+        seq = self._seq.get(topic, 0)
+        self._seq[topic] = seq + 1
+        ns = _ns(t)
+        self._w.add_message(
+            channel_id=cid,
+            log_time=ns,
+            publish_time=ns,
+            sequence=seq,
+            data=json.dumps(message, separators=(",", ":")).encode(),
+        )
+        self.messages += 1
+        self._maybe_flush()
+
+    def write_image(self, t: float, seq: int, jpeg: bytes, frame_id: str = "camera") -> None:
+        ns = _ns(t)
+        self.write(
+            channels.IMAGE,
+            t,
+            {
+                "timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000},
+                "frame_id": frame_id,
+                "data": base64.b64encode(jpeg).decode("ascii"),
+                "format": "jpeg",
+                # Not part of foxglove's schema; Foxglove ignores extra fields, rig joins on it.
+                "seq": seq,
+            },
+        )
+
+    def _maybe_flush(self) -> None:
+        now = time.monotonic()
+        if now - self._last_flush >= self.flush_every_s:
+            self.flush()
+
+    def flush(self) -> None:
+        self._w.flush()
+        self._f.flush()
+        os.fsync(self._f.fileno())
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._w.finish()
+        finally:
+            self._f.flush()
+            os.fsync(self._f.fileno())
+            self._f.close()
+
+    def __enter__(self) -> SessionWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
