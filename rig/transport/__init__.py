@@ -1,13 +1,17 @@
 """URL → byte stream.
 
-`serial:///dev/ttyACM0?baud=115200` (also Bluetooth `/dev/rfcommN`),
-`tcp://host:port`, `ssh://user@host[:port]` (a command run on the far side),
-`mem://NAME` (an in-memory pair for tests). Every read has a timeout; a link
-that dies raises TransportError naming the URL.
+`serial:///dev/ttyACM0?baud=115200` (also Bluetooth `/dev/rfcommN` and pty paths),
+`tcp://host:port`, `ssh://user@host[:port]?command=...` (a command run on the far
+side, its stdin/stdout is the stream), `mem://NAME` (an in-memory pair for tests).
+Every read has a timeout; a link that dies raises TransportError naming the URL.
+
+Backends live one module each and are imported only when their scheme is opened,
+so `import rig.transport` never pulls in pyserial or paramiko.
 """
 
 from __future__ import annotations
 
+import importlib
 from typing import Protocol
 
 from rig.devices import DeviceError, DeviceTimeout
@@ -32,3 +36,50 @@ class Transport(Protocol):
         ...
 
     def close(self) -> None: ...
+
+
+DEFAULT_TIMEOUT_S = 5.0
+
+# scheme -> "module:function(url, timeout_s) -> Transport"
+_BACKENDS: dict[str, str] = {
+    "serial": "rig.transport.serialport:open_serial",
+    "tcp": "rig.transport.tcp:open_tcp",
+    "ssh": "rig.transport.ssh:open_ssh",
+    "mem": "rig.transport.mem:open_mem",
+}
+
+
+def scheme_of(url: str) -> str:
+    scheme, sep, _ = url.partition("://")
+    if not sep or not scheme:
+        raise TransportError(
+            f"{url!r} is not a transport URL (expected one of "
+            f"{', '.join(s + '://' for s in _BACKENDS)})"
+        )
+    return scheme.lower()
+
+
+def open_transport(url: str, timeout_s: float = DEFAULT_TIMEOUT_S) -> Transport:
+    """Open the link a URL names. `timeout_s` bounds connecting (TCP connect, SSH
+    handshake and authentication, opening a serial port) and every write; reads take
+    their own timeout. Raises TransportError (or TransportTimeout) naming the URL."""
+    scheme = scheme_of(url)
+    target = _BACKENDS.get(scheme)
+    if target is None:
+        raise TransportError(
+            f"{url}: unknown transport scheme {scheme!r} (known: {', '.join(sorted(_BACKENDS))})"
+        )
+    module, func = target.split(":")
+    opener = getattr(importlib.import_module(module), func)
+    transport: Transport = opener(url, timeout_s)
+    return transport
+
+
+__all__ = [
+    "DEFAULT_TIMEOUT_S",
+    "Transport",
+    "TransportError",
+    "TransportTimeout",
+    "open_transport",
+    "scheme_of",
+]

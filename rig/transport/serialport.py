@@ -1,0 +1,98 @@
+"""`serial:///dev/ttyACM0?baud=115200`: USB serial, Bluetooth `/dev/rfcommN`, ptys.
+
+pyserial is imported here only, when a serial URL is opened. The port is opened
+with `exclusive=True` so a second program (a forgotten `screen`, ModemManager)
+fails loudly instead of stealing bytes from the driver.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import select
+import time
+from typing import Any
+
+from rig.transport import TransportError, TransportTimeout
+from rig.transport.url import parse
+
+_OPTIONS = {"baud", "rtscts", "exclusive"}
+
+
+class SerialTransport:
+    def __init__(self, url: str, port: Any) -> None:
+        self.url = url
+        self._port = port
+
+    def write(self, data: bytes) -> None:
+        import serial
+
+        try:
+            self._port.write(data)
+            self._port.flush()
+        except serial.SerialTimeoutException as e:
+            raise TransportTimeout(f"{self.url}: write stalled ({e})") from e
+        except (serial.SerialException, OSError, TypeError, AttributeError) as e:
+            # TypeError/AttributeError: pyserial after close() from another thread.
+            raise TransportError(f"{self.url}: write failed: {e}") from e
+
+    def read(self, max_bytes: int, timeout_s: float) -> bytes:
+        import serial
+
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        try:
+            while True:
+                if not self._port.is_open:
+                    raise TransportError(f"{self.url}: port closed")
+                left = deadline - time.monotonic()
+                # Our own select (the port is non-blocking, timeout=0) rather than
+                # changing pyserial's timeout per call, which re-runs tcsetattr. Wake
+                # every 50 ms so a close() from another thread is noticed.
+                wait = max(0.0, min(left, 0.05))
+                ready, _, _ = select.select([self._port.fileno()], [], [], wait)
+                if ready:
+                    data = self._port.read(max_bytes)
+                    if data:
+                        return bytes(data)
+                if left <= 0:
+                    raise TransportTimeout(f"{self.url}: nothing received in {timeout_s:.3g} s")
+        except serial.SerialException as e:
+            # pyserial's wording for a vanished device (USB unplugged, rfcomm dropped,
+            # pty master closed) is "device reports readiness to read but returned no data".
+            raise TransportError(f"{self.url}: link lost: {e}") from e
+        except (OSError, ValueError, TypeError, AttributeError) as e:
+            raise TransportError(f"{self.url}: link lost: {e}") from e
+
+    def close(self) -> None:
+        # Closing a vanished device must never mask the error that got us here.
+        with contextlib.suppress(Exception):
+            self._port.close()
+
+
+def open_serial(url: str, timeout_s: float) -> SerialTransport:
+    u = parse(url, "serial")
+    u.take(_OPTIONS)
+    if u.host:
+        raise TransportError(
+            f"{url}: expected serial:///dev/NAME (three slashes, an absolute device path)"
+        )
+    if not u.path:
+        raise TransportError(f"{url}: no device path")
+    baud = int(u.number("baud", 115200, 50, 4_000_000))
+    try:
+        import serial
+    except ImportError as e:  # pragma: no cover - pyserial is a core dependency
+        raise TransportError(f"{url}: pyserial is not installed ({e})") from e
+    try:
+        port = serial.Serial(
+            u.path,
+            baudrate=baud,
+            timeout=0,
+            write_timeout=timeout_s,
+            rtscts=u.flag("rtscts", False),
+            exclusive=u.flag("exclusive", True),
+        )
+    except serial.SerialException as e:
+        raise TransportError(f"{url}: cannot open {u.path}: {e}") from e
+    except (OSError, ValueError) as e:
+        raise TransportError(f"{url}: cannot open {u.path}: {e}") from e
+    return SerialTransport(url, port)
