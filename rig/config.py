@@ -82,7 +82,9 @@ class _Section:
             raise ConfigError(self.path, self._key(name), f"expected {rng}{unit}, got {v!r}")
         return float(v)
 
-    def int(self, name: str, default: Any = ..., lo: int | None = None, hi: int | None = None) -> Any:
+    def int(
+        self, name: str, default: Any = ..., lo: int | None = None, hi: int | None = None
+    ) -> Any:
         v = self.raw(name, default)
         if isinstance(v, bool) or not isinstance(v, int):
             raise ConfigError(self.path, self._key(name), f"expected an integer, got {v!r}")
@@ -220,7 +222,9 @@ def load_catalog(path: str | Path) -> Catalog:
             raise ConfigError(path, f"dish[{i}].name", f"duplicate name {d.name!r}")
         if d.class_id in seen_ids:
             raise ConfigError(
-                path, f"dish[{i}].class_id", f"class id {d.class_id} is already {seen_ids[d.class_id]!r}"
+                path,
+                f"dish[{i}].class_id",
+                f"class id {d.class_id} is already {seen_ids[d.class_id]!r}",
             )
         seen_names[d.name] = i
         seen_ids[d.class_id] = d.name
@@ -314,6 +318,10 @@ class SimConfig:
     motion_blur: bool = False
     uv_cast_rgb: tuple[int, int, int] = (70, 20, 110)
     robot_slip: float = 0.0  # fractional wheel-speed error, per wheel
+    light_jitter_ms: float = (
+        1.0  # mean extra switch latency (exponential), on top of lights.latency_ms
+    )
+    hide_ink_fraction: float = 0.0  # fraction of 2 s blocks in which the ink is covered
 
 
 @dataclass(frozen=True)
@@ -343,7 +351,9 @@ class RigConfig:
             if r.name == name:
                 return r
         raise ConfigError(
-            self.path, "robots", f"no robot named {name!r} (have: {', '.join(r.name for r in self.robots)})"
+            self.path,
+            "robots",
+            f"no robot named {name!r} (have: {', '.join(r.name for r in self.robots)})",
         )
 
 
@@ -360,7 +370,11 @@ def load_config(path: str | Path) -> RigConfig:
     catalog_rel = rig.str("catalog")
     rig.str("name", "rig")
     rig.done()
-    catalog_path = (path.parent / catalog_rel).resolve() if not Path(catalog_rel).is_absolute() else Path(catalog_rel)
+    catalog_path = (
+        (path.parent / catalog_rel).resolve()
+        if not Path(catalog_rel).is_absolute()
+        else Path(catalog_rel)
+    )
     try:
         catalog = load_catalog(catalog_path)
     except ConfigError as e:
@@ -410,9 +424,13 @@ def load_config(path: str | Path) -> RigConfig:
     guide = GuideConfig(
         url=g.str("url", gd.url),
         travel_mm=travel,
-        height_at_zero_mm=g.num("height_at_zero_mm", gd.height_at_zero_mm, lo=10, hi=5000, unit=" mm"),
+        height_at_zero_mm=g.num(
+            "height_at_zero_mm", gd.height_at_zero_mm, lo=10, hi=5000, unit=" mm"
+        ),
         sweep_min_mm=g.num("sweep_min_mm", gd.sweep_min_mm, lo=0, hi=travel, unit=" mm"),
-        sweep_max_mm=g.num("sweep_max_mm", min(gd.sweep_max_mm, travel), lo=0, hi=travel, unit=" mm"),
+        sweep_max_mm=g.num(
+            "sweep_max_mm", min(gd.sweep_max_mm, travel), lo=0, hi=travel, unit=" mm"
+        ),
         speed_mm_s=g.num("speed_mm_s", gd.speed_mm_s, lo=0.1, hi=500, unit=" mm/s"),
         home_on_connect=g.bool("home_on_connect", gd.home_on_connect),
     )
@@ -455,7 +473,9 @@ def load_config(path: str | Path) -> RigConfig:
         raise ConfigError(path, "robots", "expected at least one [robots.NAME] table")
     for r in robots:
         if r.has_tilt and r.kind != "khepera4":
-            raise ConfigError(path, f"robots.{r.name}.has_tilt", "only a khepera4 carries the tilt platform")
+            raise ConfigError(
+                path, f"robots.{r.name}.has_tilt", "only a khepera4 carries the tilt platform"
+            )
 
     tilt: TiltConfig | None = None
     if top.has("tilt"):
@@ -466,7 +486,9 @@ def load_config(path: str | Path) -> RigConfig:
             url=t.str("url", td.url),
             max_tilt_deg=max_tilt,
             rate_dps=t.num("rate_dps", td.rate_dps, lo=0.1, hi=360, unit=" degrees/s"),
-            sweep_max_deg=t.num("sweep_max_deg", min(td.sweep_max_deg, max_tilt), lo=0, hi=max_tilt, unit=" degrees"),
+            sweep_max_deg=t.num(
+                "sweep_max_deg", min(td.sweep_max_deg, max_tilt), lo=0, hi=max_tilt, unit=" degrees"
+            ),
         )
         t.done()
 
@@ -481,6 +503,8 @@ def load_config(path: str | Path) -> RigConfig:
         motion_blur=s.bool("motion_blur", sd.motion_blur),
         uv_cast_rgb=s.rgb("uv_cast_rgb", sd.uv_cast_rgb),
         robot_slip=s.num("robot_slip", sd.robot_slip, lo=0, hi=0.5),
+        light_jitter_ms=s.num("light_jitter_ms", sd.light_jitter_ms, lo=0, hi=1000, unit=" ms"),
+        hide_ink_fraction=s.num("hide_ink_fraction", sd.hide_ink_fraction, lo=0, hi=1),
     )
     s.done()
 

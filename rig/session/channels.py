@@ -83,7 +83,10 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
             },
         ),
     ),
-    LIGHTS: ("rig.LightSwitch", _obj("rig.LightSwitch", {"t": _num, "light": _str, "latency_s": _num})),
+    LIGHTS: (
+        "rig.LightSwitch",
+        _obj("rig.LightSwitch", {"t": _num, "light": _str, "latency_s": _num}),
+    ),
     ROBOT: (
         "rig.RobotState",
         _obj(

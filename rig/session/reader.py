@@ -73,7 +73,8 @@ class SessionReader:
                             data = json.loads(rec.data)
                         except ValueError as e:
                             raise SessionError(
-                                f"{self.path}: message on {topic} at {rec.log_time} ns is not JSON: {e}"
+                                f"{self.path}: message on {topic} at {rec.log_time} ns "
+                                f"is not JSON: {e}"
                             ) from None
                         yield Record(topic, rec.log_time, data)
                     elif isinstance(rec, Metadata):

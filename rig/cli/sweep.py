@@ -1,0 +1,188 @@
+"""`rig sweep`: record a session."""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import click
+
+from rig.config import ConfigError, load_config
+
+
+class _ProgressLine:
+    """One status line, redrawn at most 5 times a second on a terminal,
+    or a plain line every 10 % when output goes to a file."""
+
+    def __init__(self, total_frames: int | None, total_s: float | None) -> None:
+        self.total_frames = total_frames
+        self.total_s = total_s
+        self.tty = sys.stderr.isatty()
+        self.last = 0.0
+        self.last_decile = -1
+        self.t0 = time.monotonic()
+
+    def __call__(self, p: Any) -> None:
+        now = time.monotonic()
+        if self.total_frames:
+            frac = p.frames / self.total_frames
+        elif self.total_s:
+            frac = p.t_elapsed / self.total_s
+        else:
+            frac = 0.0
+        frac = min(1.0, frac)
+        fps = p.frames / max(1e-6, now - self.t0)
+        line = (
+            f"frames {p.frames}"
+            + (f"/{self.total_frames}" if self.total_frames else "")
+            + f"  pairs {p.pairs}  coverage {100 * p.coverage:5.1f}%  mixed {p.by_light['mixed']}"
+            + f"  t {p.t_elapsed:6.1f}s  {fps:5.1f} frames/s (wall)"
+        )
+        if self.tty:
+            if now - self.last >= 0.2 or frac >= 1.0:
+                self.last = now
+                bar = "#" * int(24 * frac)
+                click.echo(f"\r[{bar:<24}] {line}", nl=False, err=True)
+        else:
+            decile = int(frac * 10)
+            if decile != self.last_decile:
+                self.last_decile = decile
+                click.echo(line, err=True)
+
+    def done(self) -> None:
+        if self.tty:
+            click.echo("", err=True)
+
+
+@click.command()
+@click.option(
+    "--config", "config_path", required=True, type=click.Path(dir_okay=False), help="rig.toml"
+)
+@click.option("--dish", required=True, help="Dish name from the catalog the config points to.")
+@click.option(
+    "--out", required=True, type=click.Path(dir_okay=False), help="Session file to write (.mcap)."
+)
+@click.option("--frames", type=click.IntRange(min=1), help="Stop after this many frames.")
+@click.option(
+    "--seconds",
+    type=click.FloatRange(min=0.01),
+    help="Stop after this long (virtual seconds with --sim).",
+)
+@click.option(
+    "--sim", is_flag=True, help="Use the simulated twin rig instead of the devices' URLs."
+)
+@click.option(
+    "--robot",
+    "robot_name",
+    help="Robot from the config (default: chosen by the dish's weight and size).",
+)
+@click.option(
+    "--tilt/--no-tilt",
+    default=None,
+    help="Tilt the dish (needs the Khepera with the platform). Default: when available.",
+)
+@click.option("--seed", type=int, help="Override [sim].seed.")
+@click.option("--force", is_flag=True, help="Overwrite an existing session file.")
+def sweep(
+    config_path: str,
+    dish: str,
+    out: str,
+    frames: int | None,
+    seconds: float | None,
+    sim: bool,
+    robot_name: str | None,
+    tilt: bool | None,
+    seed: int | None,
+    force: bool,
+) -> None:
+    """Sweep a dish across the platform and record every frame to a session.
+
+    The robot follows a coverage path inside the guard rails, the camera height
+    and (with the tilt platform) the tilt vary continuously, and the lights
+    alternate white/UV every N frames. Ctrl-C stops the robot, levels the tilt,
+    switches the lights off and leaves a valid session.
+
+    \b
+    Example:
+      rig sweep --sim --config examples/sim.toml --dish sauce-dish --frames 600 --out s.mcap
+    """
+    import dataclasses
+
+    from rig.rig import open_real_rig, open_sim_rig
+    from rig.robots.select import NoRobotForDish, choose_robot
+    from rig.sweep import run_sweep
+
+    try:
+        cfg = load_config(config_path)
+        if seed is not None:
+            cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, seed=seed))
+        d = cfg.catalog.get(dish)
+        robot = cfg.robot(robot_name) if robot_name else choose_robot(d, cfg.robots, tilt)
+        from rig.robots.select import fits
+
+        why = fits(d, robot.kind)
+        if why:
+            raise click.UsageError(f"robot {robot.name} cannot carry {d.name}: {why}")
+        if tilt and not robot.has_tilt:
+            raise click.UsageError(
+                f"robot {robot.name} has no tilt platform (set has_tilt in the config)"
+            )
+    except (ConfigError, NoRobotForDish) as e:
+        raise click.ClickException(str(e)) from None
+    if frames is None and seconds is None:
+        frames = 600
+    outp = Path(out)
+    if outp.exists() and not force:
+        raise click.ClickException(f"{out} exists; pass --force to overwrite it")
+    use_tilt = robot.has_tilt if tilt is None else tilt
+
+    try:
+        rig = open_sim_rig(cfg, d, robot, use_tilt) if sim else open_real_rig(cfg, robot, use_tilt)
+    except ConfigError as e:
+        raise click.ClickException(str(e)) from None
+    except Exception as e:
+        raise click.ClickException(f"opening the rig failed: {e}") from None
+
+    click.echo(
+        f"sweeping {d.name} on {robot.name} ({robot.kind}{', tilting' if rig.tilt else ''})"
+        f"{' in simulation' if sim else ''} → {out}",
+        err=True,
+    )
+    # SIGTERM takes the same safe path as Ctrl-C
+    previous = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    bar = _ProgressLine(frames, seconds)
+    try:
+        res = run_sweep(
+            rig, cfg, d, robot, outp, frames=frames, seconds=seconds, sim=sim, progress=bar
+        )
+    except Exception as e:
+        bar.done()
+        raise click.ClickException(
+            f"sweep failed: {e}; the rig was stopped and what was recorded is in {out}"
+        ) from None
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        old_int = signal.signal(
+            signal.SIGINT, signal.SIG_IGN
+        )  # a second Ctrl-C must not skip the close
+        try:
+            problems = rig.close()
+        finally:
+            signal.signal(signal.SIGINT, old_int)
+    bar.done()
+    p = res.progress
+    click.echo(
+        f"{'stopped by Ctrl-C: ' if res.stopped_by == 'interrupt' else ''}"
+        f"recorded {p.frames} frames "
+        f"({p.by_light['white']} white, {p.by_light['uv']} uv, {p.by_light['mixed']} mixed, "
+        f"{p.by_light['dark']} dark), {p.pairs} pairs, coverage {100 * p.coverage:.1f}% "
+        f"in {p.t_elapsed:.1f} s of rig time"
+    )
+    for prob in res.safe_stop_problems + problems:
+        click.echo(f"warning: safe stop: {prob}", err=True)
+    click.echo(f"session: {out}")
+    if res.stopped_by == "interrupt":
+        sys.exit(130)

@@ -1,0 +1,137 @@
+"""A Rig: the opened devices of one sweep, and the safe stop every exit path takes."""
+
+from __future__ import annotations
+
+import importlib
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from rig.clock import Clock, SimClock, SystemClock
+from rig.config import ConfigError, Dish, RigConfig, RobotConfig
+from rig.devices import Camera, Light, Lights, LinearGuide, MobileRobot, TiltPlatform
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Rig:
+    clock: Clock
+    robot: MobileRobot
+    guide: LinearGuide
+    lights: Lights
+    camera: Camera
+    tilt: TiltPlatform | None = None
+    sim: Any = None  # the TwinWorld when simulated
+    closed: bool = field(default=False, init=False)
+
+    def safe_stop(self) -> list[str]:
+        """Stop robots, level the tilt, lights off, hold the guide. Each step is tried
+        even if an earlier one fails; returns what failed, for the session log."""
+        problems: list[str] = []
+        steps: list[tuple[str, Callable[[], object]]] = [
+            ("robot stop", self.robot.stop),
+            ("tilt level", self.tilt.level if self.tilt else (lambda: None)),
+            ("lights off", lambda: self.lights.set(Light.OFF)),
+            ("guide hold", self.guide.hold),
+        ]
+        for name, fn in steps:
+            try:
+                fn()
+            except Exception as e:  # safety path: never let one failure skip the rest
+                problems.append(f"{name}: {type(e).__name__}: {e}")
+                log.error("safe stop: %s failed: %s", name, e)
+        return problems
+
+    def close(self) -> list[str]:
+        if self.closed:
+            return []
+        self.closed = True
+        problems = self.safe_stop()
+        devices: list[tuple[str, Any]] = [
+            ("robot", self.robot),
+            ("tilt", self.tilt),
+            ("lights", self.lights),
+            ("guide", self.guide),
+            ("camera", self.camera),
+        ]
+        for name, dev in devices:
+            if dev is None:
+                continue
+            try:
+                dev.close()
+            except Exception as e:
+                problems.append(f"{name} close: {type(e).__name__}: {e}")
+        return problems
+
+
+def open_sim_rig(cfg: RigConfig, dish: Dish, robot: RobotConfig, use_tilt: bool) -> Rig:
+    from rig.sim.devices import SimCamera, SimGuide, SimLights, SimRobot, SimTilt
+    from rig.sim.world import TwinWorld
+
+    clock = SimClock()
+    world = TwinWorld(cfg, dish, robot, clock, use_tilt=use_tilt)
+    return Rig(
+        clock=clock,
+        robot=SimRobot(world),
+        guide=SimGuide(world),
+        lights=SimLights(world),
+        camera=SimCamera(world),
+        tilt=SimTilt(world) if world.has_tilt else None,
+        sim=world,
+    )
+
+
+# kind -> module providing open_*(cfg, clock); drivers import their hardware stacks lazily
+_OPENERS = {
+    "epuck2": ("rig.robots.epuck2", "open_robot"),
+    "khepera4": ("rig.robots.khepera4", "open_robot"),
+    "guide": ("rig.guide", "open_guide"),
+    "lights": ("rig.lighting", "open_lights"),
+    "camera": ("rig.camera", "open_camera"),
+    "tilt": ("rig.tiltplatform", "open_tilt"),
+}
+
+
+def _opener(kind: str) -> Callable[..., Any]:
+    module, attr = _OPENERS[kind]
+    try:
+        return getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError) as e:
+        raise ConfigError("", kind, f"no driver available for {kind}: {e}") from None
+
+
+def open_real_rig(cfg: RigConfig, robot: RobotConfig, use_tilt: bool) -> Rig:
+    """Open every device by its URL. Whatever opened is closed again if a later one fails."""
+    clock = SystemClock()
+    for key, url in (
+        (f"robots.{robot.name}.url", robot.url),
+        ("guide.url", cfg.guide.url),
+        ("lights.url", cfg.lights.url),
+        ("camera.url", cfg.camera.url),
+    ):
+        if url == "sim":
+            raise ConfigError(cfg.path, key, "is 'sim': run with --sim, or give the device's URL")
+    opened: list[Any] = []
+    try:
+        robot_dev = _opener(robot.kind)(robot, clock)
+        opened.append(robot_dev)
+        guide = _opener("guide")(cfg.guide, clock)
+        opened.append(guide)
+        lights = _opener("lights")(cfg.lights, clock)
+        opened.append(lights)
+        camera = _opener("camera")(cfg.camera, clock)
+        opened.append(camera)
+        tilt = None
+        if use_tilt and robot.has_tilt and cfg.tilt is not None:
+            tilt = _opener("tilt")(cfg.tilt, clock)
+            opened.append(tilt)
+    except BaseException:
+        for dev in reversed(opened):
+            try:
+                dev.close()
+            except Exception as e:
+                log.error("closing %r after a failed open: %s", dev, e)
+        raise
+    return Rig(clock, robot_dev, guide, lights, camera, tilt)

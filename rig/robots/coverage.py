@@ -1,0 +1,98 @@
+"""Coverage paths over the arena and a waypoint follower for differential drive."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from rig.robots.kinematics import Pose
+
+
+@dataclass(frozen=True)
+class Rect:
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+
+    def contains(self, x: float, y: float, tol: float = 1e-6) -> bool:
+        return self.x0 - tol <= x <= self.x1 + tol and self.y0 - tol <= y <= self.y1 + tol
+
+
+def reachable(width_mm: float, depth_mm: float, guard_mm: float, body_radius_mm: float) -> Rect:
+    """Where the robot centre may go: inside the guard rails by the body radius."""
+    mx = width_mm / 2 - guard_mm - body_radius_mm
+    my = depth_mm / 2 - guard_mm - body_radius_mm
+    if mx <= 0 or my <= 0:
+        raise ValueError(
+            f"arena {width_mm}x{depth_mm} mm with {guard_mm} mm rails leaves no room for a "
+            f"robot of radius {body_radius_mm} mm"
+        )
+    return Rect(-mx, -my, mx, my)
+
+
+def boustrophedon(area: Rect, lane_mm: float, along_x: bool = True) -> list[tuple[float, float]]:
+    """Back-and-forth lanes that pass every point of `area` within lane_mm/2."""
+    span = (area.y1 - area.y0) if along_x else (area.x1 - area.x0)
+    n = max(1, math.ceil(span / lane_mm))
+    pts: list[tuple[float, float]] = []
+    for i in range(n + 1):
+        c = (area.y0 if along_x else area.x0) + span * i / n
+        a, b = (area.x0, area.x1) if along_x else (area.y0, area.y1)
+        if i % 2:
+            a, b = b, a
+        pts += [(a, c), (b, c)] if along_x else [(c, a), (c, b)]
+    return pts
+
+
+def coverage_path(area: Rect, lane_mm: float) -> list[tuple[float, float]]:
+    """Lanes along x, then along y: crossing passes vary the heading at each place."""
+    return boustrophedon(area, lane_mm, True) + boustrophedon(area, lane_mm, False)
+
+
+def wrap_angle(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+class WaypointFollower:
+    """Turn in place towards the next waypoint, then drive with heading correction.
+    Loops over the path forever; `laps` counts completed passes."""
+
+    def __init__(
+        self,
+        path: list[tuple[float, float]],
+        speed_mm_s: float,
+        axle_mm: float,
+        reach_mm: float = 4.0,
+    ) -> None:
+        if not path:
+            raise ValueError("empty path")
+        self.path = path
+        self.speed = speed_mm_s
+        self.axle = axle_mm
+        self.reach = reach_mm
+        self.index = 0
+        self.laps = 0
+
+    def command(self, pose: Pose) -> tuple[float, float]:
+        """Wheel speeds (left, right) in mm/s for the current pose estimate."""
+        for _ in range(len(self.path)):
+            tx, ty = self.path[self.index]
+            dx, dy = tx - pose.x_mm, ty - pose.y_mm
+            dist = math.hypot(dx, dy)
+            if dist > self.reach:
+                break
+            self.index += 1
+            if self.index >= len(self.path):
+                self.index = 0
+                self.laps += 1
+        bearing = math.atan2(-dy, dx)  # visual-CCW convention
+        err = wrap_angle(bearing - pose.heading_rad)
+        turn_speed = 0.5 * self.speed
+        if abs(err) > math.radians(25):
+            w = math.copysign(turn_speed, err)
+            return -w, w
+        v = min(self.speed, 2.0 * dist + 5.0)
+        omega = 3.0 * err  # rad/s
+        dv = omega * self.axle / 2
+        return v - dv, v + dv
