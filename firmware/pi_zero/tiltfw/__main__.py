@@ -1,0 +1,128 @@
+"""`python -m tiltfw [--config tiltfw.json] [--fake-hardware] [--host H] [--port N]`
+
+On the Pi, systemd runs this (see tiltfw.service). On a PC, `--fake-hardware`
+serves the same protocol against the closed-loop fakes. When it is ready to
+accept connections it prints one JSON line to stdout,
+{"event": "listening", "url": "tcp://HOST:PORT", ...}, so a launcher using
+`--port 0` learns the port; logs go to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import pkgutil
+import signal
+import sys
+from dataclasses import replace
+
+from tiltfw import __version__
+from tiltfw.config import ConfigError, FirmwareConfig, load_config
+from tiltfw.device import Device
+from tiltfw.hardware import FakeOptions, Hardware, open_fake, open_real
+from tiltfw.server import Server
+
+log = logging.getLogger("tiltfw")
+
+
+def build_id() -> str:
+    """`rig tilt deploy` stamps the bundle with a BUILD file so it can check that the
+    process answering hello is the one it just uploaded; a source tree has none."""
+    try:
+        data = pkgutil.get_data("tiltfw", "BUILD")
+    except OSError:
+        data = None
+    return data.decode("ascii").strip() if data else "source"
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="tiltfw", description="Tilt platform firmware")
+    p.add_argument("--config", help="JSON config with geometry, calibration and wiring")
+    p.add_argument(
+        "--fake-hardware", action="store_true", help="closed-loop fakes instead of servos/IMU"
+    )
+    p.add_argument("--host", help="listen address (config server.host, default 0.0.0.0)")
+    p.add_argument(
+        "--port", type=int, help="TCP port, 0 = any free one (config server.port, default 8765)"
+    )
+    p.add_argument(
+        "--watchdog-s", type=float, help="seconds without a valid message before levelling"
+    )
+    p.add_argument("--control-hz", type=float, help="control loop rate")
+    p.add_argument("--calibration-file", help="where calibrate_level stores the IMU offsets")
+    p.add_argument("--fake-seed", type=int, default=1, help="noise seed of the fake IMU")
+    p.add_argument(
+        "--fake-who-am-i",
+        type=lambda s: int(s, 0),
+        default=0x71,
+        help="WHO_AM_I the fake IMU reports (0x73/0x70: clone warning; else: error)",
+    )
+    p.add_argument("--fake-ideal", action="store_true", help="fake IMU without offsets or noise")
+    p.add_argument("--log-level", default="INFO")
+    p.add_argument("--version", action="version", version=f"tiltfw {__version__}")
+    return p.parse_args(argv)
+
+
+def configure(args: argparse.Namespace) -> FirmwareConfig:
+    cfg = load_config(args.config) if args.config else FirmwareConfig()
+    server = cfg.server
+    if args.host is not None:
+        server = replace(server, host=args.host)
+    if args.port is not None:
+        server = replace(server, port=args.port)
+    imu = cfg.imu
+    if args.calibration_file is not None:
+        imu = replace(imu, calibration_file=args.calibration_file)
+    cfg = replace(cfg, server=server, imu=imu)
+    if args.watchdog_s is not None:
+        cfg = replace(cfg, watchdog_s=args.watchdog_s)
+    if args.control_hz is not None:
+        cfg = replace(cfg, control_hz=args.control_hz)
+    return cfg
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    logging.basicConfig(
+        stream=sys.stderr,
+        level=args.log_level.upper(),
+        format="%(asctime)s %(name)s %(levelname)s %(message)s",
+    )
+    try:
+        cfg = configure(args)
+    except ConfigError as e:
+        log.error("config: %s", e)
+        return 2
+    hw: Hardware
+    if args.fake_hardware:
+        hw = open_fake(
+            cfg,
+            FakeOptions(seed=args.fake_seed, who_am_i=args.fake_who_am_i, ideal=args.fake_ideal),
+        )
+    else:
+        hw = open_real(cfg)
+    device = Device(cfg, hw.servos, hw.sensor, build=build_id())
+    server = Server(device, cfg.server.host, cfg.server.port, cfg.server.max_clients)
+
+    def on_signal(signum: int, _frame: object) -> None:
+        log.info("signal %d", signum)
+        server.request_stop()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    ready = {
+        "event": "listening",
+        "url": server.url,
+        "version": __version__,
+        "servos": hw.servos.name,
+    }
+    print(json.dumps(ready), flush=True)
+    log.info("tiltfw %s listening on %s (servos: %s)", __version__, server.url, hw.servos.name)
+    server.serve_forever()
+    log.info("stopped, platform level")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
