@@ -41,7 +41,10 @@ class SessionWriter:
         self._channels: dict[str, int] = {}
         self._seq: dict[str, int] = {}
         self.flush_every_s = flush_every_s
-        self._last_flush = time.monotonic()  # wall time on purpose: it bounds real-world loss
+        # Flush on wall time (bounds what a real crash loses) and on log time (so a
+        # simulated session, faster than real time, is chunked the same way every run).
+        self._last_flush = time.monotonic()
+        self._last_flush_log: float | None = None
         self.messages = 0
         self._closed = False
 
@@ -72,7 +75,7 @@ class SessionWriter:
             data=json.dumps(message, separators=(",", ":")).encode(),
         )
         self.messages += 1
-        self._maybe_flush()
+        self._maybe_flush(t)
 
     def write_image(self, t: float, seq: int, jpeg: bytes, frame_id: str = "camera") -> None:
         ns = _ns(t)
@@ -89,10 +92,15 @@ class SessionWriter:
             },
         )
 
-    def _maybe_flush(self) -> None:
-        now = time.monotonic()
-        if now - self._last_flush >= self.flush_every_s:
+    def _maybe_flush(self, t_log: float) -> None:
+        if self._last_flush_log is None:
+            self._last_flush_log = t_log
+        if (
+            time.monotonic() - self._last_flush >= self.flush_every_s
+            or t_log - self._last_flush_log >= self.flush_every_s
+        ):
             self.flush()
+            self._last_flush_log = t_log
 
     def flush(self) -> None:
         self._w.flush()
