@@ -7,7 +7,7 @@ from collections.abc import Iterator
 
 import pytest
 
-# tests/ is on sys.path: pytest inserts a rootdir conftest's directory (prepend mode).
+# tests/ is on sys.path (pyproject: pythonpath = [".", "tests"]).
 from sshd_server import SshdServer, SshdUnavailable, start_sshd
 
 
