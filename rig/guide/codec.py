@@ -92,6 +92,14 @@ class Setting:
 
 
 @dataclass(frozen=True)
+class StartupBlock:
+    """`$N0=G54`: a stored startup block, printed by `$N`."""
+
+    index: int
+    line: str
+
+
+@dataclass(frozen=True)
 class StartupLine:
     """`>G54G20:ok` (or `:error:N`): a startup block GRBL ran by itself; it is *not* a
     reply to anything we sent."""
@@ -122,7 +130,19 @@ class Unknown:
     raw: bytes
 
 
-Event = Ok | Error | Alarm | Banner | Message | Feedback | Setting | StartupLine | Status | Unknown
+Event = (
+    Ok
+    | Error
+    | Alarm
+    | Banner
+    | Message
+    | Feedback
+    | Setting
+    | StartupBlock
+    | StartupLine
+    | Status
+    | Unknown
+)
 
 STATES = frozenset({"Idle", "Run", "Hold", "Jog", "Alarm", "Door", "Check", "Home", "Sleep"})
 
@@ -131,6 +151,7 @@ _BANNER = re.compile(rb"Grbl (\d+\.\d+[a-zA-Z]?) \['\$' for help\]")
 _ERROR = re.compile(r"error:(\d{1,3})")
 _ALARM = re.compile(r"ALARM:(\d{1,3})")
 _SETTING = re.compile(r"\$(\d{1,3})=(-?\d+(?:\.\d*)?)")
+_STARTUP_BLOCK = re.compile(r"\$N(\d)=(.*)")
 _NUM = re.compile(r"-?\d+(?:\.\d*)?")
 
 
@@ -210,6 +231,8 @@ class GrblParser:
             return Feedback(kind, text)
         if m2 := _SETTING.fullmatch(line):
             return Setting(int(m2.group(1)), float(m2.group(2)))
+        if m2 := _STARTUP_BLOCK.fullmatch(line):
+            return StartupBlock(int(m2.group(1)), m2.group(2))
         if line.startswith(">"):
             body = line[1:]
             if body.endswith(":ok"):

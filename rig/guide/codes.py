@@ -63,8 +63,7 @@ ALARMS: dict[int, str] = {
     "Alarm may be unlocked.",
     3: "Reset while in motion. Grbl cannot guarantee position. Lost steps are likely. "
     "Re-homing is highly recommended.",
-    4: "Probe fail. The probe is not in the expected initial state before starting probe "
-    "cycle.",
+    4: "Probe fail. The probe is not in the expected initial state before starting probe cycle.",
     5: "Probe fail. Probe did not contact the workpiece within the programmed travel for "
     "G38.2 and G38.4.",
     6: "Homing fail. Reset during active homing cycle.",
