@@ -113,6 +113,8 @@ class SceneRenderer:
             )
             for _ in range(sim.glare_spots)
         ]
+        self._fog_colour: dict[Light, np.ndarray] = {}
+        self._glare_sprites: dict[int, np.ndarray] = {}
         self._uv_dish = cast * 0.8
         self._dish_bgr = np.array(dish.colour_rgb[::-1], np.float32)
         self._ink_bgr = np.array(dish.ink_rgb[::-1], np.float32)
@@ -349,29 +351,42 @@ class SceneRenderer:
         sy = int(t * 0.35) % 8
         field = f[sy : sy + f.shape[0] - 8, sx : sx + f.shape[1] - 8]
         field = cv2.resize(field, (self.cam.width, self.cam.height), interpolation=cv2.INTER_CUBIC)
-        amount = np.clip(field * self.sim.fog * 0.85, 0, 0.95)[..., None]
-        colour = {
-            Light.WHITE: np.array([205, 205, 200], np.float32),
-            Light.UV: np.array(self.sim.uv_cast_rgb[::-1], np.float32) * 0.9,
-            Light.OFF: np.array([6, 6, 6], np.float32),
-        }[light]
-        return np.clip(img * (1 - amount) + amount * colour, 0, 255).astype(np.uint8)
+        amount = np.clip(field * (self.sim.fog * 0.85), 0, 0.95)
+        colour = self._fog_colour.get(light)
+        if colour is None:
+            bgr = {
+                Light.WHITE: (205, 205, 200),
+                Light.UV: tuple(int(c * 0.9) for c in self.sim.uv_cast_rgb[::-1]),
+                Light.OFF: (6, 6, 6),
+            }[light]
+            colour = np.empty_like(img)
+            colour[:] = bgr
+            self._fog_colour[light] = colour
+        return cv2.blendLinear(img, colour, 1.0 - amount, amount)
 
     def _add_glare(self, img: np.ndarray, t: float) -> np.ndarray:
         h, w = img.shape[:2]
-        add = np.zeros((h, w), np.float32)
-        for gx, gy, rad, strength, ph, om in self._glare:
-            cx = gx + 0.08 * w * math.sin(om * t + ph)
-            cy = gy + 0.06 * h * math.cos(0.7 * om * t + ph)
-            x0, x1 = int(max(0, cx - 3 * rad)), int(min(w, cx + 3 * rad))
-            y0, y1 = int(max(0, cy - 3 * rad)), int(min(h, cy + 3 * rad))
+        out = img
+        for i, (gx, gy, rad, strength, ph, om) in enumerate(self._glare):
+            sprite = self._glare_sprites.get(i)
+            if sprite is None:
+                r = int(math.ceil(3 * rad))
+                yy, xx = np.mgrid[-r : r + 1, -r : r + 1].astype(np.float32)
+                blob = strength * 255 * np.exp(-(xx**2 + yy**2) / (2 * rad * rad))
+                sprite = np.repeat(blob[..., None], 3, axis=2).astype(np.uint8)
+                self._glare_sprites[i] = sprite
+            r = sprite.shape[0] // 2
+            cx = int(round(gx + 0.08 * w * math.sin(om * t + ph)))
+            cy = int(round(gy + 0.06 * h * math.cos(0.7 * om * t + ph)))
+            x0, x1 = max(0, cx - r), min(w, cx + r + 1)
+            y0, y1 = max(0, cy - r), min(h, cy + r + 1)
             if x1 <= x0 or y1 <= y0:
                 continue
-            yy, xx = np.mgrid[y0:y1, x0:x1].astype(np.float32)
-            add[y0:y1, x0:x1] += (
-                strength * 255 * np.exp(-((xx - cx) ** 2 + (yy - cy) ** 2) / (2 * rad * rad))
-            )
-        return np.clip(img.astype(np.float32) + add[..., None], 0, 255).astype(np.uint8)
+            if out is img:
+                out = img.copy()
+            roi = out[y0:y1, x0:x1]
+            cv2.add(roi, sprite[y0 - cy + r : y1 - cy + r, x0 - cx + r : x1 - cx + r], dst=roi)
+        return out
 
 
 def _line_kernel(dx: float, dy: float) -> np.ndarray:
