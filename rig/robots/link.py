@@ -265,6 +265,10 @@ class RobotLink:
                     )
                     return
                 continue
+            except Exception as e:
+                # A bug must not leave a robot driving with nobody minding it.
+                self._give_up(self._fail(f"driver thread crashed: {e!r}", e))
+                return
             with self._lock:
                 self._exchanges += 1
                 self._sent = cmd

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import select
+import termios
 import time
 from typing import Any
 
@@ -31,7 +32,8 @@ class SerialTransport:
             self._port.flush()
         except serial.SerialTimeoutException as e:
             raise TransportTimeout(f"{self.url}: write stalled ({e})") from e
-        except (serial.SerialException, OSError, TypeError, AttributeError) as e:
+        except (serial.SerialException, OSError, termios.error, TypeError, AttributeError) as e:
+            # termios.error: tcdrain on a pty whose master went away (EIO).
             # TypeError/AttributeError: pyserial after close() from another thread.
             raise TransportError(f"{self.url}: write failed: {e}") from e
 
@@ -59,7 +61,7 @@ class SerialTransport:
             # pyserial's wording for a vanished device (USB unplugged, rfcomm dropped,
             # pty master closed) is "device reports readiness to read but returned no data".
             raise TransportError(f"{self.url}: link lost: {e}") from e
-        except (OSError, ValueError, TypeError, AttributeError) as e:
+        except (OSError, termios.error, ValueError, TypeError, AttributeError) as e:
             raise TransportError(f"{self.url}: link lost: {e}") from e
 
     def close(self) -> None:

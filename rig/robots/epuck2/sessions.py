@@ -30,6 +30,25 @@ from rig.transport import Transport, TransportTimeout
 from rig.transport.stream import StreamReader
 
 
+class _OneShot:
+    """A request from the caller's thread, taken once by the driver's thread.
+    Two counters, each written by one thread only, so no request is ever lost
+    (a shared bool cleared after sending could swallow one made meanwhile)."""
+
+    def __init__(self) -> None:
+        self._requested = 0
+        self._taken = 0
+
+    def request(self) -> None:
+        self._requested += 1
+
+    def take(self) -> bool:
+        if self._taken == self._requested:
+            return False
+        self._taken = self._requested
+        return True
+
+
 class SercomSession:
     """Advanced sercom v2, binary, one chain per cycle:
 
@@ -54,12 +73,12 @@ class SercomSession:
         self._handshake_timeout_s = handshake_timeout_s
         self._sensors_every = sensors_every
         self._cycle = 0
-        self._calibrate = False
+        self._calibration = _OneShot()
         self.version = ""
 
     def request_calibration(self) -> None:
         """Calibrate the IR sensors once (the bit is sent in one block, then cleared)."""
-        self._calibrate = True
+        self._calibration.request()
 
     def handshake(self) -> Reading:
         self._r.drain(quiet_s=0.05, max_s=0.5)  # a banner printed before we connected
@@ -92,8 +111,9 @@ class SercomSession:
         return self._poll(left, right, sensors)
 
     def _poll(self, left: int, right: int, sensors: bool) -> Reading:
-        if self._calibrate:
-            # The one-shot calibrate bit lives only in the full actuator block.
+        if self._calibration.take():
+            # The one-shot calibrate bit lives only in the full actuator block; it is
+            # sent in this one block and never again until asked.
             setter: SetSpeeds | SetActuators = SetActuators(
                 Actuators(left=left, right=right, calibrate_ir=True)
             )
@@ -105,8 +125,6 @@ class SercomSession:
         chain = [setter, *readers, GetSpeeds()]
         self._r.discard()
         self._t.write(codec.encode_chain(chain))
-        if isinstance(setter, SetActuators):
-            self._calibrate = False  # sent once: never again until asked
         try:
             data = self._r.read_exactly(codec.chain_reply_size(chain), self._reply_timeout_s)
         except TransportTimeout:
@@ -182,16 +200,16 @@ class WifiSession:
         self._in_flight = 0
         self._last_sent: tuple[int, int] | None = None
         self._last_progress = time.monotonic()
-        self._calibrate = False
+        self._calibration = _OneShot()
         self.garbage_bytes = 0
 
     def request_calibration(self) -> None:
-        self._calibrate = True
+        self._calibration.request()
 
     def _send(self, left: int, right: int, sensors: bool = True) -> None:
-        block = Actuators(left=left, right=right, calibrate_ir=self._calibrate)
+        # One shot: the bit rides in exactly one packet, then is clear again.
+        block = Actuators(left=left, right=right, calibrate_ir=self._calibration.take())
         self._t.write(codec.encode_wifi_packet(block, sensors=sensors))
-        self._calibrate = False  # one shot: cleared once it has been sent
         self._in_flight += 1
         self._last_sent = (left, right)
 
