@@ -26,7 +26,6 @@ prints the URLs and runs until Ctrl-C.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import math
 import struct
 import threading
@@ -34,10 +33,11 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from rig.robots.emulator_base import EmulatorLinks
 from rig.robots.epuck2 import codec
 from rig.robots.epuck2.codec import Actuators, SensorBlock, WheelPair
 from rig.transport import Transport, TransportError, TransportTimeout
-from rig.transport.fd import PtyPair, open_pty
+from rig.transport.fd import open_pty
 from rig.transport.tcp import TcpListener
 
 VERSION_REPLY = b"v,Version 2.0 January 2018 GCtronic\r\nHW version: 1\r\n"
@@ -330,56 +330,22 @@ def _test_image() -> bytes:
 QUEUE_KEEP_NEWEST = 5  # "if five or more commands queue unread, the robot keeps only the newest"
 
 
-class Epuck2Emulator:
+class Epuck2Emulator(EmulatorLinks):
     def __init__(self, model: Epuck2Model | None = None, banner: bool = True) -> None:
+        super().__init__()
         self.model = model or Epuck2Model()
-        self.mute = False  # read and discard everything: a robot that never answers
         self._banner = banner
-        self._stall_until = 0.0
-        self._links: list[Transport] = []
-        self._threads: list[threading.Thread] = []
-        self._ptys: list[PtyPair] = []
-        self._listeners: list[TcpListener] = []
-        self._closing = threading.Event()
-        self._lock = threading.Lock()
         self.wifi_dropped_packets = 0
-
-    # --- test knobs -----------------------------------------------------------------------
-
-    def stall(self, seconds: float) -> None:
-        """Stop reading and answering for `seconds` (a Wi-Fi stall)."""
-        self._stall_until = time.monotonic() + seconds
-
-    def inject(self, data: bytes) -> None:
-        """Send bytes the driver did not ask for (line noise, a stale reply)."""
-        for link in list(self._links):
-            with contextlib.suppress(TransportError):
-                link.write(data)
-
-    def drop(self) -> None:
-        """Cut every link now, mid-command if one is in flight."""
-        with self._lock:
-            links, self._links = self._links, []
-        for link in links:
-            link.close()
 
     def send_banner(self) -> None:
         self.inject(codec.BANNER)
-
-    # --- serving ---------------------------------------------------------------------------
 
     def attach(self, link: Transport, framing: str = "sercom") -> None:
         """Serve one already-connected link (a pty master, a socket, a mem end)."""
         if framing not in ("sercom", "wifi"):
             raise ValueError(f"framing must be 'sercom' or 'wifi', got {framing!r}")
-        with self._lock:
-            self._links.append(link)
-        target = self._serve_sercom if framing == "sercom" else self._serve_wifi
-        th = threading.Thread(
-            target=target, args=(link,), name=f"epuck2-emu-{framing}", daemon=True
-        )
-        th.start()
-        self._threads.append(th)
+        loop = self._serve_sercom if framing == "sercom" else self._serve_wifi
+        self._serve(link, loop, name=f"epuck2-emu-{framing}")
 
     def serve_pty(self) -> str:
         """Binary/ASCII sercom on a new pty; returns the `serial://` URL to open."""
@@ -393,10 +359,8 @@ class Epuck2Emulator:
     def serve_tcp(self, host: str = "127.0.0.1", port: int = 0) -> str:
         """Wi-Fi packets on a TCP port (one client at a time, like the robot)."""
         listener = TcpListener(host, port)
-        self._listeners.append(listener)
-        th = threading.Thread(target=self._accept, args=(listener,), daemon=True)
-        th.start()
-        self._threads.append(th)
+        self._closers.append(listener.close)
+        self._spawn(self._accept, listener, name="epuck2-emu-accept")
         return listener.url
 
     def _accept(self, listener: TcpListener) -> None:
@@ -407,16 +371,10 @@ class Epuck2Emulator:
             self.drop()  # the ESP32 serves one client: a new one replaces the old
             self.attach(conn, "wifi")
 
-    def _stalled(self) -> bool:
-        return time.monotonic() < self._stall_until
-
-    def _alive(self, link: Transport) -> bool:
-        return not self._closing.is_set() and link in self._links
-
     def _serve_sercom(self, link: Transport) -> None:
         machine = SercomMachine(self.model)
-        while self._alive(link):
-            if self._stalled():
+        while self.alive(link):
+            if self.stalled():
                 time.sleep(0.005)
                 continue
             try:
@@ -437,14 +395,14 @@ class Epuck2Emulator:
     def _serve_wifi(self, link: Transport) -> None:
         machine = WifiMachine(self.model)
         pending: list[codec.WifiPacket] = []
-        while self._alive(link):
+        while self.alive(link):
             try:
                 pending += machine.packets(link.read(65536, 0.02))
             except TransportTimeout:
                 pass
             except TransportError:
                 return
-            if self._stalled() or not pending:
+            if self.stalled() or not pending:
                 continue
             if self.mute:
                 pending.clear()
@@ -457,16 +415,6 @@ class Epuck2Emulator:
                 link.write(b"".join(machine.answer(p) for p in batch))
             except TransportError:
                 return
-
-    def close(self) -> None:
-        self._closing.set()
-        self.drop()
-        for th in self._threads:
-            th.join(timeout=2)
-        for listener in self._listeners:
-            listener.close()
-        for pty in self._ptys:
-            pty.close()
 
     def __enter__(self) -> Epuck2Emulator:
         return self

@@ -1,0 +1,33 @@
+"""K-Team Khepera IV over kh4server: codec, threaded driver, and an emulator.
+
+    robot = open_robot(RobotConfig(name="k1", kind="khepera4",
+                                   url="ssh://root@khepera4?command=kh4server%20/dev/tty&pty=1"),
+                       SystemClock())
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from rig.clock import Clock
+    from rig.config import RobotConfig
+    from rig.robots.khepera4.driver import Khepera4
+
+
+def open_robot(cfg: RobotConfig, clock: Clock) -> Khepera4:
+    """Connect to the Khepera IV a config entry names (serial:// or ssh://). Raises
+    DeviceError naming the robot and URL if it cannot be reached or does not answer."""
+    from rig.devices import DeviceError
+    from rig.robots.khepera4.driver import connect_khepera4
+
+    if cfg.kind != "khepera4":
+        raise DeviceError(f"robot {cfg.name!r}: kind is {cfg.kind!r}, not 'khepera4'")
+    try:
+        return connect_khepera4(
+            cfg.name, cfg.url, clock, deadman_s=cfg.deadman_s, axle_mm=cfg.axle_mm
+        )
+    except DeviceError as e:
+        if cfg.name in str(e):
+            raise
+        raise type(e)(f"robot {cfg.name!r}: {e}") from e
