@@ -48,7 +48,10 @@ def open_guide(cfg: GuideConfig, clock: Clock | None = None, **driver_options: o
         settings = {132: cfg.travel_mm, 112: max(cfg.speed_mm_s * 60.0, 60.0)}
         if not homing:
             settings.update({22: 0.0, 20: 0.0})
-        emulator = GrblEmulator(settings, start_z_mm=-cfg.travel_mm).start()
+        # Parked where the driver's z mapping assumes it at power-up: at the home end
+        # (top) with homing, at z = 0 (bottom) without.
+        start = 0.0 if homing else -cfg.travel_mm
+        emulator = GrblEmulator(settings, start_z_mm=start).start()
         url = emulator.url
     try:
         transport = open_transport(url, timeout_s=5.0)

@@ -1,8 +1,9 @@
 """LinearGuide over GRBL 1.1 (an Arduino UNO driving the guide's stepper).
 
 Threads: a reader turns received bytes into events and keeps the latest status;
-a control thread polls `?` at ≤ 5 Hz (the rate GRBL's docs advise) and runs the
-continuous-move follower. Callers' line commands are send-one-wait-for-reply
+a control thread polls `?` at `poll_hz` (default 5 Hz, the rate the hardware notes
+advise) and runs the continuous-move follower; waits and stops add on-demand
+queries, at most one per 50 ms. Callers' line commands are send-one-wait-for-reply
 under a lock, GRBL's safe streaming mode (128-byte RX buffer, one reply per line).
 
 Coordinates. GRBL's machine space after homing is [-$132, 0] (it homes to the +Z
@@ -142,6 +143,7 @@ class GrblGuide:
         self._async_error: DeviceError | None = None
         self._follow = _Follow()
         self._line_moves = False  # G1 moves sent since the last confirmed idle
+        self._held = False  # feed_hold() without resume()
         self.messages: deque[str] = deque(maxlen=32)
         self._last_query = -math.inf
         self._closed = False
@@ -255,6 +257,11 @@ class GrblGuide:
                 with self._cv:
                     self._cv.wait(min(left, 0.05))
                 continue
+            if not self._held and st is not None and st.state == "Hold":
+                st = self.request_status(timeout_s=max(0.0, left))  # maybe resumed since
+            if self._held or (st is not None and st.state == "Hold"):
+                # G4 would wait for the held motion forever; say so instead.
+                raise DeviceError(f"guide {self.url}: in feed hold; resume() or hold() first")
             if self._line_moves:
                 # ok to G4 = the planner has run dry (interface.md: `ok` alone is "queued").
                 try:
@@ -295,9 +302,11 @@ class GrblGuide:
         """`!`: decelerate and pause (a jog is cancelled instead); `resume()` continues."""
         with self._cv:
             self._follow.target = None
+        self._held = True
         self._write(codec.FEED_HOLD)
 
     def resume(self) -> None:
+        self._held = False
         self._write(codec.CYCLE_START)
 
     def stop(self, timeout_s: float = 10.0) -> None:
@@ -329,6 +338,7 @@ class GrblGuide:
         if st.state == "Hold":
             self.reset()
         self._line_moves = False
+        self._held = False
 
     def reset(self) -> None:
         """Soft reset (0x18) and wait for the banner. Stops at once; in motion GRBL
@@ -379,16 +389,20 @@ class GrblGuide:
                 self._collect = None
 
     def request_status(self, timeout_s: float = 1.0) -> Status:
-        """A status report generated after this call (rate-limited `?`)."""
+        """A status report generated after this call."""
         deadline = time.monotonic() + timeout_s
         with self._cv:
             seq = self._status_seq
         while True:
-            self._query(force=False)
+            # On demand (a wait, a stop) at most every 50 ms; GRBL ignores a `?` that
+            # arrives before the previous report went out, so this cannot pile up.
+            self._query(min_gap_s=0.05)
             with self._cv:
                 got = self._cv.wait_for(
                     lambda: self._status_seq > seq or self._link_error is not None or self._closed,
-                    timeout=max(0.0, min(deadline - time.monotonic(), self._poll_period + 0.3)),
+                    # Short slices: if our `?` was skipped (one just went out and its
+                    # report is already in), the next pass sends a new one.
+                    timeout=max(0.0, min(deadline - time.monotonic(), 0.06)),
                 )
                 if self._link_error is not None:
                     raise self._link_error
@@ -433,11 +447,12 @@ class GrblGuide:
                 self._t.write(data)
             except TransportError as e:
                 self._lost(e)
-                raise
+                assert self._link_error is not None
+                raise self._link_error from e
 
-    def _query(self, force: bool) -> None:
+    def _query(self, min_gap_s: float) -> None:
         now = time.monotonic()
-        if force or now - self._last_query >= self._poll_period:
+        if now - self._last_query >= min_gap_s:
             self._last_query = now
             self._write(codec.STATUS_QUERY)
 
@@ -546,7 +561,7 @@ class GrblGuide:
     def _read_loop(self) -> None:
         while not self._closed:
             try:
-                data = self._t.read(4096, 0.1)
+                data = self._t.read(4096, 0.05)
             except TransportTimeout:
                 continue
             except TransportError as e:
@@ -630,7 +645,7 @@ class GrblGuide:
     def _control_loop(self) -> None:
         while not self._closed:
             try:
-                self._query(force=False)
+                self._query(min_gap_s=self._poll_period)
                 self._follow_step()
             except DeviceError as e:
                 with self._cv:
