@@ -35,7 +35,9 @@ def open_client(
 ) -> TiltClient:
     cfg = cfg or TiltConfig(url=url)
     if url == "sim":
-        raise DeviceError("tilt url 'sim' is served by rig.sim's simulated devices, not by open_tilt")
+        raise DeviceError(
+            "tilt url 'sim' is served by rig.sim's simulated devices, not by open_tilt"
+        )
     parts = urlsplit(url)
     if parts.scheme == "emulator":
         query = {k: v[-1] for k, v in parse_qs(parts.query).items()}
