@@ -123,6 +123,8 @@ class RobotLink:
 
     def _fail(self, what: str, cause: BaseException | None = None) -> DeviceError:
         cls = DeviceTimeout if isinstance(cause, DeviceTimeout) else DeviceError
+        # Transport messages start with the URL; it is in our prefix already.
+        what = what.replace(f"{self.url}: ", "")
         return cls(f"robot {self.name!r} ({self.url}): {what}")
 
     # --- caller side ---------------------------------------------------------------------

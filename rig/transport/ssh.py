@@ -48,6 +48,9 @@ class SshTransport:
         except TimeoutError as e:
             raise TransportTimeout(f"{self.url}: the remote side stopped accepting data") from e
         except (OSError, EOFError) as e:
+            # Usually the remote command has exited: say so, with its status and stderr.
+            if self._chan.closed or self._chan.eof_received:
+                raise TransportError(f"{self.url}: {self._why_ended()}") from e
             raise TransportError(f"{self.url}: write failed: {e or 'channel closed'}") from e
 
     def read(self, max_bytes: int, timeout_s: float) -> bytes:

@@ -78,12 +78,11 @@ def parse_reply(line: bytes) -> Reply | None:
 def expect(reply: Reply, command: bytes) -> Reply:
     """Check a reply answers `command`; `$` and wrong letters raise ProtocolError."""
     want = chr(command[0]).lower()
+    sent = command.strip().decode("ascii", "replace")
     if reply.letter == ERROR:
-        raise ProtocolError(f"kh4server answered $ (error) to {command.strip().decode()!r}")
+        raise ProtocolError(f"kh4server answered $ (error) to {sent!r}")
     if reply.letter != want:
-        raise ProtocolError(
-            f"reply {reply.text()!r} does not answer {command.strip().decode()!r}"
-        )
+        raise ProtocolError(f"reply {reply.text()!r} does not answer {sent!r}")
     return reply
 
 

@@ -73,6 +73,7 @@ class Kh4Model:
     right: int = 0
     motor_log: list[MotorChange] = field(default_factory=list)
     commands: int = 0
+    refuse: set[str] = field(default_factory=set)  # letters answered with `$` (tests)
     _pos: list[float] = field(default_factory=lambda: [0.0, 0.0])
     _t: float | None = None
     lock: threading.RLock = field(default_factory=threading.RLock)
@@ -136,6 +137,8 @@ class Kh4Machine:
     def _process(self, line: str) -> bytes:
         m = self.model
         m.commands += 1
+        if line[0] in m.refuse:
+            return b"$\r\n"
         letter, args = line[0], [a for a in line[2:].split(",") if a] if len(line) > 2 else []
         try:
             nums = [int(a) for a in args]

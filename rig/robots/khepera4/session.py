@@ -23,6 +23,7 @@ from rig.transport import Transport, TransportError, TransportTimeout
 from rig.transport.stream import StreamReader
 
 BATTERY_MV = 0  # `V,0` → battery voltage in mV
+_NOISE = bytes(b for b in range(256) if b < 0x20 or b >= 0x7F)
 
 
 class Kh4Session:
@@ -60,6 +61,9 @@ class Kh4Session:
                 raise TransportTimeout(
                     f"{self.url}: no reply to {command.strip().decode()!r} in {timeout_s:.3g} s"
                 ) from None
+            # Line noise (NULs, 0xFF, a half-sent byte) before a reply must not hide
+            # it: no reply starts with a control or non-ASCII byte.
+            line = line.lstrip(_NOISE)
             if codec.is_reply_to(line, command):
                 reply = codec.parse_reply(line)
                 assert reply is not None
