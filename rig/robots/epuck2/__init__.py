@@ -28,6 +28,9 @@ def open_robot(cfg: RobotConfig, clock: Clock) -> Epuck2:
             cfg.name, cfg.url, clock, deadman_s=cfg.deadman_s, axle_mm=cfg.axle_mm
         )
     except DeviceError as e:
-        if cfg.name in str(e):
+        msg = str(e)
+        if msg.startswith(f"robot {cfg.name!r}"):
             raise
-        raise type(e)(f"robot {cfg.name!r}: {e}") from e
+        # Transport errors start with the URL; say which robot it is, once.
+        msg = msg.removeprefix(f"{cfg.url}: ")
+        raise type(e)(f"robot {cfg.name!r} ({cfg.url}): {msg}") from e
