@@ -1,0 +1,145 @@
+"""A camera that plays back a video file or a sequence of images, for tests and
+replays. Frames are stamped from a fixed rate, `t = start + seq / fps` (the
+start of exposure of frame `seq`), never from the file's own clock, so a replay
+is identical run to run. `start` defaults to clock.now() at open.
+
+Sources: a video file OpenCV can decode (`file:///data/run.mp4`), a directory
+(every .png/.jpg/.jpeg/.bmp/.tif/.tiff in it, sorted by name) or a glob
+(`file:///data/frames/*.png`). With `pace=True` read() sleeps on the clock until
+each frame's time, like a live camera (instant on a SimClock). With `loop=True`
+the source restarts at its end; otherwise read() raises EndOfStream.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rig.camera.frame import CapturedFrame, as_bgr, left_eye
+from rig.clock import Clock
+from rig.config import CameraConfig
+from rig.devices import DeviceError, Intrinsics
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+
+
+class EndOfStream(DeviceError):
+    """The file or sequence has no more frames."""
+
+
+class FileCamera:
+    def __init__(
+        self,
+        url: str,
+        path: str,
+        cfg: CameraConfig,
+        clock: Clock,
+        *,
+        pace: bool = False,
+        loop: bool = False,
+        start: float | None = None,
+    ) -> None:
+        self.url = url
+        self.width = cfg.width
+        self.height = cfg.height
+        self.fps = cfg.fps
+        self.intrinsics: Intrinsics = cfg.intrinsics()
+        self.zed = cfg.zed_left_eye
+        self.exposure_s = cfg.exposure_ms / 1000.0
+        self.readout_s = cfg.readout_ms / 1000.0
+        self.pace = pace
+        self.loop = loop
+        self._clock = clock
+        self._start = clock.now() if start is None else start
+        self._seq = 0
+        self._index = 0  # position inside the source (differs from seq when looping)
+        self._files: list[str] | None = None
+        self._cap: Any = None
+        self._path = path
+        if any(ch in path for ch in "*?["):
+            self._files = sorted(glob.glob(path))
+            if not self._files:
+                raise DeviceError(f"camera {url}: no files match {path}")
+        elif os.path.isdir(path):
+            self._files = sorted(
+                str(p) for p in Path(path).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES
+            )
+            if not self._files:
+                raise DeviceError(
+                    f"camera {url}: no images ({', '.join(IMAGE_SUFFIXES)}) in {path}"
+                )
+        elif os.path.isfile(path):
+            self._open_video()
+        else:
+            raise DeviceError(f"camera {url}: {path} does not exist")
+
+    def _open_video(self) -> None:
+        import cv2
+
+        self._cap = cv2.VideoCapture(self._path)
+        if not self._cap.isOpened():
+            raise DeviceError(f"camera {self.url}: OpenCV cannot decode {self._path}")
+
+    def _next_image(self) -> np.ndarray | None:
+        import cv2
+
+        if self._files is not None:
+            if self._index >= len(self._files):
+                return None
+            name = self._files[self._index]
+            image = cv2.imread(name, cv2.IMREAD_UNCHANGED)
+            if image is None:
+                raise DeviceError(f"camera {self.url}: cannot read image {name}")
+            return image
+        ok, image = self._cap.read()
+        return image if ok else None
+
+    def read(self) -> CapturedFrame:
+        image = self._next_image()
+        if image is None and self.loop and self._index > 0:
+            self._rewind()
+            image = self._next_image()
+        if image is None:
+            raise EndOfStream(f"camera {self.url}: end of {self._path} after {self._seq} frames")
+        self._index += 1
+        try:
+            image = as_bgr(image)
+            if self.zed:
+                image = left_eye(image, self.width)
+        except ValueError as e:
+            raise DeviceError(f"camera {self.url}: frame {self._seq}: {e}") from e
+        if image.shape[:2] != (self.height, self.width):
+            raise DeviceError(
+                f"camera {self.url}: frame {self._seq} is {image.shape[1]}x{image.shape[0]}, "
+                f"camera config says {self.width}x{self.height}"
+            )
+        t = self._start + self._seq / self.fps
+        if self.pace:
+            # A live camera delivers a frame once it is read out.
+            self._clock.sleep(t + self.exposure_s + self.readout_s - self._clock.now())
+        frame = CapturedFrame(
+            seq=self._seq,
+            t=t,
+            exposure_s=self.exposure_s,
+            readout_s=self.readout_s,
+            image=np.ascontiguousarray(image),
+            t_source="fps",
+            t_raw=t,
+        )
+        self._seq += 1
+        return frame
+
+    def _rewind(self) -> None:
+        self._index = 0
+        if self._cap is not None:
+            self._cap.release()
+            self._open_video()
+
+    def close(self) -> None:
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
