@@ -112,7 +112,8 @@ class TiltClient:
         self._cond = threading.Condition()
         self._link: _Link | None = None
         self._next_id = 1
-        self._outbox: list[tuple[int, bytes, _Pending]] = []
+        # (id, line, pending, the command seq it must follow)
+        self._outbox: list[tuple[int, bytes, _Pending, int]] = []
         # Latest-wins command slot: (cmd, args), its sequence number, and what was acked.
         self._desired: tuple[str, dict[str, float]] | None = None
         self._desired_seq = 0
@@ -251,7 +252,7 @@ class TiltClient:
                 raise DeviceError(f"{self.url}: not connected to the tilt firmware")
             rid = self._take_id()
             line = encode_request(rid, cmd, **args)
-            self._outbox.append((rid, line, _Pending(cmd, "user", 0.0, fut)))
+            self._outbox.append((rid, line, _Pending(cmd, "user", 0.0, fut), self._desired_seq))
             self._cond.notify_all()
         try:
             reply = fut.result(
@@ -369,7 +370,7 @@ class TiltClient:
             # hello first; the first heartbeat right behind it gives connect() its state.
             for cmd, kind in (("hello", "hello"), ("get_state", "heartbeat")):
                 rid = self._take_id()
-                self._outbox.append((rid, encode_request(rid, cmd), _Pending(cmd, kind, now)))
+                self._outbox.append((rid, encode_request(rid, cmd), _Pending(cmd, kind, now), 0))
             link.heartbeat_inflight = True
             link.heartbeat_sent_at = now
             self._last_heartbeat = now
@@ -390,7 +391,7 @@ class TiltClient:
                     p.future.set_exception(
                         DeviceError(f"{self.url}: link lost before the reply to {p.cmd}")
                     )
-            for _, _, p in self._outbox:
+            for _, _, p, _ in self._outbox:
                 if p.future is not None and not p.future.done():
                     p.future.set_exception(
                         DeviceError(f"{self.url}: link lost before sending {p.cmd}")
@@ -421,22 +422,19 @@ class TiltClient:
                 )
                 link.dead.set()
                 return
-            batch = list(self._outbox)
-            self._outbox.clear()
-            if self._hello is not None:
-                batch += self._desired_request(link, now)
-                if not link.heartbeat_inflight and now >= self._last_heartbeat + self._heartbeat_s:
-                    rid = self._take_id()
-                    batch.append(
-                        (
-                            rid,
-                            encode_request(rid, "get_state"),
-                            _Pending("get_state", "heartbeat", now),
-                        )
-                    )
-                    link.heartbeat_inflight = True
-                    link.heartbeat_sent_at = now
-                    self._last_heartbeat = now
+            batch = self._desired_request(link, now) if self._hello is not None else []
+            # A request waits for any command issued before it (program order), even
+            # while that command is held back behind one still in flight.
+            while self._outbox and self._after_sent(self._outbox[0][3]):
+                batch.append(self._outbox.pop(0)[:3])
+            heartbeat_due = now >= self._last_heartbeat + self._heartbeat_s
+            if self._hello is not None and not link.heartbeat_inflight and heartbeat_due:
+                rid = self._take_id()
+                hb = _Pending("get_state", "heartbeat", now)
+                batch.append((rid, encode_request(rid, "get_state"), hb))
+                link.heartbeat_inflight = True
+                link.heartbeat_sent_at = now
+                self._last_heartbeat = now
             for rid, _, p in batch:
                 p.sent_at = now
                 link.pending[rid] = p
@@ -457,8 +455,12 @@ class TiltClient:
             wake = min(wake, self._retry_at)
         return wake
 
+    def _after_sent(self, seq: int) -> bool:
+        """Has the command with this sequence number gone out (or been withdrawn)?"""
+        return self._desired is None or seq <= self._sent_seq
+
     def _work_ready(self, link: _Link, now: float) -> bool:
-        if self._outbox:
+        if self._outbox and self._after_sent(self._outbox[0][3]):
             return True
         if self._hello is None:
             return False

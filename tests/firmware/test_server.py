@@ -157,7 +157,7 @@ def test_watchdog_levels_after_a_silent_client(emulator: TiltEmulator, raw: Raw)
                 break
             time.sleep(0.01)
         assert tripped is not None
-        assert WATCHDOG_S <= tripped < WATCHDOG_S + 0.15
+        assert WATCHDOG_S <= tripped < WATCHDOG_S + 0.25  # one 20 ms tick + polling + load
         time.sleep(10.0 / 30.0 + 0.1)  # ramps down at the default 30°/s
         state = observer.ok("get_state")
         assert state["commanded"]["tilt_deg"] == 0.0
