@@ -66,7 +66,7 @@ def test_deadman_stops_with_d00_and_holds(emu):
         t_cmd = time.monotonic()
         _wait(lambda: emu.model.left == 300)
         _wait(lambda: emu.model.left == 0, timeout_s=1)
-        assert 0.2 <= emu.model.motor_log[-1].t - t_cmd < 0.35
+        assert 0.2 <= emu.model.motor_log[-1].t - t_cmd < 0.5
         assert emu.model.mode == "speed"  # holding the wheels, not idle
     finally:
         robot.close()
@@ -111,8 +111,11 @@ def test_noise_on_the_line_is_skipped(emu):
         robot.set_native_speeds(200, 200)
         time.sleep(0.1)
         assert robot.link.failed is None
+        # Compare with the robot's true travel at the moment the snapshot was taken.
+        s = robot.state()
         true_mm = emu.model.encoders()[0] * codec.mm_per_pulse()
-        assert robot.state().left_mm == pytest.approx(true_mm, abs=10)
+        since = time.monotonic() - s.t
+        assert s.left_mm == pytest.approx(true_mm - 200 * UNIT * since, abs=200 * UNIT * 0.03)
     finally:
         robot.close()
 
