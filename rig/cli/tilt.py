@@ -12,7 +12,18 @@ from typing import Any
 import click
 
 URL_HELP = "tcp://HOST[:PORT] of the tilt firmware, or emulator:// to run it here"
-url_option = click.option("--url", envvar="RIG_TILT_URL", required=True, help=URL_HELP)
+
+
+def url_option(f: Any) -> Any:
+    f = click.option(
+        "--timeout",
+        "timeout_s",
+        type=float,
+        default=5.0,
+        show_default=True,
+        help="seconds to wait for the firmware to answer",
+    )(f)
+    return click.option("--url", envvar="RIG_TILT_URL", required=True, help=URL_HELP)(f)
 
 
 @click.group(help="Drive, inspect and deploy the three-servo tilt platform.")
@@ -21,13 +32,13 @@ def tilt() -> None:
 
 
 @contextmanager
-def _client(url: str) -> Iterator[Any]:
+def _client(url: str, timeout_s: float) -> Iterator[Any]:
     from rig.clock import SystemClock
     from rig.devices import DeviceError
     from rig.tiltplatform import open_client
 
     try:
-        client = open_client(url, SystemClock())
+        client = open_client(url, SystemClock(), connect_timeout_s=timeout_s)
     except DeviceError as e:
         raise click.ClickException(f"cannot reach the tilt platform: {e}") from None
     try:
@@ -83,9 +94,9 @@ def _describe(hello: dict[str, Any] | None, raw: dict[str, Any]) -> str:
 @tilt.command("status")
 @url_option
 @click.option("--json", "as_json", is_flag=True, help="print hello and get_state as JSON")
-def status(url: str, as_json: bool) -> None:
+def status(url: str, timeout_s: float, as_json: bool) -> None:
     """Show the firmware, the commanded and measured tilt; never takes control."""
-    with _client(url) as c:
+    with _client(url, timeout_s) as c:
         raw = c.request("get_state")
         if as_json:
             click.echo(json.dumps({"hello": c.hello, "state": raw}, indent=2))
@@ -108,7 +119,12 @@ def status(url: str, as_json: bool) -> None:
     help="hold this many seconds, then level; default: until Ctrl-C",
 )
 def set_tilt(
-    tilt_deg: float, direction_deg: float, url: str, rate_dps: float | None, hold_s: float | None
+    tilt_deg: float,
+    direction_deg: float,
+    url: str,
+    timeout_s: float,
+    rate_dps: float | None,
+    hold_s: float | None,
 ) -> None:
     """Tilt by TILT_DEG (0..15) sloping down towards azimuth DIRECTION_DEG.
 
@@ -117,7 +133,7 @@ def set_tilt(
     """
     from rig.devices import LimitError
 
-    with _client(url) as c:
+    with _client(url, timeout_s) as c:
         try:
             c.set_tilt(tilt_deg, direction_deg, rate_dps)
         except LimitError as e:
@@ -141,18 +157,18 @@ def set_tilt(
 @tilt.command("level")
 @url_option
 @click.option("--rate", "rate_dps", type=float, help="slew rate, °/s")
-def level(url: str, rate_dps: float | None) -> None:
+def level(url: str, timeout_s: float, rate_dps: float | None) -> None:
     """Ramp to level and wait until there."""
-    with _client(url) as c:
+    with _client(url, timeout_s) as c:
         c.request("level", **({"rate_dps": rate_dps} if rate_dps else {}))
         click.echo(_describe(None, c.wait_until_settled(timeout_s=30.0, min_age_s=0.05)))
 
 
 @tilt.command("calibrate")
 @url_option
-def calibrate(url: str) -> None:
+def calibrate(url: str, timeout_s: float) -> None:
     """Level, then take the IMU's reading at rest as "level" (stop the robot first)."""
-    with _client(url) as c:
+    with _client(url, timeout_s) as c:
         r = c.calibrate_level()
         click.echo(
             f"accelerometer offset {r['accel_offset_g']} g, gyro bias {r['gyro_bias_dps']} °/s "

@@ -131,6 +131,7 @@ class TiltClient:
         self._closed = False
         self.reconnects = 0
         self.reasserts = 0
+        self._connect_error: str | None = None
         self._ready = threading.Event()
         self._supervisor: threading.Thread | None = None
 
@@ -150,8 +151,9 @@ class TiltClient:
             self.close(level=False)
             if err is not None:
                 raise err
+            why = f" (last error: {self._connect_error})" if self._connect_error else ""
             raise DeviceTimeout(
-                f"{self.url}: tilt firmware did not answer within {timeout_s:.3g} s"
+                f"{self.url}: tilt firmware did not answer within {timeout_s:.3g} s{why}"
             )
         with self._cond:
             if self._error is not None:
@@ -355,7 +357,9 @@ class TiltClient:
             transport = open_link(self.url, self._connect_timeout_s)
         except DeviceError as e:
             log.debug("%s: connect failed: %s", self.url, e)
+            self._connect_error = str(e)
             return False
+        self._connect_error = None
         link = _Link(transport)
         with self._cond:
             if self._closing:
