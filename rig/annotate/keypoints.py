@@ -1,0 +1,277 @@
+"""Identify and order the markers of one UV frame.
+
+Layouts (see docs/annotation.md):
+
+* ``grasp``: one marker, the grasp point (bottom centre of the upside-down dish).
+* ``nine``: kp0..3 on the dish rim, kp4..7 on the rim of the picking area (the
+  foot ring, on top of the upside-down dish), kp8 the grasp point at its centre.
+  Within each ring the indices go counter-clockwise as seen in the image; kp0 and
+  kp4 are index markers with about twice the area of the others, at the same
+  azimuth on the dish.
+
+How the nine are found, without any scale or pose given:
+
+1. The grasp point is the marker whose nearest neighbours (the pick ring) sit at
+   one common distance and at multiples of 90 degrees around it: the pick ring is
+   coplanar with it and concentric, so this holds under any position, tilt and
+   rotation (a ring marker as the centre sees neighbours at 1, 1.41, 1.41, 2 x).
+2. Markers clearly farther out are the rim ring.
+3. Orientation comes from the pick ring's index marker, compared with the grasp
+   marker, which lies on the same flat top and so has the same foreshortening: the
+   index has about 2x its mass. The rim's wall markers are foreshortened by their
+   slope, so their sizes say little; they take their slots from the same azimuth
+   as the pick index. Only when the pick index is not seen does the rim's own
+   index decide (by the major axis, which foreshortening does not shrink).
+4. Slot k = round(angle difference / 90 degrees). Unassigned slots: v = 0.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from rig.annotate.markers import Marker
+
+K_NINE = 9
+GRASP_INDEX = 8
+FLIP_IDX = [0, 3, 2, 1, 4, 7, 6, 5, 8]
+KEYPOINT_NAMES = [
+    "rim_0_index",
+    "rim_1",
+    "rim_2",
+    "rim_3",
+    "pick_0_index",
+    "pick_1",
+    "pick_2",
+    "pick_3",
+    "grasp",
+]
+# 1-based COCO skeleton: the two rings and the spokes from the grasp point to the pick ring
+SKELETON = [
+    [1, 2],
+    [2, 3],
+    [3, 4],
+    [4, 1],
+    [5, 6],
+    [6, 7],
+    [7, 8],
+    [8, 5],
+    [9, 5],
+    [9, 6],
+    [9, 7],
+    [9, 8],
+]
+
+INDEX_MASS_RATIO = 1.45  # index markers have ~2x the area; normal ones ~1x
+INDEX_AXIS_RATIO = 1.22  # ~sqrt(2) in diameter
+RING_GAP = 1.45  # rim markers are at least this much farther from the grasp than the pick ring
+
+
+@dataclass
+class Keypoints:
+    """K keypoints (x, y, v) in pixels, v = 2 seen, 0 not labelled (x = y = 0)."""
+
+    points: list[tuple[float, float, int]]
+    confidence: list[float]
+    oriented: bool = True
+    note: str = ""
+    extra_markers: int = 0  # blobs that fitted no slot
+    source: list[int] = field(default_factory=list)  # index into the markers list, -1 if none
+
+    @property
+    def grasp(self) -> tuple[float, float] | None:
+        x, y, v = self.points[-1]
+        return (x, y) if v > 0 else None
+
+    @property
+    def grasp_confidence(self) -> float:
+        return self.confidence[-1]
+
+    def visible(self) -> int:
+        return sum(1 for p in self.points if p[2] > 0)
+
+    def to_list(self) -> list[list[float]]:
+        return [[round(x, 3), round(y, 3), int(v)] for x, y, v in self.points]
+
+
+def empty(k: int, note: str = "") -> Keypoints:
+    return Keypoints([(0.0, 0.0, 0)] * k, [0.0] * k, oriented=False, note=note, source=[-1] * k)
+
+
+def assign(markers: Sequence[Marker], layout: str, k: int | None = None) -> Keypoints:
+    """Markers of one frame → keypoints in the layout's order.
+
+    k: number of keypoints to emit (9 for pose datasets, also for a grasp-only dish,
+    whose grasp point is then kp8; 1 for a plain grasp point)."""
+    if layout == "nine":
+        return order_nine(markers)
+    kk = k or 1
+    if not markers:
+        return empty(kk, "no marker")
+    best = max(
+        range(len(markers)), key=lambda i: markers[i].mass * max(markers[i].confidence, 1e-3)
+    )
+    m = markers[best]
+    pts = [(0.0, 0.0, 0)] * (kk - 1) + [(m.x, m.y, 2)]
+    conf = [0.0] * (kk - 1) + [m.confidence]
+    src = [-1] * (kk - 1) + [best]
+    return Keypoints(pts, conf, oriented=True, extra_markers=len(markers) - 1, source=src)
+
+
+def _angle(dx: float, dy: float) -> float:
+    """Counter-clockwise as seen in the image (y down), radians."""
+    return math.atan2(-dy, dx)
+
+
+def _slot(theta: float, ref: float) -> tuple[int, float]:
+    """Slot 0..3 counter-clockwise from ref, and how far off the slot's centre (0..0.5)."""
+    q = ((theta - ref) / (math.pi / 2)) % 4.0
+    k = int(round(q)) % 4
+    off = abs(q - round(q))
+    return k, off
+
+
+def _grasp_score(i: int, xy: np.ndarray, mass: np.ndarray) -> tuple[float, list[int], float]:
+    """How well marker i explains a pick ring around it: (score, ring members, radius)."""
+    d = np.hypot(*(xy - xy[i]).T)
+    order = [j for j in np.argsort(d) if j != i]
+    if not order:
+        return 0.0, [], 0.0
+    r0 = d[order[0]]
+    if r0 <= 1e-6:
+        return -1.0, [], 0.0
+    ring = [order[0]]
+    for j in order[1:4]:
+        if d[j] <= r0 * 1.25:  # pick-ring members all sit at one distance
+            ring.append(j)
+        else:
+            break
+    rs = d[ring]
+    radius = float(np.median(rs))
+    spread = float(np.std(rs) / max(radius, 1e-6))
+    # angular regularity: members at multiples of 90 degrees from each other
+    angles = [_angle(*(xy[j] - xy[i])) for j in ring]
+    reg = 0.0
+    for a in angles[1:]:
+        _, off = _slot(a, angles[0])
+        reg += off
+    score = len(ring) - 4.0 * spread - 2.0 * reg
+    # the next marker out should be clearly farther (the rim), if there is one
+    rest = [j for j in order if j not in ring]
+    if rest and d[rest[0]] < RING_GAP * radius:
+        score -= 0.75
+    return score, ring, radius
+
+
+def order_nine(markers: Sequence[Marker]) -> Keypoints:
+    k = K_NINE
+    if not markers:
+        return empty(k, "no marker")
+    ms = list(markers)[:16]
+    xy = np.array([[m.x, m.y] for m in ms], np.float64)
+    mass = np.array([m.mass for m in ms], np.float64)
+    if len(ms) == 1:
+        # a lone marker: the grasp point is on the flat top, the one most often seen
+        out = empty(k, "one marker: taken as the grasp point, no orientation")
+        out.points[GRASP_INDEX] = (ms[0].x, ms[0].y, 2)
+        out.confidence[GRASP_INDEX] = ms[0].confidence * 0.5
+        out.source[GRASP_INDEX] = 0
+        return out
+
+    scored = [(_grasp_score(i, xy, mass), i) for i in range(len(ms))]
+    (score, ring, radius), g = max(scored, key=lambda t: (t[0][0], -t[1]))
+    # Two candidates with a one-member "ring" are each other's ring: the grasp is the
+    # one nearer to the rim markers' mean (if any), else the lighter (the index is heavier).
+    if len(ring) == 1:
+        j = ring[0]
+        others = [o for o in range(len(ms)) if o not in (g, j)]
+        if others:
+            c = xy[others].mean(0)
+            if np.hypot(*(xy[j] - c)) < np.hypot(*(xy[g] - c)):
+                g, j = j, g
+        elif mass[j] < mass[g]:
+            g, j = j, g
+        ring = [j]
+        radius = float(np.hypot(*(xy[j] - xy[g])))
+
+    gx, gy = xy[g]
+    pts: list[tuple[float, float, int]] = [(0.0, 0.0, 0)] * k
+    conf = [0.0] * k
+    src = [-1] * k
+    pts[GRASP_INDEX] = (gx, gy, 2)
+    conf[GRASP_INDEX] = ms[g].confidence
+    src[GRASP_INDEX] = g
+
+    # rim: farther out than the pick ring, within a plausible dish
+    dist = np.hypot(xy[:, 0] - gx, xy[:, 1] - gy)
+    rim = [
+        j
+        for j in range(len(ms))
+        if j != g and j not in ring and RING_GAP * 0.85 * radius < dist[j] < 8 * radius
+    ]
+    extra = len(ms) - 1 - len(ring) - len(rim)
+
+    # orientation from the pick ring's index marker (same plane as the grasp marker)
+    ref: float | None = None
+    note = ""
+    ratios = {j: mass[j] / max(mass[g], 1e-9) for j in ring}
+    if ring:
+        jbig = max(ring, key=lambda j: ratios[j])
+        others = [ratios[j] for j in ring if j != jbig]
+        if ratios[jbig] >= INDEX_MASS_RATIO and all(r < ratios[jbig] / 1.25 for r in others):
+            ref = _angle(*(xy[jbig] - xy[g]))
+    rim_centre = _rim_centre(xy, rim, (gx, gy))
+    if ref is None and rim:
+        # fall back on the rim's own index: the longest major axis, against the grasp marker's
+        axes = {j: ms[j].major_px / max(ms[g].major_px, 1e-6) for j in rim}
+        jbig = max(rim, key=lambda j: axes[j])
+        others = [axes[j] for j in rim if j != jbig]
+        if axes[jbig] >= INDEX_AXIS_RATIO and all(a < axes[jbig] / 1.12 for a in others):
+            ref = _angle(xy[jbig][0] - rim_centre[0], xy[jbig][1] - rim_centre[1])
+            note = "oriented by the rim index marker"
+    if ref is None:
+        out = Keypoints(
+            pts, conf, oriented=False, note="no index marker seen: ring order unknown", source=src
+        )
+        out.extra_markers = extra + len(ring) + len(rim)
+        return out
+
+    def place(members: list[int], base: int, centre: tuple[float, float]) -> int:
+        taken: dict[int, tuple[float, int]] = {}
+        for j in members:
+            a = _angle(xy[j][0] - centre[0], xy[j][1] - centre[1])
+            slot, off = _slot(a, ref)
+            if slot not in taken or off < taken[slot][0]:
+                taken[slot] = (off, j)
+        for slot, (off, j) in taken.items():
+            pts[base + slot] = (float(xy[j][0]), float(xy[j][1]), 2)
+            # an angle far from its slot's centre is a less certain assignment
+            conf[base + slot] = ms[j].confidence * max(0.0, 1.0 - 2.0 * max(0.0, off - 0.25))
+            src[base + slot] = j
+        return len(members) - len(taken)
+
+    extra += place(ring, 4, (gx, gy))
+    extra += place(rim, 0, rim_centre)
+    return Keypoints(pts, conf, oriented=True, note=note, extra_markers=extra, source=src)
+
+
+def _rim_centre(
+    xy: np.ndarray, rim: list[int], fallback: tuple[float, float]
+) -> tuple[float, float]:
+    """Centre of the rim ring: where the diagonals of its four markers cross (exact under
+    perspective for a square inscribed in a circle), else the grasp point."""
+    if len(rim) != 4:
+        return fallback
+    c = xy[rim].mean(0)
+    order = sorted(rim, key=lambda j: _angle(*(xy[j] - c)))
+    p0, p1, p2, p3 = (xy[j] for j in order)
+    d1, d2 = p2 - p0, p3 - p1
+    den = d1[0] * d2[1] - d1[1] * d2[0]
+    if abs(den) < 1e-9:
+        return fallback
+    t = ((p1[0] - p0[0]) * d2[1] - (p1[1] - p0[1]) * d2[0]) / den
+    x = p0 + t * d1
+    return (float(x[0]), float(x[1]))

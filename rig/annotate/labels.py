@@ -1,0 +1,66 @@
+"""The label of one kept pair: what every exporter and report reads."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from rig.annotate.boxes import Box
+
+
+@dataclass
+class Label:
+    session: str
+    white_seq: int
+    uv_seq: int
+    t: float  # white frame exposure start, s since the session's first frame
+    class_id: int
+    class_name: str
+    width: int
+    height: int
+    grasp: tuple[float, float] | None
+    grasp_conf: float
+    keypoints: list[tuple[float, float, int]]  # K entries, v in {0, 2}
+    kp_conf: list[float]
+    box: Box
+    box_mode: str  # tight | square
+    box_note: str = ""
+    camera_height_mm: float | None = None
+    tilt_deg: float | None = None
+    tilt_dir_deg: float | None = None
+    interp: str = "none"  # how the UV markers were carried to the white frame's time
+    keep_reason: str = ""
+    split: str = ""
+    image: str = ""  # path relative to the dataset root
+    extra: dict[str, object] = field(default_factory=dict)
+
+    def stem(self) -> str:
+        return f"{self.session}_{self.white_seq:06d}"
+
+
+def clip01(v: float) -> float:
+    return 0.0 if v < 0 else 1.0 if v > 1 else v
+
+
+def yolo_row(label: Label, pose: bool, k: int = 9) -> str:
+    """`class cx cy w h` (+ k x `x y v` for pose), normalised and clipped to [0, 1]."""
+    W, H = float(label.width), float(label.height)
+    x0, y0, x1, y1 = label.box
+    x0, x1 = clip01(x0 / W), clip01(x1 / W)
+    y0, y1 = clip01(y0 / H), clip01(y1 / H)
+    vals = [
+        f"{label.class_id}",
+        f"{(x0 + x1) / 2:.6f}",
+        f"{(y0 + y1) / 2:.6f}",
+        f"{x1 - x0:.6f}",
+        f"{y1 - y0:.6f}",
+    ]
+    if pose:
+        kps = list(label.keypoints)
+        if len(kps) < k:  # a one-marker layout: its grasp point is the last keypoint
+            kps = [(0.0, 0.0, 0)] * (k - len(kps)) + kps
+        for x, y, v in kps[-k:]:
+            if v <= 0:
+                vals += ["0", "0", "0"]
+            else:
+                vals += [f"{clip01(x / W):.6f}", f"{clip01(y / H):.6f}", str(int(v))]
+    return " ".join(vals)

@@ -1,0 +1,321 @@
+"""Read a session for annotation: metadata, and frames streamed in order with
+their label, image, truth, and the rig state around them.
+
+Everything goes through rig.session.SessionReader (the contract), which reads
+linearly and survives truncation. Memory is bounded: frames are yielded as soon
+as they are complete, device states are kept for a sliding window.
+"""
+
+from __future__ import annotations
+
+import bisect
+import json
+from collections import deque
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rig.session import SessionError, SessionReader, channels
+
+TOPICS = (
+    channels.IMAGE,
+    channels.FRAME,
+    channels.TRUTH,
+    channels.GUIDE,
+    channels.TILT,
+    channels.ROBOT,
+)
+
+
+class AnnotateError(RuntimeError):
+    """Input that cannot be annotated; the message says what and what to do."""
+
+
+def _f(d: dict[str, str], key: str, default: float | None = None) -> float | None:
+    try:
+        return float(d[key])
+    except (KeyError, ValueError):
+        return default
+
+
+@dataclass(frozen=True)
+class DishInfo:
+    name: str
+    class_id: int
+    diameter_mm: float
+    height_mm: float
+    box_mm: float
+    ink_rgb: tuple[int, int, int]
+    keypoints: str  # grasp | nine
+    shape: str = "bowl"
+    top_diameter_mm: float = 0.0
+    pick_rim_diameter_mm: float = 0.0
+
+
+@dataclass(frozen=True)
+class CameraInfo:
+    width: int
+    height: int
+    fps: float
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    exposure_s: float = 0.0
+    readout_s: float = 0.0
+    height_at_zero_mm: float | None = None
+    assumed: bool = (
+        False  # intrinsics guessed (90 degree field of view): square boxes are approximate
+    )
+
+
+@dataclass(frozen=True)
+class SessionInfo:
+    path: str
+    name: str  # unique short name used in file names
+    sim: bool
+    dish: DishInfo
+    camera: CameraInfo | None  # None until the first frame if metadata lacks it
+    names: dict[int, str]
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict, repr=False)
+    warnings: tuple[str, ...] = ()
+
+
+def dish_from_metadata(meta: dict[str, dict[str, str]], path: str) -> DishInfo | None:
+    d = meta.get(channels.META_DISH)
+    if not d:
+        return None
+    try:
+        ink = tuple(int(float(x)) for x in d["ink_rgb"].split(","))
+        if len(ink) != 3:
+            raise ValueError(d["ink_rgb"])
+        diameter = float(d["diameter_mm"])
+        top = _f(d, "top_diameter_mm", 0.0) or 0.0
+        return DishInfo(
+            name=d["name"],
+            class_id=int(float(d["class_id"])),
+            diameter_mm=diameter,
+            height_mm=_f(d, "height_mm", 0.0) or 0.0,
+            box_mm=_f(d, "box_mm", diameter * 1.05) or diameter * 1.05,
+            ink_rgb=(ink[0], ink[1], ink[2]),
+            keypoints=d.get("keypoints", "grasp"),
+            shape=d.get("shape", "bowl"),
+            top_diameter_mm=top,
+            pick_rim_diameter_mm=_f(d, "pick_rim_diameter_mm", 0.0) or 0.0,
+        )
+    except (KeyError, ValueError) as e:
+        raise AnnotateError(
+            f"{path}: metadata rig.dish is incomplete or malformed ({e}); pass --catalog and --dish"
+        ) from None
+
+
+def camera_from_metadata(meta: dict[str, dict[str, str]]) -> CameraInfo | None:
+    c = meta.get(channels.META_CAMERA)
+    if not c or "width" not in c or "height" not in c:
+        return None
+    w, h = int(float(c["width"])), int(float(c["height"]))
+    fx = _f(c, "fx")
+    assumed = fx is None
+    fx = fx or (w / 2)  # 90 degree horizontal field of view
+    return CameraInfo(
+        width=w,
+        height=h,
+        fps=_f(c, "fps", 30.0) or 30.0,
+        fx=fx,
+        fy=_f(c, "fy", fx) or fx,
+        cx=_f(c, "cx", (w - 1) / 2) or (w - 1) / 2,
+        cy=_f(c, "cy", (h - 1) / 2) or (h - 1) / 2,
+        exposure_s=_f(c, "exposure_s", 0.0) or 0.0,
+        readout_s=_f(c, "readout_s", 0.0) or 0.0,
+        height_at_zero_mm=_f(c, "height_at_zero_mm"),
+        assumed=assumed,
+    )
+
+
+def read_metadata(reader: SessionReader) -> dict[str, dict[str, str]]:
+    """Metadata records, stopping at the first frame when they come first (rig's writer
+    puts them at the start); otherwise a full linear pass."""
+    meta: dict[str, dict[str, str]] = {}
+    from mcap.records import Message, Metadata
+    from mcap.stream_reader import StreamReader
+
+    try:
+        with reader.path.open("rb") as f:
+            for rec in StreamReader(f, skip_magic=False).records:
+                if isinstance(rec, Metadata):
+                    meta[rec.name] = dict(rec.metadata)
+                elif isinstance(rec, Message):
+                    if channels.META_DISH in meta and channels.META_CAMERA in meta:
+                        return meta
+                    break
+    except Exception:  # damaged early: let the full pass report it
+        pass
+    return reader.metadata() or meta
+
+
+def frame_count(path: str | Path) -> int | None:
+    """Images in a finished session, from the MCAP summary (None when truncated)."""
+    try:
+        from mcap.reader import make_reader
+
+        with open(path, "rb") as f:
+            summary = make_reader(f).get_summary()
+            if summary is None or summary.statistics is None:
+                return None
+            ids = [cid for cid, ch in summary.channels.items() if ch.topic == channels.IMAGE]
+            return sum(summary.statistics.channel_message_counts.get(cid, 0) for cid in ids)
+    except Exception:
+        return None
+
+
+class Track:
+    """Timestamped scalar samples: interpolated at any time, pruned behind a window."""
+
+    def __init__(self, keep_s: float = 30.0) -> None:
+        self.t: deque[float] = deque()
+        self.v: deque[tuple[float, ...]] = deque()
+        self.keep_s = keep_s
+
+    def add(self, t: float, *v: float) -> None:
+        if self.t and t < self.t[-1]:
+            return  # out of order: ignore
+        self.t.append(t)
+        self.v.append(v)
+        while self.t and self.t[0] < t - self.keep_s:
+            self.t.popleft()
+            self.v.popleft()
+
+    def __bool__(self) -> bool:
+        return bool(self.t)
+
+    def at(self, t: float) -> tuple[float, ...] | None:
+        if not self.t:
+            return None
+        ts = list(self.t)
+        i = bisect.bisect_left(ts, t)
+        if i == 0:
+            return self.v[0]
+        if i >= len(ts):
+            return self.v[-1]
+        t0, t1 = ts[i - 1], ts[i]
+        a = 0.0 if t1 <= t0 else (t - t0) / (t1 - t0)
+        return tuple(x0 + a * (x1 - x0) for x0, x1 in zip(self.v[i - 1], self.v[i], strict=True))
+
+
+@dataclass
+class Frame:
+    seq: int
+    t: float  # exposure start, s
+    meta: dict[str, Any] | None
+    image_b64: str | None  # base64 JPEG as stored (decoded in the workers)
+    image_format: str
+    truth: dict[str, Any] | None
+
+    @property
+    def label(self) -> str | None:
+        return self.meta.get("light") if self.meta else None
+
+
+class FrameStream:
+    """Iterates frames in sequence order, with guide/tilt/robot tracks filled up to the
+    frames read so far (read a couple of frames ahead before asking about frame t)."""
+
+    def __init__(self, reader: SessionReader) -> None:
+        self.reader = reader
+        self.guide = Track()
+        self.tilt = Track()
+        self.robot = Track()
+        self.duplicates = 0
+        self.images_without_meta = 0
+        self.meta_without_image = 0
+
+    def __iter__(self) -> Iterator[Frame]:
+        pending: dict[int, dict[str, Any]] = {}
+        last_emitted = -1
+
+        def flush(upto: int) -> Iterator[Frame]:
+            nonlocal last_emitted
+            for s in sorted(k for k in pending if k < upto):
+                p = pending.pop(s)
+                if p.get("image") is None:
+                    self.meta_without_image += 1
+                    continue
+                if s <= last_emitted:
+                    self.duplicates += 1
+                    continue
+                meta = p.get("meta")
+                if meta is None:
+                    self.images_without_meta += 1
+                img = p["image"]
+                t = (
+                    float(meta["t"])
+                    if meta and isinstance(meta.get("t"), int | float)
+                    else p["log_t"]
+                )
+                last_emitted = s
+                yield Frame(
+                    s, t, meta, img.get("data"), str(img.get("format", "jpeg")), p.get("truth")
+                )
+
+        try:
+            for rec in self.reader.records(TOPICS):
+                d = rec.data
+                topic = rec.topic
+                if topic == channels.GUIDE:
+                    h = d.get("camera_height_mm")
+                    if isinstance(h, int | float):
+                        self.guide.add(float(d.get("t", rec.t)), float(h))
+                    continue
+                if topic == channels.TILT:
+                    tau = d.get("measured_tilt_deg")
+                    phi = d.get("measured_direction_deg")
+                    if not isinstance(tau, int | float):
+                        tau, phi = d.get("commanded_tilt_deg"), d.get("commanded_direction_deg")
+                    if isinstance(tau, int | float) and isinstance(phi, int | float):
+                        import math
+
+                        a = math.radians(float(phi))
+                        self.tilt.add(
+                            float(d.get("t", rec.t)),
+                            float(tau) * math.cos(a),
+                            float(tau) * math.sin(a),
+                        )
+                    continue
+                if topic == channels.ROBOT:
+                    x, y = d.get("x_mm"), d.get("y_mm")
+                    if isinstance(x, int | float) and isinstance(y, int | float):
+                        self.robot.add(float(d.get("t", rec.t)), float(x), float(y))
+                    continue
+                seq = d.get("seq")
+                if not isinstance(seq, int):
+                    continue
+                slot = pending.setdefault(seq, {"log_t": rec.t})
+                if topic == channels.IMAGE:
+                    slot["image"] = d
+                elif topic == channels.FRAME:
+                    slot["meta"] = d
+                elif topic == channels.TRUTH:
+                    slot["truth"] = d
+                # everything two frames back is as complete as it will get
+                yield from flush(seq - 1)
+        finally:
+            pass
+        yield from flush(1 << 62)
+
+
+def parse_catalog_names(meta: dict[str, dict[str, str]]) -> dict[int, str]:
+    raw = meta.get(channels.META_CATALOG, {}).get("names")
+    if not raw:
+        return {}
+    try:
+        return {int(k): str(v) for k, v in json.loads(raw).items()}
+    except (ValueError, AttributeError):
+        return {}
+
+
+def open_session(path: str | Path) -> SessionReader:
+    try:
+        return SessionReader(path)
+    except SessionError as e:
+        raise AnnotateError(str(e)) from None

@@ -1,0 +1,129 @@
+"""The work done in parallel: pure functions of one pair's images and the models.
+
+They take base64 JPEG strings exactly as stored in the session and return small
+results (markers, keypoints, a box, row profiles, a thumbnail), so they run the
+same inline, in threads (OpenCV releases the GIL) or in worker processes.
+"""
+
+from __future__ import annotations
+
+import base64
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from rig.annotate.boxes import TightResult, tight_box
+from rig.annotate.keypoints import Keypoints, assign, empty
+from rig.annotate.markers import ColourModel, Marker, MarkerLimits, detect_markers
+from rig.annotate.pairing import row_features
+
+THUMB_W = 96
+
+
+def init_worker() -> None:
+    """One OpenCV thread per worker: the pool is the parallelism."""
+    cv2.setNumThreads(1)
+
+
+def decode(b64: str, flags: int = cv2.IMREAD_COLOR) -> np.ndarray | None:
+    try:
+        data = np.frombuffer(base64.b64decode(b64), np.uint8)
+    except (ValueError, TypeError):
+        return None
+    if data.size == 0:
+        return None
+    return cv2.imdecode(data, flags)
+
+
+@dataclass(frozen=True)
+class PairJob:
+    uv_b64: str
+    white_b64: str
+    width: int  # full resolution expected from the session
+    height: int
+    colour: ColourModel
+    limits: MarkerLimits
+    layout: str  # grasp | nine
+    k: int  # keypoints per label
+    tight: bool
+    dish_radius_px: float  # expected, at this frame's camera height
+
+
+@dataclass
+class PairOutput:
+    error: str = ""
+    uv_features: np.ndarray | None = None
+    white_features: np.ndarray | None = None
+    markers: list[Marker] = field(default_factory=list)
+    keypoints: Keypoints | None = None
+    tight: TightResult | None = None
+    thumb: np.ndarray | None = None
+    thumb_scale: float = 1.0
+    uv_size: tuple[int, int] = (0, 0)
+    white_size: tuple[int, int] = (0, 0)
+
+
+def _core_seeds(
+    kp: Keypoints, layout: str
+) -> tuple[list[tuple[float, float]], list[tuple[float, float]]]:
+    """(all seen keypoints, those on the dish's flat top: pick ring and grasp)."""
+    seeds = [(x, y) for x, y, v in kp.points if v > 0]
+    if layout == "nine":
+        core = [(x, y) for x, y, v in kp.points[4:] if v > 0]
+    else:
+        core = [(x, y) for x, y, v in kp.points[-1:] if v > 0]
+    return seeds, core or seeds[:1]
+
+
+def process_pair(job: PairJob) -> PairOutput:
+    out = PairOutput()
+    uv = decode(job.uv_b64)
+    if uv is None:
+        out.error = "UV image could not be decoded"
+        return out
+    out.uv_size = (uv.shape[1], uv.shape[0])
+    out.uv_features = row_features(uv)
+    out.markers = detect_markers(uv, job.colour, job.limits)
+    out.keypoints = (
+        assign(out.markers, job.layout, job.k) if out.markers else empty(job.k, "no marker")
+    )
+    # the white frame at half resolution when large: enough for boxes, thumbnails and rows
+    half = job.width >= 1200
+    white = decode(job.white_b64, cv2.IMREAD_REDUCED_COLOR_2 if half else cv2.IMREAD_COLOR)
+    if white is None:
+        out.error = "white image could not be decoded"
+        return out
+    scale = job.width / white.shape[1]
+    out.white_size = (int(round(white.shape[1] * scale)), int(round(white.shape[0] * scale)))
+    out.white_features = row_features(white)
+    tw = THUMB_W
+    th = max(1, int(round(white.shape[0] * tw / white.shape[1])))
+    out.thumb = cv2.cvtColor(
+        cv2.resize(white, (tw, th), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2GRAY
+    )
+    out.thumb_scale = job.width / tw
+    if job.tight and out.keypoints.grasp is not None:
+        seeds, core = _core_seeds(out.keypoints, job.layout)
+        out.tight = tight_box(
+            white, scale, seeds, job.dish_radius_px, (job.width, job.height), core=core
+        )
+    return out
+
+
+def frame_features(b64: str, width: int) -> tuple[np.ndarray | None, tuple[int, int]]:
+    """Row profiles of one frame (for frames without a trusted label), from a reduced
+    decode that gives the same rows as row_features on the full image."""
+    f, flag = 1, cv2.IMREAD_COLOR
+    for k, fl in (
+        (8, cv2.IMREAD_REDUCED_COLOR_8),
+        (4, cv2.IMREAD_REDUCED_COLOR_4),
+        (2, cv2.IMREAD_REDUCED_COLOR_2),
+    ):
+        if width // k >= 160:
+            f, flag = k, fl
+            break
+    img = decode(b64, flag)
+    if img is None:
+        return None, (0, 0)
+    return row_features(img), (img.shape[1] * f, img.shape[0] * f)

@@ -1,0 +1,290 @@
+"""`rig annotate`: parse, call rig.annotate.pipeline, print the summary."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+
+def _progress_printer(total: int | None) -> Any:
+    state = {"last": 0.0}
+
+    def show(p: dict[str, Any]) -> None:
+        import time
+
+        now = time.monotonic()
+        if not p.get("done") and now - state["last"] < 0.2:
+            return
+        state["last"] = now
+        frames = p["frames"]
+        if total:
+            frac = min(1.0, frames / total)
+            bar = "#" * int(frac * 30)
+            head = f"[{bar:<30}] {100 * frac:3.0f}% frames {frames}/{total}"
+        else:
+            head = f"frames {frames}"
+        click.echo(
+            f"\r{p['session']}: {head}  pairs {p['pairs']}  kept {p['kept']}   ",
+            nl=bool(p.get("done")),
+            err=True,
+        )
+
+    return show
+
+
+def _summary_lines(s: dict[str, Any]) -> list[str]:
+    lines = [
+        f"dataset: {s['dataset']} ({s['task']})",
+        f"frames: {s['frames']}  by label {s['frames_by_label']}",
+        f"pairs: seen {s['pairs_seen']}, kept {s['pairs_kept']}, dropped {s['pairs_dropped']}",
+    ]
+    for reason, n in sorted(s["dropped_by_reason"].items(), key=lambda x: -x[1]):
+        lines.append(f"  dropped {n:6d}  {reason}")
+    for reason, n in sorted(s["frames_unpaired_by_reason"].items(), key=lambda x: -x[1]):
+        lines.append(f"  unpaired frames {n:6d}  {reason}")
+    lines.append(
+        f"splits: {s['splits']}  coverage {100 * s['coverage_fraction']:.0f}% of the field of view"
+    )
+    t = s["timing"]
+    lines.append(
+        f"time: {t['seconds']} s, {t['pairs_per_s']} pairs/s ({t['workers']} {t['executor']} workers)"
+    )
+    acc = s.get("accuracy")
+    if acc:
+        g = acc["grasp_error_px"]
+        if g.get("n"):
+            lines.append(
+                f"vs truth: grasp error median {g['median']} px, p99 {g['p99']} px, max {g['max']} px (n={g['n']})"
+            )
+        b = acc["box_iou"]
+        if b.get("n"):
+            lines.append(f"vs truth: tight box IoU median {b['median']} (n={b['n']})")
+        kpa = acc["keypoints"]
+        if kpa["visible"]:
+            lines.append(
+                f"vs truth: keypoint order accuracy {kpa['order_accuracy']}, recall {kpa['recall']}"
+            )
+        hi = acc["hidden_ink"]
+        lines.append(
+            f"vs truth: markers on hidden-ink frames {hi['markers_found_on_those']}/{hi['frames_with_all_ink_hidden']}"
+        )
+    for ses in s["sessions"]:
+        for w in ses["warnings"]:
+            lines.append(f"warning: {ses['name']}: {w}")
+    lines.append(f"summary: {Path(s['dataset']) / 'summary.json'}")
+    return lines
+
+
+@click.command("annotate")
+@click.argument(
+    "sessions", nargs=-1, required=True, type=click.Path(dir_okay=False, path_type=Path)
+)
+@click.option(
+    "--out",
+    "out",
+    required=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Dataset folder.",
+)
+@click.option(
+    "--box",
+    type=click.Choice(["auto", "tight", "square"]),
+    default="auto",
+    show_default=True,
+    help="tight: the dish's outline in the white frame; square: catalog box_mm at the camera height; auto: tight when it can be found.",
+)
+@click.option(
+    "--pose/--detect",
+    "pose",
+    default=None,
+    help="YOLO-pose (9 keypoints) or detect. Default: pose for dishes with nine markers.",
+)
+@click.option(
+    "--split", "split", default="0.8,0.1,0.1", show_default=True, help="train,val[,test] fractions."
+)
+@click.option(
+    "--split-by",
+    type=click.Choice(["time", "cell"]),
+    default="time",
+    show_default=True,
+    help="Keep near-identical pairs together by blocks of time or by platform cells.",
+)
+@click.option(
+    "--seed",
+    type=int,
+    default=0,
+    show_default=True,
+    help="Seed of the split and the report's samples.",
+)
+@click.option(
+    "--calibrate",
+    is_flag=True,
+    help="Refine the ink colour and the light thresholds from the session's first frames.",
+)
+@click.option(
+    "--dedup-px",
+    type=float,
+    default=8.0,
+    show_default=True,
+    help="Keep a pair when a marker moved this far since the last kept pair.",
+)
+@click.option(
+    "--dedup-mm",
+    type=float,
+    default=None,
+    help="The same threshold in mm on the platform (overrides --dedup-px).",
+)
+@click.option(
+    "--dedup-height-mm",
+    type=float,
+    default=10.0,
+    show_default=True,
+    help="Keep when the camera height changed this much.",
+)
+@click.option(
+    "--dedup-tilt-deg",
+    type=float,
+    default=2.0,
+    show_default=True,
+    help="Keep when the tilt changed this much.",
+)
+@click.option("--no-dedup", is_flag=True, help="Keep every labelled pair.")
+@click.option(
+    "--workers",
+    type=int,
+    default=2,
+    show_default=True,
+    help="Parallel workers (0: in this process).",
+)
+@click.option(
+    "--executor", type=click.Choice(["process", "thread"]), default="process", show_default=True
+)
+@click.option(
+    "--coco", is_flag=True, help="Also write COCO keypoints JSON (annotations/{split}.json)."
+)
+@click.option(
+    "--light",
+    "light",
+    type=click.Choice(["both", "image"]),
+    default="both",
+    show_default=True,
+    help="both: trust a frame's light label and check its image; image: ignore the labels.",
+)
+@click.option(
+    "--catalog",
+    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    default=None,
+    help="Dish catalog, with --dish, for sessions without rig.dish metadata.",
+)
+@click.option("--dish", default=None, help="Dish name in --catalog.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def annotate(
+    sessions: tuple[Path, ...],
+    out: Path,
+    box: str,
+    pose: bool | None,
+    split: str,
+    split_by: str,
+    seed: int,
+    calibrate: bool,
+    dedup_px: float,
+    dedup_mm: float | None,
+    dedup_height_mm: float,
+    dedup_tilt_deg: float,
+    no_dedup: bool,
+    workers: int,
+    executor: str,
+    coco: bool,
+    light: str,
+    catalog: Path | None,
+    dish: str | None,
+    quiet: bool,
+) -> None:
+    """Turn sessions into a YOLO dataset: pair UV and white frames, find the ink
+    markers, label grasp points, boxes and keypoints, drop duplicates, split, export.
+
+    \b
+    Example:
+      rig annotate s.mcap --out datasets/sauce
+      rig annotate a.mcap b.mcap --out datasets/bowls --pose --coco --split 0.8,0.1,0.1
+    """
+    from rig.annotate.dedup import DedupConfig
+    from rig.annotate.pipeline import AnnotateError, Options
+    from rig.annotate.pipeline import annotate as run
+    from rig.annotate.source import frame_count
+    from rig.annotate.split import parse_ratios
+
+    try:
+        ratios = parse_ratios(split)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="--split") from None
+    if (catalog is None) != (dish is None):
+        raise click.UsageError("--catalog and --dish go together")
+    for p in sessions:
+        if not p.exists():
+            raise click.BadParameter(f"{p}: no such file", param_hint="SESSION")
+    opts = Options(
+        out=out,
+        box=box,
+        pose=pose,
+        split=ratios,
+        split_by=split_by,
+        seed=seed,
+        calibrate=calibrate,
+        dedup=DedupConfig(
+            px=dedup_px,
+            mm=dedup_mm,
+            height_mm=dedup_height_mm,
+            tilt_deg=dedup_tilt_deg,
+            enabled=not no_dedup,
+        ),
+        workers=workers,
+        executor=executor if workers > 0 else "inline",
+        coco=coco,
+        light=light,
+        catalog=catalog,
+        dish=dish,
+    )
+    total = sum(n for n in (frame_count(p) for p in sessions) if n) or None
+    progress = (
+        None
+        if quiet or (not sys.stderr.isatty() and not _force_progress())
+        else _progress_printer(total)
+    )
+    try:
+        summary = run(list(sessions), opts, progress)
+    except AnnotateError as e:
+        raise click.ClickException(str(e)) from None
+    for line in _summary_lines(summary):
+        click.echo(line)
+    problems = []
+    if summary["pairs_seen"] == 0:
+        uvs = summary["frames_by_label"].get("uv", 0) + summary["frames_by_image_check"].get(
+            "uv", 0
+        )
+        problems.append(
+            "no UV frames in the session(s)"
+            if uvs == 0
+            else "no UV frame had an adjacent clean white frame"
+        )
+    elif summary["pairs_kept"] == 0:
+        reasons = summary["dropped_by_reason"]
+        if reasons.get("no marker", 0) == summary["pairs_dropped"]:
+            problems.append("no markers found in any UV frame (wrong ink colour? try --calibrate)")
+        else:
+            problems.append("no pair was kept")
+    if problems:
+        raise click.ClickException("; ".join(problems) + f" (details: {out / 'summary.json'})")
+
+
+def _force_progress() -> bool:
+    import os
+
+    return os.environ.get("RIG_PROGRESS") == "1"
+
+
+_ = json
