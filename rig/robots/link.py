@@ -281,11 +281,16 @@ class RobotLink:
                 if silent > self._stall_timeout_s:
                     self._give_up(
                         self._fail(
-                            f"no reply for {silent:.1f} s", DeviceTimeout("stall")
+                            f"no reply for {silent:.1f} s (limit {self._stall_timeout_s:g} s)",
+                            DeviceTimeout("stall"),
                         )
                     )
                     return
-                continue  # the session already waited; poll again at once
+                # Sessions usually waited already; this only stops a session that fails
+                # fast from spinning. A new command (a stop!) still wakes us at once.
+                if self._wake.wait(self._period_s / 4):
+                    self._wake.clear()
+                continue
             consecutive_protocol_errors = 0
             last_reading = time.monotonic()
             with self._lock:

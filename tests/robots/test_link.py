@@ -115,7 +115,7 @@ def test_a_silent_device_fails_as_a_timeout_after_the_stall_limit():
     t0 = time.monotonic()
     _wait(lambda: link.failed is not None)
     assert 0.1 < time.monotonic() - t0 < 1.0  # the stall clock started at the last reading
-    with pytest.raises(DeviceTimeout, match=r"no reply for 0\.2 s"):
+    with pytest.raises(DeviceTimeout, match=r"no reply for .* s \(limit 0\.2 s\)"):
         link.snapshot()
     link.close()
 
