@@ -30,7 +30,12 @@ def _edit(tmp_path: Path, old: str, new: str) -> Path:
         ("width = 320", 'width = "wide"', "camera.width", "expected an integer"),
         ("fps = 30", "fps = -1", "camera.fps", "expected 0.1..1000"),
         ("travel_mm = 300", "travel_mm = 300\ntravle = 1", "guide.travle", "unknown key"),
-        ('kind = "epuck2"', 'kind = "roomba"', "robots.epuck.kind", "expected one of epuck2, khepera4"),
+        (
+            'kind = "epuck2"',
+            'kind = "roomba"',
+            "robots.epuck.kind",
+            "expected one of epuck2, khepera4",
+        ),
         ('background = "green"', 'background = "pink"', "sim.background", "green, black, rack"),
         ("uv_port = 2", "uv_port = 1", "lights.uv_port", "must differ"),
         ('catalog = "dishes.toml"', 'catalog = "nope.toml"', "rig.catalog", "not found"),
@@ -62,8 +67,10 @@ def test_catalog_errors(tmp_path):
     )
     with pytest.raises(ConfigError, match=r"\[dish\[1\]\.class_id\] class id 0 is already 'a'"):
         load_catalog(p)
-    p.write_text('[[dish]]\nname="a"\nclass_id=0\ndiameter_mm=100\nheight_mm=20\nweight_g=50\n'
-                 "ink_rgb=[0,300,0]\nbox_mm=100\n")
+    p.write_text(
+        '[[dish]]\nname="a"\nclass_id=0\ndiameter_mm=100\nheight_mm=20\nweight_g=50\n'
+        "ink_rgb=[0,300,0]\nbox_mm=100\n"
+    )
     with pytest.raises(ConfigError, match=r"\[dish\[0\]\.ink_rgb\] expected \[r, g, b\]"):
         load_catalog(p)
 

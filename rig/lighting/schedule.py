@@ -41,7 +41,7 @@ class SwitchLog:
         self.initial = initial
 
     def add(self, t: float, light: Light) -> None:
-        if self._t and t < self._t[-1]:
+        if self._t and t + self.latency_s < self._t[-1]:
             raise ValueError("switches must be logged in time order")
         self._t.append(t + self.latency_s)
         self._light.append(light)

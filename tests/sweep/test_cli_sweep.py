@@ -17,7 +17,18 @@ def test_sweep_cli_records_and_reports(tmp_path):
     out = tmp_path / "s.mcap"
     r = CliRunner().invoke(
         main,
-        ["sweep", "--sim", "--config", str(cfg), "--dish", "sauce-dish", "--frames", "30", "--out", str(out)],
+        [
+            "sweep",
+            "--sim",
+            "--config",
+            str(cfg),
+            "--dish",
+            "sauce-dish",
+            "--frames",
+            "30",
+            "--out",
+            str(out),
+        ],
     )
     assert r.exit_code == 0, r.output
     assert "recorded 30 frames" in r.output
@@ -26,7 +37,18 @@ def test_sweep_cli_records_and_reports(tmp_path):
     # refuses to overwrite without --force
     r = CliRunner().invoke(
         main,
-        ["sweep", "--sim", "--config", str(cfg), "--dish", "sauce-dish", "--frames", "3", "--out", str(out)],
+        [
+            "sweep",
+            "--sim",
+            "--config",
+            str(cfg),
+            "--dish",
+            "sauce-dish",
+            "--frames",
+            "3",
+            "--out",
+            str(out),
+        ],
     )
     assert r.exit_code != 0 and "--force" in r.output
 
@@ -34,21 +56,46 @@ def test_sweep_cli_records_and_reports(tmp_path):
 def test_sweep_cli_bad_input_is_a_clear_error(tmp_path):
     cfg = small_config(tmp_path)
     runner = CliRunner()
-    r = runner.invoke(main, ["sweep", "--sim", "--config", str(cfg), "--dish", "teapot", "--out", "x.mcap"])
+    r = runner.invoke(
+        main, ["sweep", "--sim", "--config", str(cfg), "--dish", "teapot", "--out", "x.mcap"]
+    )
     assert r.exit_code == 1 and "no dish named 'teapot'" in r.output
     r = runner.invoke(
-        main, ["sweep", "--sim", "--config", str(tmp_path / "none.toml"), "--dish", "a", "--out", "x.mcap"]
+        main,
+        [
+            "sweep",
+            "--sim",
+            "--config",
+            str(tmp_path / "none.toml"),
+            "--dish",
+            "a",
+            "--out",
+            "x.mcap",
+        ],
     )
     assert r.exit_code == 1 and "file not found" in r.output
     # an e-puck cannot carry a 480 g plate
     r = runner.invoke(
         main,
-        ["sweep", "--sim", "--config", str(cfg), "--dish", "dinner-plate", "--robot", "epuck",
-         "--out", str(tmp_path / "p.mcap")],
+        [
+            "sweep",
+            "--sim",
+            "--config",
+            str(cfg),
+            "--dish",
+            "dinner-plate",
+            "--robot",
+            "epuck",
+            "--out",
+            str(tmp_path / "p.mcap"),
+        ],
     )
     assert r.exit_code != 0 and "payload" in r.output
     # real devices are not configured: says which key and what to do
-    r = runner.invoke(main, ["sweep", "--config", str(cfg), "--dish", "sauce-dish", "--out", str(tmp_path / "r.mcap")])
+    r = runner.invoke(
+        main,
+        ["sweep", "--config", str(cfg), "--dish", "sauce-dish", "--out", str(tmp_path / "r.mcap")],
+    )
     assert r.exit_code == 1 and "robots.epuck.url" in r.output and "--sim" in r.output
 
 
@@ -57,9 +104,25 @@ def test_sweep_as_a_real_process_stops_safely_on_sigint(tmp_path):
     out = tmp_path / "long.mcap"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     p = subprocess.Popen(
-        [sys.executable, "-m", "rig.cli", "sweep", "--sim", "--config", str(cfg), "--dish", "soup-bowl",
-         "--frames", "100000", "--out", str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        [
+            sys.executable,
+            "-m",
+            "rig.cli",
+            "sweep",
+            "--sim",
+            "--config",
+            str(cfg),
+            "--dish",
+            "soup-bowl",
+            "--frames",
+            "100000",
+            "--out",
+            str(out),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
     )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and (not out.exists() or out.stat().st_size < 200_000):

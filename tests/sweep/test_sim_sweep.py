@@ -96,7 +96,9 @@ def test_truth_points_are_where_the_ink_glows(tmp_path):
         t = truth[rec.data["seq"]]
         if t["light"] != "uv" or t["grasp_px"] is None:
             continue
-        img = cv2.imdecode(np.frombuffer(decode_image_message(rec.data), np.uint8), cv2.IMREAD_COLOR)
+        img = cv2.imdecode(
+            np.frombuffer(decode_image_message(rec.data), np.uint8), cv2.IMREAD_COLOR
+        )
         b, g, rr = (img[..., i].astype(float) for i in range(3))
         green = np.clip(g - np.maximum(b, rr), 0, None)
         ys, xs = np.nonzero(green > 40)

@@ -1,0 +1,68 @@
+"""`rig emulate`: emulated devices on loopback for a no-hardware rig."""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import click
+
+from rig.config import ConfigError, load_config
+
+
+@click.command()
+@click.option(
+    "--config",
+    "config_path",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="rig.toml to emulate.",
+)
+@click.option(
+    "--write",
+    "write_path",
+    type=click.Path(dir_okay=False),
+    help="Write a copy of the config with every URL pointing at the emulators.",
+)
+@click.option("--seconds", type=float, help="Stop after this long (default: until Ctrl-C).")
+def emulate(config_path: str, write_path: str | None, seconds: float | None) -> None:
+    """Start emulators for every device of a config and print their URLs.
+
+    The emulators speak the real protocols on real transports (TCP, ptys, the
+    tilt firmware itself on TCP, the fake USB backend), so `rig sweep`, `rig
+    doctor` and the jog commands run their real drivers against them:
+
+    \b
+      rig emulate --config examples/sim.toml --write /tmp/emulated.toml
+      rig sweep --config /tmp/emulated.toml --dish sauce-dish --seconds 10 --out e.mcap
+    """
+    from rig.emulate import EmulatedRig, rewrite_urls
+
+    try:
+        cfg = load_config(config_path)
+    except ConfigError as e:
+        raise click.ClickException(str(e)) from None
+    with tempfile.TemporaryDirectory(prefix="rig-emulate-") as td:
+        click.echo("starting emulators (and rendering the camera replay) ...", err=True)
+        try:
+            rig = EmulatedRig(cfg, Path(td))
+            urls = rig.start()
+        except Exception as e:
+            raise click.ClickException(f"starting the emulators failed: {e}") from None
+        try:
+            width = max(len(k) for k in urls)
+            for key, url in urls.items():
+                click.echo(f'{key:<{width}} = "{url}"')
+            if write_path:
+                text = rewrite_urls(cfg.raw_toml, urls, catalog=cfg.catalog.path)
+                Path(write_path).write_text(text)
+                click.echo(f"config written to {write_path}")
+            click.echo("emulating; Ctrl-C stops", err=True)
+            t0 = time.monotonic()
+            while seconds is None or time.monotonic() - t0 < seconds:
+                time.sleep(0.2)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            rig.close()
