@@ -16,16 +16,18 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rig.config import load_config  # noqa: E402
-from rig.rig import open_sim_rig  # noqa: E402
-from rig.robots.select import choose_robot  # noqa: E402
-from rig.session import SessionReader  # noqa: E402
-from rig.session import channels as ch  # noqa: E402
-from rig.sweep import run_sweep  # noqa: E402
-from tests.simrig import small_config  # noqa: E402
+from rig.config import load_config
+from rig.rig import open_sim_rig
+from rig.robots.select import choose_robot
+from rig.session import SessionReader
+from rig.session import channels as ch
+from rig.sweep import run_sweep
+from tests.simrig import small_config
 
 
-def one(tmp: Path, width: int, height: int, frames: int, dish: str, **sim: object) -> dict[str, float]:
+def one(
+    tmp: Path, width: int, height: int, frames: int, dish: str, **sim: object
+) -> dict[str, float]:
     cfg = load_config(small_config(tmp, width=width, height=height, **sim))
     d = cfg.catalog.get(dish)
     robot = choose_robot(d, cfg.robots)
@@ -46,7 +48,9 @@ def one(tmp: Path, width: int, height: int, frames: int, dish: str, **sim: objec
     res = run_sweep(rig, cfg, d, robot, out, frames=frames, sim=True)
     wall = time.perf_counter() - t0
     rig.close()
-    truth_mixed = sum(1 for r in SessionReader(out).records([ch.TRUTH]) if r.data["light"] == "mixed")
+    truth_mixed = sum(
+        1 for r in SessionReader(out).records([ch.TRUTH]) if r.data["light"] == "mixed"
+    )
     return {
         "fps": frames / wall,
         "render_ms": 1e3 * spent[0] / frames,
@@ -65,14 +69,20 @@ def main() -> None:
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
-        print(f"simulated sweep, {a.frames} frames of {a.dish} (nine markers, tilting), 30 fps camera")
-        print(f"{'size':>10} {'frames/s':>9} {'x real':>7} {'render ms':>10} {'rest ms':>8} "
-              f"{'pairs':>6} {'mixed(ts)':>9} {'mixed(true)':>11} {'MB':>6}")
+        print(
+            f"simulated sweep, {a.frames} frames of {a.dish} (nine markers, tilting), 30 fps camera"
+        )
+        print(
+            f"{'size':>10} {'frames/s':>9} {'x real':>7} {'render ms':>10} {'rest ms':>8} "
+            f"{'pairs':>6} {'mixed(ts)':>9} {'mixed(true)':>11} {'MB':>6}"
+        )
         for w, h in ((1280, 720), (640, 360), (320, 180)):
             r = one(tmp, w, h, a.frames, a.dish)
-            print(f"{w}x{h:<5} {r['fps']:9.1f} {r['fps'] / 30:7.2f} {r['render_ms']:10.2f} "
-                  f"{r['other_ms']:8.2f} {r['pairs']:6d} {r['mixed_labelled']:9d} {r['mixed_true']:11d} "
-                  f"{r['mb']:6.1f}")
+            print(
+                f"{w}x{h:<5} {r['fps']:9.1f} {r['fps'] / 30:7.2f} {r['render_ms']:10.2f} "
+                f"{r['other_ms']:8.2f} {r['pairs']:6d} {r['mixed_labelled']:9d} "
+                f"{r['mixed_true']:11d} {r['mb']:6.1f}"
+            )
         r = one(tmp, 1280, 720, a.frames // 2, a.dish, fog=0.4, glare_spots=2, motion_blur=True)
         print(f"1280x720 with fog, glare and motion blur: {r['fps']:.1f} frames/s")
 

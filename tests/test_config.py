@@ -53,7 +53,7 @@ def test_config_errors_name_file_key_and_expectation(tmp_path, old, new, key, ex
 def test_invalid_toml_names_the_file(tmp_path):
     p = tmp_path / "bad.toml"
     p.write_text("[camera\nwidth=1")
-    with pytest.raises(ConfigError, match="bad.toml.*not valid TOML"):
+    with pytest.raises(ConfigError, match=r"bad.toml.*not valid TOML"):
         load_config(p)
 
 
@@ -77,5 +77,5 @@ def test_catalog_errors(tmp_path):
 
 def test_unknown_dish_lists_the_catalog():
     cfg = load_config(ROOT / "examples" / "sim.toml")
-    with pytest.raises(ConfigError, match="no dish named 'teapot'.*sauce-dish"):
+    with pytest.raises(ConfigError, match=r"no dish named 'teapot'.*sauce-dish"):
         cfg.catalog.get("teapot")

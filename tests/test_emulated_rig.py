@@ -27,7 +27,10 @@ def emulated(tmp_path_factory):
 
 
 def test_rewrite_urls_keeps_comments_and_replaces_each_device():
-    text = '[rig]\ncatalog = "d.toml"  # cat\n[camera]\nurl = "sim"   # the camera\n[robots.a]\nurl = "sim"\n'
+    text = (
+        '[rig]\ncatalog = "d.toml"  # cat\n[camera]\nurl = "sim"   # the camera\n'
+        '[robots.a]\nurl = "sim"\n'
+    )
     out = rewrite_urls(
         text, {"camera.url": "opencv://0", "robots.a.url": "tcp://h:1"}, catalog="/c.toml"
     )

@@ -147,7 +147,7 @@ def test_foxglove_image_schema(tmp_path):
             assert s.encoding == "jsonschema" and c.message_encoding == "json"
             if c.topic == ch.IMAGE:
                 assert s.name == "foxglove.CompressedImage"
-        for _, channel, message in reader.iter_messages(topics=[ch.IMAGE]):
+        for _, _channel, message in reader.iter_messages(topics=[ch.IMAGE]):
             msg = json.loads(message.data)
             assert set(msg) >= {"timestamp", "frame_id", "data", "format"}
             assert msg["format"] == "jpeg"
