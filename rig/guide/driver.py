@@ -372,6 +372,8 @@ class GrblGuide:
             self._locked = False
             self._alarm = None
         self._line_moves = False
+        with contextlib.suppress(DeviceError):
+            self.request_status()  # state() then shows the homed position, not the old one
 
     def command(self, line: str, timeout_s: float | None = None) -> None:
         """Send one raw line and wait for its `ok` (GrblError on `error:N`)."""

@@ -278,12 +278,18 @@ class _FakeBackendMixin:
             else:
                 payload = bytes(data)
                 result = len(data)
-            self.transfers.append(
-                Transfer(
-                    self.now(), hub.bus, hub.address, hub.location,
-                    bmRequestType, bRequest, wValue, wIndex, payload,
-                )
-            )  # fmt: skip
+            record = Transfer(
+                t=self.now(),
+                bus=hub.bus,
+                address=hub.address,
+                location=hub.location,
+                bmRequestType=bmRequestType,
+                bRequest=bRequest,
+                wValue=wValue,
+                wIndex=wIndex,
+                data=payload,
+            )
+            self.transfers.append(record)
         return result
 
     def _answer(self, hub: FakeHub, rt: int, req: int, value: int, index: int, n: int) -> bytes:

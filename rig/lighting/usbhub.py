@@ -341,6 +341,13 @@ class UsbHubLights:
         finally:
             self.hub.close()
 
+    def release(self) -> None:
+        """Let go of the hub without switching anything: for `rig lights white`,
+        which must leave the light on after it exits. Not the safe exit path."""
+        if not self._closed:
+            self._closed = True
+            self.hub.close()
+
     def _verify(self, want: dict[int, bool]) -> None:
         for port, on in want.items():
             if self.hub.port_powered(port) != on:

@@ -1,0 +1,177 @@
+"""`rig guide home|move Z|status`: the camera guide by hand (GRBL, or an emulator).
+
+The guide is `[guide]` of `--config rig.toml`, or `--url` alone (with `--travel`
+and `--speed`). `--url emulator://` runs an emulated GRBL board in-process.
+
+Opening the serial port resets an Arduino UNO (DTR), and GRBL then forgets where
+it homed: with homing enabled it starts locked, and its position counter starts
+at 0 wherever the carriage stands. So `move` homes first by default; `--no-home`
+only unlocks, and z is then only right if the carriage was where GRBL assumes.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import click
+
+
+def _guide_config(
+    url: str | None,
+    config: str | None,
+    travel: float | None,
+    speed: float | None,
+    home: bool | None,
+) -> Any:
+    from dataclasses import replace
+
+    from rig.config import ConfigError, GuideConfig, load_config
+
+    if (url is None) == (config is None):
+        raise click.UsageError("give either --url URL or --config FILE")
+    if config is not None:
+        try:
+            g = load_config(config).guide
+        except ConfigError as e:
+            raise click.ClickException(str(e)) from None
+        if g.url == "sim":
+            raise click.ClickException(
+                f"{config}: [guide] url is 'sim'; these commands drive a real guide or an "
+                "emulator: put its URL in the config or pass --url"
+            )
+    else:
+        g = GuideConfig(url=url or "")
+    changes: dict[str, Any] = {}
+    if travel is not None:
+        changes["travel_mm"] = travel
+    if speed is not None:
+        changes["speed_mm_s"] = speed
+    if home is not None:
+        changes["home_on_connect"] = home
+    return replace(g, **changes)
+
+
+def _open(cfg: Any) -> Any:
+    from rig.clock import SystemClock
+    from rig.devices import DeviceError
+    from rig.guide import open_guide
+
+    try:
+        return open_guide(cfg, SystemClock())
+    except DeviceError as e:
+        raise click.ClickException(f"cannot open the guide: {e}") from None
+
+
+def _close(dev: Any) -> None:
+    from rig.devices import DeviceError
+
+    try:
+        dev.close()
+    except DeviceError as e:
+        raise click.ClickException(f"{e}. The guide may still be moving!") from None
+
+
+_target = [
+    click.option("--url", help="serial:///dev/ttyACM0?baud=115200, tcp://HOST:PORT, emulator://"),
+    click.option("--config", type=click.Path(dir_okay=False), help="rig.toml ([guide] table)"),
+    click.option("--travel", type=click.FloatRange(min=1), help="travel in mm [config, or 300]"),
+    click.option("--speed", type=click.FloatRange(min=0.1), help="mm/s [config, or 23]"),
+]
+
+
+def _with_target(f: Any) -> Any:
+    for deco in reversed(_target):
+        f = deco(f)
+    return f
+
+
+def _report(dev: Any) -> str:
+    s = dev.state()
+    return f"z={s.z_mm:.3f} mm ({s.status})"
+
+
+@click.group(help="Drive the camera's linear guide (GRBL 1.1) by hand.")
+def guide() -> None:
+    pass
+
+
+@guide.command(help="Run GRBL's homing cycle ($H).")
+@_with_target
+def home(url: str | None, config: str | None, travel: float | None, speed: float | None) -> None:
+    from rig.devices import DeviceError
+
+    cfg = _guide_config(url, config, travel, speed, home=False)
+    dev = _open(cfg)
+    try:
+        click.echo(f"guide {cfg.url}: homing")
+        dev.home()
+        click.echo(f"guide {cfg.url}: homed, {_report(dev)}")
+    except KeyboardInterrupt:
+        click.echo("interrupted: stopping")
+    except DeviceError as e:
+        raise click.ClickException(str(e)) from None
+    finally:
+        _close(dev)
+
+
+@guide.command(help="Move to Z mm (0 = lowest camera) with one G1 move and wait until there.")
+@click.argument("z", type=float)
+@_with_target
+@click.option(
+    "--home/--no-home",
+    default=None,
+    help="home first [config's home_on_connect; with --url: --home]",
+)
+def move(
+    z: float,
+    url: str | None,
+    config: str | None,
+    travel: float | None,
+    speed: float | None,
+    home: bool | None,
+) -> None:
+    from rig.devices import DeviceError, LimitError
+
+    if home is None and url is not None:
+        home = True
+    cfg = _guide_config(url, config, travel, speed, home)
+    if not 0 <= z <= cfg.travel_mm:
+        raise click.ClickException(f"guide {cfg.url}: z={z:g} mm outside 0..{cfg.travel_mm:g} mm")
+    dev = _open(cfg)
+    try:
+        start = dev.state().z_mm
+        click.echo(f"guide {cfg.url}: {_report(dev)} -> z={z:.3f} mm at {cfg.speed_mm_s:g} mm/s")
+        dev.line_to(z)
+        dev.wait_idle(abs(z - start) / cfg.speed_mm_s * 1.5 + 10.0)
+        click.echo(f"guide {cfg.url}: {_report(dev)}")
+    except KeyboardInterrupt:
+        click.echo("interrupted: holding")
+    except (DeviceError, LimitError) as e:
+        raise click.ClickException(str(e)) from None
+    finally:
+        _close(dev)
+
+
+@guide.command(help="Show position, state and the GRBL settings that matter.")
+@_with_target
+def status(url: str | None, config: str | None, travel: float | None, speed: float | None) -> None:
+    from rig.devices import DeviceError
+
+    cfg = _guide_config(url, config, travel, speed, home=False)
+    dev = _open(cfg)
+    try:
+        s = dev.settings
+        click.echo(f"guide {cfg.url}: GRBL {dev.version}, {_report(dev)}")
+        click.echo(
+            f"  Z: travel $132={s.get(132, float('nan')):g} mm, max rate "
+            f"$112={s.get(112, float('nan')):g} mm/min, accel $122={s.get(122, float('nan')):g} "
+            f"mm/s2, {s.get(102, float('nan')):g} steps/mm"
+        )
+        flags = {20: "soft limits", 21: "hard limits", 22: "homing"}
+        click.echo("  " + ", ".join(f"{n} {'on' if s.get(k) else 'off'}" for k, n in flags.items()))
+        for m in dev.messages:
+            click.echo(f"  [MSG:{m}]")
+    except DeviceError as e:
+        raise click.ClickException(str(e)) from None
+    finally:
+        _close(dev)
