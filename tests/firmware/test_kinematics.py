@@ -72,12 +72,22 @@ def test_joint_heights_follow_the_hardware_notes() -> None:
         assert p[2] - GEO.home_height_mm == pytest.approx(expected, abs=1e-9)
 
 
+def _reachable(p: Pose) -> bool:
+    try:
+        horn_angles(p, GEO)
+    except Unreachable:
+        return False
+    return True
+
+
+# Full tilt with a few mm of heave reaches the edge of the workspace (e.g. 15° at
+# 62° with −3 mm heave is out of reach): draw only poses the linkage can take.
 poses = st.builds(
     Pose,
     tilt_deg=st.floats(0.0, 15.0),
     direction_deg=st.floats(0.0, 360.0, exclude_max=True),
     heave_mm=st.floats(-3.0, 3.0),
-)
+).filter(_reachable)
 
 
 @settings(max_examples=200, deadline=None)

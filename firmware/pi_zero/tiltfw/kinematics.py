@@ -167,25 +167,42 @@ def pose_from_horn_angles(
 ) -> Pose:
     """Forward kinematics by Newton's method on (tx, ty, h): the closed form only goes
     one way. Converges in 3-5 steps from the previous pose; the fakes use it to work
-    out where the servos really put the dish."""
-    target = tuple(math.radians(a) for a in angles_deg)
+    out where the servos really put the dish. Near the edge of the workspace a full
+    Newton step can land on an unreachable pose, so steps are halved until they don't."""
+    target = [math.radians(a) for a in angles_deg]
     g = guess or Pose()
-    x = (*g.tilt_vector(), g.heave_mm)
-    step = 1e-6
-    for _ in range(30):
-        f0 = _horn_angles_rad(x[0], x[1], x[2], geo)
-        resid = (f0[0] - target[0], f0[1] - target[1], f0[2] - target[2])
-        if max(abs(r) for r in resid) < 1e-11:
-            break
+    x = [*g.tilt_vector(), g.heave_mm]
+
+    def residual(p: list[float]) -> list[float]:
+        f = _horn_angles_rad(p[0], p[1], p[2], geo)
+        return [f[0] - target[0], f[1] - target[1], f[2] - target[2]]
+
+    h = 1e-7
+    r0 = residual(x)  # raises if even the starting guess is out of reach
+    for _ in range(40):
+        if max(abs(r) for r in r0) < 1e-11:
+            return Pose.from_tilt_vector(x[0], x[1], x[2])
         cols = []
         for j in range(3):
             xp = list(x)
-            xp[j] += step
-            fp = _horn_angles_rad(xp[0], xp[1], xp[2], geo)
-            cols.append(((fp[0] - f0[0]) / step, (fp[1] - f0[1]) / step, (fp[2] - f0[2]) / step))
-        jac = vec.transpose((cols[0], cols[1], cols[2]))
-        dx = vec.solve3(jac, resid)
-        x = (x[0] - dx[0], x[1] - dx[1], x[2] - dx[2])
-    else:
-        raise Unreachable(f"forward kinematics did not converge for horn angles {angles_deg}")
-    return Pose.from_tilt_vector(x[0], x[1], x[2])
+            xp[j] += h
+            try:
+                rp = residual(xp)
+                cols.append(((rp[0] - r0[0]) / h, (rp[1] - r0[1]) / h, (rp[2] - r0[2]) / h))
+            except Unreachable:  # at the edge: difference backwards instead
+                xp[j] -= 2 * h
+                rp = residual(xp)
+                cols.append(((r0[0] - rp[0]) / h, (r0[1] - rp[1]) / h, (r0[2] - rp[2]) / h))
+        dx = vec.solve3(vec.transpose((cols[0], cols[1], cols[2])), (r0[0], r0[1], r0[2]))
+        lam = 1.0
+        while True:
+            xn = [x[i] - lam * dx[i] for i in range(3)]
+            try:
+                rn = residual(xn)
+                break
+            except Unreachable:
+                lam /= 2.0
+                if lam < 1e-6:
+                    raise
+        x, r0 = xn, rn
+    raise Unreachable(f"forward kinematics did not converge for horn angles {list(angles_deg)}")
