@@ -82,38 +82,43 @@ def _bands(flags: np.ndarray) -> list[tuple[int, int]]:
     return out
 
 
-def classify_rows(features: np.ndarray, model: LightModel) -> LightVerdict:
+def _edge_bands(flags: np.ndarray, min_rows: int) -> list[tuple[int, int]]:
+    """Bands of flagged rows that touch the first or the last row. A rolling shutter
+    mixes lights from an edge inwards; a band in the middle is the scene (a glare
+    spot, a bright object), not the light."""
+    n = flags.size
+    return [b for b in _bands(flags) if (b[0] == 0 or b[1] == n) and b[1] - b[0] >= min_rows]
+
+
+def classify_rows(features: np.ndarray, model: LightModel, *, leak_check: bool = True) -> LightVerdict:
     chroma, value = features[0], features[1]
     n = chroma.size
-    cls = np.where(
-        value < model.dark_below, 2, np.where(chroma < model.uv_below, 1, 0)
-    )  # 0 w, 1 uv, 2 dark
+    cls = np.where(value < model.dark_below, 2, np.where(chroma < model.uv_below, 1, 0))  # 0 w, 1 uv, 2 dark
     counts = np.bincount(cls, minlength=3)
     major = int(np.argmax(counts))
     names = ("white", "uv", "dark")
     min_rows = max(1, int(math.ceil(model.min_rows_frac * n)))
-    other = n - int(counts[major])
-    if other >= min_rows:
-        lit = [names[k] for k in range(3) if counts[k] >= min_rows]
-        bands = _bands(cls != major)
-        first = bands[0] if bands else (0, 0)
+    bands = _edge_bands(cls != major, min_rows)
+    if bands:
+        b = bands[0]
+        lit = sorted({names[major], *(names[int(c)] for c in cls[b[0] : b[1]])})
         return LightVerdict(
             "mixed",
-            f"rows {100 * first[0] // n}-{100 * first[1] // n}% differ from the rest: lit by {' and '.join(lit)}",
-            other / n,
+            f"rows {100 * b[0] // n}-{100 * b[1] // n}% lit differently from the rest ({' and '.join(lit)})",
+            (b[1] - b[0]) / n,
         )
-    if major == 1:
+    if major == 1 and leak_check:
         level = float(np.median(chroma))
         leak = (chroma > level + model.leak) & (value >= model.dark_below)
-        bands = [b for b in _bands(leak) if b[1] - b[0] >= min_rows]
+        bands = _edge_bands(leak, min_rows)
         if bands:
             b = bands[0]
             return LightVerdict(
                 "mixed",
                 f"UV frame with white light in rows {100 * b[0] // n}-{100 * b[1] // n}%",
-                float(leak.sum()) / n,
+                (b[1] - b[0]) / n,
             )
-    return LightVerdict(names[major], "image", other / n)
+    return LightVerdict(names[major], "image", float(counts.sum() - counts[major]) / n)
 
 
 class LightChecker:
@@ -128,16 +133,19 @@ class LightChecker:
         self._uv_ref: np.ndarray | None = None
 
     def check(self, features: np.ndarray) -> LightVerdict:
-        v = classify_rows(features, self.model)
+        ref = self._uv_ref
+        has_ref = ref is not None and ref.shape == features[0].shape
+        # with a reference, the leak test against it replaces the frame-internal one
+        v = classify_rows(features, self.model, leak_check=not has_ref)
         if v.light != "uv":
             return v
-        ref = self._uv_ref
-        if ref is not None and ref.shape == features[0].shape:
+        if has_ref:
+            assert ref is not None
             n = ref.size
             min_rows = max(1, int(math.ceil(self.model.min_rows_frac * n)))
             up = features[0] - ref > self.leak_ref
-            for b in _bands(up):
-                if (b[0] == 0 or b[1] == n) and b[1] - b[0] >= min_rows:
+            for b in _edge_bands(up, min_rows):
+                if True:
                     return LightVerdict(
                         "mixed",
                         f"UV frame brighter in green than the last UV frame in rows "

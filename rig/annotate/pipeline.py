@@ -498,14 +498,24 @@ class Annotator:
                 return False
             if final:
                 return all(q.fut.done() for q in pairs_q)
-            w, u = ps.pair.white.seq, ps.pair.uv.seq
-            if u < w:  # helper UV comes after the white frame: wait until it is known
-                if last_pushed <= w + 3:
-                    return False
-                for q in pairs_q:
-                    if q is not ps and w < q.pair.uv.seq <= w + 3 and not q.fut.done():
-                        return False
-            return True
+            w = ps.pair.white.seq
+            # helpers: UV frames up to 3 before and 5 after the white frame (pairs ahead)
+            if last_pushed <= w + 5:
+                return False
+            return all(q.fut.done() for q in pairs_q if w - 3 <= q.pair.uv.seq <= w + 5)
+
+        def uv_lookup(seq: int) -> tuple[float, Keypoints] | None:
+            if seq in uv_done:
+                return uv_done[seq]
+            for q in pairs_q:  # a pair ahead, done but not finalised yet
+                if q.pair.uv.seq == seq and q.fut.done():
+                    r = q.fut.result()
+                    if r.error or r.keypoints is None or r.uv_features is None:
+                        return None
+                    if classify_rows(r.uv_features, checker.model).light != "uv":
+                        return None
+                    return (q.uv.t, r.keypoints)
+            return None
 
         def drain_pairs(final: bool = False) -> None:
             while pairs_q and ready_to_finalise(pairs_q[0], final):
@@ -516,6 +526,7 @@ class Annotator:
                     st,
                     checker,
                     uv_done,
+                    uv_lookup,
                     stream,
                     dedup,
                     t_first or 0.0,
@@ -622,6 +633,7 @@ class Annotator:
         st: SessionStats,
         checker: LightChecker,
         uv_done: dict[int, tuple[float, Keypoints]],
+        uv_lookup: Callable[[int], tuple[float, Keypoints] | None],
         stream: FrameStream,
         dedup: Deduper,
         t_first: float,
@@ -658,36 +670,37 @@ class Annotator:
         if kp.grasp is None:
             return drop("no marker", kp.note or "ink hidden or not in view")
         width, height = cam.width, cam.height
-        # carry the markers to the white frame's time with the UV frame on its other side
+        # carry the markers to the white frame's time: interpolate with the UV frame on
+        # its other side, or extrapolate with the next UV frame on the same side
         sign = 1 if ws > us else -1
         helper = None
         for s in (ws + sign, ws + 2 * sign, ws + 3 * sign):
-            if s in uv_done and abs(uv_done[s][0] - w.t) <= 2.5 * period:
-                helper = uv_done[s]
+            hh = uv_lookup(s)
+            if hh is not None and abs(hh[0] - w.t) <= 2.5 * period:
+                helper = hh
                 break
+        if helper is None:
+            d = 1 if us > ws else -1
+            for s in (us + d, us + 2 * d, us + 3 * d):
+                hh = uv_lookup(s)
+                if hh is not None and abs(hh[0] - u.t) <= 2.5 * period:
+                    helper = hh
+                    break
         pts = list(kp.points)
         conf = list(kp.confidence)
         interp = "none"
         if helper is not None and helper[0] != u.t:
             a = (w.t - u.t) / (helper[0] - u.t)
             hp = helper[1].points
-            max_step = max(3.0, 0.35 * ps.radius_px)
+            # a keypoint that jumped further than a dish can move is a different marker
+            max_step = max(3.0, 0.35 * ps.radius_px) * max(1.0, abs(helper[0] - u.t) / period)
             moved_any = False
             for i, ((x, y, v), (hx, hy, hv)) in enumerate(zip(pts, hp, strict=False)):
-                if (
-                    v > 0
-                    and hv > 0
-                    and math.hypot(hx - x, hy - y) <= max_step * max(1.0, abs(1 / a) if a else 1.0)
-                ):
+                if v > 0 and hv > 0 and math.hypot(hx - x, hy - y) <= max_step:
                     pts[i] = (x + a * (hx - x), y + a * (hy - y), v)
                     moved_any = True
-            interp = (
-                "interpolated"
-                if moved_any and 0 <= a <= 1
-                else "extrapolated"
-                if moved_any
-                else "none"
-            )
+            if moved_any:
+                interp = "interpolated" if 0 <= a <= 1 else "extrapolated"
         st.interp[interp] += 1
         grasp = (pts[-1][0], pts[-1][1]) if pts[-1][2] > 0 else None
         if grasp is None:
