@@ -102,6 +102,11 @@ def _opener(kind: str) -> Callable[..., Any]:
         raise ConfigError("", kind, f"no driver available for {kind}: {e}") from None
 
 
+def open_device(kind: str, cfg: Any, clock: Clock) -> Any:
+    """Open one device by kind ("epuck2", "khepera4", "guide", "lights", "camera", "tilt")."""
+    return _opener(kind)(cfg, clock)
+
+
 def open_real_rig(cfg: RigConfig, robot: RobotConfig, use_tilt: bool) -> Rig:
     """Open every device by its URL. Whatever opened is closed again if a later one fails."""
     clock = SystemClock()

@@ -86,3 +86,35 @@ def test_epuck_sweep_over_tcp(emulated, tmp_path):
     assert result.exit_code == 0, result.output
     assert "epuck (epuck2)" in result.output
     assert SessionReader(out).topics_present()[ch.IMAGE] >= 20
+
+
+def test_doctor_reports_every_device_with_latency(emulated):
+    path, _ = emulated
+    r = CliRunner().invoke(main, ["doctor", "--config", str(path)])
+    assert r.exit_code == 0, r.output
+    for name in (
+        "robot epuck (epuck2)",
+        "robot khepera (khepera4)",
+        "guide",
+        "lights",
+        "camera",
+        "tilt",
+    ):
+        assert name in r.output
+    assert r.output.count("OK") == 6
+    assert "round trip" in r.output
+
+
+def test_doctor_names_a_dead_device_and_exits_nonzero(emulated, tmp_path):
+    path, _ = emulated
+    text = path.read_text()
+    import re
+
+    dead = tmp_path / "dead.toml"
+    dead.write_text(
+        re.sub(r'(\[robots\.epuck\][^\[]*url = )"[^"]*"', r'\1"tcp://127.0.0.1:9"', text)
+    )
+    r = CliRunner().invoke(main, ["doctor", "--config", str(dead)])
+    assert r.exit_code == 1
+    assert "FAIL" in r.output and "tcp://127.0.0.1:9" in r.output
+    assert r.output.count("OK") == 5
