@@ -96,7 +96,7 @@ def _fingerprint(key: Any) -> str:
 def _policies(known_hosts: Path, trust: bool) -> Any:
     import paramiko
 
-    class Reject(paramiko.MissingHostKeyPolicy):
+    class Reject(paramiko.MissingHostKeyPolicy):  # type: ignore[misc]  # untyped base
         def missing_host_key(self, client: Any, hostname: str, key: Any) -> None:
             raise DeployError(
                 f"{hostname} is not in {known_hosts} (its key: {_fingerprint(key)}). "
@@ -105,7 +105,7 @@ def _policies(known_hosts: Path, trust: bool) -> Any:
                 "then re-run with --trust-new-host to record it."
             )
 
-    class TrustAndRecord(paramiko.MissingHostKeyPolicy):
+    class TrustAndRecord(paramiko.MissingHostKeyPolicy):  # type: ignore[misc]
         def __init__(self) -> None:
             self.recorded: str | None = None
 

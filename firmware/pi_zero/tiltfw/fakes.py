@@ -129,7 +129,7 @@ class FakePlant:
         # Specific force: reaction to gravity (+z, 1 g) plus the robot's acceleration.
         f_world = vec.add((0.0, 0.0, 1.0), p.external_accel_g(t))
         accel = vec.add(vec.mat_vec(world_to_sensor, f_world), p.accel_bias_g)
-        accel = tuple(a + self._rng.gauss(0.0, p.accel_noise_g) for a in accel)
+        accel = vec.add(accel, self._noise(p.accel_noise_g))
         # Body rate: the rotation between this sample and the previous one.
         gyro: Vec3 = (0.0, 0.0, 0.0)
         if self._last_imu is not None and t > self._last_imu[0]:
@@ -138,9 +138,12 @@ class FakePlant:
                 vec.rotation_vector(delta), math.degrees(1.0) / (t - self._last_imu[0])
             )
         self._last_imu = (t, r_sensor)
-        gyro = vec.add(gyro, p.gyro_bias_dps)
-        gyro = tuple(g + self._rng.gauss(0.0, p.gyro_noise_dps) for g in gyro)
-        return ImuSample((accel[0], accel[1], accel[2]), (gyro[0], gyro[1], gyro[2]), 25.0)
+        gyro = vec.add(vec.add(gyro, p.gyro_bias_dps), self._noise(p.gyro_noise_dps))
+        return ImuSample(accel, gyro, 25.0)
+
+    def _noise(self, sigma: float) -> Vec3:
+        g = self._rng.gauss
+        return (g(0.0, sigma), g(0.0, sigma), g(0.0, sigma))
 
 
 class FakeServos:

@@ -38,7 +38,7 @@ class PigpioServos:
 
     def __init__(self, gpios: Sequence[int], host: str = "localhost", port: int = 8888) -> None:
         try:
-            import pigpio  # type: ignore[import-not-found]
+            import pigpio
         except ImportError as e:
             raise ServoError(
                 "pigpio is not installed: sudo apt install python3-pigpio pigpio"
@@ -127,7 +127,7 @@ class PCA9685Servos:
 
 def open_smbus(bus_number: int) -> I2CBus:
     try:
-        from smbus2 import SMBus  # type: ignore[import-not-found]
+        from smbus2 import SMBus
     except ImportError as e:
         raise ServoError("smbus2 is not installed: sudo apt install python3-smbus2") from e
     bus: I2CBus = SMBus(bus_number)
