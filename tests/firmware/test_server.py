@@ -223,3 +223,23 @@ def test_shutdown_really_levels_the_plant() -> None:
     time.sleep(0.05)
     assert hw.plant.pose().tilt_deg == pytest.approx(0.0, abs=1e-6)
     r.close()
+
+
+def test_level_calibration_is_saved_and_survives_a_restart(tmp_path: Path) -> None:
+    cal = tmp_path / "imu-calibration.json"
+    with TiltEmulator(extra_args=["--calibration-file", str(cal)]) as emu:
+        r = Raw(emu.url)
+        assert r.ok("get_state")["imu"]["calibrated"] is False
+        result = r.ok("calibrate_level")
+        r.close()
+    assert result["saved_to"] == str(cal)
+    saved = json.loads(cal.read_text())
+    assert saved["accel_offset_g"] == pytest.approx(result["accel_offset_g"], abs=1e-5)
+    assert [p.name for p in tmp_path.iterdir() if ".tmp-" in p.name] == []  # written atomically
+    with TiltEmulator(extra_args=["--calibration-file", str(cal)]) as emu:
+        r = Raw(emu.url)
+        time.sleep(0.6)  # let the filter settle on the loaded offsets
+        state = r.ok("get_state")
+        r.close()
+    assert state["imu"]["calibrated"] is True
+    assert state["measured"]["tilt_deg"] < 0.1
