@@ -58,8 +58,9 @@ class Epuck2Model:
     battery_raw: int = 3400  # ≈ 4.15 V
     proximity: list[int] = field(default_factory=lambda: [40, 38, 12, 9, 10, 11, 37, 41])
     selector: int = 3
-    left: int = 0
+    left: int = 0  # speeds in effect (clamped at ±1100, as the motor driver does)
     right: int = 0
+    echo: tuple[int, int] = (0, 0)  # what `E`/0xBB report: the value as sent, unclamped
     leds: int = 0
     calibrations: int = 0
     speed_log: list[SpeedChange] = field(default_factory=list)
@@ -81,6 +82,7 @@ class Epuck2Model:
         with self.lock:
             self._advance()
             self.set_commands += 1
+            self.echo = (left, right)
             left, right = max(-clamp, min(clamp, left)), max(-clamp, min(clamp, right))
             if (left, right) != (self.left, self.right):
                 self.speed_log.append(SpeedChange(self.now(), left, right))
@@ -228,7 +230,7 @@ class SercomMachine:
         elif cmd == codec.SET_ALL_ACTUATORS:
             m.apply(Actuators.decode(args))
         elif cmd == codec.GET_SPEEDS:
-            self._reply += struct.pack("<hh", m.left, m.right)
+            self._reply += struct.pack("<hh", *m.echo)
         elif cmd == codec.GET_STEPS:
             s = m.steps16()
             self._reply += struct.pack("<hh", s.left, s.right)
@@ -255,7 +257,7 @@ class SercomMachine:
             m.set_speeds(nums[0], nums[1])
             return b"d\r\n"
         if letter == "E":
-            return f"e,{m.left},{m.right}\r\n".encode()
+            return f"e,{m.echo[0]},{m.echo[1]}\r\n".encode()
         if letter == "Q":
             left, right = m.steps()
             return f"q,{left},{right}\r\n".encode()

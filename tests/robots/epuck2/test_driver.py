@@ -93,7 +93,7 @@ def test_deadman_stops_a_robot_whose_caller_went_quiet(emu, link_url):
         latency = emu.model.speed_log[-1].t - t_cmd
         assert 0.2 <= latency < 0.5  # dead-man time plus at most a cycle or two
         assert len(robot.link.stats().deadman_stops) == 1
-        assert robot.state().left_mm_s == 0
+        _wait(lambda: robot.state().left_mm_s == 0)  # the snapshot after the stop's reply
     finally:
         robot.close()
 
