@@ -125,6 +125,9 @@ class GrblGuide:
         self._parser = GrblParser()
         self._cv = threading.Condition()
         self._cmd_lock = threading.Lock()
+        # Held by the follower for a whole step, and by whoever clears its target, so a
+        # stop can never be overtaken by a jog the follower was just about to send.
+        self._motion_lock = threading.Lock()
         self._write_lock = threading.Lock()
         # --- guarded by _cv -------------------------------------------------------------------
         self._status: Status | None = None
@@ -300,7 +303,7 @@ class GrblGuide:
 
     def feed_hold(self) -> None:
         """`!`: decelerate and pause (a jog is cancelled instead); `resume()` continues."""
-        with self._cv:
+        with self._motion_lock, self._cv:
             self._follow.target = None
         self._held = True
         self._write(codec.FEED_HOLD)
@@ -312,16 +315,21 @@ class GrblGuide:
     def stop(self, timeout_s: float = 10.0) -> None:
         """Feed hold, wait until stopped, then soft reset to drop queued motion.
         A reset while still decelerating would raise ALARM:3, hence the wait."""
-        with self._cv:
+        with self._motion_lock, self._cv:
             self._follow = _Follow()
             if self._link_error is not None:
                 raise self._link_error
             if self._critical:
                 return  # already halted, only a reset is served
-        st = self.request_status(timeout_s=min(timeout_s, 2.0))
-        if st.state in ("Alarm", "Home"):
-            if st.state == "Home":
-                self.reset()  # aborts homing (ALARM:6): the only way to stop it
+        try:
+            st = self.request_status(timeout_s=min(timeout_s, 1.0))
+        except DeviceTimeout:
+            # No report: homing (GRBL ignores `?` then) or a wedged board. A feed hold
+            # does not stop homing; a reset does (ALARM:6) and is the last resort.
+            self._write(codec.FEED_HOLD)
+            self.reset()
+            return
+        if st.state == "Alarm":
             return
         if st.state == "Idle" and not self._line_moves:
             return  # nothing moving or queued: no reset needed
@@ -648,7 +656,8 @@ class GrblGuide:
         while not self._closed:
             try:
                 self._query(min_gap_s=self._poll_period)
-                self._follow_step()
+                with self._motion_lock:
+                    self._follow_step()
             except DeviceError as e:
                 with self._cv:
                     if self._link_error is not None:
@@ -660,7 +669,7 @@ class GrblGuide:
 
     def _settle_follow(self) -> None:
         """Before a G-code line or $H: end any jog (G-code is locked out while jogging)."""
-        with self._cv:
+        with self._motion_lock, self._cv:
             f = self._follow
             active = f.target is not None or bool(f.queued) or f.cancelling
             f.target = None

@@ -289,3 +289,27 @@ def test_open_guide_errors_name_the_url() -> None:
         open_guide(GuideConfig(url="sim"))
     with pytest.raises(TransportError, match="/dev/nonexistent-guide"):
         open_guide(GuideConfig(url="serial:///dev/nonexistent-guide?baud=115200"))
+
+
+def test_stop_during_homing_aborts_it() -> None:
+    import threading
+
+    with GrblEmulator({**FAST, 25: 600.0}, start_z_mm=-200.0) as e:
+        g = connect(e)
+        errors: list[BaseException] = []
+
+        def homing() -> None:
+            try:
+                g.home()
+            except BaseException as exc:
+                errors.append(exc)
+
+        th = threading.Thread(target=homing)
+        th.start()
+        time.sleep(0.3)
+        assert e.machine.state == "Home"
+        g.stop()  # `?` is ignored while homing: the driver falls back to a reset
+        th.join(5)
+        assert e.machine.state == "Alarm" and e.machine.v == 0.0
+        assert errors and "ALARM:6" in str(errors[0])
+        g.close()
