@@ -65,7 +65,6 @@ class OpenCvCamera:
         self.controls: dict[str, str] = {}
         self._clock = clock
         self._seq = 0
-        self._last_t: float | None = None
         factory = capture_factory or cv2.VideoCapture
         self._cap = factory(source, cv2.CAP_ANY if api is None else api)
         if not self._cap.isOpened():
@@ -156,7 +155,6 @@ class OpenCvCamera:
             t_raw=raw,
         )
         self._seq += 1
-        self._last_t = t
         return frame
 
     def close(self) -> None:
