@@ -22,7 +22,14 @@ from rig.devices import DeviceError, TiltPlatform
 from rig.tiltplatform.client import TiltClient, TiltCommandError
 from rig.tiltplatform.emulator import TiltEmulator, firmware_dir
 
-__all__ = ["TiltClient", "TiltCommandError", "TiltEmulator", "firmware_dir", "open_tilt"]
+__all__ = [
+    "TiltClient",
+    "TiltCommandError",
+    "TiltEmulator",
+    "firmware_dir",
+    "open_client",
+    "open_tilt",
+]
 
 
 def open_tilt(cfg: TiltConfig, clock: Clock, connect_timeout_s: float = 5.0) -> TiltPlatform:

@@ -151,7 +151,9 @@ class TiltClient:
             self.close(level=False)
             if err is not None:
                 raise err
-            why = f" (last error: {self._connect_error})" if self._connect_error else ""
+            with self._cond:
+                last = self._connect_error
+            why = f" (last error: {last})" if last else ""
             raise DeviceTimeout(
                 f"{self.url}: tilt firmware did not answer within {timeout_s:.3g} s{why}"
             )
@@ -357,11 +359,12 @@ class TiltClient:
             transport = open_link(self.url, self._connect_timeout_s)
         except DeviceError as e:
             log.debug("%s: connect failed: %s", self.url, e)
-            self._connect_error = str(e)
+            with self._cond:
+                self._connect_error = str(e)
             return False
-        self._connect_error = None
         link = _Link(transport)
         with self._cond:
+            self._connect_error = None
             if self._closing:
                 transport.close()
                 return False
