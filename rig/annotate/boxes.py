@@ -215,14 +215,17 @@ def tight_box(
             None, f"region area {area:.0f} px^2 implausible for the dish ({expect:.0f})", area, thr
         )
     ys, xs = np.nonzero(filled)
-    bx0, bx1 = xs.min(), xs.max() + 1
-    by0, by1 = ys.min(), ys.max() + 1
-    ex0, ex1, ey0, ey1 = float(bx0), float(bx1), float(by0), float(by1)
+    # Pixel centres are at integer coordinates (the projection's convention: cx = (W-1)/2),
+    # so pixel j spans [j - 0.5, j + 0.5]. The outermost mask pixels are the dish's
+    # anti-aliased edge, on average half covered: the edge is at their centres.
+    ex0, ex1 = xs.min() + 0.5, xs.max() + 0.5
+    ey0, ey1 = ys.min() + 0.5, ys.max() + 0.5
+    s_x, s_y = fx_ * scale, fy_ * scale
     box = (
-        (x0 + ex0 * fx_) * scale,
-        (y0 + ey0 * fy_) * scale,
-        (x0 + ex1 * fx_) * scale,
-        (y0 + ey1 * fy_) * scale,
+        x0 * scale + ex0 * s_x - 0.5,
+        y0 * scale + ey0 * s_y - 0.5,
+        x0 * scale + ex1 * s_x - 0.5,
+        y0 * scale + ey1 * s_y - 0.5,
     )
     b = clip_box(box, full_size[0], full_size[1])
     if b is None:

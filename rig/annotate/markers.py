@@ -141,19 +141,35 @@ def downsample(img: np.ndarray, f: int) -> np.ndarray:
     return out
 
 
+def pyramid(img: np.ndarray, levels: int) -> list[np.ndarray]:
+    """img, img/2, img/4, ... (exact 2x2 means)."""
+    out = [img]
+    for _ in range(levels):
+        h, w = out[-1].shape[:2]
+        if w < 2 or h < 2:
+            break
+        out.append(cv2.resize(out[-1], (w // 2, h // 2), interpolation=cv2.INTER_LINEAR))
+    return out
+
+
 def coarse_factor(width: int) -> int:
     """Downsampling for the candidate search: markers stay >= ~1.5 px across."""
     return 4 if width >= 1200 else 2 if width >= 560 else 1
 
 
 def _candidates(
-    img_bgr: np.ndarray, model: ColourModel, f: int, max_radius_px: float
+    img_bgr: np.ndarray,
+    model: ColourModel,
+    f: int,
+    max_radius_px: float,
+    small: np.ndarray | None = None,
 ) -> list[tuple[int, int, int, int, float]]:
     """Coarse search: local-contrast (white top-hat) of the score at 1/f scale.
 
     Returns full-resolution search windows (x0, y0, x1, y1, strength)."""
     h, w = img_bgr.shape[:2]
-    small = downsample(img_bgr, f)
+    if small is None:
+        small = downsample(img_bgr, f)
     d = model.direction_bgr().astype(np.float32) * 0.5
     m = np.array([[d[0], d[1], d[2], 128.0]], np.float32)
     s8 = cv2.transform(small, m)  # 0.5*s + 128, saturated
@@ -205,6 +221,7 @@ def detect_markers(
     *,
     max_markers: int = 24,
     coarse: int | None = None,
+    coarse_img: np.ndarray | None = None,
 ) -> list[Marker]:
     """Every ink blob in a UV frame (BGR uint8), biggest (mass) first.
 
@@ -219,7 +236,7 @@ def detect_markers(
     d = model.direction_bgr().astype(np.float32).reshape(1, 3)
     kern = np.ones((3, 3), np.uint8)
     found: list[Marker] = []
-    windows = _candidates(img_bgr, model, f, max_r)
+    windows = _candidates(img_bgr, model, f, max_r, coarse_img)
     if len(windows) > 8 * max_markers:  # a frame full of junk: look at the strongest only
         windows = sorted(windows, key=lambda c: -c[4])[: 8 * max_markers]
     for X0, Y0, X1, Y1, _ in windows:

@@ -48,17 +48,22 @@ class LightModel:
         }
 
 
-def row_features(img_bgr: np.ndarray, max_width: int = 160) -> np.ndarray:
-    """(2, rows) float32: per-row median chroma log((G+8)/(B+8)) and median max channel."""
-    f = 1
-    while img_bgr.shape[1] // (f * 2) >= max_width:
-        f *= 2
-    small = downsample(img_bgr, f) if f > 1 else img_bgr
-    b = small[..., 0].astype(np.float32)
-    g = small[..., 1].astype(np.float32)
-    chroma = cv2.log((g + 8.0) / (b + 8.0))
-    v = small.max(axis=2).astype(np.float32)
-    return np.stack([np.median(chroma, axis=1), np.median(v, axis=1)]).astype(np.float32)
+def row_features(img_bgr: np.ndarray, max_width: int = 160, small: np.ndarray | None = None) -> np.ndarray:
+    """(2, rows) float32: per-row median chroma log((G+8)/(B+8)) and median max channel.
+
+    Computed on a copy at most max_width wide (pass `small` if one is at hand)."""
+    if small is None:
+        f = 1
+        while img_bgr.shape[1] // (f * 2) >= max_width:
+            f *= 2
+        small = downsample(img_bgr, f) if f > 1 else img_bgr
+    b, g, r = cv2.split(np.ascontiguousarray(small))
+    chroma = cv2.log((g.astype(np.float32) + 8.0) / (b.astype(np.float32) + 8.0))
+    v = cv2.max(cv2.max(b, g), r)
+    mid = small.shape[1] // 2  # the upper median: np.partition is 10x faster than np.median here
+    return np.stack(
+        [np.partition(chroma, mid, axis=1)[:, mid], np.partition(v, mid, axis=1)[:, mid].astype(np.float32)]
+    ).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -69,17 +74,10 @@ class LightVerdict:
 
 
 def _bands(flags: np.ndarray) -> list[tuple[int, int]]:
-    out = []
-    start = None
-    for i, f in enumerate(flags):
-        if f and start is None:
-            start = i
-        elif not f and start is not None:
-            out.append((start, i))
-            start = None
-    if start is not None:
-        out.append((start, len(flags)))
-    return out
+    """Runs of True as (start, end) half-open intervals."""
+    f = np.concatenate([[False], np.asarray(flags, bool), [False]])
+    d = np.flatnonzero(f[1:] != f[:-1])
+    return [(int(a), int(b)) for a, b in zip(d[::2], d[1::2], strict=True)]
 
 
 def _edge_bands(flags: np.ndarray, min_rows: int) -> list[tuple[int, int]]:

@@ -31,8 +31,8 @@ KP_COLOURS = [
 @dataclass
 class Sample:
     label: Label
-    white_b64: str
-    uv_b64: str | None
+    white_b64: bytes | str
+    uv_b64: bytes | str | None
 
 
 class Reservoir:
@@ -54,7 +54,7 @@ class Reservoir:
                 self.items[j] = make()
 
 
-def _decode_small(b64: str, target_w: int) -> tuple[np.ndarray, float]:
+def _decode_small(b64: bytes | str, target_w: int) -> tuple[np.ndarray, float]:
     data = np.frombuffer(base64.b64decode(b64), np.uint8)
     img = cv2.imdecode(data, cv2.IMREAD_COLOR)
     if img is None:

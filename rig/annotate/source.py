@@ -208,7 +208,7 @@ class Frame:
     seq: int
     t: float  # exposure start, s
     meta: dict[str, Any] | None
-    image_b64: str | None  # base64 JPEG as stored (decoded in the workers)
+    image_b64: bytes | str | None  # base64 JPEG as stored (decoded in the workers)
     image_format: str
     truth: dict[str, Any] | None
 
@@ -259,7 +259,7 @@ class FrameStream:
                 )
 
         try:
-            for rec in self.reader.records(TOPICS):
+            for rec in records_fast(self.reader, TOPICS):
                 d = rec.data
                 topic = rec.topic
                 if topic == channels.GUIDE:
@@ -302,6 +302,71 @@ class FrameStream:
         finally:
             pass
         yield from flush(1 << 62)
+
+
+@dataclass
+class _Rec:
+    topic: str
+    log_time_ns: int
+    data: dict[str, Any]
+
+    @property
+    def t(self) -> float:
+        return self.log_time_ns / 1e9
+
+
+_DATA_KEY = b'"data":"'
+
+
+def _split_image(raw: bytes) -> dict[str, Any]:
+    """Parse a CompressedImage message without copying its base64 payload through the
+    JSON parser: the payload (base64 has no quotes) is cut out and kept as bytes."""
+    i = raw.find(_DATA_KEY)
+    if i >= 0:
+        a = i + len(_DATA_KEY)
+        b = raw.find(b'"', a)
+        if b > 0:
+            d = json.loads(raw[:a] + raw[b:])
+            d["data"] = raw[a:b]
+            return d
+    return json.loads(raw)
+
+
+def records_fast(reader: SessionReader, topics: tuple[str, ...]) -> Iterator[_Rec]:
+    """SessionReader.records for the annotator's topics, with image payloads left as
+    base64 bytes for the workers to decode. Same linear, truncation-tolerant read:
+    a damaged tail ends the stream and marks reader.status.truncated."""
+    import struct
+
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Metadata
+    from mcap.stream_reader import StreamReader
+
+    wanted = set(topics)
+    chans: dict[int, str] = {}
+    try:
+        with reader.path.open("rb") as f:
+            for rec in StreamReader(f, skip_magic=False).records:
+                if isinstance(rec, Channel):
+                    chans[rec.id] = rec.topic
+                elif isinstance(rec, Message):
+                    topic = chans.get(rec.channel_id)
+                    if topic is None or topic not in wanted:
+                        continue
+                    try:
+                        data = _split_image(rec.data) if topic == channels.IMAGE else json.loads(rec.data)
+                    except ValueError as e:
+                        raise SessionError(
+                            f"{reader.path}: message on {topic} at {rec.log_time} ns is not JSON: {e}"
+                        ) from None
+                    yield _Rec(topic, rec.log_time, data)
+                elif isinstance(rec, Metadata):
+                    pass
+    except SessionError:
+        raise
+    except (McapError, EOFError, ValueError, OSError, struct.error) as e:
+        reader.status.truncated = True
+        reader.status.problem = f"{type(e).__name__}: {e}"
 
 
 def parse_catalog_names(meta: dict[str, dict[str, str]]) -> dict[int, str]:

@@ -15,7 +15,14 @@ import numpy as np
 
 from rig.annotate.boxes import TightResult, tight_box
 from rig.annotate.keypoints import Keypoints, assign, empty
-from rig.annotate.markers import ColourModel, Marker, MarkerLimits, detect_markers
+from rig.annotate.markers import (
+    ColourModel,
+    Marker,
+    MarkerLimits,
+    coarse_factor,
+    detect_markers,
+    pyramid,
+)
 from rig.annotate.pairing import row_features
 
 THUMB_W = 96
@@ -26,7 +33,7 @@ def init_worker() -> None:
     cv2.setNumThreads(1)
 
 
-def decode(b64: str, flags: int = cv2.IMREAD_COLOR) -> np.ndarray | None:
+def decode(b64: bytes | str, flags: int = cv2.IMREAD_COLOR) -> np.ndarray | None:
     try:
         data = np.frombuffer(base64.b64decode(b64), np.uint8)
     except (ValueError, TypeError):
@@ -38,8 +45,8 @@ def decode(b64: str, flags: int = cv2.IMREAD_COLOR) -> np.ndarray | None:
 
 @dataclass(frozen=True)
 class PairJob:
-    uv_b64: str
-    white_b64: str
+    uv_b64: bytes | str
+    white_b64: bytes | str
     width: int  # full resolution expected from the session
     height: int
     colour: ColourModel
@@ -76,6 +83,24 @@ def _core_seeds(
     return seeds, core or seeds[:1]
 
 
+def _small_for_rows(levels: list[np.ndarray], max_width: int = 160) -> np.ndarray:
+    for im in levels:
+        if im.shape[1] <= max_width:
+            return im
+    return levels[-1]
+
+
+def white_scale(width: int, dish_radius_px: float) -> int:
+    """JPEG decode reduction for the white frame: keep ~40+ px across the dish radius."""
+    for f in (4, 2):
+        if width // f >= 320 and dish_radius_px / f >= 40:
+            return f
+    return 1
+
+
+_REDUCED = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4, 8: cv2.IMREAD_REDUCED_COLOR_8}
+
+
 def process_pair(job: PairJob) -> PairOutput:
     out = PairOutput()
     uv = decode(job.uv_b64)
@@ -83,35 +108,34 @@ def process_pair(job: PairJob) -> PairOutput:
         out.error = "UV image could not be decoded"
         return out
     out.uv_size = (uv.shape[1], uv.shape[0])
-    out.uv_features = row_features(uv)
-    out.markers = detect_markers(uv, job.colour, job.limits)
-    out.keypoints = (
-        assign(out.markers, job.layout, job.k) if out.markers else empty(job.k, "no marker")
-    )
-    # the white frame at half resolution when large: enough for boxes, thumbnails and rows
-    half = job.width >= 1200
-    white = decode(job.white_b64, cv2.IMREAD_REDUCED_COLOR_2 if half else cv2.IMREAD_COLOR)
+    f = coarse_factor(uv.shape[1])
+    levels = pyramid(uv, 3 if uv.shape[1] >= 1200 else 2)
+    coarse = levels[{1: 0, 2: 1, 4: 2}[f]]
+    out.uv_features = row_features(uv, small=_small_for_rows(levels))
+    out.markers = detect_markers(uv, job.colour, job.limits, coarse=f, coarse_img=coarse)
+    out.keypoints = assign(out.markers, job.layout, job.k) if out.markers else empty(job.k, "no marker")
+    # the white frame decoded reduced when large: enough for boxes, thumbnails and rows
+    ws = white_scale(job.width, job.dish_radius_px)
+    white = decode(job.white_b64, _REDUCED[ws])
     if white is None:
         out.error = "white image could not be decoded"
         return out
     scale = job.width / white.shape[1]
     out.white_size = (int(round(white.shape[1] * scale)), int(round(white.shape[0] * scale)))
-    out.white_features = row_features(white)
+    wl = pyramid(white, 3)
+    small = _small_for_rows(wl)
+    out.white_features = row_features(white, small=small)
     tw = THUMB_W
     th = max(1, int(round(white.shape[0] * tw / white.shape[1])))
-    out.thumb = cv2.cvtColor(
-        cv2.resize(white, (tw, th), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2GRAY
-    )
+    out.thumb = cv2.cvtColor(cv2.resize(small, (tw, th), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2GRAY)
     out.thumb_scale = job.width / tw
     if job.tight and out.keypoints.grasp is not None:
         seeds, core = _core_seeds(out.keypoints, job.layout)
-        out.tight = tight_box(
-            white, scale, seeds, job.dish_radius_px, (job.width, job.height), core=core
-        )
+        out.tight = tight_box(white, scale, seeds, job.dish_radius_px, (job.width, job.height), core=core)
     return out
 
 
-def frame_features(b64: str, width: int) -> tuple[np.ndarray | None, tuple[int, int]]:
+def frame_features(b64: bytes | str, width: int) -> tuple[np.ndarray | None, tuple[int, int]]:
     """Row profiles of one frame (for frames without a trusted label), from a reduced
     decode that gives the same rows as row_features on the full image."""
     f, flag = 1, cv2.IMREAD_COLOR
