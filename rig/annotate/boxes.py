@@ -204,22 +204,24 @@ def tight_box(
         )
         if far <= rw * rw:
             keep[i] = True
-    pts = cv2.findNonZero(keep[lab].astype(np.uint8))
-    hull = cv2.convexHull(pts)
-    filled = np.zeros_like(mask)
-    cv2.fillConvexPoly(filled, hull, 1)
-    area = float(filled.sum()) * fx_ * fy_ * scale * scale
+    # The silhouette of a dish is convex: its box is the box of the regions kept.
+    idx = np.flatnonzero(keep)
+    lx = stats[idx, cv2.CC_STAT_LEFT]
+    ly = stats[idx, cv2.CC_STAT_TOP]
+    xs_min, ys_min = int(lx.min()), int(ly.min())
+    xs_max = int((lx + stats[idx, cv2.CC_STAT_WIDTH]).max()) - 1
+    ys_max = int((ly + stats[idx, cv2.CC_STAT_HEIGHT]).max()) - 1
+    bw_px = (xs_max - xs_min + 1) * fx_ * scale
+    bh_px = (ys_max - ys_min + 1) * fy_ * scale
+    area = math.pi / 4 * bw_px * bh_px  # the ellipse inscribed in the box
     expect = math.pi * radius_px * radius_px
     if not (0.3 * expect <= area <= 4.0 * expect):
-        return TightResult(
-            None, f"region area {area:.0f} px^2 implausible for the dish ({expect:.0f})", area, thr
-        )
-    ys, xs = np.nonzero(filled)
+        return TightResult(None, f"region area {area:.0f} px^2 implausible for the dish ({expect:.0f})", area, thr)
     # Pixel centres are at integer coordinates (the projection's convention: cx = (W-1)/2),
     # so pixel j spans [j - 0.5, j + 0.5]. The outermost mask pixels are the dish's
     # anti-aliased edge, on average half covered: the edge is at their centres.
-    ex0, ex1 = xs.min() + 0.5, xs.max() + 0.5
-    ey0, ey1 = ys.min() + 0.5, ys.max() + 0.5
+    ex0, ex1 = xs_min + 0.5, xs_max + 0.5
+    ey0, ey1 = ys_min + 0.5, ys_max + 0.5
     s_x, s_y = fx_ * scale, fy_ * scale
     box = (
         x0 * scale + ex0 * s_x - 0.5,

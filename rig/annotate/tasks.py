@@ -8,7 +8,7 @@ same inline, in threads (OpenCV releases the GIL) or in worker processes.
 from __future__ import annotations
 
 import base64
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -26,6 +26,12 @@ from rig.annotate.markers import (
 from rig.annotate.pairing import row_features
 
 THUMB_W = 96
+_REDUCED = {
+    1: cv2.IMREAD_COLOR,
+    2: cv2.IMREAD_REDUCED_COLOR_2,
+    4: cv2.IMREAD_REDUCED_COLOR_4,
+    8: cv2.IMREAD_REDUCED_COLOR_8,
+}
 
 
 def init_worker() -> None:
@@ -98,21 +104,47 @@ def white_scale(width: int, dish_radius_px: float) -> int:
     return 1
 
 
-_REDUCED = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4, 8: cv2.IMREAD_REDUCED_COLOR_8}
+
+
+def uv_scale(width: int) -> int:
+    """JPEG decode reduction for the UV frame. The ink score is chroma, which JPEG stores
+    at half resolution (4:2:0): a half-size decode loses no marker precision (measured:
+    grasp error median 0.09 vs 0.08 px at 1280x720) and saves a third of the decode."""
+    return 2 if width >= 1200 else 1
+
+
+def _rescale(m: Marker, f: int) -> Marker:
+    """Marker found in a 1/f decode → full-resolution pixels (pixel centres at integers)."""
+    if f == 1:
+        return m
+    return replace(
+        m,
+        x=f * m.x + (f - 1) / 2,
+        y=f * m.y + (f - 1) / 2,
+        area=m.area * f * f,
+        mass=m.mass * f * f,
+        major_px=m.major_px * f,
+        minor_px=m.minor_px * f,
+    )
 
 
 def process_pair(job: PairJob) -> PairOutput:
     out = PairOutput()
-    uv = decode(job.uv_b64)
+    fu = uv_scale(job.width)
+    uv = decode(job.uv_b64, _REDUCED[fu])
     if uv is None:
         out.error = "UV image could not be decoded"
         return out
-    out.uv_size = (uv.shape[1], uv.shape[0])
-    f = coarse_factor(uv.shape[1])
-    levels = pyramid(uv, 3 if uv.shape[1] >= 1200 else 2)
-    coarse = levels[{1: 0, 2: 1, 4: 2}[f]]
+    out.uv_size = (uv.shape[1] * fu, uv.shape[0] * fu)
+    f = coarse_factor(uv.shape[1] * fu) // fu or 1
+    levels = pyramid(uv, 3)
+    coarse = levels[min(len(levels) - 1, {1: 0, 2: 1, 4: 2, 8: 3}[f])]
     out.uv_features = row_features(uv, small=_small_for_rows(levels))
-    out.markers = detect_markers(uv, job.colour, job.limits, coarse=f, coarse_img=coarse)
+    lim = job.limits
+    if fu > 1:
+        k = fu * fu
+        lim = MarkerLimits(max(1.0, lim.min_area / k), lim.max_area / k, lim.expected_area / k)
+    out.markers = [_rescale(m, fu) for m in detect_markers(uv, job.colour, lim, coarse=f, coarse_img=coarse)]
     out.keypoints = assign(out.markers, job.layout, job.k) if out.markers else empty(job.k, "no marker")
     # the white frame decoded reduced when large: enough for boxes, thumbnails and rows
     ws = white_scale(job.width, job.dish_radius_px)
