@@ -52,7 +52,7 @@ class _Section:
             return default
         return self.table[name]
 
-    def str(self, name: str, default: Any = ..., choices: tuple[str, ...] | None = None) -> Any:
+    def text(self, name: str, default: Any = ..., choices: tuple[str, ...] | None = None) -> Any:
         v = self.raw(name, default)
         if v is None and default is None:
             return None
@@ -82,7 +82,7 @@ class _Section:
             raise ConfigError(self.path, self._key(name), f"expected {rng}{unit}, got {v!r}")
         return float(v)
 
-    def int(
+    def integer(
         self, name: str, default: Any = ..., lo: int | None = None, hi: int | None = None
     ) -> Any:
         v = self.raw(name, default)
@@ -92,7 +92,7 @@ class _Section:
             raise ConfigError(self.path, self._key(name), f"expected {lo}..{hi}, got {v!r}")
         return v
 
-    def bool(self, name: str, default: Any = ...) -> Any:
+    def flag(self, name: str, default: Any = ...) -> Any:
         v = self.raw(name, default)
         if not isinstance(v, bool):
             raise ConfigError(self.path, self._key(name), f"expected true or false, got {v!r}")
@@ -195,18 +195,18 @@ def load_catalog(path: str | Path) -> Catalog:
     dishes: list[Dish] = []
     for i, entry in enumerate(entries):
         s = _Section(path, f"dish[{i}]", entry)
-        shape = s.str("shape", "bowl", DISH_SHAPES)
+        shape = s.text("shape", "bowl", DISH_SHAPES)
         diameter = s.num("diameter_mm", lo=10, hi=600, unit=" mm")
         height = s.num("height_mm", lo=1, hi=300, unit=" mm")
         d = Dish(
-            name=s.str("name"),
-            class_id=s.int("class_id", lo=0, hi=9999),
+            name=s.text("name"),
+            class_id=s.integer("class_id", lo=0, hi=9999),
             diameter_mm=diameter,
             height_mm=height,
             weight_g=s.num("weight_g", lo=1, hi=20000, unit=" g"),
             ink_rgb=s.rgb("ink_rgb"),
             box_mm=s.num("box_mm", lo=1, hi=1000, unit=" mm"),
-            keypoints=s.str("keypoints", "grasp", KEYPOINT_LAYOUTS),
+            keypoints=s.text("keypoints", "grasp", KEYPOINT_LAYOUTS),
             shape=shape,
             colour_rgb=s.rgb("colour_rgb", (235, 235, 230)),
             foot_diameter_mm=s.num("foot_diameter_mm", 0.0, lo=0, hi=diameter, unit=" mm"),
@@ -367,8 +367,8 @@ def load_config(path: str | Path) -> RigConfig:
     top = _Section(path, "", data)
 
     rig = top.sub("rig", required=True)
-    catalog_rel = rig.str("catalog")
-    rig.str("name", "rig")
+    catalog_rel = rig.text("catalog")
+    rig.text("name", "rig")
     rig.done()
     catalog_path = (
         (path.parent / catalog_rel).resolve()
@@ -385,9 +385,9 @@ def load_config(path: str | Path) -> RigConfig:
     c = top.sub("camera")
     d = CameraConfig()
     camera = CameraConfig(
-        url=c.str("url", d.url),
-        width=c.int("width", d.width, lo=16, hi=8192),
-        height=c.int("height", d.height, lo=16, hi=8192),
+        url=c.text("url", d.url),
+        width=c.integer("width", d.width, lo=16, hi=8192),
+        height=c.integer("height", d.height, lo=16, hi=8192),
         fps=c.num("fps", d.fps, lo=0.1, hi=1000, unit=" frames/s"),
         hfov_deg=c.num("hfov_deg", d.hfov_deg, lo=5, hi=170, unit=" degrees"),
         fx=c.num("fx", None, lo=1, unit=" px"),
@@ -396,8 +396,8 @@ def load_config(path: str | Path) -> RigConfig:
         cy=c.num("cy", None, unit=" px"),
         exposure_ms=c.num("exposure_ms", d.exposure_ms, lo=0.01, hi=1000, unit=" ms"),
         readout_ms=c.num("readout_ms", d.readout_ms, lo=0, hi=1000, unit=" ms"),
-        zed_left_eye=c.bool("zed_left_eye", d.zed_left_eye),
-        jpeg_quality=c.int("jpeg_quality", d.jpeg_quality, lo=10, hi=100),
+        zed_left_eye=c.flag("zed_left_eye", d.zed_left_eye),
+        jpeg_quality=c.integer("jpeg_quality", d.jpeg_quality, lo=10, hi=100),
     )
     c.done()
     period_ms = 1000.0 / camera.fps
@@ -422,7 +422,7 @@ def load_config(path: str | Path) -> RigConfig:
     gd = GuideConfig()
     travel = g.num("travel_mm", gd.travel_mm, lo=1, hi=2000, unit=" mm")
     guide = GuideConfig(
-        url=g.str("url", gd.url),
+        url=g.text("url", gd.url),
         travel_mm=travel,
         height_at_zero_mm=g.num(
             "height_at_zero_mm", gd.height_at_zero_mm, lo=10, hi=5000, unit=" mm"
@@ -432,7 +432,7 @@ def load_config(path: str | Path) -> RigConfig:
             "sweep_max_mm", min(gd.sweep_max_mm, travel), lo=0, hi=travel, unit=" mm"
         ),
         speed_mm_s=g.num("speed_mm_s", gd.speed_mm_s, lo=0.1, hi=500, unit=" mm/s"),
-        home_on_connect=g.bool("home_on_connect", gd.home_on_connect),
+        home_on_connect=g.flag("home_on_connect", gd.home_on_connect),
     )
     g.done()
     if guide.sweep_min_mm > guide.sweep_max_mm:
@@ -441,10 +441,10 @@ def load_config(path: str | Path) -> RigConfig:
     li = top.sub("lights")
     ld = LightsConfig()
     lights = LightsConfig(
-        url=li.str("url", ld.url),
-        white_port=li.int("white_port", ld.white_port, lo=1, hi=32),
-        uv_port=li.int("uv_port", ld.uv_port, lo=1, hi=32),
-        every_n_frames=li.int("every_n_frames", ld.every_n_frames, lo=1, hi=10000),
+        url=li.text("url", ld.url),
+        white_port=li.integer("white_port", ld.white_port, lo=1, hi=32),
+        uv_port=li.integer("uv_port", ld.uv_port, lo=1, hi=32),
+        every_n_frames=li.integer("every_n_frames", ld.every_n_frames, lo=1, hi=10000),
         latency_ms=li.num("latency_ms", ld.latency_ms, lo=0, hi=1000, unit=" ms"),
     )
     li.done()
@@ -455,26 +455,26 @@ def load_config(path: str | Path) -> RigConfig:
     robots: list[RobotConfig] = []
     for name in list(robots_tbl.table):
         r = robots_tbl.sub(name)
-        kind = r.str("kind", choices=ROBOT_KINDS)
+        kind = r.text("kind", choices=ROBOT_KINDS)
         robots.append(
             RobotConfig(
                 name=name,
                 kind=kind,
-                url=r.str("url", "sim"),
+                url=r.text("url", "sim"),
                 speed_mm_s=r.num("speed_mm_s", 60.0, lo=1, hi=800, unit=" mm/s"),
                 axle_mm=r.num("axle_mm", None, lo=10, hi=500, unit=" mm"),
                 deadman_s=r.num("deadman_s", 0.5, lo=0.05, hi=30, unit=" s"),
-                has_tilt=r.bool("has_tilt", False),
+                has_tilt=r.flag("has_tilt", False),
             )
         )
         r.done()
     robots_tbl.done()
     if not robots:
         raise ConfigError(path, "robots", "expected at least one [robots.NAME] table")
-    for r in robots:
-        if r.has_tilt and r.kind != "khepera4":
+    for rc in robots:
+        if rc.has_tilt and rc.kind != "khepera4":
             raise ConfigError(
-                path, f"robots.{r.name}.has_tilt", "only a khepera4 carries the tilt platform"
+                path, f"robots.{rc.name}.has_tilt", "only a khepera4 carries the tilt platform"
             )
 
     tilt: TiltConfig | None = None
@@ -483,7 +483,7 @@ def load_config(path: str | Path) -> RigConfig:
         td = TiltConfig()
         max_tilt = t.num("max_tilt_deg", td.max_tilt_deg, lo=0, hi=15, unit=" degrees")
         tilt = TiltConfig(
-            url=t.str("url", td.url),
+            url=t.text("url", td.url),
             max_tilt_deg=max_tilt,
             rate_dps=t.num("rate_dps", td.rate_dps, lo=0.1, hi=360, unit=" degrees/s"),
             sweep_max_deg=t.num(
@@ -495,12 +495,12 @@ def load_config(path: str | Path) -> RigConfig:
     s = top.sub("sim")
     sd = SimConfig()
     sim = SimConfig(
-        seed=s.int("seed", sd.seed, lo=0),
-        background=s.str("background", sd.background, BACKGROUNDS),
+        seed=s.integer("seed", sd.seed, lo=0),
+        background=s.text("background", sd.background, BACKGROUNDS),
         noise_sigma=s.num("noise_sigma", sd.noise_sigma, lo=0, hi=100),
         fog=s.num("fog", sd.fog, lo=0, hi=1),
-        glare_spots=s.int("glare_spots", sd.glare_spots, lo=0, hi=20),
-        motion_blur=s.bool("motion_blur", sd.motion_blur),
+        glare_spots=s.integer("glare_spots", sd.glare_spots, lo=0, hi=20),
+        motion_blur=s.flag("motion_blur", sd.motion_blur),
         uv_cast_rgb=s.rgb("uv_cast_rgb", sd.uv_cast_rgb),
         robot_slip=s.num("robot_slip", sd.robot_slip, lo=0, hi=0.5),
         light_jitter_ms=s.num("light_jitter_ms", sd.light_jitter_ms, lo=0, hi=1000, unit=" ms"),

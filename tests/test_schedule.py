@@ -4,7 +4,9 @@ from rig.lighting.schedule import SwitchLog, scheduled_light
 
 def test_schedule_alternates_every_n():
     assert [scheduled_light(i, 1).value for i in range(4)] == ["white", "uv", "white", "uv"]
-    assert [scheduled_light(i, 2).value for i in range(6)] == ["white"] * 2 + ["uv"] * 2 + ["white"] * 2
+    assert [scheduled_light(i, 2).value for i in range(6)] == ["white"] * 2 + ["uv"] * 2 + [
+        "white"
+    ] * 2
 
 
 def test_labels_from_switch_times():

@@ -189,7 +189,7 @@ class GrblMachine:
         self.inches = False
         self.motion = 0  # G0
         self.feed = 0.0  # mm/min
-        self._planned = None  # parser position (end of the queue); None = machine position
+        self._planned: float | None = None  # parser position (end of the queue); None = machine
 
     def _planned_pos(self) -> float:
         return self.mpos_z if self._planned is None else self._planned
@@ -457,7 +457,7 @@ class GrblMachine:
             if letter in values:
                 return 25
             values[letter] = v
-        modal = {"motion": None, "dist": None, "units": None}
+        modal: dict[str, int | None] = {"motion": None, "dist": None, "units": None}
         machine = False
         dwell = False
         for g in gs:

@@ -31,8 +31,7 @@ def make_texture(
     lf = cv2.resize(
         rng.normal(0, 1, (max(2, ah // 40), max(2, aw // 40))).astype(np.float32), (aw, ah)
     )
-    hf = rng.normal(0, 1, (ah, aw)).astype(np.float32)
-    hf = cv2.GaussianBlur(hf, (0, 0), 1.2)
+    hf: np.ndarray = cv2.GaussianBlur(rng.normal(0, 1, (ah, aw)).astype(np.float32), (0, 0), 1.2)
     if kind == "green":
         base = np.array([60, 150, 40], np.float32)  # BGR chroma-key cloth
         area = base + (lf * 6 + hf * 10)[..., None]

@@ -98,8 +98,11 @@ class SceneRenderer:
         )
         self._fog_field = None
         if sim.fog > 0:
-            f = rng.random((max(2, h // 48) + 8, max(2, w // 48) + 8)).astype(np.float32)
-            f = cv2.GaussianBlur(f, (0, 0), 1.5)
+            f: np.ndarray = cv2.GaussianBlur(
+                rng.random((max(2, h // 48) + 8, max(2, w // 48) + 8)).astype(np.float32),
+                (0, 0),
+                1.5,
+            )
             f = (f - f.min()) / max(1e-6, float(f.max() - f.min()))
             self._fog_field = f
         self._glare = [
@@ -233,14 +236,14 @@ class SceneRenderer:
 
         # per-pixel normal from the ring and the azimuth around that ring's centre
         m = self.model
-        k = idx.astype(np.int32) - 1
-        k[k < 0] = 0
+        ring_of = idx.astype(np.int32) - 1
+        ring_of[ring_of < 0] = 0
         yy, xx = np.mgrid[0:ch, 0:cw].astype(np.float32)
-        du = xx + x0 - proj.centres_px[k, 0].astype(np.float32)
-        dv = yy + y0 - proj.centres_px[k, 1].astype(np.float32)
+        du = xx + x0 - proj.centres_px[ring_of, 0].astype(np.float32)
+        dv = yy + y0 - proj.centres_px[ring_of, 1].astype(np.float32)
         norm = np.sqrt(du * du + dv * dv) + 1e-6
-        c = m.normal_c[k].astype(np.float32)
-        s = m.normal_s[k].astype(np.float32)
+        c = m.normal_c[ring_of].astype(np.float32)
+        s = m.normal_s[ring_of].astype(np.float32)
         nx, ny, nz = c * du / norm, c * dv / norm, s
         r = proj.rot.astype(np.float32)
         wx = r[0, 0] * nx + r[0, 1] * ny + r[0, 2] * nz
@@ -293,7 +296,7 @@ class SceneRenderer:
 
         if blur_px[0] ** 2 + blur_px[1] ** 2 >= 1.0:
             kern = _line_kernel(*blur_px)
-            alpha = cv2.filter2D(alpha, -1, kern)
+            alpha = np.asarray(cv2.filter2D(alpha, -1, kern))
             layers = {lt: cv2.filter2D(lay, -1, kern) for lt, lay in layers.items()}
         return layers, alpha, vis
 

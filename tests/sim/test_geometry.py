@@ -10,7 +10,9 @@ from rig.sim.geometry import Pinhole, direction, tilt_matrix, yaw_matrix
 def test_tilt_slopes_down_towards_direction():
     r = tilt_matrix(15, 90)  # 90° = up in the image (-y)
     n = r @ [0, 0, 1]
-    assert n == pytest.approx([0, -math.sin(math.radians(15)), math.cos(math.radians(15))], abs=1e-12)
+    assert n == pytest.approx(
+        [0, -math.sin(math.radians(15)), math.cos(math.radians(15))], abs=1e-12
+    )
     # the point of the rim at the slope direction goes down
     assert (r @ direction(math.pi / 2))[2] < 0
 

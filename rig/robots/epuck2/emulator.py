@@ -290,7 +290,7 @@ class WifiMachine:
 
     def packets(self, data: bytes) -> list[codec.WifiPacket]:
         self._buf += data
-        out = []
+        out: list[codec.WifiPacket] = []
         while True:
             start = self._buf.find(bytes([codec.WIFI_HEADER]))
             if start < 0:

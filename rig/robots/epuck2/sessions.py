@@ -150,7 +150,7 @@ class SercomSession:
         return Reading(steps.left, steps.right, prox, volts)
 
     def send_stop(self) -> None:
-        chain = [SetSpeeds(0, 0), GetSpeeds()]
+        chain: list[codec.Command] = [SetSpeeds(0, 0), GetSpeeds()]
         last: Exception | None = None
         for _ in range(2):  # once more after a drain, in case a stale reply was in the way
             self._r.discard()
