@@ -57,7 +57,8 @@ def _probe_robot(dev: Any) -> tuple[str, list[float]]:
 
 def _probe_guide(dev: Any) -> tuple[str, list[float]]:
     st = dev.state()
-    times = _timed(lambda: dev.request_status(), 10) if hasattr(dev, "request_status") else []
+    # a line round trip: GRBL answers `ok` to a zero dwell as soon as the planner is empty
+    times = _timed(lambda: dev.command("G4 P0"), 10) if hasattr(dev, "command") else []
     return f"z {st.z_mm:.2f} mm, {st.status}", times
 
 
