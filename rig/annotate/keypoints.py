@@ -145,7 +145,7 @@ def _grasp_score(i: int, xy: np.ndarray, mass: np.ndarray) -> tuple[float, list[
         return -1.0, [], 0.0
     ring = [order[0]]
     for j in order[1:4]:
-        if d[j] <= r0 * 1.25:  # pick-ring members all sit at one distance
+        if d[j] <= r0 * 1.3:  # pick-ring members all sit at one distance (x cos tilt)
             ring.append(j)
         else:
             break
