@@ -49,14 +49,48 @@ _BACKENDS: dict[str, str] = {
 }
 
 
+# scheme -> "module:function(url, default_port)": the same checks as opening, no I/O
+_CHECKERS: dict[str, str] = {
+    "serial": "rig.transport.serialport:check_serial",
+    "tcp": "rig.transport.tcp:check_tcp",
+    "ssh": "rig.transport.ssh:check_ssh",
+    "mem": "rig.transport.mem:check_mem",
+}
+
+
+def _did_you_mean(url: str) -> str:
+    """A hint for the two slips people make: a bare device path, a bare host:port."""
+    if url.startswith("/"):
+        return f"; for a serial device or Bluetooth rfcomm write serial://{url}"
+    host, sep, port = url.rpartition(":")
+    if sep and host and port.isdigit() and "/" not in url:
+        return f"; for a TCP socket write tcp://{url}"
+    return ""
+
+
 def scheme_of(url: str) -> str:
     scheme, sep, _ = url.partition("://")
     if not sep or not scheme:
         raise TransportError(
             f"{url!r} is not a transport URL (expected one of "
-            f"{', '.join(s + '://' for s in _BACKENDS)})"
+            f"{', '.join(s + '://' for s in _BACKENDS)}){_did_you_mean(url)}"
         )
     return scheme.lower()
+
+
+def check_url(url: str, default_port: int | None = None) -> None:
+    """Refuse a malformed URL at once, with the same message opening it would give,
+    without touching the network or a device: for clients that connect in the
+    background (and retry), so a typo is not mistaken for a device that is down.
+    `default_port` is the port a `tcp://HOST` URL without one would use."""
+    scheme = scheme_of(url)
+    target = _CHECKERS.get(scheme)
+    if target is None:
+        raise TransportError(
+            f"{url}: unknown transport scheme {scheme!r} (known: {', '.join(sorted(_BACKENDS))})"
+        )
+    module, func = target.split(":")
+    getattr(importlib.import_module(module), func)(url, default_port)
 
 
 def open_transport(url: str, timeout_s: float = DEFAULT_TIMEOUT_S) -> Transport:
@@ -80,6 +114,7 @@ __all__ = [
     "Transport",
     "TransportError",
     "TransportTimeout",
+    "check_url",
     "open_transport",
     "scheme_of",
 ]

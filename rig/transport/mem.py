@@ -79,6 +79,11 @@ def mem_listen(name: str) -> MemTransport:
     return device_end
 
 
+def check_mem(url: str, default_port: int | None = None) -> None:
+    if not url.partition("://")[2].split("?")[0].strip("/"):
+        raise TransportError(f"{url}: expected mem://NAME")
+
+
 def open_mem(url: str, timeout_s: float) -> MemTransport:
     name = url.partition("://")[2].split("?")[0].strip("/")
     with _lock:

@@ -14,7 +14,7 @@ import time
 from typing import Any
 
 from rig.transport import TransportError, TransportTimeout
-from rig.transport.url import parse
+from rig.transport.url import ParsedUrl, parse
 
 _OPTIONS = {"baud", "rtscts", "exclusive"}
 
@@ -70,7 +70,7 @@ class SerialTransport:
             self._port.close()
 
 
-def open_serial(url: str, timeout_s: float) -> SerialTransport:
+def _parse_serial(url: str) -> tuple[ParsedUrl, int]:
     u = parse(url, "serial")
     u.take(_OPTIONS)
     if u.host:
@@ -80,6 +80,17 @@ def open_serial(url: str, timeout_s: float) -> SerialTransport:
     if not u.path:
         raise TransportError(f"{url}: no device path")
     baud = int(u.number("baud", 115200, 50, 4_000_000))
+    u.flag("rtscts", False)
+    u.flag("exclusive", True)
+    return u, baud
+
+
+def check_serial(url: str, default_port: int | None = None) -> None:
+    _parse_serial(url)
+
+
+def open_serial(url: str, timeout_s: float) -> SerialTransport:
+    u, baud = _parse_serial(url)
     try:
         import serial
     except ImportError as e:  # pragma: no cover - pyserial is a core dependency

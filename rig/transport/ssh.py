@@ -22,7 +22,7 @@ import time
 from typing import Any
 
 from rig.transport import TransportError, TransportTimeout
-from rig.transport.url import parse
+from rig.transport.url import ParsedUrl, parse
 
 _OPTIONS = {"command", "known_hosts", "key", "pty"}
 _STDERR_KEEP = 2048
@@ -120,14 +120,14 @@ def _load_host_keys(client: Any, url: str, known_hosts: str | None) -> None:
         client.load_system_host_keys("/etc/ssh/ssh_known_hosts")
 
 
-def open_ssh(url: str, timeout_s: float) -> SshTransport:
+def _parse_ssh(url: str) -> tuple[ParsedUrl, dict[str, str], str]:
     u = parse(url, "ssh")
-    q = u.take(_OPTIONS)
     if u.password is not None:
         raise TransportError(
             f"ssh://{u.user}@{u.host}: passwords are never taken from a URL or config; "
             "install a key (authorized_keys on the robot) and use key=FILE or ssh-agent"
         )
+    q = u.take(_OPTIONS)
     if not u.host:
         raise TransportError(f"{url}: expected ssh://USER@HOST[:PORT]?command=...")
     if u.path not in ("", "/"):
@@ -135,6 +135,16 @@ def open_ssh(url: str, timeout_s: float) -> SshTransport:
     command = q.get("command")
     if not command:
         raise TransportError(f"{url}: needs ?command=... (the program to run on the far side)")
+    u.flag("pty", False)
+    return u, q, command
+
+
+def check_ssh(url: str, default_port: int | None = None) -> None:
+    _parse_ssh(url)
+
+
+def open_ssh(url: str, timeout_s: float) -> SshTransport:
+    u, q, command = _parse_ssh(url)
 
     import paramiko
 

@@ -84,18 +84,29 @@ class TcpTransport:
         self._sock.close()
 
 
-def open_tcp(url: str, timeout_s: float, default_port: int | None = None) -> TcpTransport:
+def _parse_tcp(url: str, default_port: int | None) -> tuple[str, int]:
     u = parse(url, "tcp")
     u.take(set())
     port = u.port or default_port
     if not u.host or port is None:
         raise TransportError(f"{url}: expected tcp://HOST:PORT")
+    if u.path not in ("", "/"):
+        raise TransportError(f"{url}: expected tcp://HOST:PORT, with nothing after the port")
+    return u.host, port
+
+
+def check_tcp(url: str, default_port: int | None = None) -> None:
+    _parse_tcp(url, default_port)
+
+
+def open_tcp(url: str, timeout_s: float, default_port: int | None = None) -> TcpTransport:
+    host, port = _parse_tcp(url, default_port)
     try:
-        sock = socket.create_connection((u.host, port), timeout=timeout_s)
+        sock = socket.create_connection((host, port), timeout=timeout_s)
     except TimeoutError as e:
-        raise TransportTimeout(f"{url}: no answer from {u.host}:{port} in {timeout_s:.3g} s") from e
+        raise TransportTimeout(f"{url}: no answer from {host}:{port} in {timeout_s:.3g} s") from e
     except OSError as e:
-        raise TransportError(f"{url}: cannot connect to {u.host}:{port}: {e.strerror or e}") from e
+        raise TransportError(f"{url}: cannot connect to {host}:{port}: {e.strerror or e}") from e
     return TcpTransport(url, sock, write_timeout_s=timeout_s)
 
 

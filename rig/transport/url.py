@@ -78,3 +78,12 @@ def parse(url: str, scheme: str) -> ParsedUrl:
         path=unquote(parts.path),
         query=query,
     )
+
+
+def redact(url: str) -> str:
+    """The URL with any password replaced by `***`, for messages and logs."""
+    parts = urlsplit(url)
+    if parts.password is None:
+        return url
+    host = parts.netloc.rpartition("@")[2]
+    return parts._replace(netloc=f"{parts.username or ''}:***@{host}").geturl()

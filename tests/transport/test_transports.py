@@ -8,11 +8,18 @@ import time
 
 import pytest
 
-from rig.transport import TransportError, TransportTimeout, open_transport, scheme_of
+from rig.transport import (
+    TransportError,
+    TransportTimeout,
+    check_url,
+    open_transport,
+    scheme_of,
+)
 from rig.transport.fd import open_pty
 from rig.transport.mem import mem_listen, mem_pair
 from rig.transport.stream import StreamReader
 from rig.transport.tcp import TcpListener
+from rig.transport.url import redact
 
 
 def _roundtrip(a, b) -> None:
@@ -136,6 +143,60 @@ def test_unknown_scheme_and_garbage_url():
         open_transport("bt://00:11:22")
     with pytest.raises(TransportError, match="not a transport URL"):
         scheme_of("/dev/ttyUSB0")
+
+
+@pytest.mark.parametrize(
+    ("url", "hint"),
+    [
+        ("/dev/rfcomm0", "write serial:///dev/rfcomm0"),
+        ("192.168.1.20:1000", "write tcp://192.168.1.20:1000"),
+        ("khepera4", r"expected one of serial://, tcp://, ssh://, mem://\)$"),
+    ],
+)
+def test_bare_paths_and_host_ports_get_the_url_to_write(url, hint):
+    with pytest.raises(TransportError, match=hint):
+        open_transport(url)
+
+
+@pytest.mark.parametrize(
+    ("url", "message"),
+    [
+        ("serial://dev/ttyACM0", "three slashes"),
+        ("serial:///dev/ttyACM0?buad=9600", "unknown option 'buad'"),
+        ("serial:///dev/ttyACM0?baud=fast", "is not a number"),
+        ("serial:///dev/ttyACM0?rtscts=maybe", "not a yes/no value"),
+        ("tcp://host", r"expected tcp://HOST:PORT$"),
+        ("tcp://host:80/path", "nothing after the port"),
+        ("tcp://host:123456", "port is not a number"),
+        ("ssh://root@khepera4", r"needs \?command="),
+        ("ssh://root@khepera4/kh4server", "not in the path"),
+        ("ssh://root:secret@khepera4?command=kh4server&bogus=1", "passwords are never taken"),
+        ("ssh://root@khepera4?command=kh4server&pty=2", "not a yes/no value"),
+        ("mem://", "expected mem://NAME"),
+        ("usb://1-2", "unknown transport scheme 'usb'"),
+    ],
+)
+def test_check_url_refuses_what_opening_would_refuse_without_any_io(url, message):
+    with pytest.raises(TransportError, match=message) as e:
+        check_url(url)
+    assert "secret" not in str(e.value)
+
+
+def test_check_url_accepts_good_forms_and_a_default_port():
+    for url in (
+        "serial:///dev/rfcomm0?baud=115200",
+        "serial:///dev/ttyACM0?rtscts=1&exclusive=0",
+        "tcp://192.168.1.20:1000",
+        "ssh://root@khepera4:2222?command=kh4server%20/dev/tty&pty=1",
+        "mem://robot",
+    ):
+        check_url(url)
+    check_url("tcp://tiltpi.local", default_port=8765)
+
+
+def test_redact_hides_only_the_password():
+    assert redact("ssh://root:pw@host:22?command=x") == "ssh://root:***@host:22?command=x"
+    assert redact("tcp://host:1000") == "tcp://host:1000"
 
 
 def test_stream_reader_framing_and_deadlines():
