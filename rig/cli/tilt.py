@@ -43,13 +43,18 @@ def _client(url: str, timeout_s: float) -> Iterator[Any]:
         raise click.ClickException(f"cannot reach the tilt platform: {e}") from None
     try:
         yield client
+    except BaseException as failure:
+        try:
+            client.close()  # levels; the first error is the one to report
+        except DeviceError as e:
+            click.echo(f"warning: {e}", err=True)
+        if isinstance(failure, DeviceError):
+            raise click.ClickException(str(failure)) from None
+        raise
+    try:
+        client.close()
     except DeviceError as e:
         raise click.ClickException(str(e)) from None
-    finally:
-        try:
-            client.close()
-        except DeviceError as e:
-            click.echo(f"warning: could not level on the way out: {e}", err=True)
 
 
 def _describe(hello: dict[str, Any] | None, raw: dict[str, Any]) -> str:

@@ -35,7 +35,14 @@ from typing import Any
 from rig.clock import Clock
 from rig.devices import DeviceError, DeviceTimeout, LimitError, TiltState
 from rig.tiltplatform.protocol import LineSplitter, Reply, ReplyError, decode_reply, encode_request
-from rig.transport import Transport, TransportError, TransportTimeout, open_transport, scheme_of
+from rig.transport import (
+    Transport,
+    TransportError,
+    TransportTimeout,
+    check_url,
+    open_transport,
+    scheme_of,
+)
 
 log = logging.getLogger(__name__)
 
@@ -132,6 +139,7 @@ class TiltClient:
         self.reconnects = 0
         self.reasserts = 0
         self._connect_error: str | None = None
+        self._link_seen = False  # a connection was accepted at least once
         self._ready = threading.Event()
         self._supervisor: threading.Thread | None = None
 
@@ -139,7 +147,9 @@ class TiltClient:
 
     def connect(self, timeout_s: float = 5.0) -> TiltClient:
         """Start the link threads; return once the firmware answered hello and a first
-        state. Raises DeviceTimeout/DeviceError if it does not within timeout_s."""
+        state. Raises DeviceTimeout/DeviceError if it does not within timeout_s; a
+        malformed URL raises at once (the link thread would only retry it)."""
+        check_url(self.url, default_port=DEFAULT_PORT if scheme_of(self.url) == "tcp" else None)
         if self._supervisor is None:
             self._supervisor = threading.Thread(
                 target=self._supervise, name="tilt-link", daemon=True
@@ -154,6 +164,8 @@ class TiltClient:
             with self._cond:
                 last = self._connect_error
             why = f" (last error: {last})" if last else ""
+            if not last and self._link_seen:
+                why = " (it accepted the connection but sent no reply: the firmware's port?)"
             raise DeviceTimeout(
                 f"{self.url}: tilt firmware did not answer within {timeout_s:.3g} s{why}"
             )
@@ -165,14 +177,35 @@ class TiltClient:
         return self
 
     def close(self, level: bool = True, timeout_s: float = 2.0) -> None:
-        """Always levels first (best effort: the firmware also levels when we go)."""
+        """Levels first, then stops the link threads. If the level could not be
+        confirmed (no link, no reply, refused) the client is closed anyway and
+        DeviceError says so: the firmware then levels by itself, when it notices the
+        connection is gone or its watchdog runs out. Never blocks for much longer
+        than `timeout_s`. `level=False` only lets go (for observers)."""
         if self._closed:
             return
-        if level and self.connected:
-            try:
-                self.request("level", timeout_s=timeout_s)
-            except DeviceError as e:
-                log.warning("%s: could not level before closing: %s", self.url, e)
+        problem: str | None = None
+        if level:
+            if self.connected:
+                try:
+                    self.request("level", timeout_s=timeout_s)
+                except DeviceError as e:
+                    problem = str(e).removeprefix(f"{self.url}: ")
+            elif self._supervisor is not None:
+                problem = "not connected to the firmware"
+        try:
+            self._stop_threads(timeout_s)
+        finally:
+            if problem is not None:
+                watchdog = (self._hello or {}).get("watchdog_s")
+                within = f" within {watchdog:g} s" if isinstance(watchdog, int | float) else ""
+                raise DeviceError(
+                    f"{self.url}: could not level the tilt platform on close ({problem}); "
+                    f"its firmware levels it by itself{within} once it hears nothing from "
+                    "this client"
+                )
+
+    def _stop_threads(self, timeout_s: float) -> None:
         with self._cond:
             self._closing = True
             self._cond.notify_all()
@@ -365,6 +398,7 @@ class TiltClient:
         link = _Link(transport)
         with self._cond:
             self._connect_error = None
+            self._link_seen = True
             if self._closing:
                 transport.close()
                 return False

@@ -290,3 +290,41 @@ def test_emulator_url_runs_the_firmware_and_stops_it() -> None:
     platform.close()
     with pytest.raises(DeviceError):
         open_link(url, 0.5)
+
+
+def test_a_malformed_url_fails_at_once_without_starting_the_link() -> None:
+    for url, hint in [
+        ("127.0.0.1:8765", "write tcp://127.0.0.1:8765"),
+        ("tcp://tiltpi.local:8765/x", "nothing after the port"),
+        ("tcp://:8765", "expected tcp://HOST:PORT"),
+    ]:
+        c = TiltClient(url, SystemClock())
+        with pytest.raises(DeviceError, match=hint):
+            c.connect(timeout_s=30.0)
+        assert c._supervisor is None  # nothing retried in the background
+
+
+def test_a_port_that_accepts_but_never_answers_is_named_as_such() -> None:
+    with socket.create_server(("127.0.0.1", 0)) as silent:
+        url = f"tcp://127.0.0.1:{silent.getsockname()[1]}"
+        c = TiltClient(url, SystemClock(), link_timeout_s=0.2)
+        with pytest.raises(DeviceError, match="accepted the connection but sent no reply"):
+            c.connect(timeout_s=1.0)
+
+
+def test_close_after_the_firmware_went_away_reports_that_it_could_not_level(
+    tmp_path: Path,
+) -> None:
+    emu = TiltEmulator(watchdog_s=WATCHDOG_S, log_path=tmp_path / "fw.log")
+    emu.start()
+    try:
+        c = TiltClient(emu.url, SystemClock(), heartbeat_s=0.05, link_timeout_s=0.5).connect()
+        c.set_tilt(5.0, 0.0)
+    finally:
+        emu.stop()
+    eventually(lambda: not c.connected)
+    with pytest.raises(DeviceError, match=r"could not level the tilt platform on close.*itself"):
+        c.close()
+    with pytest.raises(DeviceError, match="closed"):
+        c.set_tilt(1.0, 0.0)
+    c.close()  # once is enough: a second close is a no-op
