@@ -15,6 +15,7 @@ from rig.clock import SystemClock
 from rig.config import RigConfig
 from rig.devices import Light
 from rig.rig import open_device
+from rig.transport.url import redact
 
 
 @dataclass(frozen=True)
@@ -105,7 +106,8 @@ def run_doctor(cfg: RigConfig) -> Iterator[Check]:
     plan.append(("camera", cfg.camera.url, "camera", cfg.camera, _probe_camera))
     if cfg.tilt is not None:
         plan.append(("tilt platform", cfg.tilt.url, "tilt", cfg.tilt, _probe_tilt))
-    for name, url, kind, dev_cfg, probe in plan:
+    for name, raw_url, kind, dev_cfg, probe in plan:
+        url = redact(raw_url)  # a password in a URL is refused; never print it
         if url == "sim":
             yield Check(name, url, True, "simulated (nothing to open)")
             continue

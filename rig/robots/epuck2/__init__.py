@@ -20,6 +20,7 @@ def open_robot(cfg: RobotConfig, clock: Clock) -> Epuck2:
     robot and URL if it cannot be reached or does not answer."""
     from rig.devices import DeviceError
     from rig.robots.epuck2.driver import connect_epuck2
+    from rig.transport.url import redact
 
     if cfg.kind != "epuck2":
         raise DeviceError(f"robot {cfg.name!r}: kind is {cfg.kind!r}, not 'epuck2'")
@@ -33,4 +34,4 @@ def open_robot(cfg: RobotConfig, clock: Clock) -> Epuck2:
             raise
         # Transport errors start with the URL; say which robot it is, once.
         msg = msg.removeprefix(f"{cfg.url}: ")
-        raise type(e)(f"robot {cfg.name!r} ({cfg.url}): {msg}") from e
+        raise type(e)(f"robot {cfg.name!r} ({redact(cfg.url)}): {msg}") from e

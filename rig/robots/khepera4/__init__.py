@@ -20,6 +20,7 @@ def open_robot(cfg: RobotConfig, clock: Clock) -> Khepera4:
     DeviceError naming the robot and URL if it cannot be reached or does not answer."""
     from rig.devices import DeviceError
     from rig.robots.khepera4.driver import connect_khepera4
+    from rig.transport.url import redact
 
     if cfg.kind != "khepera4":
         raise DeviceError(f"robot {cfg.name!r}: kind is {cfg.kind!r}, not 'khepera4'")
@@ -33,4 +34,4 @@ def open_robot(cfg: RobotConfig, clock: Clock) -> Khepera4:
             raise
         # Transport errors start with the URL; say which robot it is, once.
         msg = msg.removeprefix(f"{cfg.url}: ")
-        raise type(e)(f"robot {cfg.name!r} ({cfg.url}): {msg}") from e
+        raise type(e)(f"robot {cfg.name!r} ({redact(cfg.url)}): {msg}") from e

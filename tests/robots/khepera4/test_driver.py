@@ -183,3 +183,11 @@ def test_open_robot_from_config_over_ssh(sshd):
         assert robot.name == "khep" and robot.axle_mm == 105.4
     finally:
         robot.close()
+
+
+def test_a_password_in_the_url_is_refused_and_never_echoed():
+    url = "ssh://root:hunter2@khepera4?command=kh4server"
+    cfg = RobotConfig(name="k1", kind="khepera4", url=url)
+    with pytest.raises(DeviceError, match=r"'k1' \(ssh://root:\*\*\*@khepera4.*passwords") as e:
+        open_robot(cfg, SystemClock())
+    assert "hunter2" not in str(e.value)
