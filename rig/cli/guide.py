@@ -68,7 +68,24 @@ def _close(dev: Any) -> None:
     try:
         dev.close()
     except DeviceError as e:
-        raise click.ClickException(f"{e}. The guide may still be moving!") from None
+        raise click.ClickException(str(e)) from None
+
+
+def _position_caveat(dev: Any, homed: bool) -> str | None:
+    """Opening the port reset GRBL, so unless it homed just now its z is counted
+    from wherever the carriage happened to stand: say so next to every z shown."""
+    if homed:
+        return None
+    if not dev.settings.get(22):
+        return (
+            "homing is off ($22=0): opening the port reset the Arduino and GRBL counts z "
+            "from where the carriage stood then; z is right only if it started at the "
+            "bottom (z=0)"
+        )
+    return (
+        "not homed (only unlocked): GRBL counts z from where the carriage stood when the "
+        "port was opened; run `rig guide home` or move with --home"
+    )
 
 
 _target = [
@@ -120,7 +137,7 @@ def home(url: str | None, config: str | None, travel: float | None, speed: float
 @click.option(
     "--home/--no-home",
     default=None,
-    help="home first [config's home_on_connect; with --url: --home]",
+    help="home first [config's home_on_connect; with --url: home if GRBL has homing on]",
 )
 def move(
     z: float,
@@ -132,14 +149,31 @@ def move(
 ) -> None:
     from rig.devices import DeviceError, LimitError
 
-    if home is None and url is not None:
-        home = True
     cfg = _guide_config(url, config, travel, speed, home)
+    # --url alone: home when GRBL can ($22=1); an explicit --home or the config's
+    # home_on_connect must home, or fail saying why.
+    want_home = True if home is None and url is not None else cfg.home_on_connect
+    required = home is not None or url is None
     if not 0 <= z <= cfg.travel_mm:
         raise click.ClickException(f"guide {cfg.url}: z={z:g} mm outside 0..{cfg.travel_mm:g} mm")
-    dev = _open(cfg)
+    from dataclasses import replace
+
+    dev = _open(replace(cfg, home_on_connect=False))  # home below, once $22 is known
     try:
+        homed = False
+        if want_home and dev.settings.get(22):
+            click.echo(f"guide {cfg.url}: homing")
+            dev.home()
+            homed = True
+        elif want_home and required:
+            raise click.ClickException(
+                f"guide {cfg.url}: cannot home: homing is disabled in GRBL ($22=0); enable it "
+                "(needs a limit switch) or move with --no-home"
+            )
         start = dev.state().z_mm
+        caveat = _position_caveat(dev, homed=homed)
+        if caveat:
+            click.echo(f"warning: {caveat}", err=True)
         click.echo(f"guide {cfg.url}: {_report(dev)} -> z={z:.3f} mm at {cfg.speed_mm_s:g} mm/s")
         dev.line_to(z)
         dev.wait_idle(abs(z - start) / cfg.speed_mm_s * 1.5 + 10.0)
@@ -171,6 +205,9 @@ def status(url: str | None, config: str | None, travel: float | None, speed: flo
         click.echo("  " + ", ".join(f"{n} {'on' if s.get(k) else 'off'}" for k, n in flags.items()))
         for m in dev.messages:
             click.echo(f"  [MSG:{m}]")
+        caveat = _position_caveat(dev, homed=False)
+        if caveat:
+            click.echo(f"  note: {caveat}")
     except DeviceError as e:
         raise click.ClickException(str(e)) from None
     finally:

@@ -192,13 +192,27 @@ class GrblGuide:
 
     def close(self) -> None:
         """Holds first (feed hold, then a reset that flushes queued motion), then
-        stops the threads and closes the link."""
+        stops the threads and closes the link. Never hangs. Raises DeviceError if the
+        hold could not be confirmed on a link that was still up (the carriage may
+        still be moving); a link already lost was reported by the call that saw it,
+        and an alarm has halted motion already, so neither raises here."""
         if self._closed:
             return
-        with contextlib.suppress(DeviceError):
-            if self._link_error is None:
+        failure: DeviceError | None = None
+        if self._link_error is None:
+            try:
                 self.hold()
+            except GrblAlarm:
+                pass  # GRBL halts all motion in an alarm
+            except DeviceError as e:
+                failure = e
         self._shutdown()
+        if failure is not None:
+            why = str(failure).removeprefix(f"guide {self.url}: ")
+            raise DeviceError(
+                f"guide {self.url}: could not confirm the hold on close ({why}); "
+                "the carriage may still be moving"
+            ) from failure
 
     def _shutdown(self) -> None:
         self._closed = True

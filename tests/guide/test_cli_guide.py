@@ -32,3 +32,18 @@ def test_errors_exit_nonzero_naming_the_url() -> None:
     assert code == 1 and "cannot open the guide" in out and "/dev/no-such-tty" in out
     code, out = run("status")
     assert code == 2 and "--url URL or --config FILE" in out
+
+
+def test_z_without_homing_comes_with_a_caveat() -> None:
+    # Opening the port resets GRBL: without a homing cycle its z is only relative.
+    code, out = run("move", "50", "--url", "emulator://?homing=0", "--speed", "200")
+    assert code == 0, out
+    assert "homing is off ($22=0)" in out and out.strip().endswith("z=50.000 mm (Idle)")
+    code, out = run("status", "--url", "emulator://?homing=0")
+    assert code == 0 and "note: homing is off ($22=0)" in out
+    code, out = run("status", "--url", "emulator://")
+    assert code == 0 and "note: not homed (only unlocked)" in out
+    code, out = run("move", "290", "--url", "emulator://", "--speed", "200")
+    assert code == 0 and "warning" not in out  # homed first: z is absolute
+    code, out = run("move", "50", "--url", "emulator://?homing=0", "--home")
+    assert code == 1 and "cannot home: homing is disabled in GRBL ($22=0)" in out

@@ -266,6 +266,18 @@ def test_close_holds_the_guide(emu: GrblEmulator) -> None:
     assert emu.machine.mpos_z == z
 
 
+def test_close_on_a_board_that_stopped_answering_says_the_hold_is_unconfirmed(
+    emu: GrblEmulator,
+) -> None:
+    g = connect(emu, home_on_connect=True)
+    g.line_to(150.0, speed_mm_s=10.0)  # 15 s of travel: still moving when close() gives up
+    emu.mute()  # a wedged board or USB-serial bridge: the motion goes on, no replies
+    with pytest.raises(DeviceError, match=r"could not confirm the hold on close.*still be moving"):
+        g.close()
+    assert emu.machine.state == "Run"  # it really was still moving
+    g.close()  # closed now: a no-op
+
+
 def test_travel_longer_than_grbl_is_refused(emu: GrblEmulator) -> None:
     with pytest.raises(
         DeviceError, match=r"\$132=300 mm is shorter than the configured travel 400"
