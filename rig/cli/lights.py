@@ -176,6 +176,12 @@ def status(
             raw = ", ".join(f"wPortStatus=0x{s.status:04X}" for s in st)
             on = any(s.powered for s in st)
             click.echo(f"  {name:5} port {port}: {'on' if on else 'off'} ({raw})")
+        if hasattr(getattr(dev, "backend", None), "transfers"):
+            click.echo(
+                "  note: a fake hub is created afresh by every command, with every port "
+                "powered (as the kernel leaves a new hub); nothing carries over from an "
+                "earlier `rig lights` command"
+            )
         _show_transfers(dev)
     except DeviceError as e:
         raise click.ClickException(str(e)) from None

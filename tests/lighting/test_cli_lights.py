@@ -31,6 +31,7 @@ def test_status_reads_back_both_halves_of_a_usb3_hub() -> None:
     assert code == 0, out
     assert "hub 1-3 + 2-3" in out
     assert "white port 1: on (wPortStatus=0x0100, wPortStatus=0x02A0)" in out
+    assert "a fake hub is created afresh by every command" in out
 
 
 def test_ganged_hub_refused_non_zero() -> None:
