@@ -71,7 +71,8 @@ class Kh4Session:
 
     def handshake(self) -> Reading:
         """`B` (firmware version) until kh4server answers: it may still be starting
-        (over SSH it prints a banner first, and reads nothing until it is up)."""
+        (over SSH it prints a banner first, and reads nothing until it is up); then
+        `I` (reset encoders) and a first `R`, `N`, `V,0`."""
         self._r.drain(quiet_s=0.05, max_s=0.3)
         deadline = time.monotonic() + self._handshake_timeout_s
         while True:
@@ -86,6 +87,9 @@ class Kh4Session:
                     ) from None
         self.version = reply.text()[2:]
         self._r.drain(quiet_s=0.02, max_s=0.2)
+        # `I`: zero the 32-bit encoders, so a long session starts as far from their
+        # wrap as it can (odometry is relative to the first reading either way).
+        self.ask(codec.encode("I"))
         reading = self._poll(sensors=True)
         self._cycle = 1
         return reading

@@ -59,6 +59,17 @@ def test_drives_over_a_pty_and_stops_then_idles_on_close(emu):
     assert all(m.flushed == 0 for m in emu.machines)  # never pipelined
 
 
+def test_connect_resets_the_encoders(emu):
+    emu.model.set_motors("speed", 0, 0)
+    emu.model._pos = [123456.0, -98765.0]  # a previous program left counts behind
+    robot = connect_khepera4("k1", emu.serve_pty(), SystemClock())
+    try:
+        assert emu.model.encoders() == (0, 0)
+        assert robot.state().left_mm == 0.0
+    finally:
+        robot.close()
+
+
 def test_deadman_stops_with_d00_and_holds(emu):
     robot = connect_khepera4("k1", emu.serve_pty(), SystemClock(), deadman_s=0.2)
     try:
