@@ -66,7 +66,7 @@ class SshTransport:
                 data: bytes = chan.recv(max_bytes)
                 if data:
                     return data
-            if chan.eof_received or chan.closed or not self._client.get_transport().is_active():
+            if chan.eof_received or chan.closed or not self._transport_active():
                 raise TransportError(f"{self.url}: {self._why_ended()}")
             left = deadline - time.monotonic()
             if left <= 0:
@@ -75,6 +75,11 @@ class SshTransport:
                 select.select([chan], [], [], min(left, 0.05))
             except (OSError, ValueError):
                 continue
+
+    def _transport_active(self) -> bool:
+        # None once the client was closed (possibly by another thread).
+        transport = self._client.get_transport()
+        return transport is not None and bool(transport.is_active())
 
     def _collect_stderr(self) -> None:
         while self._chan.recv_stderr_ready():
@@ -90,7 +95,7 @@ class SshTransport:
         msg = "the remote command ended"
         if self._chan.exit_status_ready():
             msg += f" with exit status {self._chan.recv_exit_status()}"
-        elif not self._client.get_transport().is_active():
+        elif not self._transport_active():
             msg = "the SSH connection dropped"
         err = self._stderr.decode("utf-8", "replace").strip()
         if err:
