@@ -13,6 +13,7 @@ COMMANDS: dict[str, str] = {
     "sweep": "rig.cli.sweep:sweep",
     "annotate": "rig.cli.annotate:annotate",
     "inspect": "rig.cli.inspect:inspect",
+    "recover": "rig.cli.recover:recover",
     "emulate": "rig.cli.emulate:emulate",
     "doctor": "rig.cli.doctor:doctor",
     "robot": "rig.cli.robot:robot",

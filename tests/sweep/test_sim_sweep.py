@@ -167,3 +167,25 @@ def test_crash_loses_at_most_the_last_flush(tmp_path):
     assert 30 <= counts.get(ch.FRAME, 0) < 120
     assert abs(counts[ch.FRAME] - counts[ch.IMAGE]) <= 1
     assert r.metadata()[ch.META_SESSION]["dish"] == "soup-bowl"
+
+
+def test_recover_makes_a_crashed_session_whole(tmp_path):
+    from click.testing import CliRunner
+
+    from rig.cli import main
+
+    out, _, _ = _sweep(tmp_path, frames=120)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(out.read_bytes()[: out.stat().st_size * 2 // 3])
+    with cut.open("rb") as f, pytest.raises(Exception):  # noqa: B017 - any error: no footer
+        make_reader(f).get_summary()
+    fixed = tmp_path / "fixed.mcap"
+    r = CliRunner().invoke(main, ["recover", str(cut), str(fixed)])
+    assert r.exit_code == 0, r.output
+    assert "cut off" in r.output
+    with fixed.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    before = SessionReader(cut).topics_present()
+    assert SessionReader(fixed).topics_present() == before
+    assert SessionReader(fixed).metadata() == SessionReader(cut).metadata()
