@@ -125,10 +125,54 @@ class LightChecker:
     at the top or bottom whose chroma rose above the reference is white light that
     leaked into the exposure (the rolling shutter's first or last rows)."""
 
-    def __init__(self, model: LightModel, leak_vs_reference: float = 0.18) -> None:
+    def __init__(
+        self,
+        model: LightModel,
+        leak_vs_reference: float = 0.065,
+        white_chroma_drop: float = 0.03,
+        white_value_drop: float = 0.04,
+    ) -> None:
         self.model = model
         self.leak_ref = leak_vs_reference
+        self.white_chroma_drop = white_chroma_drop
+        self.white_value_drop = white_value_drop
         self._uv_ref: np.ndarray | None = None
+        self._white_ref: np.ndarray | None = None
+
+    def check_any(self, features: np.ndarray) -> LightVerdict:
+        """For frames without a trusted label: whichever light the rows say, checked
+        against that light's reference."""
+        v = classify_rows(features, self.model, leak_check=False)
+        if v.light == "white":
+            return self.check_white(features)
+        if v.light == "uv":
+            return self.check(features)
+        return v
+
+    def check_white(self, features: np.ndarray) -> LightVerdict:
+        """A white frame against the last clean white frame: UV light in its first or last
+        rows makes them both dimmer and more violet. Scene changes do not do both at once
+        (a dish or glare arriving brightens, fog or glare leaving makes greener)."""
+        v = classify_rows(features, self.model)
+        if v.light != "white":
+            return v
+        ref = self._white_ref
+        if ref is not None and ref.shape == features.shape:
+            n = ref.shape[1]
+            min_rows = max(1, int(math.ceil(self.model.min_rows_frac * n)))
+            dc = features[0] - ref[0]
+            dv = features[1] / np.maximum(ref[1], 1.0) - 1.0
+            hit = (dc < -self.white_chroma_drop) & (dv < -self.white_value_drop)
+            for b in _edge_bands(hit, min_rows):
+                if b[1] - b[0] <= n // 2:
+                    return LightVerdict(
+                        "mixed",
+                        f"white frame dimmer and more violet than the last white frame in rows "
+                        f"{100 * b[0] // n}-{100 * b[1] // n}%: UV light during readout",
+                        (b[1] - b[0]) / n,
+                    )
+        self._white_ref = features.copy()
+        return v
 
     def check(self, features: np.ndarray) -> LightVerdict:
         ref = self._uv_ref
@@ -143,8 +187,7 @@ class LightChecker:
             min_rows = max(1, int(math.ceil(self.model.min_rows_frac * n)))
             up = features[0] - ref > self.leak_ref
             for b in _edge_bands(up, min_rows):
-                if True:
-                    return LightVerdict(
+                return LightVerdict(
                         "mixed",
                         f"UV frame brighter in green than the last UV frame in rows "
                         f"{100 * b[0] // n}-{100 * b[1] // n}%: white light during readout",

@@ -152,7 +152,22 @@ def make_executor(kind: str, workers: int) -> Executor:
     if kind == "thread":
         cv2.setNumThreads(1)
         return ThreadPoolExecutor(max_workers=workers)
-    return ProcessPoolExecutor(max_workers=workers, initializer=tasks.init_worker)
+    # fork is fastest to start, but a forked child inherits OpenCV's thread pool in a
+    # broken state if the parent used it, and hangs on its first cv2 call: so the
+    # parent goes single-threaded in OpenCV before forking (it does no image work of
+    # its own worth threading). RIG_ANNOTATE_START=forkserver|spawn picks a clean start.
+    import multiprocessing as mp
+
+    method = os.environ.get("RIG_ANNOTATE_START", "fork")
+    try:
+        ctx = mp.get_context(method)
+        if method == "forkserver":
+            ctx.set_forkserver_preload(["rig.annotate.tasks"])
+    except ValueError:  # not on this platform
+        ctx = mp.get_context("spawn")
+    if ctx.get_start_method() == "fork":
+        cv2.setNumThreads(1)
+    return ProcessPoolExecutor(max_workers=workers, initializer=tasks.init_worker, mp_context=ctx)
 
 
 @dataclass
@@ -483,7 +498,7 @@ class Annotator:
                     if feats is None:
                         s.ref.light, s.ref.reason = "undecodable", "image could not be decoded"
                     else:
-                        v = checker.check(feats)
+                        v = checker.check_any(feats)
                         st.frames_by_image[v.light] += 1
                         s.ref.light, s.ref.reason = (
                             v.light,
@@ -659,7 +674,7 @@ class Annotator:
             st.frames_by_image[vu.light] += 1
             if vu.light != "uv":
                 return drop(f"uv frame {vu.light} by its image", vu.reason)
-        vw = classify_rows(r.white_features, checker.model)
+        vw = checker.check_white(r.white_features)
         st.frames_by_image[vw.light] += 1
         if vw.light != "white":
             return drop(f"white frame {vw.light} by its image", vw.reason)
@@ -806,4 +821,3 @@ def annotate(
 
 
 __all__ = ["AnnotateError", "Annotator", "Options", "annotate", "make_executor"]
-_ = os  # os is used by callers that patch the environment in tests

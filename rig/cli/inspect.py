@@ -45,7 +45,7 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
         if images and fr.image_b64 is not None:
             feats, _ = frame_features(fr.image_b64, cam.width if cam else 1280)
             if feats is not None:
-                v = checker.check(feats)
+                v = checker.check_any(feats)
                 by_image[v.light] += 1
                 if lab != "unknown" and v.light != lab:
                     disagree[f"{lab} -> {v.light}"] += 1
