@@ -93,6 +93,8 @@ def test_over_long_line_is_reported_once_and_skipped() -> None:
         (b'{"id": 1, "cmd": "set_tilt", "tilt_deg": 1e999, "direction_deg": 0}', "not_finite"),
         (b'{"id": 1, "cmd": "set_tilt", "tilt_deg": -Infinity, "direction_deg": 0}', "not_finite"),
         (b'{"id": 1, "cmd": "set_tilt", "tilt_deg": true, "direction_deg": 0}', "bad_request"),
+        # an integer too big for a float: refused like infinity, not an internal error
+        (b'{"id": 1, "cmd": "level", "rate_dps": 1' + b"0" * 400 + b"}", "not_finite"),
         (b'{"id": 1, "cmd": "ping", "extra": 1}', "bad_request"),
     ],
 )

@@ -143,9 +143,13 @@ def parse_request(line: bytes) -> Request:
         v = args[name]
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ProtocolError(ErrorCode.BAD_REQUEST, f"{cmd}: {name!r} must be a number", rid)
-        if not math.isfinite(v):
+        try:
+            f = float(v)  # a JSON integer of hundreds of digits does not fit a float
+        except OverflowError:
+            f = math.inf
+        if not math.isfinite(f):
             raise ProtocolError(ErrorCode.NOT_FINITE, f"{cmd}: {name!r} must be finite", rid)
-        args[name] = float(v)
+        args[name] = f
     return Request(rid, cmd, args)
 
 
