@@ -1,0 +1,126 @@
+"""`rig annotate` and `rig inspect` from the command line: CliRunner and a real subprocess."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from test_sim_sessions import rewrite
+
+from rig.cli import main
+from rig.session import channels
+
+RIG = Path(sys.executable).parent / "rig"
+
+
+def invoke(*args: str):
+    return CliRunner().invoke(main, list(args), catch_exceptions=False)
+
+
+def test_annotate_prints_and_writes_the_summary(grasp_session, tmp_path):
+    out = tmp_path / "ds"
+    r = invoke("annotate", str(grasp_session), "--out", str(out), "--workers", "0", "--quiet", "--coco")
+    assert r.exit_code == 0, r.output
+    assert "pairs: seen 150, kept" in r.output
+    assert "dropped" in r.output and "duplicate" in r.output
+    assert "vs truth: grasp error median" in r.output
+    s = json.loads((out / "summary.json").read_text())
+    assert s["pairs_seen"] == 150 and s["task"] == "detect"
+    assert (out / "annotations" / "train.json").exists()
+    # re-export into the same folder: allowed, and nothing stale is left
+    (out / "labels" / "train.cache").write_text("stale")
+    r = invoke("annotate", str(grasp_session), "--out", str(out), "--workers", "0", "--quiet", "--seed", "3")
+    assert r.exit_code == 0
+    assert not (out / "labels" / "train.cache").exists()
+    assert not (out / "annotations").exists()  # no --coco this time
+    assert "labels/" in json.loads((out / "summary.json").read_text())["removed_from_previous_export"]
+
+
+def test_annotate_as_a_real_subprocess(grasp_session, tmp_path):
+    out = tmp_path / "ds"
+    p = subprocess.run(
+        [str(RIG), "annotate", str(grasp_session), "--out", str(out), "--pose", "--split", "0.7,0.3"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert p.returncode == 0, p.stderr
+    assert "dataset:" in p.stdout and "(pose)" in p.stdout
+    y = (out / "data.yaml").read_text()
+    assert "kpt_shape: [9, 3]" in y and "test:" not in y
+    rows = [ln.split() for f in (out / "labels").rglob("*.txt") for ln in f.read_text().splitlines()]
+    assert rows and all(len(r) == 32 for r in rows)
+
+
+def test_not_an_mcap(tmp_path):
+    bad = tmp_path / "notes.mcap"
+    bad.write_text("hello")
+    r = invoke("annotate", str(bad), "--out", str(tmp_path / "ds"), "--workers", "0")
+    assert r.exit_code == 1 and "not an MCAP file" in r.output
+
+
+def test_missing_file_and_bad_options(grasp_session, tmp_path):
+    r = invoke("annotate", str(tmp_path / "nope.mcap"), "--out", str(tmp_path / "ds"))
+    assert r.exit_code == 2 and "no such file" in r.output
+    r = invoke("annotate", str(grasp_session), "--out", str(tmp_path / "ds"), "--split", "0.8,x")
+    assert r.exit_code == 2 and "--split" in r.output
+    r = invoke("annotate", str(grasp_session), "--out", str(tmp_path / "ds"), "--dish", "sauce-dish")
+    assert r.exit_code == 2 and "--catalog" in r.output
+
+
+def test_session_without_uv_frames_fails_clearly(grasp_session, tmp_path):
+    def white_only(topic, d):
+        if topic in (channels.FRAME, channels.IMAGE, channels.TRUTH) and d["seq"] % 2 == 1:
+            return None
+        return d
+
+    s = rewrite(grasp_session, tmp_path / "white.mcap", white_only)
+    r = invoke("annotate", str(s), "--out", str(tmp_path / "ds"), "--workers", "0", "--quiet")
+    assert r.exit_code == 1
+    assert "no UV frames" in r.output
+
+
+def test_no_markers_anywhere_fails_clearly(grasp_session, tmp_path):
+    cat = tmp_path / "cat.toml"
+    cat.write_text(
+        '[[dish]]\nname = "sauce-dish"\nclass_id = 0\ndiameter_mm = 90\nheight_mm = 28\nweight_g = 70\n'
+        'ink_rgb = [255, 40, 40]\nbox_mm = 96\n'  # red ink: the session's ink is green
+    )
+    r = invoke(
+        "annotate", str(grasp_session), "--out", str(tmp_path / "ds"), "--workers", "0", "--quiet",
+        "--catalog", str(cat), "--dish", "sauce-dish",
+    )  # fmt: skip
+    assert r.exit_code == 1
+    assert "no markers found" in r.output and "--calibrate" in r.output
+
+
+def test_refuses_to_write_over_a_foreign_folder(grasp_session, tmp_path):
+    (tmp_path / "mine.txt").write_text("x")
+    r = invoke("annotate", str(grasp_session), "--out", str(tmp_path), "--workers", "0")
+    assert r.exit_code == 1 and "not written by" in r.output
+    assert (tmp_path / "mine.txt").exists()
+
+
+def test_inspect(nine_session, tmp_path):
+    r = invoke("inspect", str(nine_session))
+    assert r.exit_code == 0, r.output
+    assert "frames: 360" in r.output and "pairs (UV + adjacent white): 180" in r.output
+    assert "truncated: no" in r.output and "coverage:" in r.output
+    r = invoke("inspect", str(nine_session), "--images", "--json")
+    d = json.loads(r.output)
+    assert d["frames_by_label"] == {"white": 180, "uv": 180}
+    assert sum(d["frames_by_image_check"].values()) == 360
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(nine_session.read_bytes()[:2_000_000])
+    r = invoke("inspect", str(cut))
+    assert r.exit_code == 0 and "truncated: yes" in r.output
+
+
+@pytest.mark.parametrize("cmd", ["annotate", "inspect"])
+def test_help(cmd):
+    r = invoke(cmd, "--help")
+    assert r.exit_code == 0 and "Example" in r.output
