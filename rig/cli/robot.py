@@ -89,11 +89,28 @@ def robot() -> None:
     pass
 
 
-@robot.command(help="Drive both wheels for a while, then stop. Speeds in mm/s (or --raw).")
+@robot.command(
+    help="""Drive both wheels for a while, then stop (always, Ctrl-C too).
+
+    NAME is a robot of --config (optional if it has only one); or give --kind and
+    --url instead. Speeds are mm/s, or the robot's own units with --raw; over the
+    robot's limit (e-puck2 ~129 mm/s, Khepera IV ~813 mm/s) is refused, not clamped.
+
+    \b
+      rig robot drive epuck --config rig.toml --left 50 --right 50 --seconds 2
+      rig robot drive --kind epuck2 --url tcp://192.168.1.20 --left 30 --right -30
+    """
+)
 @_with_target
-@click.option("--left", type=float, required=True, help="left wheel speed")
-@click.option("--right", type=float, required=True, help="right wheel speed")
-@click.option("--seconds", type=click.FloatRange(min=0, max=600), default=1.0, show_default=True)
+@click.option("--left", type=float, required=True, help="left wheel speed, mm/s (or --raw)")
+@click.option("--right", type=float, required=True, help="right wheel speed, mm/s (or --raw)")
+@click.option(
+    "--seconds",
+    type=click.FloatRange(min=0, max=600),
+    default=1.0,
+    show_default=True,
+    help="how long to drive before the stop",
+)
 @click.option("--raw", is_flag=True, help="native units: e-puck2 steps/s, Khepera pulses/10 ms")
 def drive(
     name: str | None,
@@ -151,7 +168,9 @@ def drive(
     click.echo("stopped")
 
 
-@robot.command(help="Stop the robot (and confirm it stopped).")
+@robot.command(
+    help="Stop the robot and confirm it stopped (NAME of --config, or --kind and --url)."
+)
 @_with_target
 def stop(name: str | None, config: str | None, kind: str | None, url: str | None) -> None:
     target = _resolve(name, config, kind, url)
