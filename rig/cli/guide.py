@@ -15,6 +15,8 @@ from typing import Any
 
 import click
 
+from rig.cli.safety import stopping_on_signals
+
 
 def _guide_config(
     url: str | None,
@@ -114,6 +116,7 @@ def guide() -> None:
 
 @guide.command(help="Run GRBL's homing cycle ($H).")
 @_with_target
+@stopping_on_signals
 def home(url: str | None, config: str | None, travel: float | None, speed: float | None) -> None:
     from rig.devices import DeviceError
 
@@ -139,6 +142,7 @@ def home(url: str | None, config: str | None, travel: float | None, speed: float
     default=None,
     help="home first [config's home_on_connect; with --url: home if GRBL has homing on]",
 )
+@stopping_on_signals
 def move(
     z: float,
     url: str | None,

@@ -13,6 +13,8 @@ from typing import Any
 
 import click
 
+from rig.cli.safety import stopping_on_signals
+
 
 def _lights_config(
     url: str | None, config: str | None, white: int | None, uv: int | None, fake: bool
@@ -91,6 +93,7 @@ def _with_target(f: Any) -> Any:
     return f
 
 
+@stopping_on_signals
 def _switch(
     light_name: str,
     url: str | None,

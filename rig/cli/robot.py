@@ -122,9 +122,17 @@ def drive(
     seconds: float,
     raw: bool,
 ) -> None:
-    from rig.devices import DeviceError, LimitError
+    from rig.cli.safety import stop_on_signals
 
     target = _resolve(name, config, kind, url)
+    with stop_on_signals():  # a kill or a closed terminal stops the robot like Ctrl-C
+        _drive(target, left, right, seconds, raw)
+    click.echo("stopped")
+
+
+def _drive(target: RobotConfig, left: float, right: float, seconds: float, raw: bool) -> None:
+    from rig.devices import DeviceError, LimitError
+
     dev = _open(target)
     unit = "units" if raw else "mm/s"
     click.echo(
@@ -165,7 +173,6 @@ def drive(
         raise click.ClickException(str(e)) from None
     finally:
         _close(dev)  # always a confirmed stop
-    click.echo("stopped")
 
 
 @robot.command(
@@ -173,7 +180,10 @@ def drive(
 )
 @_with_target
 def stop(name: str | None, config: str | None, kind: str | None, url: str | None) -> None:
+    from rig.cli.safety import stop_on_signals
+
     target = _resolve(name, config, kind, url)
-    dev = _open(target)
-    _close(dev)  # close() sends the stop and waits for the robot to confirm it
+    with stop_on_signals():  # let nothing cut the stop short
+        dev = _open(target)
+        _close(dev)  # close() sends the stop and waits for the robot to confirm it
     click.echo(f"{target.name} at {target.url}: stopped")

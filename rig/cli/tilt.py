@@ -11,6 +11,8 @@ from typing import Any
 
 import click
 
+from rig.cli.safety import stopping_on_signals
+
 URL_HELP = "tcp://HOST[:PORT] of the tilt firmware, or emulator:// to run it here"
 
 
@@ -123,6 +125,7 @@ def status(url: str, timeout_s: float, as_json: bool) -> None:
     default=None,
     help="hold this many seconds, then level; default: until Ctrl-C",
 )
+@stopping_on_signals
 def set_tilt(
     tilt_deg: float,
     direction_deg: float,
@@ -162,6 +165,7 @@ def set_tilt(
 @tilt.command("level")
 @url_option
 @click.option("--rate", "rate_dps", type=float, help="slew rate, °/s")
+@stopping_on_signals
 def level(url: str, timeout_s: float, rate_dps: float | None) -> None:
     """Ramp to level and wait until there."""
     with _client(url, timeout_s) as c:
@@ -171,6 +175,7 @@ def level(url: str, timeout_s: float, rate_dps: float | None) -> None:
 
 @tilt.command("calibrate")
 @url_option
+@stopping_on_signals
 def calibrate(url: str, timeout_s: float) -> None:
     """Level, then take the IMU's reading at rest as "level" (stop the robot first)."""
     with _client(url, timeout_s) as c:

@@ -91,7 +91,8 @@ def test_usage_errors():
     assert r.exit_code == 1 and "url 'sim'" in r.output
 
 
-def test_ctrl_c_stops_the_robot(epuck):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_ctrl_c_kill_or_hangup_stops_the_robot(epuck, sig):
     url = epuck.serve_tcp()
     proc = subprocess.Popen(
         [sys.executable, "-m", "rig.cli", "robot", "drive", "--kind", "epuck2", "--url", url,
@@ -105,7 +106,7 @@ def test_ctrl_c_stops_the_robot(epuck):
         while epuck.model.left == 0:
             assert time.monotonic() < deadline, "never started driving"
             time.sleep(0.01)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)  # Ctrl-C, `kill`, or the terminal/SSH session closing
         out, _ = proc.communicate(timeout=10)
     finally:
         if proc.poll() is None:
