@@ -155,14 +155,22 @@ def _grasp_score(i: int, xy: np.ndarray, mass: np.ndarray) -> tuple[float, list[
     # angular regularity: members at multiples of 90 degrees from each other
     angles = [_angle(*(xy[j] - xy[i])) for j in ring]
     reg = 0.0
+    slots = {0}
     for a in angles[1:]:
-        _, off = _slot(a, angles[0])
+        k, off = _slot(a, angles[0])
         reg += off
-    score = len(ring) - 4.0 * spread - 2.0 * reg
+        slots.add(k)
+    # a ring occupies distinct slots; a far-away marker sees a bunched cluster in one
+    score = len(slots) - 4.0 * spread - 2.0 * reg - 0.5 * (len(ring) - len(slots))
     # the next marker out should be clearly farther (the rim), if there is one
     rest = [j for j in order if j not in ring]
     if rest and d[rest[0]] < RING_GAP * radius:
         score -= 0.75
+    if mass[i] >= INDEX_MASS_RATIO * float(np.median(mass[ring])):
+        score -= 1.0  # the grasp marker is a normal one, never heavier than its ring
+    if len(rest) >= 2:  # seen from the grasp point the rim markers are at one distance too
+        rd = d[rest[:4]]
+        score -= float(np.std(rd) / max(float(np.mean(rd)), 1e-6))
     return score, ring, radius
 
 

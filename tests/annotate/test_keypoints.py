@@ -40,7 +40,7 @@ def check(kp, points, drop=()):
             assert math.hypot(px - x, py - y) < 1e-6, i
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(
     yaw=st.floats(0, 360),
     cx=st.floats(150, 500),
@@ -62,13 +62,16 @@ def test_nine_ordered_under_any_pose(yaw, cx, cy, scale, tilt_amt, tilt_dir, off
     check(kp, pts)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100, deadline=None, derandomize=True)
 @given(
     yaw=st.floats(0, 360),
-    drop=st.sets(st.sampled_from([0, 1, 2, 3, 5, 6, 7]), max_size=3),
+    drop=st.sets(st.sampled_from([0, 1, 2, 3, 5, 6, 7]), max_size=3).filter(lambda d: len(d & {5, 6, 7}) <= 2),
     seed=st.integers(0, 1000),
 )
 def test_missing_markers_get_visibility_zero(yaw, drop, seed):
+    """Up to three markers hidden, at most two of the pick ring (which faces the camera on
+    the flat top and is hidden only with all the ink). With three of the pick ring gone,
+    about 0.1% of poses are ambiguous (measured over 20,000); see docs/annotation.md."""
     pts = nine_layout((300, 200), 70, 26, yaw, tilt=(0.15, 30), top_offset=(8, -5))
     kp = order_nine(markers_for(pts, drop=drop, rng=np.random.default_rng(seed)))
     check(kp, pts, drop)

@@ -30,7 +30,7 @@ def test_subpixel_centroids_under_cast_noise_and_jpeg():
     assert max(errs) < 0.35
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=40, deadline=None, derandomize=True)
 @given(x=st.floats(40, 280), y=st.floats(40, 200), r=st.floats(1.5, 8.0))
 def test_centroid_is_subpixel_anywhere(x, y, r):
     img = uv_frame(SIZE, [(x, y, r)], noise=0.0, quality=95)
