@@ -89,11 +89,12 @@ def test_hub_parsers_fail_clearly_on_random_bytes(data: bytes, usb3: bool) -> No
 
 
 def test_selector_forms() -> None:
-    assert parse_selector("1-2.3") == parse_selector("1-2.3")
     s = parse_selector("1-2.3")
-    assert (s.bus, s.ports) == (1, (2, 3))
+    assert (s.bus, s.ports, s.vid) == (1, (2, 3), None) and str(s) == "1-2.3"
+    assert parse_selector("2-1").ports == (1,)
     v = parse_selector("05e3:0608")
-    assert (v.vid, v.pid) == (0x05E3, 0x0608)
+    assert (v.vid, v.pid, v.bus) == (0x05E3, 0x0608, None) and str(v) == "05e3:0608"
+    assert parse_selector("05E3:0608") == v  # hex in either case
     for bad in ("1", "1-", "05e3", "x-1", "1-2..3"):
         with pytest.raises(ValueError, match="neither a hub location"):
             parse_selector(bad)
