@@ -8,6 +8,7 @@ fails loudly instead of stealing bytes from the driver.
 from __future__ import annotations
 
 import contextlib
+import errno
 import select
 import termios
 import time
@@ -104,8 +105,24 @@ def open_serial(url: str, timeout_s: float) -> SerialTransport:
             rtscts=u.flag("rtscts", False),
             exclusive=u.flag("exclusive", True),
         )
-    except serial.SerialException as e:
-        raise TransportError(f"{url}: cannot open {u.path}: {e}") from e
-    except (OSError, ValueError) as e:
-        raise TransportError(f"{url}: cannot open {u.path}: {e}") from e
+    except (serial.SerialException, OSError, ValueError) as e:
+        raise TransportError(f"{url}: cannot open {u.path}: {e}{_open_hint(u.path, e)}") from e
     return SerialTransport(url, port)
+
+
+def _open_hint(path: str, e: BaseException) -> str:
+    """What to do about the three usual reasons a port does not open."""
+    code = getattr(e, "errno", None)
+    text = str(e)
+    if code == errno.ENOENT or "No such file" in text:
+        if path.startswith("/dev/rfcomm"):
+            return (
+                f" (bind it first: `sudo rfcomm bind {path} <MAC> <channel>`; channel 2 "
+                "for an e-puck2, 1 for a Khepera IV)"
+            )
+        return " (is it plugged in? `ls /dev/ttyACM* /dev/ttyUSB*` lists serial ports)"
+    if code == errno.EACCES or "Permission denied" in text:
+        return f" (no permission: add yourself to the group owning {path}, usually dialout)"
+    if "exclusively lock" in text or code in (errno.EBUSY, errno.EAGAIN):
+        return " (another program has it open: screen, minicom, ModemManager, another rig?)"
+    return ""

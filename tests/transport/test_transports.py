@@ -56,6 +56,21 @@ def test_serial_times_out_and_reports_a_vanished_device():
         t.close()
 
 
+def test_serial_open_failures_say_what_to_do():
+    with pytest.raises(TransportError, match=r"bind it first: `sudo rfcomm bind /dev/rfcomm9"):
+        open_transport("serial:///dev/rfcomm9")
+    with pytest.raises(TransportError, match="is it plugged in"):
+        open_transport("serial:///dev/ttyACM-none")
+    pty = open_pty()
+    first = open_transport(pty.url)
+    try:
+        with pytest.raises(TransportError, match="another program has it open"):
+            open_transport(pty.url)  # exclusive by default: no second reader steals bytes
+    finally:
+        first.close()
+        pty.close()
+
+
 def test_serial_url_errors_are_specific():
     with pytest.raises(TransportError, match="cannot open /dev/does-not-exist"):
         open_transport("serial:///dev/does-not-exist")
