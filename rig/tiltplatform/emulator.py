@@ -70,7 +70,8 @@ class TiltEmulator:
         self.ready: dict[str, object] = {}
 
     def command(self) -> list[str]:
-        cmd = [self._python, "-m", "tiltfw", "--fake-hardware", "--host", self._host]
+        cmd = [self._python, "-m", "tiltfw", "--fake-hardware", "--exit-on-stdin-eof"]
+        cmd += ["--host", self._host]
         cmd += ["--port", str(self._port)]
         if self._watchdog_s is not None:
             cmd += ["--watchdog-s", str(self._watchdog_s)]
@@ -89,10 +90,12 @@ class TiltEmulator:
             stderr = self._log
         env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONDONTWRITEBYTECODE="1")
         env.pop("PYTHONPATH", None)  # the firmware must stand on its own
+        # stdin is a pipe only we hold open: if this process dies without stop() (a
+        # kill, a crash), the firmware reads EOF, levels and exits instead of living on.
         self._proc = subprocess.Popen(
             self.command(),
             cwd=cwd,
-            stdin=subprocess.DEVNULL,
+            stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=stderr,
             env=env,
@@ -156,8 +159,9 @@ class TiltEmulator:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 code = proc.wait(timeout=timeout_s)
-            if proc.stdout is not None:
-                proc.stdout.close()
+            for pipe in (proc.stdin, proc.stdout):
+                if pipe is not None:
+                    pipe.close()
         if self._log is not None:
             self._log.close()
             self._log = None

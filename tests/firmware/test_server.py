@@ -243,3 +243,18 @@ def test_level_calibration_is_saved_and_survives_a_restart(tmp_path: Path) -> No
         r.close()
     assert state["imu"]["calibrated"] is True
     assert state["measured"]["tilt_deg"] < 0.1
+
+
+def test_the_emulator_firmware_does_not_outlive_its_launcher(tmp_path: Path) -> None:
+    # What the launcher's death looks like from the firmware: its stdin pipe closes.
+    emu = TiltEmulator(log_path=tmp_path / "fw.log")
+    emu.start()
+    proc = emu._proc
+    assert proc is not None and proc.stdin is not None
+    try:
+        proc.stdin.close()
+        assert proc.wait(timeout=10) == 0  # a clean exit, not a kill
+    finally:
+        emu.stop()
+    log = (tmp_path / "fw.log").read_text()
+    assert "stdin closed" in log and "shutting down: levelling" in log

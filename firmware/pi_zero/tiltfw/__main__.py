@@ -59,6 +59,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="WHO_AM_I the fake IMU reports (0x73/0x70: clone warning; else: error)",
     )
     p.add_argument("--fake-ideal", action="store_true", help="fake IMU without offsets or noise")
+    p.add_argument(
+        "--exit-on-stdin-eof",
+        action="store_true",
+        help="for launchers (rig's emulator): level and exit when stdin reaches end of file, "
+        "i.e. when the process that started this one is gone",
+    )
     p.add_argument("--log-level", default="INFO")
     p.add_argument("--version", action="version", version=f"tiltfw {__version__}")
     return p.parse_args(argv)
@@ -104,6 +110,8 @@ def main(argv: list[str] | None = None) -> int:
         hw = open_real(cfg)
     device = Device(cfg, hw.servos, hw.sensor, build=build_id())
     server = Server(device, cfg.server.host, cfg.server.port, cfg.server.max_clients)
+    if args.exit_on_stdin_eof:
+        server.stop_on_eof(sys.stdin.fileno())
 
     def on_signal(signum: int, _frame: object) -> None:
         log.info("signal %d", signum)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import selectors
 import socket
 import time
@@ -29,6 +30,7 @@ from tiltfw.protocol import (
 log = logging.getLogger(__name__)
 
 MAX_OUTBOX_BYTES = 256 * 1024
+_WATCHED = object()  # selector data of the fd from stop_on_eof()
 READ_CHUNK = 4096
 
 
@@ -60,6 +62,14 @@ class Server:
         self._conns: dict[int, _Conn] = {}
         self._next_id = 1
         self._stop = False
+        self._watched_fd: int | None = None
+
+    def stop_on_eof(self, fd: int) -> None:
+        """Stop (levelling first) once `fd` reads end of file. A launcher passes the
+        read end of a pipe as stdin and keeps the write end: when the launcher dies,
+        however it dies, the pipe closes and the firmware does not live on orphaned."""
+        self._watched_fd = fd
+        self._sel.register(fd, selectors.EVENT_READ, _WATCHED)
 
     @property
     def url(self) -> str:
@@ -118,11 +128,29 @@ class Server:
             if key.data is None:
                 self._accept()
                 continue
+            if key.data is _WATCHED:
+                self._check_watched()
+                continue
             conn: _Conn = key.data
             if mask & selectors.EVENT_READ:
                 self._read(conn)
             if mask & selectors.EVENT_WRITE and conn.id in self._conns:
                 self._write(conn)
+
+    def _check_watched(self) -> None:
+        fd = self._watched_fd
+        assert fd is not None
+        try:
+            data = os.read(fd, 4096)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            data = b""
+        if not data:
+            log.info("stdin closed: the launching process is gone")
+            self._sel.unregister(fd)
+            self._watched_fd = None
+            self.request_stop()
 
     def _accept(self) -> None:
         try:
