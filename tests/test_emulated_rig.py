@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import signal
+import socket
+import subprocess
+import sys
+
 import pytest
 from click.testing import CliRunner
 
@@ -118,3 +123,30 @@ def test_doctor_names_a_dead_device_and_exits_nonzero(emulated, tmp_path):
     assert r.exit_code == 1
     assert "FAIL" in r.output and "tcp://127.0.0.1:9" in r.output
     assert r.output.count("OK") == 5
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_emulate_stops_every_emulator_on_ctrl_c_or_kill(tmp_path, sig):
+    config = small_config(tmp_path)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rig.cli", "emulate", "--config", str(config)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        urls = {}
+        for line in proc.stdout:  # type: ignore[union-attr]
+            key, _, value = line.partition("=")
+            urls[key.strip()] = value.strip().strip('"')
+            if key.strip() == "camera.url":
+                break
+        host, port = urls["tilt.url"].removeprefix("tcp://").rsplit(":", 1)
+        socket.create_connection((host, int(port)), timeout=5).close()  # the firmware is up
+        proc.send_signal(sig)
+        assert proc.wait(timeout=20) == 0  # a clean shutdown, not death by signal
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    with pytest.raises(OSError):  # ...and gone with rig emulate: nothing left behind
+        socket.create_connection((host, int(port)), timeout=5).close()

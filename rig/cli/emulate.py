@@ -8,6 +8,7 @@ from pathlib import Path
 
 import click
 
+from rig.cli.safety import stopping_on_signals
 from rig.config import ConfigError, load_config
 
 
@@ -26,6 +27,7 @@ from rig.config import ConfigError, load_config
     help="Write a copy of the config with every URL pointing at the emulators.",
 )
 @click.option("--seconds", type=float, help="Stop after this long (default: until Ctrl-C).")
+@stopping_on_signals  # `kill` too stops the emulators cleanly (no orphaned firmware)
 def emulate(config_path: str, write_path: str | None, seconds: float | None) -> None:
     """Start emulators for every device of a config and print their URLs.
 
@@ -34,8 +36,10 @@ def emulate(config_path: str, write_path: str | None, seconds: float | None) -> 
     doctor` and the jog commands run their real drivers against them:
 
     \b
-      rig emulate --config examples/sim.toml --write /tmp/emulated.toml
+      rig emulate --config examples/sim.toml --write /tmp/emulated.toml &
+      # once it says "emulating":
       rig sweep --config /tmp/emulated.toml --dish sauce-dish --seconds 10 --out e.mcap
+      kill %1     # or Ctrl-C in its own terminal: every emulator stops
     """
     from rig.emulate import EmulatedRig, rewrite_urls
 

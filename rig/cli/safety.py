@@ -3,7 +3,8 @@ SSH session) take the same path as Ctrl-C, so a robot still stops, the guide
 holds and the tilt levels. Neither robot has a watchdog: a process that simply
 died would leave it driving.
 
-Only the first signal interrupts; later ones while the command is already
+A signal inherited as ignored (`nohup`) stays ignored. Only the first signal
+interrupts; later ones while the command is already
 stopping are ignored, so a second Ctrl-C cannot cut the stop itself short (the
 stop is bounded by the drivers' timeouts; `kill -9` remains for a wedged run).
 """
@@ -43,7 +44,11 @@ def stop_on_signals() -> Iterator[None]:
         fired = True
         raise KeyboardInterrupt
 
-    previous = {s: signal.signal(s, handler) for s in SIGNALS}
+    # A signal the parent chose to ignore stays ignored (`nohup`, or SIGINT for a
+    # background job of a script), as Python itself does for SIGINT.
+    previous = {
+        s: signal.signal(s, handler) for s in SIGNALS if signal.getsignal(s) != signal.SIG_IGN
+    }
     try:
         yield
     finally:
