@@ -4,7 +4,8 @@ one (slow drift would otherwise never cross a threshold).
 A pair is kept when
 * its markers moved at least ``px`` pixels (or ``mm`` on the platform at this
   camera height) from the last kept pair's, keypoint by keypoint,
-* a keypoint appeared or disappeared,
+* a keypoint appeared or disappeared (``on_visibility``; off by default: marginal rim
+  markers flicker, and a flicker is not a new view),
 * the rig state changed: camera height by ``height_mm``, tilt by ``tilt_deg``
   (as a vector, so direction counts when tilted),
 * or the white frame changed away from the dish: more than ``scene_frac`` of a
@@ -35,6 +36,7 @@ class DedupConfig:
     tilt_deg: float = 2.0
     scene_frac: float = 0.01
     scene_level: float = 14.0
+    on_visibility: bool = False  # also keep when a keypoint appears or disappears
     enabled: bool = True
 
     def threshold_px(self, mm_per_px: float | None) -> float:
@@ -92,7 +94,7 @@ class Deduper:
                 moved = max(moved, math.hypot(a[0] - b[0], a[1] - b[1]))
         if moved >= thr - cfg.margin_px:
             return self._keep(c, f"moved {moved:.1f} px", moved)
-        if appeared:
+        if appeared and cfg.on_visibility:
             return self._keep(c, f"keypoints {appeared} appeared or disappeared", moved)
         if c.camera_height_mm is not None and k.camera_height_mm is not None:
             dh = abs(c.camera_height_mm - k.camera_height_mm)

@@ -68,6 +68,8 @@ SKELETON = [
 INDEX_MASS_RATIO = 1.45  # index markers have ~2x the area; normal ones ~1x
 INDEX_AXIS_RATIO = 1.22  # ~sqrt(2) in diameter
 RING_GAP = 1.45  # rim markers are at least this much farther from the grasp than the pick ring
+RIM_MIN, RIM_MAX = 1.5, 4.5  # rim marker distance from the grasp, in pick-ring radii
+RING_ANGLE_TOL = 0.15  # of a quarter turn: pick-ring members are this close to 90 degree steps
 
 
 @dataclass
@@ -101,13 +103,31 @@ def empty(k: int, note: str = "") -> Keypoints:
     return Keypoints([(0.0, 0.0, 0)] * k, [0.0] * k, oriented=False, note=note, source=[-1] * k)
 
 
-def assign(markers: Sequence[Marker], layout: str, k: int | None = None) -> Keypoints:
+@dataclass(frozen=True)
+class RingScale:
+    """Plausible sizes in pixels at this frame, from the catalog and the camera height:
+    the pick ring's radius and the rim markers' distance from the grasp point."""
+
+    pick_lo: float
+    pick_hi: float
+    rim_hi: float
+
+    @classmethod
+    def from_dish(cls, pick_radius_mm: float, rim_radius_mm: float, fx: float, camera_height_mm: float) -> RingScale:
+        # the dish top is somewhere between the platform and half way up to the camera
+        lo, hi = fx / camera_height_mm, 2.0 * fx / camera_height_mm
+        return cls(0.75 * pick_radius_mm * lo, 1.3 * pick_radius_mm * hi, 1.4 * rim_radius_mm * hi)
+
+
+def assign(
+    markers: Sequence[Marker], layout: str, k: int | None = None, scale: RingScale | None = None
+) -> Keypoints:
     """Markers of one frame → keypoints in the layout's order.
 
     k: number of keypoints to emit (9 for pose datasets, also for a grasp-only dish,
     whose grasp point is then kp8; 1 for a plain grasp point)."""
     if layout == "nine":
-        return order_nine(markers)
+        return order_nine(markers, scale)
     kk = k or 1
     if not markers:
         return empty(kk, "no marker")
@@ -174,7 +194,8 @@ def _grasp_score(i: int, xy: np.ndarray, mass: np.ndarray) -> tuple[float, list[
     return score, ring, radius
 
 
-def order_nine(markers: Sequence[Marker]) -> Keypoints:
+def order_nine(markers: Sequence[Marker], scale: RingScale | None = None) -> Keypoints:
+    """scale: plausible ring sizes; without it any size goes (tests of pure geometry)."""
     k = K_NINE
     if not markers:
         return empty(k, "no marker")
@@ -182,28 +203,40 @@ def order_nine(markers: Sequence[Marker]) -> Keypoints:
     xy = np.array([[m.x, m.y] for m in ms], np.float64)
     mass = np.array([m.mass for m in ms], np.float64)
     if len(ms) == 1:
-        # a lone marker: the grasp point is on the flat top, the one most often seen
-        out = empty(k, "one marker: taken as the grasp point, no orientation")
-        out.points[GRASP_INDEX] = (ms[0].x, ms[0].y, 2)
-        out.confidence[GRASP_INDEX] = ms[0].confidence * 0.5
-        out.source[GRASP_INDEX] = 0
-        return out
+        # which of the nine it is cannot be told: no label rather than a wrong one
+        return empty(k, "one marker: cannot tell which of the nine")
 
     scored = [(_grasp_score(i, xy, mass), i) for i in range(len(ms))]
-    (score, ring, radius), g = max(scored, key=lambda t: (t[0][0], -t[1]))
-    # Two candidates with a one-member "ring" are each other's ring: the grasp is the
-    # one nearer to the rim markers' mean (if any), else the lighter (the index is heavier).
-    if len(ring) == 1:
-        j = ring[0]
-        others = [o for o in range(len(ms)) if o not in (g, j)]
-        if others:
-            c = xy[others].mean(0)
-            if np.hypot(*(xy[j] - c)) < np.hypot(*(xy[g] - c)):
-                g, j = j, g
-        elif mass[j] < mass[g]:
-            g, j = j, g
-        ring = [j]
-        radius = float(np.hypot(*(xy[j] - xy[g])))
+    if scale is not None:
+        scored = [(sc, i) for sc, i in scored if sc[1] and scale.pick_lo <= sc[2] <= scale.pick_hi]
+        if not scored:
+            return empty(k, "no marker has a pick ring of plausible size around it")
+    far_cap = scale.rim_hi if scale is not None else math.inf
+
+    def rim_of(g: int, ring: list[int], radius: float) -> list[int]:
+        d = np.hypot(xy[:, 0] - xy[g][0], xy[:, 1] - xy[g][1])
+        return [
+            j
+            for j in range(len(ms))
+            if j != g and j not in ring and RIM_MIN * radius < d[j] < min(RIM_MAX * radius, far_cap)
+        ]
+
+    def fits(g: int, ring: list[int]) -> bool:
+        """A real pick ring is concentric and coplanar with the grasp marker: at least two
+        of its markers must be seen, at multiples of 90 degrees around it (tilt or not).
+        Fewer cannot be told from a rim marker with a neighbour: no label then."""
+        if len(ring) < 2:
+            return False
+        a0 = _angle(*(xy[ring[0]] - xy[g]))
+        return max(_slot(_angle(*(xy[j] - xy[g])), a0)[1] for j in ring[1:]) <= RING_ANGLE_TOL
+
+    chosen = next(
+        ((g, ring, radius) for (_, ring, radius), g in sorted(scored, key=lambda t: (-t[0][0], t[1])) if fits(g, ring)),
+        None,
+    )
+    if chosen is None:
+        return empty(k, "the markers seen do not fit the nine-marker layout (fewer than 2 of the pick ring)")
+    g, ring, radius = chosen
 
     gx, gy = xy[g]
     pts: list[tuple[float, float, int]] = [(0.0, 0.0, 0)] * k
@@ -214,12 +247,7 @@ def order_nine(markers: Sequence[Marker]) -> Keypoints:
     src[GRASP_INDEX] = g
 
     # rim: farther out than the pick ring, within a plausible dish
-    dist = np.hypot(xy[:, 0] - gx, xy[:, 1] - gy)
-    rim = [
-        j
-        for j in range(len(ms))
-        if j != g and j not in ring and RING_GAP * 0.85 * radius < dist[j] < 8 * radius
-    ]
+    rim = rim_of(g, ring, radius)
     extra = len(ms) - 1 - len(ring) - len(rim)
 
     # orientation from the pick ring's index marker (same plane as the grasp marker)

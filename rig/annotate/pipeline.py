@@ -41,7 +41,7 @@ from rig.annotate.boxes import square_box, square_side_px
 from rig.annotate.dedup import DedupConfig, Deduper, DedupInput
 from rig.annotate.export_coco import CocoWriter
 from rig.annotate.export_yolo import DatasetError, ManifestWriter, YoloWriter, prepare_root
-from rig.annotate.keypoints import K_NINE, Keypoints
+from rig.annotate.keypoints import K_NINE, Keypoints, RingScale
 from rig.annotate.labels import Label
 from rig.annotate.markers import DEFAULT_MARKER_RADIUS_MM, ColourModel, MarkerLimits, calibrate
 from rig.annotate.pairing import (
@@ -447,6 +447,13 @@ class Annotator:
                 lo.min_area * 0.5, hi.max_area, (lo.expected_area + hi.expected_area) / 2
             )
 
+        pick_mm = dish.pick_rim_diameter_mm or (dish.top_diameter_mm or dish.diameter_mm * 0.45) * 0.7
+
+        def ring_scale(h: float | None) -> RingScale | None:
+            if layout != "nine" or not h:
+                return None
+            return RingScale.from_dish(pick_mm / 2, dish.diameter_mm / 2, camera().fx, h)
+
         def submit_pair(p: Pair, w: Frame, u: Frame, from_image: bool) -> None:
             c = camera()
             h = height_at(w.t)
@@ -462,6 +469,7 @@ class Annotator:
                 k=k,
                 tight=want_tight,
                 dish_radius_px=radius,
+                ring_scale=ring_scale(h),
             )
             st.pairs_seen += 1
             pairs_q.append(

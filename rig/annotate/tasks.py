@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from rig.annotate.boxes import TightResult, tight_box
-from rig.annotate.keypoints import Keypoints, assign, empty
+from rig.annotate.keypoints import Keypoints, RingScale, assign, empty
 from rig.annotate.markers import (
     ColourModel,
     Marker,
@@ -61,6 +61,7 @@ class PairJob:
     k: int  # keypoints per label
     tight: bool
     dish_radius_px: float  # expected, at this frame's camera height
+    ring_scale: RingScale | None = None  # plausible nine-marker ring sizes at this frame
 
 
 @dataclass
@@ -145,7 +146,9 @@ def process_pair(job: PairJob) -> PairOutput:
         k = fu * fu
         lim = MarkerLimits(max(1.0, lim.min_area / k), lim.max_area / k, lim.expected_area / k)
     out.markers = [_rescale(m, fu) for m in detect_markers(uv, job.colour, lim, coarse=f, coarse_img=coarse)]
-    out.keypoints = assign(out.markers, job.layout, job.k) if out.markers else empty(job.k, "no marker")
+    out.keypoints = (
+        assign(out.markers, job.layout, job.k, job.ring_scale) if out.markers else empty(job.k, "no marker")
+    )
     # the white frame decoded reduced when large: enough for boxes, thumbnails and rows
     ws = white_scale(job.width, job.dish_radius_px)
     white = decode(job.white_b64, _REDUCED[ws])

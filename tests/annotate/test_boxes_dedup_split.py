@@ -122,8 +122,11 @@ def test_dedup_keeps_when_the_scene_changed_away_from_the_dish():
     assert not d.decide(item("d", (480.0, 270.0), thumb=near)).keep
 
 
-def test_dedup_keeps_when_a_keypoint_appears():
-    d = Deduper(DedupConfig(px=8.0))
+def test_dedup_keeps_when_a_keypoint_appears_if_asked():
+    d0 = Deduper(DedupConfig(px=8.0))
+    d0.decide(DedupInput("a", [None, (10.0, 10.0)], 500, None, None, 1, 40))
+    assert not d0.decide(DedupInput("b", [(50.0, 10.0), (10.0, 10.0)], 500, None, None, 1, 40)).keep
+    d = Deduper(DedupConfig(px=8.0, on_visibility=True))
     d.decide(DedupInput("a", [None, (10.0, 10.0)], 500, None, None, 1, 40))
     dec = d.decide(DedupInput("b", [(50.0, 10.0), (10.0, 10.0)], 500, None, None, 1, 40))
     assert dec.keep and "appeared" in dec.reason
