@@ -31,8 +31,14 @@ from rig.annotate.pipeline import Options, annotate  # noqa: E402
 RIG = Path(sys.executable).parent / "rig"
 
 
-def config(dest: Path, width: int, height: int, sim: dict[str, Any], camera: dict[str, Any] | None = None,
-           guide: dict[str, Any] | None = None) -> Path:
+def config(
+    dest: Path,
+    width: int,
+    height: int,
+    sim: dict[str, Any],
+    camera: dict[str, Any] | None = None,
+    guide: dict[str, Any] | None = None,
+) -> Path:
     text = (ROOT / "examples" / "sim.toml").read_text()
     text = re.sub(r"(?m)^width = \d+", f"width = {width}", text)
     text = re.sub(r"(?m)^height = \d+", f"height = {height}", text)
@@ -51,7 +57,20 @@ def config(dest: Path, width: int, height: int, sim: dict[str, Any], camera: dic
 def sweep(cfg: Path, dish: str, frames: int, out: Path) -> tuple[Path, float]:
     t = time.perf_counter()
     p = subprocess.run(
-        [str(RIG), "sweep", "--sim", "--config", str(cfg), "--dish", dish, "--frames", str(frames), "--out", str(out), "--force"],
+        [
+            str(RIG),
+            "sweep",
+            "--sim",
+            "--config",
+            str(cfg),
+            "--dish",
+            dish,
+            "--frames",
+            str(frames),
+            "--out",
+            str(out),
+            "--force",
+        ],
         capture_output=True,
         text=True,
     )
@@ -71,9 +90,13 @@ def fmt(stats: dict[str, Any], key: str = "median") -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--frames", type=int, default=1200, help="frames of the main 1280x720 session")
-    ap.add_argument("--noise-frames", type=int, default=400, help="frames of each single-noise session")
+    ap.add_argument(
+        "--noise-frames", type=int, default=400, help="frames of each single-noise session"
+    )
     ap.add_argument("--width", type=int, default=1280)
     ap.add_argument("--height", type=int, default=720)
     ap.add_argument("--dish", default="soup-bowl", help="nine markers: every figure applies")
@@ -89,45 +112,95 @@ def main() -> None:
     figures: dict[str, Any] = {"width": W, "height": H, "dish": a.dish}
 
     # 1. the main session: every nuisance of the default rig on, ink hidden in some blocks
-    cfg = config(work / "main", W, H, {"noise_sigma": 2.0, "motion_blur": True, "hide_ink_fraction": 0.2, "seed": 7})
+    cfg = config(
+        work / "main",
+        W,
+        H,
+        {"noise_sigma": 2.0, "motion_blur": True, "hide_ink_fraction": 0.2, "seed": 7},
+    )
     session, t_sweep = sweep(cfg, a.dish, a.frames, work / "main" / "session.mcap")
-    print(f"recorded {a.frames} frames at {W}x{H} in {t_sweep:.1f} s ({a.frames / t_sweep:.0f} frames/s)")
+    print(
+        f"recorded {a.frames} frames at {W}x{H} in {t_sweep:.1f} s ({a.frames / t_sweep:.0f} "
+        "frames/s)"
+    )
     speed = {}
     for executor, workers in (("process", 2), ("thread", 2), ("inline", 0)):
-        s = run(session, work / "main" / f"ds_{executor}", workers=workers, executor=executor, coco=True)
+        s = run(
+            session, work / "main" / f"ds_{executor}", workers=workers, executor=executor, coco=True
+        )
         speed[executor] = s["timing"]
-        print(f"  annotate, {workers} {executor} workers: {s['timing']['seconds']:.2f} s, "
-              f"{s['timing']['pairs_per_s']:.1f} pairs/s, {s['timing']['frames_per_s']:.1f} frames/s")
+        print(
+            f"  annotate, {workers} {executor} workers: {s['timing']['seconds']:.2f} s, "
+            f"{s['timing']['pairs_per_s']:.1f} pairs/s, {s['timing']['frames_per_s']:.1f} frames/s"
+        )
     s = run(session, work / "main" / "ds_process", workers=2, executor="process", coco=True)
     figures["speed"] = speed
-    figures["main"] = {k: s[k] for k in ("pairs_seen", "pairs_kept", "dropped_by_reason", "frames_by_label", "accuracy")}
+    figures["main"] = {
+        k: s[k]
+        for k in ("pairs_seen", "pairs_kept", "dropped_by_reason", "frames_by_label", "accuracy")
+    }
     acc = s["accuracy"]
-    g, b, k, h, d = (acc["grasp_error_px"], acc["box_iou"], acc["keypoints"], acc["hidden_ink"], acc["dedup_vs_truth"])
+    g, b, k, h, d = (
+        acc["grasp_error_px"],
+        acc["box_iou"],
+        acc["keypoints"],
+        acc["hidden_ink"],
+        acc["dedup_vs_truth"],
+    )
     print(f"\nend to end, 2 processes: {s['timing']['pairs_per_s']:.1f} pairs/s (target >= 150)")
     print(f"pairs seen {s['pairs_seen']}, kept {s['pairs_kept']}, dropped {s['dropped_by_reason']}")
-    print(f"grasp error vs truth: median {g['median']:.3f} px (<= 0.5), p99 {g['p99']:.3f} px (<= 2), "
-          f"max {g['max']:.3f} px, n={g['n']}")
-    print(f"  without motion compensation: median {acc['grasp_error_px_without_motion_compensation']['median']:.3f} px; "
-          f"UV frame vs its own truth: median {acc['grasp_error_px_uv_frame']['median']:.3f} px")
-    print(f"tight box IoU: median {b['median']:.4f} (>= 0.9), p10 n/a, min {b['min']:.3f}; "
-          f"square boxes: median {acc['square_box_iou']['median']:.4f}")
-    print(f"keypoint order: {k['order_accuracy']} of seen visible keypoints correct (>= 0.99), "
-          f"recall {k['recall']} ({k['correct']}/{k['visible']}, wrong {k['wrong']}, missed {k['missed']})")
-    print(f"hidden ink: {h['markers_found_on_those']} markers on {h['frames_with_all_ink_hidden']} fully hidden UV frames, "
-          f"{h['hidden_keypoints_labelled']} of {h['hidden_keypoints_checked']} hidden keypoints labelled")
-    print(f"dedup (moving camera and tilt): kept {d['of_those_kept']}/{d['moved_more_than_threshold']} that moved "
-          f"> {d['threshold_px']} px; dropped {d['dropped_fraction_of_not_moved']} of the others "
-          f"({d['dropped_fraction_of_not_moved_excluding_state_keeps']} excluding keeps for height/tilt changes)")
+    print(
+        f"grasp error vs truth: median {g['median']:.3f} px (<= 0.5), p99 {g['p99']:.3f} px "
+        "(<= 2), "
+        f"max {g['max']:.3f} px, n={g['n']}"
+    )
+    print(
+        "  without motion compensation: median "
+        f"{acc['grasp_error_px_without_motion_compensation']['median']:.3f} px; "
+        f"UV frame vs its own truth: median {acc['grasp_error_px_uv_frame']['median']:.3f} px"
+    )
+    print(
+        f"tight box IoU: median {b['median']:.4f} (>= 0.9), p10 n/a, min {b['min']:.3f}; "
+        f"square boxes: median {acc['square_box_iou']['median']:.4f}"
+    )
+    print(
+        f"keypoint order: {k['order_accuracy']} of seen visible keypoints correct (>= 0.99), "
+        f"recall {k['recall']} ({k['correct']}/{k['visible']}, wrong {k['wrong']}, missed "
+        f"{k['missed']})"
+    )
+    print(
+        f"hidden ink: {h['markers_found_on_those']} markers on "
+        f"{h['frames_with_all_ink_hidden']} fully hidden UV frames, "
+        f"{h['hidden_keypoints_labelled']} of {h['hidden_keypoints_checked']} hidden keypoints "
+        "labelled"
+    )
+    print(
+        "dedup (moving camera and tilt): kept "
+        f"{d['of_those_kept']}/{d['moved_more_than_threshold']} that moved "
+        f"> {d['threshold_px']} px; dropped {d['dropped_fraction_of_not_moved']} of the others "
+        f"({d['dropped_fraction_of_not_moved_excluding_state_keeps']} excluding keeps for "
+        "height/tilt changes)"
+    )
 
     # 2. dedup on motion alone: camera height fixed, no tilt (E-puck dish)
-    cfg = config(work / "dedup", W, H, {"noise_sigma": 2.0, "seed": 8}, guide={"sweep_min_mm": 150, "sweep_max_mm": 150})
+    cfg = config(
+        work / "dedup",
+        W,
+        H,
+        {"noise_sigma": 2.0, "seed": 8},
+        guide={"sweep_min_mm": 150, "sweep_max_mm": 150},
+    )
     ses, _ = sweep(cfg, "sauce-dish", a.noise_frames * 2, work / "dedup" / "session.mcap")
     sd = run(ses, work / "dedup" / "ds", workers=2, dedup=DedupConfig(px=8.0))
     dd = sd["accuracy"]["dedup_vs_truth"]
     figures["dedup_fixed_height"] = dd
-    print(f"dedup (fixed height, no tilt, 8 px): kept {dd['of_those_kept']}/{dd['moved_more_than_threshold']} that moved "
-          f"(every one: {dd['kept_fraction_of_moved'] == 1.0}); dropped {dd['of_those_dropped']}/{dd['not_moved']} "
-          f"= {dd['dropped_fraction_of_not_moved']} of the others (>= 0.95)")
+    print(
+        "dedup (fixed height, no tilt, 8 px): kept "
+        f"{dd['of_those_kept']}/{dd['moved_more_than_threshold']} that moved "
+        f"(every one: {dd['kept_fraction_of_moved'] == 1.0}); dropped "
+        f"{dd['of_those_dropped']}/{dd['not_moved']} "
+        f"= {dd['dropped_fraction_of_not_moved']} of the others (>= 0.95)"
+    )
 
     # 3. each noise source alone (everything else off)
     clean = {"noise_sigma": 0.0, "fog": 0.0, "glare_spots": 0, "motion_blur": False, "seed": 9}
@@ -142,7 +215,10 @@ def main() -> None:
         ("background rack", {"background": "rack"}, {}),
     ]
     print(f"\neach noise source alone ({a.noise_frames} frames, {a.dish}, {W}x{H}):")
-    print(f"{'variant':18s} {'grasp med':>9s} {'p99':>7s} {'max':>7s} {'box IoU':>8s} {'kp order':>8s} {'recall':>7s} {'kept':>5s}")
+    print(
+        f"{'variant':18s} {'grasp med':>9s} {'p99':>7s} {'max':>7s} {'box IoU':>8s} "
+        f"{'kp order':>8s} {'recall':>7s} {'kept':>5s}"
+    )
     figures["noise"] = {}
     for name, sim, cam in variants:
         cfg = config(work / "noise" / name.replace(" ", "_"), W, H, {**clean, **sim}, camera=cam)
@@ -150,9 +226,12 @@ def main() -> None:
         sn = run(ses, cfg.parent / "ds", workers=2)
         an = sn["accuracy"]
         figures["noise"][name] = {k: an[k] for k in ("grasp_error_px", "box_iou", "keypoints")}
-        print(f"{name:18s} {fmt(an['grasp_error_px']):>9s} {fmt(an['grasp_error_px'], 'p99'):>7s} "
-              f"{fmt(an['grasp_error_px'], 'max'):>7s} {fmt(an['box_iou']):>8s} "
-              f"{an['keypoints']['order_accuracy']!s:>8s} {an['keypoints']['recall']!s:>7s} {sn['pairs_kept']:>5d}")
+        print(
+            f"{name:18s} {fmt(an['grasp_error_px']):>9s} {fmt(an['grasp_error_px'], 'p99'):>7s} "
+            f"{fmt(an['grasp_error_px'], 'max'):>7s} {fmt(an['box_iou']):>8s} "
+            f"{an['keypoints']['order_accuracy']!s:>8s} {an['keypoints']['recall']!s:>7s} "
+            f"{sn['pairs_kept']:>5d}"
+        )
     if a.json:
         a.json.write_text(json.dumps(figures, indent=2))
     if a.keep is None:

@@ -216,7 +216,9 @@ def tight_box(
     area = math.pi / 4 * bw_px * bh_px  # the ellipse inscribed in the box
     expect = math.pi * radius_px * radius_px
     if not (0.3 * expect <= area <= 4.0 * expect):
-        return TightResult(None, f"region area {area:.0f} px^2 implausible for the dish ({expect:.0f})", area, thr)
+        return TightResult(
+            None, f"region area {area:.0f} px^2 implausible for the dish ({expect:.0f})", area, thr
+        )
     # Pixel centres are at integer coordinates (the projection's convention: cx = (W-1)/2),
     # so pixel j spans [j - 0.5, j + 0.5]. The outermost mask pixels are the dish's
     # anti-aliased edge, on average half covered: the edge is at their centres.

@@ -44,7 +44,8 @@ def prepare_root(root: Path) -> list[str]:
         raise DatasetError(f"{root} exists and is not a directory")
     if root.exists() and any(root.iterdir()) and not (root / MARKER).exists():
         raise DatasetError(
-            f"{root} is not empty and was not written by `rig annotate`; choose a new or empty folder"
+            f"{root} is not empty and was not written by `rig annotate`; choose a new or empty "
+            "folder"
         )
     root.mkdir(parents=True, exist_ok=True)
     for name in MANAGED:
@@ -78,7 +79,8 @@ def _q(s: str) -> str:
 
 def data_yaml(names: dict[int, str], splits: tuple[str, ...], pose: bool) -> str:
     lines = [
-        "# written by rig annotate; paths are relative to this file's folder (no `path:` on purpose)"
+        "# written by rig annotate; paths are relative to this file's folder (no `path:` on "
+        "purpose)"
     ]
     for s in ("train", "val", "test"):
         if s in splits:

@@ -69,6 +69,7 @@ INDEX_MASS_RATIO = 1.45  # index markers have ~2x the area; normal ones ~1x
 INDEX_AXIS_RATIO = 1.22  # ~sqrt(2) in diameter
 RING_GAP = 1.45  # rim markers are at least this much farther from the grasp than the pick ring
 RIM_MIN, RIM_MAX = 1.5, 4.5  # rim marker distance from the grasp, in pick-ring radii
+GHOST_MASS = 0.02  # of the heaviest marker: lighter blobs are JPEG ghosts
 RING_ANGLE_TOL = 0.15  # of a quarter turn: pick-ring members are this close to 90 degree steps
 
 
@@ -113,7 +114,9 @@ class RingScale:
     rim_hi: float
 
     @classmethod
-    def from_dish(cls, pick_radius_mm: float, rim_radius_mm: float, fx: float, camera_height_mm: float) -> RingScale:
+    def from_dish(
+        cls, pick_radius_mm: float, rim_radius_mm: float, fx: float, camera_height_mm: float
+    ) -> RingScale:
         # the dish top is somewhere between the platform and half way up to the camera
         lo, hi = fx / camera_height_mm, 2.0 * fx / camera_height_mm
         return cls(0.75 * pick_radius_mm * lo, 1.3 * pick_radius_mm * hi, 1.4 * rim_radius_mm * hi)
@@ -199,7 +202,10 @@ def order_nine(markers: Sequence[Marker], scale: RingScale | None = None) -> Key
     k = K_NINE
     if not markers:
         return empty(k, "no marker")
-    ms = list(markers)[:16]
+    # JPEG rings a little chroma around bright markers into ghost blobs of ~1% of their
+    # mass; the faintest real marker (a rim sliver seen edge-on) is ~10% of the grasp's
+    top = max(m.mass for m in markers)
+    ms = [m for m in markers if m.mass >= GHOST_MASS * top][:16]
     xy = np.array([[m.x, m.y] for m in ms], np.float64)
     mass = np.array([m.mass for m in ms], np.float64)
     if len(ms) == 1:
@@ -231,11 +237,17 @@ def order_nine(markers: Sequence[Marker], scale: RingScale | None = None) -> Key
         return max(_slot(_angle(*(xy[j] - xy[g])), a0)[1] for j in ring[1:]) <= RING_ANGLE_TOL
 
     chosen = next(
-        ((g, ring, radius) for (_, ring, radius), g in sorted(scored, key=lambda t: (-t[0][0], t[1])) if fits(g, ring)),
+        (
+            (g, ring, radius)
+            for (_, ring, radius), g in sorted(scored, key=lambda t: (-t[0][0], t[1]))
+            if fits(g, ring)
+        ),
         None,
     )
     if chosen is None:
-        return empty(k, "the markers seen do not fit the nine-marker layout (fewer than 2 of the pick ring)")
+        return empty(
+            k, "the markers seen do not fit the nine-marker layout (fewer than 2 of the pick ring)"
+        )
     g, ring, radius = chosen
 
     gx, gy = xy[g]
@@ -280,7 +292,10 @@ def order_nine(markers: Sequence[Marker], scale: RingScale | None = None) -> Key
         for j in members:
             a = _angle(xy[j][0] - centre[0], xy[j][1] - centre[1])
             slot, off = _slot(a, ref)
-            if slot not in taken or off < taken[slot][0]:
+            # two claim a slot: the heavier, unless it is far off the slot's centre
+            if slot not in taken or (
+                (mass[j], -off) > (mass[taken[slot][1]], -taken[slot][0]) and off < 0.35
+            ):
                 taken[slot] = (off, j)
         for slot, (off, j) in taken.items():
             pts[base + slot] = (float(xy[j][0]), float(xy[j][1]), 2)

@@ -190,7 +190,7 @@ def _candidates(
         X0, Y0 = max(0, x0 * f - margin), max(0, y0 * f - margin)
         X1, Y1 = min(w, (x0 + bw) * f + margin), min(h, (y0 + bh) * f + margin)
         out.append([X0, Y0, X1, Y1, float(stats[i, cv2.CC_STAT_AREA])])
-    return [tuple(int(v) for v in r[:4]) + (r[4],) for r in _merge(out)]  # type: ignore[misc]
+    return [(int(r[0]), int(r[1]), int(r[2]), int(r[3]), r[4]) for r in _merge(out)]
 
 
 def _merge(rects: list[list[float]]) -> list[list[float]]:
@@ -228,7 +228,7 @@ def detect_markers(
     Coarse candidates at 1/f scale, then per window at full resolution: score
     relative to the window's border (the local background), hysteresis, area
     limits, a weighted centroid over the blob and its soft edge."""
-    h, w = img_bgr.shape[:2]
+    w = img_bgr.shape[1]
     f = coarse_factor(w) if coarse is None else coarse
     max_r = math.sqrt(limits.max_area / math.pi) if limits is not None else 0.03 * w
     seed_t, grow_t = model.thresholds()

@@ -48,7 +48,9 @@ class LightModel:
         }
 
 
-def row_features(img_bgr: np.ndarray, max_width: int = 160, small: np.ndarray | None = None) -> np.ndarray:
+def row_features(
+    img_bgr: np.ndarray, max_width: int = 160, small: np.ndarray | None = None
+) -> np.ndarray:
     """(2, rows) float32: per-row median chroma log((G+8)/(B+8)) and median max channel.
 
     Computed on a copy at most max_width wide (pass `small` if one is at hand)."""
@@ -62,7 +64,10 @@ def row_features(img_bgr: np.ndarray, max_width: int = 160, small: np.ndarray | 
     v = cv2.max(cv2.max(b, g), r)
     mid = small.shape[1] // 2  # the upper median: np.partition is 10x faster than np.median here
     return np.stack(
-        [np.partition(chroma, mid, axis=1)[:, mid], np.partition(v, mid, axis=1)[:, mid].astype(np.float32)]
+        [
+            np.partition(chroma, mid, axis=1)[:, mid],
+            np.partition(v, mid, axis=1)[:, mid].astype(np.float32),
+        ]
     ).astype(np.float32)
 
 
@@ -88,10 +93,14 @@ def _edge_bands(flags: np.ndarray, min_rows: int) -> list[tuple[int, int]]:
     return [b for b in _bands(flags) if (b[0] == 0 or b[1] == n) and b[1] - b[0] >= min_rows]
 
 
-def classify_rows(features: np.ndarray, model: LightModel, *, leak_check: bool = True) -> LightVerdict:
+def classify_rows(
+    features: np.ndarray, model: LightModel, *, leak_check: bool = True
+) -> LightVerdict:
     chroma, value = features[0], features[1]
     n = chroma.size
-    cls = np.where(value < model.dark_below, 2, np.where(chroma < model.uv_below, 1, 0))  # 0 w, 1 uv, 2 dark
+    cls = np.where(
+        value < model.dark_below, 2, np.where(chroma < model.uv_below, 1, 0)
+    )  # 0 w, 1 uv, 2 dark
     counts = np.bincount(cls, minlength=3)
     major = int(np.argmax(counts))
     names = ("white", "uv", "dark")
@@ -102,7 +111,8 @@ def classify_rows(features: np.ndarray, model: LightModel, *, leak_check: bool =
         lit = sorted({names[major], *(names[int(c)] for c in cls[b[0] : b[1]])})
         return LightVerdict(
             "mixed",
-            f"rows {100 * b[0] // n}-{100 * b[1] // n}% lit differently from the rest ({' and '.join(lit)})",
+            f"rows {100 * b[0] // n}-{100 * b[1] // n}% lit differently from the rest "
+            f"({' and '.join(lit)})",
             (b[1] - b[0]) / n,
         )
     if major == 1 and leak_check:
@@ -188,11 +198,11 @@ class LightChecker:
             up = features[0] - ref > self.leak_ref
             for b in _edge_bands(up, min_rows):
                 return LightVerdict(
-                        "mixed",
-                        f"UV frame brighter in green than the last UV frame in rows "
-                        f"{100 * b[0] // n}-{100 * b[1] // n}%: white light during readout",
-                        (b[1] - b[0]) / n,
-                    )
+                    "mixed",
+                    f"UV frame brighter in green than the last UV frame in rows "
+                    f"{100 * b[0] // n}-{100 * b[1] // n}%: white light during readout",
+                    (b[1] - b[0]) / n,
+                )
         self._uv_ref = features[0].copy()
         return v
 

@@ -447,7 +447,9 @@ class Annotator:
                 lo.min_area * 0.5, hi.max_area, (lo.expected_area + hi.expected_area) / 2
             )
 
-        pick_mm = dish.pick_rim_diameter_mm or (dish.top_diameter_mm or dish.diameter_mm * 0.45) * 0.7
+        pick_mm = (
+            dish.pick_rim_diameter_mm or (dish.top_diameter_mm or dish.diameter_mm * 0.45) * 0.7
+        )
 
         def ring_scale(h: float | None) -> RingScale | None:
             if layout != "nine" or not h:
@@ -577,14 +579,15 @@ class Annotator:
                         w, h, 30.0, w / 2, w / 2, (w - 1) / 2, (h - 1) / 2, assumed=True
                     )
                     st.warnings.append(
-                        "no rig.camera metadata: frame size from /camera/frame, 90 degree field of view assumed"
+                        "no rig.camera metadata: frame size from /camera/frame, 90 degree "
+                        "field of view assumed"
                     )
             lab, why = label_light(fr.meta)
             st.frames_by_label[lab if lab != "unknown" else "unlabelled"] += 1
             if fr.image_b64 is None:
                 continue
             if cam is None:
-                feats, size = tasks.frame_features(fr.image_b64, 1280)
+                _, size = tasks.frame_features(fr.image_b64, 1280)
                 if size[0]:
                     w, h = size
                     cam = CameraInfo(
@@ -632,7 +635,8 @@ class Annotator:
         st.problem = reader.status.problem
         if st.truncated:
             st.warnings.append(
-                f"session is truncated ({st.problem}); annotated the {st.frames} frames before the damage"
+                f"session is truncated ({st.problem}); annotated the {st.frames} frames before "
+                "the damage"
             )
         st.seconds = time.perf_counter() - t_start
         if self.progress is not None:

@@ -354,10 +354,15 @@ def records_fast(reader: SessionReader, topics: tuple[str, ...]) -> Iterator[_Re
                     if topic is None or topic not in wanted:
                         continue
                     try:
-                        data = _split_image(rec.data) if topic == channels.IMAGE else json.loads(rec.data)
+                        data = (
+                            _split_image(rec.data)
+                            if topic == channels.IMAGE
+                            else json.loads(rec.data)
+                        )
                     except ValueError as e:
                         raise SessionError(
-                            f"{reader.path}: message on {topic} at {rec.log_time} ns is not JSON: {e}"
+                            f"{reader.path}: message on {topic} at {rec.log_time} ns is not "
+                            f"JSON: {e}"
                         ) from None
                     yield _Rec(topic, rec.log_time, data)
                 elif isinstance(rec, Metadata):

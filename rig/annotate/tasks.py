@@ -105,8 +105,6 @@ def white_scale(width: int, dish_radius_px: float) -> int:
     return 1
 
 
-
-
 def uv_scale(width: int) -> int:
     """JPEG decode reduction for the UV frame. The ink score is chroma, which JPEG stores
     at half resolution (4:2:0): a half-size decode loses no marker precision (measured:
@@ -145,9 +143,13 @@ def process_pair(job: PairJob) -> PairOutput:
     if fu > 1:
         k = fu * fu
         lim = MarkerLimits(max(1.0, lim.min_area / k), lim.max_area / k, lim.expected_area / k)
-    out.markers = [_rescale(m, fu) for m in detect_markers(uv, job.colour, lim, coarse=f, coarse_img=coarse)]
+    out.markers = [
+        _rescale(m, fu) for m in detect_markers(uv, job.colour, lim, coarse=f, coarse_img=coarse)
+    ]
     out.keypoints = (
-        assign(out.markers, job.layout, job.k, job.ring_scale) if out.markers else empty(job.k, "no marker")
+        assign(out.markers, job.layout, job.k, job.ring_scale)
+        if out.markers
+        else empty(job.k, "no marker")
     )
     # the white frame decoded reduced when large: enough for boxes, thumbnails and rows
     ws = white_scale(job.width, job.dish_radius_px)
@@ -162,11 +164,15 @@ def process_pair(job: PairJob) -> PairOutput:
     out.white_features = row_features(white, small=small)
     tw = THUMB_W
     th = max(1, int(round(white.shape[0] * tw / white.shape[1])))
-    out.thumb = cv2.cvtColor(cv2.resize(small, (tw, th), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2GRAY)
+    out.thumb = cv2.cvtColor(
+        cv2.resize(small, (tw, th), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2GRAY
+    )
     out.thumb_scale = job.width / tw
     if job.tight and out.keypoints.grasp is not None:
         seeds, core = _core_seeds(out.keypoints, job.layout)
-        out.tight = tight_box(white, scale, seeds, job.dish_radius_px, (job.width, job.height), core=core)
+        out.tight = tight_box(
+            white, scale, seeds, job.dish_radius_px, (job.width, job.height), core=core
+        )
     return out
 
 

@@ -51,14 +51,16 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
     )
     t = s["timing"]
     lines.append(
-        f"time: {t['seconds']} s, {t['pairs_per_s']} pairs/s ({t['workers']} {t['executor']} workers)"
+        f"time: {t['seconds']} s, {t['pairs_per_s']} pairs/s ({t['workers']} {t['executor']} "
+        "workers)"
     )
     acc = s.get("accuracy")
     if acc:
         g = acc["grasp_error_px"]
         if g.get("n"):
             lines.append(
-                f"vs truth: grasp error median {g['median']} px, p99 {g['p99']} px, max {g['max']} px (n={g['n']})"
+                f"vs truth: grasp error median {g['median']} px, p99 {g['p99']} px, max "
+                f"{g['max']} px (n={g['n']})"
             )
         b = acc["box_iou"]
         if b.get("n"):
@@ -70,7 +72,8 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
             )
         hi = acc["hidden_ink"]
         lines.append(
-            f"vs truth: markers on hidden-ink frames {hi['markers_found_on_those']}/{hi['frames_with_all_ink_hidden']}"
+            "vs truth: markers on hidden-ink frames "
+            f"{hi['markers_found_on_those']}/{hi['frames_with_all_ink_hidden']}"
         )
     for ses in s["sessions"]:
         for w in ses["warnings"]:
@@ -95,7 +98,8 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
     type=click.Choice(["auto", "tight", "square"]),
     default="auto",
     show_default=True,
-    help="tight: the dish's outline in the white frame; square: catalog box_mm at the camera height; auto: tight when it can be found.",
+    help="tight: the dish's outline in the white frame; square: catalog box_mm at the camera "
+    "height; auto: tight when it can be found.",
 )
 @click.option(
     "--pose/--detect",

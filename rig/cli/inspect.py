@@ -14,7 +14,13 @@ import click
 
 def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> dict[str, Any]:
     from rig.annotate.pairing import FrameRef, LightChecker, LightModel, Pair, Pairer, label_light
-    from rig.annotate.source import AnnotateError, FrameStream, camera_from_metadata, open_session, read_metadata
+    from rig.annotate.source import (
+        AnnotateError,
+        FrameStream,
+        camera_from_metadata,
+        open_session,
+        read_metadata,
+    )
     from rig.annotate.tasks import frame_features
     from rig.session import channels
 
@@ -72,7 +78,10 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
             arena = (max(xs) - min(xs) + cell_mm, max(ys) - min(ys) + cell_mm)
         nx, ny = max(1, math.ceil(arena[0] / cell_mm)), max(1, math.ceil(arena[1] / cell_mm))
         cells = {
-            (min(nx - 1, max(0, int((x + arena[0] / 2) // cell_mm))), min(ny - 1, max(0, int((y + arena[1] / 2) // cell_mm))))
+            (
+                min(nx - 1, max(0, int((x + arena[0] / 2) // cell_mm))),
+                min(ny - 1, max(0, int((y + arena[1] / 2) // cell_mm))),
+            )
             for x, y in positions
         }
         coverage = len(cells) / (nx * ny)
@@ -103,7 +112,9 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
 
 @click.command("inspect")
 @click.argument("session", type=click.Path(dir_okay=False, path_type=Path))
-@click.option("--images", is_flag=True, help="Also check every frame's light from its image (slower).")
+@click.option(
+    "--images", is_flag=True, help="Also check every frame's light from its image (slower)."
+)
 @click.option("--json", "as_json", is_flag=True, help="Print JSON.")
 def inspect(session: Path, images: bool, as_json: bool) -> None:
     """Frame counts by light, pairs, coverage and truncation of a session.
@@ -130,16 +141,29 @@ def inspect(session: Path, images: bool, as_json: bool) -> None:
         c = r["camera"]
         click.echo(f"camera: {c['width']}x{c['height']} at {c['fps']} fps")
     click.echo(f"frames: {r['frames']} over {r['duration_s']} s")
-    click.echo("by label: " + ", ".join(f"{k} {v}" for k, v in sorted(r["frames_by_label"].items())))
+    click.echo(
+        "by label: " + ", ".join(f"{k} {v}" for k, v in sorted(r["frames_by_label"].items()))
+    )
     if r["label_sources"]:
-        click.echo("label sources: " + ", ".join(f"{k or '(none)'} {v}" for k, v in r["label_sources"].items()))
+        click.echo(
+            "label sources: "
+            + ", ".join(f"{k or '(none)'} {v}" for k, v in r["label_sources"].items())
+        )
     if images:
-        click.echo("by image: " + ", ".join(f"{k} {v}" for k, v in sorted(r["frames_by_image_check"].items())))
+        click.echo(
+            "by image: "
+            + ", ".join(f"{k} {v}" for k, v in sorted(r["frames_by_image_check"].items()))
+        )
         if r["label_vs_image"]:
-            click.echo("label vs image: " + ", ".join(f"{k} {v}" for k, v in r["label_vs_image"].items()))
+            click.echo(
+                "label vs image: " + ", ".join(f"{k} {v}" for k, v in r["label_vs_image"].items())
+            )
     click.echo(f"pairs (UV + adjacent white): {r['pairs']}")
     if r["robot_coverage"] is not None:
-        click.echo(f"coverage: {100 * r['robot_coverage']:.1f}% of the arena in {r['coverage_cell_mm']:.0f} mm cells")
+        click.echo(
+            f"coverage: {100 * r['robot_coverage']:.1f}% of the arena in "
+            f"{r['coverage_cell_mm']:.0f} mm cells"
+        )
     if r["truncated"]:
         click.echo(f"truncated: yes ({r['problem']}); everything before the damage is readable")
     else:

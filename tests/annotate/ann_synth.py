@@ -19,7 +19,15 @@ def _disc_mask(h: int, w: int, discs: Sequence[tuple[float, float, float]]) -> n
     big = np.zeros((h * SS, w * SS), np.uint8)
     for x, y, r in discs:
         c = ((x + 0.5) * SS - 0.5, (y + 0.5) * SS - 0.5)
-        cv2.circle(big, (int(round(c[0] * 16)), int(round(c[1] * 16))), int(round(r * SS * 16)), 255, -1, cv2.LINE_AA, 4)
+        cv2.circle(
+            big,
+            (int(round(c[0] * 16)), int(round(c[1] * 16))),
+            int(round(r * SS * 16)),
+            255,
+            -1,
+            cv2.LINE_AA,
+            4,
+        )
     return cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
 
 
@@ -123,7 +131,9 @@ def white_frame(
         a = _disc_mask(h, w, [dish])
         yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
         d = np.clip(np.hypot(xx - cx, yy - cy) / max(r, 1e-6), 0, 1)
-        shade = 0.45 + 0.55 * np.sqrt(np.clip(1 - d * d, 0, 1))  # brighter on top, darker at the rim
+        shade = 0.45 + 0.55 * np.sqrt(
+            np.clip(1 - d * d, 0, 1)
+        )  # brighter on top, darker at the rim
         col = shade[..., None] * np.array(dish_bgr, np.float32)
         img = img * (1 - a[..., None]) + a[..., None] * col
     out = np.clip(img, 0, 255).astype(np.uint8)
@@ -135,7 +145,11 @@ def white_frame(
 def mixed_frame(top: np.ndarray, bottom: np.ndarray, split_row: int, ramp: int = 0) -> np.ndarray:
     """Rolling-shutter mix: rows above split_row from `top`, below from `bottom`."""
     h = top.shape[0]
-    wgt = np.clip((np.arange(h, dtype=np.float32) - split_row) / max(1, ramp) + 0.5, 0, 1) if ramp else (np.arange(h) >= split_row).astype(np.float32)
+    wgt = (
+        np.clip((np.arange(h, dtype=np.float32) - split_row) / max(1, ramp) + 0.5, 0, 1)
+        if ramp
+        else (np.arange(h) >= split_row).astype(np.float32)
+    )
     wgt = wgt[:, None, None]
     return np.clip(top * (1 - wgt) + bottom * wgt, 0, 255).astype(np.uint8)
 

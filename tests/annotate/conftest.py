@@ -50,7 +50,19 @@ def write_config(
 def record(config: Path, dish: str, frames: int, out: Path, seed: int | None = None) -> Path:
     from rig.cli import main
 
-    args = ["sweep", "--sim", "--config", str(config), "--dish", dish, "--frames", str(frames), "--out", str(out), "--force"]
+    args = [
+        "sweep",
+        "--sim",
+        "--config",
+        str(config),
+        "--dish",
+        dish,
+        "--frames",
+        str(frames),
+        "--out",
+        str(out),
+        "--force",
+    ]
     if seed is not None:
         args += ["--seed", str(seed)]
     r = CliRunner().invoke(main, args, catch_exceptions=False)
@@ -63,7 +75,9 @@ def nine_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Soup bowl with nine markers on the tilting Khepera, camera height sweeping,
     sensor noise and motion blur on, the ink covered in some 2 s blocks."""
     d = tmp_path_factory.mktemp("nine")
-    cfg = write_config(d, sim={"noise_sigma": 2.0, "motion_blur": True, "hide_ink_fraction": 0.35, "seed": 4})
+    cfg = write_config(
+        d, sim={"noise_sigma": 2.0, "motion_blur": True, "hide_ink_fraction": 0.35, "seed": 4}
+    )
     return record(cfg, "soup-bowl", 360, d / "nine.mcap")
 
 
@@ -72,12 +86,16 @@ def grasp_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Sauce dish (one marker) on the E-puck: no tilt, the camera held at one height,
     so the only reason to keep a pair is that the dish moved."""
     d = tmp_path_factory.mktemp("grasp")
-    cfg = write_config(d, sim={"noise_sigma": 2.0, "seed": 2}, guide={"sweep_min_mm": 120, "sweep_max_mm": 120})
+    cfg = write_config(
+        d, sim={"noise_sigma": 2.0, "seed": 2}, guide={"sweep_min_mm": 120, "sweep_max_mm": 120}
+    )
     return record(cfg, "sauce-dish", 300, d / "grasp.mcap")
 
 
 def run(paths: list[Path], out: Path, **kw: object) -> dict:
-    opts = Options(out=out, workers=kw.pop("workers", 0), executor=kw.pop("executor", "inline"), **kw)  # type: ignore[arg-type]
+    opts = Options(
+        out=out, workers=kw.pop("workers", 0), executor=kw.pop("executor", "inline"), **kw
+    )  # type: ignore[arg-type]
     return annotate(paths, opts)
 
 

@@ -38,7 +38,9 @@ def test_iou_and_clip():
 )
 def test_tight_box_fits_the_dish(bg, rails, min_iou):
     W, H = 640, 360
-    for i, (cx, cy, r) in enumerate([(300.3, 180.6, 70.0), (150.5, 120.2, 45.0), (500.7, 250.1, 90.0)]):
+    for i, (cx, cy, r) in enumerate(
+        [(300.3, 180.6, 70.0), (150.5, 120.2, 45.0), (500.7, 250.1, 90.0)]
+    ):
         img = white_frame((W, H), (cx, cy, r), background_bgr=bg, rails=rails, seed=i)
         res = tight_box(img, 1.0, [(cx + 3, cy - 2)], r * 0.9, (W, H))
         truth = (cx - r, cy - r, cx + r, cy + r)

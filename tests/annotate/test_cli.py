@@ -23,7 +23,9 @@ def invoke(*args: str):
 
 def test_annotate_prints_and_writes_the_summary(grasp_session, tmp_path):
     out = tmp_path / "ds"
-    r = invoke("annotate", str(grasp_session), "--out", str(out), "--workers", "0", "--quiet", "--coco")
+    r = invoke(
+        "annotate", str(grasp_session), "--out", str(out), "--workers", "0", "--quiet", "--coco"
+    )
     assert r.exit_code == 0, r.output
     assert "pairs: seen 150, kept" in r.output
     assert "dropped" in r.output and "duplicate" in r.output
@@ -33,17 +35,38 @@ def test_annotate_prints_and_writes_the_summary(grasp_session, tmp_path):
     assert (out / "annotations" / "train.json").exists()
     # re-export into the same folder: allowed, and nothing stale is left
     (out / "labels" / "train.cache").write_text("stale")
-    r = invoke("annotate", str(grasp_session), "--out", str(out), "--workers", "0", "--quiet", "--seed", "3")
+    r = invoke(
+        "annotate",
+        str(grasp_session),
+        "--out",
+        str(out),
+        "--workers",
+        "0",
+        "--quiet",
+        "--seed",
+        "3",
+    )
     assert r.exit_code == 0
     assert not (out / "labels" / "train.cache").exists()
     assert not (out / "annotations").exists()  # no --coco this time
-    assert "labels/" in json.loads((out / "summary.json").read_text())["removed_from_previous_export"]
+    assert (
+        "labels/" in json.loads((out / "summary.json").read_text())["removed_from_previous_export"]
+    )
 
 
 def test_annotate_as_a_real_subprocess(grasp_session, tmp_path):
     out = tmp_path / "ds"
     p = subprocess.run(
-        [str(RIG), "annotate", str(grasp_session), "--out", str(out), "--pose", "--split", "0.7,0.3"],
+        [
+            str(RIG),
+            "annotate",
+            str(grasp_session),
+            "--out",
+            str(out),
+            "--pose",
+            "--split",
+            "0.7,0.3",
+        ],
         capture_output=True,
         text=True,
         timeout=120,
@@ -52,7 +75,9 @@ def test_annotate_as_a_real_subprocess(grasp_session, tmp_path):
     assert "dataset:" in p.stdout and "(pose)" in p.stdout
     y = (out / "data.yaml").read_text()
     assert "kpt_shape: [9, 3]" in y and "test:" not in y
-    rows = [ln.split() for f in (out / "labels").rglob("*.txt") for ln in f.read_text().splitlines()]
+    rows = [
+        ln.split() for f in (out / "labels").rglob("*.txt") for ln in f.read_text().splitlines()
+    ]
     assert rows and all(len(r) == 32 for r in rows)
 
 
@@ -68,7 +93,9 @@ def test_missing_file_and_bad_options(grasp_session, tmp_path):
     assert r.exit_code == 2 and "no such file" in r.output
     r = invoke("annotate", str(grasp_session), "--out", str(tmp_path / "ds"), "--split", "0.8,x")
     assert r.exit_code == 2 and "--split" in r.output
-    r = invoke("annotate", str(grasp_session), "--out", str(tmp_path / "ds"), "--dish", "sauce-dish")
+    r = invoke(
+        "annotate", str(grasp_session), "--out", str(tmp_path / "ds"), "--dish", "sauce-dish"
+    )
     assert r.exit_code == 2 and "--catalog" in r.output
 
 
@@ -87,8 +114,9 @@ def test_session_without_uv_frames_fails_clearly(grasp_session, tmp_path):
 def test_no_markers_anywhere_fails_clearly(grasp_session, tmp_path):
     cat = tmp_path / "cat.toml"
     cat.write_text(
-        '[[dish]]\nname = "sauce-dish"\nclass_id = 0\ndiameter_mm = 90\nheight_mm = 28\nweight_g = 70\n'
-        'ink_rgb = [255, 40, 40]\nbox_mm = 96\n'  # red ink: the session's ink is green
+        '[[dish]]\nname = "sauce-dish"\nclass_id = 0\ndiameter_mm = 90\nheight_mm = 28\n'
+        "weight_g = 70\n"
+        "ink_rgb = [255, 40, 40]\nbox_mm = 96\n"  # red ink: the session's ink is green
     )
     r = invoke(
         "annotate", str(grasp_session), "--out", str(tmp_path / "ds"), "--workers", "0", "--quiet",

@@ -61,7 +61,11 @@ def test_data_yaml_has_no_relative_path_and_a_valid_pose_spec():
     y = data_yaml({0: "sauce-dish", 3: "soup-bowl"}, ("train", "val", "test"), pose=True)
     lines = y.splitlines()
     assert not any(line.startswith("path:") for line in lines)
-    assert "train: images/train" in lines and "val: images/val" in lines and "test: images/test" in lines
+    assert (
+        "train: images/train" in lines
+        and "val: images/val" in lines
+        and "test: images/test" in lines
+    )
     assert "kpt_shape: [9, 3]" in lines
     assert f"flip_idx: [{', '.join(map(str, FLIP_IDX))}]" in lines
     assert '  3: "soup-bowl"' in lines and '  1: "class1"' in lines  # every index up to the largest
@@ -72,7 +76,11 @@ def test_data_yaml_has_no_relative_path_and_a_valid_pose_spec():
 def test_flip_idx_is_an_involution_that_keeps_each_ring():
     assert sorted(FLIP_IDX) == list(range(9))
     assert [FLIP_IDX[i] for i in FLIP_IDX] == list(range(9))
-    assert set(FLIP_IDX[:4]) == {0, 1, 2, 3} and set(FLIP_IDX[4:8]) == {4, 5, 6, 7} and FLIP_IDX[8] == 8
+    assert (
+        set(FLIP_IDX[:4]) == {0, 1, 2, 3}
+        and set(FLIP_IDX[4:8]) == {4, 5, 6, 7}
+        and FLIP_IDX[8] == 8
+    )
 
 
 def test_reexport_removes_stale_labels_and_caches(tmp_path):

@@ -55,7 +55,12 @@ def check(kp, points, drop=()):
 def test_nine_ordered_under_any_pose(yaw, cx, cy, scale, tilt_amt, tilt_dir, off_x, off_y, seed):
     rim = 66 * scale
     pts = nine_layout(
-        (cx, cy), rim, 25 * scale, yaw, tilt=(tilt_amt, tilt_dir), top_offset=(off_x * rim, off_y * rim)
+        (cx, cy),
+        rim,
+        25 * scale,
+        yaw,
+        tilt=(tilt_amt, tilt_dir),
+        top_offset=(off_x * rim, off_y * rim),
     )
     kp = order_nine(markers_for(pts, rng=np.random.default_rng(seed)))
     assert kp.oriented
@@ -65,7 +70,9 @@ def test_nine_ordered_under_any_pose(yaw, cx, cy, scale, tilt_amt, tilt_dir, off
 @settings(max_examples=100, deadline=None, derandomize=True)
 @given(
     yaw=st.floats(0, 360),
-    drop=st.sets(st.sampled_from([0, 1, 2, 3, 5, 6, 7]), max_size=3).filter(lambda d: len(d & {5, 6, 7}) <= 2),
+    drop=st.sets(st.sampled_from([0, 1, 2, 3, 5, 6, 7]), max_size=3).filter(
+        lambda d: len(d & {5, 6, 7}) <= 2
+    ),
     seed=st.integers(0, 1000),
 )
 def test_missing_markers_get_visibility_zero(yaw, drop, seed):

@@ -20,12 +20,20 @@ def test_subpixel_centroids_under_cast_noise_and_jpeg():
     rng = np.random.default_rng(1)
     errs = []
     for i in range(30):
-        pts = [(rng.uniform(30, 290), rng.uniform(30, 210), rng.uniform(2.5, 6.0)) for _ in range(3)]
-        pts = [p for j, p in enumerate(pts) if all(math.hypot(p[0] - q[0], p[1] - q[1]) > 20 for q in pts[:j])]
+        pts = [
+            (rng.uniform(30, 290), rng.uniform(30, 210), rng.uniform(2.5, 6.0)) for _ in range(3)
+        ]
+        pts = [
+            p
+            for j, p in enumerate(pts)
+            if all(math.hypot(p[0] - q[0], p[1] - q[1]) > 20 for q in pts[:j])
+        ]
         img = uv_frame(SIZE, pts, noise=2.0, quality=90, seed=i)
         found = detect_markers(img, GREEN, MarkerLimits.for_scale(1.0, 4.0))
         assert len(found) == len(pts)
-        errs += [math.hypot(nearest(found, x, y).x - x, nearest(found, x, y).y - y) for x, y, _ in pts]
+        errs += [
+            math.hypot(nearest(found, x, y).x - x, nearest(found, x, y).y - y) for x, y, _ in pts
+        ]
     assert np.median(errs) < 0.1
     assert max(errs) < 0.35
 
@@ -121,7 +129,13 @@ def test_grey_ink_is_refused():
 def test_calibration_recovers_the_ink_and_cast():
     true_ink = (60, 255, 175)  # BGR: the catalog says green, the real ink glows yellow-green
     frames = [
-        uv_frame(SIZE, [(60 + 40 * i, 80, 4), (200, 60 + 30 * i, 4)], ink_bgr=true_ink, noise=2.0, seed=20 + i)
+        uv_frame(
+            SIZE,
+            [(60 + 40 * i, 80, 4), (200, 60 + 30 * i, 4)],
+            ink_bgr=true_ink,
+            noise=2.0,
+            seed=20 + i,
+        )
         for i in range(5)
     ]
     prior = ColourModel.from_catalog((90, 255, 120))
@@ -130,8 +144,10 @@ def test_calibration_recovers_the_ink_and_cast():
     assert cal.frames == 5
     ink_rgb = np.array(cal.model.ink_rgb)
     want = np.array(true_ink[::-1], float)
-    cos = (ink_rgb - ink_rgb.mean()) @ (want - want.mean()) / (
-        np.linalg.norm(ink_rgb - ink_rgb.mean()) * np.linalg.norm(want - want.mean())
+    cos = (
+        (ink_rgb - ink_rgb.mean())
+        @ (want - want.mean())
+        / (np.linalg.norm(ink_rgb - ink_rgb.mean()) * np.linalg.norm(want - want.mean()))
     )
     assert cos > 0.97
     cast = np.array(cal.model.cast_rgb)

@@ -44,7 +44,7 @@ def test_every_second_switch_pairs_at_the_boundaries():
 
 
 def test_gaps_in_sequence_or_time_break_adjacency():
-    fr = refs(["white", "uv"]) + [FrameRef(5, 5 * P, "uv"), FrameRef(6, 9 * P, "white")]
+    fr = [*refs(["white", "uv"]), FrameRef(5, 5 * P, "uv"), FrameRef(6, 9 * P, "white")]
     pairs, _ = pair_frames(fr, P)
     assert keys(pairs) == [(0, 1)]  # 5-6 are adjacent seqs but 4 periods apart
 
@@ -116,7 +116,9 @@ def test_white_light_leaking_into_the_last_rows_of_a_uv_frame(frames):
     assert checker.check(row_features(u)).light == "uv"  # the reference
     v = checker.check(row_features(leak))
     assert v.light == "mixed" and "white" in v.reason
-    assert classify_rows(row_features(leak), LightModel()).light == "mixed"  # without a reference too
+    assert (
+        classify_rows(row_features(leak), LightModel()).light == "mixed"
+    )  # without a reference too
 
 
 def test_labels_trusted_only_from_known_sources():

@@ -57,7 +57,9 @@ def test_every_label_matches_the_white_frames_truth(nine_run, nine_session):
     for row in rows:
         t = truth[int(row["white_seq"])]
         assert t["light"] == "white" and truth[int(row["uv_seq"])]["light"] == "uv"
-        if t["grasp_px"] is None:  # the ink was covered from this very frame on: no truth to compare
+        if (
+            t["grasp_px"] is None
+        ):  # the ink was covered from this very frame on: no truth to compare
             continue
         gx, gy = float(row["grasp_x"]), float(row["grasp_y"])
         assert math.hypot(gx - t["grasp_px"][0], gy - t["grasp_px"][1]) < 3.0, row
@@ -77,7 +79,9 @@ def test_tight_box_iou(nine_run, grasp_run):
     for s, _ in (nine_run, grasp_run):
         b = s["accuracy"]["box_iou"]
         assert b["n"] >= 100 and b["median"] >= 0.9
-        assert b["median"] > s["accuracy"]["square_box_iou"]["median"]  # tighter than the old squares
+        assert (
+            b["median"] > s["accuracy"]["square_box_iou"]["median"]
+        )  # tighter than the old squares
 
 
 def test_keypoint_order(nine_run):
@@ -96,7 +100,10 @@ def test_dedup_against_truth(grasp_run):
 
 def test_motion_compensation_is_what_makes_it_sub_pixel(nine_run):
     a = nine_run[0]["accuracy"]
-    assert a["grasp_error_px_without_motion_compensation"]["median"] > 4 * a["grasp_error_px"]["median"]
+    assert (
+        a["grasp_error_px_without_motion_compensation"]["median"]
+        > 4 * a["grasp_error_px"]["median"]
+    )
 
 
 # --- the dataset --------------------------------------------------------------------------
@@ -116,13 +123,23 @@ def test_yolo_pose_dataset_is_well_formed(nine_run):
             assert len(rows) == 1
             cols = rows[0]
             assert len(cols) == 5 + 27 and cols[0] == "3"
-            coords = [float(c) for c in cols[1:5]] + [float(cols[5 + 3 * i + j]) for i in range(9) for j in (0, 1)]
+            coords = [float(c) for c in cols[1:5]] + [
+                float(cols[5 + 3 * i + j]) for i in range(9) for j in (0, 1)
+            ]
             assert all(0.0 <= v <= 1.0 for v in coords)
             assert all(cols[5 + 3 * i + 2] in ("0", "2") for i in range(9))
-            assert all(cols[5 + 3 * i : 8 + 3 * i] == ["0", "0", "0"] for i in range(9) if cols[7 + 3 * i] == "0")
+            assert all(
+                cols[5 + 3 * i : 8 + 3 * i] == ["0", "0", "0"]
+                for i in range(9)
+                if cols[7 + 3 * i] == "0"
+            )
     assert n == s["pairs_kept"] == len(manifest(out))
     assert sum(s["splits"].values()) == n
-    assert s["pairs_seen"] == s["pairs_kept"] + s["pairs_dropped"] == s["pairs_kept"] + sum(s["dropped_by_reason"].values())
+    assert (
+        s["pairs_seen"]
+        == s["pairs_kept"] + s["pairs_dropped"]
+        == s["pairs_kept"] + sum(s["dropped_by_reason"].values())
+    )
     first = manifest(out)[0]
     assert (out / first["image"]).exists() and first["session"] == "nine"
 
@@ -159,7 +176,9 @@ def test_every_drop_says_why(nine_run):
 # --- robustness ---------------------------------------------------------------------------
 
 
-def test_session_without_reliable_light_labels_annotates_the_same(grasp_session, grasp_run, tmp_path):
+def test_session_without_reliable_light_labels_annotates_the_same(
+    grasp_session, grasp_run, tmp_path
+):
     def scramble(topic, d):
         if topic == channels.FRAME:
             d["light"], d["light_source"] = "white", "guessed"  # wrong for half the frames
@@ -171,7 +190,9 @@ def test_session_without_reliable_light_labels_annotates_the_same(grasp_session,
     assert s["frames_by_label"] == {"unlabelled": 300}
     assert abs(s["pairs_kept"] - good["pairs_kept"]) <= 2
     assert s["accuracy"]["grasp_error_px"]["median"] <= 0.5
-    nometa = rewrite(grasp_session, tmp_path / "nometa.mcap", lambda t, d: None if t == channels.FRAME else d)
+    nometa = rewrite(
+        grasp_session, tmp_path / "nometa.mcap", lambda t, d: None if t == channels.FRAME else d
+    )
     s2 = run([nometa], tmp_path / "ds2", light="image")
     assert abs(s2["pairs_kept"] - good["pairs_kept"]) <= 2
 
@@ -187,7 +208,10 @@ def test_mixed_frames_from_late_switches_are_caught_by_the_image(tmp_path):
     truth = truth_by_seq(p)
     mixed = sum(1 for t in truth.values() if t["light"] == "mixed")
     assert mixed >= 30  # the late switches mix about a third of the frames
-    used = [(truth[int(r["white_seq"])]["light"], truth[int(r["uv_seq"])]["light"]) for r in manifest(tmp_path / "ds")]
+    used = [
+        (truth[int(r["white_seq"])]["light"], truth[int(r["uv_seq"])]["light"])
+        for r in manifest(tmp_path / "ds")
+    ]
     assert used
     # Labels from switch timestamps miss every one of these; the image catches all but
     # the faintest (a few percent of one light in the first rows, below noise).
