@@ -24,6 +24,8 @@ import numpy as np
 
 DEFAULT_CAST_RGB = (70, 20, 110)  # what cheap 395 nm LEDs do to every surface
 DEFAULT_MARKER_RADIUS_MM = 3.0
+GLARE_OK = 40.0  # grey level under which surroundings count as unwashed (UV cast, fog)
+GLARE_BAD = 90.0  # above: the blob is partly saturated; its size and centre are not to be trusted
 
 
 def _chroma(rgb: Sequence[float]) -> np.ndarray:
@@ -96,6 +98,7 @@ class Marker:
     major_px: float  # major axis (2 sigma of the weighted second moments)
     minor_px: float
     confidence: float  # 0..1
+    glare: float = 0.0  # grey level added around the blob (min channel of its surroundings)
 
     def xy(self) -> tuple[float, float]:
         return (self.x, self.y)
@@ -244,6 +247,10 @@ def detect_markers(
         s = cv2.transform(roi.astype(np.float32), d)
         border = np.concatenate([s[0], s[-1], s[1:-1, 0], s[1:-1, -1]])
         bg = float(np.median(border))
+        # UV light leaves every surface violet, with a dark green channel; grey added by a
+        # glare spot lifts the smallest channel: that is how much the blob is washed out
+        rb = np.concatenate([roi[0], roi[-1], roi[1:-1, 0], roi[1:-1, -1]])
+        glare = float(np.median(rb.min(axis=1)))
         c = s - bg
         grow = (c > grow_t).astype(np.uint8)
         if not grow.any():
@@ -285,7 +292,7 @@ def detect_markers(
             tr, det = cxx + cyy, cxx * cyy - cxy * cxy
             disc = math.sqrt(max(0.0, tr * tr / 4 - det))
             l1, l2 = tr / 2 + disc, max(0.0, tr / 2 - disc)
-            conf = min(1.0, peak / max(1e-6, 0.5 * full))
+            conf = min(1.0, peak / max(1e-6, 0.5 * full)) * max(0.0, min(1.0, 1.0 - (glare - GLARE_OK) / 100.0))
             if limits is not None and limits.expected_area > 0:
                 ratio = area / limits.expected_area
                 if ratio > 4:
@@ -302,6 +309,7 @@ def detect_markers(
                     major_px=4.0 * math.sqrt(l1),
                     minor_px=4.0 * math.sqrt(l2),
                     confidence=round(conf, 4),
+                    glare=glare,
                 )
             )
     found.sort(key=lambda mk: -mk.mass)
