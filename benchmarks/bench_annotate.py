@@ -123,17 +123,32 @@ def main() -> None:
         f"recorded {a.frames} frames at {W}x{H} in {t_sweep:.1f} s ({a.frames / t_sweep:.0f} "
         "frames/s)"
     )
-    speed = {}
-    for executor, workers in (("process", 2), ("thread", 2), ("inline", 0)):
-        s = run(
-            session, work / "main" / f"ds_{executor}", workers=workers, executor=executor, coco=True
-        )
-        speed[executor] = s["timing"]
-        print(
-            f"  annotate, {workers} {executor} workers: {s['timing']['seconds']:.2f} s, "
-            f"{s['timing']['pairs_per_s']:.1f} pairs/s, {s['timing']['frames_per_s']:.1f} frames/s"
-        )
-    s = run(session, work / "main" / "ds_process", workers=2, executor="process", coco=True)
+    import os
+
+    print(
+        f"load average before annotating: {os.getloadavg()[0]:.2f} (other work on the machine "
+        "skews pairs/s)"
+    )
+    speed: dict[str, Any] = {}
+    runs = []
+    for executor, workers, repeat in (("process", 2, 3), ("thread", 2, 1), ("inline", 0, 1)):
+        for _ in range(repeat):
+            s = run(
+                session,
+                work / "main" / f"ds_{executor}",
+                workers=workers,
+                executor=executor,
+                coco=True,
+            )
+            t = s["timing"]
+            if executor == "process":
+                runs.append(t["pairs_per_s"])
+            speed.setdefault(executor, []).append(t)
+            print(
+                f"  annotate, {workers} {executor} workers: {t['seconds']:.2f} s, "
+                f"{t['pairs_per_s']:.1f} pairs/s, {t['frames_per_s']:.1f} frames/s"
+            )
+    s = json.loads((work / "main" / "ds_process" / "summary.json").read_text())
     figures["speed"] = speed
     figures["main"] = {
         k: s[k]
@@ -147,7 +162,10 @@ def main() -> None:
         acc["hidden_ink"],
         acc["dedup_vs_truth"],
     )
-    print(f"\nend to end, 2 processes: {s['timing']['pairs_per_s']:.1f} pairs/s (target >= 150)")
+    print(
+        f"\nend to end, 2 processes: best {max(runs):.1f} pairs/s, median {sorted(runs)[1]:.1f} "
+        f"of 3 runs (target >= 150)"
+    )
     print(f"pairs seen {s['pairs_seen']}, kept {s['pairs_kept']}, dropped {s['dropped_by_reason']}")
     print(
         f"grasp error vs truth: median {g['median']:.3f} px (<= 0.5), p99 {g['p99']:.3f} px "
