@@ -158,7 +158,11 @@ class Accuracy:
                 else:
                     self.kp_wrong += 1
         # dedup against truth: displacement of the truth keypoints since the last kept pair
-        if grasp is None or not vis:
+        if grasp is None:
+            return
+        if not vis:  # a kept pair with no truth to compare: the next one cannot be judged
+            if kept:
+                self._last_kept_truth = None
             return
         last = self._last_kept_truth
         if last is None:

@@ -292,7 +292,9 @@ def detect_markers(
             tr, det = cxx + cyy, cxx * cyy - cxy * cxy
             disc = math.sqrt(max(0.0, tr * tr / 4 - det))
             l1, l2 = tr / 2 + disc, max(0.0, tr / 2 - disc)
-            conf = min(1.0, peak / max(1e-6, 0.5 * full)) * max(0.0, min(1.0, 1.0 - (glare - GLARE_OK) / 100.0))
+            conf = min(1.0, peak / max(1e-6, 0.5 * full)) * max(
+                0.0, min(1.0, 1.0 - (glare - GLARE_OK) / 100.0)
+            )
             if limits is not None and limits.expected_area > 0:
                 ratio = area / limits.expected_area
                 if ratio > 4:

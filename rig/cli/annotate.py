@@ -156,6 +156,13 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
     show_default=True,
     help="Keep when the tilt changed this much.",
 )
+@click.option(
+    "--dedup-margin-px",
+    type=float,
+    default=0.5,
+    show_default=True,
+    help="Also keep pairs that moved up to this much less than the threshold (measurement error).",
+)
 @click.option("--no-dedup", is_flag=True, help="Keep every labelled pair.")
 @click.option(
     "--workers",
@@ -199,6 +206,7 @@ def annotate(
     dedup_mm: float | None,
     dedup_height_mm: float,
     dedup_tilt_deg: float,
+    dedup_margin_px: float,
     no_dedup: bool,
     workers: int,
     executor: str,
@@ -241,6 +249,7 @@ def annotate(
         calibrate=calibrate,
         dedup=DedupConfig(
             px=dedup_px,
+            margin_px=dedup_margin_px,
             mm=dedup_mm,
             height_mm=dedup_height_mm,
             tilt_deg=dedup_tilt_deg,
