@@ -21,7 +21,7 @@ from rig.config import Dish, RigConfig, RobotConfig
 from rig.devices import Frame, Light
 from rig.lighting.schedule import SwitchLog, scheduled_light
 from rig.rig import Rig
-from rig.robots.coverage import WaypointFollower, coverage_path, reachable
+from rig.robots.coverage import WaypointFollower, coverage_path, sweep_area
 from rig.robots.kinematics import BODY_RADIUS_MM, Odometry, Pose
 from rig.session import channels as ch
 from rig.session.recorder import Recorder
@@ -72,7 +72,7 @@ class MotionProgram:
     ) -> None:
         self.cfg = cfg
         self.rig = rig
-        area = reachable(
+        area = sweep_area(
             cfg.arena.width_mm, cfg.arena.depth_mm, cfg.arena.guard_mm, BODY_RADIUS_MM[robot.kind]
         )
         lane = cfg.sweep.lane_mm or min(60.0, max(15.0, dish.diameter_mm / 3))

@@ -31,6 +31,28 @@ def reachable(width_mm: float, depth_mm: float, guard_mm: float, body_radius_mm:
     return Rect(-mx, -my, mx, my)
 
 
+CLEARANCE_MM = 5.0  # the coverage path keeps the body this far off the rails
+
+
+def sweep_area(
+    width_mm: float,
+    depth_mm: float,
+    guard_mm: float,
+    body_radius_mm: float,
+    clearance_mm: float = CLEARANCE_MM,
+) -> Rect:
+    """Where the coverage path takes the robot centre: `reachable` inset by a clearance,
+    so heading corrections and turns near a lane's end never push the body into a rail."""
+    a = reachable(width_mm, depth_mm, guard_mm, body_radius_mm)
+    mx, my = a.x1 - clearance_mm, a.y1 - clearance_mm
+    if mx <= 0 or my <= 0:
+        raise ValueError(
+            f"arena {width_mm}x{depth_mm} mm with {guard_mm} mm rails leaves no room for a "
+            f"robot of radius {body_radius_mm} mm to drive {clearance_mm} mm clear of the rails"
+        )
+    return Rect(-mx, -my, mx, my)
+
+
 def boustrophedon(area: Rect, lane_mm: float, along_x: bool = True) -> list[tuple[float, float]]:
     """Back-and-forth lanes that pass every point of `area` within lane_mm/2."""
     span = (area.y1 - area.y0) if along_x else (area.x1 - area.x0)
@@ -89,7 +111,9 @@ class WaypointFollower:
         bearing = math.atan2(-dy, dx)  # visual-CCW convention
         err = wrap_angle(bearing - pose.heading_rad)
         turn_speed = 0.5 * self.speed
-        if abs(err) > math.radians(25):
+        # turn in place until nearly on course: driving off with a large heading error
+        # swings the body sideways off the lane (into a rail at the arena edge)
+        if abs(err) > math.radians(8):
             w = math.copysign(turn_speed, err)
             return -w, w
         v = min(self.speed, 2.0 * dist + 5.0)

@@ -11,7 +11,7 @@ import numpy as np
 from rig.clock import SimClock
 from rig.config import Dish, RigConfig, RobotConfig
 from rig.devices import Light
-from rig.robots.coverage import reachable
+from rig.robots.coverage import reachable, sweep_area
 from rig.robots.kinematics import (
     AXLE_MM,
     BODY_HEIGHT_MM,
@@ -57,7 +57,11 @@ class TwinWorld:
         self.area = reachable(
             cfg.arena.width_mm, cfg.arena.depth_mm, cfg.arena.guard_mm, BODY_RADIUS_MM[robot.kind]
         )
-        self.pose = Pose(self.area.x0, self.area.y0, 0.0)
+        # placed by hand where the coverage path starts (the sweep's odometry assumes it)
+        start = sweep_area(
+            cfg.arena.width_mm, cfg.arena.depth_mm, cfg.arena.guard_mm, BODY_RADIUS_MM[robot.kind]
+        )
+        self.pose = Pose(start.x0, start.y0, 0.0)
         self.wheel_cmd = (0.0, 0.0)
         self.odo = [0.0, 0.0]  # commanded travel per wheel, as a real robot's step counters report
         slip = cfg.sim.robot_slip
