@@ -14,13 +14,15 @@ from pathlib import Path
 from typing import Any
 
 from rig.devices import Intrinsics
+from rig.robots.coverage import sweep_area
+from rig.robots.kinematics import BODY_RADIUS_MM, MAX_SPEED_MM_S
 
 
 class ConfigError(ValueError):
     def __init__(self, path: Path | str, key: str, message: str) -> None:
         self.path = str(path)
         self.key = key
-        super().__init__(f"{path}: [{key}] {message}")
+        super().__init__(f"{path}: [{key}] {message}" if key else f"{path}: {message}")
 
 
 # --- small validated readers -----------------------------------------------------------------
@@ -89,7 +91,10 @@ class _Section:
         if isinstance(v, bool) or not isinstance(v, int):
             raise ConfigError(self.path, self._key(name), f"expected an integer, got {v!r}")
         if (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise ConfigError(self.path, self._key(name), f"expected {lo}..{hi}, got {v!r}")
+            rng = f"{lo}..{hi}" if hi is not None else f"an integer >= {lo}"
+            if lo is None:
+                rng = f"an integer <= {hi}"
+            raise ConfigError(self.path, self._key(name), f"expected {rng}, got {v!r}")
         return v
 
     def flag(self, name: str, default: Any = ...) -> Any:
@@ -384,6 +389,14 @@ def load_config(path: str | Path) -> RigConfig:
 
     c = top.sub("camera")
     d = CameraConfig()
+    if c.has("hfov_deg") and (c.has("fx") or c.has("fy")):
+        raise ConfigError(
+            path,
+            "camera.fx",
+            "give either hfov_deg or the intrinsics fx, fy, cx, cy (pixels), not both",
+        )
+    if c.has("fy") and not c.has("fx"):
+        raise ConfigError(path, "camera.fx", "is required with camera.fy (pixels)")
     camera = CameraConfig(
         url=c.text("url", d.url),
         width=c.integer("width", d.width, lo=16, hi=8192),
@@ -461,7 +474,13 @@ def load_config(path: str | Path) -> RigConfig:
                 name=name,
                 kind=kind,
                 url=r.text("url", "sim"),
-                speed_mm_s=r.num("speed_mm_s", 60.0, lo=1, hi=800, unit=" mm/s"),
+                speed_mm_s=r.num(
+                    "speed_mm_s",
+                    60.0,
+                    lo=1,
+                    hi=MAX_SPEED_MM_S[kind],
+                    unit=f" mm/s ({kind} top speed)",
+                ),
                 axle_mm=r.num("axle_mm", None, lo=10, hi=500, unit=" mm"),
                 deadman_s=r.num("deadman_s", 0.5, lo=0.05, hi=30, unit=" s"),
                 has_tilt=r.flag("has_tilt", False),
@@ -472,6 +491,15 @@ def load_config(path: str | Path) -> RigConfig:
     if not robots:
         raise ConfigError(path, "robots", "expected at least one [robots.NAME] table")
     for rc in robots:
+        try:
+            sweep_area(arena.width_mm, arena.depth_mm, arena.guard_mm, BODY_RADIUS_MM[rc.kind])
+        except ValueError as e:
+            raise ConfigError(
+                path,
+                "arena",
+                f"too small for robot {rc.name}: {e}; make width_mm/depth_mm larger or "
+                "guard_mm smaller",
+            ) from None
         if rc.has_tilt and rc.kind != "khepera4":
             raise ConfigError(
                 path, f"robots.{rc.name}.has_tilt", "only a khepera4 carries the tilt platform"

@@ -39,6 +39,18 @@ def _edit(tmp_path: Path, old: str, new: str) -> Path:
         ('background = "green"', 'background = "pink"', "sim.background", "green, black, rack"),
         ("uv_port = 2", "uv_port = 1", "lights.uv_port", "must differ"),
         ('catalog = "dishes.toml"', 'catalog = "nope.toml"', "rig.catalog", "not found"),
+        ("seed = 1", "seed = -1", "sim.seed", "expected an integer >= 0"),
+        ("speed_mm_s = 60", "speed_mm_s = 300", "robots.epuck.speed_mm_s", "epuck2 top speed"),
+        ("guard_mm = 10", "guard_mm = 150", "arena", "too small for robot"),
+        ("width_mm = 500", "width_mm = 150", "arena", "guard_mm smaller"),
+        ("hfov_deg = 90", "hfov_deg = 90\nfx = 600", "camera.fx", "either hfov_deg or"),
+        ("hfov_deg = 90", "fy = 600", "camera.fx", "required with camera.fy"),
+        ("exposure_ms = 5", "exposure_ms = 20", "camera.exposure_ms", "exceeds the frame"),
+        ("has_tilt = true", 'has_tilt = "yes"', "robots.khepera.has_tilt", "true or false"),
+        ("max_tilt_deg = 15", "max_tilt_deg = 30", "tilt.max_tilt_deg", "0..15"),
+        ("every_n_frames = 1", "every_n_frames = 0", "lights.every_n_frames", "1..10000"),
+        ("sweep_max_mm = 300", "sweep_max_mm = 301", "guide.sweep_max_mm", "0..300"),
+        ('[rig]\nname = "sim-rig"', '[rig]\nname = "sim-rig"\nfoo = 1', "rig.foo", "unknown key"),
     ],
 )
 def test_config_errors_name_file_key_and_expectation(tmp_path, old, new, key, expect):
@@ -53,8 +65,31 @@ def test_config_errors_name_file_key_and_expectation(tmp_path, old, new, key, ex
 def test_invalid_toml_names_the_file(tmp_path):
     p = tmp_path / "bad.toml"
     p.write_text("[camera\nwidth=1")
-    with pytest.raises(ConfigError, match=r"bad.toml.*not valid TOML"):
+    with pytest.raises(ConfigError, match=r"bad.toml: is not valid TOML.*line 1"):
         load_config(p)
+
+
+def test_camera_below_the_dish_is_a_config_error(tmp_path):
+    from rig.robots.select import choose_robot
+    from rig.sweep import check_geometry
+
+    cfg = load_config(_edit(tmp_path, "height_at_zero_mm = 380", "height_at_zero_mm = 150"))
+    soup = cfg.catalog.get("soup-bowl")
+    khepera = choose_robot(soup, cfg.robots)
+    with pytest.raises(ConfigError) as e:
+        check_geometry(cfg, soup, khepera, tilt=True)
+    assert "[guide.height_at_zero_mm]" in str(e.value) and str(cfg.path) in str(e.value)
+    sauce = cfg.catalog.get("sauce-dish")
+    check_geometry(cfg, sauce, choose_robot(sauce, cfg.robots), tilt=False)  # 73 mm: fits
+
+
+def test_light_latency_that_spoils_every_pair_is_warned_about(tmp_path):
+    from rig.sweep import timing_warnings
+
+    assert timing_warnings(load_config(small_config(tmp_path))) == []
+    cfg = load_config(_edit(tmp_path, "latency_ms = 3", "latency_ms = 25"))
+    (w,) = timing_warnings(cfg)
+    assert "[lights.latency_ms]" in w and "no pairs" in w
 
 
 def test_catalog_errors(tmp_path):

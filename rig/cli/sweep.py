@@ -113,7 +113,7 @@ def sweep(
 
     from rig.rig import open_real_rig, open_sim_rig
     from rig.robots.select import NoRobotForDish, choose_robot
-    from rig.sweep import run_sweep
+    from rig.sweep import check_geometry, run_sweep, timing_warnings
 
     try:
         cfg = load_config(config_path)
@@ -130,6 +130,8 @@ def sweep(
             raise click.UsageError(
                 f"robot {robot.name} has no tilt platform (set has_tilt in the config)"
             )
+        use_tilt = robot.has_tilt if tilt is None else tilt
+        check_geometry(cfg, d, robot, use_tilt)
     except (ConfigError, NoRobotForDish) as e:
         raise click.ClickException(str(e)) from None
     if frames is None and seconds is None:
@@ -137,7 +139,8 @@ def sweep(
     outp = Path(out)
     if outp.exists() and not force:
         raise click.ClickException(f"{out} exists; pass --force to overwrite it")
-    use_tilt = robot.has_tilt if tilt is None else tilt
+    for warning in timing_warnings(cfg):
+        click.echo(f"warning: {warning}", err=True)
 
     try:
         rig = open_sim_rig(cfg, d, robot, use_tilt) if sim else open_real_rig(cfg, robot, use_tilt)

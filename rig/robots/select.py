@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import math
+
 from rig.config import Dish, RobotConfig
-from rig.robots.kinematics import BODY_RADIUS_MM
+from rig.robots.kinematics import BODY_HEIGHT_MM, BODY_RADIUS_MM, TILT_PLATFORM_HEIGHT_MM
 
 PAYLOAD_G = {"epuck2": 150.0, "khepera4": 2000.0}
 HIDE_MARGIN_MM = 3.0
@@ -21,6 +23,19 @@ def fits(dish: Dish, kind: str) -> str | None:
     if dish.diameter_mm < need:
         return f"a {dish.diameter_mm:g} mm dish does not hide a {kind} (needs ≥ {need:g} mm)"
     return None
+
+
+def dish_base_z_mm(dish: Dish, kind: str, tilt_platform: bool) -> float:
+    """Height of the upside-down dish's rim above the platform: a bowl or cup covers its
+    robot (rim near the floor, its foot resting on the robot), a plate lies on top."""
+    support = BODY_HEIGHT_MM[kind] + (TILT_PLATFORM_HEIGHT_MM if tilt_platform else 0.0)
+    return support if dish.shape == "plate" else max(2.0, support - dish.height_mm)
+
+
+def dish_top_mm(dish: Dish, kind: str, tilt_platform: bool, tilt_deg: float = 0.0) -> float:
+    """Highest point of the dish above the platform, tilted by up to tilt_deg."""
+    rise = 0.5 * dish.diameter_mm * math.sin(math.radians(tilt_deg))
+    return dish_base_z_mm(dish, kind, tilt_platform) + dish.height_mm + rise
 
 
 def choose_robot(

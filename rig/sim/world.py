@@ -14,12 +14,11 @@ from rig.devices import Light
 from rig.robots.coverage import reachable, sweep_area
 from rig.robots.kinematics import (
     AXLE_MM,
-    BODY_HEIGHT_MM,
     BODY_RADIUS_MM,
-    TILT_PLATFORM_HEIGHT_MM,
     Pose,
     integrate,
 )
+from rig.robots.select import dish_base_z_mm
 from rig.sim.geometry import DishPose, Pinhole
 from rig.sim.render import SceneRenderer
 
@@ -69,10 +68,7 @@ class TwinWorld:
             tuple(1.0 + self.rng.uniform(-slip, slip) for _ in range(2)) if slip else (1.0, 1.0)
         )
         self.dish_yaw_offset = float(self.rng.uniform(0, 2 * math.pi))
-        support = BODY_HEIGHT_MM[robot.kind] + (
-            TILT_PLATFORM_HEIGHT_MM if robot.has_tilt and use_tilt else 0
-        )
-        self.dish_z = max(2.0, support - dish.height_mm) if dish.shape != "plate" else support
+        self.dish_z = dish_base_z_mm(dish, robot.kind, robot.has_tilt and use_tilt)
         # guide
         self.guide_z = cfg.guide.sweep_min_mm
         self.guide_target = self.guide_z
