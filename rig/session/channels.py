@@ -34,6 +34,8 @@ _opt_num = {"type": ["number", "null"]}
 _str = {"type": "string"}
 _int = {"type": "integer"}
 
+# foxglove.CompressedImage as foxglove/schemas publishes it (schemas/jsonschema), verbatim
+# in structure and descriptions, so every Foxglove version recognises the channel.
 COMPRESSED_IMAGE_SCHEMA: dict[str, Any] = {
     "title": "foxglove.CompressedImage",
     "description": "A compressed image",
@@ -47,10 +49,24 @@ COMPRESSED_IMAGE_SCHEMA: dict[str, Any] = {
                 "sec": {"type": "integer", "minimum": 0},
                 "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
             },
+            "description": "Timestamp of image",
         },
-        "frame_id": {"type": "string"},
-        "data": {"type": "string", "contentEncoding": "base64"},
-        "format": {"type": "string"},
+        "frame_id": {
+            "type": "string",
+            "description": "Frame of reference for the image. The origin of the frame is the "
+            "optical center of the camera. +x points to the right in the image, +y points down, "
+            "and +z points into the plane of the image.",
+        },
+        "data": {
+            "type": "string",
+            "contentEncoding": "base64",
+            "description": "Compressed image data",
+        },
+        "format": {
+            "type": "string",
+            "description": "Image format\n\nSupported values: image media types supported by "
+            "Chrome, such as `webp`, `jpeg`, `png`",
+        },
     },
 }
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import base64
 import hashlib
 import json
 
@@ -147,11 +148,33 @@ def test_foxglove_image_schema(tmp_path):
             assert s.encoding == "jsonschema" and c.message_encoding == "json"
             if c.topic == ch.IMAGE:
                 assert s.name == "foxglove.CompressedImage"
+                # the schema foxglove/schemas publishes (schemas/jsonschema/CompressedImage.json)
+                image_schema = json.loads(s.data)
+                props = image_schema["properties"]
+                assert image_schema["type"] == "object"
+                assert set(props) == {"timestamp", "frame_id", "data", "format"}
+                assert props["timestamp"]["properties"] == {
+                    "sec": {"type": "integer", "minimum": 0},
+                    "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
+                }
+                assert props["data"] == {
+                    "type": "string",
+                    "contentEncoding": "base64",
+                    "description": "Compressed image data",
+                }
+                assert props["frame_id"]["type"] == props["format"]["type"] == "string"
+        n = 0
         for _, _channel, message in reader.iter_messages(topics=[ch.IMAGE]):
             msg = json.loads(message.data)
             assert set(msg) >= {"timestamp", "frame_id", "data", "format"}
-            assert msg["format"] == "jpeg"
+            assert msg["format"] == "jpeg" and msg["frame_id"] == "camera"
+            assert isinstance(msg["timestamp"]["sec"], int)
+            assert 0 <= msg["timestamp"]["nsec"] <= 999_999_999
             assert message.log_time == msg["timestamp"]["sec"] * 10**9 + msg["timestamp"]["nsec"]
+            jpeg = base64.b64decode(msg["data"], validate=True)
+            assert jpeg[:3] == b"\xff\xd8\xff"  # a JPEG, as format says
+            n += 1
+        assert n == 4
 
 
 def test_crash_loses_at_most_the_last_flush(tmp_path):
