@@ -82,6 +82,7 @@ class Accuracy:
         self.static_kept_other = 0
         self._last_kept_truth: list[tuple[int, float, float]] | None = None
         self.examples: list[dict[str, Any]] = []
+        self.hidden_examples: list[Any] = []
 
     # --- per UV frame: detector and hidden ink -------------------------------------------
 
@@ -96,6 +97,8 @@ class Accuracy:
             self.hidden_frames += 1
             if n_markers > 0:
                 self.hidden_violations += 1
+                if len(self.hidden_examples) < 20:
+                    self.hidden_examples.append(truth.get("seq"))
         for i, k in enumerate(tk):
             if len(k) >= 3 and k[2] != 2:
                 self.hidden_kp_checked += 1
@@ -208,6 +211,7 @@ class Accuracy:
                 "uv_frames": self.uv_frames,
                 "frames_with_all_ink_hidden": self.hidden_frames,
                 "markers_found_on_those": self.hidden_violations,
+                "seqs_with_markers_found": self.hidden_examples,
                 "hidden_keypoints_checked": self.hidden_kp_checked,
                 "hidden_keypoints_labelled": self.hidden_kp_violations,
                 "labels_where_white_truth_has_no_grasp": self.label_on_hidden,

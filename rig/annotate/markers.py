@@ -24,6 +24,7 @@ import numpy as np
 
 DEFAULT_CAST_RGB = (70, 20, 110)  # what cheap 395 nm LEDs do to every surface
 DEFAULT_MARKER_RADIUS_MM = 3.0
+ABS_FLOOR = 0.0  # of full-glow ink: a marker's peak must at least lean to the ink's hue
 GLARE_OK = 40.0  # grey level under which surroundings count as unwashed (UV cast, fog)
 GLARE_BAD = 90.0  # above: the blob is partly saturated; its size and centre are not to be trusted
 
@@ -271,6 +272,10 @@ def detect_markers(
             own = lab_b == i
             peak = float(c_b[own].max())
             if peak < seed_t:
+                continue
+            # and in absolute terms it leans to the ink's hue: a violet surface next to a
+            # darker violet one (a dish edge) has contrast but no ink in it
+            if float(s[oy0:oy1, ox0:ox1][own].max()) < ABS_FLOOR * full:
                 continue
             near = cv2.dilate(own.astype(np.uint8), kern, iterations=2).astype(bool) & (
                 (lab_b == 0) | own
