@@ -136,6 +136,38 @@ class SessionStats:
         }
 
 
+class PayloadRing:
+    """Shared-memory slots for the image payloads sent to worker processes: writing
+    two ~150 KB payloads into a pipe per pair costs the main process about 0.8 ms
+    (a fifth of its time); a copy into shared memory costs ~0.05 ms."""
+
+    def __init__(self, slots: int, slot_bytes: int = 2 << 20) -> None:
+        from multiprocessing import shared_memory
+
+        self.slot_bytes = slot_bytes
+        self.seg = shared_memory.SharedMemory(create=True, size=slots * slot_bytes)
+        self.free = list(range(slots))
+
+    def put(self, a: bytes, b: bytes) -> tuple[tuple[str, int, int, int], int] | None:
+        if not self.free or len(a) + len(b) > self.slot_bytes:
+            return None
+        slot = self.free.pop()
+        off = slot * self.slot_bytes
+        self.seg.buf[off : off + len(a)] = a
+        self.seg.buf[off + len(a) : off + len(a) + len(b)] = b
+        return (self.seg.name, off, len(a), len(b)), slot
+
+    def release(self, slot: int | None) -> None:
+        if slot is not None:
+            self.free.append(slot)
+
+    def close(self) -> None:
+        try:
+            self.seg.close()
+        finally:
+            self.seg.unlink()
+
+
 class _Inline(Executor):
     def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
         f: Future[Any] = Future()
@@ -186,6 +218,7 @@ class _PairSlot:
     camera_height_mm: float | None
     radius_px: float
     from_image: bool  # the UV frame's light was already checked from its image
+    slot: int | None = None  # shared-memory slot holding its payloads
 
 
 def _dish_override(opts: Options) -> DishInfo | None:
@@ -246,6 +279,7 @@ class Annotator:
         self.pose = False
         self.frames_total = 0
         self.pairs_total = 0
+        self.ring: PayloadRing | None = None
 
     # --- the run -------------------------------------------------------------------------
 
@@ -280,11 +314,17 @@ class Annotator:
         self.manifest = ManifestWriter(opts.out)
         self.coco = CocoWriter(opts.out, self.names, splits) if opts.coco else None
         ex = make_executor(opts.executor, opts.workers)
+        use_shm = (
+            isinstance(ex, ProcessPoolExecutor) and os.environ.get("RIG_ANNOTATE_SHM", "1") == "1"
+        )
+        self.ring = PayloadRing(8 * max(1, opts.workers) + 8) if use_shm else None
         try:
             for info, reader in infos:
                 self._session(info, reader, ex)
         finally:
             ex.shutdown(wait=True, cancel_futures=True)
+            if self.ring is not None:
+                self.ring.close()
             self.manifest.close()
         self.yolo.finish()
         files = {"data.yaml": "data.yaml", "manifest": "manifest.csv", "dropped": "dropped.csv"}
@@ -473,9 +513,19 @@ class Annotator:
                 dish_radius_px=radius,
                 ring_scale=ring_scale(h),
             )
+            slot = None
+            if (
+                self.ring is not None
+                and isinstance(job.uv_b64, bytes)
+                and isinstance(job.white_b64, bytes)
+            ):
+                placed = self.ring.put(job.uv_b64, job.white_b64)
+                if placed is not None:
+                    job = replace(job, uv_b64=b"", white_b64=b"", shm=placed[0])
+                    slot = placed[1]
             st.pairs_seen += 1
             pairs_q.append(
-                _PairSlot(p, w, u, ex.submit(tasks.process_pair, job), h, radius, from_image)
+                _PairSlot(p, w, u, ex.submit(tasks.process_pair, job), h, radius, from_image, slot)
             )
 
         frames_by_seq: dict[int, Frame] = {}
@@ -668,6 +718,8 @@ class Annotator:
     ) -> None:
         opts = self.opts
         r: tasks.PairOutput = ps.fut.result()
+        if self.ring is not None:
+            self.ring.release(ps.slot)
         w, u = ps.white, ps.uv
         ws, us = w.seq, u.seq
         acc = self.accuracy

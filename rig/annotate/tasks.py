@@ -39,6 +39,32 @@ def init_worker() -> None:
     cv2.setNumThreads(1)
 
 
+_SHM: dict[str, object] = {}
+
+
+def shm_bytes(name: str, offset: int, length: int) -> bytes:
+    """A payload the parent placed in shared memory (attached once per worker)."""
+    from multiprocessing import shared_memory
+
+    seg = _SHM.get(name)
+    if seg is None:
+        seg = shared_memory.SharedMemory(name=name)
+        import multiprocessing as mp
+
+        if mp.get_start_method(allow_none=True) != "fork":
+            # a spawned worker has its own resource tracker, which would unlink the
+            # parent's segment when the worker exits (bpo-38119); a forked one shares the
+            # parent's, which must keep its single registration
+            try:
+                from multiprocessing import resource_tracker
+
+                resource_tracker.unregister(seg._name, "shared_memory")  # type: ignore[attr-defined]
+            except Exception:
+                pass
+        _SHM[name] = seg
+    return bytes(seg.buf[offset : offset + length])  # type: ignore[attr-defined]
+
+
 def decode(b64: bytes | str, flags: int = cv2.IMREAD_COLOR) -> np.ndarray | None:
     try:
         data = np.frombuffer(base64.b64decode(b64), np.uint8)
@@ -62,6 +88,9 @@ class PairJob:
     tight: bool
     dish_radius_px: float  # expected, at this frame's camera height
     ring_scale: RingScale | None = None  # plausible nine-marker ring sizes at this frame
+    shm: tuple[str, int, int, int] | None = (
+        None  # payloads in shared memory: name, offset, len uv, len white
+    )
 
 
 @dataclass
@@ -129,8 +158,12 @@ def _rescale(m: Marker, f: int) -> Marker:
 
 def process_pair(job: PairJob) -> PairOutput:
     out = PairOutput()
+    uv_b64, white_b64 = job.uv_b64, job.white_b64
+    if job.shm is not None:
+        name, off, nu, nw = job.shm
+        uv_b64, white_b64 = shm_bytes(name, off, nu), shm_bytes(name, off + nu, nw)
     fu = uv_scale(job.width)
-    uv = decode(job.uv_b64, _REDUCED[fu])
+    uv = decode(uv_b64, _REDUCED[fu])
     if uv is None:
         out.error = "UV image could not be decoded"
         return out
@@ -153,7 +186,7 @@ def process_pair(job: PairJob) -> PairOutput:
     )
     # the white frame decoded reduced when large: enough for boxes, thumbnails and rows
     ws = white_scale(job.width, job.dish_radius_px)
-    white = decode(job.white_b64, _REDUCED[ws])
+    white = decode(white_b64, _REDUCED[ws])
     if white is None:
         out.error = "white image could not be decoded"
         return out
