@@ -249,8 +249,12 @@ class SceneRenderer:
         wx = r[0, 0] * nx + r[0, 1] * ny + r[0, 2] * nz
         wy = r[1, 0] * nx + r[1, 1] * ny + r[1, 2] * nz
         wz = r[2, 0] * nx + r[2, 1] * ny + r[2, 2] * nz
-        lam = np.maximum(0, wx * LIGHT_DIR[0] + wy * LIGHT_DIR[1] + wz * LIGHT_DIR[2])
-        spec = np.maximum(0, wx * HALF[0] + wy * HALF[1] + wz * HALF[2]) ** 60
+        need_lambert = Light.WHITE in lights or Light.OFF in lights
+        lam = (
+            np.maximum(0, wx * LIGHT_DIR[0] + wy * LIGHT_DIR[1] + wz * LIGHT_DIR[2])
+            if need_lambert
+            else None
+        )
 
         mult = np.ones((ch, cw), np.float32)
         foot = fixed(proj.foot_px)
@@ -260,23 +264,26 @@ class SceneRenderer:
         alpha = alpha8.astype(np.float32) / 255.0
         layers: dict[Light, np.ndarray] = {}
         if Light.WHITE in lights:
+            assert lam is not None
+            # Blinn-Phong highlight, exponent 64 by squaring (pow is several times slower)
+            spec = np.maximum(0, wx * HALF[0] + wy * HALF[1] + wz * HALF[2])
+            for _ in range(6):
+                spec *= spec
             shade = (0.30 + 0.70 * lam) * mult
             col = shade[..., None] * self._dish_bgr + (255 * 0.35 * spec)[..., None]
             layers[Light.WHITE] = col * alpha[..., None]
-        if Light.UV in lights or Light.OFF in lights:
+        if Light.OFF in lights:
+            assert lam is not None
+            layers[Light.OFF] = (
+                (0.30 + 0.70 * lam)[..., None] * self._dish_bgr * DARK_GAIN * alpha[..., None]
+            )
+        if Light.UV in lights:
             uvshade = (0.6 + 0.4 * np.clip(wz, 0, 1)) * mult
-            base_uv = uvshade[..., None] * self._uv_dish
-            if Light.OFF in lights:
-                layers[Light.OFF] = (
-                    (0.30 + 0.70 * lam)[..., None] * self._dish_bgr * DARK_GAIN * alpha[..., None]
-                )
-            if Light.UV in lights:
-                layers[Light.UV] = base_uv * alpha[..., None]
+            layers[Light.UV] = uvshade[..., None] * self._uv_dish * alpha[..., None]
 
         # ink: drawn where its ring is not painted over by a higher ring
         vis = np.zeros(len(proj.marker_polys), bool)
         glow = np.zeros((ch, cw), np.float32)
-        tmp = np.zeros((ch, cw), np.uint8)
         for i, (poly, mk) in enumerate(zip(proj.marker_polys, m.markers, strict=True)):
             u, v = proj.markers_px[i] - off
             iu, iv = int(round(u)), int(round(v))
@@ -285,10 +292,17 @@ class SceneRenderer:
             vis[i] = idx[iv, iu] <= mk.ring + 2
             if not vis[i] or ink_hidden or Light.UV not in lights:
                 continue
-            tmp[:] = 0
-            cv2.fillPoly(tmp, [fixed(poly)], 255, cv2.LINE_AA, SHIFT)
-            visible_here = idx <= mk.ring + 2
-            glow += np.where(visible_here, tmp.astype(np.float32) / 255.0, 0)
+            # only the marker's own window: a few hundred pixels, not the whole dish
+            lo = np.floor(poly.min(0) - off).astype(int) - 2
+            hi = np.ceil(poly.max(0) - off).astype(int) + 3
+            bx0, by0 = max(0, lo[0]), max(0, lo[1])
+            bx1, by1 = min(cw, hi[0]), min(ch, hi[1])
+            if bx1 <= bx0 or by1 <= by0:
+                continue
+            tmp = np.zeros((by1 - by0, bx1 - bx0), np.uint8)
+            cv2.fillPoly(tmp, [fixed(poly - np.array([bx0, by0]))], 255, cv2.LINE_AA, SHIFT)
+            visible_here = idx[by0:by1, bx0:bx1] <= mk.ring + 2
+            glow[by0:by1, bx0:bx1] += np.where(visible_here, tmp.astype(np.float32) / 255.0, 0)
         if Light.UV in lights and glow.any():
             glow = np.clip(cv2.GaussianBlur(glow, (0, 0), 0.6), 0, 1)
             g3 = glow[..., None]
