@@ -182,9 +182,9 @@ def main() -> None:
         f"square boxes: median {acc['square_box_iou']['median']:.4f}"
     )
     print(
-        f"keypoint order: {k['order_accuracy']} of seen visible keypoints correct (>= 0.99), "
-        f"recall {k['recall']} ({k['correct']}/{k['visible']}, wrong {k['wrong']}, missed "
-        f"{k['missed']})"
+        f"keypoint order: {k['order_accuracy']} of labelled visible keypoints have the right "
+        f"index (>= 0.99); {k['within_tolerance']} also within 3 px; recall {k['recall']} "
+        f"({k['correct']}/{k['visible']}, off {k['wrong']}, missed {k['missed']})"
     )
     print(
         f"hidden ink: {h['markers_found_on_those']} markers on "
@@ -235,7 +235,7 @@ def main() -> None:
     print(f"\neach noise source alone ({a.noise_frames} frames, {a.dish}, {W}x{H}):")
     print(
         f"{'variant':18s} {'grasp med':>9s} {'p99':>7s} {'max':>7s} {'box IoU':>8s} "
-        f"{'kp order':>8s} {'recall':>7s} {'kept':>5s}"
+        f"{'kp order':>8s} {'<=3px':>7s} {'recall':>7s} {'kept':>5s}"
     )
     figures["noise"] = {}
     for name, sim, cam in variants:
@@ -247,7 +247,9 @@ def main() -> None:
         print(
             f"{name:18s} {fmt(an['grasp_error_px']):>9s} {fmt(an['grasp_error_px'], 'p99'):>7s} "
             f"{fmt(an['grasp_error_px'], 'max'):>7s} {fmt(an['box_iou']):>8s} "
-            f"{an['keypoints']['order_accuracy']!s:>8s} {an['keypoints']['recall']!s:>7s} "
+            f"{an['keypoints']['order_accuracy']!s:>8s} "
+            f"{an['keypoints']['within_tolerance']!s:>7s} "
+            f"{an['keypoints']['recall']!s:>7s} "
             f"{sn['pairs_kept']:>5d}"
         )
     if a.json:

@@ -68,6 +68,7 @@ class Accuracy:
         self.kp_wrong = 0
         self.kp_missed = 0
         self.kp_visible = 0
+        self.kp_index_ok = 0
         self.uv_frames = 0
         self.hidden_frames = 0
         self.hidden_violations = 0
@@ -151,15 +152,22 @@ class Accuracy:
         tk = truth_w.get("keypoints_px") or []
         if keypoints is not None and grasp is not None and tk:
             ours = _align(keypoints, len(tk))
+            placed = [
+                (j, float(k[0]), float(k[1])) for j, k in enumerate(tk) if len(k) >= 3 and k[2] > 0
+            ]
             for i, x, y in vis:
                 self.kp_visible += 1
                 if i >= len(ours) or ours[i][2] == 0:
                     self.kp_missed += 1
                     continue
-                if math.hypot(ours[i][0] - x, ours[i][1] - y) <= self.kp_tol:
+                ox, oy = ours[i][0], ours[i][1]
+                if math.hypot(ox - x, oy - y) <= self.kp_tol:
                     self.kp_correct += 1
                 else:
                     self.kp_wrong += 1
+                # the index is right when the truth keypoint nearest to ours is the same one
+                nearest = min(placed, key=lambda p: math.hypot(ox - p[1], oy - p[2]))[0]
+                self.kp_index_ok += int(nearest == i)
         # dedup against truth: displacement of the truth keypoints since the last kept pair
         if grasp is None:
             return
@@ -203,7 +211,9 @@ class Accuracy:
                 "correct": self.kp_correct,
                 "wrong": self.kp_wrong,
                 "missed": self.kp_missed,
-                "order_accuracy": round(self.kp_correct / order_n, 5) if order_n else None,
+                "order_accuracy": round(self.kp_index_ok / order_n, 5) if order_n else None,
+                "within_tolerance": round(self.kp_correct / order_n, 5) if order_n else None,
+                "index_correct": self.kp_index_ok,
                 "recall": round(self.kp_correct / self.kp_visible, 5) if self.kp_visible else None,
                 "tolerance_px": self.kp_tol,
             },

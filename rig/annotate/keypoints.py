@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rig.annotate.markers import GLARE_BAD, Marker
+from rig.annotate.markers import GLARE_OK, Marker
 
 K_NINE = 9
 GRASP_INDEX = 8
@@ -266,13 +266,13 @@ def order_nine(markers: Sequence[Marker], scale: RingScale | None = None) -> Key
     ref: float | None = None
     note = ""
     ratios = {j: mass[j] / max(mass[g], 1e-9) for j in ring}
-    if ring and all(ms[j].glare < GLARE_BAD for j in [g, *ring]):  # sizes mean nothing under glare
+    if ring and all(ms[j].glare < GLARE_OK for j in [g, *ring]):  # sizes mean nothing under glare
         jbig = max(ring, key=lambda j: ratios[j])
         others = [ratios[j] for j in ring if j != jbig]
         if ratios[jbig] >= INDEX_MASS_RATIO and all(r < ratios[jbig] / 1.25 for r in others):
             ref = _angle(*(xy[jbig] - xy[g]))
     rim_centre = _rim_centre(xy, rim, (gx, gy))
-    if ref is None and rim and all(ms[j].glare < GLARE_BAD for j in [g, *ring, *rim]):
+    if ref is None and rim and all(ms[j].glare < GLARE_OK for j in [g, *ring, *rim]):
         # fall back on the rim's own index: the longest major axis, against the grasp marker's
         # (not under glare: a partly washed-out marker's size says nothing)
         axes = {j: ms[j].major_px / max(ms[g].major_px, 1e-6) for j in rim}

@@ -68,7 +68,8 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
         kpa = acc["keypoints"]
         if kpa["visible"]:
             lines.append(
-                f"vs truth: keypoint order accuracy {kpa['order_accuracy']}, recall {kpa['recall']}"
+                f"vs truth: keypoint order accuracy {kpa['order_accuracy']}, within 3 px "
+                f"{kpa['within_tolerance']}, recall {kpa['recall']}"
             )
         hi = acc["hidden_ink"]
         lines.append(
