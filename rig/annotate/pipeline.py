@@ -153,8 +153,10 @@ class PayloadRing:
             return None
         slot = self.free.pop()
         off = slot * self.slot_bytes
-        self.seg.buf[off : off + len(a)] = a
-        self.seg.buf[off + len(a) : off + len(a) + len(b)] = b
+        buf = self.seg.buf
+        assert buf is not None
+        buf[off : off + len(a)] = a
+        buf[off + len(a) : off + len(a) + len(b)] = b
         return (self.seg.name, off, len(a), len(b)), slot
 
     def release(self, slot: int | None) -> None:
@@ -407,16 +409,16 @@ class Annotator:
             n += 1
             if n > 20 * self.opts.calibrate_frames or len(uv_imgs) >= self.opts.calibrate_frames:
                 break
-            light, _ = label_light(fr.meta)
-            if fr.image_b64 is None or light not in ("white", "uv"):
+            lab, _ = label_light(fr.meta)
+            if fr.image_b64 is None or lab not in ("white", "uv"):
                 continue
             img = tasks.decode(fr.image_b64)
             if img is None:
                 continue
             feats = tasks.row_features(img)
-            if classify_rows(feats, LightModel()).light != light:
+            if classify_rows(feats, LightModel()).light != lab:
                 continue
-            if light == "uv":
+            if lab == "uv":
                 uv_imgs.append(img)
                 uv_f.append(feats)
             else:
