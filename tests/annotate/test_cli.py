@@ -8,8 +8,8 @@ import sys
 from pathlib import Path
 
 import pytest
+from ann_sim import rewrite
 from click.testing import CliRunner
-from test_sim_sessions import rewrite
 
 from rig.cli import main
 from rig.session import channels

@@ -9,10 +9,10 @@ from pathlib import Path
 
 import cv2
 import pytest
-from conftest import run
+from ann_sim import rewrite, run
 
 from rig.annotate.boxes import iou
-from rig.session import SessionReader, SessionWriter, channels
+from rig.session import SessionReader, channels
 
 
 def truth_by_seq(path: Path) -> dict[int, dict]:
@@ -22,20 +22,6 @@ def truth_by_seq(path: Path) -> dict[int, dict]:
 def manifest(out: Path) -> list[dict[str, str]]:
     with (out / "manifest.csv").open() as f:
         return list(csv.DictReader(f))
-
-
-def rewrite(src: Path, dst: Path, change) -> Path:
-    """Copy a session record by record; change(topic, data) returns data, or None to drop it."""
-    r = SessionReader(src)
-    meta = r.metadata()
-    with SessionWriter(dst) as w:
-        for name, values in meta.items():
-            w.metadata(name, values)
-        for rec in r.records():
-            d = change(rec.topic, dict(rec.data))
-            if d is not None:
-                w.write(rec.topic, rec.t, d)
-    return dst
 
 
 # --- accuracy -----------------------------------------------------------------------------
@@ -198,7 +184,7 @@ def test_session_without_reliable_light_labels_annotates_the_same(
 
 
 def test_mixed_frames_from_late_switches_are_caught_by_the_image(tmp_path):
-    from conftest import record, write_config
+    from ann_sim import record, write_config
 
     cfg = write_config(tmp_path, sim={"light_jitter_ms": 6.0, "seed": 5})
     p = record(cfg, "rice-bowl", 200, tmp_path / "late.mcap")

@@ -1,0 +1,82 @@
+"""Helpers to record and annotate small simulated sessions in tests."""
+
+from __future__ import annotations
+
+import re
+import shutil
+from pathlib import Path
+
+from click.testing import CliRunner
+
+from rig.annotate.pipeline import Options, annotate
+from rig.session import SessionReader, SessionWriter
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def write_config(
+    dest: Path,
+    width: int = 640,
+    height: int = 360,
+    sim: dict[str, object] | None = None,
+    guide: dict[str, object] | None = None,
+) -> Path:
+    """examples/sim.toml at another size, with [sim] and [guide] keys overridden."""
+    text = (ROOT / "examples" / "sim.toml").read_text()
+    text = re.sub(r"(?m)^width = \d+", f"width = {width}", text)
+    text = re.sub(r"(?m)^height = \d+", f"height = {height}", text)
+    for section, values in (("sim", sim or {}), ("guide", guide or {})):
+        for key, value in values.items():
+            v = str(value).lower() if isinstance(value, bool) else repr(value).replace("'", '"')
+            text, n = re.subn(rf"(?m)^{key} = [^\n#]*", f"{key} = {v} ", text)
+            if n == 0:
+                text = text.replace(f"[{section}]\n", f"[{section}]\n{key} = {v}\n")
+    dest.mkdir(parents=True, exist_ok=True)
+    shutil.copy(ROOT / "examples" / "dishes.toml", dest / "dishes.toml")
+    path = dest / "rig.toml"
+    path.write_text(text)
+    return path
+
+
+def record(config: Path, dish: str, frames: int, out: Path, seed: int | None = None) -> Path:
+    from rig.cli import main
+
+    args = [
+        "sweep",
+        "--sim",
+        "--config",
+        str(config),
+        "--dish",
+        dish,
+        "--frames",
+        str(frames),
+        "--out",
+        str(out),
+        "--force",
+    ]
+    if seed is not None:
+        args += ["--seed", str(seed)]
+    r = CliRunner().invoke(main, args, catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    return out
+
+
+def run(paths: list[Path], out: Path, **kw: object) -> dict:
+    opts = Options(
+        out=out, workers=kw.pop("workers", 0), executor=kw.pop("executor", "inline"), **kw
+    )  # type: ignore[arg-type]
+    return annotate(paths, opts)
+
+
+def rewrite(src: Path, dst: Path, change) -> Path:
+    """Copy a session record by record; change(topic, data) returns data, or None to drop it."""
+    r = SessionReader(src)
+    meta = r.metadata()
+    with SessionWriter(dst) as w:
+        for name, values in meta.items():
+            w.metadata(name, values)
+        for rec in r.records():
+            d = change(rec.topic, dict(rec.data))
+            if d is not None:
+                w.write(rec.topic, rec.t, d)
+    return dst
