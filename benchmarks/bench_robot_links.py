@@ -135,19 +135,34 @@ def main() -> None:
     emu = Epuck2Emulator()
     url = emu.serve_pty()
     rt = rt_sercom(url, args.n)
-    bench("e-puck2, binary sercom over a pty (serial://)", rt,
-          connect_epuck2("e", url, clock), lambda: emu.model.left, args.n)
+    bench(
+        "e-puck2, binary sercom over a pty (serial://)",
+        rt,
+        connect_epuck2("e", url, clock),
+        lambda: emu.model.left,
+        args.n,
+    )
     url = emu.serve_tcp()
     rt = rt_wifi(url, args.n)
-    bench("e-puck2, Wi-Fi packets over loopback TCP", rt,
-          connect_epuck2("e", url, clock), lambda: emu.model.left, args.n)
+    bench(
+        "e-puck2, Wi-Fi packets over loopback TCP",
+        rt,
+        connect_epuck2("e", url, clock),
+        lambda: emu.model.left,
+        args.n,
+    )
     emu.close()
 
     kemu = Kh4Emulator()
     url = kemu.serve_pty()
     rt = rt_kh4(url, args.n)
-    bench("Khepera IV, kh4server over a pty (serial://)", rt,
-          connect_khepera4("k", url, clock), lambda: kemu.model.left, args.n)
+    bench(
+        "Khepera IV, kh4server over a pty (serial://)",
+        rt,
+        connect_khepera4("k", url, clock),
+        lambda: kemu.model.left,
+        args.n,
+    )
     kemu.close()
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
@@ -164,8 +179,13 @@ def main() -> None:
         url = sshd.url(sshd.python_command("-m", "rig.robots.khepera4.emulator", "--stdio"))
         rt = rt_kh4(url, args.n)
         robot = connect_khepera4("k", url, clock)
-        bench("Khepera IV, kh4server over a real OpenSSH channel (ssh://, loopback)", rt,
-              robot, lambda: robot.link.snapshot().sent[0], args.n)
+        bench(
+            "Khepera IV, kh4server over a real OpenSSH channel (ssh://, loopback)",
+            rt,
+            robot,
+            lambda: robot.link.snapshot().sent[0],
+            args.n,
+        )
     finally:
         sshd.stop()
 
