@@ -134,24 +134,7 @@ def camera_from_metadata(meta: dict[str, dict[str, str]]) -> CameraInfo | None:
 
 
 def read_metadata(reader: SessionReader) -> dict[str, dict[str, str]]:
-    """Metadata records, stopping at the first frame when they come first (rig's writer
-    puts them at the start); otherwise a full linear pass."""
-    meta: dict[str, dict[str, str]] = {}
-    from mcap.records import Message, Metadata
-    from mcap.stream_reader import StreamReader
-
-    try:
-        with reader.path.open("rb") as f:
-            for rec in StreamReader(f, skip_magic=False).records:
-                if isinstance(rec, Metadata):
-                    meta[rec.name] = dict(rec.metadata)
-                elif isinstance(rec, Message):
-                    if channels.META_DISH in meta and channels.META_CAMERA in meta:
-                        return meta
-                    break
-    except Exception:  # damaged early: let the full pass report it
-        pass
-    return reader.metadata() or meta
+    return reader.metadata(until=(channels.META_DISH, channels.META_CAMERA))
 
 
 def frame_count(path: str | Path) -> int | None:
@@ -259,7 +242,7 @@ class FrameStream:
                 )
 
         try:
-            for rec in records_fast(self.reader, TOPICS):
+            for rec in self.reader.records(TOPICS, raw_image_data=True):
                 d = rec.data
                 topic = rec.topic
                 if topic == channels.GUIDE:
@@ -302,76 +285,6 @@ class FrameStream:
         finally:
             pass
         yield from flush(1 << 62)
-
-
-@dataclass
-class _Rec:
-    topic: str
-    log_time_ns: int
-    data: dict[str, Any]
-
-    @property
-    def t(self) -> float:
-        return self.log_time_ns / 1e9
-
-
-_DATA_KEY = b'"data":"'
-
-
-def _split_image(raw: bytes) -> dict[str, Any]:
-    """Parse a CompressedImage message without copying its base64 payload through the
-    JSON parser: the payload (base64 has no quotes) is cut out and kept as bytes."""
-    i = raw.find(_DATA_KEY)
-    if i >= 0:
-        a = i + len(_DATA_KEY)
-        b = raw.find(b'"', a)
-        if b > 0:
-            d = json.loads(raw[:a] + raw[b:])
-            d["data"] = raw[a:b]
-            return d
-    return json.loads(raw)
-
-
-def records_fast(reader: SessionReader, topics: tuple[str, ...]) -> Iterator[_Rec]:
-    """SessionReader.records for the annotator's topics, with image payloads left as
-    base64 bytes for the workers to decode. Same linear, truncation-tolerant read:
-    a damaged tail ends the stream and marks reader.status.truncated."""
-    import struct
-
-    from mcap.exceptions import McapError
-    from mcap.records import Channel, Message, Metadata
-    from mcap.stream_reader import StreamReader
-
-    wanted = set(topics)
-    chans: dict[int, str] = {}
-    try:
-        with reader.path.open("rb") as f:
-            for rec in StreamReader(f, skip_magic=False).records:
-                if isinstance(rec, Channel):
-                    chans[rec.id] = rec.topic
-                elif isinstance(rec, Message):
-                    topic = chans.get(rec.channel_id)
-                    if topic is None or topic not in wanted:
-                        continue
-                    try:
-                        data = (
-                            _split_image(rec.data)
-                            if topic == channels.IMAGE
-                            else json.loads(rec.data)
-                        )
-                    except ValueError as e:
-                        raise SessionError(
-                            f"{reader.path}: message on {topic} at {rec.log_time} ns is not "
-                            f"JSON: {e}"
-                        ) from None
-                    yield _Rec(topic, rec.log_time, data)
-                elif isinstance(rec, Metadata):
-                    pass
-    except SessionError:
-        raise
-    except (McapError, EOFError, ValueError, OSError, struct.error) as e:
-        reader.status.truncated = True
-        reader.status.problem = f"{type(e).__name__}: {e}"
 
 
 def parse_catalog_names(meta: dict[str, dict[str, str]]) -> dict[int, str]:

@@ -55,8 +55,12 @@ class SessionReader:
         self.status = ReadResult()
         self._metadata: dict[str, dict[str, str]] | None = None
 
-    def records(self, topics: Iterable[str] | None = None) -> Iterator[Record]:
-        """All messages of `topics` in file order (which is log-time order for rig's writer)."""
+    def records(
+        self, topics: Iterable[str] | None = None, *, raw_image_data: bool = False
+    ) -> Iterator[Record]:
+        """All messages of `topics` in file order (which is log-time order for rig's writer).
+        raw_image_data: leave each image's base64 payload as bytes, uncopied by the JSON
+        parser, for a worker to decode (what annotation does)."""
         wanted = set(topics) if topics is not None else None
         chans: dict[int, str] = {}
         meta: dict[str, dict[str, str]] = {}
@@ -70,7 +74,11 @@ class SessionReader:
                         if topic is None or (wanted is not None and topic not in wanted):
                             continue
                         try:
-                            data = json.loads(rec.data)
+                            data = (
+                                _split_image(rec.data)
+                                if raw_image_data and topic == channels.IMAGE
+                                else json.loads(rec.data)
+                            )
                         except ValueError as e:
                             raise SessionError(
                                 f"{self.path}: message on {topic} at {rec.log_time} ns "
@@ -92,11 +100,28 @@ class SessionReader:
                 self._metadata = meta
             self.status.metadata = self._metadata or {}
 
-    def metadata(self) -> dict[str, dict[str, str]]:
-        """Metadata records. Reads the file once if nothing has been read yet."""
-        if self._metadata is None:
-            for _ in self.records(topics=()):
-                pass
+    def metadata(self, *, until: Iterable[str] = ()) -> dict[str, dict[str, str]]:
+        """Metadata records. Reads the file once if nothing has been read yet; with
+        `until`, stops at the first message if those records came before it (rig's
+        writer puts them first), so a large session need not be read twice."""
+        if self._metadata is not None:
+            return self._metadata
+        needed = set(until)
+        if needed:
+            early: dict[str, dict[str, str]] = {}
+            try:
+                with self.path.open("rb") as f:
+                    for rec in StreamReader(f, skip_magic=False).records:
+                        if isinstance(rec, Metadata):
+                            early[rec.name] = dict(rec.metadata)
+                        elif isinstance(rec, Message):
+                            break
+            except Exception:  # damaged early: the full pass below reports it
+                early = {}
+            if needed <= set(early):
+                return early
+        for _ in self.records(topics=()):
+            pass
         return self._metadata or {}
 
     def topics_present(self) -> dict[str, int]:
@@ -104,6 +129,24 @@ class SessionReader:
         for r in self.records():
             counts[r.topic] = counts.get(r.topic, 0) + 1
         return counts
+
+
+_DATA_KEY = b'"data":"'
+
+
+def _split_image(raw: bytes) -> dict[str, Any]:
+    """Parse a CompressedImage message without passing its base64 payload through the
+    JSON parser: the payload (base64 has no quotes) is cut out and kept as bytes."""
+    i = raw.find(_DATA_KEY)
+    if i >= 0:
+        a = i + len(_DATA_KEY)
+        b = raw.find(b'"', a)
+        if b > 0:
+            d: dict[str, Any] = json.loads(raw[:a] + raw[b:])
+            d["data"] = raw[a:b]
+            return d
+    out: dict[str, Any] = json.loads(raw)
+    return out
 
 
 def decode_image_message(data: dict[str, Any]) -> bytes:
