@@ -4,17 +4,14 @@
 Square: side_px = box_mm * fx / camera_height_mm, centred on the grasp point,
 clipped to the image (the original rig's labels, kept for comparison).
 
-Tight: in a window around the markers sized from the dish diameter,
-1. model the background from the window's border (k-means, 3 colours: cloth,
-   rail, surround or rack bars; the dish is never on the border because the
-   window is twice its expected size), skipping border pixels on the image edge;
-2. foreground = far from every background colour, in colour *and* chroma, so a
-   white glare veil over a coloured cloth stays background;
-3. keep the connected region holding the seeds, after an opening that cuts thin
-   bridges (rack bars, rails); its convex hull is the silhouette (a dish seen
-   from above is convex);
-4. the box is the hull's extent, refined to sub-pixel at the working scale from
-   the foreground fraction of the edge rows and columns.
+Tight, two estimates (see tight_box): a circle fitted by RANSAC to the sharp colour
+edges along rays from the markers (fog and glare are smooth, rack bars and rails are
+straight: neither fits a dish-sized circle), and the colour region: in a window around
+the markers, every colour not seen on the window's border (the dish is never on the
+border because the window is twice its expected size), the connected region holding
+the seeds after an opening that cuts thin bridges (rack bars, rails), plus regions
+inside the plausible disc; the box is the extent of what is kept (a dish seen from
+above is convex).
 A region implausibly small or large for the dish at this height returns None
 (the caller falls back to the square box and says so).
 """
@@ -91,7 +88,7 @@ def background_lut(samples_bgr: np.ndarray, spread: int = 1) -> np.ndarray:
     return lut.ravel()
 
 
-def tight_box(
+def _tight_colours(
     img_bgr: np.ndarray,
     scale: float,
     seeds: Sequence[tuple[float, float]],
@@ -235,3 +232,218 @@ def tight_box(
     if b is None:
         return TightResult(None, "empty box", area, thr)
     return TightResult(b, "", area, thr)
+
+
+def tight_box(
+    img_bgr: np.ndarray,
+    scale: float,
+    seeds: Sequence[tuple[float, float]],
+    radius_px: float,
+    full_size: tuple[int, int],
+    *,
+    core: Sequence[tuple[float, float]] | None = None,
+) -> TightResult:
+    """img_bgr: the white frame at 1/scale of full resolution (decoded reduced).
+    seeds: marker positions in full-resolution pixels; core: the ones on the dish's flat
+    top (grasp, pick ring), whose colour is sampled as the dish's (default: the first
+    seed). radius_px: expected dish radius in full-resolution pixels (catalog diameter
+    at the camera height).
+
+    Two estimates: the region of colours not on the window's border (precise when the
+    background is uniform and clear), and a circle fitted to the sharp edges around the
+    markers (fog and glare are smooth, so they make no edge; rack bars and rails make
+    straight ones that do not fit a circle of the dish's size). Where they disagree and
+    the circle is well supported, the circle's box is taken."""
+    if not seeds:
+        return TightResult(None, "no seed")
+    first = edge_circle_box(img_bgr, scale, seeds, radius_px, full_size)
+    if first is not None and first[1] >= EDGE_SUPPORT_SURE:
+        return _from_fit(first[0])
+    res = _tight_colours(img_bgr, scale, seeds, radius_px, full_size, core=core)
+    fit = first
+    if res.box is not None:
+        centre = ((res.box[0] + res.box[2]) / 2, (res.box[1] + res.box[3]) / 2)
+        alt = edge_circle_box(
+            img_bgr, scale, seeds, radius_px, full_size, centre=centre, rival=res.box
+        )
+        if alt is not None:
+            if alt[2] + EDGE_MARGIN >= max(alt[1], fit[1] if fit else 0.0):
+                return res  # the colour region's outline is as well supported by edges
+            if fit is None or alt[1] > fit[1]:
+                fit = alt
+    if fit is None or fit[1] < EDGE_SUPPORT:
+        return res
+    if res.box is not None and iou(res.box, fit[0]) >= EDGE_AGREE:
+        return res
+    return _from_fit(fit[0])
+
+
+def _from_fit(b: Box) -> TightResult:
+    return TightResult(b, "", math.pi / 4 * (b[2] - b[0]) * (b[3] - b[1]), 0.0)
+
+
+# supports: fractions of the rays (with their circle point in the image) whose edge lies
+# on the fitted circle
+EDGE_AGREE = 0.93  # the colour region is kept where the circle's box agrees with it this well
+EDGE_SUPPORT = 0.45  # below: the circle is not used
+EDGE_MARGIN = 0.05  # the colour region's ellipse, this close to the circle's support, wins
+EDGE_SUPPORT_SURE = 0.6  # above: the circle is taken without computing the colour region
+_RAYS = 72
+
+
+def edge_circle_box(
+    img_bgr: np.ndarray,
+    scale: float,
+    seeds: Sequence[tuple[float, float]],
+    radius_px: float,
+    full_size: tuple[int, int],
+    *,
+    centre: tuple[float, float] | None = None,
+    seed_rng: int = 0,
+    rival: Box | None = None,
+) -> tuple[Box, float, float] | None:
+    """The box of an ellipse fitted (RANSAC circle, then least squares) to the strongest
+    colour edges along rays from the markers' centre, at radii plausible for the dish.
+    Returns (box in full-resolution pixels, fraction of rays supporting it, the same
+    fraction for the ellipse inscribed in `rival`, 0 without one) or None."""
+    H, W = img_bgr.shape[:2]
+    if centre is None:
+        cx = float(np.mean([s[0] for s in seeds]))
+        cy = float(np.mean([s[1] for s in seeds]))
+    else:
+        cx, cy = centre
+    r = radius_px / scale
+    sx, sy = (cx - (scale - 1) / 2) / scale, (cy - (scale - 1) / 2) / scale
+    half = 1.9 * r + 4
+    x0, y0 = int(max(0, math.floor(sx - half))), int(max(0, math.floor(sy - half)))
+    x1, y1 = int(min(W, math.ceil(sx + half))), int(min(H, math.ceil(sy + half)))
+    if x1 - x0 < 16 or y1 - y0 < 16:
+        return None
+    f = 1
+    while r / (f * 2) >= 48:
+        f *= 2
+    roi = img_bgr[y0:y1, x0:x1]
+    work = (
+        cv2.resize(roi, ((x1 - x0) // f or 1, (y1 - y0) // f or 1), interpolation=cv2.INTER_AREA)
+        if f > 1
+        else roi
+    )
+    work = cv2.GaussianBlur(work, (3, 3), 0)
+    rw = r / f
+    # centre in work pixel coordinates (pixel centres at integers)
+    cwx = ((sx - x0) - (f - 1) / 2) / f
+    cwy = ((sy - y0) - (f - 1) / 2) / f
+    rho = np.arange(0.45 * rw, 1.75 * rw, 0.5, dtype=np.float32)
+    ang = np.linspace(0, 2 * np.pi, _RAYS, endpoint=False).astype(np.float32)
+    ca, sa = np.cos(ang)[:, None], np.sin(ang)[:, None]
+    mx = (cwx + ca * rho[None, :]).astype(np.float32)
+    my = (cwy + sa * rho[None, :]).astype(np.float32)
+    prof = cv2.remap(work, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    prof = prof.astype(np.float32)
+    inside = (mx >= 0) & (my >= 0) & (mx <= work.shape[1] - 1) & (my <= work.shape[0] - 1)
+    d = prof[:, 2:] - prof[:, :-2]
+    d *= d
+    g = np.sqrt(d[..., 0] + d[..., 1] + d[..., 2])  # colour step over 1 px, at rho[1:-1]
+    g[~(inside[:, 2:] & inside[:, :-2])] = 0
+    # local maxima, the 3 strongest per ray
+    loc = (g[:, 1:-1] >= g[:, :-2]) & (g[:, 1:-1] > g[:, 2:]) & (g[:, 1:-1] >= 18.0)
+    gl = np.where(loc, g[:, 1:-1], 0)
+    k = 3
+    idx = np.argsort(-gl, axis=1)[:, :k]
+    val = np.take_along_axis(gl, idx, axis=1)
+    ok = val > 0
+    if ok.any(axis=1).sum() < 0.3 * _RAYS:
+        return None
+    # sub-pixel peak (parabola through the neighbours)
+    j = idx + 1  # index into g
+    gm = np.take_along_axis(g, j - 1, axis=1)
+    g0 = np.take_along_axis(g, j, axis=1)
+    gp = np.take_along_axis(g, j + 1, axis=1)
+    den = gm - 2 * g0 + gp
+    off = np.where(np.abs(den) > 1e-6, 0.5 * (gm - gp) / np.where(den == 0, 1, den), 0.0)
+    off = np.clip(off, -0.5, 0.5)
+    rr = rho[0] + (j + 1 + off) * 0.5  # g[:, i] is the step at rho[i + 1]
+    px = (cwx + ca * rr)[ok]
+    py = (cwy + sa * rr)[ok]
+    ray = np.broadcast_to(np.arange(_RAYS)[:, None], ok.shape)[ok]
+    wgt = val[ok]
+    n = px.size
+    if n < 6:
+        return None
+    rng = np.random.default_rng(seed_rng)
+    hyp = 120
+    px = px.astype(np.float32)
+    py = py.astype(np.float32)
+    tri = rng.integers(0, n, (hyp, 3))
+    ax_, ay_ = px[tri[:, 0]], py[tri[:, 0]]
+    bx_, by_ = px[tri[:, 1]], py[tri[:, 1]]
+    qx_, qy_ = px[tri[:, 2]], py[tri[:, 2]]
+    dd = 2 * (ax_ * (by_ - qy_) + bx_ * (qy_ - ay_) + qx_ * (ay_ - by_))
+    good = np.abs(dd) > 1e-3
+    dd = np.where(good, dd, 1.0)
+    a2, b2, q2 = ax_**2 + ay_**2, bx_**2 + by_**2, qx_**2 + qy_**2
+    ux = (a2 * (by_ - qy_) + b2 * (qy_ - ay_) + q2 * (ay_ - by_)) / dd
+    uy = (a2 * (qx_ - bx_) + b2 * (ax_ - qx_) + q2 * (bx_ - ax_)) / dd
+    ur = np.hypot(ax_ - ux, ay_ - uy)
+    good &= (ur >= 0.8 * rw) & (ur <= 1.35 * rw)
+    good &= np.hypot(ux - cwx, uy - cwy) <= 0.6 * rw
+    if not good.any():
+        return None
+    ux, uy, ur = ux[good], uy[good], ur[good]
+    tol = 1.5
+    res_ = np.abs(np.hypot(px[None, :] - ux[:, None], py[None, :] - uy[:, None]) - ur[:, None])
+    inl = res_ <= tol
+    # support: rays with an inlier (one vote per ray), ties broken by edge strength
+    votes = np.zeros((ux.size, _RAYS), bool)
+    hi, ci = np.nonzero(inl)
+    votes[hi, ray[ci]] = True
+    score = votes.sum(axis=1) + 1e-3 * (inl * wgt[None, :]).sum(axis=1) / max(1.0, wgt.sum())
+    b = int(np.argmax(score))
+    # refine: least squares ellipse on the inliers (one per ray: the nearest to the circle)
+    sel = res_[b] <= 2.0
+    best_per_ray: dict[int, int] = {}
+    for i in np.flatnonzero(sel):
+        rid = int(ray[i])
+        if rid not in best_per_ray or res_[b, i] < res_[b, best_per_ray[rid]]:
+            best_per_ray[rid] = int(i)
+    pick = np.array(sorted(best_per_ray.values()), int)
+    # rays whose point on the circle lies outside the image cannot support it
+    vx = ux[b] + ur[b] * np.cos(ang)
+    vy = uy[b] + ur[b] * np.sin(ang)
+    seen = (vx >= 0) & (vy >= 0) & (vx <= work.shape[1] - 1) & (vy <= work.shape[0] - 1)
+    denom = max(_RAYS // 2, int(seen.sum()))
+    support = pick.size / denom
+    rival_support = 0.0
+    if rival is not None:
+        # the rival box's inscribed ellipse, in work pixels, scored on the same edges
+        def to_work(v: float, o: int) -> float:
+            return ((v - (scale - 1) / 2) / scale - o - (f - 1) / 2) / f
+
+        rx0, rx1 = to_work(rival[0], x0), to_work(rival[2], x0)
+        ry0, ry1 = to_work(rival[1], y0), to_work(rival[3], y0)
+        ecx, ecy = (rx0 + rx1) / 2, (ry0 + ry1) / 2
+        eax, eay = max(1.0, (rx1 - rx0) / 2), max(1.0, (ry1 - ry0) / 2)
+        q = np.hypot((px - ecx) / eax, (py - ecy) / eay)
+        near = np.abs(q - 1) * min(eax, eay) <= tol
+        rival_support = np.unique(ray[near]).size / denom
+    if pick.size < 8:
+        return None
+    pts = np.stack([px[pick], py[pick]], axis=1).astype(np.float32)
+    (ex, ey), (ew, eh), ea = cv2.fitEllipse(pts)
+    if not (0.75 * rw <= min(ew, eh) / 2 and max(ew, eh) / 2 <= 1.4 * rw):
+        ex, ey, ew, eh, ea = float(ux[b]), float(uy[b]), 2 * float(ur[b]), 2 * float(ur[b]), 0.0
+    t = math.radians(ea)
+    hx = math.hypot(ew / 2 * math.cos(t), eh / 2 * math.sin(t))
+    hy = math.hypot(ew / 2 * math.sin(t), eh / 2 * math.cos(t))
+
+    def to_full_x(xw: float) -> float:
+        return (x0 + xw * f + (f - 1) / 2) * scale + (scale - 1) / 2
+
+    def to_full_y(yw: float) -> float:
+        return (y0 + yw * f + (f - 1) / 2) * scale + (scale - 1) / 2
+
+    box = (to_full_x(ex - hx), to_full_y(ey - hy), to_full_x(ex + hx), to_full_y(ey + hy))
+    bb = clip_box(box, full_size[0], full_size[1])
+    if bb is None:
+        return None
+    return bb, support, rival_support

@@ -1,8 +1,9 @@
 import math
 
+import cv2
 import numpy as np
 import pytest
-from ann_synth import white_frame
+from ann_synth import add_glare, jpeg, white_frame
 
 from rig.annotate.boxes import clip_box, iou, square_box, square_side_px, tight_box
 from rig.annotate.dedup import DedupConfig, Deduper, DedupInput
@@ -55,6 +56,26 @@ def test_tight_box_at_reduced_decode_scale():
     half = img.reshape(H // 2, 2, W // 2, 2, 3).mean(axis=(1, 3)).astype(np.uint8)
     res = tight_box(half, 2.0, [(cx, cy)], r, (W, H))
     assert iou(res.box, (cx - r, cy - r, cx + r, cy + r)) > 0.96
+
+
+@pytest.mark.parametrize("nuisance", ["glare", "fog"])
+def test_tight_box_under_glare_and_fog(nuisance):
+    """A saturating glare spot over the dish's edge, or a patchy veil of fog: the colour
+    region runs into the glare or loses the fogged rim; the edge circle does not."""
+    W, H = 640, 360
+    cx, cy, r = 300.3, 180.6, 70.0
+    img = white_frame((W, H), (cx, cy, r), quality=None, seed=5)
+    if nuisance == "glare":
+        img = add_glare(img, [(cx - 75, cy - 30, 30.0, 0.95)])
+    else:
+        rng = np.random.default_rng(6)
+        field = cv2.resize(rng.random((8, 14)).astype(np.float32), (W, H), cv2.INTER_CUBIC)
+        a = np.clip(field, 0, 1)[..., None] * 0.5
+        img = (img * (1 - a) + a * np.array([205, 205, 200], np.float32)).astype(np.uint8)
+    img = jpeg(img)
+    res = tight_box(img, 1.0, [(cx + 3, cy - 2)], r * 0.9, (W, H))
+    assert res.box is not None, res.reason
+    assert iou(res.box, (cx - r, cy - r, cx + r, cy + r)) > 0.95, res.box
 
 
 def test_tight_box_says_why_it_fails():
