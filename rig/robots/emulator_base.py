@@ -8,7 +8,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from rig.transport import Transport, TransportError
+from rig.transport import Transport, TransportError, TransportTimeout
 from rig.transport.fd import PtyPair
 
 
@@ -56,6 +56,28 @@ class EmulatorLinks:
         with self._lock:
             self._links.append(link)
         self._spawn(loop, link, name=name)
+
+    def pump(self, link: Transport, feed: Callable[[bytes], bytes]) -> None:
+        """Serve a byte-stream protocol: bytes in, `feed` them to the machine, write
+        what it answers; honours the fault knobs; returns when the link goes away."""
+        while self.alive(link):
+            if self.stalled():
+                time.sleep(0.005)
+                continue
+            try:
+                data = link.read(4096, 0.05)
+            except TransportTimeout:
+                continue
+            except TransportError:
+                return
+            if self.mute:
+                continue
+            out = feed(data)
+            if out:
+                try:
+                    link.write(out)
+                except TransportError:
+                    return
 
     def alive(self, link: Transport) -> bool:
         return not self._closing.is_set() and link in self._links

@@ -26,8 +26,12 @@ import math
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol, TypeVar
+
+if TYPE_CHECKING:
+    from rig.config import RobotConfig
 
 from rig.clock import Clock
 from rig.devices import DeviceError, DeviceTimeout, LimitError, RobotState
@@ -316,6 +320,27 @@ class WheelUnits:
     mm_per_count: float  # odometry counter → mm of wheel travel
     mm_s_per_unit: float  # native speed unit → mm/s
     max_units: int  # the largest speed the driver will command
+
+
+R = TypeVar("R")
+
+
+def open_configured(cfg: RobotConfig, kind: str, clock: Clock, connect: Callable[..., R]) -> R:
+    """Connect a config entry's robot with `connect(name, url, clock, deadman_s=, axle_mm=)`,
+    so that every failure names the robot and its URL (password hidden) exactly once."""
+    from rig.transport.url import redact
+
+    if cfg.kind != kind:
+        raise DeviceError(f"robot {cfg.name!r}: kind is {cfg.kind!r}, not {kind!r}")
+    try:
+        return connect(cfg.name, cfg.url, clock, deadman_s=cfg.deadman_s, axle_mm=cfg.axle_mm)
+    except DeviceError as e:
+        msg = str(e)
+        if msg.startswith(f"robot {cfg.name!r}"):
+            raise
+        # Transport errors start with the URL; say which robot it is, once.
+        msg = msg.removeprefix(f"{cfg.url}: ")
+        raise type(e)(f"robot {cfg.name!r} ({redact(cfg.url)}): {msg}") from e
 
 
 def to_native(

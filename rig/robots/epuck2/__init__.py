@@ -18,20 +18,7 @@ def open_robot(cfg: RobotConfig, clock: Clock) -> Epuck2:
     """Connect to the e-puck2 a config entry names (serial/rfcomm/pty: binary sercom;
     tcp://HOST[:PORT]: Wi-Fi, port 1000 by default). Raises DeviceError naming the
     robot and URL if it cannot be reached or does not answer."""
-    from rig.devices import DeviceError
     from rig.robots.epuck2.driver import connect_epuck2
-    from rig.transport.url import redact
+    from rig.robots.link import open_configured
 
-    if cfg.kind != "epuck2":
-        raise DeviceError(f"robot {cfg.name!r}: kind is {cfg.kind!r}, not 'epuck2'")
-    try:
-        return connect_epuck2(
-            cfg.name, cfg.url, clock, deadman_s=cfg.deadman_s, axle_mm=cfg.axle_mm
-        )
-    except DeviceError as e:
-        msg = str(e)
-        if msg.startswith(f"robot {cfg.name!r}"):
-            raise
-        # Transport errors start with the URL; say which robot it is, once.
-        msg = msg.removeprefix(f"{cfg.url}: ")
-        raise type(e)(f"robot {cfg.name!r} ({redact(cfg.url)}): {msg}") from e
+    return open_configured(cfg, "epuck2", clock, connect_epuck2)

@@ -374,25 +374,7 @@ class Epuck2Emulator(EmulatorLinks):
             self.attach(conn, "wifi")
 
     def _serve_sercom(self, link: Transport) -> None:
-        machine = SercomMachine(self.model)
-        while self.alive(link):
-            if self.stalled():
-                time.sleep(0.005)
-                continue
-            try:
-                data = link.read(4096, 0.05)
-            except TransportTimeout:
-                continue
-            except TransportError:
-                return
-            if self.mute:
-                continue
-            out = machine.feed(data)
-            if out:
-                try:
-                    link.write(out)
-                except TransportError:
-                    return
+        self.pump(link, SercomMachine(self.model).feed)
 
     def _serve_wifi(self, link: Transport) -> None:
         machine = WifiMachine(self.model)

@@ -18,20 +18,7 @@ if TYPE_CHECKING:
 def open_robot(cfg: RobotConfig, clock: Clock) -> Khepera4:
     """Connect to the Khepera IV a config entry names (serial:// or ssh://). Raises
     DeviceError naming the robot and URL if it cannot be reached or does not answer."""
-    from rig.devices import DeviceError
     from rig.robots.khepera4.driver import connect_khepera4
-    from rig.transport.url import redact
+    from rig.robots.link import open_configured
 
-    if cfg.kind != "khepera4":
-        raise DeviceError(f"robot {cfg.name!r}: kind is {cfg.kind!r}, not 'khepera4'")
-    try:
-        return connect_khepera4(
-            cfg.name, cfg.url, clock, deadman_s=cfg.deadman_s, axle_mm=cfg.axle_mm
-        )
-    except DeviceError as e:
-        msg = str(e)
-        if msg.startswith(f"robot {cfg.name!r}"):
-            raise
-        # Transport errors start with the URL; say which robot it is, once.
-        msg = msg.removeprefix(f"{cfg.url}: ")
-        raise type(e)(f"robot {cfg.name!r} ({redact(cfg.url)}): {msg}") from e
+    return open_configured(cfg, "khepera4", clock, connect_khepera4)

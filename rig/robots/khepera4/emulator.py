@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 from rig.robots.emulator_base import EmulatorLinks
 from rig.robots.khepera4 import codec
-from rig.transport import Transport, TransportError, TransportTimeout
+from rig.transport import Transport
 from rig.transport.fd import open_pty, stdio_transport
 
 BANNER = (
@@ -216,24 +216,7 @@ class Kh4Emulator(EmulatorLinks):
     def _loop(self, link: Transport) -> None:
         machine = Kh4Machine(self.model)
         self.machines.append(machine)
-        while self.alive(link):
-            if self.stalled():
-                time.sleep(0.005)
-                continue
-            try:
-                data = link.read(4096, 0.05)
-            except TransportTimeout:
-                continue
-            except TransportError:
-                return
-            if self.mute:
-                continue
-            out = machine.feed(data)
-            if out:
-                try:
-                    link.write(out)
-                except TransportError:
-                    return
+        self.pump(link, machine.feed)
 
     def __enter__(self) -> Kh4Emulator:
         return self
