@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import shutil
 import subprocess
 import sys
@@ -27,6 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 from rig.annotate.dedup import DedupConfig  # noqa: E402
 from rig.annotate.pipeline import Options, annotate  # noqa: E402
+from tests.simrig import sim_config  # noqa: E402
 
 RIG = Path(sys.executable).parent / "rig"
 
@@ -39,19 +39,9 @@ def config(
     camera: dict[str, Any] | None = None,
     guide: dict[str, Any] | None = None,
 ) -> Path:
-    text = (ROOT / "examples" / "sim.toml").read_text()
-    text = re.sub(r"(?m)^width = \d+", f"width = {width}", text)
-    text = re.sub(r"(?m)^height = \d+", f"height = {height}", text)
-    for section, values in (("sim", sim), ("camera", camera or {}), ("guide", guide or {})):
-        for key, value in values.items():
-            v = str(value).lower() if isinstance(value, bool) else repr(value).replace("'", '"')
-            text, n = re.subn(rf"(?m)^{key} = [^\n#]*", f"{key} = {v} ", text)
-            if n == 0:
-                text = text.replace(f"[{section}]\n", f"[{section}]\n{key} = {v}\n")
-    dest.mkdir(parents=True, exist_ok=True)
-    shutil.copy(ROOT / "examples" / "dishes.toml", dest / "dishes.toml")
-    (dest / "rig.toml").write_text(text)
-    return dest / "rig.toml"
+    return sim_config(
+        dest, width, height, {"sim": sim, "camera": camera or {}, "guide": guide or {}}
+    )
 
 
 def sweep(cfg: Path, dish: str, frames: int, out: Path) -> tuple[Path, float]:

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import re
-import shutil
 from pathlib import Path
 
 from click.testing import CliRunner
+from simrig import sim_config
 
 from rig.annotate.pipeline import Options, annotate
 from rig.session import SessionReader, SessionWriter
@@ -22,20 +21,7 @@ def write_config(
     guide: dict[str, object] | None = None,
 ) -> Path:
     """examples/sim.toml at another size, with [sim] and [guide] keys overridden."""
-    text = (ROOT / "examples" / "sim.toml").read_text()
-    text = re.sub(r"(?m)^width = \d+", f"width = {width}", text)
-    text = re.sub(r"(?m)^height = \d+", f"height = {height}", text)
-    for section, values in (("sim", sim or {}), ("guide", guide or {})):
-        for key, value in values.items():
-            v = str(value).lower() if isinstance(value, bool) else repr(value).replace("'", '"')
-            text, n = re.subn(rf"(?m)^{key} = [^\n#]*", f"{key} = {v} ", text)
-            if n == 0:
-                text = text.replace(f"[{section}]\n", f"[{section}]\n{key} = {v}\n")
-    dest.mkdir(parents=True, exist_ok=True)
-    shutil.copy(ROOT / "examples" / "dishes.toml", dest / "dishes.toml")
-    path = dest / "rig.toml"
-    path.write_text(text)
-    return path
+    return sim_config(dest, width, height, {"sim": sim or {}, "guide": guide or {}})
 
 
 def record(config: Path, dish: str, frames: int, out: Path, seed: int | None = None) -> Path:
