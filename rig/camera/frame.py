@@ -26,7 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rig.devices import Frame
+from rig.config import CameraConfig
+from rig.devices import Frame, Intrinsics
 
 STAMPS = ("eof", "sor", "soe")
 
@@ -80,3 +81,27 @@ def as_bgr(image: np.ndarray) -> np.ndarray:
     if image.ndim == 3 and image.shape[2] == 3:
         return image
     raise ValueError(f"frame has shape {image.shape}, expected H×W, H×W×3 or H×W×4")
+
+
+class CameraGeometry:
+    """The Camera protocol's fixed attributes, read from the config once for every
+    camera source."""
+
+    url: str
+    width: int
+    height: int
+    fps: float
+    intrinsics: Intrinsics
+    zed: bool
+    exposure_s: float
+    readout_s: float
+
+    def _init_geometry(self, url: str, cfg: CameraConfig) -> None:
+        self.url = url
+        self.width = cfg.width
+        self.height = cfg.height
+        self.fps = cfg.fps
+        self.intrinsics = cfg.intrinsics()
+        self.zed = cfg.zed_left_eye
+        self.exposure_s = cfg.exposure_ms / 1000.0
+        self.readout_s = cfg.readout_ms / 1000.0

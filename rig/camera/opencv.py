@@ -30,13 +30,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from rig.camera.frame import CapturedFrame, as_bgr, exposure_start, left_eye
+from rig.camera.frame import CameraGeometry, CapturedFrame, as_bgr, exposure_start, left_eye
 from rig.clock import Clock
 from rig.config import CameraConfig
-from rig.devices import DeviceError, Intrinsics
+from rig.devices import DeviceError
 
 
-class OpenCvCamera:
+class OpenCvCamera(CameraGeometry):
     def __init__(
         self,
         url: str,
@@ -52,14 +52,7 @@ class OpenCvCamera:
     ) -> None:
         import cv2
 
-        self.url = url
-        self.width = cfg.width
-        self.height = cfg.height
-        self.fps = cfg.fps
-        self.intrinsics: Intrinsics = cfg.intrinsics()
-        self.zed = cfg.zed_left_eye
-        self.exposure_s = cfg.exposure_ms / 1000.0
-        self.readout_s = cfg.readout_ms / 1000.0
+        self._init_geometry(url, cfg)
         self.stamp = stamp
         self.max_skew_s = max_skew_s
         self.controls: dict[str, str] = {}

@@ -19,10 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from rig.camera.frame import CapturedFrame, as_bgr, left_eye
+from rig.camera.frame import CameraGeometry, CapturedFrame, as_bgr, left_eye
 from rig.clock import Clock
 from rig.config import CameraConfig
-from rig.devices import DeviceError, Intrinsics
+from rig.devices import DeviceError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 
@@ -31,7 +31,7 @@ class EndOfStream(DeviceError):
     """The file or sequence has no more frames."""
 
 
-class FileCamera:
+class FileCamera(CameraGeometry):
     def __init__(
         self,
         url: str,
@@ -43,14 +43,7 @@ class FileCamera:
         loop: bool = False,
         start: float | None = None,
     ) -> None:
-        self.url = url
-        self.width = cfg.width
-        self.height = cfg.height
-        self.fps = cfg.fps
-        self.intrinsics: Intrinsics = cfg.intrinsics()
-        self.zed = cfg.zed_left_eye
-        self.exposure_s = cfg.exposure_ms / 1000.0
-        self.readout_s = cfg.readout_ms / 1000.0
+        self._init_geometry(url, cfg)
         self.pace = pace
         self.loop = loop
         self._clock = clock
