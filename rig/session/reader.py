@@ -154,17 +154,10 @@ def decode_image_message(data: dict[str, Any]) -> bytes:
     return base64.b64decode(data["data"])
 
 
-def image_seq(record: Record) -> int | None:
-    """The frame sequence number an image message belongs to."""
-    seq = record.data.get("seq")
-    return int(seq) if isinstance(seq, int) else None
-
-
 __all__ = [
     "Record",
     "SessionError",
     "SessionReader",
     "channels",
     "decode_image_message",
-    "image_seq",
 ]
