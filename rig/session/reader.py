@@ -1,24 +1,24 @@
-"""Session reader that survives truncation.
+"""Session reader that survives truncation and damage.
 
-It reads linearly (never the summary), so a session cut off by a crash yields
-every message up to the damaged chunk and reports that it was truncated.
+It reads linearly (rig.session.scan, never trusting the summary), so a session
+cut off by a crash yields every message before the cut, and a session with a
+damaged chunk yields every record of every other chunk; `status` says what was
+cut off or damaged, by file offset.
 """
 
 from __future__ import annotations
 
 import base64
 import json
-import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Message, Metadata
 
 from rig.session import channels
+from rig.session.scan import MAGIC, Damage, Scanner
 
 
 class SessionError(RuntimeError):
@@ -38,9 +38,15 @@ class Record:
 
 @dataclass
 class ReadResult:
-    truncated: bool = False
-    problem: str = ""
+    truncated: bool = False  # the file ends before its footer (a crash, a copy cut short)
+    problem: str = ""  # one line for a person; empty when the file is whole
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    damaged: list[Damage] = field(default_factory=list)  # spans skipped, by file offset
+    orphan_messages: int = 0  # messages skipped because their channel was in a damaged chunk
+
+    @property
+    def complete(self) -> bool:
+        return not self.truncated and not self.damaged and not self.orphan_messages
 
 
 class SessionReader:
@@ -48,9 +54,14 @@ class SessionReader:
         self.path = Path(path)
         if not self.path.exists():
             raise SessionError(f"{self.path}: no such session file")
-        with self.path.open("rb") as f:
-            magic = f.read(8)
-        if magic != b"\x89MCAP0\r\n":
+        if self.path.is_dir():
+            raise SessionError(f"{self.path}: is a folder, not a session file")
+        try:
+            with self.path.open("rb") as f:
+                magic = f.read(8)
+        except OSError as e:
+            raise SessionError(f"{self.path}: cannot read: {e.strerror or e}") from None
+        if magic != MAGIC:
             raise SessionError(f"{self.path}: not an MCAP file (bad magic {magic[:8]!r})")
         self.status = ReadResult()
         self._metadata: dict[str, dict[str, str]] | None = None
@@ -63,42 +74,70 @@ class SessionReader:
         parser, for a worker to decode (what annotation does)."""
         wanted = set(topics) if topics is not None else None
         chans: dict[int, str] = {}
+        summary: dict[int, str] | None = None
         meta: dict[str, dict[str, str]] = {}
+        orphans = 0
+        scanner = Scanner(self.path)
+        finished = False
         try:
-            with self.path.open("rb") as f:
-                for rec in StreamReader(f, skip_magic=False).records:
-                    if isinstance(rec, Channel):
-                        chans[rec.id] = rec.topic
-                    elif isinstance(rec, Message):
-                        topic = chans.get(rec.channel_id)
-                        if topic is None or (wanted is not None and topic not in wanted):
+            for rec in scanner.records():
+                if isinstance(rec, Channel):
+                    chans.setdefault(rec.id, rec.topic)
+                elif isinstance(rec, Message):
+                    topic = chans.get(rec.channel_id)
+                    if topic is None:
+                        if summary is None:
+                            summary = {i: c.topic for i, c in scanner.summary_channels()[1].items()}
+                        topic = summary.get(rec.channel_id)
+                        if topic is None:
+                            orphans += 1
                             continue
-                        try:
-                            data = (
-                                _split_image(rec.data)
-                                if raw_image_data and topic == channels.IMAGE
-                                else json.loads(rec.data)
-                            )
-                        except ValueError as e:
-                            raise SessionError(
-                                f"{self.path}: message on {topic} at {rec.log_time} ns "
-                                f"is not JSON: {e}"
-                            ) from None
-                        yield Record(topic, rec.log_time, data)
-                    elif isinstance(rec, Metadata):
-                        meta[rec.name] = dict(rec.metadata)
-                    elif isinstance(rec, Schema):
-                        pass
-        except SessionError:
-            raise
-        except (McapError, EOFError, ValueError, OSError, struct.error) as e:
-            # A linear read of a crashed file ends here; what came before is kept.
-            self.status.truncated = True
-            self.status.problem = f"{type(e).__name__}: {e}"
+                    if wanted is not None and topic not in wanted:
+                        continue
+                    try:
+                        data = (
+                            _split_image(rec.data)
+                            if raw_image_data and topic == channels.IMAGE
+                            else json.loads(rec.data)
+                        )
+                    except ValueError as e:
+                        raise SessionError(
+                            f"{self.path}: message on {topic} at {rec.log_time} ns is not JSON: {e}"
+                        ) from None
+                    yield Record(topic, rec.log_time, data)
+                elif isinstance(rec, Metadata):
+                    meta[rec.name] = dict(rec.metadata)
+            finished = True
+        except OSError as e:
+            raise SessionError(f"{self.path}: cannot read: {e.strerror or e}") from None
         finally:
+            if finished:
+                self._set_status(scanner, orphans)
             if self._metadata is None or meta:
                 self._metadata = meta
             self.status.metadata = self._metadata or {}
+
+    def _set_status(self, scanner: Scanner, orphans: int) -> None:
+        rep = scanner.report
+        st = self.status
+        st.truncated = not rep.complete
+        st.damaged = list(rep.damage)
+        st.orphan_messages = orphans
+        parts = []
+        if rep.damage:
+            n = len(rep.damage)
+            parts.append(
+                f"{n} damaged span{'s' if n > 1 else ''} skipped: "
+                + "; ".join(str(d) for d in rep.damage[:5])
+                + ("; ..." if n > 5 else "")
+            )
+        if orphans:
+            parts.append(
+                f"{orphans} messages skipped: their channel was defined in a damaged chunk"
+            )
+        if rep.cut_off:
+            parts.append(rep.cut_off)
+        st.problem = "; ".join(parts)
 
     def metadata(self, *, until: Iterable[str] = ()) -> dict[str, dict[str, str]]:
         """Metadata records. Reads the file once if nothing has been read yet; with
@@ -110,13 +149,12 @@ class SessionReader:
         if needed:
             early: dict[str, dict[str, str]] = {}
             try:
-                with self.path.open("rb") as f:
-                    for rec in StreamReader(f, skip_magic=False).records:
-                        if isinstance(rec, Metadata):
-                            early[rec.name] = dict(rec.metadata)
-                        elif isinstance(rec, Message):
-                            break
-            except Exception:  # damaged early: the full pass below reports it
+                for rec in Scanner(self.path).records():
+                    if isinstance(rec, Metadata):
+                        early[rec.name] = dict(rec.metadata)
+                    elif isinstance(rec, Message):
+                        break
+            except OSError:  # the full pass below reports it
                 early = {}
             if needed <= set(early):
                 return early
@@ -155,6 +193,8 @@ def decode_image_message(data: dict[str, Any]) -> bytes:
 
 
 __all__ = [
+    "Damage",
+    "ReadResult",
     "Record",
     "SessionError",
     "SessionReader",

@@ -1,0 +1,371 @@
+"""A linear MCAP scan that survives damage and says where it is.
+
+mcap's StreamReader stops at the first bad byte and names no offset. This scan
+frames records itself (opcode, length) over a memory map, verifies every
+chunk's CRC of its uncompressed records, and on damage skips that record: when
+its length field can be trusted the next record follows it; when the framing
+itself is lost it searches forward for the next chunk whose CRC verifies (a
+false match would need a 32-bit CRC to agree by chance). Every record of every
+intact chunk is yielded, in file order, and each damaged span is reported by
+file offset.
+
+What no CRC protects (records outside chunks: metadata, attachments, the
+message indexes) is parsed with bounds checks; damage there is reported when it
+breaks the parse, and cannot be seen when it does not.
+"""
+
+from __future__ import annotations
+
+import mmap
+import struct
+import zlib
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from io import BytesIO
+from pathlib import Path
+from typing import Any
+
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.records import (
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    McapRecord,
+    Message,
+    MessageIndex,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+
+MAGIC = b"\x89MCAP0\r\n"
+_HEAD = struct.Struct("<BQ")  # opcode, record length
+_CHUNK_FIXED = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression len
+_FOOTER_LEN = 20
+_MAX_CHUNK_BYTES = 1 << 31  # a damaged size field must not make us allocate without bound
+_COMPRESSIONS = ("", "zstd", "lz4")
+_KNOWN_OPCODES = frozenset(int(o) for o in Opcode)
+# Every record outside a chunk is parsed, so that a length field is confirmed by the
+# fields it holds; the ones a reader uses are yielded.
+_READERS: dict[int, Any] = {
+    Opcode.HEADER: Header,
+    Opcode.FOOTER: Footer,
+    Opcode.SCHEMA: Schema,
+    Opcode.CHANNEL: Channel,
+    Opcode.METADATA: Metadata,
+    Opcode.ATTACHMENT: Attachment,
+    Opcode.DATA_END: DataEnd,
+    Opcode.MESSAGE_INDEX: MessageIndex,
+    Opcode.CHUNK_INDEX: ChunkIndex,
+    Opcode.ATTACHMENT_INDEX: AttachmentIndex,
+    Opcode.METADATA_INDEX: MetadataIndex,
+    Opcode.STATISTICS: Statistics,
+    Opcode.SUMMARY_OFFSET: SummaryOffset,
+}
+_YIELDED = frozenset(
+    {Opcode.HEADER, Opcode.SCHEMA, Opcode.CHANNEL, Opcode.METADATA, Opcode.ATTACHMENT}
+)
+_NAMES = {int(o): o.name.lower() for o in Opcode}
+
+
+@dataclass(frozen=True)
+class Damage:
+    """A span of the file that could not be read: `offset` is where the damaged
+    record starts (its opcode byte), `length` how many bytes were skipped."""
+
+    offset: int
+    length: int
+    what: str  # "chunk", "record", "framing", "tail"
+    detail: str
+
+    def __str__(self) -> str:
+        return f"{self.what} at offset {self.offset} ({self.length} bytes): {self.detail}"
+
+
+@dataclass
+class ScanReport:
+    complete: bool = False  # a footer and the closing magic were read
+    end_offset: int = 0  # where reading stopped
+    cut_off: str = ""  # why the file ends before its footer, if it does
+    damage: list[Damage] = field(default_factory=list)
+    chunks: int = 0
+    chunks_ok: int = 0
+    orphan_messages: int = 0  # messages whose Channel record was lost to damage
+
+
+class _Bad(Exception):
+    """A record's body does not parse."""
+
+
+def _parse(cls: Any, body: bytes | memoryview) -> tuple[Any, bool]:
+    """(record, whether its fields use exactly the record's length)."""
+    stream = ReadDataStream(BytesIO(body))
+    try:
+        rec = cls.read(stream)
+    except (McapError, EOFError, ValueError, struct.error, UnicodeDecodeError, MemoryError) as e:
+        raise _Bad(f"{type(e).__name__}: {e}") from None
+    except Exception as e:  # mcap's record readers raise what their parsing raises
+        raise _Bad(f"{type(e).__name__}: {e}") from None
+    return rec, stream.count == len(body)
+
+
+def _chunk_records(chunk: Chunk) -> list[McapRecord]:
+    """The records inside a chunk, after checking its CRC; raises _Bad."""
+    if chunk.uncompressed_size > _MAX_CHUNK_BYTES:
+        raise _Bad(f"implausible uncompressed size {chunk.uncompressed_size}")
+    try:
+        if chunk.compression == "zstd":
+            import zstandard
+
+            data = zstandard.ZstdDecompressor().decompress(
+                chunk.data, max_output_size=chunk.uncompressed_size
+            )
+        elif chunk.compression == "lz4":
+            import lz4.frame  # type: ignore[import-untyped]
+
+            data = lz4.frame.decompress(chunk.data)
+        elif chunk.compression == "":
+            data = chunk.data
+        else:
+            raise _Bad(f"unknown compression {chunk.compression!r}")
+    except _Bad:
+        raise
+    except Exception as e:  # zstd/lz4 raise their own error types on garbage
+        raise _Bad(f"does not decompress ({type(e).__name__}: {e})") from None
+    if len(data) != chunk.uncompressed_size:
+        raise _Bad(f"decompresses to {len(data)} bytes, its header says {chunk.uncompressed_size}")
+    if chunk.uncompressed_crc != 0:
+        crc = zlib.crc32(data)
+        if crc != chunk.uncompressed_crc:
+            raise _Bad(
+                f"CRC mismatch (stored {chunk.uncompressed_crc:#010x}, computed {crc:#010x})"
+            )
+    out: list[McapRecord] = []
+    view = memoryview(data)
+    pos = 0
+    while pos < len(data):
+        if pos + 9 > len(data):
+            raise _Bad("a record inside the chunk is cut off")
+        opcode, length = _HEAD.unpack_from(view, pos)
+        body = view[pos + 9 : pos + 9 + length]
+        if len(body) != length:
+            raise _Bad("a record inside the chunk runs past its end")
+        if opcode == Opcode.MESSAGE:
+            try:
+                out.append(Message.read(ReadDataStream(BytesIO(body)), length))
+            except (McapError, EOFError, ValueError, struct.error) as e:
+                raise _Bad(f"a message inside does not parse ({e})") from None
+        elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
+            out.append(_parse(_READERS[opcode], body)[0])
+        pos += 9 + length
+    return out
+
+
+class Scanner:
+    """Iterate `records()` once; `report` then says what was damaged or missing."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.report = ScanReport()
+
+    def records(self) -> Iterator[McapRecord]:
+        with self.path.open("rb") as f:
+            size = f.seek(0, 2)
+            if size < len(MAGIC):
+                self.report.cut_off = f"only {size} bytes"
+                return
+            with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+                yield from self._scan(mm, size)
+
+    def summary_channels(self) -> tuple[dict[int, Schema], dict[int, Channel]]:
+        """Schemas and channels from the summary section of a complete file whose
+        summary CRC verifies: they name the channels of messages whose own Channel
+        record was in a damaged chunk."""
+        schemas: dict[int, Schema] = {}
+        chans: dict[int, Channel] = {}
+        try:
+            with self.path.open("rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+                size = len(mm)
+                foot = size - len(MAGIC) - 9 - _FOOTER_LEN
+                if foot < len(MAGIC) or mm[size - len(MAGIC) :] != MAGIC:
+                    return schemas, chans
+                opcode, length = _HEAD.unpack_from(mm, foot)
+                if opcode != Opcode.FOOTER or length != _FOOTER_LEN:
+                    return schemas, chans
+                start, _, crc = struct.unpack_from("<QQI", mm, foot + 9)
+                if not len(MAGIC) <= start < foot:
+                    return schemas, chans
+                if crc and zlib.crc32(mm[start : foot + 9 + 16]) != crc:
+                    return schemas, chans
+                pos = start
+                while pos + 9 <= foot:
+                    opcode, length = _HEAD.unpack_from(mm, pos)
+                    body = mm[pos + 9 : pos + 9 + length]
+                    if opcode == Opcode.SCHEMA:
+                        s = _parse(Schema, body)[0]
+                        schemas[s.id] = s
+                    elif opcode == Opcode.CHANNEL:
+                        c = _parse(Channel, body)[0]
+                        chans[c.id] = c
+                    pos += 9 + length
+        except (OSError, ValueError, _Bad, struct.error):
+            return {}, {}
+        return schemas, chans
+
+    # --- the scan ----------------------------------------------------------------------------
+
+    def _scan(self, mm: mmap.mmap, size: int) -> Iterator[McapRecord]:
+        rep = self.report
+        pos = len(MAGIC)
+        # The end of the last record whose length field we could confirm (it parsed to
+        # exactly that length, or a chunk's CRC verified): when framing is lost later, a
+        # wrong length may have carried us past a good chunk, so search from here.
+        anchor = pos
+        yielded: set[int] = set()
+        tail = _tail_offsets(mm, size)
+        while True:
+            rep.end_offset = pos
+            if pos == size:
+                rep.cut_off = f"the file ends at offset {pos} without a footer"
+                return
+            opcode, length = _HEAD.unpack_from(mm, pos) if pos + 9 <= size else (0, 0)
+            end = pos + 9 + length
+            if pos + 9 > size or opcode not in _KNOWN_OPCODES or opcode == 0 or end > size:
+                nxt = self._resync(mm, anchor, size, yielded)
+                if nxt is None:
+                    # A file that still ends with its footer was damaged, not cut off:
+                    # skip to the end of its data section and read the summary.
+                    nxt = next((t for t in tail if t > pos), None)
+                if nxt is None:
+                    if pos + 9 > size:
+                        rep.cut_off = f"the file ends inside a record header at offset {pos}"
+                    elif opcode in _KNOWN_OPCODES and opcode != 0 and end > size:
+                        name = _NAMES.get(opcode, "record")
+                        rep.cut_off = (
+                            f"the file ends inside a {name} record at offset {pos} "
+                            f"({size - pos} of {9 + length} bytes)"
+                        )
+                    else:
+                        rep.damage.append(
+                            Damage(pos, size - pos, "tail", "no readable record from here on")
+                        )
+                        rep.cut_off = f"unreadable from offset {pos}"
+                    return
+                start = anchor
+                rep.damage.append(
+                    Damage(
+                        start,
+                        nxt - start,
+                        "framing",
+                        f"no valid record at offset {pos} (opcode {opcode:#04x}, length "
+                        f"{length}); resumed at offset {nxt}",
+                    )
+                )
+                pos = anchor = nxt
+                continue
+            body = mm[pos + 9 : end]
+            try:
+                if opcode == Opcode.CHUNK:
+                    rep.chunks += 1
+                    chunk, exact = _parse(Chunk, body)
+                    inner = _chunk_records(chunk)
+                    rep.chunks_ok += 1
+                    yielded.add(pos)
+                    yield from inner
+                elif opcode == Opcode.MESSAGE:  # an unchunked file
+                    try:
+                        msg = Message.read(ReadDataStream(BytesIO(body)), length)
+                    except (McapError, EOFError, ValueError, struct.error) as e:
+                        raise _Bad(f"{type(e).__name__}: {e}") from None
+                    exact = True
+                    yield msg
+                else:
+                    rec, exact = _parse(_READERS[opcode], body)
+                    if opcode in _YIELDED:
+                        yield rec
+                    if opcode == Opcode.FOOTER:
+                        if mm[end : end + len(MAGIC)] == MAGIC:
+                            rep.complete = True
+                            rep.end_offset = end + len(MAGIC)
+                        else:
+                            rep.damage.append(
+                                Damage(end, size - end, "tail", "no closing magic after the footer")
+                            )
+                        return
+                if exact:
+                    anchor = end
+            except _Bad as e:
+                what = "chunk" if opcode == Opcode.CHUNK else "record"
+                name = "" if what == "chunk" else f"{_NAMES.get(opcode, 'unknown')} "
+                rep.damage.append(Damage(pos, 9 + length, what, f"{name}{e}"))
+            pos = end
+
+    def _resync(self, mm: mmap.mmap, start: int, size: int, done: set[int]) -> int | None:
+        """Offset of the next chunk at or after `start`, not yet read, whose CRC verifies."""
+        pos = start
+        while True:
+            pos = mm.find(bytes([Opcode.CHUNK]), pos)
+            if pos < 0 or pos + 9 + _CHUNK_FIXED.size > size:
+                return None
+            if pos not in done and self._is_chunk(mm, pos, size):
+                return pos
+            pos += 1
+
+    @staticmethod
+    def _is_chunk(mm: mmap.mmap, pos: int, size: int) -> bool:
+        _, length = _HEAD.unpack_from(mm, pos)
+        if pos + 9 + length > size or length < _CHUNK_FIXED.size + 8:
+            return False
+        _, _, usize, crc, clen = _CHUNK_FIXED.unpack_from(mm, pos + 9)
+        if clen > 8 or crc == 0 or usize > _MAX_CHUNK_BYTES:
+            return False
+        comp = bytes(mm[pos + 9 + _CHUNK_FIXED.size : pos + 9 + _CHUNK_FIXED.size + clen])
+        if comp.decode("ascii", "replace") not in _COMPRESSIONS:
+            return False
+        if length != _CHUNK_FIXED.size + clen + 8 + _data_len(mm, pos, clen):
+            return False
+        try:
+            _chunk_records(_parse(Chunk, mm[pos + 9 : pos + 9 + length])[0])
+        except _Bad:
+            return False
+        return True
+
+
+def _tail_offsets(mm: mmap.mmap, size: int) -> list[int]:
+    """Where to resume reading in a file that ends with a footer and the magic: its
+    DataEnd record, its summary, its footer (those that look like records)."""
+    foot = size - len(MAGIC) - 9 - _FOOTER_LEN
+    if foot < len(MAGIC) or mm[size - len(MAGIC) :] != MAGIC:
+        return []
+    opcode, length = _HEAD.unpack_from(mm, foot)
+    if opcode != Opcode.FOOTER or length != _FOOTER_LEN:
+        return []
+    (summary_start,) = struct.unpack_from("<Q", mm, foot + 9)
+    data_end = (summary_start or foot) - 13
+    out = []
+    for off in (data_end, summary_start, foot):
+        if len(MAGIC) <= off <= foot and off + 9 <= size:
+            op, n = _HEAD.unpack_from(mm, off)
+            if op in _KNOWN_OPCODES and off + 9 + n <= size:
+                out.append(off)
+    return sorted(set(out))
+
+
+def _data_len(mm: mmap.mmap, pos: int, clen: int) -> int:
+    off = pos + 9 + _CHUNK_FIXED.size + clen
+    if off + 8 > len(mm):
+        return -1
+    (n,) = struct.unpack_from("<Q", mm, off)
+    return int(n)
+
+
+__all__ = ["MAGIC", "Damage", "ScanReport", "Scanner"]
