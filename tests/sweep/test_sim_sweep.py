@@ -211,4 +211,6 @@ def test_recover_makes_a_crashed_session_whole(tmp_path):
     assert summary is not None and summary.statistics is not None
     before = SessionReader(cut).topics_present()
     assert SessionReader(fixed).topics_present() == before
-    assert SessionReader(fixed).metadata() == SessionReader(cut).metadata()
+    meta = SessionReader(fixed).metadata()
+    assert meta.pop("rig.recovered")["complete"] == "false"  # the fresh CRCs hide nothing
+    assert meta == SessionReader(cut).metadata()
