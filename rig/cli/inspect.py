@@ -105,7 +105,13 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
         "robot_coverage": round(coverage, 4) if coverage is not None else None,
         "coverage_cell_mm": cell_mm,
         "truncated": reader.status.truncated,
+        "complete": reader.status.complete,
         "problem": reader.status.problem,
+        "damaged": [
+            {"offset": d.offset, "length": d.length, "what": d.what, "detail": d.detail}
+            for d in reader.status.damaged
+        ],
+        "orphan_messages": reader.status.orphan_messages,
         "metadata": sorted(meta),
     }
 
@@ -124,13 +130,16 @@ def inspect(session: Path, images: bool, as_json: bool) -> None:
       rig inspect s.mcap --images
     """
     from rig.annotate.source import AnnotateError
+    from rig.session.reader import SessionError
 
     if not session.exists():
         raise click.ClickException(f"{session}: no such file")
     try:
         r = inspect_session(session, images)
-    except AnnotateError as e:
+    except (AnnotateError, SessionError) as e:
         raise click.ClickException(str(e)) from None
+    except OSError as e:
+        raise click.ClickException(f"{session}: {e.strerror or e}") from None
     if as_json:
         click.echo(json.dumps(r, indent=2))
         return
@@ -164,7 +173,20 @@ def inspect(session: Path, images: bool, as_json: bool) -> None:
             f"coverage: {100 * r['robot_coverage']:.1f}% of the arena in "
             f"{r['coverage_cell_mm']:.0f} mm cells"
         )
+    for d in r["damaged"]:
+        click.echo(
+            f"damaged: {d['what']} at offset {d['offset']} ({d['length']} bytes): {d['detail']}; "
+            "skipped, every other chunk read"
+        )
+    if r["orphan_messages"]:
+        click.echo(
+            f"damaged: {r['orphan_messages']} messages skipped, their channel was in a "
+            "damaged chunk"
+        )
     if r["truncated"]:
-        click.echo(f"truncated: yes ({r['problem']}); everything before the damage is readable")
+        cut = r["problem"].rsplit("; ", 1)[-1]
+        click.echo(f"truncated: yes ({cut}); everything before the cut is readable")
     else:
         click.echo("truncated: no")
+    if r["damaged"] or r["orphan_messages"]:
+        click.echo("complete: no (rig recover copies what survives into a whole file)")
