@@ -1,4 +1,7 @@
-"""`rig annotate`: parse, call rig.annotate.pipeline, print the summary."""
+"""`rig annotate`: parse, call rig.annotate.pipeline into a staged folder, print the summary.
+
+The dataset is built beside --out and swapped in only when the run succeeds
+(rig.outdir), so a failing run never costs the previous dataset."""
 
 from __future__ import annotations
 
@@ -226,8 +229,7 @@ def annotate(
       rig annotate a.mcap b.mcap --out datasets/bowls --pose --coco --split 0.8,0.1,0.1
     """
     from rig.annotate.dedup import DedupConfig
-    from rig.annotate.pipeline import AnnotateError, Options
-    from rig.annotate.pipeline import annotate as run
+    from rig.annotate.pipeline import Options
     from rig.annotate.source import frame_count
     from rig.annotate.split import parse_ratios
 
@@ -269,12 +271,51 @@ def annotate(
         if quiet or (not sys.stderr.isatty() and not _force_progress())
         else _progress_printer(total)
     )
-    try:
-        summary = run(list(sessions), opts, progress)
-    except AnnotateError as e:
-        raise click.ClickException(str(e)) from None
-    for line in _summary_lines(summary):
+    summary, problems = _annotate_staged(list(sessions), opts, progress)
+    lines = _summary_lines(summary)
+    for line in lines[:-1] if problems else lines:  # a failed run leaves no summary.json
         click.echo(line)
+    if problems:
+        raise click.ClickException(problems)
+
+
+def _annotate_staged(sessions: list[Path], opts: Any, progress: Any) -> tuple[dict[str, Any], str]:
+    """Run the pipeline into a folder beside --out and swap it in only on success, so a
+    failing run (bad session, full disk, Ctrl-C, nothing kept) leaves the previous
+    dataset as it was. Returns the summary and the problem that makes the run fail."""
+    import dataclasses
+
+    from rig.annotate.export_yolo import MANAGED, MARKER
+    from rig.annotate.pipeline import AnnotateError
+    from rig.annotate.pipeline import annotate as run
+    from rig.annotate.report import write_json
+    from rig.config import ConfigError
+    from rig.outdir import OutputDirError, StagedDir, os_problem
+    from rig.session.reader import SessionError
+
+    out: Path = opts.out
+    kept = f"; {out} is unchanged" if out.exists() else ""
+    try:
+        with StagedDir(out, MANAGED, MARKER) as stage:
+            summary = run(sessions, dataclasses.replace(opts, out=stage.path), progress)
+            summary["dataset"] = str(out)
+            summary["removed_from_previous_export"] = stage.replaced
+            write_json(stage.path / "summary.json", summary)
+            problems = _problems(summary, out)
+            if not problems:
+                stage.commit()
+    except (AnnotateError, SessionError, ConfigError) as e:
+        raise click.ClickException(f"{e}{kept}") from None
+    except OutputDirError as e:
+        raise click.ClickException(str(e)) from None
+    except OSError as e:
+        raise click.ClickException(f"writing the dataset: {os_problem(e, out)}{kept}") from None
+    if problems and out.exists():
+        problems += f"; the previous dataset in {out} is unchanged"
+    return summary, problems
+
+
+def _problems(summary: dict[str, Any], out: Path) -> str:
     problems = []
     if summary["pairs_seen"] == 0:
         uvs = summary["frames_by_label"].get("uv", 0) + summary["frames_by_image_check"].get(
@@ -291,8 +332,7 @@ def annotate(
             problems.append("no markers found in any UV frame (wrong ink colour? try --calibrate)")
         else:
             problems.append("no pair was kept")
-    if problems:
-        raise click.ClickException("; ".join(problems) + f" (details: {out / 'summary.json'})")
+    return "; ".join(problems)
 
 
 def _force_progress() -> bool:
