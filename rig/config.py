@@ -135,12 +135,28 @@ class _Section:
             )
 
 
-def _load_toml(path: Path) -> dict[str, Any]:
+def _read_text(path: Path) -> str:
     try:
-        with path.open("rb") as f:
-            return tomllib.load(f)
+        data = path.read_bytes()
     except FileNotFoundError:
         raise ConfigError(path, "", "file not found") from None
+    except IsADirectoryError:
+        raise ConfigError(path, "", "is a folder, not a file") from None
+    except OSError as e:
+        raise ConfigError(path, "", f"cannot be read: {e.strerror or e}") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data[: e.start].count(b"\n") + 1
+        raise ConfigError(
+            path, "", f"is not UTF-8 text (byte {data[e.start]:#04x} on line {line}); TOML is UTF-8"
+        ) from None
+
+
+def _load_toml(path: Path) -> dict[str, Any]:
+    text = _read_text(path)
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(path, "", f"is not valid TOML: {e}") from None
 
@@ -558,5 +574,5 @@ def load_config(path: str | Path) -> RigConfig:
         tilt=tilt,
         sim=sim,
         sweep=sweep,
-        raw_toml=path.read_text(encoding="utf-8"),
+        raw_toml=_read_text(path),
     )
