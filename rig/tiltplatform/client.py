@@ -554,6 +554,9 @@ class TiltClient:
             except ReplyError as e:
                 log.warning("%s: dropping the link: %s", self.url, e)
                 break
+            except Exception:  # a bug must cost this link, never the reader silently
+                log.exception("%s: dropping the link after an error reading a reply", self.url)
+                break
         link.dead.set()
         with self._cond:
             self._cond.notify_all()

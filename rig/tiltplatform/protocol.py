@@ -15,6 +15,37 @@ from typing import Any
 MAX_LINE_BYTES = 4096
 
 
+MAX_DEPTH = 32  # legitimate messages nest 3 deep; json's recursive parser dies near 1000
+
+
+def too_deep(line: bytes, limit: int = MAX_DEPTH) -> bool:
+    """Does the JSON text nest arrays/objects deeper than `limit`? Checked before
+    parsing, since Python's json parser recurses and a line of 4 KiB of `[` is
+    enough to exhaust the stack. Cheap for real traffic: only a line holding more
+    than `limit` brackets is scanned."""
+    if line.count(b"[") + line.count(b"{") <= limit:
+        return False
+    depth = 0
+    in_string = escaped = False
+    for c in line:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif c == 0x5C:  # backslash
+                escaped = True
+            elif c == 0x22:  # quote
+                in_string = False
+        elif c == 0x22:
+            in_string = True
+        elif c in (0x5B, 0x7B):
+            depth += 1
+            if depth > limit:
+                return True
+        elif c in (0x5D, 0x7D):
+            depth -= 1
+    return False
+
+
 class ReplyError(ValueError):
     """A line from the firmware that is not a well-formed reply."""
 
@@ -44,10 +75,14 @@ def encode_request(request_id: int, cmd: str, **args: float) -> bytes:
 
 
 def decode_reply(line: bytes) -> Reply:
+    if too_deep(line):
+        raise ReplyError(f"reply nested deeper than {MAX_DEPTH} levels: {line[:40]!r}...")
     try:
         obj = json.loads(line.decode("utf-8"))
     except (UnicodeDecodeError, ValueError) as e:
         raise ReplyError(f"not JSON: {line[:120]!r} ({e})") from None
+    except RecursionError:
+        raise ReplyError(f"reply nested too deep: {line[:40]!r}...") from None
     if not isinstance(obj, dict) or "id" not in obj or not isinstance(obj.get("ok"), bool):
         raise ReplyError(f"not a reply object: {line[:120]!r}")
     if obj["ok"]:

@@ -166,13 +166,14 @@ def test_watchdog_levels_after_a_silent_client(emulator: TiltEmulator, raw: Raw)
         observer.close()
 
 
-def test_too_many_clients(emulator: TiltEmulator) -> None:
+def test_a_ninth_client_takes_the_slot_of_the_least_active(emulator: TiltEmulator) -> None:
     clients = [Raw(emulator.url) for _ in range(8)]
     try:
         for c in clients:
             c.ok("ping")
         extra = Raw(emulator.url)
-        assert extra.recv()["error"]["code"] == "too_many_clients"
+        assert extra.ok("ping")["pong"]
+        assert clients[0].recv()["error"]["code"] == "too_many_clients"
         extra.close()
     finally:
         for c in clients:

@@ -18,6 +18,7 @@ import sys
 from dataclasses import replace
 
 from tiltfw import __version__
+from tiltfw.auth import SecretError, load_secret
 from tiltfw.config import ConfigError, FirmwareConfig, load_config
 from tiltfw.device import Device
 from tiltfw.hardware import FakeOptions, Hardware, open_fake, open_real
@@ -42,9 +43,20 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument(
         "--fake-hardware", action="store_true", help="closed-loop fakes instead of servos/IMU"
     )
-    p.add_argument("--host", help="listen address (config server.host, default 0.0.0.0)")
+    p.add_argument(
+        "--host",
+        help="listen address (config server.host, default 127.0.0.1; 0.0.0.0 for every "
+        "interface, with a secret: see PROTOCOL.md)",
+    )
+    p.add_argument(
+        "--secret-file",
+        help="file holding the shared secret that control requires (config server.secret_file)",
+    )
     p.add_argument(
         "--port", type=int, help="TCP port, 0 = any free one (config server.port, default 8765)"
+    )
+    p.add_argument(
+        "--idle-s", type=float, help="close non-controlling silent connections after this"
     )
     p.add_argument(
         "--watchdog-s", type=float, help="seconds without a valid message before levelling"
@@ -77,6 +89,10 @@ def configure(args: argparse.Namespace) -> FirmwareConfig:
         server = replace(server, host=args.host)
     if args.port is not None:
         server = replace(server, port=args.port)
+    if args.secret_file is not None:
+        server = replace(server, secret_file=args.secret_file)
+    if args.idle_s is not None:
+        server = replace(server, idle_s=args.idle_s)
     imu = cfg.imu
     if args.calibration_file is not None:
         imu = replace(imu, calibration_file=args.calibration_file)
@@ -97,7 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         cfg = configure(args)
-    except ConfigError as e:
+        secret = load_secret(cfg.server.secret_file) if cfg.server.secret_file else None
+    except (ConfigError, SecretError) as e:
         log.error("config: %s", e)
         return 2
     hw: Hardware
@@ -109,7 +126,19 @@ def main(argv: list[str] | None = None) -> int:
     else:
         hw = open_real(cfg)
     device = Device(cfg, hw.servos, hw.sensor, build=build_id())
-    server = Server(device, cfg.server.host, cfg.server.port, cfg.server.max_clients)
+    try:
+        server = Server(
+            device,
+            cfg.server.host,
+            cfg.server.port,
+            cfg.server.max_clients,
+            secret=secret,
+            idle_s=cfg.server.idle_s,
+        )
+    except OSError as e:
+        log.error("cannot listen on %s:%s: %s", cfg.server.host, cfg.server.port, e.strerror)
+        device.close()
+        return 2
     if args.exit_on_stdin_eof:
         server.stop_on_eof(sys.stdin.fileno())
 
@@ -124,9 +153,16 @@ def main(argv: list[str] | None = None) -> int:
         "url": server.url,
         "version": __version__,
         "servos": hw.servos.name,
+        "auth": secret is not None,
     }
     print(json.dumps(ready), flush=True)
-    log.info("tiltfw %s listening on %s (servos: %s)", __version__, server.url, hw.servos.name)
+    log.info(
+        "tiltfw %s listening on %s (servos: %s, control %s)",
+        __version__,
+        server.url,
+        hw.servos.name,
+        "needs the shared secret" if secret is not None else "open to any client: no secret",
+    )
     server.serve_forever()
     log.info("stopped, platform level")
     return 0

@@ -60,9 +60,13 @@ class OutputConfig:
 
 @dataclass(frozen=True)
 class ServerConfig:
-    host: str = "0.0.0.0"
+    # Loopback unless the config says otherwise: a firmware started by hand exposes
+    # nothing. The deployed tiltfw.json binds the network with a secret (PROTOCOL.md).
+    host: str = "127.0.0.1"
     port: int = 8765
     max_clients: int = 8
+    idle_s: float = 5.0  # a connection that neither controls nor sends is closed after this
+    secret_file: str | None = None  # when set, control needs the secret (challenge-response)
 
 
 @dataclass(frozen=True)
@@ -91,6 +95,10 @@ class FirmwareConfig:
             raise ConfigError("watchdog_s must be in 0.05..60 s")
         if not 5 <= self.control_hz <= 500:
             raise ConfigError("control_hz must be in 5..500")
+        if not 0.5 <= self.server.idle_s <= 3600:
+            raise ConfigError("server.idle_s must be in 0.5..3600 s")
+        if not 1 <= self.server.max_clients <= 64:
+            raise ConfigError("server.max_clients must be in 1..64")
         if self.output.backend not in ("pigpio", "pca9685", "fake"):
             raise ConfigError("output.backend must be pigpio, pca9685 or fake")
 
@@ -151,4 +159,10 @@ def load_config(path: str) -> FirmwareConfig:
         raise ConfigError(f"{path}: file not found") from None
     except json.JSONDecodeError as e:
         raise ConfigError(f"{path}: not valid JSON: {e}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {e.start})") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: nested too deep") from None
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read: {e.strerror}") from None
     return config_from_dict(data, where=path)

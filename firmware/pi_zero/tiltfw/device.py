@@ -128,6 +128,11 @@ class Device:
 
     # --- connections -----------------------------------------------------------------------
 
+    @property
+    def controller(self) -> int | None:
+        """The connection holding control, if any."""
+        return self._controller
+
     def connect(self, conn: int, peer: str) -> None:
         self._peers[conn] = peer
 

@@ -26,8 +26,42 @@ COMMANDS: dict[str, dict[str, bool]] = {
     "level": {"rate_dps": False},
     "relax": {},
     "calibrate_level": {},
+    "auth": {"mac": True, "cnonce": True},
 }
+STRING_ARGS = frozenset({"mac", "cnonce"})  # the others are numbers
+MAX_STRING_ARG = 128
 CONTROL_COMMANDS = frozenset({"set_tilt", "level", "relax", "calibrate_level"})
+
+
+MAX_DEPTH = 32  # legitimate messages nest 3 deep; json's recursive parser dies near 1000
+
+
+def too_deep(line: bytes, limit: int = MAX_DEPTH) -> bool:
+    """Does the JSON text nest arrays/objects deeper than `limit`? Checked before
+    parsing, since Python's json parser recurses and a line of 4 KiB of `[` is
+    enough to exhaust the stack. Cheap for real traffic: only a line holding more
+    than `limit` brackets is scanned."""
+    if line.count(b"[") + line.count(b"{") <= limit:
+        return False
+    depth = 0
+    in_string = escaped = False
+    for c in line:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif c == 0x5C:  # backslash
+                escaped = True
+            elif c == 0x22:  # quote
+                in_string = False
+        elif c == 0x22:
+            in_string = True
+        elif c in (0x5B, 0x7B):
+            depth += 1
+            if depth > limit:
+                return True
+        elif c in (0x5D, 0x7D):
+            depth -= 1
+    return False
 
 
 class ErrorCode:
@@ -44,6 +78,8 @@ class ErrorCode:
     NO_IMU = "no_imu"
     SHUTTING_DOWN = "shutting_down"
     TOO_MANY_CLIENTS = "too_many_clients"
+    UNAUTHORIZED = "unauthorized"
+    IDLE = "idle"
     INTERNAL = "internal"
 
 
@@ -103,10 +139,14 @@ class LineBuffer:
 
 
 def parse_request(line: bytes) -> Request:
+    if too_deep(line):
+        raise ProtocolError(ErrorCode.BAD_REQUEST, f"JSON nested deeper than {MAX_DEPTH} levels")
     try:
         obj = json.loads(line.decode("utf-8"))
     except (UnicodeDecodeError, ValueError) as e:
         raise ProtocolError(ErrorCode.BAD_JSON, f"not a JSON object: {e}") from None
+    except RecursionError:  # the depth check above should make this unreachable
+        raise ProtocolError(ErrorCode.BAD_REQUEST, "JSON nested too deep") from None
     if not isinstance(obj, dict):
         raise ProtocolError(ErrorCode.BAD_REQUEST, "a request must be a JSON object")
     rid = obj.get("id")
@@ -141,6 +181,14 @@ def parse_request(line: bytes) -> Request:
                 raise ProtocolError(ErrorCode.BAD_REQUEST, f"{cmd}: {name!r} is required", rid)
             continue
         v = args[name]
+        if name in STRING_ARGS:
+            if not isinstance(v, str) or not 0 < len(v) <= MAX_STRING_ARG or not v.isalnum():
+                raise ProtocolError(
+                    ErrorCode.BAD_REQUEST,
+                    f"{cmd}: {name!r} must be a string of up to {MAX_STRING_ARG} letters/digits",
+                    rid,
+                )
+            continue
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ProtocolError(ErrorCode.BAD_REQUEST, f"{cmd}: {name!r} must be a number", rid)
         try:

@@ -17,11 +17,14 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
+from tiltfw.auth import Authenticator
 from tiltfw.device import DEFERRED, Device, Reply
 from tiltfw.protocol import (
+    CONTROL_COMMANDS,
     ErrorCode,
     LineBuffer,
     ProtocolError,
+    Request,
     encode_error,
     encode_result,
     parse_request,
@@ -39,6 +42,10 @@ class _Conn:
     id: int
     sock: socket.socket
     peer: str
+    last_rx: float  # when a valid request last arrived (the idle timer)
+    nonce: str = ""  # this connection's challenge, sent in hello
+    authed: bool = False
+    failed_auth: bool = False
     lines: LineBuffer = field(default_factory=LineBuffer)
     outbox: bytearray = field(default_factory=bytearray)
 
@@ -51,10 +58,15 @@ class Server:
         port: int,
         max_clients: int = 8,
         clock: Callable[[], float] = time.monotonic,
+        secret: bytes | None = None,
+        idle_s: float = 5.0,
     ) -> None:
         self.device = device
         self._clock = clock
         self._max_clients = max_clients
+        self._auth = Authenticator(secret)
+        self._idle_s = idle_s
+        self._next_idle_check = 0.0
         self._sel = selectors.DefaultSelector()
         self._listener = socket.create_server((host, port), reuse_port=False)
         self._listener.setblocking(False)
@@ -93,6 +105,7 @@ class Server:
                 now = self._clock()
                 if now >= next_tick:
                     self._deliver(self.device.tick(now))
+                    self._close_idle(now)
                     next_tick += period
                     if next_tick < now:  # fell behind (e.g. suspended): don't burst
                         next_tick = now + period
@@ -160,7 +173,7 @@ class Server:
         sock.setblocking(False)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # small lines, now
         peer = f"{addr[0]}:{addr[1]}"
-        if len(self._conns) >= self._max_clients:
+        if len(self._conns) >= self._max_clients and not self._evict_one():
             with contextlib.suppress(OSError):
                 sock.send(
                     encode_error(
@@ -169,7 +182,7 @@ class Server:
                 )
             sock.close()
             return
-        conn = _Conn(self._next_id, sock, peer)
+        conn = _Conn(self._next_id, sock, peer, self._clock(), self._auth.nonce())
         self._next_id += 1
         self._conns[conn.id] = conn
         self._sel.register(sock, selectors.EVENT_READ, conn)
@@ -202,18 +215,60 @@ class Server:
                 continue
             self._dispatch(conn, item)
 
+    def _evict_one(self) -> bool:
+        """Make room for a new connection: drop the oldest one that neither holds control
+        nor has authenticated. Connections are cheap to open, so without this anyone
+        could fill the slots and lock the real controller out (it connects anew after
+        every Wi-Fi drop); with it a newcomer always gets a slot, and only a client that
+        proved it holds the secret, or the controller, keeps its slot for sure."""
+        controller = self.device.controller
+        for c in sorted(self._conns.values(), key=lambda c: c.last_rx):
+            if not c.authed and c.id != controller:
+                self._send(
+                    c,
+                    encode_error(
+                        None,
+                        ErrorCode.TOO_MANY_CLIENTS,
+                        f"at most {self._max_clients} connections: the least recently active "
+                        "connection that has not authenticated is closed to make room",
+                    ),
+                )
+                self._drop(c, "evicted for a new connection")
+                return True
+        return False
+
+    def _close_idle(self, now: float) -> None:
+        if now < self._next_idle_check:
+            return
+        self._next_idle_check = now + min(0.5, self._idle_s / 4)
+        controller = self.device.controller
+        for c in list(self._conns.values()):
+            if c.id != controller and now - c.last_rx > self._idle_s:
+                self._send(
+                    c,
+                    encode_error(
+                        None,
+                        ErrorCode.IDLE,
+                        f"no valid request for {self._idle_s:g} s: closing this connection",
+                    ),
+                )
+                self._drop(c, "idle")
+
     def _dispatch(self, conn: _Conn, line: bytes) -> None:
         now = self._clock()
         request_id = None
         try:
             req = parse_request(line)
             request_id = req.id
-            result = self.device.handle(conn.id, req, now)
+            conn.last_rx = now
+            result = self._handle(conn, req, now)
         except ProtocolError as e:
             self._send(
                 conn,
                 encode_error(e.request_id if request_id is None else request_id, e.code, e.message),
             )
+            if conn.failed_auth:
+                self._drop(conn, "failed authentication")
             return
         except Exception as e:  # a bug must not take the servo loop down with it
             log.exception("internal error handling %r", line[:200])
@@ -222,7 +277,33 @@ class Server:
             )
             return
         if result is not DEFERRED:
+            assert isinstance(result, dict)
             self._send(conn, encode_result(request_id, result))
+
+    def _handle(self, conn: _Conn, req: Request, now: float) -> object:
+        """Authentication wraps the device: `auth` is answered here, control commands
+        need it when a secret is configured, and hello carries the challenge."""
+        if req.cmd == "auth":
+            try:
+                reply = self._auth.check(conn.nonce, req.args["mac"], req.args["cnonce"])
+            except ProtocolError:
+                conn.failed_auth = True  # one try per connection (and per nonce)
+                raise
+            conn.authed = True
+            log.info("client %d (%s) authenticated", conn.id, conn.peer)
+            return reply
+        if req.cmd in CONTROL_COMMANDS and self._auth.required and not conn.authed:
+            raise ProtocolError(
+                ErrorCode.UNAUTHORIZED,
+                f"{req.cmd}: this firmware gives control only to a client that proved it "
+                "holds the shared secret (auth, see PROTOCOL.md); this connection may still "
+                "use hello, get_state and ping",
+                req.id,
+            )
+        result = self.device.handle(conn.id, req, now)
+        if req.cmd == "hello" and isinstance(result, dict):
+            result["auth"] = self._auth.hello(conn.nonce, conn.authed)
+        return result
 
     def _deliver(self, replies: list[Reply]) -> None:
         for conn_id, request_id, result in replies:
