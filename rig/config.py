@@ -6,6 +6,7 @@ reading it is standing next to a rig with a config open in an editor.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import tomllib
 from collections.abc import Mapping
@@ -327,6 +328,9 @@ class TiltConfig:
     max_tilt_deg: float = 15.0
     rate_dps: float = 30.0
     sweep_max_deg: float = 15.0
+    # The firmware's shared secret (mode 600), resolved against the config's folder;
+    # never in the URL. See firmware/pi_zero/PROTOCOL.md.
+    secret_file: str | None = None
 
 
 @dataclass(frozen=True)
@@ -366,6 +370,22 @@ class RigConfig:
     sim: SimConfig
     sweep: SweepConfig
     raw_toml: str = field(default="", repr=False)
+
+    def secret_values(self) -> tuple[str, ...]:
+        """Contents of the secret files the config names, so that they can be redacted
+        wherever they might be echoed; unreadable files have nothing to redact."""
+        out = []
+        if self.tilt is not None and self.tilt.secret_file:
+            with contextlib.suppress(OSError, UnicodeDecodeError):
+                out.append(Path(self.tilt.secret_file).read_text(encoding="utf-8").strip())
+        return tuple(v for v in out if v)
+
+    def redacted_toml(self) -> str:
+        """The config's text with passwords, tokens and secret-file contents replaced
+        by `***`: what a session stores as rig.config."""
+        from rig.redact import redact
+
+        return redact(self.raw_toml, self.secret_values())
 
     def robot(self, name: str) -> RobotConfig:
         for r in self.robots:
@@ -526,8 +546,19 @@ def load_config(path: str | Path) -> RigConfig:
         t = top.sub("tilt")
         td = TiltConfig()
         max_tilt = t.num("max_tilt_deg", td.max_tilt_deg, lo=0, hi=15, unit=" degrees")
+        secret_rel = t.text("secret_file", None)
+        tilt_url = t.text("url", td.url)
+        from rig.redact import has_secret
+
+        if has_secret(tilt_url):
+            raise ConfigError(
+                path,
+                "tilt.url",
+                "must not carry a secret; put it in a file (mode 600) named by tilt.secret_file",
+            )
         tilt = TiltConfig(
-            url=t.text("url", td.url),
+            url=tilt_url,
+            secret_file=str(path.parent / secret_rel) if secret_rel else None,
             max_tilt_deg=max_tilt,
             rate_dps=t.num("rate_dps", td.rate_dps, lo=0.1, hi=360, unit=" degrees/s"),
             sweep_max_deg=t.num(

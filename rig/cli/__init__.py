@@ -55,6 +55,23 @@ class LazyGroup(click.Group):
         module, attr = target.split(":")
         return getattr(importlib.import_module(module), attr)
 
+    def invoke(self, ctx: click.Context) -> object:
+        """Every command's error message and log line passes rig.redact: a password in
+        a URL that a driver quotes back never reaches the terminal or a log file."""
+        import logging
+
+        from rig.redact import RedactingFilter, redact
+
+        handlers = [logging.lastResort, *logging.getLogger().handlers]
+        for h in handlers:
+            if h is not None and not any(isinstance(f, RedactingFilter) for f in h.filters):
+                h.addFilter(RedactingFilter())
+        try:
+            return super().invoke(ctx)
+        except click.ClickException as e:
+            vars(e)["message"] = redact(e.message)  # typed Final; the instance is ours to fix
+            raise
+
 
 @click.group(cls=LazyGroup, help=HELP, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="rig", prog_name="rig")

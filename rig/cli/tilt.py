@@ -25,7 +25,20 @@ def url_option(f: Any) -> Any:
         show_default=True,
         help="seconds to wait for the firmware to answer",
     )(f)
+    f = click.option(
+        "--secret-file",
+        envvar="RIG_TILT_SECRET_FILE",
+        type=click.Path(dir_okay=False),
+        expose_value=False,
+        callback=_remember_secret_file,
+        help="file (mode 600) holding the firmware's shared secret, needed to take control "
+        "of a firmware deployed with one (rig tilt deploy --secret-file)",
+    )(f)
     return click.option("--url", envvar="RIG_TILT_URL", required=True, help=URL_HELP)(f)
+
+
+def _remember_secret_file(ctx: click.Context, _param: Any, value: str | None) -> None:
+    ctx.meta["rig.tilt.secret_file"] = value
 
 
 @click.group(help="Drive, inspect and deploy the three-servo tilt platform.")
@@ -39,8 +52,11 @@ def _client(url: str, timeout_s: float) -> Iterator[Any]:
     from rig.devices import DeviceError
     from rig.tiltplatform import open_client
 
+    secret_file = click.get_current_context().meta.get("rig.tilt.secret_file")
     try:
-        client = open_client(url, SystemClock(), connect_timeout_s=timeout_s)
+        client = open_client(
+            url, SystemClock(), connect_timeout_s=timeout_s, secret_file=secret_file
+        )
     except DeviceError as e:
         raise click.ClickException(f"cannot reach the tilt platform: {e}") from None
     try:
@@ -220,6 +236,13 @@ def calibrate(url: str, timeout_s: float) -> None:
     "{calibration} {python} {port}",
 )
 @click.option("--hello-timeout", type=float, default=20.0, show_default=True)
+@click.option(
+    "--secret-file",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="provision this shared secret (created, 32 random bytes, mode 600, if missing): "
+    "the firmware then gives control only to clients that hold it; name the same file "
+    "in rig.toml's [tilt] secret_file",
+)
 def deploy_cmd(
     target: str,
     port: int,
@@ -232,6 +255,7 @@ def deploy_cmd(
     config_file: Path | None,
     restart_cmd: str | None,
     hello_timeout: float,
+    secret_file: Path | None,
 ) -> None:
     """Upload the firmware to USER@HOST over SFTP, restart it, check it answers."""
     from rig.devices import DeviceError
@@ -248,6 +272,7 @@ def deploy_cmd(
         config_file=config_file,
         restart_cmd=restart_cmd or DEFAULT_RESTART,
         hello_timeout_s=hello_timeout,
+        secret_file=secret_file,
     )
     try:
         report = deploy(target, opts, log=lambda m: click.echo(m, err=True))

@@ -56,5 +56,5 @@ def session_metadata(
             "pick_rim_diameter_mm": dish.pick_rim_diameter_mm,
         },
         ch.META_CATALOG: {"names": json.dumps({str(k): v for k, v in cfg.catalog.names().items()})},
-        ch.META_CONFIG: {"path": cfg.path, "toml": cfg.raw_toml},
+        ch.META_CONFIG: {"path": cfg.path, "toml": cfg.redacted_toml()},
     }

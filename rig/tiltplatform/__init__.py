@@ -6,6 +6,10 @@ an emulator launcher that runs that firmware on this PC, and SSH deployment.
     platform.state()                         # last snapshot, never blocks
     platform.close()                         # levels first
 
+A firmware with a shared secret gives control only to a client that proves it
+holds it (HMAC challenge-response, PROTOCOL.md); the secret is read from the
+file `[tilt] secret_file` names, never from the URL.
+
 URL schemes: `tcp://HOST[:PORT]` (default port 8765) or any other rig.transport
 URL that reaches the firmware's socket (e.g. an ssh:// command that bridges to
 it); `emulator://` starts the firmware with fake hardware on loopback (needs a
@@ -19,6 +23,8 @@ from urllib.parse import parse_qs, urlsplit
 from rig.clock import Clock
 from rig.config import TiltConfig
 from rig.devices import DeviceError, TiltPlatform
+from rig.redact import redact
+from rig.tiltplatform.auth import read_secret
 from rig.tiltplatform.client import TiltClient, TiltCommandError
 from rig.tiltplatform.emulator import TiltEmulator, firmware_dir
 
@@ -33,14 +39,34 @@ __all__ = [
 
 
 def open_tilt(cfg: TiltConfig, clock: Clock, connect_timeout_s: float = 5.0) -> TiltPlatform:
-    """Connected TiltPlatform for `cfg.url`. Raises DeviceError if it cannot connect."""
-    return open_client(cfg.url, clock, cfg, connect_timeout_s)
+    """Connected TiltPlatform for `cfg.url`, authenticated with the secret in
+    `cfg.secret_file` if one is named. Raises DeviceError if it cannot connect."""
+    return open_client(cfg.url, clock, cfg, connect_timeout_s, secret_file=cfg.secret_file)
+
+
+def check_no_secret_in_url(url: str) -> None:
+    """A secret in a URL ends up in shell history, process lists, logs and sessions:
+    refuse it and say where it goes instead."""
+    parts = urlsplit(url)
+    keys = {k.lower() for k in parse_qs(parts.query)}
+    if parts.password is not None or keys & {"secret", "password", "token", "key"}:
+        raise DeviceError(
+            f"{redact(url)}: a tilt URL must not carry a secret; put it in a file "
+            "(mode 600) named by [tilt] secret_file in rig.toml, or --secret-file"
+        )
 
 
 def open_client(
-    url: str, clock: Clock, cfg: TiltConfig | None = None, connect_timeout_s: float = 5.0
+    url: str,
+    clock: Clock,
+    cfg: TiltConfig | None = None,
+    connect_timeout_s: float = 5.0,
+    *,
+    secret_file: str | None = None,
 ) -> TiltClient:
     cfg = cfg or TiltConfig(url=url)
+    check_no_secret_in_url(url)
+    secret = read_secret(secret_file) if secret_file else None
     if url == "sim":
         raise DeviceError(
             "tilt url 'sim' is served by rig.sim's simulated devices, not by open_tilt"
@@ -55,8 +81,15 @@ def open_client(
         emu = TiltEmulator(watchdog_s=watchdog)
         emu_url = emu.start()
         client = TiltClient(
-            emu_url, clock, max_tilt_deg=cfg.max_tilt_deg, rate_dps=cfg.rate_dps, on_close=emu.stop
+            emu_url,
+            clock,
+            max_tilt_deg=cfg.max_tilt_deg,
+            rate_dps=cfg.rate_dps,
+            on_close=emu.stop,
+            secret=secret,
         )
     else:
-        client = TiltClient(url, clock, max_tilt_deg=cfg.max_tilt_deg, rate_dps=cfg.rate_dps)
+        client = TiltClient(
+            url, clock, max_tilt_deg=cfg.max_tilt_deg, rate_dps=cfg.rate_dps, secret=secret
+        )
     return client.connect(connect_timeout_s)

@@ -22,8 +22,10 @@ round trip); waiting on sockets is real time, since the network is.
 
 from __future__ import annotations
 
+import hmac
 import logging
 import math
+import secrets
 import threading
 import time
 from collections.abc import Callable
@@ -34,7 +36,14 @@ from typing import Any
 
 from rig.clock import Clock
 from rig.devices import DeviceError, DeviceTimeout, LimitError, TiltState
-from rig.tiltplatform.protocol import LineSplitter, Reply, ReplyError, decode_reply, encode_request
+from rig.tiltplatform.protocol import (
+    LineSplitter,
+    Reply,
+    ReplyError,
+    decode_reply,
+    encode_auth,
+    encode_request,
+)
 from rig.transport import (
     Transport,
     TransportError,
@@ -62,10 +71,12 @@ class TiltCommandError(DeviceError):
 @dataclass
 class _Pending:
     cmd: str
-    kind: str  # "user" | "hello" | "heartbeat" | "desired"
+    kind: str  # "user" | "hello" | "auth" | "heartbeat" | "desired"
     sent_at: float
     future: Future[Reply] | None = None
     seq: int = 0  # for "desired": which command this was
+    hello: dict[str, Any] | None = None  # for "auth": the hello it completes
+    expect: str = ""  # for "auth": the server_mac that proves the firmware's secret
 
 
 @dataclass
@@ -102,8 +113,10 @@ class TiltClient:
         give_up_s: float = 10.0,
         busy_grace_s: float = 3.0,
         on_close: Callable[[], object] | None = None,
+        secret: bytes | None = None,
     ) -> None:
         self.url = url
+        self._secret = secret
         self._clock = clock
         self._config_max_tilt = max_tilt_deg
         self.max_tilt_deg = max_tilt_deg
@@ -579,6 +592,8 @@ class TiltClient:
                     p.future.set_result(reply)
             elif p.kind == "hello":
                 self._on_hello(link, reply)
+            elif p.kind == "auth":
+                self._on_auth(link, p, reply)
             elif p.kind == "heartbeat":
                 link.heartbeat_inflight = False
                 if reply.ok:
@@ -600,8 +615,58 @@ class TiltClient:
             self._ready.set()
             link.dead.set()
             return
-        self._hello = reply.result
-        limits = reply.result.get("limits", {})
+        auth = reply.result.get("auth") or {}
+        if self._secret is not None:
+            if not auth.get("required"):
+                self._error = DeviceError(
+                    f"{self.url}: this firmware takes control from anyone (no secret configured "
+                    "on it), but this client has a secret file: refusing it, as it may not be "
+                    "your platform. Deploy it with `rig tilt deploy --secret-file`."
+                )
+                self._ready.set()
+                link.dead.set()
+                return
+            self._authenticate(link, reply.result, str(auth.get("nonce", "")))
+            return
+        self._set_hello(reply.result)
+
+    def _authenticate(self, link: _Link, hello: dict[str, Any], nonce: str) -> None:
+        """Challenge-response (PROTOCOL.md): prove we hold the secret without sending it,
+        and check the firmware's answer proves it holds it too."""
+        from rig.tiltplatform.auth import client_mac, server_mac
+
+        assert self._secret is not None
+        cnonce = secrets.token_hex(16)
+        rid = self._take_id()
+        line = encode_auth(rid, client_mac(self._secret, nonce), cnonce)
+        pending = _Pending("auth", "auth", time.monotonic(), hello=hello)
+        pending_expect = server_mac(self._secret, nonce, cnonce)
+        pending.expect = pending_expect
+        self._outbox.insert(0, (rid, line, pending, 0))
+        self._cond.notify_all()
+
+    def _on_auth(self, link: _Link, p: _Pending, reply: Reply) -> None:
+        if not reply.ok:
+            self._error = TiltCommandError(
+                self.url, "auth", reply.code, reply.message + " (check [tilt] secret_file)"
+            )
+            self._ready.set()
+            link.dead.set()
+            return
+        if not hmac.compare_digest(str(reply.result.get("server_mac", "")), p.expect):
+            self._error = DeviceError(
+                f"{self.url}: the firmware accepted our secret but could not prove it holds "
+                "it: not your platform, refusing it"
+            )
+            self._ready.set()
+            link.dead.set()
+            return
+        assert p.hello is not None
+        self._set_hello(p.hello)
+
+    def _set_hello(self, hello: dict[str, Any]) -> None:
+        self._hello = hello
+        limits = hello.get("limits", {})
         self.max_tilt_deg = min(self._config_max_tilt, float(limits.get("max_tilt_deg", 15.0)))
         if self._down_since is not None and self.reconnects:
             log.info("%s: reconnected after %.2f s", self.url, time.monotonic() - self._down_since)

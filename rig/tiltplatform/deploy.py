@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import posixpath
+import secrets
 import shlex
 import socket
 import time
@@ -28,9 +29,10 @@ from pathlib import Path
 from typing import Any
 
 from rig.devices import DeviceError
+from rig.tiltplatform.auth import client_mac, ensure_secret, server_mac
 from rig.tiltplatform.bundle import Bundle, build_bundle
 from rig.tiltplatform.emulator import firmware_dir
-from rig.tiltplatform.protocol import LineSplitter, decode_reply, encode_request
+from rig.tiltplatform.protocol import LineSplitter, decode_reply, encode_auth, encode_request
 
 UNIT_NAME = "tiltfw.service"
 DEFAULT_RESTART = (
@@ -54,7 +56,8 @@ class DeployOptions:
     install_dir: str = "tiltfw"  # relative paths are under the remote user's home
     firmware_port: int = 8765
     # Shell command run on the Pi after the upload. Placeholders (shell-quoted):
-    # {install_dir} {bundle} {unit} {config} {calibration} {python} {port}.
+    # {install_dir} {bundle} {unit} {config} {calibration} {python} {port} {secret_args}
+    # ({secret_args}: `--secret-file PATH` when a secret is provisioned, else empty).
     restart_cmd: str = DEFAULT_RESTART
     python: str = "/usr/bin/python3"  # the Pi's interpreter, written into the unit
     config_file: Path | None = None  # upload this tiltfw.json (else keep the Pi's)
@@ -63,6 +66,9 @@ class DeployOptions:
     restart_timeout_s: float = 60.0
     hello_timeout_s: float = 20.0
     firmware: Path | None = None  # default: firmware/pi_zero of this checkout
+    # Provision this shared secret (created on the PC if missing): uploaded beside the
+    # firmware, mode 600, and the firmware started with it. None: control stays open.
+    secret_file: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -180,6 +186,7 @@ def _atomic_put(sftp: Any, data: bytes, path: str, mode: int = 0o644) -> None:
     tmp = posixpath.join(directory, f".{name}.tmp-{uuid.uuid4().hex[:12]}")
     try:
         with sftp.open(tmp, "wb") as f:
+            f.chmod(mode)  # before any byte is written: a secret is never world-readable
             f.set_pipelined(True)
             f.write(data)
         size = sftp.stat(tmp).st_size
@@ -193,11 +200,14 @@ def _atomic_put(sftp: Any, data: bytes, path: str, mode: int = 0o644) -> None:
         raise
 
 
-def render_unit(template: str, *, user: str, install_dir: str, python: str) -> str:
+def render_unit(
+    template: str, *, user: str, install_dir: str, python: str, secret_args: str = ""
+) -> str:
     return (
         template.replace("@USER@", user)
         .replace("@INSTALL_DIR@", install_dir)
         .replace("@PYTHON@", python)
+        .replace(" @SECRET_ARGS@", f" {secret_args}" if secret_args else "")
     )
 
 
@@ -214,23 +224,45 @@ def _run(client: Any, command: str, timeout_s: float) -> tuple[int, str, str]:
     return status, out.read().decode(errors="replace"), err.read().decode(errors="replace")
 
 
-def check_hello(host: str, port: int, build: str, timeout_s: float) -> dict[str, Any]:
-    """Connect to the firmware until it answers hello with our build id."""
+def _exchange(s: socket.socket, splitter: LineSplitter, line: bytes) -> Any:
+    s.sendall(line)
+    lines: list[bytes] = []
+    while not lines:
+        chunk = s.recv(4096)
+        if not chunk:
+            raise ConnectionError("closed without a reply")
+        lines = splitter.feed(chunk)
+    return decode_reply(lines[0])
+
+
+def check_hello(
+    host: str, port: int, build: str, timeout_s: float, secret: bytes | None = None
+) -> dict[str, Any]:
+    """Connect to the firmware until it answers hello with our build id; with a
+    secret, also authenticate (both ways), which proves the secret was provisioned."""
     deadline = time.monotonic() + timeout_s
     last = "no answer"
     while time.monotonic() < deadline:
         try:
             with socket.create_connection((host, port), timeout=2.0) as s:
                 s.settimeout(2.0)
-                s.sendall(encode_request(1, "hello"))
                 splitter = LineSplitter()
-                lines: list[bytes] = []
-                while not lines:
-                    chunk = s.recv(4096)
-                    if not chunk:
-                        raise ConnectionError("closed without a reply")
-                    lines = splitter.feed(chunk)
-            reply = decode_reply(lines[0])
+                reply = _exchange(s, splitter, encode_request(1, "hello"))
+                if reply.ok and reply.result.get("build") == build and secret is not None:
+                    auth = reply.result.get("auth") or {}
+                    if not auth.get("required"):
+                        raise DeployError(
+                            f"firmware at {host}:{port} runs without the secret (its hello "
+                            "says auth is not required); check the unit's --secret-file"
+                        )
+                    nonce = str(auth.get("nonce", ""))
+                    cnonce = secrets.token_hex(16)
+                    a = _exchange(s, splitter, encode_auth(2, client_mac(secret, nonce), cnonce))
+                    if not a.ok or a.result.get("server_mac") != server_mac(secret, nonce, cnonce):
+                        raise DeployError(
+                            f"firmware at {host}:{port} refused the provisioned secret "
+                            f"({a.code or 'wrong server_mac'})"
+                        )
             if reply.ok and reply.result.get("build") == build:
                 return reply.result
             last = f"answered with build {reply.result.get('build')!r}" if reply.ok else reply.code
@@ -262,6 +294,15 @@ def deploy(
         return now
 
     firmware = opts.firmware or firmware_dir()
+    secret: bytes | None = None
+    if opts.secret_file is not None:
+        secret, created = ensure_secret(opts.secret_file)
+        note(f"{'created' if created else 'using'} the shared secret in {opts.secret_file}")
+    else:
+        note(
+            "no --secret-file: the firmware gives control to any client that reaches its port "
+            "(see PROTOCOL.md, Exposure)"
+        )
     bundle: Bundle = build_bundle(firmware)
     note(f"bundle: tiltfw {bundle.version} build {bundle.build}, {len(bundle.data)} bytes")
     t = step("bundle", t0)
@@ -287,10 +328,21 @@ def deploy(
                 "unit": posixpath.join(install_dir, UNIT_NAME),
                 "config": posixpath.join(install_dir, "tiltfw.json"),
                 "calibration": posixpath.join(install_dir, "imu-calibration.json"),
+                "secret": posixpath.join(install_dir, "tiltfw.secret"),
             }
             _atomic_put(sftp, bundle.data, paths["bundle"])
+            secret_args = ""
+            if secret is not None:
+                _atomic_put(sftp, secret + b"\n", paths["secret"], mode=0o600)
+                secret_args = f"--secret-file {shlex.quote(paths['secret'])}"
             template = (firmware / UNIT_NAME).read_text(encoding="utf-8")
-            unit = render_unit(template, user=user, install_dir=install_dir, python=opts.python)
+            unit = render_unit(
+                template,
+                user=user,
+                install_dir=install_dir,
+                python=opts.python,
+                secret_args=secret_args,
+            )
             _atomic_put(sftp, unit.encode(), paths["unit"])
             config_uploaded = False
             if opts.config_file is not None:
@@ -312,6 +364,7 @@ def deploy(
             install_dir=shlex.quote(install_dir),
             python=shlex.quote(opts.python),
             port=str(opts.firmware_port),
+            secret_args=secret_args,
         )
         try:
             command = opts.restart_cmd.format(**values)
@@ -328,7 +381,7 @@ def deploy(
         client.close()
 
     hello = check_hello(
-        opts.hello_host or host, opts.firmware_port, bundle.build, opts.hello_timeout_s
+        opts.hello_host or host, opts.firmware_port, bundle.build, opts.hello_timeout_s, secret
     )
     note(f"hello: tiltfw {hello.get('version')} build {hello.get('build')} answers")
     step("hello", t)

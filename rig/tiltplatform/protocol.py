@@ -74,6 +74,12 @@ def encode_request(request_id: int, cmd: str, **args: float) -> bytes:
     return line
 
 
+def encode_auth(request_id: int, mac: str, cnonce: str) -> bytes:
+    """The `auth` request of the challenge-response (PROTOCOL.md, Exposure)."""
+    obj = {"id": request_id, "cmd": "auth", "mac": mac, "cnonce": cnonce}
+    return (json.dumps(obj, separators=(",", ":")) + "\n").encode("ascii")
+
+
 def decode_reply(line: bytes) -> Reply:
     if too_deep(line):
         raise ReplyError(f"reply nested deeper than {MAX_DEPTH} levels: {line[:40]!r}...")

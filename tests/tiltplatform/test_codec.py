@@ -10,7 +10,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rig.tiltplatform.protocol import LineSplitter, ReplyError, decode_reply, encode_request
+from rig.tiltplatform.protocol import (
+    LineSplitter,
+    ReplyError,
+    decode_reply,
+    encode_auth,
+    encode_request,
+)
 
 PROTOCOL_MD = Path(__file__).resolve().parents[2] / "firmware" / "pi_zero" / "PROTOCOL.md"
 
@@ -47,6 +53,9 @@ def client_requests() -> list[str]:
 def test_documented_requests_are_what_the_encoder_writes(line: str) -> None:
     obj = json.loads(line)
     args = {k: v for k, v in obj.items() if k not in ("id", "cmd")}
+    if obj["cmd"] == "auth":  # the one command with string arguments
+        assert encode_auth(obj["id"], obj["mac"], obj["cnonce"]) == line.encode() + b"\n"
+        return
     assert encode_request(obj["id"], obj["cmd"], **args) == line.encode() + b"\n"
 
 
