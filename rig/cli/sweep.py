@@ -10,6 +10,7 @@ from typing import Any
 
 import click
 
+from rig.cli.params import PositiveFinite
 from rig.config import ConfigError, load_config
 
 
@@ -68,7 +69,7 @@ class _ProgressLine:
 @click.option("--frames", type=click.IntRange(min=1), help="Stop after this many frames.")
 @click.option(
     "--seconds",
-    type=click.FloatRange(min=0.01),
+    type=PositiveFinite(unit=" s"),
     help="Stop after this long (virtual seconds with --sim).",
 )
 @click.option(
