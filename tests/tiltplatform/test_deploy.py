@@ -187,3 +187,30 @@ def test_cli_deploy(sshd: SshdServer, pi_dir: Path) -> None:
     status = CliRunner().invoke(main, ["tilt", "status", "--url", f"tcp://127.0.0.1:{port}"])
     assert status.exit_code == 0, status.output
     assert "firmware:  tiltfw 0.1.0 (build" in status.output
+
+
+def test_deploy_provisions_the_shared_secret(
+    sshd: SshdServer, pi_dir: Path, tmp_path: Path
+) -> None:
+    local = tmp_path / "pc" / "tilt.secret"
+    restart = RESTART.replace("--watchdog-s 0.5", "--watchdog-s 0.5 {secret_args}")
+    opts = options(sshd, pi_dir, sshd.known_hosts, restart_cmd=restart, secret_file=local)
+    report = deploy(f"{sshd.user}@{sshd.host}", opts)
+    assert report.hello["auth"]["required"] is True  # and check_hello authenticated
+    assert local.stat().st_mode & 0o077 == 0
+    remote = pi_dir / "tiltfw.secret"
+    assert remote.read_bytes().strip() == local.read_bytes().strip()
+    assert remote.stat().st_mode & 0o777 == 0o600
+    unit = (pi_dir / "tiltfw.service").read_text()
+    assert f"--secret-file {remote}" in unit
+    assert local.read_text().strip() not in "\n".join(report.log)
+    # The PC client, reading the same file, takes control.
+    from rig.clock import SystemClock
+    from rig.tiltplatform import open_client
+
+    url = f"tcp://127.0.0.1:{opts.firmware_port}"
+    client = open_client(url, SystemClock(), secret_file=str(local))
+    try:
+        assert client.request("level")["rate_dps"] > 0
+    finally:
+        client.close()
