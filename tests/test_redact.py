@@ -74,11 +74,8 @@ def _secret_config(tmp: Path) -> Path:
 def test_a_session_stores_no_password_and_no_secret_file_content(tmp_path):
     cfg = _secret_config(tmp_path / "cfg")
     out = tmp_path / "s.mcap"
-    r = CliRunner().invoke(
-        main,
-        ["sweep", "--sim", "--config", str(cfg), "--dish", "sauce-dish", "--frames", "8"]
-        + ["--out", str(out)],
-    )
+    args = ["sweep", "--sim", "--config", str(cfg), "--dish", "sauce-dish", "--frames", "8"]
+    r = CliRunner().invoke(main, [*args, "--out", str(out)])
     assert r.exit_code == 0, r.output
     raw = out.read_bytes()
     assert PASSWORD.encode() not in raw and TILT_SECRET.encode() not in raw
