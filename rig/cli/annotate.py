@@ -300,6 +300,12 @@ def _annotate_staged(sessions: list[Path], opts: Any, progress: Any) -> tuple[di
             summary = run(sessions, dataclasses.replace(opts, out=stage.path), progress)
             summary["dataset"] = str(out)
             summary["removed_from_previous_export"] = stage.replaced
+            for ses in summary.get("sessions", []):
+                if ses.get("problem") and not ses.get("truncated"):
+                    ses["warnings"].append(
+                        f"session is damaged ({ses['problem']}); annotated every record of "
+                        "every intact chunk"
+                    )
             write_json(stage.path / "summary.json", summary)
             problems = _problems(summary, out)
             if not problems:
