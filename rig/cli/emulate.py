@@ -9,7 +9,6 @@ from pathlib import Path
 import click
 
 from rig.cli.params import PositiveFinite
-
 from rig.cli.safety import stopping_on_signals
 from rig.config import ConfigError, load_config
 
@@ -29,7 +28,9 @@ from rig.config import ConfigError, load_config
     help="Write a copy of the config with every URL pointing at the emulators.",
 )
 @click.option(
-    "--seconds", type=PositiveFinite(unit=" s"), help="Stop after this long (default: until Ctrl-C)."
+    "--seconds",
+    type=PositiveFinite(unit=" s"),
+    help="Stop after this long (default: until Ctrl-C).",
 )
 @stopping_on_signals  # `kill` too stops the emulators cleanly (no orphaned firmware)
 def emulate(config_path: str, write_path: str | None, seconds: float | None) -> None:
