@@ -46,6 +46,9 @@ def os_problem(e: OSError, where: Path | str) -> str:
         return f"{where}: permission denied"
     if e.errno == errno.EROFS:
         return f"{where}: read-only file system"
+    exists_as_file = Path(where).exists() and not Path(where).is_dir()
+    if e.errno in (errno.EEXIST, errno.ENOTDIR) and exists_as_file:
+        return f"{where} is a file, not a folder"
     name = f" ({e.filename})" if e.filename and str(e.filename) != str(where) else ""
     return f"{where}: {e.strerror or e}{name}"
 
@@ -68,6 +71,34 @@ def _exchange(a: Path, b: Path) -> bool:
     if err in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):
         return False
     raise OSError(err, os.strerror(err), str(b))
+
+
+def check_output_file(path: Path) -> None:
+    """Before anything moves: can `path` be written? Creates missing parent folders
+    (as the session writer would) and a scratch file beside it, removed at once.
+    Raises OutputDirError naming the folder and the reason."""
+    parent = path.absolute().parent
+    if path.is_dir():
+        raise OutputDirError(f"{path} is a folder; give a file name")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise OutputDirError(os_problem(e, _first_missing(parent) or parent)) from None
+    probe = _sibling(parent, path.name, "probe")
+    try:
+        fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise OutputDirError(os_problem(e, parent)) from None
+
+
+def _first_missing(folder: Path) -> Path | None:
+    """The deepest existing ancestor that is not a folder, if any (`/etc/passwd/x`)."""
+    for p in [folder, *folder.parents]:
+        if p.exists():
+            return p if not p.is_dir() else None
+    return None
 
 
 class StagedDir:
@@ -167,4 +198,4 @@ class StagedDir:
             shutil.rmtree(self.path, ignore_errors=True)
 
 
-__all__ = ["OutputDirError", "StagedDir", "os_problem"]
+__all__ = ["OutputDirError", "StagedDir", "check_output_file", "os_problem"]

@@ -112,6 +112,7 @@ def sweep(
     """
     import dataclasses
 
+    from rig.outdir import OutputDirError, check_output_file
     from rig.rig import open_real_rig, open_sim_rig
     from rig.robots.select import NoRobotForDish, choose_robot
     from rig.sweep import check_geometry, run_sweep, timing_warnings
@@ -140,6 +141,10 @@ def sweep(
     outp = Path(out)
     if outp.exists() and not force:
         raise click.ClickException(f"{out} exists; pass --force to overwrite it")
+    try:
+        check_output_file(outp)  # before anything moves, not after the robot drove
+    except OutputDirError as e:
+        raise click.ClickException(str(e)) from None
     for warning in timing_warnings(cfg):
         click.echo(f"warning: {warning}", err=True)
 

@@ -212,3 +212,30 @@ def test_disk_full_during_sweep_and_recover(tmp_path):
     assert "No space left on device" in p.stderr  # the sweep's own message
     assert ".r.mcap." not in p.stdout  # recover's temporary file is gone
     assert hashlib.sha256(src.read_bytes()).hexdigest() == digest  # the source untouched
+
+
+def test_sweep_checks_its_output_before_anything_moves(tmp_path, monkeypatch):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    out = blocker / "s.mcap"
+    r = invoke("sweep", "--sim", "--config", str(SIM), "--dish", "sauce-dish", "--out", str(out))
+    assert r.exit_code == 1 and "is a file, not a folder" in r.output
+    assert "sweeping" not in r.output  # refused before the rig was opened
+    one_clean_line(r.output)
+    import rig.outdir
+
+    def denied(path, *a, **k):
+        raise PermissionError(13, "Permission denied", str(path))
+
+    monkeypatch.setattr(rig.outdir.os, "open", denied)
+    r = invoke(
+        "sweep",
+        "--sim",
+        "--config",
+        str(SIM),
+        "--dish",
+        "sauce-dish",
+        "--out",
+        str(tmp_path / "s.mcap"),
+    )
+    assert r.exit_code == 1 and "permission denied" in r.output and "sweeping" not in r.output
