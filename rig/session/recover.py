@@ -16,7 +16,6 @@ caller allows it, and never by a half-written file.
 from __future__ import annotations
 
 import contextlib
-import errno
 import os
 import tempfile
 from dataclasses import dataclass, field
@@ -25,6 +24,7 @@ from pathlib import Path
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
+from rig.outdir import os_problem
 from rig.session.reader import SessionError
 from rig.session.scan import MAGIC, Damage, Scanner
 
@@ -43,16 +43,6 @@ class Recovered:
     @property
     def complete(self) -> bool:
         return not self.truncated and not self.damaged and not self.orphan_messages
-
-
-def _os_problem(e: OSError, where: Path) -> str:
-    if e.errno == errno.ENOSPC:
-        return f"{where}: no space left on the device"
-    if e.errno == errno.EDQUOT:
-        return f"{where}: disk quota exceeded"
-    if e.errno == errno.EFBIG:
-        return f"{where}: file too large for this file system or limit"
-    return f"{where}: {e.strerror or e}"
 
 
 def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> Recovered:
@@ -82,7 +72,7 @@ def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> Rec
     try:
         fd, tmp_name = tempfile.mkstemp(prefix=f".{dst.name}.", suffix=".tmp", dir=folder)
     except OSError as e:
-        raise SessionError(_os_problem(e, folder)) from None
+        raise SessionError(os_problem(e, folder)) from None
     tmp = Path(tmp_name)
     try:
         with os.fdopen(fd, "wb") as fout:
@@ -93,7 +83,7 @@ def recover(src: str | Path, dst: str | Path, *, overwrite: bool = False) -> Rec
     except OSError as e:
         with contextlib.suppress(OSError):
             tmp.unlink()
-        raise SessionError(_os_problem(e, dst)) from None
+        raise SessionError(os_problem(e, dst)) from None
     except BaseException:
         with contextlib.suppress(OSError):
             tmp.unlink()
