@@ -240,36 +240,9 @@ class Scanner:
             opcode, length = _HEAD.unpack_from(mm, pos) if pos + 9 <= size else (0, 0)
             end = pos + 9 + length
             if pos + 9 > size or opcode not in _KNOWN_OPCODES or opcode == 0 or end > size:
-                nxt = self._resync(mm, anchor, size, yielded)
+                nxt = self._lost_framing(mm, pos, anchor, size, yielded, tail)
                 if nxt is None:
-                    # A file that still ends with its footer was damaged, not cut off:
-                    # skip to the end of its data section and read the summary.
-                    nxt = next((t for t in tail if t > pos), None)
-                if nxt is None:
-                    if pos + 9 > size:
-                        rep.cut_off = f"the file ends inside a record header at offset {pos}"
-                    elif opcode in _KNOWN_OPCODES and opcode != 0 and end > size:
-                        name = _NAMES.get(opcode, "record")
-                        rep.cut_off = (
-                            f"the file ends inside a {name} record at offset {pos} "
-                            f"({size - pos} of {9 + length} bytes)"
-                        )
-                    else:
-                        rep.damage.append(
-                            Damage(pos, size - pos, "tail", "no readable record from here on")
-                        )
-                        rep.cut_off = f"unreadable from offset {pos}"
                     return
-                start = anchor
-                rep.damage.append(
-                    Damage(
-                        start,
-                        nxt - start,
-                        "framing",
-                        f"no valid record at offset {pos} (opcode {opcode:#04x}, length "
-                        f"{length}); resumed at offset {nxt}",
-                    )
-                )
                 pos = anchor = nxt
                 continue
             body = mm[pos + 9 : end]
@@ -308,6 +281,42 @@ class Scanner:
                 name = "" if what == "chunk" else f"{_NAMES.get(opcode, 'unknown')} "
                 rep.damage.append(Damage(pos, 9 + length, what, f"{name}{e}"))
             pos = end
+
+    def _lost_framing(
+        self, mm: mmap.mmap, pos: int, anchor: int, size: int, done: set[int], tail: list[int]
+    ) -> int | None:
+        """No valid record at `pos`: where to go on (the next intact chunk, else the
+        summary of a file that still has its footer), recording the damage; None when
+        nothing readable follows (the file was cut off, or its tail is garbage)."""
+        rep = self.report
+        opcode, length = _HEAD.unpack_from(mm, pos) if pos + 9 <= size else (0, 0)
+        nxt = self._resync(mm, anchor, size, done)
+        if nxt is None:
+            # A file that still ends with its footer was damaged, not cut off: skip to
+            # the end of its data section and read the summary.
+            nxt = next((t for t in tail if t > pos), None)
+        if nxt is not None:
+            rep.damage.append(
+                Damage(
+                    anchor,
+                    nxt - anchor,
+                    "framing",
+                    f"no valid record at offset {pos} (opcode {opcode:#04x}, length "
+                    f"{length}); resumed at offset {nxt}",
+                )
+            )
+            return nxt
+        if pos + 9 > size:
+            rep.cut_off = f"the file ends inside a record header at offset {pos}"
+        elif opcode in _KNOWN_OPCODES and opcode != 0 and pos + 9 + length > size:
+            rep.cut_off = (
+                f"the file ends inside a {_NAMES.get(opcode, 'record')} record at offset "
+                f"{pos} ({size - pos} of {9 + length} bytes)"
+            )
+        else:
+            rep.damage.append(Damage(pos, size - pos, "tail", "no readable record from here on"))
+            rep.cut_off = f"unreadable from offset {pos}"
+        return None
 
     def _resync(self, mm: mmap.mmap, start: int, size: int, done: set[int]) -> int | None:
         """Offset of the next chunk at or after `start`, not yet read, whose CRC verifies."""
