@@ -663,6 +663,7 @@ class TiltClient:
             return
         assert p.hello is not None
         self._set_hello(p.hello)
+        self._last_heartbeat = 0.0  # the state before auth did not count: ask again now
 
     def _set_hello(self, hello: dict[str, Any]) -> None:
         self._hello = hello
