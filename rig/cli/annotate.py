@@ -95,7 +95,8 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
     "out",
     required=True,
     type=click.Path(file_okay=False, path_type=Path),
-    help="Dataset folder.",
+    help="Dataset folder. Built beside it and swapped in only when the run succeeds: a "
+    "failing run leaves the previous dataset as it was.",
 )
 @click.option(
     "--box",
