@@ -281,8 +281,22 @@ class GuideConfig:
     height_at_zero_mm: float = 380.0  # camera above the platform when the guide is at 0
     sweep_min_mm: float = 0.0
     sweep_max_mm: float = 300.0
-    speed_mm_s: float = 23.0
+    speed_mm_s: float = 23.0  # also GRBL's top speed, $112 = speed_mm_s * 60
     home_on_connect: bool = False
+    # What `rig guide setup` writes into GRBL ($102 steps/mm Z = motor steps × microsteps / lead).
+    screw_lead_mm: float = 5.0  # travel per screw turn (SFU1605: 5 mm)
+    motor_steps_per_rev: int = 200  # full steps (1.8° motor)
+    microsteps: int = 16  # the stepper driver's DIP switches
+    acceleration_mm_s2: float = 100.0  # $122
+    homing: bool = True  # a limit switch is wired for homing ($22)
+    homing_direction: str = "up"  # where the switch is: "up" (+Z, GRBL's default) or "down" ($23)
+    soft_limits: bool = True  # refuse targets outside 0..travel after homing ($20)
+    hard_limits: bool = False  # the switch also halts motion when hit ($21); only if wired
+    invert_direction: bool = False  # the motor turns so that +Z moves the camera down ($3)
+
+    @property
+    def steps_per_mm(self) -> float:
+        return self.motor_steps_per_rev * self.microsteps / self.screw_lead_mm
 
 
 @dataclass(frozen=True)
@@ -366,6 +380,57 @@ ROBOT_KINDS = ("epuck2", "khepera4")
 BACKGROUNDS = ("green", "black", "rack")
 
 
+# GRBL 1.1 on a 16 MHz UNO: config.h MAX_STEP_RATE_HZ; a faster $102 × $112 gets error:12.
+GRBL_MAX_STEP_RATE_HZ = 30_000
+HOMING_DIRECTIONS = ("up", "down")
+
+
+def _guide_grbl(path: Path, g: _Section, gd: GuideConfig) -> dict[str, Any]:
+    """The [guide] keys `rig guide setup` turns into GRBL `$` settings."""
+    homing = g.flag("homing", gd.homing)
+    return {
+        "screw_lead_mm": g.num("screw_lead_mm", gd.screw_lead_mm, lo=0.1, hi=100, unit=" mm"),
+        "motor_steps_per_rev": g.integer(
+            "motor_steps_per_rev", gd.motor_steps_per_rev, lo=1, hi=10000
+        ),
+        "microsteps": g.integer("microsteps", gd.microsteps, lo=1, hi=512),
+        "acceleration_mm_s2": g.num(
+            "acceleration_mm_s2", gd.acceleration_mm_s2, lo=0.1, hi=10000, unit=" mm/s^2"
+        ),
+        "homing": homing,
+        "homing_direction": g.text("homing_direction", gd.homing_direction, HOMING_DIRECTIONS),
+        # Soft limits need homing (GRBL refuses $20=1 with $22=0: error:10), so they
+        # follow homing unless given.
+        "soft_limits": g.flag("soft_limits", homing),
+        "hard_limits": g.flag("hard_limits", gd.hard_limits),
+        "invert_direction": g.flag("invert_direction", gd.invert_direction),
+    }
+
+
+def _check_guide(path: Path, guide: GuideConfig) -> None:
+    if guide.soft_limits and not guide.homing:
+        raise ConfigError(
+            path,
+            "guide.soft_limits",
+            "needs guide.homing = true (GRBL only knows where its travel is after homing); "
+            "set soft_limits = false or wire a homing switch",
+        )
+    if guide.home_on_connect and not guide.homing:
+        raise ConfigError(
+            path, "guide.home_on_connect", "needs guide.homing = true (a homing switch)"
+        )
+    rate_hz = guide.steps_per_mm * guide.speed_mm_s
+    if rate_hz > GRBL_MAX_STEP_RATE_HZ:
+        raise ConfigError(
+            path,
+            "guide.speed_mm_s",
+            f"{guide.speed_mm_s:g} mm/s at {guide.steps_per_mm:g} steps/mm "
+            f"(motor_steps_per_rev × microsteps / screw_lead_mm) is {rate_hz:.0f} steps/s; "
+            f"GRBL on an Arduino UNO steps at most {GRBL_MAX_STEP_RATE_HZ} per second: "
+            "lower speed_mm_s or microsteps",
+        )
+
+
 def load_config(path: str | Path) -> RigConfig:
     path = Path(path)
     data = _load_toml(path)
@@ -446,10 +511,12 @@ def load_config(path: str | Path) -> RigConfig:
         ),
         speed_mm_s=g.num("speed_mm_s", gd.speed_mm_s, lo=0.1, hi=500, unit=" mm/s"),
         home_on_connect=g.flag("home_on_connect", gd.home_on_connect),
+        **_guide_grbl(path, g, gd),
     )
     g.done()
     if guide.sweep_min_mm > guide.sweep_max_mm:
         raise ConfigError(path, "guide.sweep_min_mm", "must not exceed guide.sweep_max_mm")
+    _check_guide(path, guide)
 
     li = top.sub("lights")
     ld = LightsConfig()

@@ -216,3 +216,70 @@ def status(url: str | None, config: str | None, travel: float | None, speed: flo
         raise click.ClickException(str(e)) from None
     finally:
         _close(dev)
+
+
+@guide.command(
+    help="Write the GRBL settings the config implies ($102 steps/mm, $112, $122, $132, "
+    "$3, $20-$23): shows the diff against the board's $$, writes only what changed after "
+    "confirmation, then reads $$ again to verify."
+)
+@click.option(
+    "--config",
+    "config_path",
+    required=True,
+    type=click.Path(dir_okay=False),
+    help="rig.toml ([guide] table)",
+)
+@click.option("--yes", is_flag=True, help="write without asking")
+def setup(config_path: str, yes: bool) -> None:
+    cfg = _guide_config(None, config_path, None, None, home=False)
+    dev = _open_settings_only(cfg)
+    try:
+        _setup(dev, cfg, config_path, yes)
+    finally:
+        _close(dev)
+
+
+def _open_settings_only(cfg: Any) -> Any:
+    from rig.clock import SystemClock
+    from rig.devices import DeviceError
+    from rig.guide import open_guide
+
+    try:
+        return open_guide(cfg, SystemClock(), settings_only=True)
+    except DeviceError as e:
+        raise click.ClickException(f"cannot open the guide: {e}") from None
+
+
+def _setup(dev: Any, cfg: Any, config_path: str, yes: bool) -> None:
+    from rig.devices import DeviceError
+    from rig.guide import setup as gs
+
+    current = dev.settings
+    changes = gs.diff(gs.plan(cfg, current), current)
+    click.echo(f"guide {cfg.url}: GRBL {dev.version}, settings from {config_path} [guide]")
+    if not changes:
+        click.echo("GRBL already matches the config: nothing to write")
+        return
+    for c in changes:
+        old = "(missing)" if c.old is None else gs.format_value(c.number, c.old)
+        click.echo(
+            f"  ${c.number:<4} {old:>10} -> {gs.format_value(c.number, c.new):<10} "
+            f"{c.what} ({c.why})"
+        )
+    if not yes:
+        click.confirm(f"write {len(changes)} setting(s) to GRBL's EEPROM?", abort=True)
+    try:
+        gs.write(dev, changes)
+    except DeviceError as e:
+        raise click.ClickException(str(e)) from None
+    click.echo(
+        f"wrote and verified {len(changes)} setting(s): " + " ".join(c.line for c in changes)
+    )
+    if cfg.homing:
+        click.echo(
+            f"next: rig guide home --config {config_path}  (with homing on, GRBL starts "
+            "locked after every reset until it homes)"
+        )
+    else:
+        click.echo(f"next: rig guide move 10 --config {config_path} --no-home")

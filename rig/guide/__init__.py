@@ -21,9 +21,16 @@ if TYPE_CHECKING:
     from rig.guide.driver import GrblGuide
 
 
-def open_guide(cfg: GuideConfig, clock: Clock | None = None, **driver_options: object) -> GrblGuide:
-    """Connect to the guide (banner, settings, home or unlock as configured).
-    Raises DeviceError/DeviceTimeout naming the URL; `driver_options` go to GrblGuide
+def open_guide(
+    cfg: GuideConfig,
+    clock: Clock | None = None,
+    *,
+    settings_only: bool = False,
+    **driver_options: object,
+) -> GrblGuide:
+    """Connect to the guide (banner, settings, home or unlock as configured; with
+    `settings_only` only banner and `$$`, see GrblGuide.connect). Raises
+    DeviceError/DeviceTimeout naming the URL; `driver_options` go to GrblGuide
     (e.g. `boot_s`, `command_timeout_s`, `poll_hz`)."""
     from rig.clock import SystemClock
     from rig.devices import DeviceError
@@ -71,7 +78,7 @@ def open_guide(cfg: GuideConfig, clock: Clock | None = None, **driver_options: o
         guide.on_close.append(emulator.close)
         guide.emulator = emulator  # type: ignore[attr-defined]
     try:
-        return guide.connect()
+        return guide.connect(settings_only=settings_only)
     except BaseException:
         if emulator is not None:
             emulator.close()

@@ -156,29 +156,35 @@ class GrblGuide:
 
     # --- lifecycle ---------------------------------------------------------------------------
 
-    def connect(self) -> GrblGuide:
+    def connect(self, *, settings_only: bool = False) -> GrblGuide:
         """Wait for the banner (resetting GRBL if it does not come), read `$$`, check
-        the travel, then home or unlock as configured. On failure the link is closed."""
+        the travel, then home or unlock as configured. On failure the link is closed.
+        `settings_only` stops after `$$` (no check, no homing, no unlock): for
+        `rig guide setup`, which must reach a board whose settings are still wrong."""
         self._reader = threading.Thread(target=self._read_loop, name=f"grbl-rx {self.url}")
         self._reader.daemon = True
         self._reader.start()
         try:
-            self._connect()
+            self._connect(settings_only)
         except BaseException:
             self._shutdown()
             raise
         return self
 
-    def _connect(self) -> None:
+    def _connect(self, settings_only: bool) -> None:
         self._await_banner()
         self.settings = self.read_settings()
+        if settings_only:
+            self.request_status()
+            return
         s = self.settings
         if self._z_offset_arg is None:
             self._z_offset = s.get(132, 0.0) if s.get(22, 0.0) else 0.0
         if s.get(20, 0.0) and s.get(132, math.inf) + 1e-6 < self.travel_mm:
             raise DeviceError(
                 f"guide {self.url}: GRBL's Z travel $132={s[132]:g} mm is shorter than the "
-                f"configured travel {self.travel_mm:g} mm; fix $132 or guide.travel_mm"
+                f"configured travel {self.travel_mm:g} mm; fix guide.travel_mm, or write "
+                "the config's settings with `rig guide setup --config FILE`"
             )
         st = self.request_status()
         if self.home_on_connect:

@@ -36,6 +36,7 @@ overflow (the driver never streams past one outstanding line).
 from __future__ import annotations
 
 import re
+import struct
 from collections import deque
 from dataclasses import dataclass
 
@@ -57,6 +58,12 @@ DEFAULT_SETTINGS: dict[int, float] = {
     130: 200.0, 131: 200.0, 132: 300.0,
 }  # fmt: skip
 _INT_SETTINGS = frozenset({0, 1, 2, 3, 4, 5, 6, 10, 13, 20, 21, 22, 23, 26, 30, 31, 32})
+# settings.c: booleans stored as flag bits (any non-zero value is 1), and the
+# non-axis settings kept as floats; the rest are truncated to integers.
+_FLAG_SETTINGS = frozenset({4, 5, 6, 13, 20, 21, 22, 32})
+_FLOAT_SETTINGS = frozenset({11, 12, 24, 25, 27, 30, 31})
+MAX_STEP_RATE_HZ = 30_000
+MAX_INT_DIGITS = 8  # nuts_bolts.h: digits read_float keeps; later ones are dropped
 
 _NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)")
 _MOTION_STATES = frozenset({"Run", "Jog", "Home"})
@@ -373,7 +380,7 @@ class GrblMachine:
                 return 8
             for k in sorted(self.settings):
                 v = self.settings[k]
-                self._say(f"${k}={int(v)}" if k in _INT_SETTINGS else f"${k}={v:.3f}")
+                self._say(f"${k}={v:.0f}" if k in _INT_SETTINGS else f"${k}={v:.3f}")
             return 0
         if line == "$G":
             units = "G20" if self.inches else "G21"
@@ -412,24 +419,55 @@ class GrblMachine:
             if self.state not in ("Idle", "Jog"):
                 return 8
             return self._gcode(line[3:], jog=True)
-        m = re.fullmatch(r"\$(\d+)=(.*)", line)
-        if m:
-            if not idle_or_alarm:
-                return 8
-            key = int(m.group(1))
-            try:
-                value = float(m.group(2))
-            except ValueError:
-                return 2
-            if key not in self.settings:
+        if not idle_or_alarm:
+            return 8
+        if line[1:2].isalpha():
+            return 3  # $C, $SLP, $RST=, $Nn=line: not modelled
+        return self._store_setting(line)
+
+    def _store_setting(self, line: str) -> int:
+        """`$n=value`, as system_execute_line() and settings_store_global_setting()
+        take it: both numbers read by GRBL's read_float (sign, digits, one point; no
+        exponent), nothing may follow the value, n ≤ 255; then the per-setting rules."""
+        param, i = _read_float(line, 1)
+        if param is None:
+            return 2
+        if i >= len(line) or line[i] != "=":
+            return 3
+        value, j = _read_float(line, i + 1)
+        if value is None:
+            return 2
+        if j != len(line) or param > 255:
+            return 3
+        key = int(param)  # GRBL casts the parameter to uint8_t
+        if value < 0:
+            return 4
+        if key >= 100:
+            if key not in self.settings or key % 10 > 2:
                 return 3
-            if value < 0:
-                return 4
-            if key == 20 and value and not self.settings[22]:
-                return 10
-            self.settings[key] = value
+            axis, kind = key % 10, key // 10 * 10
+            # config.h MAX_STEP_RATE_HZ: steps/mm × max rate (mm/min) ≤ 30 kHz × 60
+            other = self.settings[110 + axis] if kind == 100 else self.settings[100 + axis]
+            if kind in (100, 110) and value * other > MAX_STEP_RATE_HZ * 60.0:
+                return 12
+            self.settings[key] = _float32(value)
             return 0
-        return 3
+        if key not in self.settings:
+            return 3
+        ival = int(value) & 0xFF if key != 26 else int(value) & 0xFFFF
+        if key == 0 and ival < 3:
+            return 6
+        if key in _FLOAT_SETTINGS:
+            self.settings[key] = _float32(value)
+        elif key in _FLAG_SETTINGS:
+            if key == 20 and ival and not self.settings[22]:
+                return 10
+            self.settings[key] = 1.0 if ival else 0.0
+            if key == 22 and not ival:
+                self.settings[20] = 0.0  # "Force disable soft-limits."
+        else:
+            self.settings[key] = float(ival)
+        return 0
 
     # --- G-code ------------------------------------------------------------------------------
 
@@ -710,3 +748,42 @@ def _preparse(raw: str) -> str | None:
             return None
         out.append(ch.upper())
     return "".join(out)
+
+
+def _read_float(text: str, i: int) -> tuple[float | None, int]:
+    """nuts_bolts.c read_float(): optional sign, digits with at most one decimal
+    point, at least one digit; digits past the eighth are dropped (the integer part
+    keeps its magnitude). Returns the value and the index after it, or None."""
+    start = i
+    negative = False
+    if i < len(text) and text[i] in "+-":
+        negative = text[i] == "-"
+        i += 1
+    digits = 0
+    intval = 0
+    exp = 0
+    decimal = False
+    while i < len(text):
+        ch = text[i]
+        if ch.isdigit():
+            digits += 1
+            if digits <= MAX_INT_DIGITS:
+                if decimal:
+                    exp -= 1
+                intval = intval * 10 + int(ch)
+            elif not decimal:
+                exp += 1
+        elif ch == "." and not decimal:
+            decimal = True
+        else:
+            break
+        i += 1
+    if digits == 0:
+        return None, start
+    value = intval * 10.0**exp
+    return (-value if negative else value), i
+
+
+def _float32(v: float) -> float:
+    """GRBL keeps settings as AVR floats (IEEE single precision)."""
+    return float(struct.unpack("<f", struct.pack("<f", v))[0])
