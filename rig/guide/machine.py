@@ -27,9 +27,14 @@ What is modelled, after gnea/grbl 1.1 (protocol.c, system.c, limits.c, the docs)
   ALARM:9.
 - machine space is GRBL's: [-$132, 0] after homing towards +Z (the default $23),
   and MPos counts from 0 wherever the carriage stood at power-up until then.
+- `$n=val` as settings.c takes it: read_float numbers (no exponent), error:4 for a
+  negative value, 3 for an unknown setting, 6 for $0 < 3, 10 for $20=1 without
+  homing, 12 when $10x × $11x exceeds 30 kHz of steps; flags stored as 0/1, masks
+  truncated, floats kept in single precision; $22=0 also clears $20. Settings live
+  in the machine object, so they survive resets and re-opens like EEPROM.
 
 Not modelled: X/Y motion (words accepted, position unchanged), arcs, probing,
-spindle/coolant, overrides, $C check mode, $SLP, EEPROM persistence, RX-buffer
+spindle/coolant, overrides, $C check mode, $SLP, $RST, $Nn= lines, RX-buffer
 overflow (the driver never streams past one outstanding line).
 """
 
