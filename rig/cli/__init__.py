@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "lights": "rig.cli.lights:lights",
     "camera": "rig.cli.camera:camera",
     "tilt": "rig.cli.tilt:tilt",
+    "setup": "rig.cli.setup:setup",
 }
 
 HELP = """Drive the UV-marker data-collection rig and turn its sessions into datasets.

@@ -179,8 +179,8 @@ def _usb_reason(e: Exception) -> str:
     code = getattr(e, "errno", None)
     if code == errno.EACCES:
         return (
-            f"permission denied ({e}); add a udev rule for the hub (uhubctl ships "
-            "udev/rules.d/52-usb.rules) or run as root"
+            f"permission denied ({e}); `rig setup udev --config RIG.toml --install` writes "
+            "a udev rule for the hub (or run as root)"
         )
     if code == errno.ENODEV:
         return f"the hub is gone (unplugged?) ({e})"

@@ -122,7 +122,10 @@ def _open_hint(path: str, e: BaseException) -> str:
             )
         return " (is it plugged in? `ls /dev/ttyACM* /dev/ttyUSB*` lists serial ports)"
     if code == errno.EACCES or "Permission denied" in text:
-        return f" (no permission: add yourself to the group owning {path}, usually dialout)"
+        return (
+            f" (no permission: join the group owning {path}, usually dialout: "
+            "`rig setup udev --config RIG.toml` prints the rules and the commands)"
+        )
     if "exclusively lock" in text or code in (errno.EBUSY, errno.EAGAIN):
         return " (another program has it open: screen, minicom, ModemManager, another rig?)"
     return ""
