@@ -27,7 +27,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def guide_config(tmp: Path, url: str, **guide: object) -> Path:
-    """examples/sim.toml with a real guide URL and [guide] keys replaced or added."""
+    """examples/sim.toml with a real guide URL and [guide] keys replaced, added or
+    (None) removed."""
     text = (ROOT / "examples" / "sim.toml").read_text()
     text = text.replace(
         'catalog = "dishes.toml"', f'catalog = "{ROOT / "examples" / "dishes.toml"}"'
@@ -41,6 +42,8 @@ def guide_config(tmp: Path, url: str, **guide: object) -> Path:
     ]
     lines.insert(0, f'url = "{url}"')
     for k, v in guide.items():
+        if v is None:
+            continue  # None: drop the key, so its default applies
         lines.append(
             f"{k} = {str(v).lower() if isinstance(v, bool) else repr(v).replace(chr(39), chr(34))}"
         )
@@ -254,7 +257,7 @@ def test_setup_on_a_board_locked_in_alarm_with_a_short_travel(tmp_path: Path) ->
 def test_setup_writes_the_shrinking_rate_first(tmp_path: Path) -> None:
     # 100 steps/mm × 18000 mm/min is GRBL's limit already: $102=640 first would be error:12.
     with GrblEmulator({22: 0.0, 20: 0.0, 102: 100.0, 112: 18000.0}) as e:
-        path = guide_config(tmp_path, e.url, homing=False)
+        path = guide_config(tmp_path, e.url, homing=False, soft_limits=False)
         r = CliRunner().invoke(main, ["guide", "setup", "--config", str(path), "--yes"])
         assert r.exit_code == 0, r.output
         assert sent_settings(e) == [b"$112=1380.000", b"$102=640.000"]
@@ -262,7 +265,7 @@ def test_setup_writes_the_shrinking_rate_first(tmp_path: Path) -> None:
 
 def test_setup_reports_a_refused_setting(tmp_path: Path) -> None:
     with GrblEmulator({22: 0.0, 20: 0.0}) as e:
-        path = guide_config(tmp_path, e.url, homing=False)
+        path = guide_config(tmp_path, e.url, homing=False, soft_limits=False)
         e.machine.settings.pop(122)  # a board without the setting refuses it
         r = CliRunner().invoke(main, ["guide", "setup", "--config", str(path), "--yes"])
         assert r.exit_code == 1
@@ -298,10 +301,12 @@ def test_setup_as_a_subprocess(emu: GrblEmulator, tmp_path: Path) -> None:
 def test_guide_keys_are_validated_naming_file_and_key(tmp_path: Path) -> None:
     cfg = load_config(guide_config(tmp_path, "sim", screw_lead_mm=10, microsteps=8))
     assert cfg.guide.steps_per_mm == 160.0 and cfg.guide.soft_limits
-    assert not load_config(guide_config(tmp_path, "sim", homing=False)).guide.soft_limits
+    # without the key, soft limits follow homing (GRBL refuses $20=1 with $22=0)
+    no_key = guide_config(tmp_path, "sim", homing=False, soft_limits=None)
+    assert not load_config(no_key).guide.soft_limits
     cases = {
         "guide.soft_limits": {"homing": False, "soft_limits": True},
-        "guide.home_on_connect": {"homing": False, "home_on_connect": True},
+        "guide.home_on_connect": {"homing": False, "soft_limits": False, "home_on_connect": True},
         "guide.homing_direction": {"homing_direction": "sideways"},
         "guide.microsteps": {"microsteps": 0},
         "guide.screw_lead_mm": {"screw_lead_mm": "5"},
