@@ -154,6 +154,8 @@ def run_doctor(cfg: RigConfig, only: Sequence[str] = ()) -> Iterator[Check]:
         try:
             dev = open_device(kind, dev_cfg, clock)
             detail, samples, warnings = probe(dev, url)
+            if kind == "guide" and isinstance(getattr(dev, "settings", None), dict):
+                warnings += advice.guide_warnings(dev.settings, dev_cfg, cfg.path)
             med, p99 = _stats(samples)
             yield Check(name, url, True, detail, med, p99, warnings=tuple(warnings))
         except Exception as e:

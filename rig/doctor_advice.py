@@ -69,7 +69,7 @@ def _robot_step(kind: str, url: str, e: str) -> str:
         return f"selector 15 (Wi-Fi firmware), and check the robot's IP  ({section(kind)})"
     if kind == "epuck2":
         return f"turn the selector to 3 (Bluetooth) and reset the robot  ({section(kind)})"
-    if "command not found" in e or "kh4server" in e:
+    if "command not found" in e or ("not found" in e and "kh4server" in e):
         return f"put kh4server on the robot and name it in ?command=  ({section(kind)})"
     return f"switch the robot on and check its link  ({section(kind)})"
 
@@ -135,6 +135,24 @@ def tilt_warnings(url: str, hello: Mapping[str, Any] | None, state: Mapping[str,
     if warning:
         out.append(f"{warning}; next: check the measured tilt against a spirit level")
     return out
+
+
+def guide_warnings(settings: Mapping[int, float], guide: Any, config_path: str) -> list[str]:
+    """GRBL's `$$` (as read at connect) against what the config's [guide] implies."""
+    from rig.guide.setup import diff, format_value, plan
+
+    changes = diff(plan(guide, settings), settings)
+    if not changes:
+        return []
+    shown = ", ".join(
+        f"${c.number}={'?' if c.old is None else format_value(c.number, c.old)} "
+        f"(config: {format_value(c.number, c.new)})"
+        for c in changes
+    )
+    return [
+        f"GRBL's settings differ from the config: {shown}; next: rig guide setup "
+        f"--config {config_path}"
+    ]
 
 
 def camera_warnings(url: str, controls: Mapping[str, str]) -> list[str]:

@@ -54,8 +54,12 @@ class EmulatedRig:
                 emu = Kh4Emulator()
                 self._stack.callback(emu.close)
                 self.urls[f"robots.{r.name}.url"] = emu.serve_pty()
+        from rig.guide.setup import plan
+
         g = cfg.guide
-        settings = {132: g.travel_mm, 112: max(g.speed_mm_s * 60.0, 60.0)}
+        # The board as `rig guide setup` would leave it, so the emulated rig matches
+        # its config; without homing at connect, homing off (z counts from the bottom).
+        settings = {p.number: p.value for p in plan(g, {})}
         if not g.home_on_connect:
             settings.update({22: 0.0, 20: 0.0})
         grbl = GrblEmulator(settings, start_z_mm=0.0 if g.home_on_connect else -g.travel_mm).start()

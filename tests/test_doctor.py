@@ -139,6 +139,20 @@ def test_a_guide_whose_settings_are_wrong_points_to_guide_setup(tmp_path: Path) 
     assert blocks(out)["guide"][-1] == f"     next: rig guide setup --config {path}"
 
 
+def test_grbl_settings_that_differ_from_the_config_warn_until_setup(tmp_path: Path) -> None:
+    with GrblEmulator({22: 0.0, 20: 0.0, 102: 800.0}) as emu:
+        path = with_urls(tmp_path, {"guide": emu.url})
+        code, out = doctor("--config", str(path), "--only", "guide")
+        assert code == 0, out
+        warn = [ln for ln in blocks(out)["guide"] if "WARN" in ln]
+        assert len(warn) == 1 and "$102=800.000 (config: 640.000)" in warn[0]
+        assert warn[0].endswith(f"next: rig guide setup --config {path}")
+        r = CliRunner().invoke(main, ["guide", "setup", "--config", str(path), "--yes"])
+        assert r.exit_code == 0, r.output
+        code, out = doctor("--config", str(path), "--only", "guide")
+        assert code == 0 and "WARN" not in out, out
+
+
 def test_a_camera_whose_exposure_cannot_be_locked_warns(tmp_path: Path) -> None:
     # OpenCV's file backend has no exposure controls, like a ZED over plain UVC.
     video = tmp_path / "v.mp4"
@@ -165,6 +179,47 @@ def test_camera_and_tilt_warnings_read_what_the_devices_report() -> None:
     assert "rig tilt calibrate --url tcp://pi:8765" in tilt_warnings("tcp://pi:8765", {}, state)[0]
     broken = {"imu": {"ok": False, "calibrated": False, "error": "no MPU9250 at 0x68"}}
     assert "no working IMU (no MPU9250 at 0x68)" in tilt_warnings("tcp://pi:8765", {}, broken)[0]
+
+
+@pytest.mark.parametrize(
+    ("kind", "url", "error", "step"),
+    [
+        # the drivers' own wordings (rig/transport/ssh.py, serialport.py, rig/guide/driver.py)
+        (
+            "khepera4",
+            "ssh://root@khepera4?command=kh4server",
+            "TransportError: ...: SSH to khepera4:22 failed: Server 'khepera4' not found in "
+            "known_hosts (add it after checking its fingerprint: ssh-keyscan ...)",
+            "check the robot's host key, then: ssh-keyscan khepera4 >> ~/.ssh/known_hosts",
+        ),
+        (
+            "khepera4",
+            "ssh://root@khepera4?command=kh4server",
+            "TransportError: ...: authentication as 'root' on khepera4:22 failed: ...",
+            "install your SSH key on the robot: ssh-copy-id root@khepera4",
+        ),
+        (
+            "guide",
+            "serial:///dev/ttyACM0",
+            "DeviceTimeout: guide serial:///dev/ttyACM0: no banner after a soft reset",
+            "flash GRBL 1.1 on the Arduino",
+        ),
+        (
+            "lights",
+            "usbhub://1-2",
+            "DeviceError: lights usbhub://1-2: no libusb backend for pyusb (...); install libusb",
+            "install libusb: sudo apt install libusb-1.0-0",
+        ),
+        (
+            "epuck2",
+            "tcp://192.168.1.20:1000",
+            "TransportTimeout: tcp://192.168.1.20:1000: connect timed out",
+            "selector 15 (Wi-Fi firmware)",
+        ),
+    ],
+)
+def test_next_steps_follow_the_drivers_words(kind: str, url: str, error: str, step: str) -> None:
+    assert next_step(kind, url, error, "my.toml").startswith(step)
 
 
 def test_permission_errors_lead_to_setup_udev() -> None:

@@ -27,8 +27,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def guide_config(tmp: Path, url: str, **guide: object) -> Path:
-    """examples/sim.toml with a real guide URL and [guide] keys replaced, added or
-    (None) removed."""
+    """examples/sim.toml with a real guide URL, a homing switch, and [guide] keys
+    replaced, added or (None) removed."""
+    guide = {"homing": True, "soft_limits": True, **guide}  # the real rig's switch
     text = (ROOT / "examples" / "sim.toml").read_text()
     text = text.replace(
         'catalog = "dishes.toml"', f'catalog = "{ROOT / "examples" / "dishes.toml"}"'
