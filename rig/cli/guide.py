@@ -1,4 +1,4 @@
-"""`rig guide home|move Z|status`: the camera guide by hand (GRBL, or an emulator).
+"""`rig guide home|move Z|status|setup`: the camera guide by hand (GRBL, or an emulator).
 
 The guide is `[guide]` of `--config rig.toml`, or `--url` alone (with `--travel`
 and `--speed`). `--url emulator://` runs an emulated GRBL board in-process.
@@ -7,6 +7,9 @@ Opening the serial port resets an Arduino UNO (DTR), and GRBL then forgets where
 it homed: with homing enabled it starts locked, and its position counter starts
 at 0 wherever the carriage stands. So `move` homes first by default; `--no-home`
 only unlocks, and z is then only right if the carriage was where GRBL assumes.
+
+`setup` writes the `$` settings the config's mechanics imply (`rig.guide.setup`):
+a diff against the board's `$$`, a confirmation, the writes, `$$` again.
 """
 
 from __future__ import annotations
