@@ -8,7 +8,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from rig.clock import Clock, SimClock, SystemClock
+from rig.clock import Clock, SimClock, SystemClock, sim_epoch_ns
 from rig.config import ConfigError, Dish, RigConfig, RobotConfig
 from rig.devices import Camera, Light, Lights, LinearGuide, MobileRobot, TiltPlatform
 
@@ -70,7 +70,7 @@ def open_sim_rig(cfg: RigConfig, dish: Dish, robot: RobotConfig, use_tilt: bool)
     from rig.sim.devices import SimCamera, SimGuide, SimLights, SimRobot, SimTilt
     from rig.sim.world import TwinWorld
 
-    clock = SimClock()
+    clock = SimClock(epoch_ns=sim_epoch_ns(cfg.sim.seed))
     world = TwinWorld(cfg, dish, robot, clock, use_tilt=use_tilt)
     return Rig(
         clock=clock,

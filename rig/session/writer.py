@@ -16,11 +16,10 @@ from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
 
+from rig.clock import session_epoch_ns
 from rig.session import channels
 
-
-def _ns(t: float) -> int:
-    return max(0, round(t * 1e9))
+EPOCH_KEY = "epoch_ns"
 
 
 class SessionWriter:
@@ -32,7 +31,12 @@ class SessionWriter:
         chunk_size: int = 4 * 1024 * 1024,
         compression: CompressionType = CompressionType.ZSTD,
         profile: str = "",
+        epoch_ns: int | None = None,
     ) -> None:
+        """epoch_ns: UTC ns at rig time 0, added to every log time. None: taken from the
+        rig.session record when it comes before any message (clock.session_epoch_ns), else 0.
+        A rig.session record that already states an epoch (a copied session) is kept as is
+        and its messages' times are taken as log times already on it."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f: IO[bytes] = self.path.open("wb")
@@ -47,6 +51,8 @@ class SessionWriter:
         self._last_flush_log: float | None = None
         self.messages = 0
         self._closed = False
+        self._epoch_ns = epoch_ns
+        self._epoch_recorded = False
 
     def _channel(self, topic: str) -> int:
         cid = self._channels.get(topic)
@@ -59,14 +65,33 @@ class SessionWriter:
             self._channels[topic] = cid
         return cid
 
+    @property
+    def epoch_ns(self) -> int:
+        return self._epoch_ns or 0
+
     def metadata(self, name: str, values: Mapping[str, Any]) -> None:
-        self._w.add_metadata(name, {str(k): str(v) for k, v in values.items()})
+        vals = {str(k): str(v) for k, v in values.items()}
+        if name == channels.META_SESSION and not self._epoch_recorded:
+            if EPOCH_KEY in vals:
+                if self._epoch_ns is None:
+                    self._epoch_ns = 0  # copied: the times given are log times already
+            else:
+                if self._epoch_ns is None and self.messages == 0:
+                    self._epoch_ns = session_epoch_ns(vals)
+                vals[EPOCH_KEY] = str(self.epoch_ns)
+            self._epoch_recorded = True
+        self._w.add_metadata(name, vals)
+
+    def _log_ns(self, t: float) -> int:
+        if self._epoch_ns is None:
+            self._epoch_ns = 0  # no rig.session record before the first message
+        return max(0, self._epoch_ns + round(t * 1e9))
 
     def write(self, topic: str, t: float, message: Mapping[str, Any]) -> None:
         cid = self._channel(topic)
         seq = self._seq.get(topic, 0)
         self._seq[topic] = seq + 1
-        ns = _ns(t)
+        ns = self._log_ns(t)
         self._w.add_message(
             channel_id=cid,
             log_time=ns,
@@ -78,7 +103,7 @@ class SessionWriter:
         self._maybe_flush(t)
 
     def write_image(self, t: float, seq: int, jpeg: bytes, frame_id: str = "camera") -> None:
-        ns = _ns(t)
+        ns = self._log_ns(t)
         self.write(
             channels.IMAGE,
             t,
@@ -113,6 +138,9 @@ class SessionWriter:
             return
         self._closed = True
         try:
+            if self.epoch_ns and not self._epoch_recorded:
+                # an explicit epoch with no rig.session record: still say what it was
+                self._w.add_metadata(channels.META_SESSION, {EPOCH_KEY: str(self.epoch_ns)})
             self._w.finish()
         finally:
             self._f.flush()
