@@ -14,6 +14,7 @@ COMMANDS: dict[str, str] = {
     "annotate": "rig.cli.annotate:annotate",
     "inspect": "rig.cli.inspect:inspect",
     "recover": "rig.cli.recover:recover",
+    "export": "rig.cli.export:export",
     "emulate": "rig.cli.emulate:emulate",
     "doctor": "rig.cli.doctor:doctor",
     "robot": "rig.cli.robot:robot",

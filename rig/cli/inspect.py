@@ -2,30 +2,33 @@
 
 from __future__ import annotations
 
+import base64
 import json
 import math
 import tomllib
+import warnings
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import click
+import numpy as np
 
 
 def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> dict[str, Any]:
     from rig.annotate.pairing import FrameRef, LightChecker, LightModel, Pair, Pairer, label_light
-    from rig.annotate.source import (
-        AnnotateError,
-        FrameStream,
-        camera_from_metadata,
-        open_session,
-        read_metadata,
-    )
+    from rig.annotate.source import AnnotateError, camera_from_metadata
     from rig.annotate.tasks import frame_features
-    from rig.session import channels
+    from rig.session import SessionError, channels
+    from rig.session.frames import TruncatedSessionWarning, read
 
-    reader = open_session(path)
-    meta = read_metadata(reader)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", TruncatedSessionWarning)  # reported in the result
+            tables = read(path, images=images)  # the same tables a notebook gets
+    except SessionError as e:
+        raise AnnotateError(str(e)) from None
+    meta = tables.metadata
     cam = camera_from_metadata(meta)
     period = 1.0 / (cam.fps if cam else 30.0)
     by_label: Counter[str] = Counter()
@@ -37,29 +40,37 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
     t0 = t1 = None
     frames = 0
     checker = LightChecker(LightModel())
-    stream = FrameStream(reader)
     positions: list[tuple[float, float]] = []
-    for fr in stream:
+    fdf = tables.frames[tables.frames["image_bytes"].notna()]  # frames whose image was recorded
+    robot = tables.robot.dropna(subset=["x_mm", "y_mm"])
+    for t, fr in zip(fdf.index, fdf.to_dict("records"), strict=True):
         frames += 1
-        t0 = fr.t if t0 is None else t0
-        t1 = fr.t
-        lab, _ = label_light(fr.meta)
+        t0 = t if t0 is None else t0
+        t1 = t
+        lab, _ = label_light(fr)
         by_label[lab if lab != "unknown" else "unlabelled"] += 1
-        if fr.meta:
-            sources[str(fr.meta.get("light_source", ""))] += 1
+        if isinstance(fr.get("light"), str):  # the frame has its /camera/frame record
+            sources[str(fr.get("light_source") or "")] += 1
         light = lab
-        if images and fr.image_b64 is not None:
-            feats, _ = frame_features(fr.image_b64, cam.width if cam else 1280)
+        jpeg = fr.get("jpeg")
+        if images and isinstance(jpeg, bytes):
+            feats, _ = frame_features(base64.b64encode(jpeg), cam.width if cam else 1280)
             if feats is not None:
                 v = checker.check_any(feats)
                 by_image[v.light] += 1
                 if lab != "unknown" and v.light != lab:
                     disagree[f"{lab} -> {v.light}"] += 1
                 light = v.light if (lab == "unknown" or v.light == "mixed") else lab
-        pairs += sum(1 for o in pairer.push(FrameRef(fr.seq, fr.t, light)) if isinstance(o, Pair))
-        pos = stream.robot.at(fr.t)
-        if pos:
-            positions.append((pos[0], pos[1]))
+        ref = FrameRef(int(fr["seq"]), t, light)
+        pairs += sum(1 for o in pairer.push(ref) if isinstance(o, Pair))
+        if len(robot):
+            ti = robot.index.to_numpy()
+            positions.append(
+                (
+                    float(np.interp(t, ti, robot["x_mm"].to_numpy())),
+                    float(np.interp(t, ti, robot["y_mm"].to_numpy())),
+                )
+            )
     for _ in pairer.finish():
         pass
     # coverage of the arena by the robot, in cells of cell_mm
@@ -104,8 +115,8 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
         "pairs": pairs,
         "robot_coverage": round(coverage, 4) if coverage is not None else None,
         "coverage_cell_mm": cell_mm,
-        "truncated": reader.status.truncated,
-        "problem": reader.status.problem,
+        "truncated": tables.truncated,
+        "problem": tables.problem,
         "metadata": sorted(meta),
     }
 
