@@ -275,6 +275,7 @@ def annotate(
         raise click.ClickException(str(e)) from None
     for line in _summary_lines(summary):
         click.echo(line)
+    _overlays(out, sessions)
     problems = []
     if summary["pairs_seen"] == 0:
         uvs = summary["frames_by_label"].get("uv", 0) + summary["frames_by_image_check"].get(
@@ -293,6 +294,24 @@ def annotate(
             problems.append("no pair was kept")
     if problems:
         raise click.ClickException("; ".join(problems) + f" (details: {out / 'summary.json'})")
+
+
+def _overlays(out: Path, sessions: tuple[Path, ...]) -> None:
+    """The post-pass: labels as Foxglove image annotations (rig.annotate.overlays)."""
+    from rig.annotate.overlays import write_overlays
+    from rig.annotate.tables import DatasetError
+    from rig.session import SessionError
+
+    try:
+        results = write_overlays(out, list(sessions))
+    except (DatasetError, SessionError, OSError) as e:
+        click.echo(f"warning: no overlays written: {e}", err=True)
+        return
+    for r in results:
+        click.echo(
+            f"overlays: {r.path} ({r.pairs} pairs over {r.images} images; open it with "
+            f"{r.session}'s session in Foxglove)"
+        )
 
 
 def _force_progress() -> bool:
