@@ -119,7 +119,8 @@ def test_every_pair_seen_is_drawn_on_both_frames_with_keep_or_drop(nine_overlays
     by_topic, _, _ = _read(res.path)
     images = _images(session)
     ds = read_dataset(root)
-    assert res.pairs == summary["pairs_seen"] == len(ds.manifest) + len(ds.dropped)
+    # every row of manifest.csv and dropped.csv (pairs, and UV frames left unpaired)
+    assert res.pairs == len(ds.manifest) + len(ds.dropped) >= summary["pairs_seen"]
     for r in ds.manifest.to_dict("records"):
         for topic, seq in ((WHITE, r["white_seq"]), (UV, r["uv_seq"])):
             msg = by_topic[topic][images[seq]]
@@ -207,6 +208,6 @@ def test_annotate_cli_writes_the_overlays(grasp_session, tmp_path):
     assert f"overlays: {path}" in r.output
     by_topic, _, _ = _read(path)
     assert set(by_topic) == {WHITE, UV, TRUTH}
-    summary = json.loads((out / "summary.json").read_text())
+    ds = read_dataset(out)
     drawn = sum(1 for m in by_topic[WHITE].values() if _drawn(m))
-    assert drawn == summary["pairs_seen"]
+    assert drawn == len(ds.manifest) + ds.dropped["white_seq"].notna().sum() > 0
