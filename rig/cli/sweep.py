@@ -57,6 +57,26 @@ class _ProgressLine:
             click.echo("", err=True)
 
 
+def _start_live(host: str, port: int, every_n_frames: int) -> Any:
+    from rig.sweep.live import LiveError, LiveView
+
+    viewer = LiveView(port=port, host=host, every_n_frames=every_n_frames)
+    try:
+        bound = viewer.start()
+    except LiveError as e:
+        raise click.ClickException(str(e)) from None
+    click.echo(
+        f"live view: ws://{host}:{bound} (Foxglove: Open connection → Foxglove WebSocket)",
+        err=True,
+    )
+    return viewer
+
+
+def _close_live(viewer: Any) -> None:
+    if viewer is not None:
+        viewer.close()
+
+
 @click.command()
 @click.option(
     "--config", "config_path", required=True, type=click.Path(dir_okay=False), help="rig.toml"
@@ -86,6 +106,25 @@ class _ProgressLine:
 )
 @click.option("--seed", type=int, help="Override [sim].seed.")
 @click.option("--force", is_flag=True, help="Overwrite an existing session file.")
+@click.option(
+    "--live",
+    is_flag=True,
+    help="Serve the running sweep to Foxglove (Open connection → Foxglove WebSocket); needs "
+    "the [live] extra. Never slows the capture: what the viewer cannot take is dropped.",
+)
+@click.option(
+    "--live-port",
+    type=click.IntRange(0, 65535),
+    default=8765,
+    show_default=True,
+    help="Port of the live view (0: any free port).",
+)
+@click.option(
+    "--live-host",
+    default="127.0.0.1",
+    show_default=True,
+    help="Address the live view listens on (0.0.0.0: reachable from the lab network).",
+)
 def sweep(
     config_path: str,
     dish: str,
@@ -97,6 +136,9 @@ def sweep(
     tilt: bool | None,
     seed: int | None,
     force: bool,
+    live: bool,
+    live_port: int,
+    live_host: str,
 ) -> None:
     """Sweep a dish across the platform and record every frame to a session.
 
@@ -142,11 +184,14 @@ def sweep(
     for warning in timing_warnings(cfg):
         click.echo(f"warning: {warning}", err=True)
 
+    viewer = _start_live(live_host, live_port, cfg.lights.every_n_frames) if live else None
     try:
         rig = open_sim_rig(cfg, d, robot, use_tilt) if sim else open_real_rig(cfg, robot, use_tilt)
     except ConfigError as e:
+        _close_live(viewer)
         raise click.ClickException(str(e)) from None
     except Exception as e:
+        _close_live(viewer)
         raise click.ClickException(f"opening the rig failed: {e}") from None
 
     click.echo(
@@ -159,7 +204,16 @@ def sweep(
     bar = _ProgressLine(frames, seconds)
     try:
         res = run_sweep(
-            rig, cfg, d, robot, outp, frames=frames, seconds=seconds, sim=sim, progress=bar
+            rig,
+            cfg,
+            d,
+            robot,
+            outp,
+            frames=frames,
+            seconds=seconds,
+            sim=sim,
+            progress=bar,
+            live=viewer,
         )
     except Exception as e:
         bar.done()
@@ -175,6 +229,7 @@ def sweep(
             problems = rig.close()
         finally:
             signal.signal(signal.SIGINT, old_int)
+            _close_live(viewer)
     bar.done()
     p = res.progress
     click.echo(
@@ -186,6 +241,8 @@ def sweep(
     )
     for prob in res.safe_stop_problems + problems:
         click.echo(f"warning: safe stop: {prob}", err=True)
+    if viewer is not None:
+        click.echo(viewer.stats.line(), err=True)
     click.echo(f"session: {out}")
     if res.stopped_by == "interrupt":
         sys.exit(130)

@@ -13,6 +13,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rig.config import Dish, RigConfig, RobotConfig
 from rig.devices import Light
@@ -22,8 +23,11 @@ from rig.session.writer import SessionWriter
 from rig.sweep.lights import FrameLockedLights, LightControl
 from rig.sweep.metadata import session_metadata
 from rig.sweep.motion import MotionProgram
-from rig.sweep.record import SessionLog
+from rig.sweep.record import SessionLog, Sink
 from rig.sweep.steps import Progress, label_frame, take_snapshot
+
+if TYPE_CHECKING:
+    from rig.sweep.live import LiveView
 
 ProgressFn = Callable[[Progress], None]
 
@@ -97,6 +101,7 @@ def run_sweep(
     sim: bool = False,
     stop: threading.Event | None = None,
     progress: ProgressFn | None = None,
+    live: LiveView | None = None,
 ) -> SweepResult:
     """Run one sweep and leave a valid session at `out`, whatever happens.
     Ctrl-C (KeyboardInterrupt) or `stop` ends it cleanly; other errors are
@@ -109,8 +114,11 @@ def run_sweep(
         writer.metadata(name, values)
     recorder = Recorder(writer, cfg.camera.jpeg_quality)
     latency_s = cfg.lights.latency_ms / 1e3
+    motion = MotionProgram(cfg, dish, robot, rig, rig.robot.axle_mm)
+    # a live view gets what the recorder gets, offered without blocking (rig.sweep.live)
+    sink: Sink = recorder if live is None else live.tee(recorder, writer.epoch_ns, motion.grid)
     log = SessionLog(
-        recorder,
+        sink,
         rig.clock,
         robot.name,
         robot.kind,
@@ -120,9 +128,7 @@ def run_sweep(
     lights = FrameLockedLights(
         rig.lights, cfg.lights.every_n_frames, latency_s, lambda sw: log.switch(sw, latency_s)
     )
-    capture = Capture(
-        rig, lights, MotionProgram(cfg, dish, robot, rig, rig.robot.axle_mm), log, Progress()
-    )
+    capture = Capture(rig, lights, motion, log, Progress())
     stopped_by = "limit"
     error: BaseException | None = None
     try:

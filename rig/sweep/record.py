@@ -7,22 +7,31 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import asdict
-from typing import Any
+from typing import Any, Protocol
+
+import numpy as np
 
 from rig.clock import Clock
 from rig.devices import Frame, Light, LightSwitch
 from rig.lighting.schedule import FrameLight
 from rig.session import channels as ch
-from rig.session.recorder import Recorder
 from rig.sweep.steps import Snapshot
 
 TruthFn = Callable[[int], Mapping[str, Any]]
 
 
+class Sink(Protocol):
+    """Where the record step writes: the Recorder, or the Recorder teed to a live view."""
+
+    def message(self, topic: str, t: float, data: Mapping[str, Any]) -> None: ...
+
+    def image(self, seq: int, t: float, image: np.ndarray) -> None: ...
+
+
 class SessionLog:
     def __init__(
         self,
-        recorder: Recorder,
+        recorder: Sink,
         clock: Clock,
         robot_name: str,
         robot_kind: str,
