@@ -43,6 +43,11 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
     positions: list[tuple[float, float]] = []
     fdf = tables.frames[tables.frames["image_bytes"].notna()]  # frames whose image was recorded
     robot = tables.robot.dropna(subset=["x_mm", "y_mm"])
+    if len(robot):  # the robot's odometry pose at each frame's time
+        ti, ft = robot.index.to_numpy(), fdf.index.to_numpy()
+        xs = np.interp(ft, ti, robot["x_mm"].to_numpy())
+        ys = np.interp(ft, ti, robot["y_mm"].to_numpy())
+        positions = [(float(x), float(y)) for x, y in zip(xs, ys, strict=True)]
     for t, fr in zip(fdf.index, fdf.to_dict("records"), strict=True):
         frames += 1
         t0 = t if t0 is None else t0
@@ -63,14 +68,6 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
                 light = v.light if (lab == "unknown" or v.light == "mixed") else lab
         ref = FrameRef(int(fr["seq"]), t, light)
         pairs += sum(1 for o in pairer.push(ref) if isinstance(o, Pair))
-        if len(robot):
-            ti = robot.index.to_numpy()
-            positions.append(
-                (
-                    float(np.interp(t, ti, robot["x_mm"].to_numpy())),
-                    float(np.interp(t, ti, robot["y_mm"].to_numpy())),
-                )
-            )
     for _ in pairer.finish():
         pass
     # coverage of the arena by the robot, in cells of cell_mm
