@@ -273,9 +273,11 @@ def annotate(
         summary = run(list(sessions), opts, progress)
     except AnnotateError as e:
         raise click.ClickException(str(e)) from None
-    for line in _summary_lines(summary):
+    lines = _summary_lines(summary)
+    for line in lines[:-1]:
         click.echo(line)
     _overlays(out, sessions)
+    click.echo(lines[-1])  # where the summary is stays the last line
     problems = []
     if summary["pairs_seen"] == 0:
         uvs = summary["frames_by_label"].get("uv", 0) + summary["frames_by_image_check"].get(
