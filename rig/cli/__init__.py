@@ -14,6 +14,7 @@ COMMANDS: dict[str, str] = {
     "annotate": "rig.cli.annotate:annotate",
     "inspect": "rig.cli.inspect:inspect",
     "recover": "rig.cli.recover:recover",
+    "export": "rig.cli.export:export",
     "emulate": "rig.cli.emulate:emulate",
     "doctor": "rig.cli.doctor:doctor",
     "robot": "rig.cli.robot:robot",
@@ -21,6 +22,7 @@ COMMANDS: dict[str, str] = {
     "lights": "rig.cli.lights:lights",
     "camera": "rig.cli.camera:camera",
     "tilt": "rig.cli.tilt:tilt",
+    "setup": "rig.cli.setup:setup",
 }
 
 HELP = """Drive the UV-marker data-collection rig and turn its sessions into datasets.

@@ -272,18 +272,23 @@ def annotate(
         if quiet or (not sys.stderr.isatty() and not _force_progress())
         else _progress_printer(total)
     )
-    summary, problems = _annotate_staged(list(sessions), opts, progress)
+    summary, problems, overlays = _annotate_staged(list(sessions), opts, progress)
     lines = _summary_lines(summary)
-    for line in lines[:-1] if problems else lines:  # a failed run leaves no summary.json
+    for line in lines[:-1] + overlays:
         click.echo(line)
-    if problems:
+    if problems:  # a failed run leaves no summary.json: the lines above are the details
         raise click.ClickException(problems)
+    click.echo(lines[-1])  # where the summary is stays the last line
 
 
-def _annotate_staged(sessions: list[Path], opts: Any, progress: Any) -> tuple[dict[str, Any], str]:
+def _annotate_staged(
+    sessions: list[Path], opts: Any, progress: Any
+) -> tuple[dict[str, Any], str, list[str]]:
     """Run the pipeline into a folder beside --out and swap it in only on success, so a
     failing run (bad session, full disk, Ctrl-C, nothing kept) leaves the previous
-    dataset as it was. Returns the summary and the problem that makes the run fail."""
+    dataset as it was. Returns the summary, the problem that makes the run fail, and
+    the lines about the overlays (written into the staged folder, so they are swapped
+    in with the dataset)."""
     import dataclasses
 
     from rig.annotate.export_yolo import MANAGED, MARKER
@@ -309,7 +314,9 @@ def _annotate_staged(sessions: list[Path], opts: Any, progress: Any) -> tuple[di
                     )
             write_json(stage.path / "summary.json", summary)
             problems = _problems(summary, out)
+            overlays: list[str] = []
             if not problems:
+                overlays = _overlays(stage.path, out, sessions)
                 stage.commit()
     except (AnnotateError, SessionError, ConfigError) as e:
         raise click.ClickException(f"{e}{kept}") from None
@@ -319,7 +326,7 @@ def _annotate_staged(sessions: list[Path], opts: Any, progress: Any) -> tuple[di
         raise click.ClickException(f"writing the dataset: {os_problem(e, out)}{kept}") from None
     if problems and out.exists():
         problems += f"; the previous dataset in {out} is unchanged"
-    return summary, problems
+    return summary, problems, overlays
 
 
 def _problems(summary: dict[str, Any], out: Path) -> str:
@@ -340,6 +347,27 @@ def _problems(summary: dict[str, Any], out: Path) -> str:
         else:
             problems.append("no pair was kept")
     return "; ".join(problems)
+
+
+def _overlays(staged: Path, out: Path, sessions: list[Path]) -> list[str]:
+    """The post-pass: labels as Foxglove image annotations (rig.annotate.overlays),
+    written into the staged dataset; the lines name where they will be after the swap."""
+    from rig.annotate.overlays import write_overlays
+    from rig.annotate.tables import DatasetError
+    from rig.session import SessionError
+
+    try:
+        results = write_overlays(staged, list(sessions))
+    except (DatasetError, SessionError, OSError) as e:
+        click.echo(
+            f"warning: no overlays written: {str(e).replace(str(staged), str(out))}", err=True
+        )
+        return []
+    return [
+        f"overlays: {str(r.path).replace(str(staged), str(out))} ({r.pairs} pairs over "
+        f"{r.images} images; open it with {r.session}'s session in Foxglove)"
+        for r in results
+    ]
 
 
 def _force_progress() -> bool:
