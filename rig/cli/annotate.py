@@ -287,8 +287,7 @@ def _annotate_staged(
     """Run the pipeline into a folder beside --out and swap it in only on success, so a
     failing run (bad session, full disk, Ctrl-C, nothing kept) leaves the previous
     dataset as it was. Returns the summary, the problem that makes the run fail, and
-    the lines about the overlays (written into the staged folder, so they are swapped
-    in with the dataset)."""
+    the lines about the overlays."""
     import dataclasses
 
     from rig.annotate.export_yolo import MANAGED, MARKER
@@ -314,9 +313,7 @@ def _annotate_staged(
                     )
             write_json(stage.path / "summary.json", summary)
             problems = _problems(summary, out)
-            overlays: list[str] = []
             if not problems:
-                overlays = _overlays(stage.path, out, sessions)
                 stage.commit()
     except (AnnotateError, SessionError, ConfigError) as e:
         raise click.ClickException(f"{e}{kept}") from None
@@ -326,6 +323,9 @@ def _annotate_staged(
         raise click.ClickException(f"writing the dataset: {os_problem(e, out)}{kept}") from None
     if problems and out.exists():
         problems += f"; the previous dataset in {out} is unchanged"
+    # A post-pass over the dataset in place, whose failure is only a warning (it names
+    # the dataset's own path inside the overlays, so it runs after the swap).
+    overlays = [] if problems else _overlays(out, sessions)
     return summary, problems, overlays
 
 
@@ -349,23 +349,20 @@ def _problems(summary: dict[str, Any], out: Path) -> str:
     return "; ".join(problems)
 
 
-def _overlays(staged: Path, out: Path, sessions: list[Path]) -> list[str]:
-    """The post-pass: labels as Foxglove image annotations (rig.annotate.overlays),
-    written into the staged dataset; the lines name where they will be after the swap."""
+def _overlays(out: Path, sessions: list[Path]) -> list[str]:
+    """The post-pass: labels as Foxglove image annotations (rig.annotate.overlays)."""
     from rig.annotate.overlays import write_overlays
     from rig.annotate.tables import DatasetError
     from rig.session import SessionError
 
     try:
-        results = write_overlays(staged, list(sessions))
+        results = write_overlays(out, list(sessions))
     except (DatasetError, SessionError, OSError) as e:
-        click.echo(
-            f"warning: no overlays written: {str(e).replace(str(staged), str(out))}", err=True
-        )
+        click.echo(f"warning: no overlays written: {e}", err=True)
         return []
     return [
-        f"overlays: {str(r.path).replace(str(staged), str(out))} ({r.pairs} pairs over "
-        f"{r.images} images; open it with {r.session}'s session in Foxglove)"
+        f"overlays: {r.path} ({r.pairs} pairs over {r.images} images; open it with "
+        f"{r.session}'s session in Foxglove)"
         for r in results
     ]
 

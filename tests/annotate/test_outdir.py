@@ -89,6 +89,8 @@ def test_success_swaps_in_and_keeps_files_that_are_not_the_dataset(
     summary = (out / "summary.json").read_text()
     assert f'"dataset": "{out}"' in summary and ".ds.new-" not in summary
     assert "labels/" in summary  # removed_from_previous_export names what was replaced
+    for p in out.rglob("*"):  # no file names the staging folder (summary, overlays...)
+        assert not p.is_file() or b".ds.new-" not in p.read_bytes(), p
     umask = os.umask(0o022)
     os.umask(umask)
     assert out.stat().st_mode & 0o777 == 0o777 & ~umask  # a folder's usual mode, not 0700
