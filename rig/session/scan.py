@@ -51,6 +51,7 @@ MAGIC = b"\x89MCAP0\r\n"
 _HEAD = struct.Struct("<BQ")  # opcode, record length
 _CHUNK_FIXED = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression len
 _FOOTER_LEN = 20
+_MESSAGE_FIXED = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
 _MAX_CHUNK_BYTES = 1 << 31  # a damaged size field must not make us allocate without bound
 _COMPRESSIONS = ("", "zstd", "lz4")
 _KNOWN_OPCODES = frozenset(int(o) for o in Opcode)
@@ -118,6 +119,34 @@ def _parse(cls: Any, body: bytes | memoryview) -> tuple[Any, bool]:
     return rec, stream.count == len(body)
 
 
+def _chunk_at(mm: mmap.mmap, pos: int, length: int) -> tuple[Chunk, bool]:
+    """The chunk record at `pos`, parsed from the map with one copy of its data."""
+    body = pos + 9
+    if length < _CHUNK_FIXED.size + 8:
+        raise _Bad("chunk record shorter than its fixed fields")
+    start, end, usize, crc, clen = _CHUNK_FIXED.unpack_from(mm, body)
+    at = body + _CHUNK_FIXED.size
+    if at + clen + 8 > body + length:
+        raise _Bad("chunk fields run past the record")
+    try:
+        compression = bytes(mm[at : at + clen]).decode("utf-8")
+    except UnicodeDecodeError:
+        raise _Bad("chunk compression name is not text") from None
+    (dlen,) = struct.unpack_from("<Q", mm, at + clen)
+    data_at = at + clen + 8
+    if data_at + dlen > body + length:
+        raise _Bad("chunk data runs past the record")
+    chunk = Chunk(
+        compression=compression,
+        data=mm[data_at : data_at + dlen],
+        message_end_time=end,
+        message_start_time=start,
+        uncompressed_crc=crc,
+        uncompressed_size=usize,
+    )
+    return chunk, data_at + dlen == body + length
+
+
 def _chunk_records(chunk: Chunk) -> list[McapRecord]:
     """The records inside a chunk, after checking its CRC; raises _Bad."""
     if chunk.uncompressed_size > _MAX_CHUNK_BYTES:
@@ -160,10 +189,20 @@ def _chunk_records(chunk: Chunk) -> list[McapRecord]:
         if len(body) != length:
             raise _Bad("a record inside the chunk runs past its end")
         if opcode == Opcode.MESSAGE:
-            try:
-                out.append(Message.read(ReadDataStream(BytesIO(body)), length))
-            except (McapError, EOFError, ValueError, struct.error) as e:
-                raise _Bad(f"a message inside does not parse ({e})") from None
+            if length < _MESSAGE_FIXED.size:
+                raise _Bad("a message inside the chunk is shorter than its fixed fields")
+            # Unpacked here rather than by Message.read: one copy of the payload, not three.
+            channel, seq, log_time, publish_time = _MESSAGE_FIXED.unpack_from(view, pos + 9)
+            data_at = pos + 9 + _MESSAGE_FIXED.size
+            out.append(
+                Message(
+                    channel_id=channel,
+                    sequence=seq,
+                    log_time=log_time,
+                    publish_time=publish_time,
+                    data=bytes(view[data_at : pos + 9 + length]),
+                )
+            )
         elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
             out.append(_parse(_READERS[opcode], body)[0])
         pos += 9 + length
@@ -245,11 +284,11 @@ class Scanner:
                     return
                 pos = anchor = nxt
                 continue
-            body = mm[pos + 9 : end]
+            body = mm[pos + 9 : end] if opcode != Opcode.CHUNK else b""
             try:
                 if opcode == Opcode.CHUNK:
                     rep.chunks += 1
-                    chunk, exact = _parse(Chunk, body)
+                    chunk, exact = _chunk_at(mm, pos, length)
                     inner = _chunk_records(chunk)
                     rep.chunks_ok += 1
                     yielded.add(pos)
@@ -343,7 +382,7 @@ class Scanner:
         if length != _CHUNK_FIXED.size + clen + 8 + _data_len(mm, pos, clen):
             return False
         try:
-            _chunk_records(_parse(Chunk, mm[pos + 9 : pos + 9 + length])[0])
+            _chunk_records(_chunk_at(mm, pos, length)[0])
         except _Bad:
             return False
         return True
