@@ -332,6 +332,13 @@ def deploy(
             }
             _atomic_put(sftp, bundle.data, paths["bundle"])
             secret_args = ""
+            if secret is None:
+                with contextlib.suppress(FileNotFoundError):
+                    sftp.stat(paths["secret"])
+                    note(
+                        f"warning: {paths['secret']} is from an earlier deploy with a secret; "
+                        "this one starts the firmware without it (pass --secret-file to keep it)"
+                    )
             if secret is not None:
                 _atomic_put(sftp, secret + b"\n", paths["secret"], mode=0o600)
                 secret_args = f"--secret-file {shlex.quote(paths['secret'])}"
