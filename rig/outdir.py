@@ -53,6 +53,30 @@ def os_problem(e: OSError, where: Path | str) -> str:
     return f"{where}: {e.strerror or e}{name}"
 
 
+def _remove_abandoned(parent: Path, name: str) -> None:
+    """Staged folders left by a run that was killed (kill -9, power cut): their owner
+    file names a process that is gone. A live run's folder is left alone."""
+    for p in parent.glob(f".{name}.new-*"):
+        if p.suffix == ".pid" or not p.is_dir():
+            continue
+        try:
+            pid = int(_owner(p).read_text().strip())
+        except (OSError, ValueError):
+            continue  # not ours, or being created: leave it
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            shutil.rmtree(p, ignore_errors=True)
+            _owner(p).unlink(missing_ok=True)
+        except PermissionError:
+            pass  # another user's live process
+
+
+def _owner(staged: Path) -> Path:
+    """Beside a staged folder (not in it: the dataset must hold only what it says)."""
+    return staged.with_name(staged.name + ".pid")
+
+
 def _sibling(parent: Path, name: str, what: str) -> Path:
     return parent / f".{name}.{what}-{uuid.uuid4().hex[:10]}"
 
@@ -136,8 +160,10 @@ class StagedDir:
         parent = final.absolute().parent
         try:
             parent.mkdir(parents=True, exist_ok=True)
+            _remove_abandoned(parent, final.name)
             self.path = _sibling(parent, final.name, "new")
             os.mkdir(self.path)  # not mkdtemp: the dataset gets the umask's mode, not 0700
+            _owner(self.path).write_text(f"{os.getpid()}\n")
         except OSError as e:
             where = parent if not parent.is_dir() or not os.access(parent, os.W_OK) else final
             raise OutputDirError(os_problem(e, where)) from None
@@ -194,8 +220,11 @@ class StagedDir:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        if not self._committed and self.path != self.final:
+        if self.path == self.final:
+            return
+        if not self._committed:
             shutil.rmtree(self.path, ignore_errors=True)
+        _owner(self.path).unlink(missing_ok=True)
 
 
 __all__ = ["OutputDirError", "StagedDir", "check_output_file", "os_problem"]

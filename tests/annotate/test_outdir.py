@@ -171,3 +171,23 @@ def test_disk_full_keeps_the_previous_dataset(grasp_session, dataset, tmp_path):
     }
     assert after == snapshot(dataset)
     assert ".ds.new-" not in p.stdout  # the staged build was removed
+
+
+def test_a_staged_folder_left_by_a_killed_run_is_cleaned_up(grasp_session, tmp_path):
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    ).stdout.strip()
+    abandoned = tmp_path / ".ds.new-deadbeef00"
+    abandoned.mkdir()
+    (tmp_path / ".ds.new-deadbeef00.pid").write_text(dead + "\n")
+    (abandoned / "images").mkdir()
+    live = tmp_path / ".ds.new-live000000"
+    live.mkdir()
+    (tmp_path / ".ds.new-live000000.pid").write_text(f"{os.getpid()}\n")
+    out = tmp_path / "ds"
+    r = invoke("annotate", str(grasp_session), "--out", str(out), "--workers", "0", "--quiet")
+    assert r.exit_code == 0, r.output
+    assert not abandoned.exists() and live.exists()
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name.endswith(".pid")) == [
+        ".ds.new-live000000.pid"
+    ]
