@@ -115,7 +115,6 @@ class YoloWriter:
             yolo_row(label, self.pose) + "\n"
         )
         self.counts[label.split] = self.counts.get(label.split, 0) + 1
-        label.image = rel
         return rel
 
     def finish(self) -> None:

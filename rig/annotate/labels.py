@@ -1,13 +1,17 @@
-"""The label of one kept pair: what every exporter and report reads."""
+"""The label of one pair: its box, its keypoints clipped to the image, the rig
+state at the white frame's time; the record every exporter and report reads."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
-from rig.annotate.boxes import Box
+from rig.annotate.boxes import Box, square_box, square_side_px
+
+Point = tuple[float, float, int]
 
 
-@dataclass
+@dataclass(frozen=True)
 class Label:
     session: str
     white_seq: int
@@ -35,6 +39,50 @@ class Label:
 
     def stem(self) -> str:
         return f"{self.session}_{self.white_seq:06d}"
+
+
+@dataclass(frozen=True)
+class BoxChoice:
+    box: Box | None  # None: the box lies outside the image
+    mode: str  # tight | square
+    note: str  # why not tight, when tight was asked for
+    square: Box | None  # the catalog's square box (for comparison against truth)
+
+
+def choose_box(
+    want_tight: bool,
+    tight: Box | None,
+    tight_reason: str,
+    grasp: tuple[float, float],
+    box_mm: float,
+    fx: float,
+    camera_height_mm: float | None,
+    size: tuple[int, int],
+) -> BoxChoice:
+    """The tight box when asked for and found, else the square box at the camera height."""
+    h = camera_height_mm
+    side = square_side_px(box_mm, fx, h if h else 500.0)
+    square = square_box(grasp, side, size[0], size[1])
+    if want_tight and tight is not None:
+        return BoxChoice(tight, "tight", "", square)
+    note = f"tight box failed: {tight_reason}; square box" if want_tight else ""
+    return BoxChoice(square, "square", note, square)
+
+
+def in_image(points: tuple[Point, ...] | list[Point], width: int, height: int) -> list[Point]:
+    """Keypoints outside the image become not seen (0, 0, 0)."""
+    return [
+        (x, y, v) if (0 <= x <= width - 1 and 0 <= y <= height - 1) else (0.0, 0.0, 0)
+        for x, y, v in points
+    ]
+
+
+def tilt_angles(tilt: tuple[float, ...] | None) -> tuple[float | None, float | None]:
+    """(tilt in degrees, its direction in degrees) from the tilt vector."""
+    if not tilt:
+        return None, None
+    deg = math.hypot(*tilt)
+    return deg, (math.degrees(math.atan2(tilt[1], tilt[0])) % 360) if deg else 0.0
 
 
 def clip01(v: float) -> float:

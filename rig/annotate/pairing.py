@@ -231,7 +231,7 @@ def calibrate_light(
 # --- pairing ------------------------------------------------------------------------------
 
 
-@dataclass
+@dataclass(frozen=True)
 class FrameRef:
     """What pairing needs to know about a frame."""
 

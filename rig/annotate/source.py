@@ -302,3 +302,65 @@ def open_session(path: str | Path) -> SessionReader:
         return SessionReader(path)
     except SessionError as e:
         raise AnnotateError(str(e)) from None
+
+
+def dish_from_catalog(catalog: Path, name: str) -> DishInfo:
+    """The dish NAME of a catalog file (for sessions without rig.dish metadata)."""
+    from rig.config import ConfigError, load_catalog
+
+    try:
+        d = load_catalog(catalog).get(name)
+    except ConfigError as e:
+        raise AnnotateError(str(e)) from None
+    return DishInfo(
+        name=d.name,
+        class_id=d.class_id,
+        diameter_mm=d.diameter_mm,
+        height_mm=d.height_mm,
+        box_mm=d.box_mm,
+        ink_rgb=d.ink_rgb,
+        keypoints=d.keypoints,
+        shape=d.shape,
+        top_diameter_mm=d.top_diameter_mm,
+        pick_rim_diameter_mm=d.pick_rim_diameter_mm,
+    )
+
+
+def session_info(
+    path: Path, name: str, dish: DishInfo | None = None
+) -> tuple[SessionInfo, SessionReader]:
+    """Open a session and read what annotating it needs up front; `dish` overrides
+    the session's own rig.dish."""
+    reader = open_session(path)
+    meta = read_metadata(reader)
+    warnings: list[str] = []
+    dish = dish or dish_from_metadata(meta, str(path))
+    if dish is None:
+        raise AnnotateError(
+            f"{path}: no rig.dish metadata (not recorded by rig?); pass --catalog FILE --dish NAME"
+        )
+    cam = camera_from_metadata(meta)
+    if cam is not None and cam.assumed:
+        warnings.append("no camera intrinsics in the session: assuming a 90 degree field of view")
+    names = parse_catalog_names(meta)
+    names.setdefault(dish.class_id, dish.name)
+    sim = meta.get(channels.META_SESSION, {}).get("sim", "false").lower() == "true"
+    return SessionInfo(str(path), name, sim, dish, cam, names, meta, tuple(warnings)), reader
+
+
+def assumed_camera(width: int, height: int) -> CameraInfo:
+    """A camera of this frame size with a 90 degree field of view."""
+    return CameraInfo(
+        width, height, 30.0, width / 2, width / 2, (width - 1) / 2, (height - 1) / 2, assumed=True
+    )
+
+
+def session_names(paths: list[Path]) -> list[str]:
+    """Unique short names for file names, from the sessions' file stems."""
+    used: dict[str, int] = {}
+    out = []
+    for path in paths:
+        stem = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in path.stem) or "session"
+        used[stem] = used.get(stem, 0) + 1
+        out.append(stem if used[stem] == 1 else f"{stem}_{used[stem]}")
+    return out

@@ -1,0 +1,59 @@
+"""`--calibrate`: the ink colour and the light thresholds from a session's first
+UV and white frames, before the session is annotated."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from rig.annotate import tasks
+from rig.annotate.markers import ColourModel, calibrate
+from rig.annotate.pairing import LightModel, calibrate_light, classify_rows, label_light
+from rig.annotate.source import FrameStream
+from rig.session import SessionReader
+
+
+@dataclass(frozen=True)
+class Calibration:
+    colour: ColourModel
+    light: LightModel
+    info: dict[str, Any]  # what summary.json reports about it
+
+
+def calibrate_session(reader: SessionReader, colour: ColourModel, frames: int = 40) -> Calibration:
+    """Models from the first `frames` UV frames (and the white frames among them)
+    whose label and image agree; at most 20 x `frames` frames are read."""
+    uv_imgs: list[np.ndarray] = []
+    white_f: list[np.ndarray] = []
+    uv_f: list[np.ndarray] = []
+    n = 0
+    for fr in FrameStream(reader):
+        n += 1
+        if n > 20 * frames or len(uv_imgs) >= frames:
+            break
+        lab, _ = label_light(fr.meta)
+        if fr.image_b64 is None or lab not in ("white", "uv"):
+            continue
+        img = tasks.decode(fr.image_b64)
+        if img is None:
+            continue
+        feats = tasks.row_features(img)
+        if classify_rows(feats, LightModel()).light != lab:
+            continue
+        if lab == "uv":
+            uv_imgs.append(img)
+            uv_f.append(feats)
+        else:
+            white_f.append(feats)
+    cal = calibrate(uv_imgs, colour)
+    light = calibrate_light(white_f, uv_f, LightModel())
+    info = {
+        "frames": cal.frames,
+        "ink_pixels": cal.ink_pixels,
+        "background_p999": cal.background_p999,
+        "ink_peak_median": cal.ink_peak_median,
+        "note": cal.note,
+    }
+    return Calibration(cal.model, light, info)
