@@ -25,10 +25,20 @@ def _stats(xs: Sequence[float]) -> dict[str, float | int]:
         "n": int(a.size),
         "median": round(float(np.median(a)), 4),
         "mean": round(float(a.mean()), 4),
+        "p1": round(float(np.percentile(a, 1)), 4),
         "p99": round(float(np.percentile(a, 99)), 4),
         "max": round(float(a.max()), 4),
         "min": round(float(a.min()), 4),
     }
+
+
+def _iou_stats(xs: Sequence[float]) -> dict[str, float | int]:
+    """_stats, and how many boxes fall below the IoU 0.9 and 0.8 marks."""
+    out = _stats(xs)
+    if xs:
+        out["below_0_9"] = int(sum(1 for x in xs if x < 0.9))
+        out["below_0_8"] = int(sum(1 for x in xs if x < 0.8))
+    return out
 
 
 def _visible(truth: dict[str, Any] | None) -> list[tuple[int, float, float]]:
@@ -203,9 +213,9 @@ class Accuracy:
             "grasp_error_px_kept": _stats(self.grasp_err_kept),
             "grasp_error_px_uv_frame": _stats(self.grasp_err_uv),
             "grasp_error_px_without_motion_compensation": _stats(self.grasp_err_uninterpolated),
-            "box_iou": _stats(self.box_iou),
-            "box_iou_kept": _stats(self.box_iou_kept),
-            "square_box_iou": _stats(self.square_iou),
+            "box_iou": _iou_stats(self.box_iou),
+            "box_iou_kept": _iou_stats(self.box_iou_kept),
+            "square_box_iou": _iou_stats(self.square_iou),
             "keypoints": {
                 "visible": self.kp_visible,
                 "correct": self.kp_correct,

@@ -22,9 +22,13 @@ class Calibration:
     info: dict[str, Any]  # what summary.json reports about it
 
 
-def calibrate_session(reader: SessionReader, colour: ColourModel, frames: int = 40) -> Calibration:
-    """Models from the first `frames` UV frames (and the white frames among them)
-    whose label and image agree; at most 20 x `frames` frames are read."""
+def calibrate_session(
+    reader: SessionReader, colour: ColourModel, frames: int = 40, image_only: bool = False
+) -> Calibration:
+    """Models from the first `frames` UV frames (and the white frames among them);
+    at most 20 x `frames` frames are read. A frame with a trusted label is used when
+    its image agrees; one without (`light_source` "unknown", no /camera/frame, or
+    `image_only`) by what its image says, as annotation itself does."""
     uv_imgs: list[np.ndarray] = []
     white_f: list[np.ndarray] = []
     uv_f: list[np.ndarray] = []
@@ -34,18 +38,21 @@ def calibrate_session(reader: SessionReader, colour: ColourModel, frames: int = 
         if n > 20 * frames or len(uv_imgs) >= frames:
             break
         lab, _ = label_light(fr.meta)
-        if fr.image_b64 is None or lab not in ("white", "uv"):
+        if image_only:
+            lab = "unknown"
+        if fr.image_b64 is None or lab not in ("white", "uv", "unknown"):
             continue
         img = tasks.decode(fr.image_b64)
         if img is None:
             continue
         feats = tasks.row_features(img)
-        if classify_rows(feats, LightModel()).light != lab:
+        seen = classify_rows(feats, LightModel()).light
+        if seen != lab and lab != "unknown":
             continue
-        if lab == "uv":
+        if seen == "uv":
             uv_imgs.append(img)
             uv_f.append(feats)
-        else:
+        elif seen == "white":
             white_f.append(feats)
     cal = calibrate(uv_imgs, colour)
     light = calibrate_light(white_f, uv_f, LightModel())

@@ -117,6 +117,12 @@ class Detection:
     thumb: np.ndarray | None
     thumb_scale: float
 
+    @property
+    def dish_centre(self) -> tuple[float, float] | None:
+        """The dish's centre in the white frame (its outline's box), when found."""
+        b = self.tight_box
+        return None if b is None else ((b[0] + b[2]) / 2, (b[1] + b[3]) / 2)
+
     @classmethod
     def from_output(cls, r: tasks.PairOutput) -> Detection:
         return cls(

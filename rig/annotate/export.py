@@ -25,6 +25,7 @@ class Exporter:
         coco: bool,
         samples: int,
         seed: int,
+        sigmas: dict[int, list[float]] | None = None,
     ) -> None:
         try:
             self.removed = prepare_root(root)
@@ -33,7 +34,7 @@ class Exporter:
         self.root = root
         self.yolo = YoloWriter(root, names, splits, pose)
         self.manifest = ManifestWriter(root)
-        self.coco = CocoWriter(root, names, splits) if coco else None
+        self.coco = CocoWriter(root, names, splits, sigmas) if coco else None
         self.reservoir = Reservoir(samples, seed)
         self.coverage: Coverage | None = None
 

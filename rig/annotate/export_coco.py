@@ -1,24 +1,51 @@
 """COCO keypoints JSON, one file per split: DIR/annotations/{split}.json.
 
-file_name is relative to the dataset root (images/train/x.jpg); bbox is
-[x, y, w, h] in pixels; keypoints are 9 x (x, y, v) in pixels, v=0 with 0, 0
-for keypoints not seen; categories carry keypoint names and a 1-based skeleton.
+file_name is relative to the dataset root (images/train/x.jpg). Pixel
+conventions are COCO's own: bbox [x, y, w, h] in continuous coordinates whose
+origin is the image's top-left corner (so our pixel-centre x becomes x + 0.5),
+keypoints 9 x (x, y, v) as pixel indices (pixel centres at integers, as ours:
+unchanged), v=0 with 0, 0 for keypoints not seen. Categories carry keypoint
+names, a 1-based skeleton and `sigmas`, the per-keypoint OKS constants that
+COCOeval needs for anything but COCO's 17 person keypoints.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from rig.annotate.keypoints import K_NINE, KEYPOINT_NAMES, SKELETON
 from rig.annotate.labels import Label
 
+INDEX_KEYPOINTS = (0, 4)  # index markers: twice the area of the others
+
+
+def oks_sigmas(diameter_mm: float, marker_radius_mm: float) -> list[float]:
+    """Per-keypoint OKS sigmas: a keypoint one marker radius off scores exp(-1/2).
+
+    COCOeval scores a keypoint exp(-d^2 / (2 area (2 sigma)^2)) with `area` the
+    annotation's (our box, about the dish diameter squared), so sigma = r / (2 D)
+    with r the marker's radius (sqrt(2) r for the index markers)."""
+    d = max(diameter_mm, 1e-6)
+    return [
+        round((marker_radius_mm * (2**0.5 if i in INDEX_KEYPOINTS else 1.0)) / (2 * d), 5)
+        for i in range(K_NINE)
+    ]
+
 
 class CocoWriter:
-    def __init__(self, root: Path, names: dict[int, str], splits: tuple[str, ...]) -> None:
+    def __init__(
+        self,
+        root: Path,
+        names: dict[int, str],
+        splits: tuple[str, ...],
+        sigmas: Mapping[int, Sequence[float]] | None = None,
+    ) -> None:
         self.root = root
         self.names = names
         self.splits = splits
+        self.sigmas = dict(sigmas or {})
         self.images: dict[str, list[dict[str, object]]] = {s: [] for s in splits}
         self.anns: dict[str, list[dict[str, object]]] = {s: [] for s in splits}
 
@@ -48,13 +75,26 @@ class CocoWriter:
                 "id": len(self.anns[s]) + 1,
                 "image_id": img_id,
                 "category_id": lb.class_id + 1,  # COCO ids start at 1
-                "bbox": [round(x0, 2), round(y0, 2), round(x1 - x0, 2), round(y1 - y0, 2)],
+                "bbox": [
+                    round(x0 + 0.5, 2),
+                    round(y0 + 0.5, 2),
+                    round(x1 - x0, 2),
+                    round(y1 - y0, 2),
+                ],
                 "area": round((x1 - x0) * (y1 - y0), 2),
                 "iscrowd": 0,
                 "keypoints": flat,
                 "num_keypoints": sum(1 for k in kps if k[2] > 0),
             }
         )
+
+    def _sigmas(self, cid: int) -> list[float]:
+        if cid in self.sigmas:
+            return list(self.sigmas[cid])
+        known = list(self.sigmas.values())
+        if not known:  # no dish size known: a 3 mm marker on a 150 mm dish
+            return oks_sigmas(150.0, 3.0)
+        return [round(sum(col) / len(col), 5) for col in zip(*known, strict=True)]
 
     def finish(self) -> list[str]:
         out = []
@@ -65,6 +105,7 @@ class CocoWriter:
                 "supercategory": "dish",
                 "keypoints": KEYPOINT_NAMES,
                 "skeleton": SKELETON,
+                "sigmas": self._sigmas(cid),
             }
             for cid, name in sorted(self.names.items())
         ]

@@ -18,7 +18,7 @@ import shutil
 from pathlib import Path
 
 from rig.annotate.keypoints import FLIP_IDX, K_NINE, KEYPOINT_NAMES
-from rig.annotate.labels import Label, yolo_row
+from rig.annotate.labels import Label
 
 MARKER = ".rig-dataset"
 MANAGED = (
@@ -93,6 +93,43 @@ def data_yaml(names: dict[int, str], splits: tuple[str, ...], pose: bool) -> str
         lines.append(f"flip_idx: [{', '.join(str(i) for i in FLIP_IDX)}]")
         lines.append("# keypoints: " + ", ".join(f"{i} {n}" for i, n in enumerate(KEYPOINT_NAMES)))
     return "\n".join(lines) + "\n"
+
+
+def clip01(v: float) -> float:
+    return 0.0 if v < 0 else 1.0 if v > 1 else v
+
+
+def yolo_row(label: Label, pose: bool, k: int = 9) -> str:
+    """`class cx cy w h` (+ k x `x y v` for pose), normalised and clipped to [0, 1].
+
+    YOLO's normalised coordinates run from the image's left (top) edge, 0, to its
+    right (bottom) edge, 1; ours put pixel centres at integers, so a coordinate x
+    becomes (x + 0.5) / W, for box edges and keypoints alike."""
+    W, H = float(label.width), float(label.height)
+    x0, y0, x1, y1 = label.box
+    x0, x1 = clip01((x0 + 0.5) / W), clip01((x1 + 0.5) / W)
+    y0, y1 = clip01((y0 + 0.5) / H), clip01((y1 + 0.5) / H)
+    vals = [
+        f"{label.class_id}",
+        f"{(x0 + x1) / 2:.6f}",
+        f"{(y0 + y1) / 2:.6f}",
+        f"{x1 - x0:.6f}",
+        f"{y1 - y0:.6f}",
+    ]
+    if pose:
+        kps = list(label.keypoints)
+        if len(kps) < k:  # a one-marker layout: its grasp point is the last keypoint
+            kps = [(0.0, 0.0, 0)] * (k - len(kps)) + kps
+        for x, y, v in kps[-k:]:
+            if v <= 0:
+                vals += ["0", "0", "0"]
+            else:
+                vals += [
+                    f"{clip01((x + 0.5) / W):.6f}",
+                    f"{clip01((y + 0.5) / H):.6f}",
+                    str(int(v)),
+                ]
+    return " ".join(vals)
 
 
 class YoloWriter:

@@ -83,32 +83,3 @@ def tilt_angles(tilt: tuple[float, ...] | None) -> tuple[float | None, float | N
         return None, None
     deg = math.hypot(*tilt)
     return deg, (math.degrees(math.atan2(tilt[1], tilt[0])) % 360) if deg else 0.0
-
-
-def clip01(v: float) -> float:
-    return 0.0 if v < 0 else 1.0 if v > 1 else v
-
-
-def yolo_row(label: Label, pose: bool, k: int = 9) -> str:
-    """`class cx cy w h` (+ k x `x y v` for pose), normalised and clipped to [0, 1]."""
-    W, H = float(label.width), float(label.height)
-    x0, y0, x1, y1 = label.box
-    x0, x1 = clip01(x0 / W), clip01(x1 / W)
-    y0, y1 = clip01(y0 / H), clip01(y1 / H)
-    vals = [
-        f"{label.class_id}",
-        f"{(x0 + x1) / 2:.6f}",
-        f"{(y0 + y1) / 2:.6f}",
-        f"{x1 - x0:.6f}",
-        f"{y1 - y0:.6f}",
-    ]
-    if pose:
-        kps = list(label.keypoints)
-        if len(kps) < k:  # a one-marker layout: its grasp point is the last keypoint
-            kps = [(0.0, 0.0, 0)] * (k - len(kps)) + kps
-        for x, y, v in kps[-k:]:
-            if v <= 0:
-                vals += ["0", "0", "0"]
-            else:
-                vals += [f"{clip01(x / W):.6f}", f"{clip01(y / H):.6f}", str(int(v))]
-    return " ".join(vals)

@@ -29,6 +29,7 @@ class Options:
     contact_samples: int = 12
     marker_radius_mm: float = DEFAULT_MARKER_RADIUS_MM
     calibrate_frames: int = 40
+    keep_uncompensated: bool = False  # keep labels whose motion could not be compensated
 
     @property
     def want_tight(self) -> bool:

@@ -27,10 +27,11 @@ from rig.annotate.calibration import calibrate_session
 from rig.annotate.dedup import Deduper, DedupInput
 from rig.annotate.dispatch import InFlight, JobMaker, PayloadRing, make_executor, make_ring, submit
 from rig.annotate.export import Exporter
+from rig.annotate.export_coco import oks_sigmas
 from rig.annotate.frame_light import IMAGE_FORMATS, FrameLights, LitFrame, frame_label
 from rig.annotate.labels import Label, choose_box, in_image, tilt_angles
 from rig.annotate.markers import ColourModel
-from rig.annotate.motion import carry, find_helper
+from rig.annotate.motion import PairTimes, compensate
 from rig.annotate.options import Options
 from rig.annotate.pairing import LightChecker, LightModel, Pair, Pairer, Unpaired
 from rig.annotate.report import write_json
@@ -42,10 +43,11 @@ from rig.annotate.source import (
     SessionInfo,
     assumed_camera,
     dish_from_catalog,
+    frame_count,
     session_info,
     session_names,
 )
-from rig.annotate.split import Splitter
+from rig.annotate.split import Splitter, achieved
 from rig.annotate.summary import RunResult, SessionStats, build_summary
 from rig.annotate.window import PairWindow
 from rig.session import SessionReader
@@ -76,12 +78,12 @@ class SessionRun:
         accuracy: Accuracy | None,
     ) -> None:
         self.opts, self.info, self.reader, self.ex, self.ring = opts, info, reader, ex, ring
-        self.out, self.splitter, self.accuracy = out, splitter, accuracy
+        self.out, self.accuracy = out, accuracy
         self.st = SessionStats(info.path, info.name, warnings=list(info.warnings))
         colour = ColourModel.from_catalog(info.dish.ink_rgb)
         light = LightModel()
         if opts.calibrate:
-            cal = calibrate_session(reader, colour, opts.calibrate_frames)
+            cal = calibrate_session(reader, colour, opts.calibrate_frames, opts.light == "image")
             colour, light = cal.colour, cal.light
             self.st.models["calibration"] = cal.info
         self.st.models["colour"] = colour.to_dict()
@@ -96,6 +98,8 @@ class SessionRun:
         self.lights = FrameLights(ex, self.checker)
         self.window = PairWindow(light)
         self.period = 1.0 / (self.cam.fps if self.cam else 30.0)
+        n = frame_count(info.path)
+        self.splitter = splitter.for_duration(n * self.period if n else None)
         self.pairer = Pairer(self.period)
         self.frames: dict[int, Frame] = {}  # lit, waiting for the pairer's decision
         self.t_first: float | None = None
@@ -219,6 +223,10 @@ class SessionRun:
                         self.info.name, None, o.frame.seq, "uv frame unpaired", None, o.reason
                     )
 
+    def _pose_at(self, t: float) -> tuple[float, float, float] | None:
+        v = self.stream.robot.at(t)
+        return (v[0], v[1], v[2] if len(v) > 2 else float("nan")) if v else None
+
     def _height(self, t: float) -> float | None:
         v = self.stream.guide.at(t)
         return v[0] if v else None
@@ -254,26 +262,42 @@ class SessionRun:
             st.frames_by_image[vu.light] += 1
             if vu.light != "uv":
                 return Drop(f"uv frame {vu.light} by its image", vu.reason)
-        vw = self.checker.check_white(d.white_features)
-        st.frames_by_image[vw.light] += 1
-        if vw.light != "white":
-            return Drop(f"white frame {vw.light} by its image", vw.reason)
+        if p.pair.white.reason != "image":  # else judged (and counted) when it was lit
+            vw = self.checker.check_white(d.white_features)
+            st.frames_by_image[vw.light] += 1
+            if vw.light != "white":
+                return Drop(f"white frame {vw.light} by its image", vw.reason)
         kp = d.keypoints
         self.window.remember(u.seq, u.t, kp)
         if self.accuracy is not None:
             self.accuracy.uv_frame(u.truth, kp, d.n_markers)
         if kp.grasp is None:
             return Drop("no marker", kp.note or "ink hidden or not in view")
-        helper = find_helper(w.seq, u.seq, w.t, u.t, self.window.uv_keypoints, self.period)
-        moved = carry(kp, u.t, w.t, helper, self.period, p.radius_px)
-        st.interp[moved.interp] += 1
-        pts = list(moved.points)
-        grasp = (pts[-1][0], pts[-1][1]) if pts[-1][2] > 0 else None
-        if grasp is None:
+        if kp.points[-1][2] <= 0:
             return Drop("no marker", "grasp marker not seen")
         cam = self.camera()
-        pts = in_image(pts, cam.width, cam.height)
         h = p.camera_height_mm
+        if d.dish_centre is not None:
+            self.window.remember_white(w.seq, w.t, d.dish_centre)
+        moved = compensate(
+            kp,
+            PairTimes(w.seq, u.seq, w.t, u.t, self.period, p.radius_px),
+            self.window.uv_keypoints,
+            d.dish_centre,
+            self.window.dish_centre,
+            self._pose_at,
+            cam.fx / max(50.0, h - self.info.dish.height_mm) if h else None,
+        )
+        st.interp[moved.interp] += 1
+        if moved.interp == "uncompensated" and not self.opts.keep_uncompensated:
+            return Drop(
+                "uncompensated motion",
+                "no UV frame, white-frame outline or odometry nearby to carry the markers "
+                "to the white frame's time (--keep-uncompensated keeps it)",
+            )
+        pts = list(moved.points)
+        grasp = (pts[-1][0], pts[-1][1])
+        pts = in_image(pts, cam.width, cam.height)
         bx = choose_box(
             self.opts.want_tight,
             d.tight_box,
@@ -376,8 +400,18 @@ class Annotator:
             else any(i.dish.keypoints == "nine" for i, _ in infos)
         )
         splitter = Splitter(opts.split, opts.seed, opts.split_by, opts.split_block_s)
+        sigmas = {
+            i.dish.class_id: oks_sigmas(i.dish.diameter_mm, opts.marker_radius_mm) for i, _ in infos
+        }
         out = Exporter(
-            opts.out, names, splitter.names(), pose, opts.coco, opts.contact_samples, opts.seed
+            opts.out,
+            names,
+            splitter.names(),
+            pose,
+            opts.coco,
+            opts.contact_samples,
+            opts.seed,
+            sigmas,
         )
         accuracy: Accuracy | None = None
         ex = make_executor(opts.executor, opts.workers)
@@ -395,6 +429,7 @@ class Annotator:
                 ring.close()
             out.close()
         files = out.finish()
+        warn = achieved(out.yolo.counts, opts.split)
         result = RunResult(
             pose=pose,
             splits=dict(out.yolo.counts),
@@ -402,6 +437,7 @@ class Annotator:
             files=files,
             removed=out.removed,
             accuracy=accuracy.summary() if accuracy is not None else None,
+            warnings=[warn] if warn else [],
         )
         summary = build_summary(opts, self.sessions, result, time.perf_counter() - t0)
         write_json(opts.out / "summary.json", summary)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import bisect
 import json
+import math
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -208,10 +209,18 @@ class FrameStream:
         self.reader = reader
         self.guide = Track()
         self.tilt = Track()
-        self.robot = Track()
+        self.robot = Track()  # x_mm, y_mm, heading_deg unwrapped (continuous), or nan
+        self._heading: float | None = None
         self.duplicates = 0
         self.images_without_meta = 0
         self.meta_without_image = 0
+
+    def _unwrap(self, deg: float) -> float:
+        """The heading made continuous across +-180 so that it interpolates."""
+        if self._heading is not None:
+            deg = self._heading + (deg - self._heading + 180.0) % 360.0 - 180.0
+        self._heading = deg
+        return deg
 
     def __iter__(self) -> Iterator[Frame]:
         pending: dict[int, dict[str, Any]] = {}
@@ -256,8 +265,6 @@ class FrameStream:
                     if not isinstance(tau, int | float):
                         tau, phi = d.get("commanded_tilt_deg"), d.get("commanded_direction_deg")
                     if isinstance(tau, int | float) and isinstance(phi, int | float):
-                        import math
-
                         a = math.radians(float(phi))
                         self.tilt.add(
                             float(d.get("t", rec.t)),
@@ -268,7 +275,9 @@ class FrameStream:
                 if topic == channels.ROBOT:
                     x, y = d.get("x_mm"), d.get("y_mm")
                     if isinstance(x, int | float) and isinstance(y, int | float):
-                        self.robot.add(float(d.get("t", rec.t)), float(x), float(y))
+                        hd = d.get("heading_deg")
+                        head = self._unwrap(float(hd)) if isinstance(hd, int | float) else math.nan
+                        self.robot.add(float(d.get("t", rec.t)), float(x), float(y), head)
                     continue
                 seq = d.get("seq")
                 if not isinstance(seq, int):

@@ -4,7 +4,11 @@
 every run of G consecutive blocks a seeded permutation hands out exactly the
 requested proportion of blocks to each split, so every part of the session
 feeds every split and a dish seen in one place in one block never straddles
-train and val. ``cell``: the platform is cut into square cells (the dish's
+train and val. When the session's length is known (`for_duration`), blocks are
+shortened so that it has at least ``min_blocks`` of them, and the runs tile the
+session evenly (no run is cut short by its end, which would hand out a random
+part of a permutation: 66/28/6 % for 0.8/0.1/0.1 on 20 s with 2 s blocks).
+``cell``: the platform is cut into square cells (the dish's
 diameter by default) and each cell goes to one split by a seeded hash, so a
 place revisited later stays on the same side.
 
@@ -17,7 +21,7 @@ from __future__ import annotations
 import hashlib
 import math
 import random
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 SPLITS = ("train", "val", "test")
 
@@ -32,10 +36,7 @@ def parse_ratios(text: str) -> tuple[float, ...]:
             f"--split {text!r}: expected 1 to 3 non-negative fractions (train,val[,test])"
         )
     s = sum(parts)
-    out = tuple(p / s for p in parts)
-    if len(out) >= 2 and out[1] == 0 and len(out) == 2:
-        pass
-    return out
+    return tuple(p / s for p in parts)
 
 
 def _quota(ratios: tuple[float, ...], group: int) -> list[int]:
@@ -61,16 +62,40 @@ class Splitter:
     block_s: float = 2.0
     cell_mm: float = 100.0
     group: int = 20
+    blocks: int = 0  # blocks in the session when its length is known, else 0
+    min_blocks: int = 20
+    min_block_s: float = 0.5
 
     def names(self) -> tuple[str, ...]:
         return SPLITS[: len(self.ratios)]
 
+    def for_duration(self, duration_s: float | None) -> Splitter:
+        """This splitter for a session of this length (None: unknown, e.g. truncated)."""
+        if not duration_s or duration_s <= 0:
+            return self
+        block = max(self.min_block_s, min(self.block_s, duration_s / self.min_blocks))
+        return replace(self, block_s=block, blocks=max(1, math.ceil(duration_s / block - 1e-9)))
+
+    def _group_of(self, b: int) -> tuple[int, int, int]:
+        """(group index, position in it, group size) of block b."""
+        if self.blocks <= 0 or b >= self.blocks:
+            g, pos = divmod(b, self.group)
+            return g, pos, self.group
+        n = math.ceil(self.blocks / self.group)  # groups tiling the session, sizes within 1
+        base, extra = divmod(self.blocks, n)
+        big = extra * (base + 1)
+        if b < big:
+            g, pos = divmod(b, base + 1)
+            return g, pos, base + 1
+        g, pos = divmod(b - big, base)
+        return extra + g, pos, base
+
     def block(self, session: str, t_rel: float) -> str:
         b = int(math.floor(max(0.0, t_rel) / self.block_s))
-        g, pos = divmod(b, self.group)
-        q = _quota(self.ratios, self.group)
+        g, pos, size = self._group_of(b)
+        q = _quota(self.ratios, size)
         seq = [i for i, n in enumerate(q) for _ in range(n)]
-        random.Random(_h(self.seed, session, g)).shuffle(seq)
+        random.Random(_h(self.seed, session, g, size)).shuffle(seq)
         return SPLITS[seq[pos]]
 
     def cell(self, x_mm: float, y_mm: float) -> str:
@@ -87,3 +112,19 @@ class Splitter:
         if self.by == "cell" and platform_mm is not None:
             return self.cell(*platform_mm)
         return self.block(session, t_rel)
+
+
+def achieved(counts: dict[str, int], ratios: tuple[float, ...], tol: float = 0.05) -> str | None:
+    """A warning when the split achieved is more than tol from the one requested."""
+    total = sum(counts.values())
+    if total == 0:
+        return None
+    got = [counts.get(name, 0) / total for name in SPLITS[: len(ratios)]]
+    if all(abs(g - r) <= tol + 1e-9 for g, r in zip(got, ratios, strict=True)):
+        return None
+    pct = "/".join(f"{100 * g:.0f}" for g in got)
+    want = "/".join(f"{100 * r:.0f}" for r in ratios)
+    return (
+        f"split achieved {pct} % of {total} images ({', '.join(SPLITS[: len(ratios)])}), "
+        f"requested {want} %: the session is short or its kept pairs bunch in time"
+    )

@@ -62,6 +62,7 @@ class RunResult:
     files: dict[str, Any]
     removed: list[str]
     accuracy: dict[str, Any] | None
+    warnings: list[str] = field(default_factory=list)  # about the whole dataset
 
 
 def build_summary(
@@ -94,6 +95,7 @@ def build_summary(
         "dropped_by_reason": dict(dropped),
         "frames_unpaired_by_reason": dict(unpaired),
         "splits": dict(run.splits),
+        "split_fractions": {k: round(v / kept, 4) if kept else 0.0 for k, v in run.splits.items()},
         "coverage_fraction": round(run.coverage_fraction, 4),
         "timing": {
             "seconds": round(elapsed, 3),
@@ -112,6 +114,7 @@ def build_summary(
             "calibrate": opts.calibrate,
             "light": opts.light,
         },
+        "warnings": list(run.warnings),
         "sessions": [s.to_dict() for s in sessions],
         "files": run.files,
         "removed_from_previous_export": run.removed,

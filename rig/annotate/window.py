@@ -25,6 +25,7 @@ class PairWindow:
         self.light = light
         self._q: deque[InFlight] = deque()
         self._uv: dict[int, tuple[float, Keypoints]] = {}
+        self._white: dict[int, tuple[float, tuple[float, float]]] = {}
 
     def __len__(self) -> int:
         return len(self._q)
@@ -49,9 +50,30 @@ class PairWindow:
         """A finalised pair's UV keypoints (its UV frame passed the light check)."""
         self._uv[uv_seq] = (t, kp)
 
+    def remember_white(self, white_seq: int, t: float, centre: tuple[float, float]) -> None:
+        """A finalised pair's dish centre in its white frame (which passed the light check)."""
+        self._white[white_seq] = (t, centre)
+
     def prune(self, last_pushed: int) -> None:
         for s in [s for s in self._uv if s < last_pushed - KEEP_SEQS]:
             del self._uv[s]
+        for s in [s for s in self._white if s < last_pushed - KEEP_SEQS]:
+            del self._white[s]
+
+    def dish_centre(self, seq: int) -> tuple[float, tuple[float, float]] | None:
+        """(time, dish centre) in white frame seq, finalised or done ahead, if it is clean white."""
+        if seq in self._white:
+            return self._white[seq]
+        for q in self._q:
+            if q.pair.white.seq == seq and q.done():
+                d = q.detection()
+                c = d.dish_centre
+                if d.error or c is None or d.white_features is None:
+                    return None
+                if classify_rows(d.white_features, self.light).light != "white":
+                    return None
+                return (q.white.t, c)
+        return None
 
     def uv_keypoints(self, seq: int) -> tuple[float, Keypoints] | None:
         """(time, keypoints) of UV frame seq, finalised or done ahead, if it is clean UV."""

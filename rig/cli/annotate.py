@@ -46,6 +46,12 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
         lines.append(f"  dropped {n:6d}  {reason}")
     for reason, n in sorted(s["frames_unpaired_by_reason"].items(), key=lambda x: -x[1]):
         lines.append(f"  unpaired frames {n:6d}  {reason}")
+    motion: dict[str, int] = {}
+    for ses in s["sessions"]:
+        for k, n in ses["labels_motion_compensation"].items():
+            motion[k] = motion.get(k, 0) + n
+    if motion:
+        lines.append(f"motion compensation: {motion}")
     lines.append(
         f"splits: {s['splits']}  coverage {100 * s['coverage_fraction']:.0f}% of the field of view"
     )
@@ -64,7 +70,10 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
             )
         b = acc["box_iou"]
         if b.get("n"):
-            lines.append(f"vs truth: tight box IoU median {b['median']} (n={b['n']})")
+            lines.append(
+                f"vs truth: tight box IoU p1 {b['p1']}, median {b['median']}, "
+                f"{b['below_0_9']} of {b['n']} below 0.9"
+            )
         kpa = acc["keypoints"]
         if kpa["visible"]:
             lines.append(
@@ -76,6 +85,8 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
             "vs truth: markers on hidden-ink frames "
             f"{hi['markers_found_on_those']}/{hi['frames_with_all_ink_hidden']}"
         )
+    for w in s.get("warnings", []):
+        lines.append(f"warning: {w}")
     for ses in s["sessions"]:
         for w in ses["warnings"]:
             lines.append(f"warning: {ses['name']}: {w}")
@@ -193,6 +204,13 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
     help="Dish catalog, with --dish, for sessions without rig.dish metadata.",
 )
 @click.option("--dish", default=None, help="Dish name in --catalog.")
+@click.option(
+    "--keep-uncompensated",
+    is_flag=True,
+    help="Keep labels whose markers could not be carried to the white frame's time "
+    "(no UV frame, white-frame outline or odometry nearby); they are marked "
+    "interp=uncompensated in manifest.csv.",
+)
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def annotate(
     sessions: tuple[Path, ...],
@@ -215,6 +233,7 @@ def annotate(
     light: str,
     catalog: Path | None,
     dish: str | None,
+    keep_uncompensated: bool,
     quiet: bool,
 ) -> None:
     """Turn sessions into a YOLO dataset: pair UV and white frames, find the ink
@@ -262,6 +281,7 @@ def annotate(
         light=light,
         catalog=catalog,
         dish=dish,
+        keep_uncompensated=keep_uncompensated,
     )
     total = sum(n for n in (frame_count(p) for p in sessions) if n) or None
     progress = (

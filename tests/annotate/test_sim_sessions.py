@@ -12,6 +12,7 @@ import pytest
 from ann_sim import rewrite, run
 
 from rig.annotate.boxes import iou
+from rig.annotate.dedup import DedupConfig
 from rig.session import SessionReader, channels
 
 
@@ -188,7 +189,9 @@ def test_mixed_frames_from_late_switches_are_caught_by_the_image(tmp_path):
 
     cfg = write_config(tmp_path, sim={"light_jitter_ms": 6.0, "seed": 5})
     p = record(cfg, "rice-bowl", 200, tmp_path / "late.mcap")
-    s = run([p], tmp_path / "ds")
+    # dedup off: every pair that passed the light checks is judged, not only those
+    # that happen to be far enough from the last kept one
+    s = run([p], tmp_path / "ds", dedup=DedupConfig(enabled=False))
     reasons = s["dropped_by_reason"]
     caught = sum(n for r, n in reasons.items() if "by its image" in r)
     truth = truth_by_seq(p)
@@ -253,3 +256,30 @@ def test_square_boxes_follow_the_camera_height(grasp_session, tmp_path, mode):
         w = float(row["box_x1"]) - float(row["box_x0"])
         h = float(row["box_y1"]) - float(row["box_y0"])
         assert max(w, h) == pytest.approx(side, abs=0.01) or min(w, h) < side  # clipped at an edge
+
+
+def test_cocoeval_runs_on_the_export_with_its_sigmas_and_scores_it_perfect(nine_run):
+    """pycocotools' own COCOeval, set up as docs/annotation.md says, on the export
+    scored against itself: it must run (9 sigmas, not COCO's 17) and give AP 1.0."""
+    import contextlib
+    import io
+
+    import numpy as np
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    _, out = nine_run
+    with contextlib.redirect_stdout(io.StringIO()):
+        gt = COCO(str(out / "annotations" / "train.json"))
+    assert gt.getAnnIds()
+    results = [{**a, "score": 1.0} for a in gt.loadAnns(gt.getAnnIds())]
+    for iou_type in ("keypoints", "bbox"):
+        with contextlib.redirect_stdout(io.StringIO()):
+            dt = gt.loadRes(results)
+            ev = COCOeval(gt, dt, iou_type)
+            if iou_type == "keypoints":
+                ev.params.kpt_oks_sigmas = np.array(gt.loadCats(gt.getCatIds())[0]["sigmas"])
+            ev.evaluate()
+            ev.accumulate()
+            ev.summarize()
+        assert ev.stats[0] == pytest.approx(1.0), iou_type
