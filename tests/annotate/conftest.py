@@ -53,3 +53,33 @@ def nine_run(nine_session: Path, tmp_path_factory: pytest.TempPathFactory) -> tu
 def grasp_run(grasp_session: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
     out = tmp_path_factory.mktemp("ds_grasp") / "ds"
     return run([grasp_session], out, dedup=DedupConfig(px=8.0)), out
+
+
+@pytest.fixture(scope="session")
+def sparse_session(nine_session: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The nine-marker session with every other UV image gone (seq 3, 7, 11, ...):
+    each remaining UV frame is 4 frames from the next, too far to interpolate, so
+    its label must be carried by the white frames' outline track or by odometry."""
+    from ann_sim import rewrite
+
+    from rig.session import channels
+
+    def sparse(topic: str, d: dict) -> dict | None:
+        return None if topic == channels.IMAGE and d["seq"] % 4 == 3 else d
+
+    return rewrite(nine_session, tmp_path_factory.mktemp("sparse") / "sparse.mcap", sparse)
+
+
+@pytest.fixture(scope="session")
+def blind_session(sparse_session: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The sparse session without /robot/state: with square boxes (no outline
+    track) nothing can carry its labels to the white frames' time."""
+    from ann_sim import rewrite
+
+    from rig.session import channels
+
+    return rewrite(
+        sparse_session,
+        tmp_path_factory.mktemp("blind") / "blind.mcap",
+        lambda t, d: None if t == channels.ROBOT else d,
+    )

@@ -1,3 +1,4 @@
+import itertools
 import math
 
 import cv2
@@ -7,7 +8,7 @@ from ann_synth import add_glare, jpeg, white_frame
 
 from rig.annotate.boxes import clip_box, iou, square_box, square_side_px, tight_box
 from rig.annotate.dedup import DedupConfig, Deduper, DedupInput
-from rig.annotate.split import Splitter, parse_ratios
+from rig.annotate.split import Splitter, achieved, parse_ratios
 
 # --- boxes --------------------------------------------------------------------------------
 
@@ -187,3 +188,26 @@ def test_cells_keep_a_place_on_one_side():
     assert s.assign("x", 0.0, (12.0, 30.0)) == s.assign("y", 99.0, (88.0, 95.0))
     names = {s.cell(x, y) for x in range(-500, 500, 100) for y in range(-500, 500, 100)}
     assert names == {"train", "val"}
+
+
+@pytest.mark.parametrize("ratios", [(0.8, 0.1, 0.1), (0.7, 0.3), (0.6, 0.2, 0.2)])
+@pytest.mark.parametrize("seed", [0, 1, 7])
+def test_sessions_of_10_s_and_more_land_within_5_points(ratios, seed):
+    for duration in (10.0, 13.3, 20.0, 31.0, 45.0, 60.0, 300.0):
+        s = Splitter(ratios, seed=seed).for_duration(duration)
+        got = [s.block("sess", t) for t in np.arange(0, duration, 1 / 15)]  # 15 labels/s
+        for name, r in zip(("train", "val", "test"), ratios, strict=False):
+            assert abs(got.count(name) / len(got) - r) <= 0.05, (duration, name)
+        assert achieved({n: got.count(n) for n in set(got)}, ratios) is None
+        # blocks stay whole: neighbours in time share a split except at block edges
+        changes = sum(1 for a, b in itertools.pairwise(got) if a != b)
+        assert changes <= duration / s.block_s
+
+
+def test_unknown_length_keeps_2_s_blocks_and_a_short_session_warns():
+    s = Splitter((0.8, 0.1, 0.1))
+    assert s.for_duration(None) == s and s.for_duration(300.0).block_s == 2.0
+    assert s.for_duration(20.0).block_s == 1.0 and s.for_duration(4.0).block_s == 0.5
+    w = achieved({"train": 66, "val": 28, "test": 6}, (0.8, 0.1, 0.1))
+    assert w is not None and "66/28/6" in w and "80/10/10" in w
+    assert achieved({"train": 79, "val": 12, "test": 9}, (0.8, 0.1, 0.1)) is None

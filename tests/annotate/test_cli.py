@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import subprocess
 import sys
@@ -30,6 +31,8 @@ def test_annotate_prints_and_writes_the_summary(grasp_session, tmp_path):
     assert "pairs: seen 150, kept" in r.output
     assert "dropped" in r.output and "duplicate" in r.output
     assert "vs truth: grasp error median" in r.output
+    assert "vs truth: tight box IoU p1 " in r.output and " below 0.9" in r.output
+    assert "motion compensation: {" in r.output
     s = json.loads((out / "summary.json").read_text())
     assert s["pairs_seen"] == 150 and s["task"] == "detect"
     assert (out / "annotations" / "train.json").exists()
@@ -152,3 +155,31 @@ def test_inspect(nine_session, tmp_path):
 def test_help(cmd):
     r = invoke(cmd, "--help")
     assert r.exit_code == 0 and "Example" in r.output
+
+
+def test_keep_uncompensated(blind_session, tmp_path):
+    args = ["annotate", str(blind_session), "--workers", "0", "--quiet", "--box", "square"]
+    r = invoke(*args, "--out", str(tmp_path / "a"))
+    assert r.exit_code == 1 and "no pair was kept" in r.output
+    assert "uncompensated motion" in r.output  # the drop reason is listed
+    r = invoke(*args, "--out", str(tmp_path / "b"), "--keep-uncompensated")
+    assert r.exit_code == 0, r.output
+    assert "'uncompensated':" in r.output
+    with (tmp_path / "b" / "manifest.csv").open() as f:
+        assert {row["interp"] for row in csv.DictReader(f)} == {"uncompensated"}
+
+
+def test_a_split_far_from_the_request_is_warned_about(grasp_session, tmp_path):
+    # 10 s; one split asked to take 2 % of a few dozen images cannot land within 5 points
+    # unless lucky: whatever happens, either it lands or the CLI says what it got
+    r = invoke(
+        "annotate", str(grasp_session), "--out", str(tmp_path / "ds"), "--workers", "0",
+        "--quiet", "--split", "0.49,0.49,0.02",
+    )  # fmt: skip
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "ds" / "summary.json").read_text())
+    off = max(
+        abs(s["split_fractions"].get(k, 0.0) - want)
+        for k, want in zip(("train", "val", "test"), (0.49, 0.49, 0.02), strict=True)
+    )
+    assert (off > 0.05) == ("warning: split achieved" in r.output)

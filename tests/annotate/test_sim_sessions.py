@@ -283,3 +283,51 @@ def test_cocoeval_runs_on_the_export_with_its_sigmas_and_scores_it_perfect(nine_
             ev.accumulate()
             ev.summarize()
         assert ev.stats[0] == pytest.approx(1.0), iou_type
+
+
+# --- motion compensation after gaps -------------------------------------------------------
+
+
+def _errors_by_method(session: Path, out: Path) -> dict[str, list[float]]:
+    truth = truth_by_seq(session)
+    errs: dict[str, list[float]] = {}
+    for r in manifest(out):
+        g = truth[int(r["white_seq"])].get("grasp_px")
+        if g:
+            e = math.hypot(float(r["grasp_x"]) - g[0], float(r["grasp_y"]) - g[1])
+            errs.setdefault(r["interp"], []).append(e)
+    return errs
+
+
+@pytest.mark.parametrize("box,method", [("auto", "silhouette"), ("square", "odometry")])
+def test_isolated_uv_frames_are_carried_by_the_outline_track_or_odometry(
+    sparse_session, tmp_path, box, method
+):
+    import numpy as np
+
+    out = tmp_path / "ds"
+    s = run([sparse_session], out, box=box, dedup=DedupConfig(enabled=False))
+    errs = _errors_by_method(sparse_session, out)
+    assert set(errs) == {method}, errs  # no UV helper within reach: every label by `method`
+    raw = s["accuracy"]["grasp_error_px_without_motion_compensation"]["median"]
+    med = float(np.median(errs[method]))
+    assert raw > 1.0  # the dish moves: leaving it uncompensated would cost this much
+    assert med <= 0.4 * raw and med <= 0.8, (med, raw)
+    assert s["sessions"][0]["labels_motion_compensation"] == {method: len(errs[method])}
+
+
+def test_the_first_label_after_hidden_ink_is_extrapolated_not_left_behind(nine_run):
+    s, _ = nine_run
+    comp = s["sessions"][0]["labels_motion_compensation"]
+    assert set(comp) <= {"interpolated", "extrapolated"}, comp  # UV frames on every side
+    assert comp.get("extrapolated", 0) >= 2  # the ink is hidden in blocks: there are gaps
+    assert s["accuracy"]["grasp_error_px"]["max"] <= 2.0  # none left a frame of motion off
+
+
+def test_labels_that_cannot_be_compensated_are_kept_out_unless_asked(blind_session, tmp_path):
+    s = run([blind_session], tmp_path / "a", box="square")
+    assert s["pairs_kept"] == 0 and s["dropped_by_reason"]["uncompensated motion"] > 20
+    s = run([blind_session], tmp_path / "b", box="square", keep_uncompensated=True)
+    rows = manifest(tmp_path / "b")
+    assert rows and {r["interp"] for r in rows} == {"uncompensated"}
+    assert "uncompensated motion" not in s["dropped_by_reason"]

@@ -1,0 +1,144 @@
+"""Motion compensation alone: each way of carrying the UV markers to the white
+frame's time is exact for the motion it models, and a gap never stops it silently."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from rig.annotate.keypoints import Keypoints
+from rig.annotate.motion import PairTimes, by_odometry, by_silhouette, compensate
+
+P = 1 / 30  # frame period
+V = (90.0, -45.0)  # px/s: 3 px and -1.5 px per frame
+
+
+def at(t: float, offsets=((0.0, 0.0),), visible=None) -> Keypoints:
+    """The dish's keypoints at time t moving at V (the grasp point last)."""
+    gx, gy = 200 + V[0] * t, 150 + V[1] * t
+    pts = [
+        (gx + dx, gy + dy, 2 if (visible is None or visible[i]) else 0)
+        for i, (dx, dy) in enumerate(offsets)
+    ]
+    pts = [(x, y, v) if v else (0.0, 0.0, 0) for x, y, v in pts]
+    return Keypoints(pts, [1.0 if v else 0.0 for _, _, v in pts])
+
+
+RING = ((40.0, 0.0), (0.0, -40.0), (-40.0, 0.0), (0.0, 40.0), (0.0, 0.0))
+
+
+def times(white_seq: int, uv_seq: int) -> PairTimes:
+    return PairTimes(white_seq, uv_seq, white_seq * P, uv_seq * P, P, 60.0)
+
+
+def nothing(_seq: int):
+    return None
+
+
+def lookup_from(frames: dict[int, Keypoints]):
+    return lambda s: (s * P, frames[s]) if s in frames else None
+
+
+def close(a, b, tol=1e-6):
+    return all(
+        math.hypot(p[0] - q[0], p[1] - q[1]) <= tol and p[2] == q[2]
+        for p, q in zip(a, b, strict=True)
+    )
+
+
+def test_interpolates_between_uv_frames_on_both_sides():
+    # W4 U5 with U3 on the white frame's other side
+    uv = {3: at(3 * P, RING), 5: at(5 * P, RING)}
+    c = compensate(uv[5], times(4, 5), lookup_from(uv), None, nothing, lambda t: None, None)
+    assert c.interp == "interpolated"
+    assert close(c.points, at(4 * P, RING).points)
+
+
+@pytest.mark.parametrize("why", ["hidden", "missed grasp", "mixed (not paired)"])
+def test_after_a_gap_it_extrapolates_from_the_next_uv_frame(why):
+    # W4 U5: U3 on the other side is hidden ink (no keypoints), lost its grasp
+    # marker, or was mixed (no pair, nothing to look up); U7 is the next clean one
+    uv = {5: at(5 * P, RING), 7: at(7 * P, RING)}
+    if why == "hidden":
+        uv[3] = at(3 * P, RING, visible=[False] * 5)
+    elif why == "missed grasp":
+        uv[3] = at(3 * P, RING, visible=[True, True, True, True, False])
+    c = compensate(uv[5], times(4, 5), lookup_from(uv), None, nothing, lambda t: None, None)
+    assert c.interp == "extrapolated"
+    assert close(c.points, at(4 * P, RING).points)
+
+
+def test_a_helper_missing_some_rim_markers_moves_them_with_the_grasp_point():
+    uv = {3: at(3 * P, RING, visible=[False, True, True, True, True]), 5: at(5 * P, RING)}
+    c = compensate(uv[5], times(4, 5), lookup_from(uv), None, nothing, lambda t: None, None)
+    assert c.interp == "interpolated"
+    assert close(c.points, at(4 * P, RING).points)
+
+
+def test_a_jump_further_than_a_dish_moves_is_not_a_helper():
+    far = Keypoints([(x + 80, y, v) for x, y, v in at(3 * P, RING).points], [1.0] * 5)
+    uv = {3: far, 5: at(5 * P, RING)}
+    c = compensate(uv[5], times(4, 5), lookup_from(uv), None, nothing, lambda t: None, None)
+    assert c.interp == "uncompensated"  # nothing else to go by
+    assert c.points == tuple(uv[5].points)
+
+
+def centre(t: float) -> tuple[float, float]:
+    return (200 + V[0] * t + 3.0, 150 + V[1] * t - 2.0)  # the outline's centre: any offset
+
+
+def test_silhouette_track_central_difference_and_one_sided():
+    uv5 = at(5 * P, RING)
+    track = {2: centre(2 * P), 6: centre(6 * P)}
+    cen = lambda s: (s * P, track[s]) if s in track else None  # noqa: E731
+    c = by_silhouette(uv5, times(4, 5), None, cen)
+    assert c is not None and c.interp == "silhouette"
+    assert close(c.points, at(4 * P, RING).points, 1e-6)
+    # only one neighbour: this white frame's own outline gives the other end
+    one = lambda s: (6 * P, track[6]) if s == 6 else None  # noqa: E731
+    c = by_silhouette(uv5, times(4, 5), centre(4 * P), one)
+    assert c is not None and close(c.points, at(4 * P, RING).points, 1e-6)
+    assert by_silhouette(uv5, times(4, 5), None, one) is None  # one point is no velocity
+
+
+def test_odometry_translation_and_turn_at_the_camera_scale():
+    px_per_mm = 2.5
+    turn = 4.0  # degrees counter-clockwise (as seen in the image) between the exposures
+    uv5 = at(5 * P, RING)
+
+    def pose(t: float):  # mm on the platform, y down as in the image
+        k = (t - 5 * P) / P
+        return (10 + V[0] * t / px_per_mm, 20 + V[1] * t / px_per_mm, 30.0 + turn * k)
+
+    c = by_odometry(uv5, times(4, 5), pose, px_per_mm)
+    assert c is not None and c.interp == "odometry"
+    g = at(4 * P).points[0]
+    a = math.radians(-turn)  # white frame one period earlier: turned back by `turn`
+    want = []
+    for dx, dy in RING:
+        # counter-clockwise as seen in the image, with y down
+        rx, ry = dx * math.cos(a) + dy * math.sin(a), -dx * math.sin(a) + dy * math.cos(a)
+        want.append((g[0] + rx, g[1] + ry, 2))
+    assert close(c.points, want, 1e-6)
+    # a quarter turn counter-clockwise takes the marker on the right to the top
+    q = by_odometry(
+        Keypoints([(240.0, 150.0, 2), (200.0, 150.0, 2)], [1, 1]),
+        PairTimes(6, 5, 6 * P, 5 * P, P, 400.0),  # white after UV; a big dish (wide bounds)
+        lambda t: (0.0, 0.0, 90.0 if t > 5.5 * P else 0.0),
+        1.0,
+    )
+    assert q is not None and close(q.points, [(200.0, 110.0, 2), (200.0, 150.0, 2)], 1e-9)
+    assert by_odometry(uv5, times(4, 5), pose, None) is None  # no camera height: no scale
+
+
+def test_order_of_preference_and_the_last_resort():
+    uv = {5: at(5 * P, RING)}
+    track = {2: centre(2 * P), 6: centre(6 * P)}
+    cen = lambda s: (s * P, track[s]) if s in track else None  # noqa: E731
+    still = lambda t: (0.0, 0.0, 0.0)  # noqa: E731
+    p = times(4, 5)
+    assert compensate(uv[5], p, lookup_from(uv), None, cen, still, 1.0).interp == "silhouette"
+    assert compensate(uv[5], p, lookup_from(uv), None, nothing, still, 1.0).interp == "odometry"
+    last = compensate(uv[5], p, lookup_from(uv), None, nothing, lambda t: None, 1.0)
+    assert last.interp == "uncompensated" and last.points == tuple(uv[5].points)
