@@ -25,13 +25,22 @@ from rig.annotate import tasks
 from rig.annotate.accuracy import Accuracy
 from rig.annotate.calibration import calibrate_session
 from rig.annotate.dedup import Deduper, DedupInput
-from rig.annotate.dispatch import InFlight, JobMaker, PayloadRing, make_executor, make_ring, submit
+from rig.annotate.dispatch import (
+    Detection,
+    InFlight,
+    JobMaker,
+    PayloadRing,
+    make_executor,
+    make_ring,
+    submit,
+)
 from rig.annotate.export import Exporter
 from rig.annotate.export_coco import oks_sigmas
 from rig.annotate.frame_light import IMAGE_FORMATS, FrameLights, LitFrame, frame_label
+from rig.annotate.keypoints import Keypoints
 from rig.annotate.labels import Label, choose_box, in_image, tilt_angles
 from rig.annotate.markers import ColourModel
-from rig.annotate.motion import PairTimes, compensate
+from rig.annotate.motion import Carried, PairTimes, compensate
 from rig.annotate.options import Options
 from rig.annotate.pairing import LightChecker, LightModel, Pair, Pairer, Unpaired
 from rig.annotate.report import write_json
@@ -252,11 +261,33 @@ class SessionRun:
         d = p.detection()
         if self.ring is not None:
             self.ring.release(p.slot)
-        st, w, u = self.st, p.white, p.uv
         if d.error:
             return Drop("undecodable image", d.error)
+        drop = self._check_light(p, d)
+        if drop is not None:
+            return drop
+        kp = d.keypoints
+        assert kp is not None
+        self.window.remember(p.uv.seq, p.uv.t, kp)
+        if d.dish_centre is not None:
+            self.window.remember_white(p.white.seq, p.white.t, d.dish_centre)
+        if self.accuracy is not None:
+            self.accuracy.uv_frame(p.uv.truth, kp, d.n_markers)
+        if kp.grasp is None:
+            return Drop("no marker", kp.note or "ink hidden or not in view")
+        moved = self._carry(p, d, kp)
+        if moved.interp == "uncompensated" and not self.opts.keep_uncompensated:
+            return Drop(
+                "uncompensated motion",
+                "no UV frame, white-frame outline or odometry nearby to carry the markers "
+                "to the white frame's time (--keep-uncompensated keeps it)",
+            )
+        return self._label(p, d, kp, moved)
+
+    def _check_light(self, p: InFlight, d: Detection) -> Drop | None:
+        """Both images checked for their light, unless already judged when lit."""
         assert d.uv_features is not None and d.white_features is not None
-        assert d.keypoints is not None
+        st = self.st
         if not p.from_image:
             vu = self.checker.check(d.uv_features)
             st.frames_by_image[vu.light] += 1
@@ -267,18 +298,10 @@ class SessionRun:
             st.frames_by_image[vw.light] += 1
             if vw.light != "white":
                 return Drop(f"white frame {vw.light} by its image", vw.reason)
-        kp = d.keypoints
-        self.window.remember(u.seq, u.t, kp)
-        if self.accuracy is not None:
-            self.accuracy.uv_frame(u.truth, kp, d.n_markers)
-        if kp.grasp is None:
-            return Drop("no marker", kp.note or "ink hidden or not in view")
-        if kp.points[-1][2] <= 0:
-            return Drop("no marker", "grasp marker not seen")
-        cam = self.camera()
-        h = p.camera_height_mm
-        if d.dish_centre is not None:
-            self.window.remember_white(w.seq, w.t, d.dish_centre)
+        return None
+
+    def _carry(self, p: InFlight, d: Detection, kp: Keypoints) -> Carried:
+        w, u, h = p.white, p.uv, p.camera_height_mm
         moved = compensate(
             kp,
             PairTimes(w.seq, u.seq, w.t, u.t, self.period, p.radius_px),
@@ -286,36 +309,34 @@ class SessionRun:
             d.dish_centre,
             self.window.dish_centre,
             self._pose_at,
-            cam.fx / max(50.0, h - self.info.dish.height_mm) if h else None,
+            self.camera().fx / max(50.0, h - self.info.dish.height_mm) if h else None,
         )
-        st.interp[moved.interp] += 1
-        if moved.interp == "uncompensated" and not self.opts.keep_uncompensated:
-            return Drop(
-                "uncompensated motion",
-                "no UV frame, white-frame outline or odometry nearby to carry the markers "
-                "to the white frame's time (--keep-uncompensated keeps it)",
-            )
-        pts = list(moved.points)
-        grasp = (pts[-1][0], pts[-1][1])
-        pts = in_image(pts, cam.width, cam.height)
+        self.st.interp[moved.interp] += 1
+        return moved
+
+    def _label(self, p: InFlight, d: Detection, kp: Keypoints, moved: Carried) -> Drop | None:
+        """Box, dedup against the last kept pair, split, export."""
+        st, w, u, h, cam, dish = (
+            self.st,
+            p.white,
+            p.uv,
+            p.camera_height_mm,
+            self.camera(),
+            self.info.dish,
+        )
+        grasp = (moved.points[-1][0], moved.points[-1][1])
+        pts = in_image(moved.points, cam.width, cam.height)
+        size = (cam.width, cam.height)
         bx = choose_box(
-            self.opts.want_tight,
-            d.tight_box,
-            d.tight_reason,
-            grasp,
-            self.info.dish.box_mm,
-            cam.fx,
-            h,
-            (cam.width, cam.height),
+            self.opts.want_tight, d.tight_box, d.tight_reason, grasp, dish.box_mm, cam.fx, h, size
         )
         if bx.box is None:
             return Drop("no box", "the box lies outside the image")
         st.boxes[bx.mode] += 1
         tilt = self.stream.tilt.at(w.t)
-        name = f"{self.info.name}_{w.seq:06d}"
         dec = self.dedup.decide(
             DedupInput(
-                name=name,
+                name=f"{self.info.name}_{w.seq:06d}",
                 points=[(x, y) if v > 0 else None for x, y, v in pts],
                 camera_height_mm=h,
                 tilt_vec=tilt,  # type: ignore[arg-type]
@@ -326,15 +347,9 @@ class SessionRun:
             )
         )
         if self.accuracy is not None:
+            tight = bx.box if bx.mode == "tight" else None
             self.accuracy.pair(
-                w.truth,
-                grasp,
-                pts,
-                bx.box if bx.mode == "tight" else None,
-                bx.square,
-                dec.keep,
-                dec.reason,
-                kp.grasp,
+                w.truth, grasp, pts, tight, bx.square, dec.keep, dec.reason, kp.grasp
             )
         if not dec.keep:
             return Drop("duplicate", dec.reason, dec.duplicate_of)
@@ -348,8 +363,8 @@ class SessionRun:
             white_seq=w.seq,
             uv_seq=u.seq,
             t=t_rel,
-            class_id=self.info.dish.class_id,
-            class_name=self.info.dish.name,
+            class_id=dish.class_id,
+            class_name=dish.name,
             width=cam.width,
             height=cam.height,
             grasp=grasp,
