@@ -309,6 +309,12 @@ def annotate(
         reasons = summary["dropped_by_reason"]
         if reasons.get("no marker", 0) == summary["pairs_dropped"]:
             problems.append("no markers found in any UV frame (wrong ink colour? try --calibrate)")
+        elif reasons.get("uncompensated motion", 0):
+            problems.append(
+                "no pair was kept; some labels had no way to carry their markers to the white "
+                "frame's time (no UV frame, outline or odometry nearby: --keep-uncompensated "
+                "keeps them)"
+            )
         else:
             problems.append("no pair was kept")
     if problems:

@@ -162,6 +162,7 @@ def test_keep_uncompensated(blind_session, tmp_path):
     r = invoke(*args, "--out", str(tmp_path / "a"))
     assert r.exit_code == 1 and "no pair was kept" in r.output
     assert "uncompensated motion" in r.output  # the drop reason is listed
+    assert "--keep-uncompensated keeps them" in r.output
     r = invoke(*args, "--out", str(tmp_path / "b"), "--keep-uncompensated")
     assert r.exit_code == 0, r.output
     assert "'uncompensated':" in r.output

@@ -158,3 +158,64 @@ def test_frames_checked_by_their_image_are_counted_once(grasp_session, tmp_path,
     assert by_image.get("white", 0) <= 150 and by_image.get("uv", 0) <= 150
     if light == "image":  # every frame was classified from its image, once
         assert sum(by_image.values()) == 300
+
+
+# --- labels, export, summary ---------------------------------------------------------------
+
+
+def test_box_choice_tight_when_found_else_the_square_box_at_the_camera_height():
+    from rig.annotate.labels import choose_box, in_image, tilt_angles
+
+    tight = (100.0, 80.0, 300.0, 260.0)
+    c = choose_box(True, tight, "", (200.0, 170.0), 100.0, 500.0, 500.0, (640, 360))
+    assert c.mode == "tight" and c.box == tight and c.square == (150.0, 120.0, 250.0, 220.0)
+    c = choose_box(True, None, "no circle", (200.0, 170.0), 100.0, 500.0, 500.0, (640, 360))
+    assert c.mode == "square" and c.box == c.square and "no circle" in c.note
+    c = choose_box(False, tight, "", (200.0, 170.0), 100.0, 500.0, 250.0, (640, 360))
+    assert c.mode == "square" and c.box == (100.0, 70.0, 300.0, 270.0) and c.note == ""
+    assert in_image([(-1.0, 5.0, 2), (639.0, 359.0, 2), (3.0, 360.0, 2)], 640, 360) == [
+        (0.0, 0.0, 0),
+        (639.0, 359.0, 2),
+        (0.0, 0.0, 0),
+    ]
+    deg, direction = tilt_angles((0.0, -5.0))
+    assert deg == pytest.approx(5.0) and direction == pytest.approx(270.0)
+    assert tilt_angles(None) == (None, None) and tilt_angles((0.0, 0.0)) == (0.0, 0.0)
+
+
+def test_exporter_writes_every_file_of_a_kept_label_and_the_summary_adds_up(tmp_path):
+    import json
+
+    from rig.annotate.export import Exporter
+    from rig.annotate.labels import Label
+    from rig.annotate.options import Options
+    from rig.annotate.summary import RunResult, SessionStats, build_summary
+
+    out = Exporter(tmp_path / "ds", {3: "soup-bowl"}, ("train", "val"), True, True, 4, 0)
+    img = base64.b64encode(jpeg_bytes(white_frame(SIZE, (160, 90, 50))))
+    lb = Label(
+        "s", 4, 5, 0.1, 3, "soup-bowl", 320, 180, (160.0, 90.0), 1.0,
+        [(160.0, 90.0, 2)], [1.0], (110.0, 40.0, 210.0, 140.0), "tight", split="val",
+    )  # fmt: skip
+    kept = out.keep(lb, img, None)
+    out.drop("s", 6, 7, "no marker", None, "ink hidden")
+    out.close()
+    files = out.finish()
+    root = tmp_path / "ds"
+    assert kept.image == "images/val/s_000004.jpg" and (root / kept.image).read_bytes()
+    assert (root / "labels" / "val" / "s_000004.txt").read_text().startswith("3 ")
+    assert (root / "manifest.csv").read_text().count("\n") == 2
+    assert "no marker" in (root / "dropped.csv").read_text()
+    coco = json.loads((root / "annotations" / "val.json").read_text())
+    assert len(coco["annotations"]) == 1 and files["coco"] == [
+        "annotations/train.json",
+        "annotations/val.json",
+    ]
+    assert (root / "report" / "contact_sheet.png").exists()
+    st = SessionStats("s.mcap", "s", frames=4, pairs_seen=2, kept=1)
+    st.dropped["no marker"] += 1
+    res = RunResult(True, dict(out.yolo.counts), out.coverage_fraction(), files, [], None)
+    summary = build_summary(Options(out=root), [st], res, 2.0)
+    assert summary["pairs_seen"] == 2 == summary["pairs_kept"] + summary["pairs_dropped"]
+    assert summary["split_fractions"] == {"train": 0.0, "val": 1.0}
+    assert summary["timing"]["pairs_per_s"] == 1.0 and summary["task"] == "pose"

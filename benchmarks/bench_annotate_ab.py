@@ -1,0 +1,113 @@
+"""Annotation throughput of this tree against another git revision, in one run.
+
+    .venv/bin/python benchmarks/bench_annotate_ab.py --base main          # 6 runs each
+    .venv/bin/python benchmarks/bench_annotate_ab.py --base HEAD~3 --frames 600 --runs 4
+
+Records bench_annotate.py's main session (1280x720, soup bowl, noise, blur,
+hidden ink), exports REV with `git archive` to a temporary folder, then annotates
+the session alternately with each tree (2 worker processes, COCO on, as
+bench_annotate.py does), in alternating order. Prints pairs/s per run and the CPU
+seconds each run used (main process and workers): on a loaded machine wall time
+is mostly other people's work, CPU time is this code's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tarfile
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import bench_annotate as bench  # noqa: E402
+
+RUN = """
+import json, shutil, sys
+from pathlib import Path
+import rig
+from rig.annotate.pipeline import Options, annotate
+out = Path(sys.argv[2])
+shutil.rmtree(out, ignore_errors=True)
+s = annotate([Path(sys.argv[1])], Options(out=out, workers=2, executor="process", coco=True))
+print(json.dumps({"pairs_per_s": s["timing"]["pairs_per_s"], "rig": rig.__file__}))
+"""
+
+
+def export(rev: str, dest: Path) -> Path:
+    tar = dest / "base.tar"
+    with tar.open("wb") as f:
+        subprocess.run(["git", "archive", rev], cwd=ROOT, stdout=f, check=True)
+    tree = dest / "base"
+    with tarfile.open(tar) as t:
+        t.extractall(tree, filter="data")
+    return tree
+
+
+def one(tree: Path, session: Path, out: Path) -> tuple[float, float]:
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    # run from the tree's folder: its `rig` comes first on sys.path
+    p = subprocess.run(
+        [sys.executable, "-c", RUN, str(session), str(out)],
+        cwd=tree,
+        capture_output=True,
+        text=True,
+    )
+    if p.returncode != 0:
+        raise SystemExit(f"annotate failed in {tree}: {p.stderr}")
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    d = json.loads(p.stdout.strip().splitlines()[-1])
+    if not str(d["rig"]).startswith(str(tree)):
+        raise SystemExit(f"{tree}: imported rig from {d['rig']}")
+    return float(d["pairs_per_s"]), (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--base", required=True, help="git revision to compare with")
+    ap.add_argument("--frames", type=int, default=1200)
+    ap.add_argument("--runs", type=int, default=6, help="runs per tree")
+    a = ap.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="bench_annotate_ab_"))
+    cfg = bench.config(
+        work / "main",
+        1280,
+        720,
+        {"noise_sigma": 2.0, "motion_blur": True, "hide_ink_fraction": 0.2, "seed": 7},
+    )
+    session, _ = bench.sweep(cfg, "soup-bowl", a.frames, work / "main" / "session.mcap")
+    trees = {"base": export(a.base, work), "this": ROOT}
+    speed: dict[str, list[float]] = {"base": [], "this": []}
+    cpu: dict[str, list[float]] = {"base": [], "this": []}
+    print(f"{a.frames} frames at 1280x720; base = {a.base}")
+    for i in range(a.runs):
+        for name in ("base", "this") if i % 2 == 0 else ("this", "base"):
+            load = os.getloadavg()[0]
+            pps, c = one(trees[name], session, work / f"ds_{name}")
+            speed[name].append(pps)
+            cpu[name].append(c)
+            print(f"  {name:4s} {pps:6.1f} pairs/s, {c:6.2f} CPU s   (load average {load:.2f})")
+    for name in ("base", "this"):
+        print(
+            f"{name:4s}: pairs/s median {statistics.median(speed[name]):.1f}, best "
+            f"{max(speed[name]):.1f}; CPU s median {statistics.median(cpu[name]):.2f}"
+        )
+    print(
+        "this / base: pairs/s median "
+        f"{statistics.median(speed['this']) / statistics.median(speed['base']):.3f}, best "
+        f"{max(speed['this']) / max(speed['base']):.3f}; CPU per run "
+        f"{statistics.median(cpu['this']) / statistics.median(cpu['base']):.3f}"
+    )
+
+
+if __name__ == "__main__":
+    main()
