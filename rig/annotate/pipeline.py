@@ -56,7 +56,7 @@ from rig.annotate.source import (
     session_info,
     session_names,
 )
-from rig.annotate.split import Splitter, achieved
+from rig.annotate.split import Balancer, Splitter, achieved
 from rig.annotate.summary import RunResult, SessionStats, build_summary
 from rig.annotate.window import PairWindow
 from rig.session import SessionReader
@@ -83,6 +83,7 @@ class SessionRun:
         ring: PayloadRing | None,
         out: Exporter,
         splitter: Splitter,
+        balancer: Balancer,
         pose: bool,
         accuracy: Accuracy | None,
     ) -> None:
@@ -109,6 +110,7 @@ class SessionRun:
         self.period = 1.0 / (self.cam.fps if self.cam else 30.0)
         n = frame_count(info.path)
         self.splitter = splitter.for_duration(n * self.period if n else None)
+        self.balancer = balancer
         self.pairer = Pairer(self.period)
         self.frames: dict[int, Frame] = {}  # lit, waiting for the pairer's decision
         self.t_first: float | None = None
@@ -379,7 +381,7 @@ class SessionRun:
             tilt_dir_deg=tilt_dir,
             interp=moved.interp,
             keep_reason=dec.reason,
-            split=self.splitter.assign(self.info.name, t_rel, platform),
+            split=self.balancer.assign(self.info.name, t_rel, platform, self.splitter),
         )
         self.out.keep(label, w.image_b64 or "", u.image_b64)
         st.kept += 1
@@ -429,13 +431,16 @@ class Annotator:
             sigmas,
         )
         accuracy: Accuracy | None = None
+        balancer = Balancer(splitter)
         ex = make_executor(opts.executor, opts.workers)
         ring = make_ring(ex, opts.workers)
         try:
             for info, reader in infos:
                 if info.sim and accuracy is None:
                     accuracy = Accuracy(opts.dedup.px)
-                run = SessionRun(opts, info, reader, ex, ring, out, splitter, pose, accuracy)
+                run = SessionRun(
+                    opts, info, reader, ex, ring, out, splitter, balancer, pose, accuracy
+                )
                 self.sessions.append(run.st)
                 run.run(self.progress)
         finally:

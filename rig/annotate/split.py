@@ -128,3 +128,49 @@ def achieved(counts: dict[str, int], ratios: tuple[float, ...], tol: float = 0.0
         f"split achieved {pct} % of {total} images ({', '.join(SPLITS[: len(ratios)])}), "
         f"requested {want} %: the session is short or its kept pairs bunch in time"
     )
+
+
+SLACK = 0.25  # blocks: how far behind the neediest split the seeded choice may be
+
+
+class Balancer:
+    """Holds the split of a stream of labels to the requested fractions.
+
+    A block keeps the Splitter's seeded choice when that split is owed labels (its
+    share of the labels so far and of this block, minus what it holds) within
+    SLACK blocks of the split owed most; else it goes to the split owed most. Kept
+    labels bunch in time (dedup drops still periods, hidden ink whole seconds), so
+    block counts alone can miss the fractions; this bounds the miss by about one
+    block's labels. Reproducible: a function of the seed and the labels in order."""
+
+    def __init__(self, splitter: Splitter) -> None:
+        self.splitter = splitter
+        self.counts = {name: 0 for name in splitter.names()}
+        self._blocks: dict[tuple[str, int], str] = {}
+
+    def assign(
+        self,
+        session: str,
+        t_rel: float,
+        platform_mm: tuple[float, float] | None,
+        splitter: Splitter | None = None,
+    ) -> str:
+        """The split of a label; `splitter` is the session's (`Splitter.for_duration`)."""
+        sp = splitter or self.splitter
+        if sp.by == "cell" and platform_mm is not None:
+            name = sp.cell(*platform_mm)
+        else:
+            key = (session, int(math.floor(max(0.0, t_rel) / sp.block_s)))
+            name = self._blocks.get(key) or self._decide(key, sp.block(session, t_rel))
+        self.counts[name] = self.counts.get(name, 0) + 1
+        return name
+
+    def _decide(self, key: tuple[str, int], proposed: str) -> str:
+        ratios = dict(zip(SPLITS, self.splitter.ratios, strict=False))
+        n = sum(self.counts.values())
+        m = n / len(self._blocks) if self._blocks else 1.0  # labels per block so far
+        owed = {s: ratios[s] * (n + m) - self.counts[s] for s in ratios}  # after this block
+        top = max(owed.values())
+        name = proposed if owed[proposed] >= top - SLACK * m else max(owed, key=owed.__getitem__)
+        self._blocks[key] = name
+        return name

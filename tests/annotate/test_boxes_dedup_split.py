@@ -8,7 +8,7 @@ from ann_synth import add_glare, jpeg, white_frame
 
 from rig.annotate.boxes import clip_box, iou, square_box, square_side_px, tight_box
 from rig.annotate.dedup import DedupConfig, Deduper, DedupInput
-from rig.annotate.split import Splitter, achieved, parse_ratios
+from rig.annotate.split import Balancer, Splitter, achieved, parse_ratios
 
 # --- boxes --------------------------------------------------------------------------------
 
@@ -211,3 +211,30 @@ def test_unknown_length_keeps_2_s_blocks_and_a_short_session_warns():
     w = achieved({"train": 66, "val": 28, "test": 6}, (0.8, 0.1, 0.1))
     assert w is not None and "66/28/6" in w and "80/10/10" in w
     assert achieved({"train": 79, "val": 12, "test": 9}, (0.8, 0.1, 0.1)) is None
+
+
+@pytest.mark.parametrize("ratios", [(0.8, 0.1, 0.1), (0.7, 0.3), (0.6, 0.2, 0.2)])
+def test_kept_labels_thinned_at_random_still_land_within_5_points(ratios):
+    """Dedup keeps an uneven subset of pairs: the balancer holds the fractions."""
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        for duration in (10.0, 20.0, 30.0, 60.0, 120.0):
+            sp = Splitter(ratios, seed=seed).for_duration(duration)
+            bal = Balancer(sp)
+            got = [
+                bal.assign("s", float(t), None, sp)
+                for t in np.arange(0, duration, 1 / 15)
+                if rng.random() < 0.6
+            ]
+            for name, r in zip(("train", "val", "test"), ratios, strict=False):
+                assert abs(got.count(name) / len(got) - r) <= 0.05, (seed, duration, name)
+            assert bal.counts == {n: got.count(n) for n in bal.counts}
+    # blocks still go whole to one split, and the seed still matters
+    sp = Splitter((0.8, 0.1, 0.1), seed=1).for_duration(60.0)
+    a, b = Balancer(sp), Balancer(Splitter((0.8, 0.1, 0.1), seed=2).for_duration(60.0))
+    ts = np.arange(0, 60, 1 / 15)
+    sa = [a.assign("s", float(t), None, sp) for t in ts]
+    sb = [b.assign("s", float(t), None, b.splitter) for t in ts]
+    assert sa != sb
+    for t, name in zip(ts, sa, strict=True):
+        assert sa[int(np.floor(t / sp.block_s) * sp.block_s * 15)] == name
