@@ -1,13 +1,17 @@
-"""The label of one kept pair: what every exporter and report reads."""
+"""The label of one pair: its box, its keypoints clipped to the image, the rig
+state at the white frame's time; the record every exporter and report reads."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
-from rig.annotate.boxes import Box
+from rig.annotate.boxes import Box, square_box, square_side_px
+
+Point = tuple[float, float, int]
 
 
-@dataclass
+@dataclass(frozen=True)
 class Label:
     session: str
     white_seq: int
@@ -37,30 +41,45 @@ class Label:
         return f"{self.session}_{self.white_seq:06d}"
 
 
-def clip01(v: float) -> float:
-    return 0.0 if v < 0 else 1.0 if v > 1 else v
+@dataclass(frozen=True)
+class BoxChoice:
+    box: Box | None  # None: the box lies outside the image
+    mode: str  # tight | square
+    note: str  # why not tight, when tight was asked for
+    square: Box | None  # the catalog's square box (for comparison against truth)
 
 
-def yolo_row(label: Label, pose: bool, k: int = 9) -> str:
-    """`class cx cy w h` (+ k x `x y v` for pose), normalised and clipped to [0, 1]."""
-    W, H = float(label.width), float(label.height)
-    x0, y0, x1, y1 = label.box
-    x0, x1 = clip01(x0 / W), clip01(x1 / W)
-    y0, y1 = clip01(y0 / H), clip01(y1 / H)
-    vals = [
-        f"{label.class_id}",
-        f"{(x0 + x1) / 2:.6f}",
-        f"{(y0 + y1) / 2:.6f}",
-        f"{x1 - x0:.6f}",
-        f"{y1 - y0:.6f}",
+def choose_box(
+    want_tight: bool,
+    tight: Box | None,
+    tight_reason: str,
+    grasp: tuple[float, float],
+    box_mm: float,
+    fx: float,
+    camera_height_mm: float | None,
+    size: tuple[int, int],
+) -> BoxChoice:
+    """The tight box when asked for and found, else the square box at the camera height."""
+    h = camera_height_mm
+    side = square_side_px(box_mm, fx, h if h else 500.0)
+    square = square_box(grasp, side, size[0], size[1])
+    if want_tight and tight is not None:
+        return BoxChoice(tight, "tight", "", square)
+    note = f"tight box failed: {tight_reason}; square box" if want_tight else ""
+    return BoxChoice(square, "square", note, square)
+
+
+def in_image(points: tuple[Point, ...] | list[Point], width: int, height: int) -> list[Point]:
+    """Keypoints outside the image become not seen (0, 0, 0)."""
+    return [
+        (x, y, v) if (0 <= x <= width - 1 and 0 <= y <= height - 1) else (0.0, 0.0, 0)
+        for x, y, v in points
     ]
-    if pose:
-        kps = list(label.keypoints)
-        if len(kps) < k:  # a one-marker layout: its grasp point is the last keypoint
-            kps = [(0.0, 0.0, 0)] * (k - len(kps)) + kps
-        for x, y, v in kps[-k:]:
-            if v <= 0:
-                vals += ["0", "0", "0"]
-            else:
-                vals += [f"{clip01(x / W):.6f}", f"{clip01(y / H):.6f}", str(int(v))]
-    return " ".join(vals)
+
+
+def tilt_angles(tilt: tuple[float, ...] | None) -> tuple[float | None, float | None]:
+    """(tilt in degrees, its direction in degrees) from the tilt vector."""
+    if not tilt:
+        return None, None
+    deg = math.hypot(*tilt)
+    return deg, (math.degrees(math.atan2(tilt[1], tilt[0])) % 360) if deg else 0.0
