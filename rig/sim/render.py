@@ -2,6 +2,9 @@
 upside-down bowl or plate, the ink glowing only under UV, the violet cast of
 UV LEDs, rolling-shutter mixing across a light switch, fog, glare, motion blur
 and sensor noise. Also returns the ground truth of the same geometry.
+
+Frames are byte-identical to the plain per-pixel formulas the renderer is
+specified by (tests/sim/reference_render.py); see rig.sim.shading for how.
 """
 
 from __future__ import annotations
@@ -14,18 +17,21 @@ import numpy as np
 
 from rig.config import ArenaConfig, Dish, SimConfig
 from rig.devices import Light
+from rig.sim import shading
 from rig.sim.background import make_texture, pyramid
+from rig.sim.effects import Fog, Glare, SensorNoise
 from rig.sim.geometry import DishModel, DishPose, Pinhole
 
-SHIFT = 4  # fixed-point bits for sub-pixel polygon vertices
-_ONE = 1 << SHIFT
-LIGHT_DIR = np.array([-0.3, -0.4, 1.0]) / np.linalg.norm([-0.3, -0.4, 1.0])
-HALF = (LIGHT_DIR + np.array([0.0, 0.0, 1.0])) / np.linalg.norm(
-    LIGHT_DIR + np.array([0.0, 0.0, 1.0])
-)
 WHITE_GAIN = 0.92
 UV_BACKGROUND_GAIN = 0.55
-DARK_GAIN = 0.03
+DARK_GAIN = shading.DARK_GAIN
+# A light whose weight is this close to 1 on every row is the frame's only light: the
+# float32 weight rounds to exactly 1.0 and the other lights add less than a grey level's
+# rounding, so the blend would give the same bytes (an exact >= 1.0 test missed most
+# pure frames through the float64 round-off of the exposure overlap).
+PURE_TOLERANCE = 1e-9
+_LIGHT_ORDER = (Light.WHITE, Light.UV, Light.OFF)  # a fixed blend order: bytes do not
+# depend on set iteration (string hashing differs per process)
 
 
 @dataclass(frozen=True)
@@ -50,6 +56,17 @@ class Projection:
     marker_facing: np.ndarray  # (m,) bool
     foot_px: np.ndarray  # pick-rim and top-rim polylines (2, segments, 2)
     bbox: tuple[int, int, int, int] | None  # crop x0, y0, x1, y1 (exclusive) inside the image
+
+
+@dataclass(frozen=True)
+class DishPaint:
+    """The dish under the lights one frame needs: unpremultiplied colour per light,
+    the ink glow (UV only) and per-marker occlusion visibility."""
+
+    px: shading.DishPixels
+    colours: dict[Light, np.ndarray]
+    glow: np.ndarray | None
+    vis: np.ndarray
 
 
 class SceneRenderer:
@@ -85,39 +102,11 @@ class SceneRenderer:
             Light.UV: pyramid(np.clip(uv, 0, 255).astype(np.uint8)),
             Light.OFF: pyramid((albedo.astype(np.float32) * DARK_GAIN).astype(np.uint8)),
         }
-        h, w = cam.height, cam.width
-        self._noise = (
-            [
-                np.clip(rng.normal(0, sim.noise_sigma, (h + 16, w + 16, 3)), -127, 127).astype(
-                    np.int16
-                )
-                for _ in range(3)
-            ]
-            if sim.noise_sigma > 0
-            else []
-        )
-        self._fog_field = None
-        if sim.fog > 0:
-            f: np.ndarray = cv2.GaussianBlur(
-                rng.random((max(2, h // 48) + 8, max(2, w // 48) + 8)).astype(np.float32),
-                (0, 0),
-                1.5,
-            )
-            f = (f - f.min()) / max(1e-6, float(f.max() - f.min()))
-            self._fog_field = f
-        self._glare = [
-            (
-                rng.uniform(0.1, 0.9) * w,
-                rng.uniform(0.1, 0.9) * h,
-                rng.uniform(0.04, 0.1) * w,
-                rng.uniform(0.55, 0.95),
-                rng.uniform(0, 2 * math.pi),
-                rng.uniform(0.05, 0.2),
-            )
-            for _ in range(sim.glare_spots)
-        ]
-        self._fog_colour: dict[Light, np.ndarray] = {}
-        self._glare_sprites: dict[int, np.ndarray] = {}
+        w, h = cam.width, cam.height
+        # drawn from rng in this order: the same seed gives the same scene
+        self.noise = SensorNoise(rng, sim.noise_sigma, w, h) if sim.noise_sigma > 0 else None
+        self.fog = Fog(rng, sim.fog, sim.uv_cast_rgb, w, h) if sim.fog > 0 else None
+        self.glare = Glare(rng, sim.glare_spots, w, h) if sim.glare_spots else None
         self._uv_dish = cast * 0.8
         self._dish_bgr = np.array(dish.colour_rgb[::-1], np.float32)
         self._ink_bgr = np.array(dish.ink_rgb[::-1], np.float32)
@@ -213,106 +202,37 @@ class SceneRenderer:
             borderMode=cv2.BORDER_REPLICATE,
         )
 
-    def _dish_layers(
-        self, proj: Projection, lights: set[Light], ink_hidden: bool, blur_px: tuple[float, float]
-    ) -> tuple[dict[Light, np.ndarray], np.ndarray, np.ndarray] | None:
-        """Colour per light (premultiplied, float32 crop), alpha crop, per-marker visibility."""
+    def _paint(self, proj: Projection, lights: list[Light], ink_hidden: bool) -> DishPaint | None:
         if proj.bbox is None:
             return None
-        x0, y0, x1, y1 = proj.bbox
-        cw, ch = x1 - x0, y1 - y0
-        off = np.array([x0, y0], np.float64)
-
-        def fixed(p: np.ndarray) -> np.ndarray:
-            return np.round((p - off) * _ONE).astype(np.int32)
-
-        idx = np.zeros((ch, cw), np.uint8)
-        rings = fixed(proj.rings_px)
-        for k in range(rings.shape[0]):
-            cv2.fillPoly(idx, [rings[k]], k + 1, cv2.LINE_8, SHIFT)
-        alpha8 = np.zeros((ch, cw), np.uint8)
-        cv2.fillConvexPoly(alpha8, fixed(proj.hull_px), 255, cv2.LINE_AA, SHIFT)
-        idx[(idx == 0) & (alpha8 > 0)] = 1
-
-        # per-pixel normal from the ring and the azimuth around that ring's centre
-        m = self.model
-        ring_of = idx.astype(np.int32) - 1
-        ring_of[ring_of < 0] = 0
-        yy, xx = np.mgrid[0:ch, 0:cw].astype(np.float32)
-        du = xx + x0 - proj.centres_px[ring_of, 0].astype(np.float32)
-        dv = yy + y0 - proj.centres_px[ring_of, 1].astype(np.float32)
-        norm = np.sqrt(du * du + dv * dv) + 1e-6
-        c = m.normal_c[ring_of].astype(np.float32)
-        s = m.normal_s[ring_of].astype(np.float32)
-        nx, ny, nz = c * du / norm, c * dv / norm, s
-        r = proj.rot.astype(np.float32)
-        wx = r[0, 0] * nx + r[0, 1] * ny + r[0, 2] * nz
-        wy = r[1, 0] * nx + r[1, 1] * ny + r[1, 2] * nz
-        wz = r[2, 0] * nx + r[2, 1] * ny + r[2, 2] * nz
-        need_lambert = Light.WHITE in lights or Light.OFF in lights
-        lam = (
-            np.maximum(0, wx * LIGHT_DIR[0] + wy * LIGHT_DIR[1] + wz * LIGHT_DIR[2])
-            if need_lambert
-            else None
+        geo = shading.CropGeometry(
+            proj.bbox,
+            proj.rings_px,
+            proj.centres_px,
+            proj.hull_px,
+            proj.foot_px,
+            proj.rot,
+            proj.cam_h,
+            self.cam.fx,
         )
-
-        mult = np.ones((ch, cw), np.float32)
-        foot = fixed(proj.foot_px)
-        thick = max(1, int(round(1.2 * self.cam.fx / proj.cam_h)))
-        cv2.polylines(mult, [foot[0], foot[1]], True, 0.82, thick, cv2.LINE_AA, SHIFT)
-
-        alpha = alpha8.astype(np.float32) / 255.0
-        layers: dict[Light, np.ndarray] = {}
+        need_xy = Light.WHITE in lights or Light.OFF in lights
+        px = shading.rasterise(geo, self.model, need_xy)
+        colours: dict[Light, np.ndarray] = {}
         if Light.WHITE in lights:
-            assert lam is not None
-            # Blinn-Phong highlight, exponent 64 by squaring (pow is several times slower)
-            spec = np.maximum(0, wx * HALF[0] + wy * HALF[1] + wz * HALF[2])
-            for _ in range(6):
-                spec *= spec
-            shade = (0.30 + 0.70 * lam) * mult
-            col = shade[..., None] * self._dish_bgr + (255 * 0.35 * spec)[..., None]
-            layers[Light.WHITE] = col * alpha[..., None]
+            colours[Light.WHITE] = shading.white_colour(px, self._dish_bgr)
         if Light.OFF in lights:
-            assert lam is not None
-            layers[Light.OFF] = (
-                (0.30 + 0.70 * lam)[..., None] * self._dish_bgr * DARK_GAIN * alpha[..., None]
-            )
+            colours[Light.OFF] = shading.dark_colour(px, self._dish_bgr)
         if Light.UV in lights:
-            uvshade = (0.6 + 0.4 * np.clip(wz, 0, 1)) * mult
-            layers[Light.UV] = uvshade[..., None] * self._uv_dish * alpha[..., None]
-
-        # ink: drawn where its ring is not painted over by a higher ring
-        vis = np.zeros(len(proj.marker_polys), bool)
-        glow = np.zeros((ch, cw), np.float32)
-        for i, (poly, mk) in enumerate(zip(proj.marker_polys, m.markers, strict=True)):
-            u, v = proj.markers_px[i] - off
-            iu, iv = int(round(u)), int(round(v))
-            if not (0 <= iu < cw and 0 <= iv < ch) or not proj.marker_facing[i]:
-                continue
-            vis[i] = idx[iv, iu] <= mk.ring + 2
-            if not vis[i] or ink_hidden or Light.UV not in lights:
-                continue
-            # only the marker's own window: a few hundred pixels, not the whole dish
-            lo = np.floor(poly.min(0) - off).astype(int) - 2
-            hi = np.ceil(poly.max(0) - off).astype(int) + 3
-            bx0, by0 = max(0, lo[0]), max(0, lo[1])
-            bx1, by1 = min(cw, hi[0]), min(ch, hi[1])
-            if bx1 <= bx0 or by1 <= by0:
-                continue
-            tmp = np.zeros((by1 - by0, bx1 - bx0), np.uint8)
-            cv2.fillPoly(tmp, [fixed(poly - np.array([bx0, by0]))], 255, cv2.LINE_AA, SHIFT)
-            visible_here = idx[by0:by1, bx0:bx1] <= mk.ring + 2
-            glow[by0:by1, bx0:bx1] += np.where(visible_here, tmp.astype(np.float32) / 255.0, 0)
-        if Light.UV in lights and glow.any():
-            glow = np.clip(cv2.GaussianBlur(glow, (0, 0), 0.6), 0, 1)
-            g3 = glow[..., None]
-            layers[Light.UV] = layers[Light.UV] * (1 - g3) + g3 * self._ink_bgr * alpha[..., None]
-
-        if blur_px[0] ** 2 + blur_px[1] ** 2 >= 1.0:
-            kern = _line_kernel(*blur_px)
-            alpha = np.asarray(cv2.filter2D(alpha, -1, kern))
-            layers = {lt: cv2.filter2D(lay, -1, kern) for lt, lay in layers.items()}
-        return layers, alpha, vis
+            colours[Light.UV] = shading.uv_colour(px, self._uv_dish)
+        glow, vis = shading.ink_glow(
+            px,
+            self.model,
+            proj.markers_px,
+            proj.marker_polys,
+            proj.marker_facing,
+            draw=Light.UV in lights and not ink_hidden,
+        )
+        return DishPaint(px, colours, glow, vis)
 
     def render(
         self,
@@ -325,85 +245,103 @@ class SceneRenderer:
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """row_weights: per light, the fraction of each row's exposure under it (sums to 1).
         Returns the BGR frame and per-marker occlusion-visibility."""
-        lights = {lt for lt, w in row_weights.items() if np.any(w > 0)}
-        dish = self._dish_layers(proj, lights, ink_hidden, blur_px)
-        out: np.ndarray | None = None
+        lights = [lt for lt in _LIGHT_ORDER if lt in row_weights and np.any(row_weights[lt] > 0)]
+        pure = next((lt for lt in lights if np.all(row_weights[lt] >= 1.0 - PURE_TOLERANCE)), None)
+        if pure is not None:
+            lights = [pure]
+        paint = self._paint(proj, lights, ink_hidden)
+        images = {}
         for light in lights:
             img = self._background(light, proj.cam_h)
-            if dish is not None and proj.bbox is not None:
-                layers, alpha, _ = dish
-                x0, y0, x1, y1 = proj.bbox
-                crop = img[y0:y1, x0:x1].astype(np.float32)
-                crop = crop * (1 - alpha[..., None]) + layers[light]
-                img[y0:y1, x0:x1] = np.clip(crop, 0, 255).astype(np.uint8)
-            if self._fog_field is not None:
-                img = self._fog(img, light, t)
-            w = row_weights[light]
-            if out is None and np.all(w >= 1.0):
-                out = img
-                break
-            contrib = img.astype(np.float32) * w[:, None, None].astype(np.float32)
-            out = contrib if out is None else out + contrib
-        assert out is not None
-        if out.dtype != np.uint8:
-            out = np.clip(out, 0, 255).astype(np.uint8)
-        if self._glare:
-            out = self._add_glare(out, t)
-        if self._noise:
-            n = self._noise[frame_index % len(self._noise)]
-            rs = np.random.default_rng((self.rng_seed, frame_index))
-            oy, ox = rs.integers(0, 16, 2)
-            out = cv2.add(
-                out.astype(np.int16),
-                n[oy : oy + self.cam.height, ox : ox + self.cam.width],
-                dtype=cv2.CV_8U,
-            )
-        return out, (dish[2] if dish is not None else None)
+            if paint is not None:
+                (ch, cw), x0, y0 = paint.px.idx.shape, paint.px.x0, paint.px.y0
+                crop = img[y0 : y0 + ch, x0 : x0 + cw]
+                if blur_px[0] ** 2 + blur_px[1] ** 2 >= 1.0:
+                    _paste_blurred(crop, paint, light, self._ink_bgr, blur_px)
+                else:
+                    _paste(crop, paint, light, self._ink_bgr)
+            if self.fog is not None:
+                img = self.fog.apply(img, light, t)
+            images[light] = img
+        out = images[pure] if pure is not None else _blend_rows(images, row_weights)
+        if self.glare is not None:
+            out = self.glare.apply(out, t)
+        if self.noise is not None:
+            out = self.noise.apply(out, self.rng_seed, frame_index)
+        return out, (paint.vis if paint is not None else None)
 
-    def _fog(self, img: np.ndarray, light: Light, t: float) -> np.ndarray:
-        assert self._fog_field is not None
-        f = self._fog_field
-        # drift the steam slowly across the view
-        sx = int(t * 0.6) % 8
-        sy = int(t * 0.35) % 8
-        field = f[sy : sy + f.shape[0] - 8, sx : sx + f.shape[1] - 8]
-        field = cv2.resize(field, (self.cam.width, self.cam.height), interpolation=cv2.INTER_CUBIC)
-        amount = np.clip(field * (self.sim.fog * 0.85), 0, 0.95)
-        colour = self._fog_colour.get(light)
-        if colour is None:
-            bgr = {
-                Light.WHITE: (205, 205, 200),
-                Light.UV: tuple(int(c * 0.9) for c in self.sim.uv_cast_rgb[::-1]),
-                Light.OFF: (6, 6, 6),
-            }[light]
-            colour = np.empty_like(img)
-            colour[:] = bgr
-            self._fog_colour[light] = colour
-        return cv2.blendLinear(img, colour, 1.0 - amount, amount)
 
-    def _add_glare(self, img: np.ndarray, t: float) -> np.ndarray:
-        h, w = img.shape[:2]
-        out = img
-        for i, (gx, gy, rad, strength, ph, om) in enumerate(self._glare):
-            sprite = self._glare_sprites.get(i)
-            if sprite is None:
-                r = int(math.ceil(3 * rad))
-                yy, xx = np.mgrid[-r : r + 1, -r : r + 1].astype(np.float32)
-                blob = strength * 255 * np.exp(-(xx**2 + yy**2) / (2 * rad * rad))
-                sprite = np.repeat(blob[..., None], 3, axis=2).astype(np.uint8)
-                self._glare_sprites[i] = sprite
-            r = sprite.shape[0] // 2
-            cx = int(round(gx + 0.08 * w * math.sin(om * t + ph)))
-            cy = int(round(gy + 0.06 * h * math.cos(0.7 * om * t + ph)))
-            x0, x1 = max(0, cx - r), min(w, cx + r + 1)
-            y0, y1 = max(0, cy - r), min(h, cy + r + 1)
-            if x1 <= x0 or y1 <= y0:
-                continue
-            if out is img:
-                out = img.copy()
-            roi = out[y0:y1, x0:x1]
-            cv2.add(roi, sprite[y0 - cy + r : y1 - cy + r, x0 - cx + r : x1 - cx + r], dst=roi)
-        return out
+def _blend_rows(
+    images: dict[Light, np.ndarray], row_weights: dict[Light, np.ndarray]
+) -> np.ndarray:
+    """Rolling-shutter mixing: each row is the exposure-weighted sum of the lights."""
+    out: np.ndarray | None = None
+    for light, img in images.items():
+        contrib = img.astype(np.float32) * row_weights[light][:, None, None].astype(np.float32)
+        out = contrib if out is None else out + contrib
+    assert out is not None
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def _premultiplied(
+    paint: DishPaint, light: Light, ink_bgr: np.ndarray, alpha: np.ndarray
+) -> np.ndarray:
+    layer: np.ndarray = paint.colours[light] * alpha[..., None]
+    if light is Light.UV and paint.glow is not None:
+        g3 = paint.glow[..., None]
+        layer = layer * (1 - g3) + g3 * ink_bgr * alpha[..., None]
+    return layer
+
+
+def _paste(crop: np.ndarray, paint: DishPaint, light: Light, ink_bgr: np.ndarray) -> None:
+    """Composites the dish into the uint8 background crop in place.
+
+    The alpha blend crop·(1-a) + colour·a is computed only on the anti-aliased edge;
+    where a is exactly 1 it reduces to the colour and where a is 0 to the background,
+    bit for bit, so those pixels take the shortcut."""
+    px = paint.px
+    col = paint.colours[light]
+    glow = paint.glow if light is Light.UV else None
+    edge = np.nonzero((px.alpha8 > 0) & (px.alpha8 < 255))
+    a = px.alpha[edge][:, None]
+    layer = col[edge] * a
+    if glow is not None:
+        g = glow[edge][:, None]
+        layer = layer * (1 - g) + g * ink_bgr * a
+        col = _with_glow(col, glow, ink_bgr)
+    edge_val = np.clip(crop[edge].astype(np.float32) * (1 - a) + layer, 0, 255)
+    # colours are never negative, so clipping them to 0..255 is a minimum
+    out = np.minimum(col, 255).astype(np.uint8)
+    out[edge] = edge_val.astype(np.uint8)
+    np.copyto(crop, out, where=(px.alpha8 > 0)[..., None])
+
+
+def _with_glow(col: np.ndarray, glow: np.ndarray, ink_bgr: np.ndarray) -> np.ndarray:
+    """The ink's glow over a fully covered pixel: col·(1-g) + g·ink, inside the glow's box."""
+    rows = np.flatnonzero(glow.any(1))
+    cols = np.flatnonzero(glow.any(0))
+    if not rows.size:
+        return col
+    ys, xs = slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1)
+    g3 = glow[ys, xs, None]
+    out = col.copy()
+    out[ys, xs] = col[ys, xs] * (1 - g3) + g3 * ink_bgr
+    return out
+
+
+def _paste_blurred(
+    crop: np.ndarray,
+    paint: DishPaint,
+    light: Light,
+    ink_bgr: np.ndarray,
+    blur_px: tuple[float, float],
+) -> None:
+    """Motion blur smears coverage and colour over the edge: the general alpha blend."""
+    kern = _line_kernel(*blur_px)
+    alpha = np.asarray(cv2.filter2D(paint.px.alpha, -1, kern))
+    layer = cv2.filter2D(_premultiplied(paint, light, ink_bgr, paint.px.alpha), -1, kern)
+    blended = crop.astype(np.float32) * (1 - alpha[..., None]) + layer
+    crop[:] = np.clip(blended, 0, 255).astype(np.uint8)
 
 
 def _line_kernel(dx: float, dy: float) -> np.ndarray:
