@@ -217,4 +217,4 @@ class SimCamera:
         }
 
     def close(self) -> None:
-        pass
+        self.world.renderer.close()

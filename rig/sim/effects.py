@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 
 from rig.devices import Light
+from rig.sim.parallel import RowSplit
 
 
 class SensorNoise:
@@ -31,13 +32,18 @@ class SensorNoise:
             self.pos.append(np.maximum(n, 0).astype(np.uint8))
             self.neg.append(np.maximum(-n, 0).astype(np.uint8))
 
-    def apply(self, img: np.ndarray, seed: int, frame_index: int) -> np.ndarray:
+    def apply(self, img: np.ndarray, seed: int, frame_index: int, split: RowSplit) -> np.ndarray:
         """Adds the frame's noise to img in place (img must be a uint8 frame we own)."""
         k = frame_index % len(self.pos)
         oy, ox = np.random.default_rng((seed, frame_index)).integers(0, 16, 2)
-        h, w = self.height, self.width
-        cv2.add(img, self.pos[k][oy : oy + h, ox : ox + w], dst=img)
-        cv2.subtract(img, self.neg[k][oy : oy + h, ox : ox + w], dst=img)
+        pos, neg, w = self.pos[k], self.neg[k], self.width
+
+        def rows(r0: int, r1: int) -> None:
+            band = img[r0:r1]
+            cv2.add(band, pos[oy + r0 : oy + r1, ox : ox + w], dst=band)
+            cv2.subtract(band, neg[oy + r0 : oy + r1, ox : ox + w], dst=band)
+
+        split.run(self.height, rows)
         return img
 
 

@@ -21,6 +21,7 @@ from rig.sim import shading
 from rig.sim.background import make_texture, pyramid
 from rig.sim.effects import Fog, Glare, SensorNoise
 from rig.sim.geometry import DishModel, DishPose, Pinhole
+from rig.sim.parallel import RowSplit
 
 WHITE_GAIN = 0.92
 UV_BACKGROUND_GAIN = 0.55
@@ -60,11 +61,11 @@ class Projection:
 
 @dataclass(frozen=True)
 class DishPaint:
-    """The dish under the lights one frame needs: unpremultiplied colour per light,
-    the ink glow (UV only) and per-marker occlusion visibility."""
+    """The dish of one frame before shading: its geometry in the crop, its pixels, the
+    ink glow (UV only) and per-marker occlusion visibility."""
 
+    geo: shading.CropGeometry
     px: shading.DishPixels
-    colours: dict[Light, np.ndarray]
     glow: np.ndarray | None
     vis: np.ndarray
 
@@ -110,6 +111,7 @@ class SceneRenderer:
         self._uv_dish = cast * 0.8
         self._dish_bgr = np.array(dish.colour_rgb[::-1], np.float32)
         self._ink_bgr = np.array(dish.ink_rgb[::-1], np.float32)
+        self.split = RowSplit()
 
     # --- geometry ---------------------------------------------------------------------------
 
@@ -215,15 +217,7 @@ class SceneRenderer:
             proj.cam_h,
             self.cam.fx,
         )
-        need_xy = Light.WHITE in lights or Light.OFF in lights
-        px = shading.rasterise(geo, self.model, need_xy)
-        colours: dict[Light, np.ndarray] = {}
-        if Light.WHITE in lights:
-            colours[Light.WHITE] = shading.white_colour(px, self._dish_bgr)
-        if Light.OFF in lights:
-            colours[Light.OFF] = shading.dark_colour(px, self._dish_bgr)
-        if Light.UV in lights:
-            colours[Light.UV] = shading.uv_colour(px, self._uv_dish)
+        px = shading.rasterise(geo)
         glow, vis = shading.ink_glow(
             px,
             self.model,
@@ -232,7 +226,54 @@ class SceneRenderer:
             proj.marker_facing,
             draw=Light.UV in lights and not ink_hidden,
         )
-        return DishPaint(px, colours, glow, vis)
+        return DishPaint(geo, px, glow, vis)
+
+    def _colours(
+        self, paint: DishPaint, px: shading.DishPixels, lights: list[Light]
+    ) -> dict[Light, np.ndarray]:
+        """Unpremultiplied colour of the pixels px (the crop or a band of it) per light."""
+        need_xy = Light.WHITE in lights or Light.OFF in lights
+        surf = shading.surface(px, paint.geo, self.model, need_xy)
+        colours: dict[Light, np.ndarray] = {}
+        if Light.WHITE in lights:
+            colours[Light.WHITE] = shading.white_colour(surf, self._dish_bgr)
+        if Light.OFF in lights:
+            colours[Light.OFF] = shading.dark_colour(surf, self._dish_bgr)
+        if Light.UV in lights:
+            colours[Light.UV] = shading.uv_colour(surf, self._uv_dish)
+        return colours
+
+    def _composite(
+        self,
+        paint: DishPaint,
+        images: dict[Light, np.ndarray],
+        blur_px: tuple[float, float],
+    ) -> None:
+        """Draws the dish into each light's background image, in place."""
+        px = paint.px
+        ch, cw = px.idx.shape
+        x0, y0 = px.x0, px.y0
+        lights = list(images)
+        if blur_px[0] ** 2 + blur_px[1] ** 2 >= 1.0:
+            # the blur smears across rows: one piece
+            colours = self._colours(paint, px, lights)
+            for light, img in images.items():
+                crop = img[y0 : y0 + ch, x0 : x0 + cw]
+                layer = _premultiplied(colours[light], light, paint.glow, self._ink_bgr, px.alpha)
+                _paste_blurred(crop, px.alpha, layer, blur_px)
+            return
+
+        def rows(r0: int, r1: int) -> None:
+            band = px.rows(r0, r1)
+            colours = self._colours(paint, band, lights)
+            glow = paint.glow[r0:r1] if paint.glow is not None else None
+            for light, img in images.items():
+                crop = img[y0 + r0 : y0 + r1, x0 : x0 + cw]
+                _paste(
+                    crop, band, colours[light], glow if light is Light.UV else None, self._ink_bgr
+                )
+
+        self.split.run(ch, rows)
 
     def render(
         self,
@@ -250,25 +291,20 @@ class SceneRenderer:
         if pure is not None:
             lights = [pure]
         paint = self._paint(proj, lights, ink_hidden)
-        images = {}
-        for light in lights:
-            img = self._background(light, proj.cam_h)
-            if paint is not None:
-                (ch, cw), x0, y0 = paint.px.idx.shape, paint.px.x0, paint.px.y0
-                crop = img[y0 : y0 + ch, x0 : x0 + cw]
-                if blur_px[0] ** 2 + blur_px[1] ** 2 >= 1.0:
-                    _paste_blurred(crop, paint, light, self._ink_bgr, blur_px)
-                else:
-                    _paste(crop, paint, light, self._ink_bgr)
-            if self.fog is not None:
-                img = self.fog.apply(img, light, t)
-            images[light] = img
+        images = {light: self._background(light, proj.cam_h) for light in lights}
+        if paint is not None:
+            self._composite(paint, images, blur_px)
+        if self.fog is not None:
+            images = {light: self.fog.apply(img, light, t) for light, img in images.items()}
         out = images[pure] if pure is not None else _blend_rows(images, row_weights)
         if self.glare is not None:
             out = self.glare.apply(out, t)
         if self.noise is not None:
-            out = self.noise.apply(out, self.rng_seed, frame_index)
+            out = self.noise.apply(out, self.rng_seed, frame_index, self.split)
         return out, (paint.vis if paint is not None else None)
+
+    def close(self) -> None:
+        self.split.close()
 
 
 def _blend_rows(
@@ -284,24 +320,27 @@ def _blend_rows(
 
 
 def _premultiplied(
-    paint: DishPaint, light: Light, ink_bgr: np.ndarray, alpha: np.ndarray
+    col: np.ndarray, light: Light, glow: np.ndarray | None, ink_bgr: np.ndarray, alpha: np.ndarray
 ) -> np.ndarray:
-    layer: np.ndarray = paint.colours[light] * alpha[..., None]
-    if light is Light.UV and paint.glow is not None:
-        g3 = paint.glow[..., None]
+    layer: np.ndarray = col * alpha[..., None]
+    if light is Light.UV and glow is not None:
+        g3 = glow[..., None]
         layer = layer * (1 - g3) + g3 * ink_bgr * alpha[..., None]
     return layer
 
 
-def _paste(crop: np.ndarray, paint: DishPaint, light: Light, ink_bgr: np.ndarray) -> None:
+def _paste(
+    crop: np.ndarray,
+    px: shading.DishPixels,
+    col: np.ndarray,
+    glow: np.ndarray | None,
+    ink_bgr: np.ndarray,
+) -> None:
     """Composites the dish into the uint8 background crop in place.
 
     The alpha blend crop·(1-a) + colour·a is computed only on the anti-aliased edge;
     where a is exactly 1 it reduces to the colour and where a is 0 to the background,
     bit for bit, so those pixels take the shortcut."""
-    px = paint.px
-    col = paint.colours[light]
-    glow = paint.glow if light is Light.UV else None
     edge = np.nonzero((px.alpha8 > 0) & (px.alpha8 < 255))
     a = px.alpha[edge][:, None]
     layer = col[edge] * a
@@ -310,10 +349,11 @@ def _paste(crop: np.ndarray, paint: DishPaint, light: Light, ink_bgr: np.ndarray
         layer = layer * (1 - g) + g * ink_bgr * a
         col = _with_glow(col, glow, ink_bgr)
     edge_val = np.clip(crop[edge].astype(np.float32) * (1 - a) + layer, 0, 255)
-    # colours are never negative, so clipping them to 0..255 is a minimum
-    out = np.minimum(col, 255).astype(np.uint8)
+    # colours are never negative, so clipping them to 0..255 is a minimum (in place:
+    # each colour is pasted once)
+    out = np.minimum(col, 255, out=col).astype(np.uint8)
     out[edge] = edge_val.astype(np.uint8)
-    np.copyto(crop, out, where=(px.alpha8 > 0)[..., None])
+    cv2.copyTo(out, px.alpha8, crop)  # in place into the frame, where the dish covers it
 
 
 def _with_glow(col: np.ndarray, glow: np.ndarray, ink_bgr: np.ndarray) -> np.ndarray:
@@ -330,16 +370,12 @@ def _with_glow(col: np.ndarray, glow: np.ndarray, ink_bgr: np.ndarray) -> np.nda
 
 
 def _paste_blurred(
-    crop: np.ndarray,
-    paint: DishPaint,
-    light: Light,
-    ink_bgr: np.ndarray,
-    blur_px: tuple[float, float],
+    crop: np.ndarray, alpha: np.ndarray, layer: np.ndarray, blur_px: tuple[float, float]
 ) -> None:
     """Motion blur smears coverage and colour over the edge: the general alpha blend."""
     kern = _line_kernel(*blur_px)
-    alpha = np.asarray(cv2.filter2D(paint.px.alpha, -1, kern))
-    layer = cv2.filter2D(_premultiplied(paint, light, ink_bgr, paint.px.alpha), -1, kern)
+    alpha = np.asarray(cv2.filter2D(alpha, -1, kern))
+    layer = cv2.filter2D(layer, -1, kern)
     blended = crop.astype(np.float32) * (1 - alpha[..., None]) + layer
     crop[:] = np.clip(blended, 0, 255).astype(np.uint8)
 

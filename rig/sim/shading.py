@@ -45,9 +45,9 @@ class CropGeometry:
 
 @dataclass(frozen=True)
 class DishPixels:
-    """The rasterised dish in its crop. idx: ring + 1 per pixel (0 = off the dish);
-    alpha8: anti-aliased coverage; mult: the darkened foot and pick rims;
-    w*: world-frame unit normal components (wx, wy only when a light needs them)."""
+    """The rasterised dish in its crop (or a band of the crop's rows). idx: ring + 1
+    per pixel (0 = off the dish); alpha8: anti-aliased coverage; mult: the darkened
+    foot and pick rims."""
 
     x0: int
     y0: int
@@ -55,6 +55,24 @@ class DishPixels:
     alpha8: np.ndarray
     alpha: np.ndarray
     mult: np.ndarray
+
+    def rows(self, r0: int, r1: int) -> DishPixels:
+        return DishPixels(
+            self.x0,
+            self.y0 + r0,
+            self.idx[r0:r1],
+            self.alpha8[r0:r1],
+            self.alpha[r0:r1],
+            self.mult[r0:r1],
+        )
+
+
+@dataclass(frozen=True)
+class Surface:
+    """World-frame unit normal components of each pixel (wx, wy only when a light
+    needs them)."""
+
+    px: DishPixels
     wx: np.ndarray | None
     wy: np.ndarray | None
     wz: np.ndarray
@@ -73,7 +91,7 @@ def _ring_lut(values: np.ndarray) -> np.ndarray:
     return lut
 
 
-def rasterise(geo: CropGeometry, model: DishModel, need_xy: bool) -> DishPixels:
+def rasterise(geo: CropGeometry) -> DishPixels:
     x0, y0, x1, y1 = geo.bbox
     cw, ch = x1 - x0, y1 - y0
     off = np.array([x0, y0], np.float64)
@@ -84,22 +102,30 @@ def rasterise(geo: CropGeometry, model: DishModel, need_xy: bool) -> DishPixels:
     alpha8 = np.zeros((ch, cw), np.uint8)
     cv2.fillConvexPoly(alpha8, to_fixed(geo.hull_px, off), 255, cv2.LINE_AA, SHIFT)
     idx[(idx == 0) & (alpha8 > 0)] = 1
+    mult = np.ones((ch, cw), np.float32)
+    foot = to_fixed(geo.foot_px, off)
+    thick = max(1, int(round(1.2 * geo.fx / geo.cam_h)))
+    cv2.polylines(mult, [foot[0], foot[1]], True, 0.82, thick, cv2.LINE_AA, SHIFT)
+    return DishPixels(x0, y0, idx, alpha8, alpha8.astype(np.float32) / 255.0, mult)
 
-    # per-pixel normal from the ring and the azimuth around that ring's centre
-    xs = np.arange(cw, dtype=np.float32) + x0
-    ys = np.arange(ch, dtype=np.float32) + y0
-    du = xs[None, :] - cv2.LUT(idx, _ring_lut(geo.centres_px[:, 0]))
-    dv = ys[:, None] - cv2.LUT(idx, _ring_lut(geo.centres_px[:, 1]))
+
+def surface(px: DishPixels, geo: CropGeometry, model: DishModel, need_xy: bool) -> Surface:
+    """Per-pixel normal from the ring and the azimuth around that ring's centre."""
+    ch, cw = px.idx.shape
+    xs = np.arange(cw, dtype=np.float32) + px.x0
+    ys = np.arange(ch, dtype=np.float32) + px.y0
+    du = xs[None, :] - cv2.LUT(px.idx, _ring_lut(geo.centres_px[:, 0]))
+    dv = ys[:, None] - cv2.LUT(px.idx, _ring_lut(geo.centres_px[:, 1]))
     norm = du * du
     norm += dv * dv
     np.sqrt(norm, out=norm)
     norm += 1e-6
-    c = cv2.LUT(idx, _ring_lut(model.normal_c))
+    c = cv2.LUT(px.idx, _ring_lut(model.normal_c))
     nx = c * du
     nx /= norm
     ny = np.multiply(c, dv, out=c)
     ny /= norm
-    nz = cv2.LUT(idx, _ring_lut(model.normal_s))
+    nz = cv2.LUT(px.idx, _ring_lut(model.normal_s))
     r = geo.rot.astype(np.float32)
 
     def world(row: int) -> np.ndarray:
@@ -108,68 +134,54 @@ def rasterise(geo: CropGeometry, model: DishModel, need_xy: bool) -> DishPixels:
         w += nz * r[row, 2]
         return w
 
-    mult = np.ones((ch, cw), np.float32)
-    foot = to_fixed(geo.foot_px, off)
-    thick = max(1, int(round(1.2 * geo.fx / geo.cam_h)))
-    cv2.polylines(mult, [foot[0], foot[1]], True, 0.82, thick, cv2.LINE_AA, SHIFT)
-    return DishPixels(
-        x0,
-        y0,
-        idx,
-        alpha8,
-        alpha8.astype(np.float32) / 255.0,
-        mult,
-        world(0) if need_xy else None,
-        world(1) if need_xy else None,
-        world(2),
-    )
+    return Surface(px, world(0) if need_xy else None, world(1) if need_xy else None, world(2))
 
 
-def _dot64(px: DishPixels, d: np.ndarray) -> np.ndarray:
+def _dot64(surf: Surface, d: np.ndarray) -> np.ndarray:
     """max(0, w·d) in float64 (d is a float64 vector, so NumPy promotes)."""
-    assert px.wx is not None and px.wy is not None
-    out = px.wx * d[0]
-    out += px.wy * d[1]
-    out += px.wz * d[2]
+    assert surf.wx is not None and surf.wy is not None
+    out = surf.wx * d[0]
+    out += surf.wy * d[1]
+    out += surf.wz * d[2]
     return np.maximum(out, 0, out=out)
 
 
-def _lambert(px: DishPixels) -> np.ndarray:
+def _lambert(surf: Surface) -> np.ndarray:
     """0.30 + 0.70 · max(0, n·l), float64."""
-    lam = _dot64(px, LIGHT_DIR)
+    lam = _dot64(surf, LIGHT_DIR)
     lam *= 0.70
     lam += 0.30
     return lam
 
 
-def white_colour(px: DishPixels, albedo_bgr: np.ndarray) -> np.ndarray:
+def white_colour(surf: Surface, albedo_bgr: np.ndarray) -> np.ndarray:
     """Unpremultiplied BGR float64 under white light: Lambert times albedo (a BGR
     triple, or a per-pixel map for a textured dish) plus a Blinn-Phong highlight."""
-    spec = _dot64(px, HALF)
+    spec = _dot64(surf, HALF)
     for _ in range(6):  # exponent 64 by squaring (pow is several times slower)
         spec *= spec
     spec *= SPECULAR
-    shade = _lambert(px)
-    shade *= px.mult
+    shade = _lambert(surf)
+    shade *= surf.px.mult
     col = shade[..., None] * albedo_bgr
     col += spec[..., None]
     return col
 
 
-def dark_colour(px: DishPixels, albedo_bgr: np.ndarray) -> np.ndarray:
+def dark_colour(surf: Surface, albedo_bgr: np.ndarray) -> np.ndarray:
     """Unpremultiplied BGR float64 with the lights off (only stray light)."""
-    col = _lambert(px)[..., None] * albedo_bgr
+    col = _lambert(surf)[..., None] * albedo_bgr
     col *= DARK_GAIN
     return col
 
 
-def uv_colour(px: DishPixels, uv_bgr: np.ndarray) -> np.ndarray:
+def uv_colour(surf: Surface, uv_bgr: np.ndarray) -> np.ndarray:
     """Unpremultiplied BGR float32 under UV: the violet cast, brighter where the
     surface faces the lamp above. uv_bgr: a triple or a per-pixel map."""
-    uvshade = np.clip(px.wz, 0, 1)
+    uvshade = np.clip(surf.wz, 0, 1)
     uvshade *= 0.4
     uvshade += 0.6
-    uvshade *= px.mult
+    uvshade *= surf.px.mult
     out: np.ndarray = uvshade[..., None] * uv_bgr
     return out
 
