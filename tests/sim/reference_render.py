@@ -6,6 +6,7 @@ byte: plain float32/float64 NumPy, one formula per pixel, nothing skipped. Tests
 Only the module docstring and the imports differ from the original. Do not optimise
 this file; change it only together with an intended change of what the renderer draws.
 """
+
 from __future__ import annotations
 
 import math
