@@ -1,90 +1,100 @@
-"""Wall-clock speed of a simulated sweep, at 1280x720 and at the test sizes.
+"""Wall-clock speed of the simulated sweep for every catalog dish, and proof that the
+speed work changed no byte of what it records.
 
-    .venv/bin/python benchmarks/bench_sweep.py [--frames N]
+    .venv/bin/python benchmarks/bench_sweep.py [--frames 300] [--runs 3]
+        [--width 1280 --height 720] [--baseline TREE]
 
-Prints frames/s (wall), the ratio to the 30 fps camera it simulates, the time
-split between rendering and the rest, and how many frames came out mixed.
+For each dish of examples/dishes.toml (tilting where the robot can, the example's
+noise, 30 fps camera): frames/s and × real time (median of --runs sweeps), CPU per
+frame, and the byte-identity check: the same sweep recorded with the specification
+renderer (tests/sim/reference_render.py, the renderer before it was optimised) and
+every message of the two sessions compared, JPEG payloads included.
+
+--baseline TREE also records each dish with the rig package of another source tree
+(e.g. `git worktree add ../rig-main main`), alternating with this one run for run
+so both see the same machine, and compares those sessions message for message too.
+The machine's load is printed before and after: on a shared machine compare the
+ratios of one run, not figures of different runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rig.config import load_config
-from rig.rig import open_sim_rig
-from rig.robots.select import choose_robot
-from rig.session import SessionReader
-from rig.session import channels as ch
-from rig.sweep import run_sweep
-from tests.simrig import small_config
+from rig.config import load_catalog, load_config
+from tests.sim.identity import SweepRun, compare_sessions, record, record_with_tree
+from tests.simrig import EXAMPLE, small_config
 
 
-def one(
-    tmp: Path, width: int, height: int, frames: int, dish: str, **sim: object
-) -> dict[str, float]:
-    cfg = load_config(small_config(tmp, width=width, height=height, **sim))
-    d = cfg.catalog.get(dish)
-    robot = choose_robot(d, cfg.robots)
-    rig = open_sim_rig(cfg, d, robot, use_tilt=True)
-    render = rig.camera.read
-    spent = [0.0]
+def _load() -> str:
+    one, five, _ = os.getloadavg()
+    return f"load {one:.2f} (1 min) {five:.2f} (5 min) on {os.cpu_count()} cores"
 
-    def timed_read():  # type: ignore[no-untyped-def]
-        t = time.perf_counter()
-        try:
-            return render()
-        finally:
-            spent[0] += time.perf_counter() - t
 
-    rig.camera.read = timed_read  # type: ignore[method-assign]
-    out = tmp / f"bench_{width}.mcap"
-    t0 = time.perf_counter()
-    res = run_sweep(rig, cfg, d, robot, out, frames=frames, sim=True)
-    wall = time.perf_counter() - t0
-    rig.close()
-    truth_mixed = sum(
-        1 for r in SessionReader(out).records([ch.TRUTH]) if r.data["light"] == "mixed"
-    )
-    return {
-        "fps": frames / wall,
-        "render_ms": 1e3 * spent[0] / frames,
-        "other_ms": 1e3 * (wall - spent[0]) / frames,
-        "mixed_labelled": res.progress.by_light["mixed"],
-        "mixed_true": truth_mixed,
-        "pairs": res.progress.pairs,
-        "mb": out.stat().st_size / 1e6,
-    }
+def _median_fps(runs: list[SweepRun]) -> float:
+    return statistics.median(r.frames / r.wall_s for r in runs)
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--frames", type=int, default=600)
-    ap.add_argument("--dish", default="soup-bowl")
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--width", type=int, default=1280)
+    ap.add_argument("--height", type=int, default=720)
+    ap.add_argument("--baseline", type=Path, help="source tree of another rig to compare with")
+    ap.add_argument("--dish", action="append", help="only these dishes (default: all)")
     a = ap.parse_args()
+    dishes = a.dish or [d.name for d in load_catalog(EXAMPLE.parent / "dishes.toml").dishes]
+    print(f"simulated sweep, {a.frames} frames at {a.width}x{a.height}, median of {a.runs}")
+    print(f"before: {_load()}")
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
-        print(
-            f"simulated sweep, {a.frames} frames of {a.dish} (nine markers, tilting), 30 fps camera"
+        config = small_config(tmp / "cfg", width=a.width, height=a.height)
+        fps_camera = load_config(config).camera.fps
+        head = (
+            f"{'dish':<13} {'frames/s':>8} {'x real':>6} {'cpu ms/fr':>9} "
+            f"{'ref fr/s':>8} {'identical to reference':<28}"
         )
-        print(
-            f"{'size':>10} {'frames/s':>9} {'x real':>7} {'render ms':>10} {'rest ms':>8} "
-            f"{'pairs':>6} {'mixed(ts)':>9} {'mixed(true)':>11} {'MB':>6}"
-        )
-        for w, h in ((1280, 720), (640, 360), (320, 180)):
-            r = one(tmp, w, h, a.frames, a.dish)
-            print(
-                f"{w}x{h:<5} {r['fps']:9.1f} {r['fps'] / 30:7.2f} {r['render_ms']:10.2f} "
-                f"{r['other_ms']:8.2f} {r['pairs']:6d} {r['mixed_labelled']:9d} "
-                f"{r['mixed_true']:11d} {r['mb']:6.1f}"
+        if a.baseline:
+            head += f" {'base fr/s':>9} {'speed-up':>8} identical to baseline"
+        print(head)
+        for dish in dishes:
+            cur: list[SweepRun] = []
+            base: list[SweepRun] = []
+            for i in range(a.runs):
+                cur.append(record(config, dish, a.frames, tmp / f"{dish}-{i}.mcap"))
+                if a.baseline:
+                    out = tmp / f"{dish}-base-{i}.mcap"
+                    base.append(record_with_tree(a.baseline, config, dish, a.frames, out))
+            ref = record(config, dish, a.frames, tmp / f"{dish}-ref.mcap", reference=True)
+            same = compare_sessions(cur[0].path, ref.path)
+            fps = _median_fps(cur)
+            cpu_ms = 1e3 * statistics.median(r.cpu_s / r.frames for r in cur)
+            verdict = (
+                f"yes ({same.images} JPEGs, {same.messages} msgs)"
+                if same.identical
+                else f"NO: {same.differences[0]}"
             )
-        r = one(tmp, 1280, 720, a.frames // 2, a.dish, fog=0.4, glare_spots=2, motion_blur=True)
-        print(f"1280x720 with fog, glare and motion blur: {r['fps']:.1f} frames/s")
+            line = (
+                f"{dish:<13} {fps:8.1f} {fps / fps_camera:6.2f} {cpu_ms:9.1f} "
+                f"{ref.frames / ref.wall_s:8.1f} {verdict:<28}"
+            )
+            if a.baseline:
+                bfps = _median_fps(base)
+                bsame = compare_sessions(cur[0].path, base[0].path)
+                bverdict = "yes" if bsame.identical else f"NO: {bsame.differences[0]}"
+                line += f" {bfps:9.1f} {fps / bfps:7.2f}x {bverdict}"
+            print(line, flush=True)
+            for r in cur + base + [ref]:
+                r.path.unlink()
+    print(f"after: {_load()}")
 
 
 if __name__ == "__main__":
