@@ -165,6 +165,7 @@ class Dish:
     colour_rgb: tuple[int, int, int] = (235, 235, 230)
     foot_diameter_mm: float = 0.0  # upside down, the foot ring is on top; 0 = derived
     pick_diameter_mm: float = 0.0  # diameter of the picking area's rim; 0 = derived
+    texture: str = ""  # top-down photo of the dish (absolute path), "" = plain colour_rgb
 
     @property
     def top_diameter_mm(self) -> float:
@@ -189,6 +190,35 @@ class Catalog:
 
     def names(self) -> dict[int, str]:
         return {d.class_id: d.name for d in sorted(self.dishes, key=lambda d: d.class_id)}
+
+
+TEXTURE_MIN_PX = 16
+
+
+def _texture(catalog: Path, key: str, name: str | None) -> str:
+    """A dish photo named in the catalog, relative to the catalog file: it must exist
+    and be an image OpenCV reads, at least TEXTURE_MIN_PX on each side."""
+    if name is None:
+        return ""
+    if not name.strip():
+        raise ConfigError(catalog, key, "expected the file name of a top-down photo, got ''")
+    p = Path(name).expanduser()
+    p = p if p.is_absolute() else (catalog.parent / p)
+    if not p.is_file():
+        raise ConfigError(catalog, key, f"photo {name!r} not found (looked for {p})")
+    import cv2  # only catalogs with photos pay for the import
+
+    img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+    if img is None:
+        raise ConfigError(
+            catalog, key, f"{p} is not an image OpenCV can read (PNG, JPEG, TIFF, WebP, ...)"
+        )
+    h, w = img.shape[:2]
+    if min(h, w) < TEXTURE_MIN_PX:
+        raise ConfigError(
+            catalog, key, f"{p} is {w}x{h} px; expected at least {TEXTURE_MIN_PX} px on each side"
+        )
+    return str(p.resolve())
 
 
 def load_catalog(path: str | Path) -> Catalog:
@@ -216,6 +246,7 @@ def load_catalog(path: str | Path) -> Catalog:
             colour_rgb=s.rgb("colour_rgb", (235, 235, 230)),
             foot_diameter_mm=s.num("foot_diameter_mm", 0.0, lo=0, hi=diameter, unit=" mm"),
             pick_diameter_mm=s.num("pick_diameter_mm", 0.0, lo=0, hi=diameter, unit=" mm"),
+            texture=_texture(path, f"dish[{i}].texture", s.text("texture", None)),
         )
         s.done()
         dishes.append(d)

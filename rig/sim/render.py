@@ -22,6 +22,7 @@ from rig.sim.background import make_texture, pyramid
 from rig.sim.effects import Fog, Glare, SensorNoise
 from rig.sim.geometry import DishModel, DishPose, Pinhole
 from rig.sim.parallel import RowSplit
+from rig.sim.photo import DishPhoto
 
 WHITE_GAIN = 0.92
 UV_BACKGROUND_GAIN = 0.55
@@ -57,6 +58,7 @@ class Projection:
     marker_facing: np.ndarray  # (m,) bool
     foot_px: np.ndarray  # pick-rim and top-rim polylines (2, segments, 2)
     bbox: tuple[int, int, int, int] | None  # crop x0, y0, x1, y1 (exclusive) inside the image
+    centres_depth: np.ndarray | None = None  # (rings,) camera-to-ring-centre depth, mm
 
 
 @dataclass(frozen=True)
@@ -112,6 +114,7 @@ class SceneRenderer:
         self._dish_bgr = np.array(dish.colour_rgb[::-1], np.float32)
         self._ink_bgr = np.array(dish.ink_rgb[::-1], np.float32)
         self.split = RowSplit()
+        self.photo = DishPhoto.load(dish.texture) if dish.texture else None
 
     # --- geometry ---------------------------------------------------------------------------
 
@@ -126,9 +129,8 @@ class SceneRenderer:
         )
         world = ring_pts @ rot.T + trans
         rings_px = self.cam.project(world, cam_h)
-        centres = self.cam.project(
-            np.stack([np.zeros_like(m.z), np.zeros_like(m.z), m.z], -1) @ rot.T + trans, cam_h
-        )
+        centres_w = np.stack([np.zeros_like(m.z), np.zeros_like(m.z), m.z], -1) @ rot.T + trans
+        centres = self.cam.project(centres_w, cam_h)
         hull = cv2.convexHull(rings_px.reshape(-1, 2).astype(np.float32)).reshape(-1, 2)
         mk_pos = np.array([mk.position for mk in m.markers]) @ rot.T + trans
         mk_nrm = np.array([mk.normal for mk in m.markers]) @ rot.T
@@ -156,7 +158,17 @@ class SceneRenderer:
         x1, y1 = min(self.cam.width, x1), min(self.cam.height, y1)
         bbox = (int(x0), int(y0), int(x1), int(y1)) if x1 > x0 and y1 > y0 else None
         return Projection(
-            cam_h, rot, rings_px, centres, hull, markers_px, polys, facing, foot_px, bbox
+            cam_h,
+            rot,
+            rings_px,
+            centres,
+            hull,
+            markers_px,
+            polys,
+            facing,
+            foot_px,
+            bbox,
+            centres_depth=cam_h - centres_w[:, 2],
         )
 
     def truth(self, proj: Projection, ink_hidden: bool, occlusion: np.ndarray | None) -> Truth:
@@ -216,6 +228,8 @@ class SceneRenderer:
             proj.rot,
             proj.cam_h,
             self.cam.fx,
+            self.cam.fy,
+            proj.centres_depth,
         )
         px = shading.rasterise(geo)
         glow, vis = shading.ink_glow(
@@ -234,13 +248,17 @@ class SceneRenderer:
         """Unpremultiplied colour of the pixels px (the crop or a band of it) per light."""
         need_xy = Light.WHITE in lights or Light.OFF in lights
         surf = shading.surface(px, paint.geo, self.model, need_xy)
+        albedo, uv = self._dish_bgr, self._uv_dish
+        if self.photo is not None:
+            albedo, reflect = self.photo.albedo(px, paint.geo, self.model.R)
+            uv = reflect[..., None] * self._uv_dish
         colours: dict[Light, np.ndarray] = {}
         if Light.WHITE in lights:
-            colours[Light.WHITE] = shading.white_colour(surf, self._dish_bgr)
+            colours[Light.WHITE] = shading.white_colour(surf, albedo)
         if Light.OFF in lights:
-            colours[Light.OFF] = shading.dark_colour(surf, self._dish_bgr)
+            colours[Light.OFF] = shading.dark_colour(surf, albedo)
         if Light.UV in lights:
-            colours[Light.UV] = shading.uv_colour(surf, self._uv_dish)
+            colours[Light.UV] = shading.uv_colour(surf, uv)
         return colours
 
     def _composite(

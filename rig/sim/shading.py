@@ -41,6 +41,8 @@ class CropGeometry:
     rot: np.ndarray  # (3, 3) dish → world
     cam_h: float
     fx: float
+    fy: float = 0.0
+    centres_depth: np.ndarray | None = None  # (rings,) mm, for mapping a dish photo
 
 
 @dataclass(frozen=True)
@@ -82,7 +84,7 @@ def to_fixed(p: np.ndarray, off: np.ndarray) -> np.ndarray:
     return np.round((p - off) * _ONE).astype(np.int32)
 
 
-def _ring_lut(values: np.ndarray) -> np.ndarray:
+def ring_lut(values: np.ndarray) -> np.ndarray:
     """float32 table indexed by idx: idx 0 (off the dish) reads ring 0, idx k ring k-1."""
     lut = np.zeros(256, np.float32)
     v = values.astype(np.float32)
@@ -114,18 +116,18 @@ def surface(px: DishPixels, geo: CropGeometry, model: DishModel, need_xy: bool) 
     ch, cw = px.idx.shape
     xs = np.arange(cw, dtype=np.float32) + px.x0
     ys = np.arange(ch, dtype=np.float32) + px.y0
-    du = xs[None, :] - cv2.LUT(px.idx, _ring_lut(geo.centres_px[:, 0]))
-    dv = ys[:, None] - cv2.LUT(px.idx, _ring_lut(geo.centres_px[:, 1]))
+    du = xs[None, :] - cv2.LUT(px.idx, ring_lut(geo.centres_px[:, 0]))
+    dv = ys[:, None] - cv2.LUT(px.idx, ring_lut(geo.centres_px[:, 1]))
     norm = du * du
     norm += dv * dv
     np.sqrt(norm, out=norm)
     norm += 1e-6
-    c = cv2.LUT(px.idx, _ring_lut(model.normal_c))
+    c = cv2.LUT(px.idx, ring_lut(model.normal_c))
     nx = c * du
     nx /= norm
     ny = np.multiply(c, dv, out=c)
     ny /= norm
-    nz = cv2.LUT(px.idx, _ring_lut(model.normal_s))
+    nz = cv2.LUT(px.idx, ring_lut(model.normal_s))
     r = geo.rot.astype(np.float32)
 
     def world(row: int) -> np.ndarray:
