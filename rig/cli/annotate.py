@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -225,6 +226,7 @@ def annotate(
       rig annotate s.mcap --out datasets/sauce
       rig annotate a.mcap b.mcap --out datasets/bowls --pose --coco --split 0.8,0.1,0.1
     """
+    t_start = time.monotonic()
     from rig.annotate.dedup import DedupConfig
     from rig.annotate.pipeline import AnnotateError, Options
     from rig.annotate.pipeline import annotate as run
@@ -293,6 +295,7 @@ def annotate(
             problems.append("no pair was kept")
     if problems:
         raise click.ClickException("; ".join(problems) + f" (details: {out / 'summary.json'})")
+    click.echo(f"wall time: {time.monotonic() - t_start:.1f} s")
 
 
 def _force_progress() -> bool:

@@ -109,6 +109,7 @@ def sweep(
     Example:
       rig sweep --sim --config examples/sim.toml --dish sauce-dish --frames 600 --out s.mcap
     """
+    t_start = time.monotonic()
     import dataclasses
 
     from rig.rig import open_real_rig, open_sim_rig
@@ -187,5 +188,6 @@ def sweep(
     for prob in res.safe_stop_problems + problems:
         click.echo(f"warning: safe stop: {prob}", err=True)
     click.echo(f"session: {out}")
+    click.echo(f"wall time: {time.monotonic() - t_start:.1f} s")
     if res.stopped_by == "interrupt":
         sys.exit(130)
