@@ -16,11 +16,14 @@ def make_texture(
     px_per_mm: float,
     rng: np.random.Generator,
 ) -> np.ndarray:
-    """BGR uint8 albedo covering extent_mm (w, h) centred on the optical axis."""
+    """BGR uint8 albedo covering extent_mm (w, h) centred on the optical axis.
+
+    Only the arena is computed in float (then clipped and truncated); the bench
+    around it and the rails are whole grey levels, written as uint8 directly."""
     w = int(round(extent_mm[0] * px_per_mm)) | 1
     h = int(round(extent_mm[1] * px_per_mm)) | 1
     # surround: a dark grey bench
-    tex = np.empty((h, w, 3), np.float32)
+    tex = np.empty((h, w, 3), np.uint8)
     tex[:] = (48, 50, 52)
     ax0 = int(round((w - 1) / 2 - arena.width_mm / 2 * px_per_mm))
     ax1 = int(round((w - 1) / 2 + arena.width_mm / 2 * px_per_mm))
@@ -52,7 +55,7 @@ def make_texture(
             y0 = int(round(y - bar / 2))
             area[max(0, y0) : y0 + bar, :] = bar_colour * 0.92
         area += (hf * 5)[..., None]
-    tex[ay0:ay1, ax0:ax1] = area
+    tex[ay0:ay1, ax0:ax1] = np.clip(area, 0, 255).astype(np.uint8)
     # guard rails: brushed aluminium strips on the edge, inside the arena
     g = max(1, int(round(arena.guard_mm * px_per_mm)))
     rail = (170, 172, 175)
@@ -63,13 +66,25 @@ def make_texture(
         (slice(ay1 - g, ay1), slice(ax0, ax1)),
     ):
         tex[sl] = rail
-    return np.clip(tex, 0, 255).astype(np.uint8)
+    return tex
 
 
-def pyramid(tex: np.ndarray, levels: int = 4) -> list[np.ndarray]:
-    out = [tex]
-    for _ in range(levels):
-        if min(out[-1].shape[:2]) < 64:
-            break
-        out.append(cv2.pyrDown(out[-1]))
-    return out
+class Pyramid:
+    """Gaussian pyramid of a texture, each level made the first time it is asked for
+    (most sweeps use one or two of them)."""
+
+    def __init__(self, base: np.ndarray, levels: int = 4) -> None:
+        self._levels = [base]
+        h, w = base.shape[:2]
+        self.count = 1
+        while self.count <= levels and min(h, w) >= 64:
+            h, w = (h + 1) // 2, (w + 1) // 2
+            self.count += 1
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __getitem__(self, level: int) -> np.ndarray:
+        while len(self._levels) <= level:
+            self._levels.append(cv2.pyrDown(self._levels[-1]))
+        return self._levels[level]

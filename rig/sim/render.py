@@ -18,7 +18,7 @@ import numpy as np
 from rig.config import ArenaConfig, Dish, SimConfig
 from rig.devices import Light
 from rig.sim import shading
-from rig.sim.background import make_texture, pyramid
+from rig.sim.background import Pyramid, make_texture
 from rig.sim.effects import Fog, Glare, SensorNoise
 from rig.sim.geometry import DishModel, DishPose, Pinhole
 from rig.sim.parallel import RowSplit
@@ -97,14 +97,10 @@ class SceneRenderer:
             sim.background, arena, (self.tex_w_mm, self.tex_h_mm), self.tex_ppm, rng
         )
         self.tex_size = (albedo.shape[1], albedo.shape[0])
-        grey = cv2.cvtColor(albedo, cv2.COLOR_BGR2GRAY).astype(np.float32) / 255.0
+        self._albedo = albedo
         cast = np.array(sim.uv_cast_rgb[::-1], np.float32)  # BGR
-        uv = (0.35 + 0.65 * grey)[..., None] * cast * UV_BACKGROUND_GAIN
-        self.tex = {
-            Light.WHITE: pyramid((albedo.astype(np.float32) * WHITE_GAIN).astype(np.uint8)),
-            Light.UV: pyramid(np.clip(uv, 0, 255).astype(np.uint8)),
-            Light.OFF: pyramid((albedo.astype(np.float32) * DARK_GAIN).astype(np.uint8)),
-        }
+        self._cast = cast
+        self._tex: dict[Light, Pyramid] = {}
         w, h = cam.width, cam.height
         # drawn from rng in this order: the same seed gives the same scene
         self.noise = SensorNoise(rng, sim.noise_sigma, w, h) if sim.noise_sigma > 0 else None
@@ -199,10 +195,30 @@ class SceneRenderer:
 
     # --- pixels -----------------------------------------------------------------------------
 
+    def _platform(self, light: Light) -> Pyramid:
+        """The platform as lit by `light`, made on first use. Each is a function of the
+        albedo's grey level (per channel), applied through a 256-entry table computed
+        with the same float32 arithmetic as on the whole image."""
+        tex = self._tex.get(light)
+        if tex is None:
+            levels = np.arange(256, dtype=np.float32)
+            if light is Light.UV:
+                grey = levels / 255.0
+                uv = (0.35 + 0.65 * grey)[..., None] * self._cast * UV_BACKGROUND_GAIN
+                lut = np.clip(uv, 0, 255).astype(np.uint8).reshape(256, 1, 3)
+                g = cv2.cvtColor(self._albedo, cv2.COLOR_BGR2GRAY)
+                img = cv2.LUT(cv2.merge([g, g, g]), lut)
+            else:
+                gain = WHITE_GAIN if light is Light.WHITE else DARK_GAIN
+                img = cv2.LUT(self._albedo, (levels * gain).astype(np.uint8))
+            tex = self._tex[light] = Pyramid(img)
+        return tex
+
     def _background(self, light: Light, cam_h: float) -> np.ndarray:
         s = self.tex_ppm * cam_h / self.cam.fx
-        level = max(0, min(len(self.tex[light]) - 1, int(math.floor(math.log2(max(s, 1.0))))))
-        tex = self.tex[light][level]
+        pyr = self._platform(light)
+        level = max(0, min(len(pyr) - 1, int(math.floor(math.log2(max(s, 1.0))))))
+        tex = pyr[level]
         k = 2.0**level
         a = s / k
         ax = (-self.cam.cx * s + (self.tex_size[0] - 1) / 2) / k

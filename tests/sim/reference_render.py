@@ -3,7 +3,8 @@ kept verbatim as the specification the optimised `rig.sim.render` must match byt
 byte: plain float32/float64 NumPy, one formula per pixel, nothing skipped. Tests and
 `benchmarks/bench_sweep.py` render the same frames with both and compare every byte.
 
-Only the module docstring and the imports differ from the original. Do not optimise
+Only the module docstring and the imports differ from the original; the platform
+texture (rig/sim/background.py of the same commit) is copied in at the end. Do not optimise
 this file; change it only together with an intended change of what the renderer draws.
 """
 
@@ -17,7 +18,6 @@ import numpy as np
 
 from rig.config import ArenaConfig, Dish, SimConfig
 from rig.devices import Light
-from rig.sim.background import make_texture, pyramid
 from rig.sim.geometry import DishModel, DishPose, Pinhole
 
 SHIFT = 4  # fixed-point bits for sub-pixel polygon vertices
@@ -427,3 +427,72 @@ def _line_kernel(dx: float, dy: float) -> np.ndarray:
         4,
     )
     return k / max(1e-6, float(k.sum()))
+
+
+# --- rig/sim/background.py at 54a78b6 ---------------------------------------------------
+
+
+def make_texture(
+    kind: str,
+    arena: ArenaConfig,
+    extent_mm: tuple[float, float],
+    px_per_mm: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """BGR uint8 albedo covering extent_mm (w, h) centred on the optical axis."""
+    w = int(round(extent_mm[0] * px_per_mm)) | 1
+    h = int(round(extent_mm[1] * px_per_mm)) | 1
+    # surround: a dark grey bench
+    tex = np.empty((h, w, 3), np.float32)
+    tex[:] = (48, 50, 52)
+    ax0 = int(round((w - 1) / 2 - arena.width_mm / 2 * px_per_mm))
+    ax1 = int(round((w - 1) / 2 + arena.width_mm / 2 * px_per_mm))
+    ay0 = int(round((h - 1) / 2 - arena.depth_mm / 2 * px_per_mm))
+    ay1 = int(round((h - 1) / 2 + arena.depth_mm / 2 * px_per_mm))
+    aw, ah = ax1 - ax0, ay1 - ay0
+    # low-frequency unevenness so the background is not a flat colour
+    lf = cv2.resize(
+        rng.normal(0, 1, (max(2, ah // 40), max(2, aw // 40))).astype(np.float32), (aw, ah)
+    )
+    hf: np.ndarray = cv2.GaussianBlur(rng.normal(0, 1, (ah, aw)).astype(np.float32), (0, 0), 1.2)
+    if kind == "green":
+        base = np.array([60, 150, 40], np.float32)  # BGR chroma-key cloth
+        area = base + (lf * 6 + hf * 10)[..., None]
+    elif kind == "black":
+        base = np.array([22, 22, 24], np.float32)
+        area = base + (lf * 2 + hf * 4)[..., None]
+    else:  # dishwasher rack: dark tray under a grid of grey-blue plastic bars
+        area = np.empty((ah, aw, 3), np.float32)
+        area[:] = (35, 35, 38)
+        area += (lf * 3 + hf * 4)[..., None]
+        pitch = 26.0 * px_per_mm
+        bar = max(1, int(round(5.0 * px_per_mm)))
+        bar_colour = np.array([150, 135, 120], np.float32)
+        for x in np.arange(pitch / 2, aw, pitch):
+            x0 = int(round(x - bar / 2))
+            area[:, max(0, x0) : x0 + bar] = bar_colour
+        for y in np.arange(pitch / 2, ah, pitch):
+            y0 = int(round(y - bar / 2))
+            area[max(0, y0) : y0 + bar, :] = bar_colour * 0.92
+        area += (hf * 5)[..., None]
+    tex[ay0:ay1, ax0:ax1] = area
+    # guard rails: brushed aluminium strips on the edge, inside the arena
+    g = max(1, int(round(arena.guard_mm * px_per_mm)))
+    rail = (170, 172, 175)
+    for sl in (
+        (slice(ay0, ay1), slice(ax0, ax0 + g)),
+        (slice(ay0, ay1), slice(ax1 - g, ax1)),
+        (slice(ay0, ay0 + g), slice(ax0, ax1)),
+        (slice(ay1 - g, ay1), slice(ax0, ax1)),
+    ):
+        tex[sl] = rail
+    return np.clip(tex, 0, 255).astype(np.uint8)
+
+
+def pyramid(tex: np.ndarray, levels: int = 4) -> list[np.ndarray]:
+    out = [tex]
+    for _ in range(levels):
+        if min(out[-1].shape[:2]) < 64:
+            break
+        out.append(cv2.pyrDown(out[-1]))
+    return out
