@@ -27,6 +27,16 @@ def direction(a: np.ndarray | float) -> np.ndarray:
     return np.stack([np.cos(a), -np.sin(a), np.zeros_like(a)], axis=-1)
 
 
+def cross3(
+    a: np.ndarray | tuple[float, float, float], b: np.ndarray | tuple[float, float, float]
+) -> np.ndarray:
+    """a × b of two 3-vectors with the same float64 operations as np.cross, without
+    its generality (it is called a dozen times a frame)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def tilt_matrix(tilt_deg: float, direction_deg: float) -> np.ndarray:
     """Rotation taking the dish's up axis to n = sin(tau)·d(phi) + cos(tau)·z:
     the dish slopes down towards azimuth phi."""
@@ -34,7 +44,7 @@ def tilt_matrix(tilt_deg: float, direction_deg: float) -> np.ndarray:
     if abs(tau) < 1e-12:
         return np.eye(3)
     d = direction(math.radians(direction_deg))
-    k = np.cross([0.0, 0.0, 1.0], d)
+    k = cross3((0.0, 0.0, 1.0), d)
     k /= np.linalg.norm(k)
     kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
     return np.eye(3) + math.sin(tau) * kx + (1 - math.cos(tau)) * (kx @ kx)

@@ -20,7 +20,7 @@ from rig.devices import Light
 from rig.sim import shading
 from rig.sim.background import Pyramid, make_texture
 from rig.sim.effects import Fog, Glare, SensorNoise
-from rig.sim.geometry import DishModel, DishPose, Pinhole
+from rig.sim.geometry import DishModel, DishPose, Pinhole, cross3
 from rig.sim.parallel import RowSplit
 from rig.sim.photo import DishPhoto
 
@@ -72,6 +72,41 @@ class DishPaint:
     vis: np.ndarray
 
 
+@dataclass(frozen=True)
+class _DishFrame:
+    """The points project() moves with the dish each frame, in the dish's own frame."""
+
+    ring_pts: np.ndarray  # (rings, segments, 3)
+    centres: np.ndarray  # (rings, 3)
+    marker_pos: np.ndarray  # (m, 3)
+    marker_nrm: np.ndarray  # (m, 3)
+    foot: tuple[np.ndarray, np.ndarray]  # pick rim, top rim: (segments, 3) each
+    disc_cos: np.ndarray  # (20, 1) a marker's outline
+    disc_sin: np.ndarray
+
+    @staticmethod
+    def of(m: DishModel) -> _DishFrame:
+        a = np.linspace(0, 2 * np.pi, 96, endpoint=False)
+        ca, sa = np.cos(a), -np.sin(a)
+        ring_pts = np.stack(
+            [m.r[:, None] * ca[None], m.r[:, None] * sa[None], np.repeat(m.z[:, None], a.size, 1)],
+            -1,
+        )
+        feet = [
+            np.stack([r * ca, r * sa, np.full_like(a, m.H)], -1) for r in (m.r_pick, m.r_top * 0.97)
+        ]
+        b = np.linspace(0, 2 * np.pi, 20, endpoint=False)
+        return _DishFrame(
+            ring_pts,
+            np.stack([np.zeros_like(m.z), np.zeros_like(m.z), m.z], -1),
+            np.array([mk.position for mk in m.markers]),
+            np.array([mk.normal for mk in m.markers]),
+            (feet[0], feet[1]),
+            np.cos(b)[:, None],
+            np.sin(b)[:, None],
+        )
+
+
 class SceneRenderer:
     def __init__(
         self,
@@ -111,42 +146,31 @@ class SceneRenderer:
         self._ink_bgr = np.array(dish.ink_rgb[::-1], np.float32)
         self.split = RowSplit()
         self.photo = DishPhoto.load(dish.texture) if dish.texture else None
+        self._frame = _DishFrame.of(self.model)
 
     # --- geometry ---------------------------------------------------------------------------
 
     def project(self, pose: DishPose, cam_h: float) -> Projection:
-        m = self.model
+        m, f = self.model, self._frame
         rot, trans = pose.transform()
-        a = np.linspace(0, 2 * np.pi, 96, endpoint=False)
-        ca, sa = np.cos(a), -np.sin(a)
-        ring_pts = np.stack(
-            [m.r[:, None] * ca[None], m.r[:, None] * sa[None], np.repeat(m.z[:, None], a.size, 1)],
-            -1,
-        )
-        world = ring_pts @ rot.T + trans
+        world = f.ring_pts @ rot.T + trans
         rings_px = self.cam.project(world, cam_h)
-        centres_w = np.stack([np.zeros_like(m.z), np.zeros_like(m.z), m.z], -1) @ rot.T + trans
+        centres_w = f.centres @ rot.T + trans
         centres = self.cam.project(centres_w, cam_h)
         hull = cv2.convexHull(rings_px.reshape(-1, 2).astype(np.float32)).reshape(-1, 2)
-        mk_pos = np.array([mk.position for mk in m.markers]) @ rot.T + trans
-        mk_nrm = np.array([mk.normal for mk in m.markers]) @ rot.T
+        mk_pos = f.marker_pos @ rot.T + trans
+        mk_nrm = f.marker_nrm @ rot.T
         markers_px = self.cam.project(mk_pos, cam_h)
         view = np.array([0.0, 0.0, cam_h]) - mk_pos
         facing = np.einsum("ij,ij->i", mk_nrm, view) > 0
         polys = []
-        b = np.linspace(0, 2 * np.pi, 20, endpoint=False)
         for mk, p, n in zip(m.markers, mk_pos, mk_nrm, strict=True):
-            t1 = np.cross(n, [0.0, 0.0, 1.0] if abs(n[2]) < 0.9 else [1.0, 0.0, 0.0])
+            t1 = cross3(n, (0.0, 0.0, 1.0) if abs(n[2]) < 0.9 else (1.0, 0.0, 0.0))
             t1 /= np.linalg.norm(t1)
-            t2 = np.cross(n, t1)
-            disc = p + mk.radius_mm * (np.cos(b)[:, None] * t1 + np.sin(b)[:, None] * t2)
+            t2 = cross3(n, t1)
+            disc = p + mk.radius_mm * (f.disc_cos * t1 + f.disc_sin * t2)
             polys.append(self.cam.project(disc, cam_h))
-        foot = np.stack(
-            [
-                np.stack([r * ca, r * sa, np.full_like(a, m.H)], -1) @ rot.T + trans
-                for r in (m.r_pick, m.r_top * 0.97)
-            ]
-        )
+        foot = np.stack([ring @ rot.T + trans for ring in f.foot])
         foot_px = self.cam.project(foot, cam_h)
         x0, y0 = np.floor(hull.min(0)).astype(int) - 3
         x1, y1 = np.ceil(hull.max(0)).astype(int) + 4

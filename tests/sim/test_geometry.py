@@ -38,3 +38,13 @@ def test_diff_drive_arc():
     p = integrate(Pose(0, 0, 0), left, right, axle)
     assert p.heading_rad == pytest.approx(quarter)
     assert (p.x_mm, p.y_mm) == pytest.approx((100.0, -100.0))
+
+
+def test_cross3_is_numpys_cross_bit_for_bit():
+    from rig.sim.geometry import cross3
+
+    rng = np.random.default_rng(3)
+    vs = [*rng.normal(size=(200, 3)), np.zeros(3), np.array([0.0, -0.0, 1.0]), np.eye(3)[1]]
+    for a in vs:
+        for b in vs[::7]:
+            assert cross3(a, b).tobytes() == np.cross(a, b).tobytes()

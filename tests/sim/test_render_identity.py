@@ -12,6 +12,7 @@ import pytest
 from rig.config import load_catalog, load_config
 from rig.rig import open_sim_rig
 from rig.robots.select import choose_robot
+from rig.sim.geometry import DishPose
 from rig.sweep import run_sweep
 from tests.sim.identity import ReferenceRenderer, compare_sessions, record
 from tests.simrig import EXAMPLE, small_config
@@ -122,3 +123,32 @@ def test_the_comparison_sees_a_changed_pixel(tmp_path):
         rig.close()
     c = compare_sessions(a.path, tmp_path / "b.mcap")
     assert len(c.differences) == 1 and "/camera/image" in c.differences[0]
+
+
+@pytest.mark.parametrize("dish", DISHES)
+def test_projection_matches_the_specification(tmp_path, dish):
+    cfg = load_config(small_config(tmp_path, width=640, height=360))
+    d = cfg.catalog.get(dish)
+    rig = open_sim_rig(cfg, d, choose_robot(d, cfg.robots), use_tilt=True)
+    w = rig.sim
+    ref = ReferenceRenderer(w.cam, cfg.arena, cfg.sim, d, 680.0, w.seed)
+    rng = np.random.default_rng(5)
+    try:
+        for _ in range(40):
+            pose = DishPose(
+                *rng.uniform(-150, 150, 2),
+                rng.uniform(0, 40),
+                rng.uniform(0, 2 * np.pi),
+                float(rng.choice([0.0, rng.uniform(0, 15)])),
+                rng.uniform(0, 360),
+            )
+            cam_h = rng.uniform(380, 680)
+            a, b = w.renderer.project(pose, cam_h), ref.project(pose, cam_h)
+            for name in ("rot", "rings_px", "centres_px", "hull_px", "markers_px", "foot_px"):
+                assert np.array_equal(getattr(a, name), getattr(b, name)), name
+            assert np.array_equal(a.marker_facing, b.marker_facing) and a.bbox == b.bbox
+            assert all(
+                np.array_equal(p, q) for p, q in zip(a.marker_polys, b.marker_polys, strict=True)
+            )
+    finally:
+        rig.close()
