@@ -3,6 +3,7 @@ virtual clock. Sim devices command it; the sim camera renders it."""
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -172,7 +173,11 @@ class TwinWorld:
         end = start + exposure_s
         out: dict[Light, np.ndarray] = {}
         ev = self.light_events
-        for i, e in enumerate(ev):
+        # effective times never decrease: start at the last event before the exposure
+        # (the skipped ones end before it), so a long sweep does not rescan its history
+        first = max(0, bisect.bisect_right(ev, t0, key=lambda e: e.t_effective) - 1)
+        for i in range(first, len(ev)):
+            e = ev[i]
             s0 = e.t_effective
             s1 = ev[i + 1].t_effective if i + 1 < len(ev) else math.inf
             if s1 <= t0 or s0 >= t0 + readout_s + exposure_s:
