@@ -6,9 +6,11 @@ same operations, so the bytes do not depend on the split."""
 from __future__ import annotations
 
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import TypeVar
 
 RowFn = Callable[[int, int], None]
+T = TypeVar("T")
 
 
 class RowSplit:
@@ -16,15 +18,22 @@ class RowSplit:
         self.min_rows = min_rows
         self._pool: ThreadPoolExecutor | None = None
 
+    def _helper(self) -> ThreadPoolExecutor:
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="rig-render")
+        return self._pool
+
+    def submit(self, fn: Callable[[], T]) -> Future[T]:
+        """fn() on the helper thread, while the caller does something else."""
+        return self._helper().submit(fn)
+
     def run(self, rows: int, fn: RowFn) -> None:
         """fn(r0, r1) over [0, rows), in two halves at once when there is enough work."""
         if rows < self.min_rows:
             fn(0, rows)
             return
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(1, thread_name_prefix="rig-render")
         mid = rows // 2
-        fut = self._pool.submit(fn, mid, rows)
+        fut = self._helper().submit(fn, mid, rows)
         try:
             fn(0, mid)
         finally:

@@ -348,8 +348,12 @@ class SceneRenderer:
         pure = next((lt for lt in lights if np.all(row_weights[lt] >= 1.0 - PURE_TOLERANCE)), None)
         if pure is not None:
             lights = [pure]
-        paint = self._paint(proj, lights, ink_hidden)
-        images = {light: self._background(light, proj.cam_h) for light in lights}
+        # the platform is warped on the helper thread while this one rasterises the dish
+        warped = self.split.submit(lambda: {lt: self._background(lt, proj.cam_h) for lt in lights})
+        try:
+            paint = self._paint(proj, lights, ink_hidden)
+        finally:
+            images = warped.result()
         if paint is not None:
             self._composite(paint, images, blur_px)
         if self.fog is not None:
