@@ -63,33 +63,30 @@ class SessionWriter:
         self._w.add_metadata(name, {str(k): str(v) for k, v in values.items()})
 
     def write(self, topic: str, t: float, message: Mapping[str, Any]) -> None:
+        self._add(topic, t, json.dumps(message, separators=(",", ":")).encode())
+
+    def _add(self, topic: str, t: float, data: bytes) -> None:
         cid = self._channel(topic)
         seq = self._seq.get(topic, 0)
         self._seq[topic] = seq + 1
         ns = _ns(t)
-        self._w.add_message(
-            channel_id=cid,
-            log_time=ns,
-            publish_time=ns,
-            sequence=seq,
-            data=json.dumps(message, separators=(",", ":")).encode(),
-        )
+        self._w.add_message(channel_id=cid, log_time=ns, publish_time=ns, sequence=seq, data=data)
         self.messages += 1
         self._maybe_flush(t)
 
     def write_image(self, t: float, seq: int, jpeg: bytes, frame_id: str = "camera") -> None:
+        """A foxglove.CompressedImage, plus rig's `seq` (Foxglove ignores extra fields,
+        rig joins on it). The JSON is assembled around the base64 text instead of
+        passing a quarter of a megabyte through json.dumps: the same bytes (base64 needs
+        no escaping), without holding the GIL to scan it."""
         ns = _ns(t)
-        self.write(
-            channels.IMAGE,
-            t,
-            {
-                "timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000},
-                "frame_id": frame_id,
-                "data": base64.b64encode(jpeg).decode("ascii"),
-                "format": "jpeg",
-                # Not part of foxglove's schema; Foxglove ignores extra fields, rig joins on it.
-                "seq": seq,
-            },
+        head = (
+            f'{{"timestamp":{{"sec":{ns // 1_000_000_000},"nsec":{ns % 1_000_000_000}}},'
+            f'"frame_id":{json.dumps(frame_id)},"data":"'
+        )
+        tail = f'","format":"jpeg","seq":{int(seq)}}}'
+        self._add(
+            channels.IMAGE, t, b"".join((head.encode(), base64.b64encode(jpeg), tail.encode()))
         )
 
     def _maybe_flush(self, t_log: float) -> None:
