@@ -161,3 +161,4 @@ def test_a_sweep_records_the_photo_dish(tmp_path):
     r = CliRunner().invoke(main, [*args, "--frames", "20"])
     assert r.exit_code == 0, r.output
     assert SessionReader(out).topics_present()[ch.IMAGE] == 20
+    assert r.output.rstrip().splitlines()[-1].startswith("wall time: ")
