@@ -3,10 +3,18 @@ black felt, a dishwasher rack; guard rails at the arena edge; a dark surround.""
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 
 from rig.config import ArenaConfig
+from rig.devices import Light
+from rig.sim.geometry import Pinhole
+from rig.sim.shading import DARK_GAIN
+
+WHITE_GAIN = 0.92
+UV_BACKGROUND_GAIN = 0.55
 
 
 def make_texture(
@@ -88,3 +96,56 @@ class Pyramid:
         while len(self._levels) <= level:
             self._levels.append(cv2.pyrDown(self._levels[-1]))
         return self._levels[level]
+
+
+class Platform:
+    """The platform's albedo as the camera sees it under each light, at any height."""
+
+    def __init__(
+        self, albedo: np.ndarray, uv_cast_bgr: np.ndarray, px_per_mm: float, cam: Pinhole
+    ) -> None:
+        self.albedo = albedo
+        self.cast = uv_cast_bgr
+        self.px_per_mm = px_per_mm
+        self.cam = cam
+        self.size = (albedo.shape[1], albedo.shape[0])
+        self._lit: dict[Light, Pyramid] = {}
+
+    def lit(self, light: Light) -> Pyramid:
+        """The platform as lit by `light`, made on first use. Each is a function of the
+        albedo's grey level (per channel), applied through a 256-entry table computed
+        with the same float32 arithmetic as on the whole image."""
+        tex = self._lit.get(light)
+        if tex is None:
+            levels = np.arange(256, dtype=np.float32)
+            if light is Light.UV:
+                grey = levels / 255.0
+                uv = (0.35 + 0.65 * grey)[..., None] * self.cast * UV_BACKGROUND_GAIN
+                lut = np.clip(uv, 0, 255).astype(np.uint8).reshape(256, 1, 3)
+                g = cv2.cvtColor(self.albedo, cv2.COLOR_BGR2GRAY)
+                img = cv2.LUT(cv2.merge([g, g, g]), lut)
+            else:
+                gain = WHITE_GAIN if light is Light.WHITE else DARK_GAIN
+                img = cv2.LUT(self.albedo, (levels * gain).astype(np.uint8))
+            tex = self._lit[light] = Pyramid(img)
+        return tex
+
+    def view(self, light: Light, cam_h: float) -> np.ndarray:
+        """The camera's frame of the bare platform (a new uint8 image)."""
+        cam = self.cam
+        s = self.px_per_mm * cam_h / cam.fx
+        pyr = self.lit(light)
+        level = max(0, min(len(pyr) - 1, int(math.floor(math.log2(max(s, 1.0))))))
+        tex = pyr[level]
+        k = 2.0**level
+        a = s / k
+        ax = (-cam.cx * s + (self.size[0] - 1) / 2) / k
+        ay = (-cam.cy * s * cam.fx / cam.fy + (self.size[1] - 1) / 2) / k
+        m = np.array([[a, 0, ax], [0, a * cam.fx / cam.fy, ay]], np.float32)
+        return cv2.warpAffine(
+            tex,
+            m,
+            (cam.width, cam.height),
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_REPLICATE,
+        )

@@ -18,15 +18,12 @@ import numpy as np
 from rig.config import ArenaConfig, Dish, SimConfig
 from rig.devices import Light
 from rig.sim import shading
-from rig.sim.background import Pyramid, make_texture
+from rig.sim.background import Platform, make_texture
 from rig.sim.effects import Fog, Glare, SensorNoise
 from rig.sim.geometry import DishModel, DishPose, Pinhole, cross3
 from rig.sim.parallel import RowSplit
 from rig.sim.photo import DishPhoto
 
-WHITE_GAIN = 0.92
-UV_BACKGROUND_GAIN = 0.55
-DARK_GAIN = shading.DARK_GAIN
 # A light whose weight is this close to 1 on every row is the frame's only light: the
 # float32 weight rounds to exactly 1.0 and the other lights add less than a grey level's
 # rounding, so the blend would give the same bytes (an exact >= 1.0 test missed most
@@ -131,11 +128,8 @@ class SceneRenderer:
         albedo = make_texture(
             sim.background, arena, (self.tex_w_mm, self.tex_h_mm), self.tex_ppm, rng
         )
-        self.tex_size = (albedo.shape[1], albedo.shape[0])
-        self._albedo = albedo
         cast = np.array(sim.uv_cast_rgb[::-1], np.float32)  # BGR
-        self._cast = cast
-        self._tex: dict[Light, Pyramid] = {}
+        self.platform = Platform(albedo, cast, self.tex_ppm, cam)
         w, h = cam.width, cam.height
         # drawn from rng in this order: the same seed gives the same scene
         self.noise = SensorNoise(rng, sim.noise_sigma, w, h) if sim.noise_sigma > 0 else None
@@ -218,43 +212,6 @@ class SceneRenderer:
         return Truth(grasp, kps, box, ink_visible=grasp is not None)
 
     # --- pixels -----------------------------------------------------------------------------
-
-    def _platform(self, light: Light) -> Pyramid:
-        """The platform as lit by `light`, made on first use. Each is a function of the
-        albedo's grey level (per channel), applied through a 256-entry table computed
-        with the same float32 arithmetic as on the whole image."""
-        tex = self._tex.get(light)
-        if tex is None:
-            levels = np.arange(256, dtype=np.float32)
-            if light is Light.UV:
-                grey = levels / 255.0
-                uv = (0.35 + 0.65 * grey)[..., None] * self._cast * UV_BACKGROUND_GAIN
-                lut = np.clip(uv, 0, 255).astype(np.uint8).reshape(256, 1, 3)
-                g = cv2.cvtColor(self._albedo, cv2.COLOR_BGR2GRAY)
-                img = cv2.LUT(cv2.merge([g, g, g]), lut)
-            else:
-                gain = WHITE_GAIN if light is Light.WHITE else DARK_GAIN
-                img = cv2.LUT(self._albedo, (levels * gain).astype(np.uint8))
-            tex = self._tex[light] = Pyramid(img)
-        return tex
-
-    def _background(self, light: Light, cam_h: float) -> np.ndarray:
-        s = self.tex_ppm * cam_h / self.cam.fx
-        pyr = self._platform(light)
-        level = max(0, min(len(pyr) - 1, int(math.floor(math.log2(max(s, 1.0))))))
-        tex = pyr[level]
-        k = 2.0**level
-        a = s / k
-        ax = (-self.cam.cx * s + (self.tex_size[0] - 1) / 2) / k
-        ay = (-self.cam.cy * s * self.cam.fx / self.cam.fy + (self.tex_size[1] - 1) / 2) / k
-        m = np.array([[a, 0, ax], [0, a * self.cam.fx / self.cam.fy, ay]], np.float32)
-        return cv2.warpAffine(
-            tex,
-            m,
-            (self.cam.width, self.cam.height),
-            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-            borderMode=cv2.BORDER_REPLICATE,
-        )
 
     def _paint(self, proj: Projection, lights: list[Light], ink_hidden: bool) -> DishPaint | None:
         if proj.bbox is None:
@@ -349,7 +306,9 @@ class SceneRenderer:
         if pure is not None:
             lights = [pure]
         # the platform is warped on the helper thread while this one rasterises the dish
-        warped = self.split.submit(lambda: {lt: self._background(lt, proj.cam_h) for lt in lights})
+        warped = self.split.submit(
+            lambda: {lt: self.platform.view(lt, proj.cam_h) for lt in lights}
+        )
         try:
             paint = self._paint(proj, lights, ink_hidden)
         finally:
