@@ -6,9 +6,12 @@ speed work changed no byte of what it records.
 
 For each dish of examples/dishes.toml (tilting where the robot can, the example's
 noise, 30 fps camera): frames/s and × real time (median of --runs sweeps), CPU per
-frame, and the byte-identity check: the same sweep recorded with the specification
-renderer (tests/sim/reference_render.py, the renderer before it was optimised) and
-every message of the two sessions compared, JPEG payloads included.
+frame (all threads, and the capture loop's own thread), the × real time two idle
+cores could give at most from those CPU times (a bound, for a loaded machine where
+the wall clock says more about the neighbours), and the byte-identity check: the
+same sweep recorded with the specification renderer (tests/sim/reference_render.py,
+the renderer before it was optimised) and every message of the two sessions
+compared, JPEG payloads included.
 
 --baseline TREE also records each dish with the rig package of another source tree
 (e.g. `git worktree add ../rig-main main`), alternating with this one run for run
@@ -59,11 +62,11 @@ def main() -> None:
         config = small_config(tmp / "cfg", width=a.width, height=a.height)
         fps_camera = load_config(config).camera.fps
         head = (
-            f"{'dish':<13} {'frames/s':>8} {'x real':>6} {'cpu ms/fr':>9} "
-            f"{'ref fr/s':>8} {'identical to reference':<28}"
+            f"{'dish':<13} {'frames/s':>8} {'x real':>6} {'cpu ms/fr':>9} {'loop ms':>7} "
+            f"{'bound x':>7} {'ref fr/s':>8} {'identical to reference':<28}"
         )
         if a.baseline:
-            head += f" {'base fr/s':>9} {'speed-up':>8} identical to baseline"
+            head += f" {'base fr/s':>9} {'speed-up':>8} {'base bound x':>12} identical to baseline"
         print(head)
         for dish in dishes:
             cur: list[SweepRun] = []
@@ -77,20 +80,23 @@ def main() -> None:
             same = compare_sessions(cur[0].path, ref.path)
             fps = _median_fps(cur)
             cpu_ms = 1e3 * statistics.median(r.cpu_s / r.frames for r in cur)
+            loop_ms = 1e3 * statistics.median(r.loop_cpu_s / r.frames for r in cur)
+            bound = statistics.median(r.bound_fps for r in cur) / fps_camera
             verdict = (
                 f"yes ({same.images} JPEGs, {same.messages} msgs)"
                 if same.identical
                 else f"NO: {same.differences[0]}"
             )
             line = (
-                f"{dish:<13} {fps:8.1f} {fps / fps_camera:6.2f} {cpu_ms:9.1f} "
-                f"{ref.frames / ref.wall_s:8.1f} {verdict:<28}"
+                f"{dish:<13} {fps:8.1f} {fps / fps_camera:6.2f} {cpu_ms:9.1f} {loop_ms:7.1f} "
+                f"{bound:7.2f} {ref.frames / ref.wall_s:8.1f} {verdict:<28}"
             )
             if a.baseline:
                 bfps = _median_fps(base)
                 bsame = compare_sessions(cur[0].path, base[0].path)
                 bverdict = "yes" if bsame.identical else f"NO: {bsame.differences[0]}"
-                line += f" {bfps:9.1f} {fps / bfps:7.2f}x {bverdict}"
+                bbound = statistics.median(r.bound_fps for r in base) / fps_camera
+                line += f" {bfps:9.1f} {fps / bfps:7.2f}x {bbound:12.2f} {bverdict}"
             print(line, flush=True)
             for r in cur + base + [ref]:
                 r.path.unlink()

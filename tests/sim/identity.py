@@ -55,8 +55,15 @@ def use_reference_renderer(rig: Rig) -> None:
 class SweepRun:
     path: Path
     wall_s: float
-    cpu_s: float
+    cpu_s: float  # the whole process: every thread
     frames: int
+    loop_cpu_s: float = 0.0  # the capture loop's own thread (rendering runs in it)
+
+    @property
+    def bound_fps(self) -> float:
+        """Frames/s two idle cores could give at most: neither the loop's thread nor
+        the process's total CPU shared by 2 cores can take less time than this."""
+        return self.frames / max(self.loop_cpu_s, self.cpu_s / 2)
 
 
 def record(config: Path, dish: str, frames: int, out: Path, reference: bool = False) -> SweepRun:
@@ -69,12 +76,13 @@ def record(config: Path, dish: str, frames: int, out: Path, reference: bool = Fa
     try:
         if reference:
             use_reference_renderer(rig)
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0, c0, l0 = time.perf_counter(), time.process_time(), time.thread_time()
         run_sweep(rig, cfg, d, robot, out, frames=frames, sim=True)
         wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        loop = time.thread_time() - l0
     finally:
         rig.close()
-    return SweepRun(out, wall, cpu, frames)
+    return SweepRun(out, wall, cpu, frames, loop)
 
 
 _RECORD_IN_TREE = """
@@ -89,9 +97,9 @@ cfg = load_config(config)
 d = cfg.catalog.get(dish)
 robot = choose_robot(d, cfg.robots)
 rig = open_sim_rig(cfg, d, robot, use_tilt=True)
-t0, c0 = time.perf_counter(), time.process_time()
+t0, c0, l0 = time.perf_counter(), time.process_time(), time.thread_time()
 run_sweep(rig, cfg, d, robot, out, frames=frames, sim=True)
-print(time.perf_counter() - t0, time.process_time() - c0)
+print(time.perf_counter() - t0, time.process_time() - c0, time.thread_time() - l0)
 rig.close()
 """
 
@@ -109,8 +117,8 @@ def record_with_tree(tree: Path, config: Path, dish: str, frames: int, out: Path
     )
     if res.returncode != 0:
         raise RuntimeError(f"sweep with the rig in {tree} failed:\n{res.stderr}")
-    wall, cpu = (float(x) for x in res.stdout.split()[-2:])
-    return SweepRun(out, wall, cpu, frames)
+    wall, cpu, loop = (float(x) for x in res.stdout.split()[-3:])
+    return SweepRun(out, wall, cpu, frames, loop)
 
 
 Message = tuple[str, int, int, int, bytes]  # topic, log time, publish time, sequence, data
