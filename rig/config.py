@@ -6,6 +6,7 @@ reading it is standing next to a rig with a config open in an editor.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import tomllib
 from collections.abc import Mapping
@@ -135,12 +136,28 @@ class _Section:
             )
 
 
-def _load_toml(path: Path) -> dict[str, Any]:
+def _read_text(path: Path) -> str:
     try:
-        with path.open("rb") as f:
-            return tomllib.load(f)
+        data = path.read_bytes()
     except FileNotFoundError:
         raise ConfigError(path, "", "file not found") from None
+    except IsADirectoryError:
+        raise ConfigError(path, "", "is a folder, not a file") from None
+    except OSError as e:
+        raise ConfigError(path, "", f"cannot be read: {e.strerror or e}") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data[: e.start].count(b"\n") + 1
+        raise ConfigError(
+            path, "", f"is not UTF-8 text (byte {data[e.start]:#04x} on line {line}); TOML is UTF-8"
+        ) from None
+
+
+def _load_toml(path: Path) -> dict[str, Any]:
+    text = _read_text(path)
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(path, "", f"is not valid TOML: {e}") from None
 
@@ -312,8 +329,22 @@ class GuideConfig:
     height_at_zero_mm: float = 380.0  # camera above the platform when the guide is at 0
     sweep_min_mm: float = 0.0
     sweep_max_mm: float = 300.0
-    speed_mm_s: float = 23.0
+    speed_mm_s: float = 23.0  # also GRBL's top speed, $112 = speed_mm_s * 60
     home_on_connect: bool = False
+    # What `rig guide setup` writes into GRBL ($102 steps/mm Z = motor steps × microsteps / lead).
+    screw_lead_mm: float = 5.0  # travel per screw turn (SFU1605: 5 mm)
+    motor_steps_per_rev: int = 200  # full steps (1.8° motor)
+    microsteps: int = 16  # the stepper driver's DIP switches
+    acceleration_mm_s2: float = 100.0  # $122
+    homing: bool = True  # a limit switch is wired for homing ($22)
+    homing_direction: str = "up"  # where the switch is: "up" (+Z, GRBL's default) or "down" ($23)
+    soft_limits: bool = True  # refuse targets outside 0..travel after homing ($20)
+    hard_limits: bool = False  # the switch also halts motion when hit ($21); only if wired
+    invert_direction: bool = False  # the motor turns so that +Z moves the camera down ($3)
+
+    @property
+    def steps_per_mm(self) -> float:
+        return self.motor_steps_per_rev * self.microsteps / self.screw_lead_mm
 
 
 @dataclass(frozen=True)
@@ -342,6 +373,9 @@ class TiltConfig:
     max_tilt_deg: float = 15.0
     rate_dps: float = 30.0
     sweep_max_deg: float = 15.0
+    # The firmware's shared secret (mode 600), resolved against the config's folder;
+    # never in the URL. See firmware/pi_zero/PROTOCOL.md.
+    secret_file: str | None = None
 
 
 @dataclass(frozen=True)
@@ -382,6 +416,22 @@ class RigConfig:
     sweep: SweepConfig
     raw_toml: str = field(default="", repr=False)
 
+    def secret_values(self) -> tuple[str, ...]:
+        """Contents of the secret files the config names, so that they can be redacted
+        wherever they might be echoed; unreadable files have nothing to redact."""
+        out = []
+        if self.tilt is not None and self.tilt.secret_file:
+            with contextlib.suppress(OSError, UnicodeDecodeError):
+                out.append(Path(self.tilt.secret_file).read_text(encoding="utf-8").strip())
+        return tuple(v for v in out if v)
+
+    def redacted_toml(self) -> str:
+        """The config's text with passwords, tokens and secret-file contents replaced
+        by `***`: what a session stores as rig.config."""
+        from rig.redact import redact
+
+        return redact(self.raw_toml, self.secret_values())
+
     def robot(self, name: str) -> RobotConfig:
         for r in self.robots:
             if r.name == name:
@@ -395,6 +445,57 @@ class RigConfig:
 
 ROBOT_KINDS = ("epuck2", "khepera4")
 BACKGROUNDS = ("green", "black", "rack")
+
+
+# GRBL 1.1 on a 16 MHz UNO: config.h MAX_STEP_RATE_HZ; a faster $102 × $112 gets error:12.
+GRBL_MAX_STEP_RATE_HZ = 30_000
+HOMING_DIRECTIONS = ("up", "down")
+
+
+def _guide_grbl(path: Path, g: _Section, gd: GuideConfig) -> dict[str, Any]:
+    """The [guide] keys `rig guide setup` turns into GRBL `$` settings."""
+    homing = g.flag("homing", gd.homing)
+    return {
+        "screw_lead_mm": g.num("screw_lead_mm", gd.screw_lead_mm, lo=0.1, hi=100, unit=" mm"),
+        "motor_steps_per_rev": g.integer(
+            "motor_steps_per_rev", gd.motor_steps_per_rev, lo=1, hi=10000
+        ),
+        "microsteps": g.integer("microsteps", gd.microsteps, lo=1, hi=512),
+        "acceleration_mm_s2": g.num(
+            "acceleration_mm_s2", gd.acceleration_mm_s2, lo=0.1, hi=10000, unit=" mm/s^2"
+        ),
+        "homing": homing,
+        "homing_direction": g.text("homing_direction", gd.homing_direction, HOMING_DIRECTIONS),
+        # Soft limits need homing (GRBL refuses $20=1 with $22=0: error:10), so they
+        # follow homing unless given.
+        "soft_limits": g.flag("soft_limits", homing),
+        "hard_limits": g.flag("hard_limits", gd.hard_limits),
+        "invert_direction": g.flag("invert_direction", gd.invert_direction),
+    }
+
+
+def _check_guide(path: Path, guide: GuideConfig) -> None:
+    if guide.soft_limits and not guide.homing:
+        raise ConfigError(
+            path,
+            "guide.soft_limits",
+            "needs guide.homing = true (GRBL only knows where its travel is after homing); "
+            "set soft_limits = false or wire a homing switch",
+        )
+    if guide.home_on_connect and not guide.homing:
+        raise ConfigError(
+            path, "guide.home_on_connect", "needs guide.homing = true (a homing switch)"
+        )
+    rate_hz = guide.steps_per_mm * guide.speed_mm_s
+    if rate_hz > GRBL_MAX_STEP_RATE_HZ:
+        raise ConfigError(
+            path,
+            "guide.speed_mm_s",
+            f"{guide.speed_mm_s:g} mm/s at {guide.steps_per_mm:g} steps/mm "
+            f"(motor_steps_per_rev × microsteps / screw_lead_mm) is {rate_hz:.0f} steps/s; "
+            f"GRBL on an Arduino UNO steps at most {GRBL_MAX_STEP_RATE_HZ} per second: "
+            "lower speed_mm_s or microsteps",
+        )
 
 
 def load_config(path: str | Path) -> RigConfig:
@@ -477,10 +578,12 @@ def load_config(path: str | Path) -> RigConfig:
         ),
         speed_mm_s=g.num("speed_mm_s", gd.speed_mm_s, lo=0.1, hi=500, unit=" mm/s"),
         home_on_connect=g.flag("home_on_connect", gd.home_on_connect),
+        **_guide_grbl(path, g, gd),
     )
     g.done()
     if guide.sweep_min_mm > guide.sweep_max_mm:
         raise ConfigError(path, "guide.sweep_min_mm", "must not exceed guide.sweep_max_mm")
+    _check_guide(path, guide)
 
     li = top.sub("lights")
     ld = LightsConfig()
@@ -541,8 +644,19 @@ def load_config(path: str | Path) -> RigConfig:
         t = top.sub("tilt")
         td = TiltConfig()
         max_tilt = t.num("max_tilt_deg", td.max_tilt_deg, lo=0, hi=15, unit=" degrees")
+        secret_rel = t.text("secret_file", None)
+        tilt_url = t.text("url", td.url)
+        from rig.redact import has_secret
+
+        if has_secret(tilt_url):
+            raise ConfigError(
+                path,
+                "tilt.url",
+                "must not carry a secret; put it in a file (mode 600) named by tilt.secret_file",
+            )
         tilt = TiltConfig(
-            url=t.text("url", td.url),
+            url=tilt_url,
+            secret_file=str(path.parent / secret_rel) if secret_rel else None,
             max_tilt_deg=max_tilt,
             rate_dps=t.num("rate_dps", td.rate_dps, lo=0.1, hi=360, unit=" degrees/s"),
             sweep_max_deg=t.num(
@@ -589,5 +703,5 @@ def load_config(path: str | Path) -> RigConfig:
         tilt=tilt,
         sim=sim,
         sweep=sweep,
-        raw_toml=path.read_text(encoding="utf-8"),
+        raw_toml=_read_text(path),
     )

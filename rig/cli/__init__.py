@@ -14,6 +14,7 @@ COMMANDS: dict[str, str] = {
     "annotate": "rig.cli.annotate:annotate",
     "inspect": "rig.cli.inspect:inspect",
     "recover": "rig.cli.recover:recover",
+    "export": "rig.cli.export:export",
     "emulate": "rig.cli.emulate:emulate",
     "doctor": "rig.cli.doctor:doctor",
     "robot": "rig.cli.robot:robot",
@@ -21,6 +22,7 @@ COMMANDS: dict[str, str] = {
     "lights": "rig.cli.lights:lights",
     "camera": "rig.cli.camera:camera",
     "tilt": "rig.cli.tilt:tilt",
+    "setup": "rig.cli.setup:setup",
 }
 
 HELP = """Drive the UV-marker data-collection rig and turn its sessions into datasets.
@@ -54,6 +56,23 @@ class LazyGroup(click.Group):
             return None
         module, attr = target.split(":")
         return getattr(importlib.import_module(module), attr)
+
+    def invoke(self, ctx: click.Context) -> object:
+        """Every command's error message and log line passes rig.redact: a password in
+        a URL that a driver quotes back never reaches the terminal or a log file."""
+        import logging
+
+        from rig.redact import RedactingFilter, redact
+
+        handlers = [logging.lastResort, *logging.getLogger().handlers]
+        for h in handlers:
+            if h is not None and not any(isinstance(f, RedactingFilter) for f in h.filters):
+                h.addFilter(RedactingFilter())
+        try:
+            return super().invoke(ctx)
+        except click.ClickException as e:
+            vars(e)["message"] = redact(e.message)  # typed Final; the instance is ours to fix
+            raise
 
 
 @click.group(cls=LazyGroup, help=HELP, context_settings={"help_option_names": ["-h", "--help"]})

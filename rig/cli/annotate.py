@@ -1,4 +1,7 @@
-"""`rig annotate`: parse, call rig.annotate.pipeline, print the summary."""
+"""`rig annotate`: parse, call rig.annotate.pipeline into a staged folder, print the summary.
+
+The dataset is built beside --out and swapped in only when the run succeeds
+(rig.outdir), so a failing run never costs the previous dataset."""
 
 from __future__ import annotations
 
@@ -93,7 +96,8 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
     "out",
     required=True,
     type=click.Path(file_okay=False, path_type=Path),
-    help="Dataset folder.",
+    help="Dataset folder. Built beside it and swapped in only when the run succeeds: a "
+    "failing run leaves the previous dataset as it was.",
 )
 @click.option(
     "--box",
@@ -228,8 +232,7 @@ def annotate(
     """
     t_start = time.monotonic()
     from rig.annotate.dedup import DedupConfig
-    from rig.annotate.pipeline import AnnotateError, Options
-    from rig.annotate.pipeline import annotate as run
+    from rig.annotate.pipeline import Options
     from rig.annotate.source import frame_count
     from rig.annotate.split import parse_ratios
 
@@ -271,12 +274,65 @@ def annotate(
         if quiet or (not sys.stderr.isatty() and not _force_progress())
         else _progress_printer(total)
     )
-    try:
-        summary = run(list(sessions), opts, progress)
-    except AnnotateError as e:
-        raise click.ClickException(str(e)) from None
-    for line in _summary_lines(summary):
+    summary, problems, overlays = _annotate_staged(list(sessions), opts, progress)
+    lines = _summary_lines(summary)
+    for line in lines[:-1] + overlays:
         click.echo(line)
+    if problems:  # a failed run leaves no summary.json: the lines above are the details
+        raise click.ClickException(problems)
+    click.echo(lines[-1])  # where the summary is, then the wall time, close the output
+    click.echo(f"wall time: {time.monotonic() - t_start:.1f} s")
+
+
+def _annotate_staged(
+    sessions: list[Path], opts: Any, progress: Any
+) -> tuple[dict[str, Any], str, list[str]]:
+    """Run the pipeline into a folder beside --out and swap it in only on success, so a
+    failing run (bad session, full disk, Ctrl-C, nothing kept) leaves the previous
+    dataset as it was. Returns the summary, the problem that makes the run fail, and
+    the lines about the overlays."""
+    import dataclasses
+
+    from rig.annotate.export_yolo import MANAGED, MARKER
+    from rig.annotate.pipeline import AnnotateError
+    from rig.annotate.pipeline import annotate as run
+    from rig.annotate.report import write_json
+    from rig.config import ConfigError
+    from rig.outdir import OutputDirError, StagedDir, os_problem
+    from rig.session.reader import SessionError
+
+    out: Path = opts.out
+    kept = f"; {out} is unchanged" if out.exists() else ""
+    try:
+        with StagedDir(out, MANAGED, MARKER) as stage:
+            summary = run(sessions, dataclasses.replace(opts, out=stage.path), progress)
+            summary["dataset"] = str(out)
+            summary["removed_from_previous_export"] = stage.replaced
+            for ses in summary.get("sessions", []):
+                if ses.get("problem") and not ses.get("truncated"):
+                    ses["warnings"].append(
+                        f"session is damaged ({ses['problem']}); annotated every record of "
+                        "every intact chunk"
+                    )
+            write_json(stage.path / "summary.json", summary)
+            problems = _problems(summary, out)
+            if not problems:
+                stage.commit()
+    except (AnnotateError, SessionError, ConfigError) as e:
+        raise click.ClickException(f"{e}{kept}") from None
+    except OutputDirError as e:
+        raise click.ClickException(str(e)) from None
+    except OSError as e:
+        raise click.ClickException(f"writing the dataset: {os_problem(e, out)}{kept}") from None
+    if problems and out.exists():
+        problems += f"; the previous dataset in {out} is unchanged"
+    # A post-pass over the dataset in place, whose failure is only a warning (it names
+    # the dataset's own path inside the overlays, so it runs after the swap).
+    overlays = [] if problems else _overlays(out, sessions)
+    return summary, problems, overlays
+
+
+def _problems(summary: dict[str, Any], out: Path) -> str:
     problems = []
     if summary["pairs_seen"] == 0:
         uvs = summary["frames_by_label"].get("uv", 0) + summary["frames_by_image_check"].get(
@@ -293,9 +349,25 @@ def annotate(
             problems.append("no markers found in any UV frame (wrong ink colour? try --calibrate)")
         else:
             problems.append("no pair was kept")
-    if problems:
-        raise click.ClickException("; ".join(problems) + f" (details: {out / 'summary.json'})")
-    click.echo(f"wall time: {time.monotonic() - t_start:.1f} s")
+    return "; ".join(problems)
+
+
+def _overlays(out: Path, sessions: list[Path]) -> list[str]:
+    """The post-pass: labels as Foxglove image annotations (rig.annotate.overlays)."""
+    from rig.annotate.overlays import write_overlays
+    from rig.annotate.tables import DatasetError
+    from rig.session import SessionError
+
+    try:
+        results = write_overlays(out, list(sessions))
+    except (DatasetError, SessionError, OSError) as e:
+        click.echo(f"warning: no overlays written: {e}", err=True)
+        return []
+    return [
+        f"overlays: {r.path} ({r.pairs} pairs over {r.images} images; open it with "
+        f"{r.session}'s session in Foxglove)"
+        for r in results
+    ]
 
 
 def _force_progress() -> bool:

@@ -10,6 +10,7 @@ from typing import Any
 
 import click
 
+from rig.cli.params import PositiveFinite
 from rig.config import ConfigError, load_config
 
 
@@ -57,6 +58,26 @@ class _ProgressLine:
             click.echo("", err=True)
 
 
+def _start_live(host: str, port: int, every_n_frames: int) -> Any:
+    from rig.sweep.live import LiveError, LiveView
+
+    viewer = LiveView(port=port, host=host, every_n_frames=every_n_frames)
+    try:
+        bound = viewer.start()
+    except LiveError as e:
+        raise click.ClickException(str(e)) from None
+    click.echo(
+        f"live view: ws://{host}:{bound} (Foxglove: Open connection → Foxglove WebSocket)",
+        err=True,
+    )
+    return viewer
+
+
+def _close_live(viewer: Any) -> None:
+    if viewer is not None:
+        viewer.close()
+
+
 @click.command()
 @click.option(
     "--config", "config_path", required=True, type=click.Path(dir_okay=False), help="rig.toml"
@@ -68,7 +89,7 @@ class _ProgressLine:
 @click.option("--frames", type=click.IntRange(min=1), help="Stop after this many frames.")
 @click.option(
     "--seconds",
-    type=click.FloatRange(min=0.01),
+    type=PositiveFinite(unit=" s"),
     help="Stop after this long (virtual seconds with --sim).",
 )
 @click.option(
@@ -86,6 +107,25 @@ class _ProgressLine:
 )
 @click.option("--seed", type=int, help="Override [sim].seed.")
 @click.option("--force", is_flag=True, help="Overwrite an existing session file.")
+@click.option(
+    "--live",
+    is_flag=True,
+    help="Serve the running sweep to Foxglove (Open connection → Foxglove WebSocket); needs "
+    "the [live] extra. Never slows the capture: what the viewer cannot take is dropped.",
+)
+@click.option(
+    "--live-port",
+    type=click.IntRange(0, 65535),
+    default=8765,
+    show_default=True,
+    help="Port of the live view (0: any free port).",
+)
+@click.option(
+    "--live-host",
+    default="127.0.0.1",
+    show_default=True,
+    help="Address the live view listens on (0.0.0.0: reachable from the lab network).",
+)
 def sweep(
     config_path: str,
     dish: str,
@@ -97,6 +137,9 @@ def sweep(
     tilt: bool | None,
     seed: int | None,
     force: bool,
+    live: bool,
+    live_port: int,
+    live_host: str,
 ) -> None:
     """Sweep a dish across the platform and record every frame to a session.
 
@@ -112,6 +155,7 @@ def sweep(
     t_start = time.monotonic()
     import dataclasses
 
+    from rig.outdir import OutputDirError, check_output_file
     from rig.rig import open_real_rig, open_sim_rig
     from rig.robots.select import NoRobotForDish, choose_robot
     from rig.sweep import check_geometry, run_sweep, timing_warnings
@@ -140,14 +184,21 @@ def sweep(
     outp = Path(out)
     if outp.exists() and not force:
         raise click.ClickException(f"{out} exists; pass --force to overwrite it")
+    try:
+        check_output_file(outp)  # before anything moves, not after the robot drove
+    except OutputDirError as e:
+        raise click.ClickException(str(e)) from None
     for warning in timing_warnings(cfg):
         click.echo(f"warning: {warning}", err=True)
 
+    viewer = _start_live(live_host, live_port, cfg.lights.every_n_frames) if live else None
     try:
         rig = open_sim_rig(cfg, d, robot, use_tilt) if sim else open_real_rig(cfg, robot, use_tilt)
     except ConfigError as e:
+        _close_live(viewer)
         raise click.ClickException(str(e)) from None
     except Exception as e:
+        _close_live(viewer)
         raise click.ClickException(f"opening the rig failed: {e}") from None
 
     click.echo(
@@ -160,7 +211,16 @@ def sweep(
     bar = _ProgressLine(frames, seconds)
     try:
         res = run_sweep(
-            rig, cfg, d, robot, outp, frames=frames, seconds=seconds, sim=sim, progress=bar
+            rig,
+            cfg,
+            d,
+            robot,
+            outp,
+            frames=frames,
+            seconds=seconds,
+            sim=sim,
+            progress=bar,
+            live=viewer,
         )
     except Exception as e:
         bar.done()
@@ -176,6 +236,7 @@ def sweep(
             problems = rig.close()
         finally:
             signal.signal(signal.SIGINT, old_int)
+            _close_live(viewer)
     bar.done()
     p = res.progress
     click.echo(
@@ -187,6 +248,8 @@ def sweep(
     )
     for prob in res.safe_stop_problems + problems:
         click.echo(f"warning: safe stop: {prob}", err=True)
+    if viewer is not None:
+        click.echo(viewer.stats.line(), err=True)
     click.echo(f"session: {out}")
     click.echo(f"wall time: {time.monotonic() - t_start:.1f} s")
     if res.stopped_by == "interrupt":
