@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -248,6 +249,7 @@ def annotate(
       rig annotate s.mcap --out datasets/sauce
       rig annotate a.mcap b.mcap --out datasets/bowls --pose --coco --split 0.8,0.1,0.1
     """
+    t_start = time.monotonic()
     from rig.annotate.dedup import DedupConfig
     from rig.annotate.pipeline import Options
     from rig.annotate.source import frame_count
@@ -298,7 +300,8 @@ def annotate(
         click.echo(line)
     if problems:  # a failed run leaves no summary.json: the lines above are the details
         raise click.ClickException(problems)
-    click.echo(lines[-1])  # where the summary is stays the last line
+    click.echo(lines[-1])  # where the summary is, then the wall time, close the output
+    click.echo(f"wall time: {time.monotonic() - t_start:.1f} s")
 
 
 def _annotate_staged(

@@ -152,6 +152,7 @@ def sweep(
     Example:
       rig sweep --sim --config examples/sim.toml --dish sauce-dish --frames 600 --out s.mcap
     """
+    t_start = time.monotonic()
     import dataclasses
 
     from rig.outdir import OutputDirError, check_output_file
@@ -250,5 +251,6 @@ def sweep(
     if viewer is not None:
         click.echo(viewer.stats.line(), err=True)
     click.echo(f"session: {out}")
+    click.echo(f"wall time: {time.monotonic() - t_start:.1f} s")
     if res.stopped_by == "interrupt":
         sys.exit(130)
