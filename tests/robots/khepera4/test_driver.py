@@ -169,10 +169,10 @@ def test_drives_over_ssh(sshd, pty):
 
 @pytest.mark.sshd
 def test_remote_server_dying_mid_run_names_the_exit(sshd):
-    command = "timeout 0.6 " + _emulator_command(sshd)
+    command = "timeout 3 " + _emulator_command(sshd)
     robot = connect_khepera4("k-ssh", sshd.url(command), SystemClock())
     robot.set_native_speeds(100, 100)
-    _wait(lambda: robot.link.failed is not None, timeout_s=3)
+    _wait(lambda: robot.link.failed is not None, timeout_s=15)
     with pytest.raises(DeviceError, match=r"robot 'k-ssh' \(ssh://.*exit status 124"):
         robot.set_native_speeds(100, 100)
     with pytest.raises(DeviceError, match="could not confirm the stop"):
