@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
 import json
+from pathlib import Path
 
 from rig import __version__
 from rig.config import Dish, RigConfig, RobotConfig
 from rig.session import channels as ch
+
+
+def _sha256(path: str) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def session_metadata(
@@ -54,6 +60,9 @@ def session_metadata(
             "keypoints": dish.keypoints,
             "top_diameter_mm": dish.top_diameter_mm,
             "pick_rim_diameter_mm": dish.pick_rim_diameter_mm,
+            # which photo a simulated dish wore, by name and content, never by this machine's path
+            "texture": Path(dish.texture).name if dish.texture else "",
+            "texture_sha256": _sha256(dish.texture) if dish.texture else "",
         },
         ch.META_CATALOG: {"names": json.dumps({str(k): v for k, v in cfg.catalog.names().items()})},
         ch.META_CONFIG: {"path": cfg.path, "toml": cfg.redacted_toml()},
