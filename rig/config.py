@@ -291,7 +291,9 @@ class LightsConfig:
     white_port: int = 1
     uv_port: int = 2
     every_n_frames: int = 1  # switch after this many frames
-    latency_ms: float = 4.0  # from the switch request until the LEDs change
+    latency_ms: float = 4.0  # from the switch request until the LEDs change (mean)
+    jitter_ms: float = 1.0  # standard deviation of that latency
+    control: str = "phase_locked"  # "phase_locked" | "frame_locked" (see rig.sweep.lights)
 
 
 @dataclass(frozen=True)
@@ -323,9 +325,13 @@ class SimConfig:
     motion_blur: bool = False
     uv_cast_rgb: tuple[int, int, int] = (70, 20, 110)
     robot_slip: float = 0.0  # fractional wheel-speed error, per wheel
-    light_jitter_ms: float = (
-        1.0  # mean extra switch latency (exponential), on top of lights.latency_ms
-    )
+    light_jitter_ms: float = 0.0  # an extra one-sided delay tail (exponential, this mean)
+    # the simulated LEDs' true request-to-light latency and its jitter (Gaussian σ):
+    # None = the configured [lights] latency_ms / jitter_ms, so calibration can be
+    # tested against a truth it was not told
+    led_latency_ms: float | None = None
+    led_jitter_ms: float | None = None
+    readout_ms: float | None = None  # the sensor's true readout; None = [camera] readout_ms
     hide_ink_fraction: float = 0.0  # fraction of 2 s blocks in which the ink is covered
 
 
@@ -363,6 +369,7 @@ class RigConfig:
 
 
 ROBOT_KINDS = ("epuck2", "khepera4")
+LIGHT_CONTROLS = ("phase_locked", "frame_locked")
 BACKGROUNDS = ("green", "black", "rack")
 
 
@@ -414,12 +421,16 @@ def load_config(path: str | Path) -> RigConfig:
     )
     c.done()
     period_ms = 1000.0 / camera.fps
-    if camera.exposure_ms + camera.readout_ms > period_ms * 1.0001 + 1e-9 and camera.url == "sim":
+    if camera.exposure_ms + camera.readout_ms > period_ms * 1.0001 + 1e-9:
+        # every camera, real ones too: with no dark gap between frames no switch is clean
         raise ConfigError(
             path,
             "camera.exposure_ms",
-            f"exposure {camera.exposure_ms} ms + readout {camera.readout_ms} ms exceeds the frame "
-            f"period {period_ms:.2f} ms at {camera.fps} fps",
+            f"exposure {camera.exposure_ms:g} ms + readout {camera.readout_ms:g} ms exceeds the "
+            f"frame period {period_ms:.2f} ms at {camera.fps:g} fps, leaving no dark gap to "
+            f"switch the lights in; shorten exposure_ms to at most "
+            f"{max(0.0, period_ms - camera.readout_ms - 2.0):.1f} ms or lower fps to at most "
+            f"{1000.0 / (camera.exposure_ms + camera.readout_ms + 2.0):.1f}",
         )
 
     a = top.sub("arena")
@@ -459,6 +470,8 @@ def load_config(path: str | Path) -> RigConfig:
         uv_port=li.integer("uv_port", ld.uv_port, lo=1, hi=32),
         every_n_frames=li.integer("every_n_frames", ld.every_n_frames, lo=1, hi=10000),
         latency_ms=li.num("latency_ms", ld.latency_ms, lo=0, hi=1000, unit=" ms"),
+        jitter_ms=li.num("jitter_ms", ld.jitter_ms, lo=0, hi=1000, unit=" ms"),
+        control=li.text("control", ld.control, LIGHT_CONTROLS),
     )
     li.done()
     if lights.white_port == lights.uv_port:
@@ -533,6 +546,9 @@ def load_config(path: str | Path) -> RigConfig:
         robot_slip=s.num("robot_slip", sd.robot_slip, lo=0, hi=0.5),
         light_jitter_ms=s.num("light_jitter_ms", sd.light_jitter_ms, lo=0, hi=1000, unit=" ms"),
         hide_ink_fraction=s.num("hide_ink_fraction", sd.hide_ink_fraction, lo=0, hi=1),
+        led_latency_ms=s.num("led_latency_ms", None, lo=0, hi=1000, unit=" ms"),
+        led_jitter_ms=s.num("led_jitter_ms", None, lo=0, hi=1000, unit=" ms"),
+        readout_ms=s.num("readout_ms", None, lo=0, hi=1000, unit=" ms"),
     )
     s.done()
 

@@ -14,6 +14,7 @@ FORMAT_VERSION = "1"
 IMAGE = "/camera/image"  # foxglove.CompressedImage
 FRAME = "/camera/frame"  # rig.FrameMeta: per-frame metadata, same seq as the image
 LIGHTS = "/lights/switch"  # rig.LightSwitch
+LIGHT_ESTIMATE = "/lights/estimate"  # rig.LightEstimate: the scheduler's closed loop
 ROBOT = "/robot/state"  # rig.RobotState
 GUIDE = "/guide/state"  # rig.GuideState
 TILT = "/tilt/state"  # rig.TiltState
@@ -96,6 +97,22 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
                 "light": {"type": "string", "enum": list(LIGHT_LABELS)},
                 "light_source": _str,
                 "light_reason": _str,
+                "dropped_before": _int,
+            },
+        ),
+    ),
+    LIGHT_ESTIMATE: (
+        "rig.LightEstimate",
+        _obj(
+            "rig.LightEstimate",
+            {
+                "t": _num,
+                "latency_s": _num,
+                "jitter_s": _num,
+                "period_s": _num,
+                "measured_s": _opt_num,
+                "samples": _int,
+                "spill_rate": _num,
             },
         ),
     ),

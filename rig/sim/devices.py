@@ -123,9 +123,12 @@ class SimLights:
         self.world = world
 
     def set(self, light: Light) -> LightSwitch:
-        w = self.world
-        t = w.clock.now()
-        w.set_light(light, t)
+        return self.set_at(light, self.world.clock.now())
+
+    def set_at(self, light: Light, t: float) -> LightSwitch:
+        """The request as a light thread would have sent it at virtual time `t`
+        (the phase-locked scheduler's sim driver; `t` may lie ahead of the clock)."""
+        self.world.set_light(light, t)
         return LightSwitch(t, light)
 
     def current(self) -> Light:
@@ -146,7 +149,9 @@ class SimCamera:
         i = c.intrinsics()
         self.intrinsics = Intrinsics(i.fx, i.fy, i.cx, i.cy)
         self.exposure_s = c.exposure_ms / 1e3
-        self.readout_s = c.readout_ms / 1e3
+        self.readout_s = c.readout_ms / 1e3  # what the camera reports, as a real driver does
+        sim_readout = world.cfg.sim.readout_ms
+        self.true_readout_s = self.readout_s if sim_readout is None else sim_readout / 1e3
         self.transfer_s = transfer_s
         self.seq = 0
         self.t_first = world.clock.now() + 1.0 / self.fps
@@ -158,14 +163,14 @@ class SimCamera:
         seq = self.seq
         self.seq += 1
         t0 = self.t_first + seq / self.fps
-        span = self.readout_s + self.exposure_s
+        span = self.true_readout_s + self.exposure_s
         clock = w.clock
         assert isinstance(clock, SimClock)
         w.advance(t0 + span / 2)
         pose = w.dish_pose()
         cam_h = w.camera_height_mm
         proj = w.renderer.project(pose, cam_h)
-        weights = w.row_weights(t0, self.exposure_s, self.readout_s, self.height)
+        weights = w.row_weights(t0, self.exposure_s, self.true_readout_s, self.height)
         hidden = w.ink_hidden(t0)
         blur = (0.0, 0.0)
         if w.cfg.sim.motion_blur:

@@ -82,6 +82,13 @@ class TwinWorld:
         # lights
         self.light_events: list[LightEvent] = [LightEvent(-1e9, Light.OFF)]
         self.requested_light = Light.OFF
+        # the LEDs' own random stream, so switching more or less often shifts no other stream
+        self.light_rng = np.random.default_rng((self.seed, 11))
+        sim, li = cfg.sim, cfg.lights
+        self.led_latency_s = (
+            li.latency_ms if sim.led_latency_ms is None else sim.led_latency_ms
+        ) / 1e3
+        self.led_jitter_s = (li.jitter_ms if sim.led_jitter_ms is None else sim.led_jitter_ms) / 1e3
         # ink hiding blocks (sim instrument for "hidden ink yields no marker")
         self.hide_block_s = 2.0
         self.renderer = SceneRenderer(
@@ -157,9 +164,14 @@ class TwinWorld:
         return bool(np.random.default_rng((self.seed, 7, block)).random() < f)
 
     def set_light(self, light: Light, t: float) -> None:
-        jitter_mean = self.cfg.sim.light_jitter_ms / 1e3
-        jitter = float(self.rng.exponential(jitter_mean)) if jitter_mean > 0 else 0.0
-        t_eff = t + self.cfg.lights.latency_ms / 1e3 + jitter
+        """A switch requested at `t` takes effect after the LEDs' true latency, with
+        Gaussian jitter and an optional exponential tail ([sim] light_jitter_ms)."""
+        rng = self.light_rng
+        jitter = float(rng.normal(0.0, self.led_jitter_s)) if self.led_jitter_s > 0 else 0.0
+        tail_mean = self.cfg.sim.light_jitter_ms / 1e3
+        if tail_mean > 0:
+            jitter += float(rng.exponential(tail_mean))
+        t_eff = max(t, t + self.led_latency_s + jitter)
         # a later request cannot take effect before an earlier one
         t_eff = max(t_eff, self.light_events[-1].t_effective)
         self.light_events.append(LightEvent(t_eff, light))

@@ -11,19 +11,20 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from rig.config import Dish, RigConfig, RobotConfig
 from rig.devices import Light
+from rig.lighting.rows import RowCheck
 from rig.rig import Rig
 from rig.session.recorder import Recorder
 from rig.session.writer import SessionWriter
-from rig.sweep.lights import FrameLockedLights, LightControl
+from rig.sweep.lights import LightControl, choose_light_control
 from rig.sweep.metadata import session_metadata
 from rig.sweep.motion import MotionProgram
 from rig.sweep.record import SessionLog
-from rig.sweep.steps import Progress, label_frame, take_snapshot
+from rig.sweep.steps import FrameLabeller, Progress, take_snapshot
 
 ProgressFn = Callable[[Progress], None]
 
@@ -35,6 +36,7 @@ class SweepResult:
     stopped_by: str  # "limit" | "interrupt" | "error: ..."
     safe_stop_problems: list[str]
     images_bytes: int = 0
+    light_warnings: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -46,20 +48,21 @@ class Capture:
     motion: MotionProgram
     log: SessionLog
     progress: Progress
+    label: FrameLabeller
     t_start: float = 0.0
 
     def step(self, index: int) -> None:
         """Capture frame number `index` of this sweep."""
         clock = self.rig.clock
         frame = self.rig.camera.read()
-        light = label_frame(frame, self.lights.switches)
+        light = self.label(frame, self.lights.frame_read(frame))
         snap = take_snapshot(self.rig, self.motion.odometry)
         self.log.frame(frame, light, snap)
-        self.progress.count(light.label)
+        self.progress.count(light.label, light.dropped_before)
         self.motion.update(clock.now(), snap.pose, snap.guide.z_mm)
         self.progress.coverage = self.motion.grid.fraction
         self.progress.t_elapsed = clock.now() - self.t_start
-        self.lights.after_frame(index, frame)
+        self.lights.after_frame(index, frame, light)
 
     def run(
         self,
@@ -108,7 +111,6 @@ def run_sweep(
     for name, values in session_metadata(cfg, dish, robot, sim, seed, rig.tilt is not None).items():
         writer.metadata(name, values)
     recorder = Recorder(writer, cfg.camera.jpeg_quality)
-    latency_s = cfg.lights.latency_ms / 1e3
     log = SessionLog(
         recorder,
         rig.clock,
@@ -117,11 +119,14 @@ def run_sweep(
         cfg.guide.height_at_zero_mm,
         truth=getattr(rig.camera, "truth_message", None),
     )
-    lights = FrameLockedLights(
-        rig.lights, cfg.lights.every_n_frames, latency_s, lambda sw: log.switch(sw, latency_s)
-    )
+    lights = choose_light_control(cfg, rig, log, realtime=not sim)
     capture = Capture(
-        rig, lights, MotionProgram(cfg, dish, robot, rig, rig.robot.axle_mm), log, Progress()
+        rig,
+        lights,
+        MotionProgram(cfg, dish, robot, rig, rig.robot.axle_mm),
+        log,
+        Progress(),
+        FrameLabeller(lights.switches, RowCheck()),
     )
     stopped_by = "limit"
     error: BaseException | None = None
@@ -141,7 +146,9 @@ def run_sweep(
         recorder.close()
     if progress is not None:
         progress(capture.progress)
-    result = SweepResult(str(out), capture.progress, stopped_by, problems, recorder.bytes_images)
+    result = SweepResult(
+        str(out), capture.progress, stopped_by, problems, recorder.bytes_images, lights.warnings
+    )
     if error is not None:
         raise error
     return result
@@ -155,6 +162,8 @@ def _end_session(
     try:
         lights.close()
         log.light(log.clock.now(), Light.OFF, lights.switches.latency_s)
+        for w in lights.warnings:
+            log.event("light_timing", w)
         log.event("stop", stopped_by)
         for p in problems:
             log.event("safe_stop_failed", p)

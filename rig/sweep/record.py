@@ -46,6 +46,33 @@ class SessionLog:
     def switch(self, sw: LightSwitch, latency_s: float) -> None:
         self.light(sw.t, sw.light, latency_s)
 
+    def light_estimate(
+        self,
+        t: float,
+        latency_s: float,
+        jitter_s: float,
+        period_s: float,
+        *,
+        measured_s: object = None,
+        samples: object = 0,
+        spill_rate: object = 0.0,
+        **_: object,
+    ) -> None:
+        """The light scheduler's current estimate (docs/session-format.md)."""
+        self.recorder.message(
+            ch.LIGHT_ESTIMATE,
+            t,
+            {
+                "t": t,
+                "latency_s": latency_s,
+                "jitter_s": jitter_s,
+                "period_s": period_s,
+                "measured_s": measured_s,
+                "samples": samples,
+                "spill_rate": spill_rate,
+            },
+        )
+
     def frame(self, frame: Frame, light: FrameLight, snap: Snapshot) -> None:
         """One frame with the device states seen beside it (states first, so a
         reader meets them before the frame they belong to)."""
@@ -91,8 +118,9 @@ class SessionLog:
                 "width": frame.image.shape[1],
                 "height": frame.image.shape[0],
                 "light": light.label,
-                "light_source": "switch_timestamps",
+                "light_source": light.source,
                 "light_reason": light.reason,
+                "dropped_before": light.dropped_before,
             },
         )
         rec.image(frame.seq, frame.t, frame.image)

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from rig.devices import Frame, GuideState, RobotState, TiltState
+from rig.devices import Frame, GuideState, Light, RobotState, TiltState
+from rig.lighting.rows import RowCheck, RowVerdict, row_means
 from rig.lighting.schedule import FrameLight, SwitchLog
 from rig.rig import Rig
 from rig.robots.kinematics import Odometry, Pose
@@ -33,12 +34,16 @@ class Progress:
     coverage: float = 0.0
     by_light: dict[str, int] = field(default_factory=lambda: {k: 0 for k in ch.LIGHT_LABELS})
     t_elapsed: float = 0.0
+    dropped: int = 0  # frames the camera dropped (sequence or timestamp gaps)
     _prev_label: str | None = field(default=None, repr=False)
 
-    def count(self, label: str) -> None:
+    def count(self, label: str, dropped_before: int = 0) -> None:
         """Tally one frame; a white frame next to a UV frame makes a pair, and a
-        frame belongs to one pair at most."""
+        frame belongs to one pair at most (never across a dropped frame)."""
         self.frames += 1
+        self.dropped += dropped_before
+        if dropped_before:
+            self._prev_label = None
         self.by_light[label] += 1
         if {self._prev_label, label} == {"white", "uv"}:
             self.pairs += 1
@@ -50,6 +55,51 @@ class Progress:
 def label_frame(frame: Frame, switches: SwitchLog) -> FrameLight:
     """The frame's light from the logged switch times and its exposure window."""
     return switches.label(frame.t, frame.exposure_s, frame.readout_s)
+
+
+_LIGHT_OF = {"white": Light.WHITE, "uv": Light.UV}
+
+
+def combine_labels(
+    frame: Frame, by_time: FrameLight, by_image: RowVerdict, dropped_before: int = 0
+) -> FrameLight:
+    """One label from both sources. Where they disagree the image wins (it saw the
+    light; the timestamps only predict it) and the reason says so. A light change
+    the image pinned down is passed on: it is a measurement of the latency."""
+    edge_t = edge_light = None
+    e = by_image.edge
+    lit = (Light.WHITE, Light.UV)
+    if e is not None and e.before in lit and e.after in lit and e.before != e.after:
+        edge_t = e.time(frame.t, frame.exposure_s, frame.readout_s, frame.image.shape[0])
+        edge_light = e.after
+    precise = e is not None and e.precise
+    if by_image.light == by_time.label:
+        reason = f"{by_time.reason}; image agrees ({by_image.reason})"
+        return FrameLight(
+            by_time.label, reason, "switch_timestamps", dropped_before, edge_t, edge_light, precise
+        )
+    reason = f"image: {by_image.reason}; switch timestamps said {by_time.label} ({by_time.reason})"
+    return FrameLight(by_image.light, reason, "image", dropped_before, edge_t, edge_light, precise)
+
+
+class FrameLabeller:
+    """The label step: switch timestamps and the image's row check, combined; pure
+    frames both sources agree on become the row check's references."""
+
+    def __init__(self, switches: SwitchLog, rows: RowCheck | None = None) -> None:
+        self.switches = switches
+        self.rows = rows
+
+    def __call__(self, frame: Frame, dropped_before: int = 0) -> FrameLight:
+        by_time = label_frame(frame, self.switches)
+        if self.rows is None:
+            return FrameLight(by_time.label, by_time.reason, dropped_before=dropped_before)
+        means = row_means(frame.image)
+        verdict = self.rows.check(means)
+        out = combine_labels(frame, by_time, verdict, dropped_before)
+        if out.label in _LIGHT_OF and out.source == "switch_timestamps":
+            self.rows.reference(_LIGHT_OF[out.label], means)
+        return out
 
 
 def take_snapshot(rig: Rig, odometry: Odometry) -> Snapshot:

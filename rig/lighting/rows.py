@@ -1,0 +1,196 @@
+"""The capture side's image check of a frame's light, row by row.
+
+A rolling shutter exposes row r over [t + r·ρ, t + r·ρ + exposure] with
+ρ = readout / rows. A light change at time T therefore lights the rows above
+one way and the rows below the other, with a linear ramp between them: the
+fraction of row r's exposure under the new light is
+
+    w(r) = clip((t + r·ρ + exposure − T) / exposure, 0, 1),
+
+which crosses 1/2 at the row r½ = (T − t − exposure/2) / ρ. Per row we keep the
+mean of B, G and R (means blend linearly with the light, medians do not). With
+the profiles of the last clean white and UV frames as references, w(r) is read
+off the (G − B) profile row by row, a line is fitted to the ramp's rows, and r½
+comes out with sub-row precision, even when the ramp is cut by the frame's edge.
+Without references yet, the rows' colour class (violet = UV) still shows a
+frame with both lights in it, only less precisely.
+
+The row class follows rig.annotate.pairing's chroma test (log((G+8)/(B+8))
+below −0.45 is UV: cheap 395 nm LEDs give every surface a violet cast), applied
+to row means.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from rig.devices import Light
+
+UV_BELOW = -0.45  # row chroma log((G+8)/(B+8)) under this: UV
+DARK_BELOW = 10.0  # row max channel under this: unlit
+LEAK = 0.06  # a row with this much of the other light in it is not pure
+MIN_CONTRAST = 8.0  # rows where white and UV differ less in G − B say nothing about w
+
+_CLASS = (Light.WHITE, Light.UV, Light.OFF)
+
+
+def row_means(image: np.ndarray) -> np.ndarray:
+    """(3, rows) float32: the mean B, G and R of every row."""
+    m = cv2.reduce(np.ascontiguousarray(image), 1, cv2.REDUCE_AVG, dtype=cv2.CV_32F)
+    return np.ascontiguousarray(m.reshape(image.shape[0], 3).T)
+
+
+def row_classes(means: np.ndarray) -> np.ndarray:
+    """Per row 0 white, 1 UV, 2 dark."""
+    b, g = means[0], means[1]
+    chroma = np.log((g + 8.0) / (b + 8.0))
+    value = means.max(axis=0)
+    return np.where(value < DARK_BELOW, 2, np.where(chroma < UV_BELOW, 1, 0))
+
+
+@dataclass(frozen=True)
+class Edge:
+    """A light change seen in a frame: `before` in the rows above, `after` below."""
+
+    before: Light
+    after: Light
+    row: float  # r½, sub-row, may lie outside 0..rows-1 when the ramp is cut
+    precise: bool  # from the weights against references (else from the row classes)
+    rows_fitted: int = 0
+
+    def time(self, t0: float, exposure_s: float, readout_s: float, rows: int) -> float:
+        """When the LEDs changed, from the frame's exposure start and rolling shutter."""
+        return t0 + self.row * readout_s / rows + exposure_s / 2
+
+
+@dataclass(frozen=True)
+class RowVerdict:
+    light: str  # white | uv | dark | mixed
+    reason: str
+    edge: Edge | None = None
+
+
+def _fit_half_row(w: np.ndarray, valid: np.ndarray) -> tuple[float, int] | None:
+    """r½ of a ramp w(r) rising through the frame: a line through its rows."""
+    ramp = valid & (w > 0.04) & (w < 0.96)
+    # the ramp is one run of rows; shorter runs elsewhere are scene noise
+    f = np.concatenate([[False], ramp, [False]])
+    d = np.flatnonzero(f[1:] != f[:-1])
+    runs = list(zip(d[::2], d[1::2], strict=True))
+    rows = np.arange(0)
+    if runs:
+        a0, b0 = max(runs, key=lambda r: r[1] - r[0])
+        rows = np.arange(a0, b0)
+    if rows.size >= 2:
+        a, b = np.polyfit(rows.astype(np.float64), w[rows].astype(np.float64), 1)
+        if a > 1e-6:
+            return (0.5 - b) / a, int(rows.size)
+    # a ramp narrower than two rows: interpolate the crossing
+    idx = np.flatnonzero(valid)
+    if idx.size < 2:
+        return None
+    ws = w[idx]
+    above = np.flatnonzero(ws >= 0.5)
+    if above.size == 0 or above[0] == 0:
+        return None
+    i1 = above[0]
+    r0, r1, w0, w1 = idx[i1 - 1], idx[i1], ws[i1 - 1], ws[i1]
+    return float(r0 + (0.5 - w0) * (r1 - r0) / max(w1 - w0, 1e-6)), 2
+
+
+def _band_from(flags: np.ndarray, top: bool) -> int:
+    """Length of the run of True rows starting at the top (or bottom) edge."""
+    f = flags if top else flags[::-1]
+    off = np.flatnonzero(~f)
+    return int(off[0]) if off.size else int(f.size)
+
+
+class RowCheck:
+    """Checks frames against the last clean white and UV row profiles."""
+
+    def __init__(self, leak: float = LEAK) -> None:
+        self.leak = leak
+        self.refs: dict[Light, np.ndarray] = {}
+
+    def reference(self, light: Light, means: np.ndarray) -> None:
+        """A frame known to be lit by `light` alone (its profile becomes the reference)."""
+        if light in (Light.WHITE, Light.UV):
+            self.refs[light] = (means[1] - means[0]).astype(np.float32)
+
+    def _weights(self, means: np.ndarray, frm: Light, to: Light) -> tuple[np.ndarray, np.ndarray]:
+        a, b = self.refs[frm], self.refs[to]
+        f = means[1] - means[0]
+        d = b - a
+        valid = np.abs(d) >= MIN_CONTRAST
+        w = np.where(valid, (f - a) / np.where(valid, d, 1.0), 0.0)
+        # one row's scene change (a dish edge moving) must not look like a ramp
+        w = cv2.medianBlur(w.astype(np.float32).reshape(-1, 1), 3).ravel()
+        return w, valid
+
+    def _has_refs(self, shape: tuple[int, ...]) -> bool:
+        return all(
+            lt in self.refs and self.refs[lt].shape == shape[1:] for lt in (Light.WHITE, Light.UV)
+        )
+
+    def check(self, means: np.ndarray) -> RowVerdict:
+        n = means.shape[1]
+        cls = row_classes(means)
+        counts = np.bincount(cls, minlength=3)
+        major = int(np.argmax(counts))
+        min_rows = max(2, int(math.ceil(0.01 * n)))
+        top = _band_from(cls != major, top=True)
+        bottom = _band_from(cls != major, top=False)
+        if top >= min_rows or bottom >= min_rows:
+            if top >= bottom:
+                before, after = _CLASS[int(np.bincount(cls[:top]).argmax())], _CLASS[major]
+            else:
+                before, after = _CLASS[major], _CLASS[int(np.bincount(cls[n - bottom :]).argmax())]
+            edge = self._edge(means, before, after, float(top if top >= bottom else n - bottom))
+            return RowVerdict(
+                "mixed",
+                f"rows {'0-' + str(top) if top >= bottom else str(n - bottom) + '-' + str(n)} "
+                f"of {n} lit {(before if top >= bottom else after).value}, the rest "
+                f"{_CLASS[major].value}",
+                edge,
+            )
+        light = _CLASS[major]
+        if light == Light.OFF or not self._has_refs(means.shape):
+            return RowVerdict(
+                {Light.WHITE: "white", Light.UV: "uv", Light.OFF: "dark"}[light], "row colour"
+            )
+        other = Light.UV if light == Light.WHITE else Light.WHITE
+        w, valid = self._weights(means, light, other)
+        leaky = valid & (w > self.leak)
+        top = _band_from(leaky | ~valid, top=True) if valid[:min_rows].any() else 0
+        bottom = _band_from(leaky | ~valid, top=False) if valid[-min_rows:].any() else 0
+        # a band of rows with no contrast is no evidence: count only leaky rows in it
+        top = top if leaky[:top].sum() >= min_rows else 0
+        bottom = bottom if leaky[n - bottom :].sum() >= min_rows else 0
+        if top or bottom:
+            if top >= bottom:
+                edge = self._edge(means, other, light, None)
+                where = f"rows 0-{top}"
+            else:
+                edge = self._edge(means, light, other, None)
+                where = f"rows {n - bottom}-{n}"
+            peak = float(w[:top].max() if top >= bottom else w[n - bottom :].max())
+            return RowVerdict(
+                "mixed",
+                f"{where} of {n} have up to {100 * peak:.0f}% {other.value} light in a "
+                f"{light.value} frame",
+                edge,
+            )
+        return RowVerdict(light.value if light != Light.OFF else "dark", "rows against references")
+
+    def _edge(self, means: np.ndarray, before: Light, after: Light, coarse: float | None) -> Edge:
+        lit = (Light.WHITE, Light.UV)
+        if before in lit and after in lit and before != after and self._has_refs(means.shape):
+            w, valid = self._weights(means, before, after)
+            fit = _fit_half_row(w, valid)
+            if fit is not None:
+                return Edge(before, after, fit[0], True, fit[1])
+        return Edge(before, after, coarse if coarse is not None else 0.0, False)
