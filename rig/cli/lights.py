@@ -190,3 +190,140 @@ def status(
         raise click.ClickException(str(e)) from None
     finally:
         dev.release()
+
+
+@lights.command(help="Measure the light latency, its jitter and the camera's readout.")
+@click.option(
+    "--config", "config_path", required=True, type=click.Path(dir_okay=False), help="rig.toml"
+)
+@click.option("--sim", is_flag=True, help="Calibrate the simulated rig (its LEDs' own latency).")
+@click.option(
+    "--write",
+    "write_path",
+    type=click.Path(dir_okay=False),
+    help="Write a copy of the config with the measured figures.",
+)
+@click.option(
+    "--switches",
+    type=click.IntRange(6, 10000),
+    default=100,
+    show_default=True,
+    help="How many switches to time.",
+)
+@click.option("--dish", help="Dish in view with --sim (default: the catalog's first).")
+@stopping_on_signals
+def calibrate(
+    config_path: str, sim: bool, write_path: str | None, switches: int, dish: str | None
+) -> None:
+    """Switch the lights at known times, find in each frame the switch splits the row
+    where the light changes (the rolling shutter turns rows into times), and print
+    the request→LED latency (mean, jitter) and the readout with their uncertainty.
+
+    Keep the scene still and the lights the only thing changing. Takes about
+    `switches` × 6 frames (20 s at 30 fps by default), more when the configured
+    latency is long (each switch waits for the last one's change to be seen).
+
+    \b
+    Example:
+      rig lights calibrate --config rig.toml --write rig-calibrated.toml
+      rig lights calibrate --sim --config examples/sim.toml
+    """
+    from pathlib import Path
+
+    from rig.config import ConfigError, load_config
+    from rig.devices import DeviceError
+    from rig.lighting.calibrate import CalibrationError, fit, measure, refer_to_measured_readout
+
+    try:
+        cfg = load_config(config_path)
+    except ConfigError as e:
+        raise click.ClickException(str(e)) from None
+    camera, lights_dev, clock, close = _calibration_devices(cfg, sim, dish)
+    try:
+        samples, sent = measure(
+            camera,
+            lights_dev,
+            clock,
+            switches=switches,
+            settle_s=max(0.5, 2 * cfg.lights.latency_ms / 1e3 + 0.1),
+        )
+        last = camera.read()
+        cal = fit(samples, cfg.camera.height, cfg.camera.exposure_ms / 1e3, sent)
+        cal = refer_to_measured_readout(
+            cal, last, cfg.camera.exposure_ms / 1e3, getattr(camera, "stamp", None)
+        )
+    except (CalibrationError, DeviceError) as e:
+        raise click.ClickException(f"calibration failed: {e}") from None
+    finally:
+        close()
+    click.echo(f"calibrated {cfg.path}{' (simulated rig)' if sim else ''}:")
+    for line in cal.lines():
+        click.echo(f"  {line}")
+    li = cfg.lights
+    click.echo(
+        f"  configured: latency {li.latency_ms:g} ms, jitter {li.jitter_ms:g} ms, "
+        f"readout {cfg.camera.readout_ms:g} ms"
+    )
+    if write_path:
+        from rig.emulate import rewrite_urls
+        from rig.lighting.calibrate import write_figures
+
+        values: dict[str, dict[str, float]] = {
+            "lights": {"latency_ms": cal.latency_s * 1e3, "jitter_ms": cal.jitter_s * 1e3},
+            "camera": {"readout_ms": cal.readout_s * 1e3},
+        }
+        if sim:
+            # the simulated LEDs keep the truth they had, whatever the figures say
+            s = cfg.sim
+            values["sim"] = {
+                "led_latency_ms": li.latency_ms if s.led_latency_ms is None else s.led_latency_ms,
+                "led_jitter_ms": li.jitter_ms if s.led_jitter_ms is None else s.led_jitter_ms,
+                "readout_ms": cfg.camera.readout_ms if s.readout_ms is None else s.readout_ms,
+            }
+        text = write_figures(cfg.raw_toml, values)
+        text = rewrite_urls(text, {}, catalog=cfg.catalog.path)
+        Path(write_path).write_text(text)
+        click.echo(f"config with these figures written to {write_path}")
+
+
+def _calibration_devices(cfg: Any, sim: bool, dish_name: str | None) -> Any:
+    """(camera, lights, clock, close) for calibration; close switches the lights off."""
+    from rig.config import ConfigError
+    from rig.devices import DeviceError
+
+    if sim:
+        from rig.rig import open_sim_rig
+        from rig.robots.select import choose_robot
+
+        try:
+            d = cfg.catalog.get(dish_name) if dish_name else cfg.catalog.dishes[0]
+            robot = choose_robot(d, cfg.robots)
+        except (ConfigError, ValueError) as e:
+            raise click.ClickException(str(e)) from None
+        rig = open_sim_rig(cfg, d, robot, use_tilt=False)
+        return rig.camera, rig.lights, rig.clock, rig.close
+    from rig.camera import open_camera
+    from rig.clock import SystemClock
+    from rig.lighting import open_lights
+
+    for key, url in (("lights.url", cfg.lights.url), ("camera.url", cfg.camera.url)):
+        if url == "sim":
+            raise click.ClickException(f"{cfg.path}: [{key}] is 'sim': give --sim, or the URL")
+    clock = SystemClock()
+    try:
+        lights_dev = open_lights(cfg.lights, clock)
+    except DeviceError as e:
+        raise click.ClickException(f"cannot open the lights: {e}") from None
+    try:
+        camera = open_camera(cfg.camera, clock)
+    except DeviceError as e:
+        lights_dev.close()
+        raise click.ClickException(f"cannot open the camera: {e}") from None
+
+    def close() -> None:
+        try:
+            lights_dev.close()
+        finally:
+            camera.close()
+
+    return camera, lights_dev, clock, close

@@ -61,6 +61,7 @@ class Edge:
     row: float  # r½, sub-row, may lie outside 0..rows-1 when the ramp is cut
     precise: bool  # from the weights against references (else from the row classes)
     rows_fitted: int = 0
+    slope: float = 0.0  # d w / d row on the ramp = ρ / exposure (0 when not fitted)
 
     def time(self, t0: float, exposure_s: float, readout_s: float, rows: int) -> float:
         """When the LEDs changed, from the frame's exposure start and rolling shutter."""
@@ -74,7 +75,7 @@ class RowVerdict:
     edge: Edge | None = None
 
 
-def _fit_half_row(w: np.ndarray, valid: np.ndarray) -> tuple[float, int] | None:
+def _fit_half_row(w: np.ndarray, valid: np.ndarray) -> tuple[float, int, float] | None:
     """r½ of a ramp w(r) rising through the frame: a line through its rows."""
     ramp = valid & (w > 0.04) & (w < 0.96)
     # the ramp is one run of rows; shorter runs elsewhere are scene noise
@@ -88,7 +89,7 @@ def _fit_half_row(w: np.ndarray, valid: np.ndarray) -> tuple[float, int] | None:
     if rows.size >= 2:
         a, b = np.polyfit(rows.astype(np.float64), w[rows].astype(np.float64), 1)
         if a > 1e-6:
-            return (0.5 - b) / a, int(rows.size)
+            return (0.5 - b) / a, int(rows.size), float(a)
     # a ramp narrower than two rows: interpolate the crossing
     idx = np.flatnonzero(valid)
     if idx.size < 2:
@@ -99,7 +100,7 @@ def _fit_half_row(w: np.ndarray, valid: np.ndarray) -> tuple[float, int] | None:
         return None
     i1 = above[0]
     r0, r1, w0, w1 = idx[i1 - 1], idx[i1], ws[i1 - 1], ws[i1]
-    return float(r0 + (0.5 - w0) * (r1 - r0) / max(w1 - w0, 1e-6)), 2
+    return float(r0 + (0.5 - w0) * (r1 - r0) / max(w1 - w0, 1e-6)), 2, 0.0
 
 
 def _band_from(flags: np.ndarray, top: bool) -> int:
@@ -192,5 +193,5 @@ class RowCheck:
             w, valid = self._weights(means, before, after)
             fit = _fit_half_row(w, valid)
             if fit is not None:
-                return Edge(before, after, fit[0], True, fit[1])
+                return Edge(before, after, fit[0], True, fit[1], fit[2])
         return Edge(before, after, coarse if coarse is not None else 0.0, False)
