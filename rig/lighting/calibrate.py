@@ -181,9 +181,10 @@ def measure(
         if line is None:
             t_req = now + rng.random() * period  # any phase, until a first line is known
         else:
-            # aim near the top and the bottom row alternately: the widest spread of
-            # points pins the line's slope (the readout) best
-            row = rows * (0.12 if j % 2 else 0.88) + rng.uniform(-0.06, 0.06) * rows
+            # aim near the top and the bottom alternately: a wide spread of points pins
+            # the line's slope (the readout), and far enough inside that jitter rarely
+            # pushes a change out of the frame (dropping those would bias the slope)
+            row = rows * (0.2 if j % 2 else 0.8) + rng.uniform(-0.04, 0.04) * rows
             m = 1
             while True:
                 t_change = frame.t + m * period + frame.exposure_s / 2
@@ -199,8 +200,9 @@ def measure(
             frame = camera.read()
             v = check.check(row_means(frame.image))
             e = v.edge
-            n = frame.image.shape[0]
-            if e is not None and e.precise and e.after == current and 0 <= e.row < n:
+            # r½ may lie outside the frame when its ramp is cut: still a good point, and
+            # keeping it avoids a selection bias on the jitter at the frame's edges
+            if e is not None and e.precise and e.after == current:
                 samples.append(Sample(t_req, frame.t, e.row, current, e.slope))
         if j >= 11 and j % 4 == 3 and len(samples) >= 6:
             try:
