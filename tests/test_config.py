@@ -87,9 +87,30 @@ def test_light_latency_that_spoils_every_pair_is_warned_about(tmp_path):
     from rig.sweep import timing_warnings
 
     assert timing_warnings(load_config(small_config(tmp_path))) == []
-    cfg = load_config(_edit(tmp_path, "latency_ms = 3", "latency_ms = 25"))
-    (w,) = timing_warnings(cfg)
-    assert "[lights.latency_ms]" in w and "no pairs" in w
+    # phase-locked switching aims at mid-gap whatever the latency
+    assert timing_warnings(load_config(_edit(tmp_path, "latency_ms = 3", "latency_ms = 25"))) == []
+    # requested on delivery, a 25 ms latency lands in the next exposure
+    late = 'latency_ms = 25\ncontrol = "frame_locked"'
+    (w,) = timing_warnings(load_config(_edit(tmp_path, "latency_ms = 3", late)))
+    assert "[lights.latency_ms]" in w and "no pairs" in w and "into the next exposure" in w
+    # one period later it lands 1 ms after the readout: inside the guard, the other edge
+    one = 'latency_ms = 33.3\ncontrol = "frame_locked"'
+    (w,) = timing_warnings(load_config(_edit(tmp_path, "latency_ms = 3", one)))
+    assert "within the 2 ms guard" in w
+    # the jitter too large for the gap: what fits is named, for the configured rate
+    (w,) = timing_warnings(load_config(_edit(tmp_path, "latency_ms = 3", "jitter_ms = 3")))
+    assert "[lights.jitter_ms]" in w and "every_n_frames = " in w and "fps <=" in w
+    # and for what an opened camera reports (a real camera's fps read back)
+    (w,) = timing_warnings(load_config(small_config(tmp_path)), fps=60.0)
+    assert "no dark gap" in w
+
+
+def test_exposure_and_readout_beyond_the_period_refused_for_every_camera(tmp_path):
+    p = _edit(tmp_path, "fps = 30", "fps = 60")
+    p.write_text(p.read_text().replace('url = "sim"', 'url = "opencv://0"', 1))
+    with pytest.raises(ConfigError) as e:
+        load_config(p)
+    assert "[camera.exposure_ms]" in str(e.value) and "no dark gap" in str(e.value)
 
 
 def test_catalog_errors(tmp_path):

@@ -14,6 +14,8 @@
       ?pace=1                  deliver in real time (clock.sleep) instead of at once
       ?loop=1                  start again at the end instead of raising EndOfStream
       ?start=S                 t of frame 0 (default clock.now() at open)
+      ?drop=5,17               lose these frame numbers (no frame, a sequence gap)
+      ?drop_every=K            lose every K-th frame
 
 `camera.zed_left_eye = true` makes either source expect a side-by-side frame
 twice `camera.width` wide and keep the left half. Frames are CapturedFrame
@@ -33,7 +35,7 @@ if TYPE_CHECKING:
     from rig.config import CameraConfig
 
 _OPENCV_OPTIONS = {"api", "stamp", "fourcc"}
-_FILE_OPTIONS = {"pace", "loop", "start"}
+_FILE_OPTIONS = {"pace", "loop", "start", "drop", "drop_every"}
 
 
 def open_camera(cfg: CameraConfig, clock: Clock | None = None) -> OpenCvCamera | FileCamera:
@@ -103,8 +105,23 @@ def open_camera(cfg: CameraConfig, clock: Clock | None = None) -> OpenCvCamera |
                 raise DeviceError(
                     f"camera {url}: start={query['start']!r} is not a number"
                 ) from None
+        try:
+            drop = frozenset(int(x) for x in query.get("drop", "").split(",") if x.strip())
+            drop_every = int(query.get("drop_every", "0"))
+        except ValueError:
+            raise DeviceError(
+                f"camera {url}: drop= takes frame numbers (drop=5,17), drop_every= an integer"
+            ) from None
         return FileCamera(
-            url, unquote(parts.path), cfg, clock, pace=flag("pace"), loop=flag("loop"), start=start
+            url,
+            unquote(parts.path),
+            cfg,
+            clock,
+            pace=flag("pace"),
+            loop=flag("loop"),
+            start=start,
+            drop=drop,
+            drop_every=max(0, drop_every),
         )
     raise DeviceError(
         f"camera {url}: expected opencv://INDEX, opencv:///dev/videoN or file:///PATH"

@@ -7,7 +7,9 @@ Sources: a video file OpenCV can decode (`file:///data/run.mp4`), a directory
 (every .png/.jpg/.jpeg/.bmp/.tif/.tiff in it, sorted by name) or a glob
 (`file:///data/frames/*.png`). With `pace=True` read() sleeps on the clock until
 each frame's time, like a live camera (instant on a SimClock). With `loop=True`
-the source restarts at its end; otherwise read() raises EndOfStream.
+the source restarts at its end; otherwise read() raises EndOfStream. `drop`
+(sequence numbers) and `drop_every=K` lose frames on purpose: their number and
+time pass with no frame delivered, as when a camera misses a buffer.
 """
 
 from __future__ import annotations
@@ -42,8 +44,14 @@ class FileCamera(CameraGeometry):
         pace: bool = False,
         loop: bool = False,
         start: float | None = None,
+        drop: frozenset[int] = frozenset(),
+        drop_every: int = 0,
     ) -> None:
         self._init_geometry(url, cfg)
+        # frames to lose on purpose, as a camera that misses a buffer does: their
+        # sequence number and time pass without a frame (tests of drop counting)
+        self.drop = drop
+        self.drop_every = drop_every
         self.pace = pace
         self.loop = loop
         self._clock = clock
@@ -91,7 +99,14 @@ class FileCamera(CameraGeometry):
         ok, image = self._cap.read()
         return image if ok else None
 
+    def _dropped(self, seq: int) -> bool:
+        return seq in self.drop or (self.drop_every > 0 and seq % self.drop_every == 0 and seq > 0)
+
     def read(self) -> CapturedFrame:
+        while self._dropped(self._seq):
+            self._seq += 1
+            if self._next_image() is not None:
+                self._index += 1
         image = self._next_image()
         if image is None and self.loop and self._index > 0:
             self._rewind()

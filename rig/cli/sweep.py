@@ -114,6 +114,7 @@ def sweep(
     from rig.rig import open_real_rig, open_sim_rig
     from rig.robots.select import NoRobotForDish, choose_robot
     from rig.sweep import check_geometry, run_sweep, timing_warnings
+    from rig.sweep.checks import reported_timing
 
     try:
         cfg = load_config(config_path)
@@ -149,6 +150,9 @@ def sweep(
     except Exception as e:
         raise click.ClickException(f"opening the rig failed: {e}") from None
 
+    reported = reported_timing(rig.camera)
+    for warning in timing_warnings(cfg, **reported) if reported else []:
+        click.echo(f"warning: {warning}", err=True)
     click.echo(
         f"sweeping {d.name} on {robot.name} ({robot.kind}{', tilting' if rig.tilt else ''})"
         f"{' in simulation' if sim else ''} → {out}",
@@ -182,8 +186,10 @@ def sweep(
         f"recorded {p.frames} frames "
         f"({p.by_light['white']} white, {p.by_light['uv']} uv, {p.by_light['mixed']} mixed, "
         f"{p.by_light['dark']} dark), {p.pairs} pairs, coverage {100 * p.coverage:.1f}% "
-        f"in {p.t_elapsed:.1f} s of rig time"
+        f"in {p.t_elapsed:.1f} s of rig time, {p.dropped} frames dropped by the camera"
     )
+    for warning in res.light_warnings:
+        click.echo(f"warning: lights: {warning}", err=True)
     for prob in res.safe_stop_problems + problems:
         click.echo(f"warning: safe stop: {prob}", err=True)
     click.echo(f"session: {out}")
