@@ -159,47 +159,68 @@ class SwitchRequest:
 
 
 class LatencyTracker:
-    """The request-to-LED latency, mean and jitter, kept up to date from measurements.
+    """The request-to-LED latency, mean and jitter (σ), kept up to date from what
+    the switches did.
 
-    A measurement is a light change the image pinned down (the transition row of a
-    mixed frame turned into a time) minus the request that caused it. With the switch
-    aimed at mid-gap only the tails of the jitter spill into frames, early and late
-    about equally, so their running mean stays on the true latency; the jitter is
-    estimated from how often switches spill (the tails' share), not from their spread."""
+    An exact measurement is a light change the image pinned down inside a frame,
+    minus the request that caused it. With switches aimed at mid-gap only the
+    jitter's tails spill into frames, early and late about equally, so a running
+    mean of the measurements stays on the true latency; its gain is small because
+    each tail sample lies half a gap off the mean (a large gain throws the aim
+    about by a millisecond on every tail, which a narrow gap pays for). The jitter
+    comes from how often switches spill (the tails' share of all landings), not
+    from the spread of the tails. (A maximum-likelihood fit over exact values and
+    the in-gap landings' intervals was tried: with a handful of tails per window
+    it moved the aim more than this, and kept fewer frames pure.)"""
 
     def __init__(
-        self, mean_s: float, jitter_s: float, gain: float = 0.25, window: int = 120
+        self, mean_s: float, jitter_s: float, gain: float = 0.1, window: int = 120
     ) -> None:
         self.mean_s = mean_s
         self.jitter_s = jitter_s
         self.prior_jitter_s = jitter_s
         self.gain = gain
-        self.samples = 0
+        self.samples = 0  # exact measurements so far
         self._spills: deque[bool] = deque(maxlen=window)
         self.last_sample_s: float | None = None
 
-    def measured(self, latency_s: float, limit_s: float) -> None:
-        """One measurement; a step larger than `limit_s` is clipped to it (one wrong
-        transition row must not throw the schedule off by a period)."""
-        step = max(-limit_s, min(limit_s, latency_s - self.mean_s))
+    def measured(self, latency_s: float, span_s: float) -> None:
+        """An exact measurement. One step moves the mean by at most a quarter of
+        `span_s` (the switches' same-light spacing), so one wrong transition row
+        cannot throw the schedule off, while an unlocked estimate still converges
+        in a few dozen frames (when unlocked, every frame is a measurement)."""
+        limit = span_s / 4
+        step = max(-limit, min(limit, latency_s - self.mean_s))
         self.mean_s = max(0.0, self.mean_s + self.gain * step)
         self.samples += 1
         self.last_sample_s = latency_s
+        self._resolved(True)
 
-    def switch_resolved(self, spilled: bool, gap_s: float) -> None:
-        """A switch whose landing is known: inside a frame (spilled) or in the gap."""
+    def landed_between(self, lo_s: float, hi_s: float, span_s: float) -> None:
+        """A switch that landed in a gap (the latency was in [lo_s, hi_s])."""
+        self._resolved(False)
+
+    def spilled_unmeasured(self) -> None:
+        self._resolved(True)
+
+    def _resolved(self, spilled: bool) -> None:
         self._spills.append(spilled)
+        self._gap_jitter()
+
+    def _gap_jitter(self) -> None:
         n = len(self._spills)
-        if n < 20:
+        if n < 20 or self.gap_s <= 0:
             return
         p = sum(self._spills) / n
-        if p <= 0.5 / n or gap_s <= 0:
+        if p <= 0.5 / n:
             self.jitter_s = min(self.prior_jitter_s, self.jitter_s)
             return
-        # beyond a half the schedule is off centre (the latency estimate is wrong), and
-        # the spill rate says nothing about the jitter
+        # beyond a half the aim is off (the mean is wrong): the spill rate says
+        # nothing about the jitter then
         z = _NORMAL.inv_cdf(1 - min(p, 0.5) / 2)
-        self.jitter_s = (gap_s / 2) / z
+        self.jitter_s = (self.gap_s / 2) / z
+
+    gap_s: float = 0.0  # set by the schedule: the gap the spills are counted against
 
     @property
     def spill_rate(self) -> float:
@@ -230,6 +251,7 @@ class PhaseLockedSchedule:
         self.latency = latency
         self.late_frac = late_frac
         self.frames = FrameClock(timing.period_s)
+        latency.gap_s = timing.gap_s
         self.requested = Light.OFF
         self.next_frame = 1  # first frame number not yet provided for
         self.skipped = 0
@@ -246,7 +268,9 @@ class PhaseLockedSchedule:
 
     def frame(self, seq: int, t: float) -> int:
         """A frame was read; returns the frames dropped before it."""
-        return self.frames.observe(seq, t)
+        dropped = self.frames.observe(seq, t)
+        self.latency.gap_s = self.gap_s
+        return dropped
 
     def target(self, k: int) -> float:
         """Middle of the gap before frame number k."""
@@ -291,5 +315,5 @@ class PhaseLockedSchedule:
         # a change further off than half the same-light spacing is not this request's
         if best is None or abs(best[0]) > self.every_n * self.frames.period_s:
             return None
-        self.latency.measured(best[1], limit_s=max(self.gap_s, self.frames.period_s / 4))
+        self.latency.measured(best[1], span_s=self.every_n * self.frames.period_s)
         return best[1]

@@ -156,7 +156,9 @@ class PhaseLockedLights:
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
         self._mixed: dict[int, bool] = {}  # frame number -> labelled mixed
-        self._pending: list[SwitchRequest] = []  # sent, landing not yet known
+        self._pending: list[tuple[float, SwitchRequest]] = []  # sent, landing not yet known
+        self._frame_t: dict[int, float] = {}  # frame number -> exposure start
+        self._measured: set[int] = set()  # frames whose switch was measured exactly
         self._last_k = -1
         self._warned = False
 
@@ -201,6 +203,8 @@ class PhaseLockedLights:
         if light.edge_t is not None and light.edge_light is not None:
             got = sched.measured(light.edge_t, light.edge_light)
             if got is not None:
+                # the switch for this frame (landed late) or the next (landed early)
+                self._measured.update((k, k + 1))
                 self.switches.latency_s = tr.mean_s
                 if self.on_estimate is not None:
                     self.on_estimate(
@@ -212,14 +216,25 @@ class PhaseLockedLights:
                         samples=tr.samples,
                         spill_rate=tr.spill_rate,
                     )
-        still: list[SwitchRequest] = []
-        for req in self._pending:
-            if req.frame <= k:  # both frames around its gap have been seen
-                spilled = self._mixed.get(req.frame - 1, False) or self._mixed.get(req.frame, False)
-                tr.switch_resolved(spilled, sched.gap_s)
-            else:
-                still.append(req)
+        self._frame_t[k] = frame.t
+        self._frame_t.pop(k - 64, None)
+        still: list[tuple[float, SwitchRequest]] = []
+        t = self.timing
+        span = self.every_n * sched.frames.period_s
+        leak = 0.06 * t.exposure_s  # what the image cannot see at a frame's edge
+        for t_sent, req in self._pending:
+            if req.frame > k:
+                still.append((t_sent, req))
+                continue
+            before, after = self._frame_t.get(req.frame - 1), self._frame_t.get(req.frame)
+            if self._mixed.get(req.frame - 1, False) or self._mixed.get(req.frame, False):
+                if req.frame not in self._measured:
+                    tr.spilled_unmeasured()
+            elif before is not None and after is not None:
+                lo = before + t.exposure_s + t.readout_s - leak - t_sent
+                tr.landed_between(lo, after + leak - t_sent, span)
         self._pending = still
+        self._measured = {f for f in self._measured if f > k - 64}
         self.switches.guard_s = max(0.002, 2 * tr.jitter_s)
         if not self._warned and tr.resolved >= 60:
             self._warn_if_spilling()
@@ -257,7 +272,7 @@ class PhaseLockedLights:
         with self._cond:
             self.schedule.sent(req, sw.t)
             if req.frame > 0:
-                self._pending.append(req)
+                self._pending.append((sw.t, req))
         self.switches.add(sw.t, sw.light)
         self.on_switch(sw)
 

@@ -100,7 +100,7 @@ def test_measurements_pull_the_latency_to_the_truth_and_clip_wild_ones():
     sched.start()
     sched.frame(0, 0.0)
     truth = 0.016
-    for _ in range(30):
+    for _ in range(80):
         req = sched.next_request(0.0 if not sched.issued else sched.issued[-1][0])
         assert req is not None
         sched.sent(req, req.t)
