@@ -35,7 +35,7 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
     pairer = Pairer(period)
     pairs = 0
     t0 = t1 = None
-    frames = 0
+    frames = dropped = 0
     checker = LightChecker(LightModel())
     stream = FrameStream(reader)
     positions: list[tuple[float, float]] = []
@@ -47,6 +47,7 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
         by_label[lab if lab != "unknown" else "unlabelled"] += 1
         if fr.meta:
             sources[str(fr.meta.get("light_source", ""))] += 1
+            dropped += int(fr.meta.get("dropped_before") or 0)
         light = lab
         if images and fr.image_b64 is not None:
             feats, _ = frame_features(fr.image_b64, cam.width if cam else 1280)
@@ -96,6 +97,7 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
         "keypoints": dish.get("keypoints"),
         "camera": {"width": cam.width, "height": cam.height, "fps": cam.fps} if cam else None,
         "frames": frames,
+        "dropped_frames": dropped,
         "duration_s": round((t1 - t0), 3) if t0 is not None and t1 is not None else 0.0,
         "frames_by_label": dict(by_label),
         "label_sources": dict(sources),
@@ -141,6 +143,7 @@ def inspect(session: Path, images: bool, as_json: bool) -> None:
         c = r["camera"]
         click.echo(f"camera: {c['width']}x{c['height']} at {c['fps']} fps")
     click.echo(f"frames: {r['frames']} over {r['duration_s']} s")
+    click.echo(f"dropped by the camera (before recorded frames): {r['dropped_frames']}")
     click.echo(
         "by label: " + ", ".join(f"{k} {v}" for k, v in sorted(r["frames_by_label"].items()))
     )

@@ -32,6 +32,7 @@ def test_sweep_cli_records_and_reports(tmp_path):
     )
     assert r.exit_code == 0, r.output
     assert "recorded 30 frames" in r.output
+    assert "0 frames dropped by the camera" in r.output
     assert f"session: {out}" in r.output
     assert SessionReader(out).topics_present()[ch.IMAGE] == 30
     # refuses to overwrite without --force
