@@ -103,7 +103,7 @@ def fit(samples: list[Sample], rows: int, exposure_s: float, switches: int = 0) 
         keep = new
     xs, ys = x[keep], y[keep]
     n = xs.size
-    b, a = np.polyfit(xs, ys, 1)
+    b, a = (float(v) for v in np.polyfit(xs, ys, 1))
     if b <= 0:
         raise CalibrationError("the light changes move up the frame as the switch gets later")
     res = ys - (a + b * xs)
@@ -117,13 +117,25 @@ def fit(samples: list[Sample], rows: int, exposure_s: float, switches: int = 0) 
     jitter = math.sqrt(s2) / b
     slopes = [s.slope for s, k in zip(samples, keep, strict=True) if k and s.slope > 0]
     ramp = rows * exposure_s * float(np.median(slopes)) if len(slopes) >= 3 else None
+    readout, readout_err = rows / b, rows * math.sqrt(var_b) / b**2
+    if ramp is not None and readout_err > 0.02 * readout:
+        # jitter comparable to the readout leaves the line's slope loose: take the
+        # readout from the ramps' width instead (it needs the exposure, but no
+        # jitter enters it) and the latency with that slope fixed
+        readout, rho = ramp, ramp / rows
+        lat = ys * rho + exposure_s / 2 - xs
+        latency = float(np.mean(lat))
+        var_l = float(np.var(lat, ddof=1)) / n
+        jitter = float(np.std(lat, ddof=1))
+        ramps = [s.slope * exposure_s * rows for s, k in zip(samples, keep, strict=True) if k]
+        readout_err = float(np.std([r for r in ramps if r > 0], ddof=1)) / math.sqrt(len(slopes))
     return Calibration(
-        latency_s=float(latency),
+        latency_s=max(0.0, float(latency)),  # the LEDs cannot change before the request
         latency_err_s=math.sqrt(max(var_l, 0.0)),
-        jitter_s=jitter,
+        jitter_s=float(jitter),
         jitter_err_s=jitter / math.sqrt(2 * max(n - 2, 1)),
-        readout_s=float(rows / b),
-        readout_err_s=float(rows * math.sqrt(var_b) / b**2),
+        readout_s=float(readout),
+        readout_err_s=float(readout_err),
         samples=int(n),
         switches=switches,
         rejected=int(x.size - n),

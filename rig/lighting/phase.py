@@ -234,10 +234,14 @@ class LatencyTracker:
 class PhaseLockedSchedule:
     """When to request each switch so that it lands in the middle of a gap.
 
-    The light pattern is by camera frame number: `scheduled_light(k, every_n)`.
-    A request whose time has passed by more than `late_frac` of the gap is
-    given up (it would land in a frame): the light then stays for one more
-    pattern step, which costs a pair but never a mixed frame."""
+    The light pattern is by camera frame number: `warmup` white frames, `warmup` UV
+    frames, then `scheduled_light(k, every_n)`. The warm-up gives the image check
+    clean frames of each light to compare against before the latency is known
+    (with a wrong latency every alternating frame may be mixed, and a mixed frame
+    shows its transition row only roughly without them). A request whose time has
+    passed by more than `late_frac` of the gap is given up (it would land in a
+    frame): the light then stays for one more pattern step, which costs a pair but
+    never a mixed frame."""
 
     def __init__(
         self,
@@ -245,8 +249,10 @@ class PhaseLockedSchedule:
         every_n: int,
         latency: LatencyTracker,
         late_frac: float = 0.25,
+        warmup: int = 6,
     ) -> None:
         self.timing = timing
+        self.warmup = warmup
         self.every_n = every_n
         self.latency = latency
         self.late_frac = late_frac
@@ -261,9 +267,16 @@ class PhaseLockedSchedule:
     def gap_s(self) -> float:
         return self.frames.period_s - self.timing.exposure_s - self.timing.readout_s
 
+    def light_for(self, k: int) -> Light:
+        """The light frame number k is meant to have."""
+        w = self.warmup
+        if k < 2 * w:
+            return Light.WHITE if k < w else Light.UV
+        return scheduled_light(k - 2 * w, self.every_n)
+
     def start(self) -> Light:
         """The light for frame 0, set before it is exposed."""
-        self.requested = scheduled_light(0, self.every_n)
+        self.requested = self.light_for(0)
         return self.requested
 
     def frame(self, seq: int, t: float) -> int:
@@ -284,7 +297,7 @@ class PhaseLockedSchedule:
         slack = self.late_frac * max(self.gap_s, 0.0)
         k = max(self.next_frame, self.frames.k + 1 - 8)
         for _ in range(4 * self.every_n + 64):
-            light = scheduled_light(k, self.every_n)
+            light = self.light_for(k)
             if light != self.requested:
                 target = self.target(k)
                 t_req = target - self.latency.mean_s
@@ -312,8 +325,9 @@ class PhaseLockedSchedule:
             err = edge_t - (t_sent + self.latency.mean_s)
             if best is None or abs(err) < abs(best[0]):
                 best = (err, edge_t - t_sent)
-        # a change further off than half the same-light spacing is not this request's
-        if best is None or abs(best[0]) > self.every_n * self.frames.period_s:
+        # the nearest sent request of that light: within half the same-light spacing
+        # of the estimate, or (the estimate far off, unlocked) the last one before it
+        if best is None:
             return None
         self.latency.measured(best[1], span_s=self.every_n * self.frames.period_s)
         return best[1]

@@ -139,13 +139,14 @@ class PhaseLockedLights:
         on_estimate: OnEstimate | None = None,
         *,
         realtime: bool,
+        warmup: int = 6,
     ) -> None:
         self.lights = lights
         self.clock = clock
         self.timing = timing
         self.every_n = every_n_frames
         self.tracker = LatencyTracker(latency_s, jitter_s)
-        self.schedule = PhaseLockedSchedule(timing, every_n_frames, self.tracker)
+        self.schedule = PhaseLockedSchedule(timing, every_n_frames, self.tracker, warmup=warmup)
         self.switches = SwitchLog(latency_s, guard_s=max(0.002, 2 * jitter_s))
         self.on_switch = on_switch
         self.on_estimate = on_estimate

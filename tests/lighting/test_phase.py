@@ -50,7 +50,7 @@ def test_sequence_gap_counts_as_a_drop_even_on_time():
 def test_requests_land_mid_gap_for_any_latency(latency_periods):
     p = TIMING.period_s
     lat = latency_periods * p
-    sched = PhaseLockedSchedule(TIMING, 1, LatencyTracker(lat, 0.001))
+    sched = PhaseLockedSchedule(TIMING, 1, LatencyTracker(lat, 0.001), warmup=0)
     sched.start()
     landed: list[tuple[int, float, Light]] = []
     now = 0.0
@@ -73,7 +73,7 @@ def test_requests_land_mid_gap_for_any_latency(latency_periods):
 
 
 def test_a_request_too_late_is_given_up_rather_than_sent_into_a_frame():
-    sched = PhaseLockedSchedule(TIMING, 1, LatencyTracker(0.0, 0.001))
+    sched = PhaseLockedSchedule(TIMING, 1, LatencyTracker(0.0, 0.001), warmup=0)
     sched.start()
     sched.frame(0, 1.0)
     late = 1.0 + TIMING.period_s  # frame 1 already exposing: its switch can't land
@@ -83,7 +83,7 @@ def test_a_request_too_late_is_given_up_rather_than_sent_into_a_frame():
 
 
 def test_every_n_frames_switches_once_per_n():
-    sched = PhaseLockedSchedule(TIMING, 3, LatencyTracker(0.01, 0.001))
+    sched = PhaseLockedSchedule(TIMING, 3, LatencyTracker(0.01, 0.001), warmup=0)
     sched.start()
     sched.frame(0, 0.0)
     frames = []
@@ -96,7 +96,7 @@ def test_every_n_frames_switches_once_per_n():
 
 
 def test_measurements_pull_the_latency_to_the_truth_and_clip_wild_ones():
-    sched = PhaseLockedSchedule(TIMING, 1, LatencyTracker(0.010, 0.001))
+    sched = PhaseLockedSchedule(TIMING, 1, LatencyTracker(0.010, 0.001), warmup=0)
     sched.start()
     sched.frame(0, 0.0)
     truth = 0.016
@@ -158,7 +158,9 @@ def test_thread_driver_sends_on_time_and_the_caller_never_waits():
     hub = _Hub(clock)
     timing = CameraTiming(0.05, 0.01, 0.02)  # a 20 ms gap: generous for a loaded machine
     lat = 0.03
-    ctl = PhaseLockedLights(hub, clock, timing, 1, lat, 0.001, lambda sw: None, None, realtime=True)
+    ctl = PhaseLockedLights(
+        hub, clock, timing, 1, lat, 0.001, lambda sw: None, None, realtime=True, warmup=0
+    )
     ctl.begin()
     t0 = clock.now() + 0.01
     slowest = 0.0
@@ -182,3 +184,12 @@ def test_thread_driver_sends_on_time_and_the_caller_never_waits():
     assert len(late) >= 10
     # a thread's wake-up is late by scheduling noise only (generous: a shared machine)
     assert np.median(late) < 0.004 and min(late) > -0.0005
+
+
+def test_warm_up_holds_each_light_before_alternating():
+    sched = PhaseLockedSchedule(TIMING, 1, LatencyTracker(0.0, 0.001), warmup=4)
+    assert [sched.light_for(k).value for k in range(11)] == ["white"] * 4 + ["uv"] * 4 + [
+        "white",
+        "uv",
+        "white",
+    ]

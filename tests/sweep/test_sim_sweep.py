@@ -49,7 +49,8 @@ def test_every_frame_recorded_with_metadata_and_truth(tmp_path):
     counts = reader.topics_present()
     assert counts[ch.IMAGE] == counts[ch.FRAME] == counts[ch.TRUTH] == 90
     assert counts[ch.ROBOT] == counts[ch.GUIDE] == counts[ch.TILT] == 90
-    assert counts[ch.LIGHTS] >= 90  # one switch per frame plus the final off
+    # one switch per frame after the 12 warm-up frames (6 white, 6 UV), plus the final off
+    assert counts[ch.LIGHTS] >= 80
     meta = reader.metadata()
     assert meta[ch.META_SESSION]["sim"] == "true"
     assert meta[ch.META_DISH]["name"] == "soup-bowl"
