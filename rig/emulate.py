@@ -3,10 +3,12 @@ no hardware: e-puck2 (Wi-Fi packets on TCP), kh4server (pty), GRBL (pty), the
 tilt firmware itself (TCP, fake servos and IMU), the USB hub (the fake pyusb
 backend) and a camera replaying simulated frames in real time.
 
-The camera replay alternates white/UV frames in the same phase as the sweep's
-light schedule (frame 0 white); it shows the twin world driven along the
-coverage path, not the emulated robot, so it exercises the capture path and
-annotation but does not close the loop between robot and image.
+The camera replays the twin world driven along the coverage path, rendered once
+under white light and once under UV; each frame delivered is blended row by row
+from the two by emulated LEDs that watch the fake hub's port power (with the
+`[sim]` LED latency and jitter), so light switching, mixed frames and
+`rig lights calibrate` behave as on a rig. It shows the coverage path, not the
+emulated robot, so it does not close the loop between robot and image.
 """
 
 from __future__ import annotations
@@ -69,33 +71,50 @@ class EmulatedRig:
         self.urls["camera.url"] = self._render_replay()
 
     def _render_replay(self) -> str:
-        """Frames of the twin world, alternating white/UV like the sweep's schedule."""
-        from rig.lighting.schedule import scheduled_light
+        """Frames of the twin world driven along a coverage path, rendered twice, once
+        under white light and once under UV (same seed, same commands: the same
+        scenes). The camera blends them row by row by the emulated LEDs on the fake
+        hub, with the LEDs' latency and jitter of `[sim]` (led_latency_ms,
+        led_jitter_ms, defaulting to `[lights]`), so what the sweep's switching does
+        shows in the images, mixed frames included."""
+        from rig.devices import Light
         from rig.rig import open_sim_rig
         from rig.robots.coverage import WaypointFollower, coverage_path, reachable
         from rig.robots.kinematics import BODY_RADIUS_MM
         from rig.robots.select import choose_robot
+        from rig.sim.world import LightEvent
 
         cfg = self.cfg
         dish = cfg.catalog.dishes[0]
         robot = choose_robot(dish, cfg.robots)
-        sim = open_sim_rig(cfg, dish, robot, use_tilt=False)
-        world = sim.sim
-        area = reachable(
-            cfg.arena.width_mm, cfg.arena.depth_mm, cfg.arena.guard_mm, BODY_RADIUS_MM[robot.kind]
+        n = self.replay_frames + self.replay_frames % 2
+        dirs = {}
+        for light in (Light.WHITE, Light.UV):
+            sim = open_sim_rig(cfg, dish, robot, use_tilt=False)
+            world = sim.sim
+            area = reachable(
+                cfg.arena.width_mm,
+                cfg.arena.depth_mm,
+                cfg.arena.guard_mm,
+                BODY_RADIUS_MM[robot.kind],
+            )
+            follow = WaypointFollower(coverage_path(area, 40.0), robot.speed_mm_s, world.axle_mm)
+            out = self.workdir / "camera" / light.value
+            out.mkdir(parents=True, exist_ok=True)
+            world.light_events[:] = [LightEvent(-1e9, light)]  # this light only
+            for i in range(n):
+                frame = sim.camera.read()
+                cv2.imwrite(str(out / f"{i:06d}.jpg"), frame.image, [cv2.IMWRITE_JPEG_QUALITY, 92])
+                sim.robot.set_wheel_speeds(*follow.command(world.pose))
+            sim.close()
+            dirs[light] = out
+        s, li = cfg.sim, cfg.lights
+        lat = li.latency_ms if s.led_latency_ms is None else s.led_latency_ms
+        jit = li.jitter_ms if s.led_jitter_ms is None else s.led_jitter_ms
+        return (
+            f"file://{dirs[Light.WHITE]}/*.jpg?pace=1&loop=1&uv={dirs[Light.UV]}/*.jpg"
+            f"&led_latency_ms={lat:g}&led_jitter_ms={jit:g}"
         )
-        follow = WaypointFollower(coverage_path(area, 40.0), robot.speed_mm_s, world.axle_mm)
-        out = self.workdir / "camera"
-        out.mkdir(parents=True, exist_ok=True)
-        n = self.replay_frames + self.replay_frames % 2  # even, so the loop keeps the phase
-        sim.lights.set(scheduled_light(0, cfg.lights.every_n_frames))
-        for i in range(n):
-            frame = sim.camera.read()
-            cv2.imwrite(str(out / f"{i:06d}.jpg"), frame.image, [cv2.IMWRITE_JPEG_QUALITY, 92])
-            sim.robot.set_wheel_speeds(*follow.command(world.pose))
-            sim.lights.set(scheduled_light(i + 1, cfg.lights.every_n_frames))
-        sim.close()
-        return f"file://{out}/*.jpg?pace=1&loop=1"
 
     def close(self) -> None:
         self._stack.close()

@@ -128,6 +128,8 @@ def open_real_rig(cfg: RigConfig, robot: RobotConfig, use_tilt: bool) -> Rig:
         opened.append(lights)
         camera = _opener("camera")(cfg.camera, clock)
         opened.append(camera)
+        if hasattr(camera, "watch_lights"):  # an emulated camera sees the emulated LEDs
+            camera.watch_lights(lights)
         tilt = None
         if use_tilt and robot.has_tilt and cfg.tilt is not None:
             tilt = _opener("tilt")(cfg.tilt, clock)

@@ -16,6 +16,9 @@
       ?start=S                 t of frame 0 (default clock.now() at open)
       ?drop=5,17               lose these frame numbers (no frame, a sequence gap)
       ?drop_every=K            lose every K-th frame
+      ?uv=/data/uv/*.png       the same frames under UV: each frame is blended row by
+                               row by the emulated LEDs on a fakehub:// hub
+      ?led_latency_ms=L&led_jitter_ms=J   those LEDs' latency and jitter (σ)
 
 `camera.zed_left_eye = true` makes either source expect a side-by-side frame
 twice `camera.width` wide and keep the left half. Frames are CapturedFrame
@@ -35,7 +38,16 @@ if TYPE_CHECKING:
     from rig.config import CameraConfig
 
 _OPENCV_OPTIONS = {"api", "stamp", "fourcc"}
-_FILE_OPTIONS = {"pace", "loop", "start", "drop", "drop_every"}
+_FILE_OPTIONS = {
+    "pace",
+    "loop",
+    "start",
+    "drop",
+    "drop_every",
+    "uv",
+    "led_latency_ms",
+    "led_jitter_ms",
+}
 
 
 def open_camera(cfg: CameraConfig, clock: Clock | None = None) -> OpenCvCamera | FileCamera:
@@ -112,6 +124,13 @@ def open_camera(cfg: CameraConfig, clock: Clock | None = None) -> OpenCvCamera |
             raise DeviceError(
                 f"camera {url}: drop= takes frame numbers (drop=5,17), drop_every= an integer"
             ) from None
+        try:
+            led = (
+                float(query.get("led_latency_ms", "0")) / 1e3,
+                float(query.get("led_jitter_ms", "0")) / 1e3,
+            )
+        except ValueError:
+            raise DeviceError(f"camera {url}: led_latency_ms/led_jitter_ms take numbers") from None
         return FileCamera(
             url,
             unquote(parts.path),
@@ -122,6 +141,9 @@ def open_camera(cfg: CameraConfig, clock: Clock | None = None) -> OpenCvCamera |
             start=start,
             drop=drop,
             drop_every=max(0, drop_every),
+            uv=unquote(query["uv"]) if "uv" in query else None,
+            led_latency_s=led[0],
+            led_jitter_s=led[1],
         )
     raise DeviceError(
         f"camera {url}: expected opencv://INDEX, opencv:///dev/videoN or file:///PATH"

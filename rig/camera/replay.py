@@ -46,6 +46,9 @@ class FileCamera(CameraGeometry):
         start: float | None = None,
         drop: frozenset[int] = frozenset(),
         drop_every: int = 0,
+        uv: str | None = None,
+        led_latency_s: float = 0.0,
+        led_jitter_s: float = 0.0,
     ) -> None:
         self._init_geometry(url, cfg)
         # frames to lose on purpose, as a camera that misses a buffer does: their
@@ -77,6 +80,49 @@ class FileCamera(CameraGeometry):
             self._open_video()
         else:
             raise DeviceError(f"camera {url}: {path} does not exist")
+        # `uv`: the same scene under UV light, frame for frame; the frame delivered is
+        # blended row by row from both by the emulated LEDs (watch_lights)
+        self._uv_files: list[str] | None = None
+        self.leds: Any = None
+        self._led = (led_latency_s, led_jitter_s)
+        if uv is not None:
+            self._uv_files = sorted(glob.glob(uv))
+            if self._files is None or len(self._uv_files) != len(self._files):
+                raise DeviceError(
+                    f"camera {url}: uv={uv} must match as many images as the main sequence "
+                    f"({len(self._files or [])}), got {len(self._uv_files)}"
+                )
+
+    def watch_lights(self, lights: Any) -> bool:
+        """See the emulated LEDs on the fake hub behind `lights` (see
+        rig.lighting.emulated_leds); False when there are none or no `uv` images."""
+        if self._uv_files is None:
+            return False
+        from rig.lighting.emulated_leds import EmulatedLeds
+
+        leds = EmulatedLeds(self._clock, 1, 2, *self._led)
+        if not leds.attach(lights):
+            return False
+        self.leds = leds
+        return True
+
+    def _lit(self, image: np.ndarray, t: float) -> np.ndarray:
+        """The frame as the emulated LEDs lit it through the rolling shutter."""
+        import cv2
+
+        assert self._uv_files is not None
+        if self.leds is None:
+            return image
+        uv = cv2.imread(self._uv_files[self._index - 1], cv2.IMREAD_COLOR)
+        if uv is None or uv.shape != image.shape:
+            raise DeviceError(f"camera {self.url}: cannot read the UV image for frame {self._seq}")
+        weights = self.leds.row_weights(t, self.exposure_s, self.readout_s, image.shape[0])
+        out = np.zeros(image.shape, np.float32)
+        for light, w in weights.items():
+            src = uv if light.value == "uv" else image
+            gain = 0.05 if light.value == "off" else 1.0
+            out += src.astype(np.float32) * (gain * w)[:, None, None]
+        return np.clip(out + 0.5, 0, 255).astype(np.uint8)
 
     def _open_video(self) -> None:
         import cv2
@@ -129,6 +175,8 @@ class FileCamera(CameraGeometry):
         if self.pace:
             # A live camera delivers a frame once it is read out.
             self._clock.sleep(t + self.exposure_s + self.readout_s - self._clock.now())
+        if self._uv_files is not None:
+            image = self._lit(image, t)
         frame = CapturedFrame(
             seq=self._seq,
             t=t,

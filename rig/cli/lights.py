@@ -319,6 +319,8 @@ def _calibration_devices(cfg: Any, sim: bool, dish_name: str | None) -> Any:
     except DeviceError as e:
         lights_dev.close()
         raise click.ClickException(f"cannot open the camera: {e}") from None
+    if hasattr(camera, "watch_lights"):  # an emulated camera sees the emulated LEDs
+        camera.watch_lights(lights_dev)
 
     def close() -> None:
         try:

@@ -49,6 +49,9 @@ class FakeHub:
     peer: FakeHub | None = field(default=None, repr=False)  # the other half of a USB3 hub
     power: list[bool] = field(default_factory=list)  # index 0 = port 1
     gone: bool = False
+    # called after every power request: what is plugged into the ports (an emulated
+    # LED string seen by an emulated camera, rig.lighting.emulated_leds) watches VBUS
+    watchers: list[Callable[[FakeHub], None]] = field(default_factory=list, repr=False)
 
     def __post_init__(self) -> None:
         if not self.power:
@@ -106,6 +109,8 @@ class FakeHub:
         elif self.switching == hp.LPSM_PER_PORT:
             self.power[port - 1] = on
         # 2/3: no switching; the request is accepted and nothing happens
+        for watch in self.watchers:
+            watch(self)
 
 
 @dataclass(frozen=True)

@@ -132,3 +132,33 @@ def test_write_figures_sets_existing_keys_and_adds_missing_ones():
         '[camera]\nreadout_ms = 17.25  # r\n\n[lights]\nurl = "sim"\nlatency_ms = 3.5\n\n'
         "[sweep]\nx = 1\n\n[sim]\na = 1\n"
     )
+
+
+def test_calibrate_against_the_emulators_finds_the_emulated_leds_latency(tmp_path):
+    """Real time, real driver on the fake USB backend; the replay camera blends its
+    white and UV frames row by row by LEDs that watch the fake hub's port power."""
+    from rig.emulate import EmulatedRig, rewrite_urls
+
+    _, cfg = _cfg(tmp_path, led_latency_ms=25.0, led_jitter_ms=0.3)
+    with EmulatedRig(cfg, tmp_path, replay_frames=30) as em:
+        emulated = tmp_path / "emulated.toml"
+        emulated.write_text(rewrite_urls(cfg.raw_toml, em.urls, catalog=cfg.catalog.path))
+        out = tmp_path / "cal.toml"
+        r = CliRunner().invoke(
+            main,
+            [
+                "lights",
+                "calibrate",
+                "--config",
+                str(emulated),
+                "--switches",
+                "24",
+                "--write",
+                str(out),
+            ],
+        )
+    assert r.exit_code == 0, r.output
+    got = load_config(out)
+    # a shared machine's thread wake-ups add jitter: generous bounds
+    assert abs(got.lights.latency_ms - 25.0) < 3.0, r.output
+    assert got.camera.readout_ms == pytest.approx(18.4, rel=0.15), r.output
