@@ -113,10 +113,15 @@ class FileCamera(CameraGeometry):
         assert self._uv_files is not None
         if self.leds is None:
             return image
+        weights = self.leds.row_weights(t, self.exposure_s, self.readout_s, image.shape[0])
+        whole = [lt for lt, w in weights.items() if np.all(w >= 1 - 1e-9)]
+        if whole and whole[0].value == "white":
+            return image  # one light throughout: no blending (the common case)
         uv = cv2.imread(self._uv_files[self._index - 1], cv2.IMREAD_COLOR)
         if uv is None or uv.shape != image.shape:
             raise DeviceError(f"camera {self.url}: cannot read the UV image for frame {self._seq}")
-        weights = self.leds.row_weights(t, self.exposure_s, self.readout_s, image.shape[0])
+        if whole and whole[0].value == "uv":
+            return uv
         out = np.zeros(image.shape, np.float32)
         for light, w in weights.items():
             src = uv if light.value == "uv" else image
