@@ -234,11 +234,11 @@ class LatencyTracker:
 class PhaseLockedSchedule:
     """When to request each switch so that it lands in the middle of a gap.
 
-    The light pattern is by camera frame number: `warmup` white frames, `warmup` UV
-    frames, then `scheduled_light(k, every_n)`. The warm-up gives the image check
-    clean frames of each light to compare against before the latency is known
-    (with a wrong latency every alternating frame may be mixed, and a mixed frame
-    shows its transition row only roughly without them). A request whose time has
+    The light pattern is by camera frame number, `scheduled_light(k, every_n)`.
+    When the image check has had no clean frame of each light yet (a latency so
+    wrong that every frame is mixed, and a mixed frame shows its transition row only
+    roughly without clean references), `begin_warmup` holds white for `warmup`
+    frames, then UV for as many, and the pattern resumes. A request whose time has
     passed by more than `late_frac` of the gap is given up (it would land in a
     frame): the light then stays for one more pattern step, which costs a pair but
     never a mixed frame."""
@@ -253,6 +253,7 @@ class PhaseLockedSchedule:
     ) -> None:
         self.timing = timing
         self.warmup = warmup
+        self.warmup_at: int | None = None  # first frame of the warm-up, once begun
         self.every_n = every_n
         self.latency = latency
         self.late_frac = late_frac
@@ -269,10 +270,20 @@ class PhaseLockedSchedule:
 
     def light_for(self, k: int) -> Light:
         """The light frame number k is meant to have."""
-        w = self.warmup
-        if k < 2 * w:
-            return Light.WHITE if k < w else Light.UV
+        a, w = self.warmup_at, self.warmup
+        if a is None or k < a:
+            return scheduled_light(k, self.every_n)
+        if k < a + 2 * w:
+            return Light.WHITE if k < a + w else Light.UV
         return scheduled_light(k - 2 * w, self.every_n)
+
+    def begin_warmup(self) -> None:
+        """Hold each light for `warmup` frames, from the first frame no request has
+        been sent for yet and that a request can still reach."""
+        if self.warmup_at is not None or self.warmup <= 0:
+            return
+        ahead = math.ceil(self.latency.mean_s / self.frames.period_s) + 2
+        self.warmup_at = max(self.next_frame, self.frames.k + ahead)
 
     def start(self) -> Light:
         """The light for frame 0, set before it is exposed."""

@@ -160,6 +160,7 @@ class PhaseLockedLights:
         self._pending: list[tuple[float, SwitchRequest]] = []  # sent, landing not yet known
         self._frame_t: dict[int, float] = {}  # frame number -> exposure start
         self._measured: set[int] = set()  # frames whose switch was measured exactly
+        self._clean: set[str] = set()  # lights seen pure by both sources
         self._last_k = -1
         self._warned = False
 
@@ -188,6 +189,8 @@ class PhaseLockedLights:
             self._run_virtual()
 
     def close(self) -> None:
+        """Stop the thread: no request goes out after this returns (the safe stop
+        switches the lights off next, and nothing may switch one back on)."""
         with self._cond:
             self._stop = True
             self._cond.notify()
@@ -198,6 +201,10 @@ class PhaseLockedLights:
 
     def _learn(self, frame: Frame, light: FrameLight) -> None:
         k = self._last_k
+        if light.source == "switch_timestamps" and light.label in ("white", "uv"):
+            self._clean.add(light.label)  # the row check has a reference of it now
+        elif k >= 12 and len(self._clean) < 2:
+            self.schedule.begin_warmup()
         self._mixed[k] = light.label == "mixed"
         self._mixed.pop(k - 64, None)
         sched, tr = self.schedule, self.tracker
@@ -265,6 +272,8 @@ class PhaseLockedLights:
     # --- executing the schedule ------------------------------------------------------
 
     def _send(self, req: SwitchRequest, at: float | None = None) -> None:
+        """Send outside the lock (the capture thread never waits on a USB transfer);
+        close() joins the thread, so once it returns no request is in flight."""
         set_at = getattr(self.lights, "set_at", None)
         if at is not None and set_at is not None:
             sw: LightSwitch = set_at(req.light, at)
@@ -308,9 +317,9 @@ class PhaseLockedLights:
                     if req.t > now:
                         # woken early by a new frame: plan again with it
                         self._cond.wait(min(req.t - now, 0.05))
-                        if self.clock.now() < req.t:
+                        if self._stop or self.clock.now() < req.t:
                             continue
-                self._send(req)
+                self._send(req)  # _stop was False under the lock: close() joins after
         except BaseException as e:  # reported on the capture thread by after_frame
             self._error = e
 

@@ -9,6 +9,7 @@ loop waits on a robot; recording happens on the recorder's thread.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -141,6 +142,7 @@ def run_sweep(
         stopped_by = f"error: {type(e).__name__}: {e}"
         error = e
     finally:
+        _stop_light_control(lights)  # its thread must not switch a light back on
         problems = rig.safe_stop()
         _end_session(log, lights, stopped_by, problems)
         recorder.close()
@@ -154,13 +156,17 @@ def run_sweep(
     return result
 
 
+def _stop_light_control(lights: LightControl) -> None:
+    with contextlib.suppress(Exception):  # the safe stop must run whatever happens here
+        lights.close()
+
+
 def _end_session(
     log: SessionLog, lights: LightControl, stopped_by: str, problems: list[str]
 ) -> None:
     """The last records: lights off, why the sweep stopped, what the safe stop
     could not do. Best effort: a failing recorder must not hide the first error."""
     try:
-        lights.close()
         log.light(log.clock.now(), Light.OFF, lights.switches.latency_s)
         for w in lights.warnings:
             log.event("light_timing", w)

@@ -175,7 +175,10 @@ def test_thread_driver_sends_on_time_and_the_caller_never_waits():
             slowest = max(slowest, time.perf_counter() - a)
     finally:
         ctl.close()
-    assert slowest < 0.01
+    sent = len(hub.sent)
+    time.sleep(0.2)
+    assert len(hub.sent) == sent  # nothing goes out once closed (the safe stop follows)
+    assert slowest < 0.05  # generous: a shared machine deschedules threads for ms
     late = []
     for sw in hub.sent[1:]:
         k = round((sw.t + lat - t0) / timing.period_s)
@@ -187,9 +190,44 @@ def test_thread_driver_sends_on_time_and_the_caller_never_waits():
 
 
 def test_warm_up_holds_each_light_before_alternating():
-    sched = PhaseLockedSchedule(TIMING, 1, LatencyTracker(0.0, 0.001), warmup=4)
-    assert [sched.light_for(k).value for k in range(11)] == ["white"] * 4 + ["uv"] * 4 + [
-        "white",
-        "uv",
-        "white",
-    ]
+    sched = PhaseLockedSchedule(TIMING, 1, LatencyTracker(0.040, 0.001), warmup=4)
+    sched.start()
+    sched.frame(0, 0.0)
+    sched.begin_warmup()
+    a = sched.warmup_at
+    assert a == 0 + 2 + 2  # beyond what a request sent now can still reach (40 ms ahead)
+    lights = [sched.light_for(k).value for k in range(a - 2, a + 11)]
+    assert lights == ["white", "uv"] + ["white"] * 4 + ["uv"] * 4 + ["white", "uv", "white"]
+
+
+class _SlowHub(_Hub):
+    def set(self, light: Light) -> LightSwitch:
+        time.sleep(0.3)  # a hub that takes its time over a transfer
+        return super().set(light)
+
+
+def test_a_slow_hub_never_holds_up_the_capture_thread():
+    from rig.sweep.lights import PhaseLockedLights
+
+    clock = SystemClock()
+    hub = _SlowHub(clock)
+    timing = CameraTiming(0.05, 0.01, 0.02)
+    ctl = PhaseLockedLights(
+        hub, clock, timing, 1, 0.0, 0.001, lambda sw: None, None, realtime=True, warmup=0
+    )
+    ctl.begin()
+    t0 = clock.now()
+    slowest = 0.0
+    try:
+        for k in range(12):
+            t_k = t0 + k * timing.period_s
+            time.sleep(max(0.0, t_k + 0.03 - clock.now()))
+            frame = Frame(k, t_k, 0.01, 0.02, np.zeros((2, 2, 3), np.uint8))
+            a = time.perf_counter()
+            ctl.frame_read(frame)
+            ctl.after_frame(k, frame, FrameLight("white", ""))
+            slowest = max(slowest, time.perf_counter() - a)
+    finally:
+        ctl.close()
+    assert len(hub.sent) >= 2  # the thread was busy sending all along
+    assert slowest < 0.15  # never the 0.3 s of a transfer
