@@ -90,15 +90,16 @@ def test_light_latency_that_spoils_every_pair_is_warned_about(tmp_path):
     # phase-locked switching aims at mid-gap whatever the latency
     assert timing_warnings(load_config(_edit(tmp_path, "latency_ms = 3", "latency_ms = 25"))) == []
     # requested on delivery, a 25 ms latency lands in the next exposure
-    late = 'latency_ms = 25\ncontrol = "frame_locked"'
-    (w,) = timing_warnings(load_config(_edit(tmp_path, "latency_ms = 3", late)))
+    locked = _edit(tmp_path, 'control = "phase_locked"', 'control = "frame_locked"')
+    locked.write_text(locked.read_text().replace("latency_ms = 3", "latency_ms = 25"))
+    (w,) = timing_warnings(load_config(locked))
     assert "[lights.latency_ms]" in w and "no pairs" in w and "into the next exposure" in w
     # one period later it lands 1 ms after the readout: inside the guard, the other edge
-    one = 'latency_ms = 33.3\ncontrol = "frame_locked"'
-    (w,) = timing_warnings(load_config(_edit(tmp_path, "latency_ms = 3", one)))
+    locked.write_text(locked.read_text().replace("latency_ms = 25", "latency_ms = 33.3"))
+    (w,) = timing_warnings(load_config(locked))
     assert "within the 2 ms guard" in w
     # the jitter too large for the gap: what fits is named, for the configured rate
-    (w,) = timing_warnings(load_config(_edit(tmp_path, "latency_ms = 3", "jitter_ms = 3")))
+    (w,) = timing_warnings(load_config(_edit(tmp_path, "jitter_ms = 1 ", "jitter_ms = 3 ")))
     assert "[lights.jitter_ms]" in w and "every_n_frames = " in w and "fps <=" in w
     # and for what an opened camera reports (a real camera's fps read back)
     (w,) = timing_warnings(load_config(small_config(tmp_path)), fps=60.0)

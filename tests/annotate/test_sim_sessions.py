@@ -187,10 +187,19 @@ def test_mixed_frames_from_late_switches_are_caught_by_the_image(tmp_path):
     from ann_sim import record, write_config
 
     cfg = write_config(tmp_path, sim={"light_jitter_ms": 6.0, "seed": 5})
+    # switches requested as each frame is delivered (the scenario of late switches;
+    # phase-locked switching would aim them at mid-gap)
+    cfg.write_text(cfg.read_text().replace('control = "phase_locked"', 'control = "frame_locked"'))
     p = record(cfg, "rice-bowl", 200, tmp_path / "late.mcap")
     s = run([p], tmp_path / "ds")
     reasons = s["dropped_by_reason"]
-    caught = sum(n for r, n in reasons.items() if "by its image" in r)
+    from rig.session import SessionReader
+    from rig.session import channels as ch
+
+    # the capture checks every frame's rows too (rig.lighting.rows): most mixed frames
+    # arrive labelled mixed, and annotation's own image check catches what is left
+    labelled = sum(1 for m in SessionReader(p).records([ch.FRAME]) if m.data["light"] == "mixed")
+    caught = labelled + sum(n for r, n in reasons.items() if "by its image" in r)
     truth = truth_by_seq(p)
     mixed = sum(1 for t in truth.values() if t["light"] == "mixed")
     assert mixed >= 30  # the late switches mix about a third of the frames
