@@ -1,7 +1,7 @@
 """Light switching on the simulated rig, scored against its truth, before and after
 calibration.
 
-    .venv/bin/python benchmarks/bench_lights.py [--frames N] [--quick]
+    .venv/bin/python benchmarks/bench_lights.py [--frames N] [--full]
 
 For each LED latency (0 … 3 frame periods), latency jitter (σ 0 … 3 ms), frame
 rate (30 fps with the example's 5 ms exposure and 18.4 ms readout; 60 fps with
