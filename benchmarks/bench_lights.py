@@ -106,11 +106,15 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument(
-        "--quick", action="store_true", help="latency 0, 1.5, 3 periods; jitter 0, 2 ms"
+        "--full",
+        action="store_true",
+        help="latency 0, 0.5 ... 3 periods x jitter 0, 1, 2, 3 ms (112 cells); default: "
+        "latency 0, 1.5, 3 periods x jitter 0, 2 ms",
     )
+    ap.add_argument("--quick", action="store_true", help="the default grid")
     args = ap.parse_args()
-    lat_periods = [0.0, 1.5, 3.0] if args.quick else [0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0]
-    jitters = [0.0, 2.0] if args.quick else [0.0, 1.0, 2.0, 3.0]
+    lat_periods = [0.0, 0.5, 1.0, 1.5, 2.0, 2.5, 3.0] if args.full else [0.0, 1.5, 3.0]
+    jitters = [0.0, 1.0, 2.0, 3.0] if args.full else [0.0, 2.0]
     print(f"light switching, {args.frames} frames a sweep, 320x180 (bench_lights.py)")
     print(
         f"{'fps':>3} {'N':>2} {'latency':>14} {'jit':>4} | {'before: pure':>12} {'correct':>7} "
