@@ -38,7 +38,7 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
     pairer = Pairer(period)
     pairs = 0
     t0 = t1 = None
-    frames = 0
+    frames = dropped = 0
     checker = LightChecker(LightModel())
     positions: list[tuple[float, float]] = []
     fdf = tables.frames[tables.frames["image_bytes"].notna()]  # frames whose image was recorded
@@ -56,6 +56,8 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
         by_label[lab if lab != "unknown" else "unlabelled"] += 1
         if isinstance(fr.get("light"), str):  # the frame has its /camera/frame record
             sources[str(fr.get("light_source") or "")] += 1
+            d = fr.get("dropped_before")
+            dropped += int(d) if isinstance(d, int | float) and d == d else 0
         light = lab
         jpeg = fr.get("jpeg")
         if images and isinstance(jpeg, bytes):
@@ -104,6 +106,7 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
         "keypoints": dish.get("keypoints"),
         "camera": {"width": cam.width, "height": cam.height, "fps": cam.fps} if cam else None,
         "frames": frames,
+        "dropped_frames": dropped,
         "duration_s": round((t1 - t0), 3) if t0 is not None and t1 is not None else 0.0,
         "frames_by_label": dict(by_label),
         "label_sources": dict(sources),
@@ -158,6 +161,7 @@ def inspect(session: Path, images: bool, as_json: bool) -> None:
         c = r["camera"]
         click.echo(f"camera: {c['width']}x{c['height']} at {c['fps']} fps")
     click.echo(f"frames: {r['frames']} over {r['duration_s']} s")
+    click.echo(f"dropped by the camera (before recorded frames): {r['dropped_frames']}")
     click.echo(
         "by label: " + ", ".join(f"{k} {v}" for k, v in sorted(r["frames_by_label"].items()))
     )

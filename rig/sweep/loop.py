@@ -9,22 +9,24 @@ loop waits on a robot; recording happens on the recorder's thread.
 
 from __future__ import annotations
 
+import contextlib
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rig.config import Dish, RigConfig, RobotConfig
 from rig.devices import Light
+from rig.lighting.rows import RowCheck
 from rig.rig import Rig
 from rig.session.recorder import Recorder
 from rig.session.writer import SessionWriter
-from rig.sweep.lights import FrameLockedLights, LightControl
+from rig.sweep.lights import LightControl, choose_light_control
 from rig.sweep.metadata import session_metadata
 from rig.sweep.motion import MotionProgram
 from rig.sweep.record import SessionLog, Sink
-from rig.sweep.steps import Progress, label_frame, take_snapshot
+from rig.sweep.steps import FrameLabeller, Progress, take_snapshot
 
 if TYPE_CHECKING:
     from rig.sweep.live import LiveView
@@ -39,6 +41,7 @@ class SweepResult:
     stopped_by: str  # "limit" | "interrupt" | "error: ..."
     safe_stop_problems: list[str]
     images_bytes: int = 0
+    light_warnings: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -50,20 +53,21 @@ class Capture:
     motion: MotionProgram
     log: SessionLog
     progress: Progress
+    label: FrameLabeller
     t_start: float = 0.0
 
     def step(self, index: int) -> None:
         """Capture frame number `index` of this sweep."""
         clock = self.rig.clock
         frame = self.rig.camera.read()
-        light = label_frame(frame, self.lights.switches)
+        light = self.label(frame, self.lights.frame_read(frame))
         snap = take_snapshot(self.rig, self.motion.odometry)
         self.log.frame(frame, light, snap)
-        self.progress.count(light.label)
+        self.progress.count(light.label, light.dropped_before)
         self.motion.update(clock.now(), snap.pose, snap.guide.z_mm)
         self.progress.coverage = self.motion.grid.fraction
         self.progress.t_elapsed = clock.now() - self.t_start
-        self.lights.after_frame(index, frame)
+        self.lights.after_frame(index, frame, light)
 
     def run(
         self,
@@ -113,7 +117,6 @@ def run_sweep(
     for name, values in session_metadata(cfg, dish, robot, sim, seed, rig.tilt is not None).items():
         writer.metadata(name, values)
     recorder = Recorder(writer, cfg.camera.jpeg_quality)
-    latency_s = cfg.lights.latency_ms / 1e3
     motion = MotionProgram(cfg, dish, robot, rig, rig.robot.axle_mm)
     # a live view gets what the recorder gets, offered without blocking (rig.sweep.live)
     sink: Sink = recorder if live is None else live.tee(recorder, writer.epoch_ns, motion.grid)
@@ -125,10 +128,10 @@ def run_sweep(
         cfg.guide.height_at_zero_mm,
         truth=getattr(rig.camera, "truth_message", None),
     )
-    lights = FrameLockedLights(
-        rig.lights, cfg.lights.every_n_frames, latency_s, lambda sw: log.switch(sw, latency_s)
+    lights = choose_light_control(cfg, rig, log, realtime=not sim)
+    capture = Capture(
+        rig, lights, motion, log, Progress(), FrameLabeller(lights.switches, RowCheck())
     )
-    capture = Capture(rig, lights, motion, log, Progress())
     stopped_by = "limit"
     error: BaseException | None = None
     try:
@@ -142,15 +145,23 @@ def run_sweep(
         stopped_by = f"error: {type(e).__name__}: {e}"
         error = e
     finally:
+        _stop_light_control(lights)  # its thread must not switch a light back on
         problems = rig.safe_stop()
         _end_session(log, lights, stopped_by, problems)
         recorder.close()
     if progress is not None:
         progress(capture.progress)
-    result = SweepResult(str(out), capture.progress, stopped_by, problems, recorder.bytes_images)
+    result = SweepResult(
+        str(out), capture.progress, stopped_by, problems, recorder.bytes_images, lights.warnings
+    )
     if error is not None:
         raise error
     return result
+
+
+def _stop_light_control(lights: LightControl) -> None:
+    with contextlib.suppress(Exception):  # the safe stop must run whatever happens here
+        lights.close()
 
 
 def _end_session(
@@ -159,8 +170,9 @@ def _end_session(
     """The last records: lights off, why the sweep stopped, what the safe stop
     could not do. Best effort: a failing recorder must not hide the first error."""
     try:
-        lights.close()
         log.light(log.clock.now(), Light.OFF, lights.switches.latency_s)
+        for w in lights.warnings:
+            log.event("light_timing", w)
         log.event("stop", stopped_by)
         for p in problems:
             log.event("safe_stop_failed", p)
