@@ -1,0 +1,3 @@
+from rig.guardian.process import main
+
+raise SystemExit(main())
