@@ -36,20 +36,20 @@ def _on_term(signum: int, frame: FrameType | None) -> None:
 
 def _preload(spec: GuardSpec) -> None:
     """Import what the stop needs now, so nothing is imported after the parent died."""
-    import rig.guide.codec  # noqa: F401
-    import rig.transport.fd  # noqa: F401
-    import rig.transport.serialport  # noqa: F401
-    import rig.transport.tcp  # noqa: F401
+    import rig.guide.codec
+    import rig.transport.fd
+    import rig.transport.serialport
+    import rig.transport.tcp
 
     kinds = {r.kind for r in spec.robots}
     if "epuck2" in kinds:
-        import rig.robots.epuck2.driver  # noqa: F401
+        import rig.robots.epuck2.driver
     if "khepera4" in kinds:
-        import rig.robots.khepera4.session  # noqa: F401
+        import rig.robots.khepera4.session
     if any(r.url.startswith("ssh://") for r in spec.robots):
-        import rig.transport.ssh  # noqa: F401
+        import rig.transport.ssh
     if spec.lights is not None:
-        import rig.lighting  # noqa: F401
+        import rig.lighting
         import rig.lighting.usbhub  # noqa: F401
 
 
@@ -80,7 +80,8 @@ def act(spec: GuardSpec, t_gone: float, log: _Log) -> bool:
     waiting for another); True when every step was confirmed."""
     deadline = t_gone + spec.give_up_s
     jobs: list[Callable[[], Outcome]] = [
-        (lambda r=r: stop_robot(r, deadline)) for r in spec.robots  # type: ignore[misc]
+        (lambda r=r: stop_robot(r, deadline))
+        for r in spec.robots  # type: ignore[misc]
     ]
     if spec.guide_url is not None:
         url = spec.guide_url
