@@ -12,6 +12,7 @@ must not take the safety net away.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import signal
@@ -80,8 +81,7 @@ def act(spec: GuardSpec, t_gone: float, log: _Log) -> bool:
     waiting for another); True when every step was confirmed."""
     deadline = t_gone + spec.give_up_s
     jobs: list[Callable[[], Outcome]] = [
-        (lambda r=r: stop_robot(r, deadline))
-        for r in spec.robots  # type: ignore[misc]
+        functools.partial(stop_robot, r, deadline) for r in spec.robots
     ]
     if spec.guide_url is not None:
         url = spec.guide_url

@@ -11,6 +11,7 @@ import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 from rig.devices import DeviceError
 from rig.guardian.spec import LightsSpec, RobotSpec
@@ -73,7 +74,7 @@ def _robot_session(robot: RobotSpec) -> _StopSession:
     raise ValueError(f"robot {robot.name!r}: unknown kind {robot.kind!r}")
 
 
-class _StopSession:
+class _StopSession(Protocol):
     """The part of rig.robots.link.DeviceSession the guardian uses."""
 
     def send_stop(self) -> None: ...
