@@ -4,13 +4,22 @@ from __future__ import annotations
 
 import importlib
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 from rig.clock import Clock, SimClock, SystemClock
 from rig.config import ConfigError, Dish, RigConfig, RobotConfig
-from rig.devices import Camera, Light, Lights, LinearGuide, MobileRobot, TiltPlatform
+from rig.devices import (
+    Camera,
+    DeviceError,
+    Light,
+    Lights,
+    LinearGuide,
+    MobileRobot,
+    TiltPlatform,
+)
 
 log = logging.getLogger(__name__)
 
@@ -28,12 +37,14 @@ class Rig:
 
     def safe_stop(self) -> list[str]:
         """Stop robots, level the tilt, lights off, hold the guide. Each step is tried
-        even if an earlier one fails; returns what failed, for the session log."""
+        even if an earlier one fails, and each must be confirmed by the device (a
+        command only queued is not a stop); returns what failed or stayed
+        unconfirmed, for the session log and the exit status."""
         problems: list[str] = []
         steps: list[tuple[str, Callable[[], object]]] = [
-            ("robot stop", self.robot.stop),
-            ("tilt level", self.tilt.level if self.tilt else (lambda: None)),
-            ("lights off", lambda: self.lights.set(Light.OFF)),
+            ("robot stop", self._stop_robot),
+            ("tilt level", self._level_tilt),
+            ("lights off", self._lights_off),
             ("guide hold", self.guide.hold),
         ]
         for name, fn in steps:
@@ -43,6 +54,39 @@ class Rig:
                 problems.append(f"{name}: {type(e).__name__}: {e}")
                 log.error("safe stop: %s failed: %s", name, e)
         return problems
+
+    def _stop_robot(self, timeout_s: float = 1.0) -> None:
+        """Stop, then wait for a state observed after the stop that reports zero
+        speeds: the robot answered with the stop in effect."""
+        t_req = self.clock.now()
+        self.robot.stop()
+        deadline = time.monotonic() + timeout_s
+        while True:
+            st = self.robot.state()
+            if st.t >= t_req and st.left_mm_s == 0 and st.right_mm_s == 0:
+                return
+            if time.monotonic() > deadline:
+                raise DeviceError(
+                    f"robot {self.robot.name!r}: stop not confirmed within {timeout_s:g} s "
+                    f"(last state {self.clock.now() - st.t:.2f} s old, speeds "
+                    f"{st.left_mm_s:g}, {st.right_mm_s:g} mm/s)"
+                )
+            time.sleep(0.01)
+
+    def _level_tilt(self) -> None:
+        if self.tilt is None:
+            return
+        self.tilt.level()
+        if getattr(self.tilt, "connected", True) is False:
+            raise DeviceError(
+                "tilt: level not confirmed, the firmware is not connected "
+                "(its own watchdog levels it once the controller falls silent)"
+            )
+
+    def _lights_off(self) -> None:
+        self.lights.set(Light.OFF)
+        if self.lights.current() != Light.OFF:
+            raise DeviceError(f"lights: still {self.lights.current().value} after switching off")
 
     def close(self) -> list[str]:
         if self.closed:

@@ -11,6 +11,7 @@ stop is bounded by the drivers' timeouts; `kill -9` remains for a wedged run).
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import signal
 import sys
@@ -65,3 +66,63 @@ def stopping_on_signals(f: Callable[P, R]) -> Callable[P, R]:
             return f(*args, **kwargs)
 
     return wrapper
+
+
+class SignalStop:
+    """The sweep's signal policy. SIGINT, SIGTERM and SIGHUP all ask for the same
+    safe stop; the first one is remembered (its name goes into the messages and
+    the session, its number into the exit status, 128 + n) and sets `event`,
+    which the capture loop checks every frame. Nothing is raised once `deferred`
+    is set, so no signal can interrupt the close halfway: the safe stop and the
+    session's footer always complete. Before that (while the rig is opening)
+    the first signal raises KeyboardInterrupt, and what opened is closed again.
+    A signal inherited as ignored (`nohup`) stays ignored."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+        self.signum: int | None = None
+        self.deferred = False
+        self._previous: dict[int, object] = {}
+
+    @property
+    def name(self) -> str:
+        return _signal_name(self.signum) if self.signum is not None else ""
+
+    @property
+    def exit_status(self) -> int:
+        return 128 + self.signum if self.signum is not None else 0
+
+    def _handler(self, signum: int, frame: FrameType | None) -> None:
+        if self.signum is not None:
+            _say(f"{_signal_name(signum)} ignored: already stopping safely")
+            return
+        self.signum = signum
+        self.event.set()
+        _say(f"{_signal_name(signum)}: stopping the rig safely")
+        if not self.deferred:
+            raise KeyboardInterrupt
+
+    def __enter__(self) -> SignalStop:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = {
+                s: signal.signal(s, self._handler)
+                for s in SIGNALS
+                if signal.getsignal(s) != signal.SIG_IGN
+            }
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for s, h in self._previous.items():
+            signal.signal(s, h)  # type: ignore[arg-type]
+
+
+def _signal_name(signum: int) -> str:
+    name = signal.Signals(signum).name
+    return "Ctrl-C (SIGINT)" if signum == signal.SIGINT else name
+
+
+def _say(text: str) -> None:
+    """To stderr if there still is one (after SIGHUP the terminal may be gone)."""
+    # RuntimeError: a write re-entered from the handler
+    with contextlib.suppress(OSError, ValueError, RuntimeError):
+        print(text, file=sys.stderr, flush=True)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import signal
+import contextlib
 import sys
 import time
 from pathlib import Path
@@ -45,16 +45,19 @@ class _ProgressLine:
             if now - self.last >= 0.2 or frac >= 1.0:
                 self.last = now
                 bar = "#" * int(24 * frac)
-                click.echo(f"\r[{bar:<24}] {line}", nl=False, err=True)
+                with contextlib.suppress(OSError, ValueError, RuntimeError):
+                    click.echo(f"\r[{bar:<24}] {line}", nl=False, err=True)
         else:
             decile = int(frac * 10)
             if decile != self.last_decile:
                 self.last_decile = decile
-                click.echo(line, err=True)
+                with contextlib.suppress(OSError, ValueError, RuntimeError):
+                    click.echo(line, err=True)
 
     def done(self) -> None:
         if self.tty:
-            click.echo("", err=True)
+            with contextlib.suppress(OSError, ValueError, RuntimeError):
+                click.echo("", err=True)
 
 
 @click.command()
@@ -113,7 +116,7 @@ def sweep(
 
     from rig.rig import open_real_rig, open_sim_rig
     from rig.robots.select import NoRobotForDish, choose_robot
-    from rig.sweep import check_geometry, run_sweep, timing_warnings
+    from rig.sweep import check_geometry, timing_warnings
 
     try:
         cfg = load_config(config_path)
@@ -142,50 +145,137 @@ def sweep(
     for warning in timing_warnings(cfg):
         click.echo(f"warning: {warning}", err=True)
 
-    try:
-        rig = open_sim_rig(cfg, d, robot, use_tilt) if sim else open_real_rig(cfg, robot, use_tilt)
-    except ConfigError as e:
-        raise click.ClickException(str(e)) from None
-    except Exception as e:
-        raise click.ClickException(f"opening the rig failed: {e}") from None
+    from rig.cli.safety import SignalStop
 
-    click.echo(
+    with SignalStop() as sig:
+        guardian = _start_guardian(cfg, robot, outp) if not sim else None
+        try:
+            rig = (
+                open_sim_rig(cfg, d, robot, use_tilt)
+                if sim
+                else open_real_rig(cfg, robot, use_tilt)
+            )
+        except KeyboardInterrupt:
+            _end_guardian(guardian, [])
+            _say(f"stopped by {sig.name or 'Ctrl-C'} while opening the rig; nothing recorded")
+            sys.exit(sig.exit_status or 130)
+        except ConfigError as e:
+            _end_guardian(guardian, [])
+            raise click.ClickException(str(e)) from None
+        except Exception as e:
+            _end_guardian(guardian, [])
+            raise click.ClickException(f"opening the rig failed: {e}") from None
+        sig.deferred = True  # from here a signal only asks the loop to stop
+        _run(rig, cfg, d, robot, outp, frames, seconds, sim, sig, guardian)
+
+
+def _run(
+    rig: Any,
+    cfg: Any,
+    d: Any,
+    robot: Any,
+    outp: Path,
+    frames: int | None,
+    seconds: float | None,
+    sim: bool,
+    sig: Any,
+    guardian: Any,
+) -> None:
+    from rig.sweep import SweepFailed, run_sweep
+
+    out = str(outp)
+    _say(
         f"sweeping {d.name} on {robot.name} ({robot.kind}{', tilting' if rig.tilt else ''})"
-        f"{' in simulation' if sim else ''} → {out}",
-        err=True,
+        f"{' in simulation' if sim else ''} → {out}"
+        + (f" (guardian pid {guardian.pid})" if guardian is not None else "")
     )
-    # SIGTERM takes the same safe path as Ctrl-C
-    previous = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     bar = _ProgressLine(frames, seconds)
+    failure: str | None = None
+    res = None
     try:
         res = run_sweep(
-            rig, cfg, d, robot, outp, frames=frames, seconds=seconds, sim=sim, progress=bar
+            rig,
+            cfg,
+            d,
+            robot,
+            outp,
+            frames=frames,
+            seconds=seconds,
+            sim=sim,
+            progress=bar,
+            stop=sig.event,
+            stop_reason=lambda: f"signal {sig.name}",
         )
+    except SweepFailed as e:
+        failure, res = str(e), e.result
     except Exception as e:
-        bar.done()
-        raise click.ClickException(
-            f"sweep failed: {e}; the rig was stopped and what was recorded is in {out}"
-        ) from None
+        failure = str(e)
     finally:
-        signal.signal(signal.SIGTERM, previous)
-        old_int = signal.signal(
-            signal.SIGINT, signal.SIG_IGN
-        )  # a second Ctrl-C must not skip the close
-        try:
-            problems = rig.close()
-        finally:
-            signal.signal(signal.SIGINT, old_int)
+        problems = rig.close()
+        if res is not None:
+            problems = res.safe_stop_problems + problems
+        _end_guardian(guardian, problems)
     bar.done()
-    p = res.progress
-    click.echo(
-        f"{'stopped by Ctrl-C: ' if res.stopped_by == 'interrupt' else ''}"
-        f"recorded {p.frames} frames "
-        f"({p.by_light['white']} white, {p.by_light['uv']} uv, {p.by_light['mixed']} mixed, "
-        f"{p.by_light['dark']} dark), {p.pairs} pairs, coverage {100 * p.coverage:.1f}% "
-        f"in {p.t_elapsed:.1f} s of rig time"
+    if res is not None:
+        p = res.progress
+        _say(
+            f"{f'stopped by {sig.name}: ' if sig.signum is not None else ''}"
+            f"recorded {p.frames} frames "
+            f"({p.by_light['white']} white, {p.by_light['uv']} uv, {p.by_light['mixed']} mixed, "
+            f"{p.by_light['dark']} dark), {p.pairs} pairs, coverage {100 * p.coverage:.1f}% "
+            f"in {p.t_elapsed:.1f} s of rig time",
+            err=False,
+        )
+    for prob in problems:
+        _say(f"error: safe stop step failed or unconfirmed: {prob}")
+    if failure is not None:
+        _say(f"error: sweep failed: {failure}")
+    if problems:
+        _say("THE RIG MAY NOT BE SAFE: check the steps above by hand")
+    elif failure is not None or sig.signum is not None:
+        _say("the rig was stopped: every safe-stop step confirmed")
+    _say(f"session: {out}", err=False)
+    if sig.signum is not None:
+        sys.exit(sig.exit_status)
+    if failure is not None or problems:
+        sys.exit(1)
+
+
+def _say(text: str, err: bool = True) -> None:
+    """Print unless the terminal is gone (SIGHUP): the stop must not fail on it."""
+    with contextlib.suppress(OSError, ValueError, RuntimeError):
+        click.echo(text, err=err)
+
+
+def _start_guardian(cfg: Any, robot: Any, out: Path) -> Any:
+    """The guardian of a real sweep, armed before anything can move."""
+    from rig.guardian import Guardian, GuardianError, LightsSpec, RobotSpec, log_path_for
+    from rig.guardian.spec import spec_for_rig
+
+    log = log_path_for(out)
+    log.unlink(missing_ok=True)  # a stale one would be imported into this session
+    spec = spec_for_rig(
+        [RobotSpec(robot.name, robot.kind, robot.url)],
+        cfg.guide.url,
+        LightsSpec(cfg.lights.url, cfg.lights.white_port, cfg.lights.uv_port),
+        log,
+        label=f"rig sweep → {out}",
     )
-    for prob in res.safe_stop_problems + problems:
-        click.echo(f"warning: safe stop: {prob}", err=True)
-    click.echo(f"session: {out}")
-    if res.stopped_by == "interrupt":
-        sys.exit(130)
+    try:
+        return Guardian.start(spec)
+    except GuardianError as e:
+        raise click.ClickException(f"{e}; refusing to move the rig without it") from None
+
+
+def _end_guardian(guardian: Any, problems: list[str]) -> None:
+    """Disarm after a confirmed stop; otherwise let the guardian try once more."""
+    if guardian is None:
+        return
+    if not problems:
+        guardian.disarm()
+        return
+    code = guardian.release()
+    if code == 0:
+        _say("the guardian then confirmed the stop of every device")
+    else:
+        problems.append(f"the guardian's own attempt failed too (exit {code})")

@@ -2,7 +2,7 @@
 programs, the record step, the checks made before anything moves)."""
 
 from rig.sweep.checks import CAMERA_CLEARANCE_MM, check_geometry, timing_warnings
-from rig.sweep.loop import Capture, SweepResult, run_sweep
+from rig.sweep.loop import Capture, SweepFailed, SweepResult, run_sweep
 from rig.sweep.motion import CoverageGrid, MotionProgram
 from rig.sweep.steps import Progress, Snapshot
 
@@ -13,6 +13,7 @@ __all__ = [
     "MotionProgram",
     "Progress",
     "Snapshot",
+    "SweepFailed",
     "SweepResult",
     "check_geometry",
     "run_sweep",

@@ -37,6 +37,15 @@ class SweepResult:
     images_bytes: int = 0
 
 
+class SweepFailed(RuntimeError):
+    """The sweep ended on an error; `result` holds what was recorded and what the
+    safe stop could not do, `__cause__` the error itself."""
+
+    def __init__(self, result: SweepResult, cause: BaseException) -> None:
+        super().__init__(str(cause))
+        self.result = result
+
+
 @dataclass
 class Capture:
     """The pieces one iteration of the loop works with."""
@@ -97,10 +106,12 @@ def run_sweep(
     sim: bool = False,
     stop: threading.Event | None = None,
     progress: ProgressFn | None = None,
+    stop_reason: Callable[[], str] | None = None,
 ) -> SweepResult:
     """Run one sweep and leave a valid session at `out`, whatever happens.
     Ctrl-C (KeyboardInterrupt) or `stop` ends it cleanly; other errors are
-    recorded in the session, the rig is stopped safely, then the error is raised."""
+    recorded in the session, the rig is stopped safely, then SweepFailed is raised
+    from the error. `stop_reason` says why `stop` was set (e.g. which signal)."""
     if frames is None and seconds is None:
         raise ValueError("give frames or seconds")
     writer = SessionWriter(out, flush_every_s=cfg.sweep.flush_every_s, profile="rig")
@@ -130,6 +141,8 @@ def run_sweep(
         log.event("start", f"dish {dish.name} on {robot.name} ({robot.kind})")
         lights.begin()
         stopped_by = capture.run(frames, seconds, stop, progress)
+        if stopped_by == "interrupt" and stop_reason is not None:
+            stopped_by = f"interrupt: {stop_reason()}"
     except KeyboardInterrupt:
         stopped_by = "interrupt"
     except BaseException as e:
@@ -143,7 +156,7 @@ def run_sweep(
         progress(capture.progress)
     result = SweepResult(str(out), capture.progress, stopped_by, problems, recorder.bytes_images)
     if error is not None:
-        raise error
+        raise SweepFailed(result, error) from error
     return result
 
 
