@@ -335,6 +335,19 @@ class SweepConfig:
     z_period_s: float = 40.0
     tilt_period_s: float = 23.0
     flush_every_s: float = 1.0
+    reconnect_s: float = 10.0  # how long an outage may last before the sweep gives up
+
+
+@dataclass(frozen=True)
+class HealthConfig:
+    """How old each device's latest state may be before the device counts as
+    unhealthy (rig.sweep.health decides; the sweep pauses and reconnects)."""
+
+    robot_s: float = 0.3
+    guide_s: float = 0.5
+    tilt_s: float = 0.5
+    camera_periods: float = 3.0  # frame periods (1 / camera.fps)
+    reconnect_after_s: float = 1.0  # a stale but open link may recover alone first
 
 
 @dataclass(frozen=True)
@@ -349,6 +362,7 @@ class RigConfig:
     tilt: TiltConfig | None
     sim: SimConfig
     sweep: SweepConfig
+    health: HealthConfig = field(default_factory=HealthConfig)
     raw_toml: str = field(default="", repr=False)
 
     def robot(self, name: str) -> RobotConfig:
@@ -543,8 +557,19 @@ def load_config(path: str | Path) -> RigConfig:
         z_period_s=w.num("z_period_s", wd.z_period_s, lo=1, hi=3600, unit=" s"),
         tilt_period_s=w.num("tilt_period_s", wd.tilt_period_s, lo=1, hi=3600, unit=" s"),
         flush_every_s=w.num("flush_every_s", wd.flush_every_s, lo=0.05, hi=60, unit=" s"),
+        reconnect_s=w.num("reconnect_s", wd.reconnect_s, lo=0, hi=3600, unit=" s"),
     )
     w.done()
+    h = top.sub("health")
+    hd = HealthConfig()
+    health = HealthConfig(
+        robot_s=h.num("robot_s", hd.robot_s, lo=0.02, hi=60, unit=" s"),
+        guide_s=h.num("guide_s", hd.guide_s, lo=0.02, hi=60, unit=" s"),
+        tilt_s=h.num("tilt_s", hd.tilt_s, lo=0.02, hi=60, unit=" s"),
+        camera_periods=h.num("camera_periods", hd.camera_periods, lo=1, hi=1000),
+        reconnect_after_s=h.num("reconnect_after_s", hd.reconnect_after_s, lo=0, hi=60, unit=" s"),
+    )
+    h.done()
     top.done()
 
     return RigConfig(
@@ -558,5 +583,6 @@ def load_config(path: str | Path) -> RigConfig:
         tilt=tilt,
         sim=sim,
         sweep=sweep,
+        health=health,
         raw_toml=path.read_text(encoding="utf-8"),
     )

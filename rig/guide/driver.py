@@ -238,8 +238,12 @@ class GrblGuide:
         with self._cv:
             st, t = self._status, self._status_t
             if self._link_error is not None:
+                # Stamped with the last report, not now: a dead link's state ages, and
+                # the sweep's health step notices it within its limit.
                 z = st.z + self._z_offset if st is not None and st.z is not None else math.nan
-                return GuideState(t=self._clock.now(), z_mm=z, status="Disconnected")
+                return GuideState(
+                    t=t if st is not None else -math.inf, z_mm=z, status="Disconnected"
+                )
             if st is None or st.z is None:
                 return GuideState(t=self._clock.now(), z_mm=math.nan, status="Unknown")
             status = "Alarm" if self._critical else st.state

@@ -61,3 +61,8 @@ class Odometry:
             )
         self._last = (left_mm, right_mm)
         return self.pose
+
+    def rebase(self) -> None:
+        """Keep the pose, forget the last wheel reading: a reconnected robot counts
+        its wheels afresh, and that jump is not motion."""
+        self._last = None

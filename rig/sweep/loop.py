@@ -15,15 +15,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rig.config import Dish, RigConfig, RobotConfig
-from rig.devices import Light
+from rig.devices import Frame, Light
 from rig.rig import Rig
 from rig.session.recorder import Recorder
 from rig.session.writer import SessionWriter
+from rig.sweep.health import HealthCheck, Limits
 from rig.sweep.lights import FrameLockedLights, LightControl
 from rig.sweep.metadata import session_metadata
 from rig.sweep.motion import MotionProgram
+from rig.sweep.outage import OutageControl, device_reopener
 from rig.sweep.record import SessionLog
-from rig.sweep.steps import Progress, label_frame, take_snapshot
+from rig.sweep.steps import Progress, Snapshot, label_frame, take_snapshot
 
 ProgressFn = Callable[[Progress], None]
 
@@ -56,13 +58,19 @@ class Capture:
     log: SessionLog
     progress: Progress
     t_start: float = 0.0
+    # the health step: may this frame be recorded with these states? (rig.sweep.outage)
+    admit: Callable[[Frame, Snapshot], bool] | None = None
+    last_snap: Snapshot | None = None
 
     def step(self, index: int) -> None:
         """Capture frame number `index` of this sweep."""
         clock = self.rig.clock
         frame = self.rig.camera.read()
         light = label_frame(frame, self.lights.switches)
-        snap = take_snapshot(self.rig, self.motion.odometry)
+        snap = take_snapshot(self.rig, self.motion.odometry, self.last_snap)
+        self.last_snap = snap
+        if self.admit is not None and not self.admit(frame, snap):
+            return  # paused: nothing recorded beside a stale state, no motion
         self.log.frame(frame, light, snap)
         self.progress.count(light.label)
         self.motion.update(clock.now(), snap.pose, snap.guide.z_mm)
@@ -134,6 +142,15 @@ def run_sweep(
     capture = Capture(
         rig, lights, MotionProgram(cfg, dish, robot, rig, rig.robot.axle_mm), log, Progress()
     )
+    capture.admit = OutageControl(
+        rig,
+        capture.motion,
+        log,
+        HealthCheck(Limits.from_config(cfg)),
+        None if sim else device_reopener(rig, cfg, robot),
+        cfg.sweep.reconnect_s,
+        cfg.health.reconnect_after_s,
+    ).admit
     stopped_by = "limit"
     error: BaseException | None = None
     try:

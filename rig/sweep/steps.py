@@ -6,13 +6,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import TypeVar
 
-from rig.devices import Frame, GuideState, RobotState, TiltState
+from rig.devices import DeviceError, Frame, GuideState, RobotState, TiltState
 from rig.lighting.schedule import FrameLight, SwitchLog
 from rig.rig import Rig
 from rig.robots.kinematics import Odometry, Pose
 from rig.session import channels as ch
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -24,6 +28,17 @@ class Snapshot:
     pose: Pose  # dead-reckoned from the robot's wheel odometry
     guide: GuideState
     tilt: TiltState | None
+    t: float = 0.0  # clock time it was taken: each state's age is t - state.t
+    # devices whose state could not be read (a lost link): the last known state
+    # stands in for it, and its age keeps growing
+    errors: Mapping[str, str] = field(default_factory=dict)
+
+    def ages(self) -> dict[str, float]:
+        """Each device's state age in seconds, by device name."""
+        ages = {"robot": self.t - self.robot.t, "guide": self.t - self.guide.t}
+        if self.tilt is not None:
+            ages["tilt"] = self.t - self.tilt.t
+        return ages
 
 
 @dataclass
@@ -52,9 +67,28 @@ def label_frame(frame: Frame, switches: SwitchLog) -> FrameLight:
     return switches.label(frame.t, frame.exposure_s, frame.readout_s)
 
 
-def take_snapshot(rig: Rig, odometry: Odometry) -> Snapshot:
-    rs = rig.robot.state()
-    pose = odometry.update(rs.left_mm, rs.right_mm)
-    gs = rig.guide.state()
-    ts = rig.tilt.state() if rig.tilt is not None else None
-    return Snapshot(rs, pose, gs, ts)
+def take_snapshot(rig: Rig, odometry: Odometry, last: Snapshot | None = None) -> Snapshot:
+    """The latest states. A device that cannot report (its link failed) is given its
+    last known state, so it shows up as stale for the health step to decide on;
+    with no earlier snapshot the error is raised."""
+    errors: dict[str, str] = {}
+
+    def read(name: str, fn: Callable[[], T], fallback: T | None) -> T:
+        try:
+            return fn()
+        except DeviceError as e:
+            if fallback is None:
+                raise
+            errors[name] = str(e)
+            return fallback
+
+    rs = read("robot", rig.robot.state, last.robot if last else None)
+    if "robot" in errors and last is not None:
+        pose = last.pose
+    else:
+        pose = odometry.update(rs.left_mm, rs.right_mm)
+    gs = read("guide", rig.guide.state, last.guide if last else None)
+    ts = None
+    if rig.tilt is not None:
+        ts = read("tilt", rig.tilt.state, last.tilt if last else None)
+    return Snapshot(rs, pose, gs, ts, t=rig.clock.now(), errors=errors)
