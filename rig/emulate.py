@@ -69,33 +69,7 @@ class EmulatedRig:
         self.urls["camera.url"] = self._render_replay()
 
     def _render_replay(self) -> str:
-        """Frames of the twin world, alternating white/UV like the sweep's schedule."""
-        from rig.lighting.schedule import scheduled_light
-        from rig.rig import open_sim_rig
-        from rig.robots.coverage import WaypointFollower, coverage_path, reachable
-        from rig.robots.kinematics import BODY_RADIUS_MM
-        from rig.robots.select import choose_robot
-
-        cfg = self.cfg
-        dish = cfg.catalog.dishes[0]
-        robot = choose_robot(dish, cfg.robots)
-        sim = open_sim_rig(cfg, dish, robot, use_tilt=False)
-        world = sim.sim
-        area = reachable(
-            cfg.arena.width_mm, cfg.arena.depth_mm, cfg.arena.guard_mm, BODY_RADIUS_MM[robot.kind]
-        )
-        follow = WaypointFollower(coverage_path(area, 40.0), robot.speed_mm_s, world.axle_mm)
-        out = self.workdir / "camera"
-        out.mkdir(parents=True, exist_ok=True)
-        n = self.replay_frames + self.replay_frames % 2  # even, so the loop keeps the phase
-        sim.lights.set(scheduled_light(0, cfg.lights.every_n_frames))
-        for i in range(n):
-            frame = sim.camera.read()
-            cv2.imwrite(str(out / f"{i:06d}.jpg"), frame.image, [cv2.IMWRITE_JPEG_QUALITY, 92])
-            sim.robot.set_wheel_speeds(*follow.command(world.pose))
-            sim.lights.set(scheduled_light(i + 1, cfg.lights.every_n_frames))
-        sim.close()
-        return f"file://{out}/*.jpg?pace=1&loop=1"
+        return render_replay(self.cfg, self.workdir, self.replay_frames)
 
     def close(self) -> None:
         self._stack.close()
@@ -106,6 +80,36 @@ class EmulatedRig:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def render_replay(cfg: RigConfig, workdir: Path, frames: int) -> str:
+    """Render frames of the twin world, alternating white/UV like the sweep's
+    schedule, into `workdir/camera`; returns the `file://` camera URL replaying them."""
+    from rig.lighting.schedule import scheduled_light
+    from rig.rig import open_sim_rig
+    from rig.robots.coverage import WaypointFollower, coverage_path, reachable
+    from rig.robots.kinematics import BODY_RADIUS_MM
+    from rig.robots.select import choose_robot
+
+    dish = cfg.catalog.dishes[0]
+    robot = choose_robot(dish, cfg.robots)
+    sim = open_sim_rig(cfg, dish, robot, use_tilt=False)
+    world = sim.sim
+    area = reachable(
+        cfg.arena.width_mm, cfg.arena.depth_mm, cfg.arena.guard_mm, BODY_RADIUS_MM[robot.kind]
+    )
+    follow = WaypointFollower(coverage_path(area, 40.0), robot.speed_mm_s, world.axle_mm)
+    out = workdir / "camera"
+    out.mkdir(parents=True, exist_ok=True)
+    n = frames + frames % 2  # even, so the loop keeps the phase
+    sim.lights.set(scheduled_light(0, cfg.lights.every_n_frames))
+    for i in range(n):
+        frame = sim.camera.read()
+        cv2.imwrite(str(out / f"{i:06d}.jpg"), frame.image, [cv2.IMWRITE_JPEG_QUALITY, 92])
+        sim.robot.set_wheel_speeds(*follow.command(world.pose))
+        sim.lights.set(scheduled_light(i + 1, cfg.lights.every_n_frames))
+    sim.close()
+    return f"file://{out}/*.jpg?pace=1&loop=1"
 
 
 def rewrite_urls(toml_text: str, urls: dict[str, str], catalog: str | None = None) -> str:

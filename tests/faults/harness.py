@@ -1,0 +1,272 @@
+"""Fault injection from outside the process: every emulator runs in a process of
+its own (`python -m rig.emulate_proc`, the tilt firmware itself), `rig sweep`
+runs as a real process with its real drivers, and faults are signals sent to
+either. Shared by tests/faults and benchmarks/bench_faults.py."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rig.config import load_config
+from rig.emulate import render_replay, rewrite_urls
+from rig.session import SessionReader
+from rig.session import channels as ch
+from rig.tiltplatform.emulator import TiltEmulator
+from tests.simrig import sim_config
+
+ROOT = Path(__file__).resolve().parents[2]
+DISH = {"epuck2": "sauce-dish", "khepera4": "soup-bowl"}
+
+
+@dataclass
+class Emulator:
+    """One emulator process; kill / freeze / thaw / restart at the same URL."""
+
+    argv: list[str]
+    workdir: Path
+    proc: subprocess.Popen[str] | None = None
+    url: str = ""
+
+    def start(self) -> str:
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "rig.emulate_proc", *self.argv],
+            stdout=subprocess.PIPE,
+            text=True,
+            cwd=self.workdir,
+            env=env,
+        )
+        assert self.proc.stdout is not None
+        self.url = self.proc.stdout.readline().strip()
+        if not self.url:
+            raise RuntimeError(f"emulator {self.argv} did not start")
+        if "--port" not in self.argv and self.url.startswith("tcp://"):
+            self.argv += ["--port", self.url.rsplit(":", 1)[1]]  # restarts reuse it
+        return self.url
+
+    @property
+    def pid(self) -> int:
+        assert self.proc is not None
+        return self.proc.pid
+
+    def kill(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            os.kill(self.pid, signal.SIGCONT)
+            self.proc.kill()
+            self.proc.wait()
+
+    def freeze(self) -> None:
+        os.kill(self.pid, signal.SIGSTOP)
+
+    def thaw(self) -> None:
+        os.kill(self.pid, signal.SIGCONT)
+
+    def restart(self) -> None:
+        self.kill()
+        self.start()
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            os.kill(self.pid, signal.SIGCONT)
+            self.proc.terminate()
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+
+
+@dataclass
+class Tilt:
+    """The tilt firmware (already a process of its own)."""
+
+    emu: TiltEmulator
+    url: str = ""
+
+    @property
+    def pid(self) -> int:
+        proc = self.emu._proc
+        assert proc is not None
+        return proc.pid
+
+    def start(self) -> str:
+        self.url = self.emu.start()
+        return self.url
+
+    def kill(self) -> None:
+        os.kill(self.pid, signal.SIGCONT)
+        os.kill(self.pid, signal.SIGKILL)
+        self.emu.stop()
+
+    def freeze(self) -> None:
+        os.kill(self.pid, signal.SIGSTOP)
+
+    def thaw(self) -> None:
+        os.kill(self.pid, signal.SIGCONT)
+
+    def restart(self) -> None:
+        port = int(self.url.rsplit(":", 1)[1])
+        self.kill()
+        self.emu = TiltEmulator(port=port)
+        self.start()
+
+    def stop(self) -> None:
+        try:
+            os.kill(self.pid, signal.SIGCONT)
+        except (OSError, AssertionError):
+            pass
+        self.emu.stop()
+
+
+@dataclass
+class FaultRig:
+    """Emulators for one robot kind (+ the guide, + the tilt for the Khepera), a
+    camera replay and a config pointing at them."""
+
+    workdir: Path
+    kind: str  # "epuck2" | "khepera4"
+    replay: str  # file:// camera URL (rendered once, shared)
+    reconnect_s: float = 3.0
+    devices: dict[str, Any] = field(default_factory=dict)
+    config: Path | None = None
+
+    def start(self) -> FaultRig:
+        w = self.workdir
+        robot_log = w / "robot-motion.jsonl"
+        robot_argv = ["--motion-log", str(robot_log)]
+        if self.kind == "khepera4":
+            robot_argv = ["khepera4", "--link", str(w / "kh4"), *robot_argv]
+        else:
+            robot_argv = ["epuck2", *robot_argv]
+        cfg_path = sim_config(
+            w / "cfg",
+            sections={
+                "sweep": {"reconnect_s": self.reconnect_s, "flush_every_s": 0.2},
+                "guide": {"home_on_connect": False},
+            },
+        )
+        cfg = load_config(cfg_path)
+        g = cfg.guide
+        self.devices["robot"] = Emulator(robot_argv, w)
+        self.devices["guide"] = Emulator(
+            [
+                "grbl",
+                "--link",
+                str(w / "grbl"),
+                "--travel",
+                str(g.travel_mm),
+                "--rate",
+                str(max(g.speed_mm_s * 60.0, 60.0)),
+                "--no-homing",
+            ],
+            w,
+        )
+        if self.kind == "khepera4":
+            self.devices["tilt"] = Tilt(TiltEmulator())
+        urls = {}
+        for name, dev in self.devices.items():
+            urls[name] = dev.start()
+        robot_name = next(r.name for r in cfg.robots if r.kind == self.kind)
+        keys = {f"robots.{robot_name}.url": urls["robot"], "guide.url": urls["guide"]}
+        if "tilt" in urls:
+            keys["tilt.url"] = urls["tilt"]
+        keys["lights.url"] = "fakehub://1-1"
+        keys["camera.url"] = self.replay
+        self.config = w / "emulated.toml"
+        self.config.write_text(rewrite_urls(cfg.raw_toml, keys, catalog=cfg.catalog.path))
+        return self
+
+    @property
+    def robot_log(self) -> Path:
+        return self.workdir / "robot-motion.jsonl"
+
+    def sweep(self, out: Path, seconds: float) -> subprocess.Popen[str]:
+        env = dict(os.environ, PYTHONPATH=str(ROOT))
+        return subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "rig.cli",
+                "sweep",
+                "--config",
+                str(self.config),
+                "--dish",
+                DISH[self.kind],
+                "--seconds",
+                str(seconds),
+                "--out",
+                str(out),
+                "--force",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+            start_new_session=True,  # a HUP or TERM for it alone, like a terminal's
+        )
+
+    def stop(self) -> None:
+        for dev in self.devices.values():
+            dev.stop()
+
+
+def render_camera(workdir: Path, frames: int = 40) -> str:
+    cfg = load_config(sim_config(workdir / "replay-cfg"))
+    return render_replay(cfg, workdir, frames)
+
+
+def wait_for_frames(out: Path, proc: subprocess.Popen[str], n: int, timeout_s: float) -> None:
+    """Until the sweep has flushed `n` frames to its session (it is recording)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise AssertionError(f"sweep ended early: {proc.communicate()}")
+        if out.exists() and len(frames_of(out)) >= n:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"no {n} frames in {out} within {timeout_s} s")
+
+
+def frames_of(out: Path) -> list[dict[str, Any]]:
+    try:
+        return [m.data for m in SessionReader(out).records([ch.FRAME])]
+    except Exception:
+        return []
+
+
+def events_of(out: Path) -> list[dict[str, Any]]:
+    return [m.data for m in SessionReader(out).records([ch.EVENT])]
+
+
+def robot_moving(log: Path) -> bool:
+    lines = log.read_text().splitlines() if log.exists() else []
+    if not lines:
+        return False
+    last = json.loads(lines[-1])
+    return (last["left"], last["right"]) != (0, 0)
+
+
+def stop_time(log: Path, after: float) -> float | None:
+    """Seconds from `after` to the first wheel stop the robot emulator saw."""
+    for line in log.read_text().splitlines():
+        c = json.loads(line)
+        if c["t"] >= after and (c["left"], c["right"]) == (0, 0):
+            return float(c["t"] - after)
+    return None
+
+
+def wait_moving(log: Path, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if robot_moving(log):
+            return
+        time.sleep(0.02)
+    raise AssertionError("the robot never started moving")
