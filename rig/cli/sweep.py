@@ -212,8 +212,8 @@ def _run(
         failure = str(e)
     finally:
         problems = rig.close()
-        if res is not None:
-            problems = res.safe_stop_problems + problems
+        if res is not None:  # the sweep's safe stop, then the close's: each once
+            problems = list(dict.fromkeys(res.safe_stop_problems + problems))
         _end_guardian(guardian, problems)
     bar.done()
     if res is not None:
@@ -260,6 +260,7 @@ def _start_guardian(cfg: Any, robot: Any, out: Path) -> Any:
         LightsSpec(cfg.lights.url, cfg.lights.white_port, cfg.lights.uv_port),
         log,
         label=f"rig sweep → {out}",
+        give_up_s=cfg.sweep.reconnect_s,
     )
     try:
         return Guardian.start(spec)

@@ -68,6 +68,7 @@ def spec_for_rig(
     lights: LightsSpec | None,
     log_path: str | Path | None,
     label: str = "rig",
+    give_up_s: float = 10.0,
 ) -> GuardSpec:
     """A spec for the real devices among these (simulated ones need no guardian)."""
     return GuardSpec(
@@ -75,5 +76,6 @@ def spec_for_rig(
         guide_url=guide_url if _real(guide_url) else None,
         lights=lights if lights is not None and _real(lights.url) else None,
         log_path=str(log_path) if log_path is not None else None,
+        give_up_s=max(1.0, give_up_s),
         label=label,
     )

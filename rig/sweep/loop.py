@@ -23,7 +23,7 @@ from rig.sweep.health import HealthCheck, Limits
 from rig.sweep.lights import FrameLockedLights, LightControl
 from rig.sweep.metadata import session_metadata
 from rig.sweep.motion import MotionProgram
-from rig.sweep.outage import OutageControl, device_reopener
+from rig.sweep.outage import OutageControl, Reopener
 from rig.sweep.record import SessionLog
 from rig.sweep.steps import Progress, Snapshot, label_frame, take_snapshot
 
@@ -142,15 +142,16 @@ def run_sweep(
     capture = Capture(
         rig, lights, MotionProgram(cfg, dish, robot, rig, rig.robot.axle_mm), log, Progress()
     )
-    capture.admit = OutageControl(
+    outage = OutageControl(
         rig,
         capture.motion,
         log,
         HealthCheck(Limits.from_config(cfg)),
-        None if sim else device_reopener(rig, cfg, robot),
+        None if sim else Reopener(rig, cfg, robot),
         cfg.sweep.reconnect_s,
         cfg.health.reconnect_after_s,
-    ).admit
+    )
+    capture.admit = outage.admit
     stopped_by = "limit"
     error: BaseException | None = None
     try:
@@ -166,6 +167,7 @@ def run_sweep(
         stopped_by = f"error: {type(e).__name__}: {e}"
         error = e
     finally:
+        outage.give_up()
         problems = rig.safe_stop()
         _end_session(log, lights, stopped_by, problems)
         recorder.close()

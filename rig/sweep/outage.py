@@ -35,8 +35,6 @@ log = logging.getLogger(__name__)
 BACKOFF_FIRST_S = 0.1
 BACKOFF_MAX_S = 2.0
 
-Reopen = Callable[[str], None]  # reopen one device ("robot", "guide") or raise
-
 
 class DeviceOutage(DeviceError):
     """A device stayed unhealthy past `[sweep] reconnect_s`."""
@@ -51,7 +49,47 @@ class _Outage:
     attempts: dict[str, int] = field(default_factory=dict)
     reconnected: set[str] = field(default_factory=set)
     last_error: dict[str, str] = field(default_factory=dict)
+    jobs: dict[str, _Job] = field(default_factory=dict)
     frames_skipped: int = 0
+
+
+class _Job:
+    """One reconnect attempt on its own thread."""
+
+    def __init__(self, fn: Callable[[], Any]) -> None:
+        self.fn = fn
+        self.done = threading.Event()
+        self.device: Any = None
+        self.error: Exception | None = None
+        self._lock = threading.Lock()
+        self._abandoned = False
+
+    @staticmethod
+    def start(fn: Callable[[], Any]) -> _Job:
+        job = _Job(fn)
+        threading.Thread(target=job._run, name="rig-reconnect", daemon=True).start()
+        return job
+
+    def _run(self) -> None:
+        try:
+            dev = self.fn()
+        except Exception as e:  # any failure to reopen is one more failed attempt
+            self.error = e
+            self.done.set()
+            return
+        with self._lock:
+            self.device = dev
+            abandoned = self._abandoned
+        if abandoned:
+            _close_quietly(dev)
+        self.done.set()
+
+    def abandon(self) -> None:
+        with self._lock:
+            self._abandoned = True
+            dev = self.device
+        if dev is not None and self.done.is_set():
+            _close_quietly(dev)
 
 
 class OutageControl:
@@ -64,7 +102,7 @@ class OutageControl:
         motion: MotionProgram,
         log: SessionLog,
         health: HealthCheck,
-        reopen: Reopen | None,
+        reopener: Reopener | None,
         reconnect_s: float,
         reconnect_after_s: float,
     ) -> None:
@@ -72,7 +110,7 @@ class OutageControl:
         self.motion = motion
         self.log = log
         self.health = health
-        self.reopen = reopen
+        self.reopener = reopener
         self.reconnect_s = reconnect_s
         self.reconnect_after_s = reconnect_after_s
         self.outage: _Outage | None = None
@@ -94,6 +132,7 @@ class OutageControl:
         o.devices |= bad
         now = self.rig.clock.now()
         if now - o.t_start > self.reconnect_s:
+            self.give_up()
             worst = sorted(bad)[0]
             d = verdict.of(worst)
             why = o.last_error.get(worst) or (d.describe() if d else worst)
@@ -127,8 +166,33 @@ class OutageControl:
         return ", ".join(done) or "no device answered"
 
     def _maybe_reconnect(self, o: _Outage, dev: str, verdict: Verdict, now: float) -> None:
-        if self.reopen is None or dev not in ("robot", "guide"):
+        """Reconnecting runs on a thread of its own (a handshake with a frozen device
+        takes seconds and the loop keeps reading the camera meanwhile); the new
+        driver is installed here, on the loop's thread."""
+        if self.reopener is None or dev not in ("robot", "guide"):
             return  # the tilt client reconnects itself; a camera is waited for
+        job = o.jobs.get(dev)
+        if job is not None:
+            if not job.done.is_set():
+                return
+            del o.jobs[dev]
+            if job.error is None:
+                self.reopener.install(dev, job.device)
+                o.reconnected.add(dev)
+                o.delay.pop(dev, None)
+                if dev == "robot":
+                    self.motion.odometry.rebase()
+                self.log.event(
+                    "reconnect",
+                    f"{dev} reconnected after {now - o.t_start:.2f} s (attempt {o.attempts[dev]})",
+                )
+                return
+            delay = min(BACKOFF_MAX_S, o.delay.get(dev, BACKOFF_FIRST_S / 2) * 2)
+            o.delay[dev] = delay
+            o.next_attempt[dev] = now + delay
+            o.last_error[dev] = f"reconnect attempt {o.attempts[dev]} failed: {job.error}"
+            log.info("%s: %s", dev, o.last_error[dev])
+            return
         d = verdict.of(dev)
         failed = d is not None and d.error is not None
         if not failed and now - o.t_start < self.reconnect_after_s:
@@ -136,24 +200,13 @@ class OutageControl:
         if now < o.next_attempt.get(dev, 0.0):
             return
         o.attempts[dev] = o.attempts.get(dev, 0) + 1
-        try:
-            self.reopen(dev)
-        except Exception as e:  # any failure to reopen is one more failed attempt
-            delay = min(BACKOFF_MAX_S, o.delay.get(dev, BACKOFF_FIRST_S / 2) * 2)
-            o.delay[dev] = delay
-            o.next_attempt[dev] = self.rig.clock.now() + delay
-            o.last_error[dev] = f"reconnect attempt {o.attempts[dev]} failed: {e}"
-            log.info("%s: %s", dev, o.last_error[dev])
-            return
-        o.reconnected.add(dev)
-        o.delay.pop(dev, None)
-        if dev == "robot":
-            self.motion.odometry.rebase()
-        self.log.event(
-            "reconnect",
-            f"{dev} reconnected after {self.rig.clock.now() - o.t_start:.2f} s "
-            f"(attempt {o.attempts[dev]})",
-        )
+        o.jobs[dev] = _Job.start(lambda: self.reopener.open(dev) if self.reopener else None)
+
+    def give_up(self) -> None:
+        """Close whatever a reconnect still in flight opens: the sweep is ending."""
+        if self.outage is not None:
+            for job in self.outage.jobs.values():
+                job.abandon()
 
     def _resume(self, o: _Outage) -> None:
         self.outage = None
@@ -169,34 +222,35 @@ class OutageControl:
         )
 
 
-def device_reopener(rig: Rig, cfg: Any, robot_cfg: Any) -> Reopen:
-    """Reopen a real device through its opener. The old driver is closed on a
-    thread of its own: closing a frozen link can take seconds, and a device that
-    serves one client (a locked serial port) only frees up once it is closed, so
-    the first attempts may fail and are retried with backoff."""
-    from rig.rig import open_device
+class Reopener:
+    """Reopen a real device through its opener. `open` runs on a reconnect thread:
+    it closes the old driver on yet another thread (closing a frozen link can take
+    seconds, and a device that serves one client, such as a locked serial port,
+    only frees up once it is closed, so the first attempts may fail and are
+    retried with backoff), then opens a new one. `install` swaps it into the rig."""
 
-    closing: set[int] = set()  # drivers being closed, so each is closed once
+    def __init__(self, rig: Rig, cfg: Any, robot_cfg: Any) -> None:
+        self.rig = rig
+        self.cfg = cfg
+        self.robot_cfg = robot_cfg
+        self._closing: set[int] = set()  # old drivers being closed, each once
 
-    def reopened(old: Any, open_new: Callable[[], Any]) -> Any:
-        if id(old) not in closing:
-            closing.add(id(old))
+    def open(self, dev: str) -> Any:
+        from rig.rig import open_device
+
+        old: Any = getattr(self.rig, dev)
+        if id(old) not in self._closing:
+            self._closing.add(id(old))
             threading.Thread(target=_close_quietly, args=(old,), daemon=True).start()
-        new = open_new()
-        closing.discard(id(old))
-        return new
-
-    def reopen(dev: str) -> None:
         if dev == "robot":
-            rig.robot = reopened(
-                rig.robot, lambda: open_device(robot_cfg.kind, robot_cfg, rig.clock)
-            )
-        elif dev == "guide":
-            rig.guide = reopened(rig.guide, lambda: open_device("guide", cfg.guide, rig.clock))
-        else:
-            raise DeviceError(f"{dev}: nothing to reopen")
+            return open_device(self.robot_cfg.kind, self.robot_cfg, self.rig.clock)
+        if dev == "guide":
+            return open_device("guide", self.cfg.guide, self.rig.clock)
+        raise DeviceError(f"{dev}: nothing to reopen")
 
-    return reopen
+    def install(self, dev: str, new: Any) -> None:
+        self._closing.discard(id(getattr(self.rig, dev)))
+        setattr(self.rig, dev, new)
 
 
 def _close_quietly(dev: Any) -> None:
