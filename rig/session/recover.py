@@ -17,6 +17,7 @@ from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from rig.guardian.events import import_guardian_events
 from rig.session.reader import SessionError
 
 
@@ -67,5 +68,6 @@ def recover(src: str | Path, dst: str | Path) -> Recovered:
                     )
         except (McapError, EOFError, ValueError, OSError, struct.error) as e:
             truncated, problem = True, f"{type(e).__name__}: {e}"
+        n += import_guardian_events(w, src)  # what the guardian did after a crash
         w.finish()
     return Recovered(n, len(chans), truncated, problem)

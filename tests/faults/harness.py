@@ -98,6 +98,8 @@ class Tilt:
         return proc.pid
 
     def start(self) -> str:
+        if self.url:  # a restart: the same port
+            self.emu = TiltEmulator(port=int(self.url.rsplit(":", 1)[1]))
         self.url = self.emu.start()
         return self.url
 
@@ -113,9 +115,7 @@ class Tilt:
         os.kill(self.pid, signal.SIGCONT)
 
     def restart(self) -> None:
-        port = int(self.url.rsplit(":", 1)[1])
         self.kill()
-        self.emu = TiltEmulator(port=port)
         self.start()
 
     def stop(self) -> None:
@@ -151,6 +151,8 @@ class FaultRig:
             sections={
                 "sweep": {"reconnect_s": self.reconnect_s, "flush_every_s": 0.2},
                 "guide": {"home_on_connect": False},
+                # a loaded CI machine delays a replayed frame now and then: not the fault
+                "health": {"camera_periods": 10},
             },
         )
         cfg = load_config(cfg_path)
@@ -270,3 +272,100 @@ def wait_moving(log: Path, timeout_s: float) -> None:
             return
         time.sleep(0.02)
     raise AssertionError("the robot never started moving")
+
+
+@dataclass
+class Outcome:
+    """What one fault did, as seen from outside."""
+
+    kind: str
+    target: str  # "sweep" or a device: "robot", "guide", "tilt"
+    fault: str  # "kill9", "hup", "term2", "kill", "freeze", "restart"
+    rc: int
+    stdout: str
+    stderr: str
+    t_fault: float
+    stop_s: float | None  # fault → the robot emulator's first stop after it
+    session: Path
+    events: list[dict[str, Any]]
+    frames: list[dict[str, Any]]
+    guardian: list[dict[str, Any]]
+
+    def kinds(self) -> list[str]:
+        return [e["kind"] for e in self.events]
+
+    def skipped_before(self, t: float) -> int:
+        """Frames the sweep reported not recording (outages resumed before t)."""
+        n = 0
+        for e in self.events:
+            if e["kind"] == "resume" and e["t"] < t:
+                n += int(e["message"].split("; ")[-2].split("(")[-1].split()[0])
+        return n
+
+
+SWEEP_FAULTS = ("kill9", "hup", "term2")
+DEVICE_FAULTS = ("kill", "freeze", "restart")
+
+
+def run_scenario(
+    workdir: Path,
+    replay: str,
+    kind: str,
+    target: str,
+    fault: str,
+    seconds: float = 5.0,
+    fault_after_s: float = 1.0,
+    down_s: float = 1.0,
+) -> Outcome:
+    """Start the emulators and a sweep, inject `fault` into `target` once the robot
+    has driven for `fault_after_s`, let the sweep end, and collect what happened."""
+    from rig.guardian.events import read_guardian_log
+
+    rig = FaultRig(workdir, kind, replay, reconnect_s=2.5).start()
+    try:
+        out = workdir / "s.mcap"
+        proc = rig.sweep(out, seconds)
+        wait_moving(rig.robot_log, 30)
+        time.sleep(fault_after_s)
+        t_fault = time.monotonic()
+        if target == "sweep":
+            if fault == "kill9":
+                proc.kill()
+            elif fault == "hup":
+                proc.send_signal(signal.SIGHUP)
+            else:  # two TERMs and a HUP, 30-100 ms apart: none may cut the close short
+                proc.send_signal(signal.SIGTERM)
+                time.sleep(0.05)
+                proc.send_signal(signal.SIGTERM)
+                time.sleep(0.03)
+                proc.send_signal(signal.SIGHUP)
+        else:
+            dev = rig.devices[target]
+            if fault == "kill":
+                dev.kill()
+            elif fault == "freeze":
+                dev.freeze()
+            else:
+                dev.kill()
+                time.sleep(down_s)
+                dev.start()
+        stdout, stderr = proc.communicate(timeout=60)
+        time.sleep(0.3)  # the guardian may still be writing
+        stop = stop_time(rig.robot_log, t_fault)
+        guardian = read_guardian_log(out)
+    finally:
+        rig.stop()
+    return Outcome(
+        kind,
+        target,
+        fault,
+        proc.returncode,
+        stdout,
+        stderr,
+        t_fault,
+        stop,
+        out,
+        events_of(out) if out.exists() else [],
+        frames_of(out),
+        guardian,
+    )
