@@ -5,6 +5,7 @@ either. Shared by tests/faults and benchmarks/bench_faults.py."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -119,10 +120,8 @@ class Tilt:
         self.start()
 
     def stop(self) -> None:
-        try:
+        with contextlib.suppress(OSError, AssertionError):
             os.kill(self.pid, signal.SIGCONT)
-        except (OSError, AssertionError):
-            pass
         self.emu.stop()
 
 

@@ -90,7 +90,9 @@ def test_a_killed_device_pauses_and_the_sweep_exits_naming_it(tmp_path, replay, 
     assert o.rc == 1, o.stderr
     assert f"{device} unhealthy" in o.stderr
     assert "outage" in o.kinds() and "resume" not in o.kinds()
-    assert "the rig was stopped: every safe-stop step confirmed" not in o.stderr or device == "robot"
+    assert (
+        "the rig was stopped: every safe-stop step confirmed" not in o.stderr or device == "robot"
+    )
     if device != "robot":  # the robot itself was paused in time
         assert o.stop_s is not None and o.stop_s < STOP_BOUND_S
     _frames_before_fault_present(o)
