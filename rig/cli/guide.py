@@ -109,6 +109,27 @@ def _report(dev: Any) -> str:
     return f"z={s.z_mm:.3f} mm ({s.status})"
 
 
+def _guarded(f: Any) -> Any:
+    """Under a guardian that feed-holds the guide if this process dies mid-move."""
+    import functools
+
+    @functools.wraps(f)
+    def wrapper(*args: Any, **kw: Any) -> Any:
+        from rig.guardian import GuardianError, GuardSpec, guarded
+
+        cfg = _guide_config(kw["url"], kw["config"], kw["travel"], kw["speed"], home=False)
+        # an emulator:// guide lives in this process and dies with it
+        url = None if cfg.url.startswith("emulator://") else cfg.url
+        try:
+            guard = guarded(GuardSpec(guide_url=url, label=f"rig guide {f.__name__}"))
+        except GuardianError as e:
+            raise click.ClickException(f"{e}; refusing to move the guide without it") from None
+        with guard:
+            return f(*args, **kw)
+
+    return wrapper
+
+
 @click.group(help="Drive the camera's linear guide (GRBL 1.1) by hand.")
 def guide() -> None:
     pass
@@ -117,6 +138,7 @@ def guide() -> None:
 @guide.command(help="Run GRBL's homing cycle ($H).")
 @_with_target
 @stopping_on_signals
+@_guarded
 def home(url: str | None, config: str | None, travel: float | None, speed: float | None) -> None:
     from rig.devices import DeviceError
 
@@ -143,6 +165,7 @@ def home(url: str | None, config: str | None, travel: float | None, speed: float
     help="home first [config's home_on_connect; with --url: home if GRBL has homing on]",
 )
 @stopping_on_signals
+@_guarded
 def move(
     z: float,
     url: str | None,

@@ -127,9 +127,23 @@ def drive(
     from rig.cli.safety import stop_on_signals
 
     target = _resolve(name, config, kind, url)
-    with stop_on_signals():  # a kill or a closed terminal stops the robot like Ctrl-C
+    # stop_on_signals: a kill or a closed terminal stops the robot like Ctrl-C;
+    # the guardian: a kill -9 or a crash stops it too
+    with _guardian(target), stop_on_signals():
         _drive(target, left, right, seconds, raw)
     click.echo("stopped")
+
+
+def _guardian(target: RobotConfig) -> Any:
+    from rig.guardian import GuardianError, GuardSpec, RobotSpec, guarded
+
+    spec = GuardSpec(
+        robots=(RobotSpec(target.name, target.kind, target.url),), label="rig robot drive"
+    )
+    try:
+        return guarded(spec)
+    except GuardianError as e:
+        raise click.ClickException(f"{e}; refusing to move the robot without it") from None
 
 
 def _drive(target: RobotConfig, left: float, right: float, seconds: float, raw: bool) -> None:

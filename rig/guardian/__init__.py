@@ -12,7 +12,15 @@ The tilt firmware levels by itself once its controller falls silent (its own
 watchdog), so the guardian leaves the tilt alone.
 """
 
-from rig.guardian.client import Guardian, GuardianError
+from rig.guardian.client import Guardian, GuardianError, guarded
 from rig.guardian.spec import GuardSpec, LightsSpec, RobotSpec, log_path_for
 
-__all__ = ["GuardSpec", "Guardian", "GuardianError", "LightsSpec", "RobotSpec", "log_path_for"]
+__all__ = [
+    "GuardSpec",
+    "Guardian",
+    "GuardianError",
+    "LightsSpec",
+    "RobotSpec",
+    "guarded",
+    "log_path_for",
+]

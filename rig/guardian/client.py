@@ -89,3 +89,24 @@ class Guardian:
 
     def __exit__(self, *exc: object) -> None:
         self.release()
+
+
+class guarded:  # lower case: it reads like a function, `with guarded(spec):`
+    """Run a body under a guardian, started here (GuardianError if it cannot be,
+    before anything moved): disarmed when the body returns (it ended with its own
+    confirmed stop), released to stop the rig itself when the body raises or
+    exits otherwise. With nothing to guard (only simulated devices) it is None."""
+
+    def __init__(self, spec: GuardSpec) -> None:
+        self.guardian = None if spec.empty else Guardian.start(spec)
+
+    def __enter__(self) -> Guardian | None:
+        return self.guardian
+
+    def __exit__(self, exc_type: object, *rest: object) -> None:
+        if self.guardian is None:
+            return
+        if exc_type is None:
+            self.guardian.disarm()
+        else:
+            self.guardian.release()

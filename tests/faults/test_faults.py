@@ -125,3 +125,34 @@ def test_a_frozen_device_is_noticed_and_never_recorded_stale(tmp_path, replay, k
     if device != "robot":
         assert o.stop_s is not None and o.stop_s < STOP_BOUND_S
     _frames_before_fault_present(o)
+
+
+def test_kill9_of_rig_robot_drive_the_guardian_stops_the_robot(tmp_path):
+    import time
+
+    from tests.faults.harness import Emulator, stop_time, wait_moving
+
+    log = tmp_path / "motion.jsonl"
+    emu = Emulator(
+        ["khepera4", "--link", str(tmp_path / "kh4"), "--motion-log", str(log)], tmp_path
+    )
+    url = emu.start()
+    try:
+        args = ["robot", "drive", "--kind", "khepera4", "--url", url, "--left", "50"]
+        drive = subprocess.Popen(
+            [sys.executable, "-m", "rig.cli", *args, "--right", "-50", "--seconds", "60"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        wait_moving(log, 30)
+        t_kill = time.monotonic()
+        drive.kill()
+        drive.communicate(timeout=30)
+        deadline = time.monotonic() + 10
+        while stop_time(log, t_kill) is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        stop = stop_time(log, t_kill)
+        assert stop is not None and stop < STOP_BOUND_S
+    finally:
+        emu.stop()
