@@ -105,8 +105,14 @@ def sweep(
 
     The robot follows a coverage path inside the guard rails, the camera height
     and (with the tilt platform) the tilt vary continuously, and the lights
-    alternate white/UV every N frames. Ctrl-C stops the robot, levels the tilt,
-    switches the lights off and leaves a valid session.
+    alternate white/UV every N frames. Ctrl-C, SIGTERM and SIGHUP stop the
+    robot, level the tilt, switch the lights off and leave a valid session
+    (exit 128 + the signal's number). With real devices a guardian process
+    does the same if this one is killed or crashes, and writes what it did to
+    OUT.guardian.jsonl (`rig recover` imports it). A device whose state grows
+    older than its [health] limit pauses the sweep until it is reconnected
+    (up to [sweep] reconnect_s). Exit 1 when the sweep failed or any safe-stop
+    step could not be confirmed. See docs/safety.md.
 
     \b
     Example:
