@@ -19,7 +19,12 @@ from rig.transport import Transport, TransportError, TransportTimeout, open_tran
 from rig.transport.url import redact
 
 RETRY_S = 0.02  # between attempts: the port is usually free within milliseconds
-CONNECT_TIMEOUT_S = 1.0
+STOP_TRIES = 3  # stop requests on one link before it is reopened
+
+
+def _connect_timeout(url: str) -> float:
+    # an SSH handshake and login over Wi-Fi takes longer than a local port or socket
+    return 5.0 if url.startswith("ssh://") else 1.0
 
 
 @dataclass(frozen=True)
@@ -53,7 +58,15 @@ def stop_robot(robot: RobotSpec, deadline: float) -> Outcome:
     def attempt() -> str:
         session = _robot_session(robot)
         try:
-            session.send_stop()
+            # A command run over SSH (kh4server) may still be starting: ask again on
+            # the same link rather than open a new one
+            for tries_left in range(STOP_TRIES - 1, -1, -1):
+                try:
+                    session.send_stop()
+                    break
+                except DeviceError:
+                    if tries_left == 0 or time.monotonic() > deadline:
+                        raise
         finally:
             with contextlib.suppress(Exception):
                 session.close()
@@ -66,11 +79,11 @@ def _robot_session(robot: RobotSpec) -> _StopSession:
     if robot.kind == "epuck2":
         from rig.robots.epuck2.driver import open_epuck2_transport, session_for
 
-        return session_for(robot.url, open_epuck2_transport(robot.url, CONNECT_TIMEOUT_S))
+        return session_for(robot.url, open_epuck2_transport(robot.url, _connect_timeout(robot.url)))
     if robot.kind == "khepera4":
         from rig.robots.khepera4.session import Kh4Session
 
-        return Kh4Session(open_transport(robot.url, CONNECT_TIMEOUT_S))
+        return Kh4Session(open_transport(robot.url, _connect_timeout(robot.url)))
     raise ValueError(f"robot {robot.name!r}: unknown kind {robot.kind!r}")
 
 
@@ -89,7 +102,7 @@ def hold_guide(url: str, deadline: float) -> Outcome:
     from rig.guide import codec
 
     def attempt() -> str:
-        t = open_transport(url, CONNECT_TIMEOUT_S)
+        t = open_transport(url, _connect_timeout(url))
         try:
             t.write(codec.FEED_HOLD)
             state = _status_after(t, min(deadline, time.monotonic() + 2.0))

@@ -10,6 +10,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from rig.clock import SystemClock
 from rig.config import RobotConfig
 from rig.guardian import Guardian, GuardSpec, LightsSpec, RobotSpec, log_path_for
@@ -135,3 +137,14 @@ def test_it_outlives_a_kill_9_of_its_parent_and_ignores_hup_and_int(tmp_path):
         ):
             time.sleep(0.02)
         assert "robot e stop confirmed" in log.read_text()
+
+
+@pytest.mark.sshd
+def test_it_stops_a_khepera_over_ssh(tmp_path, sshd):
+    url = sshd.url(sshd.python_command("-m", "rig.robots.khepera4.emulator", "--stdio"))
+    log = tmp_path / "g.jsonl"
+    spec = GuardSpec(robots=(RobotSpec("k", "khepera4", url),), log_path=str(log), give_up_s=20)
+    g = Guardian.start(spec)
+    assert g.release() == 0
+    rec = [json.loads(line) for line in log.read_text().splitlines()][-1]
+    assert rec["ok"] is True and "stop confirmed on ssh://" in rec["message"]
