@@ -220,7 +220,7 @@ def _run(
         problems = rig.close()
         if res is not None:  # the sweep's safe stop, then the close's: each once
             problems = list(dict.fromkeys(res.safe_stop_problems + problems))
-        _end_guardian(guardian, problems)
+        rescued = _end_guardian(guardian, problems)
     bar.done()
     if res is not None:
         p = res.progress
@@ -236,7 +236,9 @@ def _run(
         _say(f"error: safe stop step failed or unconfirmed: {prob}")
     if failure is not None:
         _say(f"error: sweep failed: {failure}")
-    if problems:
+    if problems and rescued:
+        _say("the guardian then stopped the rig: every step confirmed by it")
+    elif problems:
         _say("THE RIG MAY NOT BE SAFE: check the steps above by hand")
     elif failure is not None or sig.signum is not None:
         _say("the rig was stopped: every safe-stop step confirmed")
@@ -274,15 +276,15 @@ def _start_guardian(cfg: Any, robot: Any, out: Path) -> Any:
         raise click.ClickException(f"{e}; refusing to move the rig without it") from None
 
 
-def _end_guardian(guardian: Any, problems: list[str]) -> None:
-    """Disarm after a confirmed stop; otherwise let the guardian try once more."""
+def _end_guardian(guardian: Any, problems: list[str]) -> bool:
+    """Disarm after a confirmed stop; otherwise let the guardian try once more.
+    True when the guardian then confirmed every step itself."""
     if guardian is None:
-        return
+        return False
     if not problems:
         guardian.disarm()
-        return
+        return False
     code = guardian.release()
-    if code == 0:
-        _say("the guardian then confirmed the stop of every device")
-    else:
+    if code != 0:
         problems.append(f"the guardian's own attempt failed too (exit {code})")
+    return code == 0

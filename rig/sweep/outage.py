@@ -33,7 +33,7 @@ from rig.sweep.steps import Snapshot
 log = logging.getLogger(__name__)
 
 BACKOFF_FIRST_S = 0.1
-BACKOFF_MAX_S = 2.0
+BACKOFF_MAX_S = 1.0
 
 
 class DeviceOutage(DeviceError):

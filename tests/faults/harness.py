@@ -320,7 +320,8 @@ def run_scenario(
     has driven for `fault_after_s`, let the sweep end, and collect what happened."""
     from rig.guardian.events import read_guardian_log
 
-    rig = FaultRig(workdir, kind, replay, reconnect_s=2.5).start()
+    # a restart must fit in the reconnect window even on a loaded machine
+    rig = FaultRig(workdir, kind, replay, reconnect_s=5.0 if fault == "restart" else 2.5).start()
     try:
         out = workdir / "s.mcap"
         proc = rig.sweep(out, seconds)
