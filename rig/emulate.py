@@ -27,7 +27,9 @@ class EmulatedRig:
     cfg: RigConfig
     workdir: Path
     replay_frames: int = 120
+    separate: bool = False  # each robot and guide emulator in a process of its own
     urls: dict[str, str] = field(default_factory=dict)  # config key -> URL
+    pids: dict[str, int] = field(default_factory=dict)  # config key -> emulator process
     _stack: contextlib.ExitStack = field(default_factory=contextlib.ExitStack)
 
     def start(self) -> dict[str, str]:
@@ -45,7 +47,11 @@ class EmulatedRig:
         from rig.tiltplatform.emulator import TiltEmulator
 
         cfg = self.cfg
+        if self.separate:
+            self._start_processes()
         for r in cfg.robots:
+            if self.separate:
+                break
             if r.kind == "epuck2":
                 emu: Any = Epuck2Emulator()
                 self._stack.callback(emu.close)
@@ -58,15 +64,48 @@ class EmulatedRig:
         settings = {132: g.travel_mm, 112: max(g.speed_mm_s * 60.0, 60.0)}
         if not g.home_on_connect:
             settings.update({22: 0.0, 20: 0.0})
-        grbl = GrblEmulator(settings, start_z_mm=0.0 if g.home_on_connect else -g.travel_mm).start()
-        self._stack.callback(grbl.close)
-        self.urls["guide.url"] = grbl.url
+        if not self.separate:
+            start = 0.0 if g.home_on_connect else -g.travel_mm
+            grbl = GrblEmulator(settings, start_z_mm=start).start()
+            self._stack.callback(grbl.close)
+            self.urls["guide.url"] = grbl.url
         if cfg.tilt is not None:
             tilt = TiltEmulator(log_path=self.workdir / "tiltfw.log")
             self.urls["tilt.url"] = tilt.start()
             self._stack.callback(tilt.stop)
+            if tilt._proc is not None:
+                self.pids["tilt.url"] = tilt._proc.pid
         self.urls["lights.url"] = "fakehub://1-1"
         self.urls["camera.url"] = self._render_replay()
+
+    def _start_processes(self) -> None:
+        """`python -m rig.emulate_proc` per robot and for the guide, ptys behind
+        stable symlinks in the work folder, so each can be killed, frozen and
+        restarted at the same URL."""
+        import subprocess
+        import sys
+
+        g = self.cfg.guide
+        jobs: dict[str, list[str]] = {}
+        for r in self.cfg.robots:
+            link = ["--link", str(self.workdir / r.name)] if r.kind == "khepera4" else []
+            jobs[f"robots.{r.name}.url"] = [r.kind, *link]
+        grbl = ["grbl", "--link", str(self.workdir / "grbl"), "--travel", str(g.travel_mm)]
+        grbl += ["--rate", str(max(g.speed_mm_s * 60.0, 60.0))]
+        jobs["guide.url"] = grbl + ([] if g.home_on_connect else ["--no-homing"])
+        for key, argv in jobs.items():
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "rig.emulate_proc", *argv],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+            self._stack.callback(_terminate, proc)
+            assert proc.stdout is not None
+            url = proc.stdout.readline().strip()
+            if not url:
+                raise RuntimeError(f"the {key.removesuffix('.url')} emulator did not start")
+            self.urls[key] = url
+            self.pids[key] = proc.pid
 
     def _render_replay(self) -> str:
         return render_replay(self.cfg, self.workdir, self.replay_frames)
@@ -80,6 +119,20 @@ class EmulatedRig:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _terminate(proc: Any) -> None:
+    import os
+    import signal
+
+    with contextlib.suppress(OSError):
+        os.kill(proc.pid, signal.SIGCONT)  # a frozen one must hear the TERM
+    proc.terminate()
+    try:
+        proc.wait(5)
+    except Exception:
+        proc.kill()
+        proc.wait()
 
 
 def render_replay(cfg: RigConfig, workdir: Path, frames: int) -> str:

@@ -27,8 +27,16 @@ from rig.config import ConfigError, load_config
     help="Write a copy of the config with every URL pointing at the emulators.",
 )
 @click.option("--seconds", type=float, help="Stop after this long (default: until Ctrl-C).")
+@click.option(
+    "--separate",
+    is_flag=True,
+    help="Run each robot and the guide emulator in a process of its own (its pid is "
+    "printed), to kill, freeze (SIGSTOP) or restart one from outside.",
+)
 @stopping_on_signals  # `kill` too stops the emulators cleanly (no orphaned firmware)
-def emulate(config_path: str, write_path: str | None, seconds: float | None) -> None:
+def emulate(
+    config_path: str, write_path: str | None, seconds: float | None, separate: bool
+) -> None:
     """Start emulators for every device of a config and print their URLs.
 
     The emulators speak the real protocols on real transports (TCP, ptys, the
@@ -50,7 +58,7 @@ def emulate(config_path: str, write_path: str | None, seconds: float | None) -> 
     with tempfile.TemporaryDirectory(prefix="rig-emulate-") as td:
         click.echo("starting emulators (and rendering the camera replay) ...", err=True)
         try:
-            rig = EmulatedRig(cfg, Path(td))
+            rig = EmulatedRig(cfg, Path(td), separate=separate)
             urls = rig.start()
         except Exception as e:
             raise click.ClickException(f"starting the emulators failed: {e}") from None
@@ -58,6 +66,8 @@ def emulate(config_path: str, write_path: str | None, seconds: float | None) -> 
             width = max(len(k) for k in urls)
             for key, url in urls.items():
                 click.echo(f'{key:<{width}} = "{url}"')
+            for key, pid in rig.pids.items():
+                click.echo(f"{key.removesuffix('.url')} emulator pid {pid}", err=True)
             if write_path:
                 text = rewrite_urls(cfg.raw_toml, urls, catalog=cfg.catalog.path)
                 Path(write_path).write_text(text)
