@@ -47,8 +47,6 @@ class EmulatedRig:
         from rig.tiltplatform.emulator import TiltEmulator
 
         cfg = self.cfg
-        if self.separate:
-            self._start_processes()
         for r in cfg.robots:
             if self.separate:
                 break
@@ -60,11 +58,17 @@ class EmulatedRig:
                 emu = Kh4Emulator()
                 self._stack.callback(emu.close)
                 self.urls[f"robots.{r.name}.url"] = emu.serve_pty()
+        from rig.guide.setup import plan
+
         g = cfg.guide
-        settings = {132: g.travel_mm, 112: max(g.speed_mm_s * 60.0, 60.0)}
+        # The board as `rig guide setup` would leave it, so the emulated rig matches
+        # its config; without homing at connect, homing off (z counts from the bottom).
+        settings = {p.number: p.value for p in plan(g, {})}
         if not g.home_on_connect:
             settings.update({22: 0.0, 20: 0.0})
-        if not self.separate:
+        if self.separate:
+            self._start_processes(settings)
+        else:
             start = 0.0 if g.home_on_connect else -g.travel_mm
             grbl = GrblEmulator(settings, start_z_mm=start).start()
             self._stack.callback(grbl.close)
@@ -78,7 +82,7 @@ class EmulatedRig:
         self.urls["lights.url"] = "fakehub://1-1"
         self.urls["camera.url"] = self._render_replay()
 
-    def _start_processes(self) -> None:
+    def _start_processes(self, grbl_settings: dict[int, float]) -> None:
         """`python -m rig.emulate_proc` per robot and for the guide, ptys behind
         stable symlinks in the work folder, so each can be killed, frozen and
         restarted at the same URL."""
@@ -90,8 +94,8 @@ class EmulatedRig:
         for r in self.cfg.robots:
             link = ["--link", str(self.workdir / r.name)] if r.kind == "khepera4" else []
             jobs[f"robots.{r.name}.url"] = [r.kind, *link]
-        grbl = ["grbl", "--link", str(self.workdir / "grbl"), "--travel", str(g.travel_mm)]
-        grbl += ["--rate", str(max(g.speed_mm_s * 60.0, 60.0))]
+        grbl = ["grbl", "--link", str(self.workdir / "grbl")]
+        grbl += [f"--set={n}={v}" for n, v in grbl_settings.items()]
         jobs["guide.url"] = grbl + ([] if g.home_on_connect else ["--no-homing"])
         for key, argv in jobs.items():
             proc = subprocess.Popen(

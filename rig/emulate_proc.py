@@ -3,7 +3,7 @@ kill it, freeze it (SIGSTOP), restart it at the same address.
 
     python -m rig.emulate_proc epuck2 [--port P]              Wi-Fi packets on TCP
     python -m rig.emulate_proc khepera4 --link PATH           kh4server on a pty
-    python -m rig.emulate_proc grbl --link PATH [--travel MM] [--rate MM_MIN] [--no-homing]
+    python -m rig.emulate_proc grbl --link PATH [--set N=VALUE ...] [--no-homing]
 
 It prints the URL to open and serves until SIGTERM/SIGINT. A pty's path changes
 with every pty, so `--link` keeps a stable symlink to it (as udev does for
@@ -66,6 +66,9 @@ def serve(args: argparse.Namespace) -> tuple[str, Any]:
         from rig.guide.emulator import GrblEmulator
 
         settings = {132: args.travel, 112: args.rate}
+        for item in args.set:
+            number, _, value = item.partition("=")
+            settings[int(number)] = float(value)
         if args.no_homing:
             settings.update({22: 0.0, 20: 0.0})
         start = -args.travel if args.no_homing else 0.0
@@ -87,6 +90,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--travel", type=float, default=300.0, help="GRBL $132, mm")
     p.add_argument("--rate", type=float, default=1380.0, help="GRBL $112, mm/min")
     p.add_argument("--no-homing", action="store_true", help="GRBL $22=0 $20=0")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="N=VALUE", help="any GRBL $N setting"
+    )
     args = p.parse_args(argv)
     done = threading.Event()
     for s in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):

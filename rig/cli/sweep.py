@@ -60,6 +60,26 @@ class _ProgressLine:
                 click.echo("", err=True)
 
 
+def _start_live(host: str, port: int, every_n_frames: int) -> Any:
+    from rig.sweep.live import LiveError, LiveView
+
+    viewer = LiveView(port=port, host=host, every_n_frames=every_n_frames)
+    try:
+        bound = viewer.start()
+    except LiveError as e:
+        raise click.ClickException(str(e)) from None
+    click.echo(
+        f"live view: ws://{host}:{bound} (Foxglove: Open connection → Foxglove WebSocket)",
+        err=True,
+    )
+    return viewer
+
+
+def _close_live(viewer: Any) -> None:
+    if viewer is not None:
+        viewer.close()
+
+
 @click.command()
 @click.option(
     "--config", "config_path", required=True, type=click.Path(dir_okay=False), help="rig.toml"
@@ -89,6 +109,25 @@ class _ProgressLine:
 )
 @click.option("--seed", type=int, help="Override [sim].seed.")
 @click.option("--force", is_flag=True, help="Overwrite an existing session file.")
+@click.option(
+    "--live",
+    is_flag=True,
+    help="Serve the running sweep to Foxglove (Open connection → Foxglove WebSocket); needs "
+    "the [live] extra. Never slows the capture: what the viewer cannot take is dropped.",
+)
+@click.option(
+    "--live-port",
+    type=click.IntRange(0, 65535),
+    default=8765,
+    show_default=True,
+    help="Port of the live view (0: any free port).",
+)
+@click.option(
+    "--live-host",
+    default="127.0.0.1",
+    show_default=True,
+    help="Address the live view listens on (0.0.0.0: reachable from the lab network).",
+)
 def sweep(
     config_path: str,
     dish: str,
@@ -100,6 +139,9 @@ def sweep(
     tilt: bool | None,
     seed: int | None,
     force: bool,
+    live: bool,
+    live_port: int,
+    live_host: str,
 ) -> None:
     """Sweep a dish across the platform and record every frame to a session.
 
@@ -153,6 +195,8 @@ def sweep(
 
     from rig.cli.safety import SignalStop
 
+    viewer = _start_live(live_host, live_port, cfg.lights.every_n_frames) if live else None
+
     with SignalStop() as sig:
         guardian = _start_guardian(cfg, robot, outp) if not sim else None
         try:
@@ -163,16 +207,19 @@ def sweep(
             )
         except KeyboardInterrupt:
             _end_guardian(guardian, [])
+            _close_live(viewer)
             _say(f"stopped by {sig.name or 'Ctrl-C'} while opening the rig; nothing recorded")
             sys.exit(sig.exit_status or 130)
         except ConfigError as e:
             _end_guardian(guardian, [])
+            _close_live(viewer)
             raise click.ClickException(str(e)) from None
         except Exception as e:
             _end_guardian(guardian, [])
+            _close_live(viewer)
             raise click.ClickException(f"opening the rig failed: {e}") from None
         sig.deferred = True  # from here a signal only asks the loop to stop
-        _run(rig, cfg, d, robot, outp, frames, seconds, sim, sig, guardian)
+        _run(rig, cfg, d, robot, outp, frames, seconds, sim, sig, guardian, viewer)
 
 
 def _run(
@@ -186,6 +233,7 @@ def _run(
     sim: bool,
     sig: Any,
     guardian: Any,
+    viewer: Any,
 ) -> None:
     from rig.sweep import SweepFailed, run_sweep
 
@@ -211,6 +259,7 @@ def _run(
             progress=bar,
             stop=sig.event,
             stop_reason=lambda: f"signal {sig.name}",
+            live=viewer,
         )
     except SweepFailed as e:
         failure, res = str(e), e.result
@@ -221,6 +270,7 @@ def _run(
         if res is not None:  # the sweep's safe stop, then the close's: each once
             problems = list(dict.fromkeys(res.safe_stop_problems + problems))
         rescued = _end_guardian(guardian, problems)
+        _close_live(viewer)
     bar.done()
     if res is not None:
         p = res.progress
@@ -236,6 +286,8 @@ def _run(
         _say(f"error: safe stop step failed or unconfirmed: {prob}")
     if failure is not None:
         _say(f"error: sweep failed: {failure}")
+    if viewer is not None:
+        _say(viewer.stats.line())
     if problems and rescued:
         _say("the guardian then stopped the rig: every step confirmed by it")
     elif problems:

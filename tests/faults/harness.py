@@ -157,19 +157,11 @@ class FaultRig:
         cfg = load_config(cfg_path)
         g = cfg.guide
         self.devices["robot"] = Emulator(robot_argv, w)
-        self.devices["guide"] = Emulator(
-            [
-                "grbl",
-                "--link",
-                str(w / "grbl"),
-                "--travel",
-                str(g.travel_mm),
-                "--rate",
-                str(max(g.speed_mm_s * 60.0, 60.0)),
-                "--no-homing",
-            ],
-            w,
-        )
+        from rig.guide.setup import plan
+
+        settings = [f"--set={p.number}={p.value}" for p in plan(g, {})]
+        self.devices["guide"] = Emulator(["grbl", "--link", str(w / "grbl"), *settings], w)
+        self.devices["guide"].argv.append("--no-homing")
         if self.kind == "khepera4":
             self.devices["tilt"] = Tilt(TiltEmulator())
         urls = {}
