@@ -24,7 +24,7 @@ from rig.sweep.health import HealthCheck, Limits
 from rig.sweep.lights import FrameLockedLights, LightControl
 from rig.sweep.metadata import session_metadata
 from rig.sweep.motion import MotionProgram
-from rig.sweep.outage import OutageControl, Reopener
+from rig.sweep.outage import CameraWatchdog, OutageControl, Reopener
 from rig.sweep.record import SessionLog, Sink
 from rig.sweep.steps import Progress, Snapshot, label_frame, take_snapshot
 
@@ -158,12 +158,16 @@ def run_sweep(
         cfg.health.reconnect_after_s,
     )
     capture.admit = outage.admit
+    # real time only: a simulated camera cannot stall, and its clock is virtual
+    watchdog = None if sim else CameraWatchdog(outage)
     stopped_by = "limit"
     error: BaseException | None = None
     try:
         capture.motion.start()
         log.event("start", f"dish {dish.name} on {robot.name} ({robot.kind})")
         lights.begin()
+        if watchdog is not None:
+            watchdog.start()
         stopped_by = capture.run(frames, seconds, stop, progress)
         if stopped_by == "interrupt" and stop_reason is not None:
             stopped_by = f"interrupt: {stop_reason()}"
@@ -173,6 +177,8 @@ def run_sweep(
         stopped_by = f"error: {type(e).__name__}: {e}"
         error = e
     finally:
+        if watchdog is not None:
+            watchdog.close()
         outage.give_up()
         problems = rig.safe_stop()
         _end_session(log, lights, stopped_by, problems)

@@ -115,8 +115,31 @@ class OutageControl:
         self.reconnect_after_s = reconnect_after_s
         self.outage: _Outage | None = None
         self.outages = 0
+        self._lock = threading.Lock()  # admit() on the loop, camera_late() on the watchdog
+        self._last_admit: float | None = None
 
     def admit(self, frame: Frame, snap: Snapshot) -> bool:
+        with self._lock:
+            self._last_admit = self.rig.clock.now()
+            return self._admit(frame, snap)
+
+    def camera_late(self) -> None:
+        """Called by the camera watchdog: while a read blocks, the loop cannot judge
+        anything, so a frame later than the camera's limit pauses motion from here."""
+        with self._lock:
+            if self.outage is not None or self._last_admit is None:
+                return
+            late = self.rig.clock.now() - self._last_admit
+            limit = self.health.limits.camera_s
+            if late <= limit:
+                return
+            self.outage = _Outage(self.rig.clock.now(), {"camera"})
+            self.outages += 1
+            paused = self._pause()
+            why = f"camera: no frame for {late:.3f} s (limit {limit:.3g} s)"
+            self.log.event("outage", f"{why}; motion paused ({paused})")
+
+    def _admit(self, frame: Frame, snap: Snapshot) -> bool:
         verdict = self.health.judge(frame, snap)
         if self.outage is None:
             if verdict.healthy:
@@ -251,6 +274,40 @@ class Reopener:
     def install(self, dev: str, new: Any) -> None:
         self._closing.discard(id(getattr(self.rig, dev)))
         setattr(self.rig, dev, new)
+
+
+class CameraWatchdog:
+    """A thread that asks `control.camera_late()` a few times per camera limit, so a
+    camera that stops delivering frames pauses motion within about its limit, even
+    though the capture loop is stuck in its read. It never touches the camera."""
+
+    def __init__(self, control: OutageControl) -> None:
+        self.control = control
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="rig-camera-watchdog", daemon=True)
+
+    def start(self) -> CameraWatchdog:
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        period = max(0.005, self.control.health.limits.camera_s / 4)
+        while not self._stop.wait(period):
+            try:
+                self.control.camera_late()
+            except Exception as e:  # the watchdog must outlive a device's failure
+                log.error("camera watchdog: %s", e)
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2)
+
+    def __enter__(self) -> CameraWatchdog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def _close_quietly(dev: Any) -> None:

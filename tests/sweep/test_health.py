@@ -215,3 +215,40 @@ def test_an_outage_longer_than_reconnect_s_ends_the_sweep_naming_the_device():
         for seq in range(1, 100):
             _, last = _step(rig, ctl, last, seq)
     assert [k for k, _ in log.events] == ["outage"]
+
+
+def test_a_camera_stuck_in_its_read_pauses_motion_from_the_watchdog():
+    import time
+
+    from rig.clock import SystemClock
+    from rig.sweep.outage import CameraWatchdog
+
+    rig = _Rig()
+    rig.clock = SystemClock()  # type: ignore[assignment]
+    rig.robot = _Robot(rig.clock)  # type: ignore[arg-type]
+    rig.guide = _Guide(rig.clock)  # type: ignore[arg-type]
+    log = _Log()
+    ctl = OutageControl(
+        rig,  # type: ignore[arg-type]
+        _Motion(),  # type: ignore[arg-type]
+        log,  # type: ignore[arg-type]
+        HealthCheck(Limits(camera_s=0.1)),
+        None,
+        reconnect_s=5.0,
+        reconnect_after_s=0.5,
+    )
+    t0 = rig.clock.now()
+    assert ctl.admit(_frame(0, t0), take_snapshot(rig, _Odo(), None))  # type: ignore[arg-type]
+    with CameraWatchdog(ctl).start():
+        time.sleep(0.4)  # the loop is stuck in camera.read()
+    assert rig.robot.stops == 1
+    (kind, message), *_ = log.events
+    assert kind == "outage" and message.startswith("camera: no frame for")
+    late_s = float(message.split("for ")[1].split()[0])
+    assert 0.1 < late_s < 0.3  # noticed within about the limit (it polls 4x per limit)
+    # the late frame itself comes 0.4 s after the last: still an outage, not recorded
+    now = rig.clock.now()
+    assert not ctl.admit(_frame(1, now - 0.01), take_snapshot(rig, _Odo(), None))  # type: ignore[arg-type]
+    now = rig.clock.now()
+    assert ctl.admit(_frame(2, now - 0.01), take_snapshot(rig, _Odo(), None))  # type: ignore[arg-type]
+    assert [k for k, _ in log.events] == ["outage", "resume"]
