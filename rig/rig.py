@@ -73,15 +73,30 @@ class Rig:
                 )
             time.sleep(0.01)
 
-    def _level_tilt(self) -> None:
+    def _level_tilt(self, timeout_s: float = 1.0) -> None:
+        """Level, then wait for a state observed after the request that commands
+        zero tilt: the platform took the command (it then slews at its own rate)."""
         if self.tilt is None:
             return
+        t_req = self.clock.now()
         self.tilt.level()
-        if getattr(self.tilt, "connected", True) is False:
-            raise DeviceError(
-                "tilt: level not confirmed, the firmware is not connected "
-                "(its own watchdog levels it once the controller falls silent)"
-            )
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if getattr(self.tilt, "connected", True) is False:
+                raise DeviceError(
+                    "tilt: level not confirmed, the firmware is not connected "
+                    "(its own watchdog levels it once the controller falls silent)"
+                )
+            st = self.tilt.state()
+            if st.t >= t_req and st.commanded_tilt_deg == 0:
+                return
+            if time.monotonic() > deadline:
+                raise DeviceError(
+                    f"tilt: level not confirmed within {timeout_s:g} s (it reports "
+                    f"{st.commanded_tilt_deg:g} degrees commanded, "
+                    f"{self.clock.now() - st.t:.2f} s ago)"
+                )
+            time.sleep(0.01)
 
     def _lights_off(self) -> None:
         self.lights.set(Light.OFF)
