@@ -284,3 +284,4 @@ class WifiSession:
 def _reading(ev: SensorsReply) -> Reading:
     b = ev.block
     return Reading(b.steps.left, b.steps.right, b.proximity, b.battery_volts)
+
