@@ -10,6 +10,7 @@ from typing import Any
 
 import click
 
+from rig.cli.params import PositiveFinite
 from rig.config import ConfigError, load_config
 
 
@@ -91,7 +92,7 @@ def _close_live(viewer: Any) -> None:
 @click.option("--frames", type=click.IntRange(min=1), help="Stop after this many frames.")
 @click.option(
     "--seconds",
-    type=click.FloatRange(min=0.01),
+    type=PositiveFinite(unit=" s"),
     help="Stop after this long (virtual seconds with --sim).",
 )
 @click.option(
@@ -162,6 +163,7 @@ def sweep(
     """
     import dataclasses
 
+    from rig.outdir import OutputDirError, check_output_file
     from rig.rig import open_real_rig, open_sim_rig
     from rig.robots.select import NoRobotForDish, choose_robot
     from rig.sweep import check_geometry, timing_warnings
@@ -190,6 +192,10 @@ def sweep(
     outp = Path(out)
     if outp.exists() and not force:
         raise click.ClickException(f"{out} exists; pass --force to overwrite it")
+    try:
+        check_output_file(outp)  # before anything moves, not after the robot drove
+    except OutputDirError as e:
+        raise click.ClickException(str(e)) from None
     for warning in timing_warnings(cfg):
         click.echo(f"warning: {warning}", err=True)
 
