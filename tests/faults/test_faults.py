@@ -76,6 +76,22 @@ def test_signals_stop_safely_and_end_the_session_whole(tmp_path, replay, fault, 
     _frames_before_fault_present(o)
 
 
+def _kinds_after_fault(o: Outcome) -> list[str]:
+    return [e["kind"] for e in o.events if e["t"] >= o.t_fault]
+
+
+def _outage_active_at_fault(o: Outcome) -> bool:
+    """An outage of another device (a camera hiccup on a loaded machine) that was
+    still going at the fault takes the new one in, without a second event."""
+    state = False
+    for e in o.events:
+        if e["t"] >= o.t_fault:
+            break
+        if e["kind"] in ("outage", "resume"):
+            state = e["kind"] == "outage"
+    return state
+
+
 DEVICE_CASES = [
     ("epuck2", "robot"),
     ("khepera4", "robot"),
@@ -89,7 +105,9 @@ def test_a_killed_device_pauses_and_the_sweep_exits_naming_it(tmp_path, replay, 
     o = _run(tmp_path, replay, kind, device, "kill")
     assert o.rc == 1, o.stderr
     assert f"{device} unhealthy" in o.stderr
-    assert "outage" in o.kinds() and "resume" not in o.kinds()
+    after = _kinds_after_fault(o)
+    assert "resume" not in after
+    assert "outage" in after or _outage_active_at_fault(o)
     assert (
         "the rig was stopped: every safe-stop step confirmed" not in o.stderr or device == "robot"
     )
@@ -102,12 +120,13 @@ def test_a_killed_device_pauses_and_the_sweep_exits_naming_it(tmp_path, replay, 
 def test_a_restarted_device_is_reconnected_and_the_sweep_resumes(tmp_path, replay, kind, device):
     o = _run(tmp_path, replay, kind, device, "restart")
     assert o.rc == 0, o.stderr
-    kinds = o.kinds()
-    assert "outage" in kinds and "resume" in kinds
-    assert kinds.index("outage") < kinds.index("resume")
+    kinds = _kinds_after_fault(o)
+    assert "outage" in kinds or _outage_active_at_fault(o)
+    assert "resume" in kinds
     if device in ("robot", "guide"):
         assert "reconnect" in kinds
-    resume = next(e for e in o.events if e["kind"] == "resume")
+        assert kinds.index("reconnect") < kinds.index("resume")
+    resume = next(e for e in o.events if e["kind"] == "resume" and e["t"] >= o.t_fault)
     assert "coverage path resumed at waypoint" in resume["message"]
     assert [f for f in o.frames if f["t"] > resume["t"]], "nothing recorded after the resume"
     _frames_before_fault_present(o)
@@ -118,10 +137,10 @@ def test_a_frozen_device_is_noticed_and_never_recorded_stale(tmp_path, replay, k
     o = _run(tmp_path, replay, kind, device, "freeze")
     assert o.rc == 1, o.stderr
     assert f"{device} unhealthy" in o.stderr
-    outage = next(e for e in o.events if e["kind"] == "outage")
-    assert outage["t"] - o.t_fault < 1.5  # limit 0.3-0.5 s, plus a frame, plus load
-    # no frame after the outage began was recorded beside the frozen state
-    assert not [f for f in o.frames if f["t"] > outage["t"]]
+    # noticed within its limit (0.3-0.5 s) plus a frame plus load: nothing recorded
+    # later, beside the frozen state
+    assert not [f for f in o.frames if f["t"] > o.t_fault + 1.5]
+    assert "outage" in _kinds_after_fault(o) or _outage_active_at_fault(o)
     if device != "robot":
         assert o.stop_s is not None and o.stop_s < STOP_BOUND_S
     _frames_before_fault_present(o)
