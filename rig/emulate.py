@@ -29,7 +29,9 @@ class EmulatedRig:
     cfg: RigConfig
     workdir: Path
     replay_frames: int = 120
+    separate: bool = False  # each robot and guide emulator in a process of its own
     urls: dict[str, str] = field(default_factory=dict)  # config key -> URL
+    pids: dict[str, int] = field(default_factory=dict)  # config key -> emulator process
     _stack: contextlib.ExitStack = field(default_factory=contextlib.ExitStack)
 
     def start(self) -> dict[str, str]:
@@ -48,6 +50,8 @@ class EmulatedRig:
 
         cfg = self.cfg
         for r in cfg.robots:
+            if self.separate:
+                break
             if r.kind == "epuck2":
                 emu: Any = Epuck2Emulator()
                 self._stack.callback(emu.close)
@@ -64,61 +68,53 @@ class EmulatedRig:
         settings = {p.number: p.value for p in plan(g, {})}
         if not g.home_on_connect:
             settings.update({22: 0.0, 20: 0.0})
-        grbl = GrblEmulator(settings, start_z_mm=0.0 if g.home_on_connect else -g.travel_mm).start()
-        self._stack.callback(grbl.close)
-        self.urls["guide.url"] = grbl.url
+        if self.separate:
+            self._start_processes(settings)
+        else:
+            start = 0.0 if g.home_on_connect else -g.travel_mm
+            grbl = GrblEmulator(settings, start_z_mm=start).start()
+            self._stack.callback(grbl.close)
+            self.urls["guide.url"] = grbl.url
         if cfg.tilt is not None:
             tilt = TiltEmulator(log_path=self.workdir / "tiltfw.log")
             self.urls["tilt.url"] = tilt.start()
             self._stack.callback(tilt.stop)
+            if tilt._proc is not None:
+                self.pids["tilt.url"] = tilt._proc.pid
         self.urls["lights.url"] = "fakehub://1-1"
         self.urls["camera.url"] = self._render_replay()
 
-    def _render_replay(self) -> str:
-        """Frames of the twin world driven along a coverage path, rendered twice, once
-        under white light and once under UV (same seed, same commands: the same
-        scenes). The camera blends them row by row by the emulated LEDs on the fake
-        hub, with the LEDs' latency and jitter of `[sim]` (led_latency_ms,
-        led_jitter_ms, defaulting to `[lights]`), so what the sweep's switching does
-        shows in the images, mixed frames included."""
-        from rig.devices import Light
-        from rig.rig import open_sim_rig
-        from rig.robots.coverage import WaypointFollower, coverage_path, reachable
-        from rig.robots.kinematics import BODY_RADIUS_MM
-        from rig.robots.select import choose_robot
-        from rig.sim.world import LightEvent
+    def _start_processes(self, grbl_settings: dict[int, float]) -> None:
+        """`python -m rig.emulate_proc` per robot and for the guide, ptys behind
+        stable symlinks in the work folder, so each can be killed, frozen and
+        restarted at the same URL."""
+        import subprocess
+        import sys
 
-        cfg = self.cfg
-        dish = cfg.catalog.dishes[0]
-        robot = choose_robot(dish, cfg.robots)
-        n = self.replay_frames + self.replay_frames % 2
-        dirs = {}
-        for light in (Light.WHITE, Light.UV):
-            sim = open_sim_rig(cfg, dish, robot, use_tilt=False)
-            world = sim.sim
-            area = reachable(
-                cfg.arena.width_mm,
-                cfg.arena.depth_mm,
-                cfg.arena.guard_mm,
-                BODY_RADIUS_MM[robot.kind],
+        g = self.cfg.guide
+        jobs: dict[str, list[str]] = {}
+        for r in self.cfg.robots:
+            link = ["--link", str(self.workdir / r.name)] if r.kind == "khepera4" else []
+            jobs[f"robots.{r.name}.url"] = [r.kind, *link]
+        grbl = ["grbl", "--link", str(self.workdir / "grbl")]
+        grbl += [f"--set={n}={v}" for n, v in grbl_settings.items()]
+        jobs["guide.url"] = grbl + ([] if g.home_on_connect else ["--no-homing"])
+        for key, argv in jobs.items():
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "rig.emulate_proc", *argv],
+                stdout=subprocess.PIPE,
+                text=True,
             )
-            follow = WaypointFollower(coverage_path(area, 40.0), robot.speed_mm_s, world.axle_mm)
-            out = self.workdir / "camera" / light.value
-            out.mkdir(parents=True, exist_ok=True)
-            world.light_events[:] = [LightEvent(-1e9, light)]  # this light only
-            for i in range(n):
-                frame = sim.camera.read()
-                cv2.imwrite(str(out / f"{i:06d}.jpg"), frame.image, [cv2.IMWRITE_JPEG_QUALITY, 92])
-                sim.robot.set_wheel_speeds(*follow.command(world.pose))
-            sim.close()
-            dirs[light] = out
-        s, li = cfg.sim, cfg.lights
-        lat = li.latency_ms if s.led_latency_ms is None else s.led_latency_ms
-        jit = li.jitter_ms if s.led_jitter_ms is None else s.led_jitter_ms
-        return (
-            f"file://{dirs[Light.WHITE]}/*.jpg?pace=1&loop=1&uv={dirs[Light.UV]}/*.jpg"
-            f"&led_latency_ms={lat:g}&led_jitter_ms={jit:g}"
-        )
+            self._stack.callback(_terminate, proc)
+            assert proc.stdout is not None
+            url = proc.stdout.readline().strip()
+            if not url:
+                raise RuntimeError(f"the {key.removesuffix('.url')} emulator did not start")
+            self.urls[key] = url
+            self.pids[key] = proc.pid
+
+    def _render_replay(self) -> str:
+        return render_replay(self.cfg, self.workdir, self.replay_frames)
 
     def close(self) -> None:
         self._stack.close()
@@ -129,6 +125,64 @@ class EmulatedRig:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _terminate(proc: Any) -> None:
+    import os
+    import signal
+
+    with contextlib.suppress(OSError):
+        os.kill(proc.pid, signal.SIGCONT)  # a frozen one must hear the TERM
+    proc.terminate()
+    try:
+        proc.wait(5)
+    except Exception:
+        proc.kill()
+        proc.wait()
+
+
+def render_replay(cfg: RigConfig, workdir: Path, frames: int) -> str:
+    """Frames of the twin world driven along a coverage path, rendered twice into
+    `workdir/camera`, once under white light and once under UV (same seed, same
+    commands: the same scenes). The replay camera blends them row by row by the
+    emulated LEDs on the fake hub, with the LEDs' latency and jitter of `[sim]`
+    (led_latency_ms, led_jitter_ms, defaulting to `[lights]`), so what the sweep's
+    switching does shows in the images, mixed frames included. Returns the
+    `file://` camera URL."""
+    from rig.devices import Light
+    from rig.rig import open_sim_rig
+    from rig.robots.coverage import WaypointFollower, coverage_path, reachable
+    from rig.robots.kinematics import BODY_RADIUS_MM
+    from rig.robots.select import choose_robot
+    from rig.sim.world import LightEvent
+
+    dish = cfg.catalog.dishes[0]
+    robot = choose_robot(dish, cfg.robots)
+    n = frames + frames % 2  # even, so the loop keeps the phase
+    dirs = {}
+    for light in (Light.WHITE, Light.UV):
+        sim = open_sim_rig(cfg, dish, robot, use_tilt=False)
+        world = sim.sim
+        area = reachable(
+            cfg.arena.width_mm, cfg.arena.depth_mm, cfg.arena.guard_mm, BODY_RADIUS_MM[robot.kind]
+        )
+        follow = WaypointFollower(coverage_path(area, 40.0), robot.speed_mm_s, world.axle_mm)
+        out = workdir / "camera" / light.value
+        out.mkdir(parents=True, exist_ok=True)
+        world.light_events[:] = [LightEvent(-1e9, light)]  # this light only
+        for i in range(n):
+            frame = sim.camera.read()
+            cv2.imwrite(str(out / f"{i:06d}.jpg"), frame.image, [cv2.IMWRITE_JPEG_QUALITY, 92])
+            sim.robot.set_wheel_speeds(*follow.command(world.pose))
+        sim.close()
+        dirs[light] = out
+    s, li = cfg.sim, cfg.lights
+    lat = li.latency_ms if s.led_latency_ms is None else s.led_latency_ms
+    jit = li.jitter_ms if s.led_jitter_ms is None else s.led_jitter_ms
+    return (
+        f"file://{dirs[Light.WHITE]}/*.jpg?pace=1&loop=1&uv={dirs[Light.UV]}/*.jpg"
+        f"&led_latency_ms={lat:g}&led_jitter_ms={jit:g}"
+    )
 
 
 def rewrite_urls(toml_text: str, urls: dict[str, str], catalog: str | None = None) -> str:

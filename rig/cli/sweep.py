@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import signal
+import contextlib
 import sys
 import time
 from pathlib import Path
@@ -46,16 +46,19 @@ class _ProgressLine:
             if now - self.last >= 0.2 or frac >= 1.0:
                 self.last = now
                 bar = "#" * int(24 * frac)
-                click.echo(f"\r[{bar:<24}] {line}", nl=False, err=True)
+                with contextlib.suppress(OSError, ValueError, RuntimeError):
+                    click.echo(f"\r[{bar:<24}] {line}", nl=False, err=True)
         else:
             decile = int(frac * 10)
             if decile != self.last_decile:
                 self.last_decile = decile
-                click.echo(line, err=True)
+                with contextlib.suppress(OSError, ValueError, RuntimeError):
+                    click.echo(line, err=True)
 
     def done(self) -> None:
         if self.tty:
-            click.echo("", err=True)
+            with contextlib.suppress(OSError, ValueError, RuntimeError):
+                click.echo("", err=True)
 
 
 def _start_live(host: str, port: int, every_n_frames: int) -> Any:
@@ -145,8 +148,14 @@ def sweep(
 
     The robot follows a coverage path inside the guard rails, the camera height
     and (with the tilt platform) the tilt vary continuously, and the lights
-    alternate white/UV every N frames. Ctrl-C stops the robot, levels the tilt,
-    switches the lights off and leaves a valid session.
+    alternate white/UV every N frames. Ctrl-C, SIGTERM and SIGHUP stop the
+    robot, level the tilt, switch the lights off and leave a valid session
+    (exit 128 + the signal's number). With real devices a guardian process
+    does the same if this one is killed or crashes, and writes what it did to
+    OUT.guardian.jsonl (`rig recover` imports it). A device whose state grows
+    older than its [health] limit pauses the sweep until it is reconnected
+    (up to [sweep] reconnect_s). Exit 1 when the sweep failed or any safe-stop
+    step could not be confirmed. See docs/safety.md.
 
     \b
     Example:
@@ -158,7 +167,7 @@ def sweep(
     from rig.outdir import OutputDirError, check_output_file
     from rig.rig import open_real_rig, open_sim_rig
     from rig.robots.select import NoRobotForDish, choose_robot
-    from rig.sweep import check_geometry, run_sweep, timing_warnings
+    from rig.sweep import check_geometry, timing_warnings
     from rig.sweep.checks import reported_timing
 
     try:
@@ -192,27 +201,63 @@ def sweep(
     for warning in timing_warnings(cfg):
         click.echo(f"warning: {warning}", err=True)
 
-    viewer = _start_live(live_host, live_port, cfg.lights.every_n_frames) if live else None
-    try:
-        rig = open_sim_rig(cfg, d, robot, use_tilt) if sim else open_real_rig(cfg, robot, use_tilt)
-    except ConfigError as e:
-        _close_live(viewer)
-        raise click.ClickException(str(e)) from None
-    except Exception as e:
-        _close_live(viewer)
-        raise click.ClickException(f"opening the rig failed: {e}") from None
+    from rig.cli.safety import SignalStop
 
-    reported = reported_timing(rig.camera)
-    for warning in timing_warnings(cfg, **reported) if reported else []:
-        click.echo(f"warning: {warning}", err=True)
-    click.echo(
+    viewer = _start_live(live_host, live_port, cfg.lights.every_n_frames) if live else None
+
+    with SignalStop() as sig:
+        guardian = _start_guardian(cfg, robot, outp) if not sim else None
+        try:
+            rig = (
+                open_sim_rig(cfg, d, robot, use_tilt)
+                if sim
+                else open_real_rig(cfg, robot, use_tilt)
+            )
+        except KeyboardInterrupt:
+            _end_guardian(guardian, [])
+            _close_live(viewer)
+            _say(f"stopped by {sig.name or 'Ctrl-C'} while opening the rig; nothing recorded")
+            sys.exit(sig.exit_status or 130)
+        except ConfigError as e:
+            _end_guardian(guardian, [])
+            _close_live(viewer)
+            raise click.ClickException(str(e)) from None
+        except Exception as e:
+            _end_guardian(guardian, [])
+            _close_live(viewer)
+            raise click.ClickException(f"opening the rig failed: {e}") from None
+        sig.deferred = True  # from here a signal only asks the loop to stop
+        reported = reported_timing(rig.camera)  # what a real camera says it does
+        for warning in timing_warnings(cfg, **reported) if reported else []:
+            _say(f"warning: {warning}")
+        _run(rig, cfg, d, robot, outp, frames, seconds, sim, sig, guardian, viewer, t_start)
+
+
+def _run(
+    rig: Any,
+    cfg: Any,
+    d: Any,
+    robot: Any,
+    outp: Path,
+    frames: int | None,
+    seconds: float | None,
+    sim: bool,
+    sig: Any,
+    guardian: Any,
+    viewer: Any,
+    t_start: float,
+) -> None:
+    from rig.sweep import SweepFailed, run_sweep
+
+    out = str(outp)
+    _say(
         f"sweeping {d.name} on {robot.name} ({robot.kind}{', tilting' if rig.tilt else ''})"
-        f"{' in simulation' if sim else ''} → {out}",
-        err=True,
+        f"{' in simulation' if sim else ''} → {out}"
+        + (f" (guardian pid {guardian.pid})" if guardian is not None else "")
     )
-    # SIGTERM takes the same safe path as Ctrl-C
-    previous = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     bar = _ProgressLine(frames, seconds)
+    failure: str | None = None
+    res = None
     try:
         res = run_sweep(
             rig,
@@ -224,39 +269,89 @@ def sweep(
             seconds=seconds,
             sim=sim,
             progress=bar,
+            stop=sig.event,
+            stop_reason=lambda: f"signal {sig.name}",
             live=viewer,
         )
+    except SweepFailed as e:
+        failure, res = str(e), e.result
     except Exception as e:
-        bar.done()
-        raise click.ClickException(
-            f"sweep failed: {e}; the rig was stopped and what was recorded is in {out}"
-        ) from None
+        failure = str(e)
     finally:
-        signal.signal(signal.SIGTERM, previous)
-        old_int = signal.signal(
-            signal.SIGINT, signal.SIG_IGN
-        )  # a second Ctrl-C must not skip the close
-        try:
-            problems = rig.close()
-        finally:
-            signal.signal(signal.SIGINT, old_int)
-            _close_live(viewer)
+        problems = rig.close()
+        if res is not None:  # the sweep's safe stop, then the close's: each once
+            problems = list(dict.fromkeys(res.safe_stop_problems + problems))
+        rescued = _end_guardian(guardian, problems)
+        _close_live(viewer)
     bar.done()
-    p = res.progress
-    click.echo(
-        f"{'stopped by Ctrl-C: ' if res.stopped_by == 'interrupt' else ''}"
-        f"recorded {p.frames} frames "
-        f"({p.by_light['white']} white, {p.by_light['uv']} uv, {p.by_light['mixed']} mixed, "
-        f"{p.by_light['dark']} dark), {p.pairs} pairs, coverage {100 * p.coverage:.1f}% "
-        f"in {p.t_elapsed:.1f} s of rig time, {p.dropped} frames dropped by the camera"
-    )
-    for warning in res.light_warnings:
-        click.echo(f"warning: lights: {warning}", err=True)
-    for prob in res.safe_stop_problems + problems:
-        click.echo(f"warning: safe stop: {prob}", err=True)
+    if res is not None:
+        p = res.progress
+        _say(
+            f"{f'stopped by {sig.name}: ' if sig.signum is not None else ''}"
+            f"recorded {p.frames} frames "
+            f"({p.by_light['white']} white, {p.by_light['uv']} uv, {p.by_light['mixed']} mixed, "
+            f"{p.by_light['dark']} dark), {p.pairs} pairs, coverage {100 * p.coverage:.1f}% "
+            f"in {p.t_elapsed:.1f} s of rig time, {p.dropped} frames dropped by the camera",
+            err=False,
+        )
+        for warning in res.light_warnings:
+            _say(f"warning: lights: {warning}")
+    for prob in problems:
+        _say(f"error: safe stop step failed or unconfirmed: {prob}")
+    if failure is not None:
+        _say(f"error: sweep failed: {failure}")
     if viewer is not None:
-        click.echo(viewer.stats.line(), err=True)
-    click.echo(f"session: {out}")
-    click.echo(f"wall time: {time.monotonic() - t_start:.1f} s")
-    if res.stopped_by == "interrupt":
-        sys.exit(130)
+        _say(viewer.stats.line())
+    if problems and rescued:
+        _say("the guardian then stopped the rig: every step confirmed by it")
+    elif problems:
+        _say("THE RIG MAY NOT BE SAFE: check the steps above by hand")
+    elif failure is not None or sig.signum is not None:
+        _say("the rig was stopped: every safe-stop step confirmed")
+    _say(f"session: {out}", err=False)
+    _say(f"wall time: {time.monotonic() - t_start:.1f} s", err=False)
+    if sig.signum is not None:
+        sys.exit(sig.exit_status)
+    if failure is not None or problems:
+        sys.exit(1)
+
+
+def _say(text: str, err: bool = True) -> None:
+    """Print unless the terminal is gone (SIGHUP): the stop must not fail on it."""
+    with contextlib.suppress(OSError, ValueError, RuntimeError):
+        click.echo(text, err=err)
+
+
+def _start_guardian(cfg: Any, robot: Any, out: Path) -> Any:
+    """The guardian of a real sweep, armed before anything can move."""
+    from rig.guardian import Guardian, GuardianError, LightsSpec, RobotSpec, log_path_for
+    from rig.guardian.spec import spec_for_rig
+
+    log = log_path_for(out)
+    log.unlink(missing_ok=True)  # a stale one would be imported into this session
+    spec = spec_for_rig(
+        [RobotSpec(robot.name, robot.kind, robot.url)],
+        cfg.guide.url,
+        LightsSpec(cfg.lights.url, cfg.lights.white_port, cfg.lights.uv_port),
+        log,
+        label=f"rig sweep → {out}",
+        give_up_s=cfg.sweep.reconnect_s,
+    )
+    try:
+        return Guardian.start(spec)
+    except GuardianError as e:
+        raise click.ClickException(f"{e}; refusing to move the rig without it") from None
+
+
+def _end_guardian(guardian: Any, problems: list[str]) -> bool:
+    """Disarm after a confirmed stop; otherwise let the guardian try once more.
+    True when the guardian then confirmed every step itself."""
+    if guardian is None:
+        return False
+    if not problems:
+        guardian.disarm()
+        return False
+    code = guardian.release()
+    if code != 0:
+        problems.append(f"the guardian's own attempt failed too (exit {code})")
+    return code == 0

@@ -24,6 +24,7 @@ from pathlib import Path
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
+from rig.guardian.events import import_guardian_events
 from rig.outdir import os_problem
 from rig.session.reader import SessionError
 from rig.session.scan import MAGIC, Damage, Scanner
@@ -134,6 +135,7 @@ def _copy(src: Path, fout: object) -> Recovered:
                 w.add_attachment(rec.create_time, rec.log_time, rec.name, rec.media_type, rec.data)
     except OSError as e:
         raise SessionError(f"{src}: cannot read: {e.strerror or e}") from None
+    n += import_guardian_events(w, src)  # what the guardian did after a crash
     rep = scanner.report
     parts = [f"{len(rep.damage)} damaged span(s) skipped: " + "; ".join(map(str, rep.damage))]
     if not rep.damage:

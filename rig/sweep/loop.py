@@ -17,16 +17,18 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rig.config import Dish, RigConfig, RobotConfig
-from rig.devices import Light
+from rig.devices import Frame, Light
 from rig.lighting.rows import RowCheck
 from rig.rig import Rig
 from rig.session.recorder import Recorder
 from rig.session.writer import SessionWriter
+from rig.sweep.health import HealthCheck, Limits
 from rig.sweep.lights import LightControl, choose_light_control
 from rig.sweep.metadata import session_metadata
 from rig.sweep.motion import MotionProgram
+from rig.sweep.outage import CameraWatchdog, OutageControl, Reopener
 from rig.sweep.record import SessionLog, Sink
-from rig.sweep.steps import FrameLabeller, Progress, take_snapshot
+from rig.sweep.steps import FrameLabeller, Progress, Snapshot, take_snapshot
 
 if TYPE_CHECKING:
     from rig.sweep.live import LiveView
@@ -44,6 +46,15 @@ class SweepResult:
     light_warnings: list[str] = field(default_factory=list)
 
 
+class SweepFailed(RuntimeError):
+    """The sweep ended on an error; `result` holds what was recorded and what the
+    safe stop could not do, `__cause__` the error itself."""
+
+    def __init__(self, result: SweepResult, cause: BaseException) -> None:
+        super().__init__(str(cause))
+        self.result = result
+
+
 @dataclass
 class Capture:
     """The pieces one iteration of the loop works with."""
@@ -55,13 +66,19 @@ class Capture:
     progress: Progress
     label: FrameLabeller
     t_start: float = 0.0
+    # the health step: may this frame be recorded with these states? (rig.sweep.outage)
+    admit: Callable[[Frame, Snapshot], bool] | None = None
+    last_snap: Snapshot | None = None
 
     def step(self, index: int) -> None:
         """Capture frame number `index` of this sweep."""
         clock = self.rig.clock
         frame = self.rig.camera.read()
         light = self.label(frame, self.lights.frame_read(frame))
-        snap = take_snapshot(self.rig, self.motion.odometry)
+        snap = take_snapshot(self.rig, self.motion.odometry, self.last_snap)
+        self.last_snap = snap
+        if self.admit is not None and not self.admit(frame, snap):
+            return  # paused: nothing recorded beside a stale state, no motion
         self.log.frame(frame, light, snap)
         self.progress.count(light.label, light.dropped_before)
         self.motion.update(clock.now(), snap.pose, snap.guide.z_mm)
@@ -105,11 +122,13 @@ def run_sweep(
     sim: bool = False,
     stop: threading.Event | None = None,
     progress: ProgressFn | None = None,
+    stop_reason: Callable[[], str] | None = None,
     live: LiveView | None = None,
 ) -> SweepResult:
     """Run one sweep and leave a valid session at `out`, whatever happens.
     Ctrl-C (KeyboardInterrupt) or `stop` ends it cleanly; other errors are
-    recorded in the session, the rig is stopped safely, then the error is raised."""
+    recorded in the session, the rig is stopped safely, then SweepFailed is raised
+    from the error. `stop_reason` says why `stop` was set (e.g. which signal)."""
     if frames is None and seconds is None:
         raise ValueError("give frames or seconds")
     writer = SessionWriter(out, flush_every_s=cfg.sweep.flush_every_s, profile="rig")
@@ -132,13 +151,29 @@ def run_sweep(
     capture = Capture(
         rig, lights, motion, log, Progress(), FrameLabeller(lights.switches, RowCheck())
     )
+    outage = OutageControl(
+        rig,
+        capture.motion,
+        log,
+        HealthCheck(Limits.from_config(cfg)),
+        None if sim else Reopener(rig, cfg, robot),
+        cfg.sweep.reconnect_s,
+        cfg.health.reconnect_after_s,
+    )
+    capture.admit = outage.admit
+    # real time only: a simulated camera cannot stall, and its clock is virtual
+    watchdog = None if sim else CameraWatchdog(outage)
     stopped_by = "limit"
     error: BaseException | None = None
     try:
         capture.motion.start()
         log.event("start", f"dish {dish.name} on {robot.name} ({robot.kind})")
         lights.begin()
+        if watchdog is not None:
+            watchdog.start()
         stopped_by = capture.run(frames, seconds, stop, progress)
+        if stopped_by == "interrupt" and stop_reason is not None:
+            stopped_by = f"interrupt: {stop_reason()}"
     except KeyboardInterrupt:
         stopped_by = "interrupt"
     except BaseException as e:
@@ -146,6 +181,9 @@ def run_sweep(
         error = e
     finally:
         _stop_light_control(lights)  # its thread must not switch a light back on
+        if watchdog is not None:
+            watchdog.close()
+        outage.give_up()
         problems = rig.safe_stop()
         _end_session(log, lights, stopped_by, problems)
         recorder.close()
@@ -155,7 +193,7 @@ def run_sweep(
         str(out), capture.progress, stopped_by, problems, recorder.bytes_images, lights.warnings
     )
     if error is not None:
-        raise error
+        raise SweepFailed(result, error) from error
     return result
 
 
