@@ -67,6 +67,7 @@ def export(session: Path, fmt: str, out: Path) -> None:
       rig export s.mcap --to csv tables/
       rig export s.mcap --to parquet tables/
     """
+    from rig.outdir import os_problem
     from rig.session.reader import SessionError
 
     if not session.exists():
@@ -77,6 +78,8 @@ def export(session: Path, fmt: str, out: Path) -> None:
         rows, truncated, problem = export_session(session, fmt, out)
     except SessionError as e:
         raise click.ClickException(str(e)) from None
+    except OSError as e:  # a folder that cannot be made or written, a full disk
+        raise click.ClickException(os_problem(e, out)) from None
     ext = "csv" if fmt == "csv" else "parquet"
     click.echo(
         f"wrote {', '.join(f'{n}.{ext} ({k} rows)' for n, k in rows.items())} and "

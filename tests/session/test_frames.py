@@ -230,3 +230,12 @@ def test_export_of_a_truncated_session_warns_and_exports_the_rest(tmp_path):
     assert "truncated" in r.output
     info = json.loads((tmp_path / "o" / "metadata.json").read_text())
     assert info["truncated"] and 0 < info["rows"]["frames"] < 120
+
+
+def test_export_into_a_folder_that_cannot_be_made_is_one_clear_error(tmp_path):
+    src = _write(tmp_path / "s.mcap", n=2)
+    (tmp_path / "f").write_text("a file")
+    for out in (tmp_path / "f" / "o", Path("/proc/rig-export-test")):
+        r = CliRunner().invoke(main, ["export", str(src), "--to", "csv", str(out)])
+        assert r.exit_code == 1 and "Traceback" not in r.output, r.output
+        assert r.output.startswith(f"Error: {out}") and r.output.count("\n") == 1, r.output
