@@ -99,6 +99,21 @@ def test_a_wrong_mac_is_refused_and_the_connection_closed(secured: TiltEmulator)
     r.close()
 
 
+def test_a_non_ascii_mac_or_cnonce_is_a_bad_request_not_an_internal_error(
+    secured: TiltEmulator,
+) -> None:
+    # "é" and "٣" are alphanumeric to str.isalnum(); the macs are ASCII hex.
+    r = Raw(secured.url)
+    try:
+        nonce = r.ok("hello")["auth"]["nonce"]
+        for args in ({"mac": "é" * 64, "cnonce": "ab"}, {"mac": mac(nonce), "cnonce": "٣٣"}):
+            assert r.call("auth", **args)["error"]["code"] == "bad_request"
+        result = r.ok("auth", mac=mac(nonce), cnonce="ab")  # still its one try
+        assert result["server_mac"] == proof(nonce, "ab")
+    finally:
+        r.close()
+
+
 def test_a_mac_from_another_connection_cannot_be_replayed(secured: TiltEmulator) -> None:
     a, b = Raw(secured.url), Raw(secured.url)
     try:

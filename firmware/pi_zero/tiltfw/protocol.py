@@ -182,10 +182,17 @@ def parse_request(line: bytes) -> Request:
             continue
         v = args[name]
         if name in STRING_ARGS:
-            if not isinstance(v, str) or not 0 < len(v) <= MAX_STRING_ARG or not v.isalnum():
+            # ASCII only: str.isalnum() is true of "é" and "٣", which the macs' ascii
+            # encoding and hmac.compare_digest would then fail on as an internal error.
+            if (
+                not isinstance(v, str)
+                or not 0 < len(v) <= MAX_STRING_ARG
+                or not (v.isascii() and v.isalnum())
+            ):
                 raise ProtocolError(
                     ErrorCode.BAD_REQUEST,
-                    f"{cmd}: {name!r} must be a string of up to {MAX_STRING_ARG} letters/digits",
+                    f"{cmd}: {name!r} must be a string of up to {MAX_STRING_ARG} ASCII "
+                    "letters/digits",
                     rid,
                 )
             continue
