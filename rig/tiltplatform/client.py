@@ -25,6 +25,7 @@ from __future__ import annotations
 import hmac
 import logging
 import math
+import re
 import secrets
 import threading
 import time
@@ -58,6 +59,7 @@ log = logging.getLogger(__name__)
 DEFAULT_PORT = 8765
 PROTOCOL_VERSION = 1
 _BUSY_CODES = frozenset({"busy", "calibrating"})
+NONCE_RE = re.compile(r"[0-9a-f]{32}")  # the firmware's os.urandom(16).hex()
 
 
 class TiltCommandError(DeviceError):
@@ -626,7 +628,18 @@ class TiltClient:
                 self._ready.set()
                 link.dead.set()
                 return
-            self._authenticate(link, reply.result, str(auth.get("nonce", "")))
+            nonce = auth.get("nonce")
+            if not isinstance(nonce, str) or not NONCE_RE.fullmatch(nonce):
+                # The firmware's nonce is 16 random bytes in hex; anything else is not
+                # our firmware (and would not encode for the mac).
+                self._error = DeviceError(
+                    f"{self.url}: the firmware sent a malformed challenge (not 32 hex "
+                    "digits): not your platform, refusing it"
+                )
+                self._ready.set()
+                link.dead.set()
+                return
+            self._authenticate(link, reply.result, nonce)
             return
         self._set_hello(reply.result)
 
@@ -653,7 +666,8 @@ class TiltClient:
             self._ready.set()
             link.dead.set()
             return
-        if not hmac.compare_digest(str(reply.result.get("server_mac", "")), p.expect):
+        proof = str(reply.result.get("server_mac", "")).encode("utf-8", "replace")
+        if not hmac.compare_digest(proof, p.expect.encode("ascii")):  # bytes: any content
             self._error = DeviceError(
                 f"{self.url}: the firmware accepted our secret but could not prove it holds "
                 "it: not your platform, refusing it"

@@ -129,6 +129,28 @@ def test_an_impostor_that_accepts_any_mac_is_refused(secret_file: Path):
         fake.close()
 
 
+@pytest.mark.parametrize(
+    ("nonce", "server_mac", "why"),
+    [
+        ("é" * 32, "00", "malformed challenge"),  # "é".encode("ascii") raised in the reader
+        ("", "00", "malformed challenge"),  # no challenge: a mac for a nonce it chose
+        ("ab" * 16, "é" * 64, "could not prove"),  # compare_digest raised TypeError
+    ],
+)
+def test_an_impostor_with_a_malformed_challenge_or_proof_is_refused_clearly(
+    secret_file: Path, nonce: str, server_mac: str, why: str, caplog: pytest.LogCaptureFixture
+):
+    hello = dict(HELLO, auth={"required": True, "nonce": nonce})
+    after = json.dumps({"id": 0, "ok": True, "result": {"server_mac": server_mac}})
+    fake = FakeFirmware(hello, after.replace('"id": 0', '"id": ID').encode() + b"\n", "auth")
+    try:
+        with pytest.raises(DeviceError, match=why):
+            open_client(fake.url, SystemClock(), secret_file=str(secret_file), connect_timeout_s=3)
+    finally:
+        fake.close()
+    assert "Traceback" not in caplog.text and not any(r.exc_info for r in caplog.records)
+
+
 def test_a_reply_nested_1500_deep_costs_the_link_not_the_reader(monkeypatch):
     crashed: list[BaseException] = []
     monkeypatch.setattr(threading, "excepthook", lambda args: crashed.append(args.exc_value))
