@@ -22,7 +22,7 @@ _SECRET_WORD = r"(?:password|passwd|passphrase|secret|token|api[_-]?key|access[_
 _NOT_A_PATH = r"(?<!_file)(?<!_path)(?<!_dir)"
 # scheme://user:password@  (the password is anything up to the last @ before the host)
 _URL_USERINFO = re.compile(
-    r"(?P<head>\b[A-Za-z][A-Za-z0-9+.-]*://[^\s/:@'\"]*:)(?P<pw>[^\s/@'\"]+)@"
+    r"(?P<head>\b[A-Za-z][A-Za-z0-9+.-]*://[^\s/:@'\"]*:)(?P<pw>[^\s/'\"]+)@"
 )
 _QUERY = re.compile(
     r"(?P<head>[?&;](?:[A-Za-z0-9_.-]*" + _SECRET_WORD + r"[A-Za-z0-9_.-]*)=)(?P<v>[^&#\s'\"]*)",

@@ -93,3 +93,13 @@ def test_cli_error_messages_are_redacted(tmp_path):
         r = CliRunner().invoke(main, args)
         assert r.exit_code != 0
         assert PASSWORD not in r.output and "***" in r.output
+
+
+def test_a_password_holding_an_at_sign_is_masked_whole():
+    # urlsplit takes the host after the last "@", so an unencoded "@" belongs to the
+    # password; the mask must not leave its tail beside the host.
+    for url in ("ssh://root:p@ss@khepera/dev/tty", "ssh://root:a@b@c@khepera"):
+        out = redact(f'url = "{url}"')
+        assert out.endswith('@khepera/dev/tty"') or out.endswith('@khepera"'), out
+        assert "root:***@khepera" in out, out
+    assert redact("ssh://a:x@h1 ssh://b:y@h2") == "ssh://a:***@h1 ssh://b:***@h2"
