@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+import numpy as np
 
 from rig.config import RigConfig
 
@@ -94,8 +95,10 @@ class EmulatedRig:
         n = self.replay_frames + self.replay_frames % 2  # even, so the loop keeps the phase
         sim.lights.set(scheduled_light(0, cfg.lights.every_n_frames))
         for i in range(n):
-            frame = sim.camera.read()
-            cv2.imwrite(str(out / f"{i:06d}.jpg"), frame.image, [cv2.IMWRITE_JPEG_QUALITY, 92])
+            image = sim.camera.read().image
+            if cfg.camera.zed_left_eye:  # a ZED streams both eyes side by side; left is kept
+                image = np.hstack([image, image])
+            cv2.imwrite(str(out / f"{i:06d}.jpg"), image, [cv2.IMWRITE_JPEG_QUALITY, 92])
             sim.robot.set_wheel_speeds(*follow.command(world.pose))
             sim.lights.set(scheduled_light(i + 1, cfg.lights.every_n_frames))
         sim.close()

@@ -6,6 +6,7 @@ import signal
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
@@ -19,6 +20,8 @@ from rig.session import SessionReader
 from rig.session import channels as ch
 from rig.sweep import run_sweep
 from tests.simrig import small_config
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -150,3 +153,15 @@ def test_emulate_stops_every_emulator_on_ctrl_c_or_kill(tmp_path, sig):
             proc.kill()
     with pytest.raises(OSError):  # ...and gone with rig emulate: nothing left behind
         socket.create_connection((host, int(port)), timeout=5).close()
+
+
+def test_the_real_rig_example_emulates_whole(tmp_path):
+    # examples/rig.toml's ZED-Mini keeps the left eye of a side-by-side frame: the
+    # replay must be side by side too, or `rig doctor` fails the camera.
+    cfg = load_config(ROOT / "examples" / "rig.toml")
+    with EmulatedRig(cfg, tmp_path, replay_frames=4) as em:
+        path = tmp_path / "emulated.toml"
+        path.write_text(rewrite_urls(cfg.raw_toml, em.urls, catalog=cfg.catalog.path))
+        r = CliRunner().invoke(main, ["doctor", "--config", str(path), "--only", "camera"])
+    assert r.exit_code == 0, r.output
+    assert "OK   camera" in r.output
