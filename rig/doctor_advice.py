@@ -103,6 +103,11 @@ def _camera_step(url: str, e: str) -> str:
         return "pick a mode the camera has: v4l2-ctl --list-formats-ext; set camera.width/height"
     if "cannot open" in e:
         return f"v4l2-ctl --list-devices, then set camera.url  ({section('camera')})"
+    if "side-by-side" in e:
+        return (
+            "a ZED streams both eyes side by side at twice camera.width; any other camera: "
+            f"set camera.zed_left_eye = false  ({section('camera')})"
+        )
     return f"see {section('camera')}"
 
 

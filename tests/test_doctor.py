@@ -222,6 +222,17 @@ def test_next_steps_follow_the_drivers_words(kind: str, url: str, error: str, st
     assert next_step(kind, url, error, "my.toml").startswith(step)
 
 
+def test_a_camera_that_is_not_side_by_side_points_to_zed_left_eye() -> None:
+    import numpy as np
+
+    from rig.camera.frame import left_eye
+
+    with pytest.raises(ValueError) as e:  # the driver's own words, not a copy of them
+        left_eye(np.zeros((720, 1280, 3), np.uint8), 1280)
+    error = f"DeviceError: camera opencv:///dev/video0: frame 0: {e.value}"
+    assert "camera.zed_left_eye = false" in next_step("camera", "opencv:///dev/video0", error, "c")
+
+
 def test_permission_errors_lead_to_setup_udev() -> None:
     for kind, url in (("lights", "usbhub://05e3:0608"), ("guide", "serial:///dev/ttyACM0")):
         step = next_step(kind, url, "DeviceError: ... permission denied ...", "my.toml")
