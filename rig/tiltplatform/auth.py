@@ -10,6 +10,7 @@ from __future__ import annotations
 import hashlib
 import hmac
 import os
+import re
 import secrets
 import stat
 from pathlib import Path
@@ -19,6 +20,7 @@ from rig.devices import DeviceError
 CLIENT_TAG = b"tiltfw-auth-1|"
 SERVER_TAG = b"tiltfw-server-1|"
 MIN_SECRET_BYTES = 16
+NONCE_RE = re.compile(r"[0-9a-f]{32}")  # the firmware's os.urandom(16).hex(), in hello
 
 
 class SecretFileError(DeviceError):

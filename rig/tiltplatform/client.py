@@ -25,7 +25,6 @@ from __future__ import annotations
 import hmac
 import logging
 import math
-import re
 import secrets
 import threading
 import time
@@ -37,6 +36,7 @@ from typing import Any
 
 from rig.clock import Clock
 from rig.devices import DeviceError, DeviceTimeout, LimitError, TiltState
+from rig.tiltplatform.auth import NONCE_RE
 from rig.tiltplatform.protocol import (
     LineSplitter,
     Reply,
@@ -59,7 +59,6 @@ log = logging.getLogger(__name__)
 DEFAULT_PORT = 8765
 PROTOCOL_VERSION = 1
 _BUSY_CODES = frozenset({"busy", "calibrating"})
-NONCE_RE = re.compile(r"[0-9a-f]{32}")  # the firmware's os.urandom(16).hex()
 
 
 class TiltCommandError(DeviceError):

@@ -17,6 +17,7 @@ which fails instead of prompting when sudo would want a password.
 from __future__ import annotations
 
 import contextlib
+import hmac
 import posixpath
 import secrets
 import shlex
@@ -29,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from rig.devices import DeviceError
-from rig.tiltplatform.auth import client_mac, ensure_secret, server_mac
+from rig.tiltplatform.auth import NONCE_RE, client_mac, ensure_secret, server_mac
 from rig.tiltplatform.bundle import Bundle, build_bundle
 from rig.tiltplatform.emulator import firmware_dir
 from rig.tiltplatform.protocol import LineSplitter, decode_reply, encode_auth, encode_request
@@ -256,9 +257,16 @@ def check_hello(
                             "says auth is not required); check the unit's --secret-file"
                         )
                     nonce = str(auth.get("nonce", ""))
+                    if not NONCE_RE.fullmatch(nonce):
+                        raise DeployError(
+                            f"firmware at {host}:{port} sent a malformed challenge "
+                            f"(not 32 hex digits): not the firmware just deployed"
+                        )
                     cnonce = secrets.token_hex(16)
                     a = _exchange(s, splitter, encode_auth(2, client_mac(secret, nonce), cnonce))
-                    if not a.ok or a.result.get("server_mac") != server_mac(secret, nonce, cnonce):
+                    proof = str(a.result.get("server_mac", "") if a.ok else "")
+                    expect = server_mac(secret, nonce, cnonce)
+                    if not hmac.compare_digest(proof.encode("utf-8", "replace"), expect.encode()):
                         raise DeployError(
                             f"firmware at {host}:{port} refused the provisioned secret "
                             f"({a.code or 'wrong server_mac'})"
