@@ -28,13 +28,19 @@ _QUERY = re.compile(
     r"(?P<head>[?&;](?:[A-Za-z0-9_.-]*" + _SECRET_WORD + r"[A-Za-z0-9_.-]*)=)(?P<v>[^&#\s'\"]*)",
     re.IGNORECASE,
 )
-# key = "value" / key = 'value' / key = bare  (TOML, INI); "key": "value" (JSON)
+# key = "value" / key = 'value' / key = bare  (TOML, INI); "key": "value" (JSON).
+# A colon counts after a quoted key only: "tilt.secret: readable by others" is a
+# file named in an error message, not a key and its value.
+_KEY = r"[A-Za-z0-9_.-]*" + _SECRET_WORD + r"[A-Za-z0-9_-]*" + _NOT_A_PATH
 _ASSIGN = re.compile(
-    r"(?P<head>(?:^|[\s{,])[\"']?[A-Za-z0-9_.-]*"
-    + _SECRET_WORD
-    + r"[A-Za-z0-9_-]*"
-    + _NOT_A_PATH
-    + r"[\"']?\s*[=:]\s*)(?P<v>\"[^\"\n]*\"|'[^'\n]*'|[^\s,}\n]+)",
+    r"(?P<head>(?:^|[\s{,])(?:"
+    + _KEY
+    + r"\s*=|\""
+    + _KEY
+    + r"\"\s*[=:]|'"
+    + _KEY
+    + r"'\s*[=:]"
+    + r")\s*)(?P<v>\"[^\"\n]*\"|'[^'\n]*'|[^\s,}\n]+)",
     re.IGNORECASE | re.MULTILINE,
 )
 _MIN_LITERAL = 6  # shorter literals would mask ordinary words

@@ -103,3 +103,15 @@ def test_a_password_holding_an_at_sign_is_masked_whole():
         assert out.endswith('@khepera/dev/tty"') or out.endswith('@khepera"'), out
         assert "root:***@khepera" in out, out
     assert redact("ssh://a:x@h1 ssh://b:y@h2") == "ssh://a:***@h1 ssh://b:***@h2"
+
+
+def test_an_error_naming_a_secret_file_keeps_its_words():
+    # "path: message" is how errors name a file; a file called tilt.secret is not a key.
+    for msg in (
+        "cannot reach the tilt platform: tilt.secret: readable by others; chmod 600 tilt.secret",
+        "~/.config/rig/tilt.secret: cannot read the tilt secret file (No such file or directory)",
+        "empty.secret: the tilt secret must be at least 16 bytes",
+    ):
+        assert redact(msg) == msg
+    assert redact('{"token": "abc123"}') == '{"token": "***"}'
+    assert redact("token = abc123") == "token = ***"
