@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import grp
 import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -41,6 +42,9 @@ def udev(config_path: str, install: bool, rules_file: Path | None, group: str | 
     except ConfigError as e:
         raise click.ClickException(str(e)) from None
     group = group or GROUP
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_.-]{0,31}", group):
+        # it goes into GROUP="..." of a file udev runs as root: a name, nothing else
+        raise click.ClickException(f"--group {group!r}: not a group name (letters, digits, _.-)")
     rules = udev_rules(cfg, group=group)
     target = rules_file or Path(RULES_FILE)
     if not install:

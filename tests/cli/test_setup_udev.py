@@ -117,6 +117,16 @@ def test_bad_config_is_one_clear_error(tmp_path: Path) -> None:
     assert r.exit_code == 1 and "file not found" in r.output
 
 
+def test_a_group_that_is_not_a_name_is_refused(tmp_path: Path) -> None:
+    # the group is written into a rule file that udev (root) reads
+    rig_toml = str(ROOT / "examples" / "rig.toml")
+    bad = 'dialout", RUN+="/bin/sh -c id'
+    r = CliRunner().invoke(main, ["setup", "udev", "--config", rig_toml, "--group", bad])
+    assert r.exit_code == 1 and "not a group name" in r.output and "SUBSYSTEM" not in r.output
+    r = CliRunner().invoke(main, ["setup", "udev", "--config", rig_toml, "--group", "plugdev"])
+    assert r.exit_code == 0 and 'GROUP="plugdev"' in r.output
+
+
 def test_permission_errors_of_the_drivers_name_the_command() -> None:
     denied = PermissionError(errno.EACCES, "Permission denied")
     assert "rig setup udev --config" in _open_hint("/dev/ttyACM0", denied)
