@@ -283,6 +283,73 @@ def check_hello(
     )
 
 
+@dataclass(frozen=True)
+class _Uploaded:
+    install_dir: str
+    paths: dict[str, str]  # bundle, unit, config, calibration, secret -> path on the Pi
+    secret_args: str  # the firmware's `--secret-file PATH`, or ""
+    config_uploaded: bool
+
+
+def _upload(
+    sftp: Any,
+    firmware: Path,
+    bundle: Bundle,
+    user: str,
+    opts: DeployOptions,
+    secret: bytes | None,
+    note: Callable[[str], None],
+) -> _Uploaded:
+    """The upload stage: bundle, secret (mode 600), unit and config, each atomically."""
+    try:
+        home = sftp.normalize(".")
+        rel = opts.install_dir.removeprefix("~/")
+        install_dir = posixpath.normpath(posixpath.join(home, rel))
+        _makedirs(sftp, install_dir)
+        paths = {
+            "bundle": posixpath.join(install_dir, "tiltfw.pyz"),
+            "unit": posixpath.join(install_dir, UNIT_NAME),
+            "config": posixpath.join(install_dir, "tiltfw.json"),
+            "calibration": posixpath.join(install_dir, "imu-calibration.json"),
+            "secret": posixpath.join(install_dir, "tiltfw.secret"),
+        }
+        _atomic_put(sftp, bundle.data, paths["bundle"])
+        secret_args = ""
+        if secret is None:
+            with contextlib.suppress(FileNotFoundError):
+                sftp.stat(paths["secret"])
+                note(
+                    f"warning: {paths['secret']} is from an earlier deploy with a secret; "
+                    "this one starts the firmware without it (pass --secret-file to keep it)"
+                )
+        if secret is not None:
+            _atomic_put(sftp, secret + b"\n", paths["secret"], mode=0o600)
+            secret_args = f"--secret-file {shlex.quote(paths['secret'])}"
+        template = (firmware / UNIT_NAME).read_text(encoding="utf-8")
+        unit = render_unit(
+            template,
+            user=user,
+            install_dir=install_dir,
+            python=opts.python,
+            secret_args=secret_args,
+        )
+        _atomic_put(sftp, unit.encode(), paths["unit"])
+        config_uploaded = False
+        if opts.config_file is not None:
+            _atomic_put(sftp, opts.config_file.read_bytes(), paths["config"])
+            config_uploaded = True
+        else:
+            try:
+                sftp.stat(paths["config"])
+            except FileNotFoundError:
+                _atomic_put(sftp, (firmware / "tiltfw.json").read_bytes(), paths["config"])
+                config_uploaded = True
+        note(f"uploaded to {install_dir} (config {'uploaded' if config_uploaded else 'kept'})")
+    finally:
+        sftp.close()
+    return _Uploaded(install_dir, paths, secret_args, config_uploaded)
+
+
 def deploy(
     target: str, opts: DeployOptions | None = None, log: Callable[[str], None] = lambda _m: None
 ) -> DeployReport:
@@ -325,61 +392,15 @@ def deploy(
         note(f"connected to {user}@{host}:{opts.port} ({host_key})")
         t = step("connect", t)
 
-        sftp = client.open_sftp()
-        try:
-            home = sftp.normalize(".")
-            rel = opts.install_dir.removeprefix("~/")
-            install_dir = posixpath.normpath(posixpath.join(home, rel))
-            _makedirs(sftp, install_dir)
-            paths = {
-                "bundle": posixpath.join(install_dir, "tiltfw.pyz"),
-                "unit": posixpath.join(install_dir, UNIT_NAME),
-                "config": posixpath.join(install_dir, "tiltfw.json"),
-                "calibration": posixpath.join(install_dir, "imu-calibration.json"),
-                "secret": posixpath.join(install_dir, "tiltfw.secret"),
-            }
-            _atomic_put(sftp, bundle.data, paths["bundle"])
-            secret_args = ""
-            if secret is None:
-                with contextlib.suppress(FileNotFoundError):
-                    sftp.stat(paths["secret"])
-                    note(
-                        f"warning: {paths['secret']} is from an earlier deploy with a secret; "
-                        "this one starts the firmware without it (pass --secret-file to keep it)"
-                    )
-            if secret is not None:
-                _atomic_put(sftp, secret + b"\n", paths["secret"], mode=0o600)
-                secret_args = f"--secret-file {shlex.quote(paths['secret'])}"
-            template = (firmware / UNIT_NAME).read_text(encoding="utf-8")
-            unit = render_unit(
-                template,
-                user=user,
-                install_dir=install_dir,
-                python=opts.python,
-                secret_args=secret_args,
-            )
-            _atomic_put(sftp, unit.encode(), paths["unit"])
-            config_uploaded = False
-            if opts.config_file is not None:
-                _atomic_put(sftp, opts.config_file.read_bytes(), paths["config"])
-                config_uploaded = True
-            else:
-                try:
-                    sftp.stat(paths["config"])
-                except FileNotFoundError:
-                    _atomic_put(sftp, (firmware / "tiltfw.json").read_bytes(), paths["config"])
-                    config_uploaded = True
-            note(f"uploaded to {install_dir} (config {'uploaded' if config_uploaded else 'kept'})")
-        finally:
-            sftp.close()
+        up = _upload(client.open_sftp(), firmware, bundle, user, opts, secret, note)
         t = step("upload", t)
 
-        values = {k: shlex.quote(v) for k, v in paths.items()}
+        values = {k: shlex.quote(v) for k, v in up.paths.items()}
         values.update(
-            install_dir=shlex.quote(install_dir),
+            install_dir=shlex.quote(up.install_dir),
             python=shlex.quote(opts.python),
             port=str(opts.firmware_port),
-            secret_args=secret_args,
+            secret_args=up.secret_args,
         )
         try:
             command = opts.restart_cmd.format(**values)
@@ -403,7 +424,7 @@ def deploy(
     return DeployReport(
         user=user,
         host=host,
-        install_dir=install_dir,
+        install_dir=up.install_dir,
         build=bundle.build,
         version=bundle.version,
         bundle_bytes=len(bundle.data),
@@ -412,6 +433,6 @@ def deploy(
         hello=hello,
         host_key=host_key,
         host_key_recorded=recorded,
-        config_uploaded=config_uploaded,
+        config_uploaded=up.config_uploaded,
         log=lines,
     )
