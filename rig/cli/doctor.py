@@ -60,7 +60,7 @@ def doctor(config_path: str, only: tuple[str, ...], offline: bool) -> None:
         click.echo(f"{failed} device(s) failed", err=True)
         sys.exit(1)
     if offline:
-        click.echo(f"config OK: rig doctor --config {config_path} opens every device")
+        click.echo(f"config OK (nothing opened); next: rig doctor --config {config_path}")
     elif only:
         click.echo(f"checked: {', '.join(only)}")
     else:
