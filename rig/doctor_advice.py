@@ -136,6 +136,13 @@ def tilt_warnings(url: str, hello: Mapping[str, Any] | None, state: Mapping[str,
             "few degrees (about 2.6° on the emulated part); next: stop the robot on a level "
             f"surface, then rig tilt calibrate --url {url}"
         )
+    auth = (hello or {}).get("auth") or {}
+    if auth.get("required") and not auth.get("authenticated"):
+        out.append(
+            "this firmware gives control only to a client holding its shared secret, and "
+            "this connection has none: rig sweep would be refused (unauthorized); next: set "
+            "[tilt] secret_file to the file given to rig tilt deploy --secret-file"
+        )
     warning = (hello or {}).get("imu_warning")
     if warning:
         out.append(f"{warning}; next: check the measured tilt against a spirit level")

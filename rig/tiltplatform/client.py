@@ -675,7 +675,9 @@ class TiltClient:
             link.dead.set()
             return
         assert p.hello is not None
-        self._set_hello(p.hello)
+        # hello() then says what holds for this link: authenticated, so control is ours
+        auth = {**(p.hello.get("auth") or {}), "authenticated": True}
+        self._set_hello({**p.hello, "auth": auth})
         self._last_heartbeat = 0.0  # the state before auth did not count: ask again now
 
     def _set_hello(self, hello: dict[str, Any]) -> None:

@@ -60,6 +60,28 @@ def test_without_the_secret_it_reads_but_cannot_control(secured: TiltEmulator):
         client.close(level=False)
 
 
+def test_doctor_warns_when_the_firmware_needs_a_secret_the_config_lacks(
+    secured: TiltEmulator, secret_file: Path
+):
+    from rig.doctor_advice import tilt_warnings
+
+    def warnings_of(client: TiltClient) -> list[str]:
+        return tilt_warnings(secured.url, client.hello, client.request("get_state"))
+
+    without = open_client(secured.url, SystemClock())
+    try:
+        assert any("[tilt] secret_file" in w for w in warnings_of(without))
+    finally:
+        without.close(level=False)
+    holder = open_client(secured.url, SystemClock(), secret_file=str(secret_file))
+    try:
+        hello = holder.hello
+        assert hello is not None and hello["auth"]["authenticated"] is True
+        assert not any("secret_file" in w for w in warnings_of(holder))
+    finally:
+        holder.close(level=False)
+
+
 def test_a_wrong_secret_fails_to_connect_clearly(secured: TiltEmulator, tmp_path: Path):
     wrong = write_secret(tmp_path / "wrong", b"f" * 32)
     with pytest.raises(TiltCommandError) as e:
