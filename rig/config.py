@@ -625,7 +625,8 @@ def load_config(path: str | Path) -> RigConfig:
             )
         tilt = TiltConfig(
             url=tilt_url,
-            secret_file=str(path.parent / secret_rel) if secret_rel else None,
+            # "~/..." is the user's home, as in rig tilt deploy --secret-file; else beside
+            secret_file=str(path.parent / Path(secret_rel).expanduser()) if secret_rel else None,
             max_tilt_deg=max_tilt,
             rate_dps=t.num("rate_dps", td.rate_dps, lo=0.1, hi=360, unit=" degrees/s"),
             sweep_max_deg=t.num(

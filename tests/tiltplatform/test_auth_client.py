@@ -197,7 +197,7 @@ def test_a_secret_in_the_url_is_refused_and_never_echoed():
         open_client("tcp://127.0.0.1:1?secret=abc", SystemClock())
 
 
-def test_config_names_the_secret_file_beside_it(tmp_path: Path):
+def test_config_names_the_secret_file_beside_it(tmp_path: Path, monkeypatch):
     (tmp_path / "dishes.toml").write_text(
         Path("examples/dishes.toml").read_text(encoding="utf-8"), encoding="utf-8"
     )
@@ -206,6 +206,11 @@ def test_config_names_the_secret_file_beside_it(tmp_path: Path):
     cfg_path.write_text(base + '[tilt]\nurl = "tcp://pi:8765"\nsecret_file = "tilt.secret"\n')
     cfg = load_config(cfg_path)
     assert cfg.tilt is not None and cfg.tilt.secret_file == str(tmp_path / "tilt.secret")
+    # "~" is the home folder (as rig tilt deploy --secret-file takes it), not a folder "~"
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    cfg_path.write_text(base + '[tilt]\nurl = "tcp://pi:8765"\nsecret_file = "~/t.secret"\n')
+    cfg = load_config(cfg_path)
+    assert cfg.tilt is not None and cfg.tilt.secret_file == str(tmp_path / "home" / "t.secret")
     cfg_path.write_text(base + '[tilt]\nurl = "tcp://pi:8765?token=abcdef"\n')
     with pytest.raises(ConfigError, match="must not carry a secret"):
         load_config(cfg_path)
