@@ -103,6 +103,11 @@ def _camera_step(url: str, e: str) -> str:
         return "pick a mode the camera has: v4l2-ctl --list-formats-ext; set camera.width/height"
     if "cannot open" in e:
         return f"v4l2-ctl --list-devices, then set camera.url  ({section('camera')})"
+    if "side-by-side" in e:
+        return (
+            "a ZED streams both eyes side by side at twice camera.width; any other camera: "
+            f"set camera.zed_left_eye = false  ({section('camera')})"
+        )
     return f"see {section('camera')}"
 
 
@@ -130,6 +135,13 @@ def tilt_warnings(url: str, hello: Mapping[str, Any] | None, state: Mapping[str,
             "the IMU was never calibrated: its zero-g offsets make a level platform read a "
             "few degrees (about 2.6° on the emulated part); next: stop the robot on a level "
             f"surface, then rig tilt calibrate --url {url}"
+        )
+    auth = (hello or {}).get("auth") or {}
+    if auth.get("required") and not auth.get("authenticated"):
+        out.append(
+            "this firmware gives control only to a client holding its shared secret, and "
+            "this connection has none: rig sweep would be refused (unauthorized); next: set "
+            "[tilt] secret_file to the file given to rig tilt deploy --secret-file"
         )
     warning = (hello or {}).get("imu_warning")
     if warning:

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 import cv2
+import numpy as np
 
 from rig.config import RigConfig
 
@@ -171,8 +172,10 @@ def render_replay(cfg: RigConfig, workdir: Path, frames: int) -> str:
         out.mkdir(parents=True, exist_ok=True)
         world.light_events[:] = [LightEvent(-1e9, light)]  # this light only
         for i in range(n):
-            frame = sim.camera.read()
-            cv2.imwrite(str(out / f"{i:06d}.jpg"), frame.image, [cv2.IMWRITE_JPEG_QUALITY, 92])
+            image = sim.camera.read().image
+            if cfg.camera.zed_left_eye:  # a ZED streams both eyes side by side; left is kept
+                image = np.hstack([image, image])
+            cv2.imwrite(str(out / f"{i:06d}.jpg"), image, [cv2.IMWRITE_JPEG_QUALITY, 92])
             sim.robot.set_wheel_speeds(*follow.command(world.pose))
         sim.close()
         dirs[light] = out

@@ -22,19 +22,25 @@ _SECRET_WORD = r"(?:password|passwd|passphrase|secret|token|api[_-]?key|access[_
 _NOT_A_PATH = r"(?<!_file)(?<!_path)(?<!_dir)"
 # scheme://user:password@  (the password is anything up to the last @ before the host)
 _URL_USERINFO = re.compile(
-    r"(?P<head>\b[A-Za-z][A-Za-z0-9+.-]*://[^\s/:@'\"]*:)(?P<pw>[^\s/@'\"]+)@"
+    r"(?P<head>\b[A-Za-z][A-Za-z0-9+.-]*://[^\s/:@'\"]*:)(?P<pw>[^\s/'\"]+)@"
 )
 _QUERY = re.compile(
     r"(?P<head>[?&;](?:[A-Za-z0-9_.-]*" + _SECRET_WORD + r"[A-Za-z0-9_.-]*)=)(?P<v>[^&#\s'\"]*)",
     re.IGNORECASE,
 )
-# key = "value" / key = 'value' / key = bare  (TOML, INI); "key": "value" (JSON)
+# key = "value" / key = 'value' / key = bare  (TOML, INI); "key": "value" (JSON).
+# A colon counts after a quoted key only: "tilt.secret: readable by others" is a
+# file named in an error message, not a key and its value.
+_KEY = r"[A-Za-z0-9_.-]*" + _SECRET_WORD + r"[A-Za-z0-9_-]*" + _NOT_A_PATH
 _ASSIGN = re.compile(
-    r"(?P<head>(?:^|[\s{,])[\"']?[A-Za-z0-9_.-]*"
-    + _SECRET_WORD
-    + r"[A-Za-z0-9_-]*"
-    + _NOT_A_PATH
-    + r"[\"']?\s*[=:]\s*)(?P<v>\"[^\"\n]*\"|'[^'\n]*'|[^\s,}\n]+)",
+    r"(?P<head>(?:^|[\s{,])(?:"
+    + _KEY
+    + r"\s*=|\""
+    + _KEY
+    + r"\"\s*[=:]|'"
+    + _KEY
+    + r"'\s*[=:]"
+    + r")\s*)(?P<v>\"[^\"\n]*\"|'[^'\n]*'|[^\s,}\n]+)",
     re.IGNORECASE | re.MULTILINE,
 )
 _MIN_LITERAL = 6  # shorter literals would mask ordinary words

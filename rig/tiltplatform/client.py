@@ -36,6 +36,7 @@ from typing import Any
 
 from rig.clock import Clock
 from rig.devices import DeviceError, DeviceTimeout, LimitError, TiltState
+from rig.tiltplatform.auth import NONCE_RE
 from rig.tiltplatform.protocol import (
     LineSplitter,
     Reply,
@@ -626,7 +627,18 @@ class TiltClient:
                 self._ready.set()
                 link.dead.set()
                 return
-            self._authenticate(link, reply.result, str(auth.get("nonce", "")))
+            nonce = auth.get("nonce")
+            if not isinstance(nonce, str) or not NONCE_RE.fullmatch(nonce):
+                # The firmware's nonce is 16 random bytes in hex; anything else is not
+                # our firmware (and would not encode for the mac).
+                self._error = DeviceError(
+                    f"{self.url}: the firmware sent a malformed challenge (not 32 hex "
+                    "digits): not your platform, refusing it"
+                )
+                self._ready.set()
+                link.dead.set()
+                return
+            self._authenticate(link, reply.result, nonce)
             return
         self._set_hello(reply.result)
 
@@ -653,7 +665,8 @@ class TiltClient:
             self._ready.set()
             link.dead.set()
             return
-        if not hmac.compare_digest(str(reply.result.get("server_mac", "")), p.expect):
+        proof = str(reply.result.get("server_mac", "")).encode("utf-8", "replace")
+        if not hmac.compare_digest(proof, p.expect.encode("ascii")):  # bytes: any content
             self._error = DeviceError(
                 f"{self.url}: the firmware accepted our secret but could not prove it holds "
                 "it: not your platform, refusing it"
@@ -662,7 +675,9 @@ class TiltClient:
             link.dead.set()
             return
         assert p.hello is not None
-        self._set_hello(p.hello)
+        # hello() then says what holds for this link: authenticated, so control is ours
+        auth = {**(p.hello.get("auth") or {}), "authenticated": True}
+        self._set_hello({**p.hello, "auth": auth})
         self._last_heartbeat = 0.0  # the state before auth did not count: ask again now
 
     def _set_hello(self, hello: dict[str, Any]) -> None:

@@ -60,6 +60,28 @@ def test_without_the_secret_it_reads_but_cannot_control(secured: TiltEmulator):
         client.close(level=False)
 
 
+def test_doctor_warns_when_the_firmware_needs_a_secret_the_config_lacks(
+    secured: TiltEmulator, secret_file: Path
+):
+    from rig.doctor_advice import tilt_warnings
+
+    def warnings_of(client: TiltClient) -> list[str]:
+        return tilt_warnings(secured.url, client.hello, client.request("get_state"))
+
+    without = open_client(secured.url, SystemClock())
+    try:
+        assert any("[tilt] secret_file" in w for w in warnings_of(without))
+    finally:
+        without.close(level=False)
+    holder = open_client(secured.url, SystemClock(), secret_file=str(secret_file))
+    try:
+        hello = holder.hello
+        assert hello is not None and hello["auth"]["authenticated"] is True
+        assert not any("secret_file" in w for w in warnings_of(holder))
+    finally:
+        holder.close(level=False)
+
+
 def test_a_wrong_secret_fails_to_connect_clearly(secured: TiltEmulator, tmp_path: Path):
     wrong = write_secret(tmp_path / "wrong", b"f" * 32)
     with pytest.raises(TiltCommandError) as e:
@@ -129,6 +151,28 @@ def test_an_impostor_that_accepts_any_mac_is_refused(secret_file: Path):
         fake.close()
 
 
+@pytest.mark.parametrize(
+    ("nonce", "server_mac", "why"),
+    [
+        ("é" * 32, "00", "malformed challenge"),  # "é".encode("ascii") raised in the reader
+        ("", "00", "malformed challenge"),  # no challenge: a mac for a nonce it chose
+        ("ab" * 16, "é" * 64, "could not prove"),  # compare_digest raised TypeError
+    ],
+)
+def test_an_impostor_with_a_malformed_challenge_or_proof_is_refused_clearly(
+    secret_file: Path, nonce: str, server_mac: str, why: str, caplog: pytest.LogCaptureFixture
+):
+    hello = dict(HELLO, auth={"required": True, "nonce": nonce})
+    after = json.dumps({"id": 0, "ok": True, "result": {"server_mac": server_mac}})
+    fake = FakeFirmware(hello, after.replace('"id": 0', '"id": ID').encode() + b"\n", "auth")
+    try:
+        with pytest.raises(DeviceError, match=why):
+            open_client(fake.url, SystemClock(), secret_file=str(secret_file), connect_timeout_s=3)
+    finally:
+        fake.close()
+    assert "Traceback" not in caplog.text and not any(r.exc_info for r in caplog.records)
+
+
 def test_a_reply_nested_1500_deep_costs_the_link_not_the_reader(monkeypatch):
     crashed: list[BaseException] = []
     monkeypatch.setattr(threading, "excepthook", lambda args: crashed.append(args.exc_value))
@@ -153,7 +197,7 @@ def test_a_secret_in_the_url_is_refused_and_never_echoed():
         open_client("tcp://127.0.0.1:1?secret=abc", SystemClock())
 
 
-def test_config_names_the_secret_file_beside_it(tmp_path: Path):
+def test_config_names_the_secret_file_beside_it(tmp_path: Path, monkeypatch):
     (tmp_path / "dishes.toml").write_text(
         Path("examples/dishes.toml").read_text(encoding="utf-8"), encoding="utf-8"
     )
@@ -162,6 +206,11 @@ def test_config_names_the_secret_file_beside_it(tmp_path: Path):
     cfg_path.write_text(base + '[tilt]\nurl = "tcp://pi:8765"\nsecret_file = "tilt.secret"\n')
     cfg = load_config(cfg_path)
     assert cfg.tilt is not None and cfg.tilt.secret_file == str(tmp_path / "tilt.secret")
+    # "~" is the home folder (as rig tilt deploy --secret-file takes it), not a folder "~"
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    cfg_path.write_text(base + '[tilt]\nurl = "tcp://pi:8765"\nsecret_file = "~/t.secret"\n')
+    cfg = load_config(cfg_path)
+    assert cfg.tilt is not None and cfg.tilt.secret_file == str(tmp_path / "home" / "t.secret")
     cfg_path.write_text(base + '[tilt]\nurl = "tcp://pi:8765?token=abcdef"\n')
     with pytest.raises(ConfigError, match="must not carry a secret"):
         load_config(cfg_path)
