@@ -1,0 +1,341 @@
+"""Where the dish is in a white frame: its outline's box centre and radius, with
+a confidence, from the colour edges along rays around the last known position.
+
+How (all of it local to the dish: no decision depends on pixels far from it):
+
+1. **Window.** Around the prior centre, a window a little larger than the
+   largest outline the dish can have at this camera height, shrunk by `scale`
+   (area averaging). Clutter outside the window cannot change the result.
+2. **Rays.** `rays` rays from the prior centre are sampled (bilinear) over a
+   radius band around the expected rim radius; along each, the colour step
+   |I(r+δ) − I(r−δ)| (vector norm over B, G, R, so a shaded rim against green
+   cloth, whose grey levels may match, still makes an edge) gives up to three
+   candidate edges: local maxima above a noise floor, refined to sub-sample by a
+   parabola.
+3. **Robust outline.** A RANSAC circle through candidates of three rays, scored by
+   how many rays hold a candidate within a tolerance, picks the dish's outline
+   over rack bars, rails and highlights (straight lines and blobs do not agree on a
+   dish-sized circle); then a polar Fourier series r(θ) of order 3, fitted by
+   iteratively reweighted least squares to each ray's candidate nearest the
+   current fit, follows the egg-shaped outline that parallax and tilt give a tall
+   dish off the optical axis.
+4. **Box.** The fitted outline's extremes give the box and its centre (what the
+   truth's `box_px` measures); the radius is the series' mean term.
+
+The confidence is the fraction of rays whose edge agrees with the fit, times a
+factor falling with the fit's residual: a geometric measure, independent of the
+image's gain. Lost (confidence low, or no prior): `acquire` finds candidate
+centres with a gradient Hough vote for dish-sized circles on a 1/8-scale image
+and keeps the candidate the ray fit trusts most.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+ORDER = 3  # Fourier order of the outline
+CANDIDATES_PER_RAY = 3
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    scale: int = 2  # work at 1/scale resolution
+    rays: int = 64
+    band: tuple[float, float] = (0.72, 1.5)  # searched radii, × the expected rim radius
+    noise_floor: float = 6.0  # colour step (grey levels) below which nothing is an edge
+    min_confidence: float = 0.5  # below this the fix is "not found"
+
+
+@dataclass(frozen=True)
+class DishFix:
+    """One white frame's answer, in full-resolution pixels."""
+
+    found: bool
+    centre_px: tuple[float, float]  # centre of the outline's box
+    radius_px: float  # mean radius of the outline
+    box_px: tuple[float, float, float, float]  # x0, y0, x1, y1 of the outline
+    confidence: float  # 0..1
+    edges: int  # rays whose edge agrees with the outline
+
+    @staticmethod
+    def none() -> DishFix:
+        return DishFix(False, (math.nan, math.nan), math.nan, (math.nan,) * 4, 0.0, 0)
+
+
+class DishTracker:
+    """Stateless per call: `track(image, prior, expected_radius_px)`; `follow` keeps
+    the last good fix as the next prior and re-acquires when it is lost."""
+
+    def __init__(self, cfg: TrackerConfig | None = None) -> None:
+        self.cfg = cfg or TrackerConfig()
+        n = self.cfg.rays
+        self._theta = np.arange(n) * (2 * math.pi / n)
+        self._cos, self._sin = np.cos(self._theta), np.sin(self._theta)
+        k = np.arange(1, ORDER + 1)
+        ang = self._theta[:, None] * k[None]
+        self._basis = np.hstack([np.ones((n, 1)), np.cos(ang), np.sin(ang)])  # (n, 2·ORDER+1)
+        dense = np.linspace(0, 2 * math.pi, 720, endpoint=False)
+        dang = dense[:, None] * k[None]
+        self._dense_basis = np.hstack([np.ones((dense.size, 1)), np.cos(dang), np.sin(dang)])
+        self._dense_cs = np.cos(dense), np.sin(dense)
+        self.last: DishFix | None = None
+
+    # --- the whole per-frame job ----------------------------------------------------------
+
+    def follow(self, image: np.ndarray, expected_radius_px: float) -> DishFix:
+        """Track from the last good fix; re-acquire over the whole frame when lost."""
+        fix = DishFix.none()
+        if self.last is not None and self.last.found:
+            fix = self.track(image, self.last.centre_px, expected_radius_px)
+        if not fix.found:
+            fix = self.acquire(image, expected_radius_px)
+        self.last = fix if fix.found else None
+        return fix
+
+    def acquire(self, image: np.ndarray, expected_radius_px: float, tries: int = 4) -> DishFix:
+        best = DishFix.none()
+        for c in hough_candidates(image, expected_radius_px, tries):
+            fix = self.track(image, c, expected_radius_px)
+            if fix.confidence > best.confidence:
+                best = fix
+        return best
+
+    def track(
+        self, image: np.ndarray, prior_px: tuple[float, float], expected_radius_px: float
+    ) -> DishFix:
+        """The outline around `prior_px`, searched for radii in the band around
+        `expected_radius_px` (the rim's radius at this camera height, full-res px)."""
+        fix = self._pass(image, prior_px, expected_radius_px)
+        moved = math.dist(fix.centre_px, prior_px) if fix.found else math.inf
+        if fix.confidence > 0.2 and not moved < 0.08 * expected_radius_px:
+            # a second pass from the first pass's centre: the rays then cross the
+            # outline nearly square, and the band is centred on it
+            again = self._pass(image, fix.centre_px, expected_radius_px)
+            if again.confidence >= fix.confidence * 0.9:
+                fix = again
+        return fix
+
+    # --- one pass ----------------------------------------------------------------------------
+
+    def _pass(
+        self, image: np.ndarray, centre: tuple[float, float], r_exp: float
+    ) -> DishFix:
+        cfg = self.cfg
+        s = cfg.scale
+        h, w = image.shape[:2]
+        if not (math.isfinite(centre[0]) and math.isfinite(centre[1])) or r_exp <= 2:
+            return DishFix.none()
+        r_hi_full = cfg.band[1] * r_exp + 2 * s
+        x0 = int(math.floor(centre[0] - r_hi_full)) // s * s
+        y0 = int(math.floor(centre[1] - r_hi_full)) // s * s
+        x1 = int(math.ceil(centre[0] + r_hi_full)) + s
+        y1 = int(math.ceil(centre[1] + r_hi_full)) + s
+        cx0, cy0, cx1, cy1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
+        cx1 = cx0 + (cx1 - cx0) // s * s
+        cy1 = cy0 + (cy1 - cy0) // s * s
+        if cx1 - cx0 < 4 * s or cy1 - cy0 < 4 * s:
+            return DishFix.none()
+        crop = image[cy0:cy1, cx0:cx1]
+        work = (
+            cv2.resize(crop, ((cx1 - cx0) // s, (cy1 - cy0) // s), interpolation=cv2.INTER_AREA)
+            if s > 1
+            else crop
+        )
+        work = work.astype(np.float32)
+        # full-res coordinate of work pixel i: c0 + s·i + (s−1)/2
+        off = np.array([cx0 + (s - 1) / 2, cy0 + (s - 1) / 2])
+        pc = (np.asarray(centre, np.float64) - off) / s  # prior centre in work pixels
+        r_e = r_exp / s
+        step = 0.5
+        radii = np.arange(cfg.band[0] * r_e, cfg.band[1] * r_e + step, step)
+        px = pc[0] + radii[None, :] * self._cos[:, None]
+        py = pc[1] - radii[None, :] * self._sin[:, None]  # y down: angle counter-clockwise
+        prof = cv2.remap(
+            work,
+            px.astype(np.float32),
+            py.astype(np.float32),
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )  # (rays, samples, 3)
+        wh = work.shape[1] - 1, work.shape[0] - 1
+        inside = (px >= 0) & (px <= wh[0]) & (py >= 0) & (py <= wh[1])
+        # the image border is not the dish's edge: candidates there are invalid
+        inside &= (cx0 > 0) | (px >= 1)
+        d = 2  # the colour step over ±1 work pixel
+        step_mag = np.zeros(px.shape, np.float32)
+        step_mag[:, d:-d] = np.linalg.norm(prof[:, 2 * d :] - prof[:, : -2 * d], axis=2)
+        step_mag[~inside] = 0
+        path_r, path_s = _ring_path(step_mag, prof, radii, cfg.noise_floor)
+        fit = self._fit(path_r, path_s)
+        if fit is None:
+            return DishFix.none()
+        coef, agree, resid = fit
+        # outline in work pixels around pc → full-res
+        rr = self._dense_basis @ coef
+        ox = pc[0] + rr * self._dense_cs[0]
+        oy = pc[1] - rr * self._dense_cs[1]
+        bx0, bx1 = float(ox.min()), float(ox.max())
+        by0, by1 = float(oy.min()), float(oy.max())
+        box = (
+            off[0] + s * bx0,
+            off[1] + s * by0,
+            off[0] + s * bx1,
+            off[1] + s * by1,
+        )
+        valid_rays = int(np.count_nonzero(inside.any(axis=1)))
+        frac = agree / max(1, valid_rays)
+        conf = float(frac * math.exp(-((resid / max(0.5, 0.02 * coef[0])) ** 2) / 8))
+        if valid_rays < cfg.rays * 0.4:
+            conf *= valid_rays / (cfg.rays * 0.4)
+        found = conf >= cfg.min_confidence
+        return DishFix(
+            found,
+            ((box[0] + box[2]) / 2, (box[1] + box[3]) / 2),
+            float(s * coef[0]),
+            box,
+            conf,
+            agree,
+        )
+
+    def _fit(self, path_r: np.ndarray, path_s: np.ndarray) -> tuple[np.ndarray, int, float] | None:
+        """Polar Fourier outline through the ring path, by iteratively reweighted least
+        squares: rays where the path jumped onto clutter get no weight."""
+        ok = path_s > 0
+        if np.count_nonzero(ok) < 2 * ORDER + 6:
+            return None
+        w = ok.astype(np.float64)
+        coef = np.zeros(self._basis.shape[1])
+        res = np.zeros_like(path_r)
+        tol = 0.0
+        for it in range(4):
+            sw = np.sqrt(w)
+            coef = np.linalg.lstsq(self._basis * sw[:, None], path_r * sw, rcond=None)[0]
+            res = np.abs(path_r - self._basis @ coef)
+            # the tolerance tightens from a fraction of the radius to ~1 work pixel
+            tol = max(1.0, coef[0] * (0.08, 0.04, 0.025, 0.02)[it])
+            w = np.where(ok & (res < tol), (1 - (res / tol) ** 2) ** 2, 0.0)
+            if np.count_nonzero(w) < 2 * ORDER + 6:
+                return None
+        good = w > 0
+        agree = int(np.count_nonzero(good))
+        resid = float(np.sqrt(np.mean(res[good] ** 2)))
+        return coef, agree, resid
+
+
+def _ring_path(
+    mag: np.ndarray,
+    prof: np.ndarray,
+    radii: np.ndarray,
+    floor: float,
+    max_jump: int = 2,
+    inside_px: float = 2.0,
+    colour_scale: float = 40.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The closed ring of strongest edges around the centre: dynamic programming
+    over rays, the radius changing by at most `max_jump` samples between
+    neighbouring rays (a smooth outline). Each sample scores its saturating edge
+    strength (a few very strong clutter edges cannot outweigh a whole rim), and a
+    step between rays costs the colour change just inside the ring: the dish's
+    shading varies smoothly around it, while a path hopping onto rack bars or rails
+    passes from dish to background inside. Returns per ray the sub-sample radius
+    and strength (0: no edge there)."""
+    n, m = mag.shape
+    step = radii[1] - radii[0]
+    score = np.where(mag > floor, mag / (mag + 4 * floor), 0.0)
+    back_off = int(round(inside_px / step))
+    inside = np.empty_like(prof)
+    inside[:, back_off:] = prof[:, : m - back_off]
+    inside[:, :back_off] = prof[:, :1]
+    extra = n // 4  # go round 1¼ times and keep the last full turn: closes the ring
+    total = n + extra
+    f = score[0].copy()
+    back = np.zeros((total, m), np.int8)
+    width = 2 * max_jump + 1
+    penalty = 0.02 * np.abs(np.arange(width) - max_jump)
+    padded = np.full(m + 2 * max_jump, -1e9)
+    windows = np.lib.stride_tricks.sliding_window_view(padded, width)  # a view: sees updates
+    # the colour change inside the ring for every step (ray i−1, sample j+k−max_jump) →
+    # (ray i, sample j), computed at once: the loop below only adds and compares
+    in_pad = np.pad(inside, ((0, 0), (max_jump, max_jump), (0, 0)), mode="edge")
+    prev = np.roll(in_pad, 1, axis=0)  # ray i−1 beside ray i
+    trans = np.empty((n, m, width), np.float32)
+    for k in range(width):
+        d = prev[:, k : k + m] - inside
+        trans[:, :, k] = np.abs(d).sum(axis=2)
+    trans = penalty + 0.5 * np.minimum(1.0, trans / colour_scale)
+    cols = np.arange(m)
+    for i in range(1, total):
+        padded[max_jump : max_jump + m] = f
+        win = windows - trans[i % n]  # window k of sample j holds f[j + k - max_jump]
+        arg = win.argmax(axis=1)
+        f = win[cols, arg] + score[i % n]
+        back[i] = arg
+    back -= max_jump
+    j = int(np.argmax(f))
+    idx = np.zeros(total, np.int64)
+    for i in range(total - 1, -1, -1):
+        idx[i] = j
+        j += int(back[i, j])
+    path = np.zeros(n, np.int64)
+    for i in range(extra, total):
+        path[i % n] = idx[i]
+    rows = np.arange(n)
+    # the path may run beside a peak where it bends: snap to the local maximum
+    win = np.clip(path[:, None] + np.arange(-2, 3)[None], 0, m - 1)
+    jm = np.clip(win[rows, np.argmax(mag[rows[:, None], win], axis=1)], 1, m - 2)
+    lo, md, hi = mag[rows, jm - 1], mag[rows, jm], mag[rows, jm + 1]
+    den = lo - 2 * md + hi
+    delta = np.where(den < -1e-6, 0.5 * (lo - hi) / np.where(den < -1e-6, den, -1.0), 0.0)
+    delta = np.clip(delta, -0.5, 0.5)
+    r = radii[0] + (jm + delta) * step
+    s = np.where(md > floor, md, 0.0)
+    return r, s
+
+
+def hough_candidates(
+    image: np.ndarray, expected_radius_px: float, count: int
+) -> list[tuple[float, float]]:
+    """Centres of dish-sized circles by a gradient Hough vote at 1/8 scale: each
+    edge pixel votes along its gradient, both ways, at the radii the outline can
+    have. Votes are local evidence; the strongest few peaks are checked by the
+    ray fit, which decides."""
+    s = 8
+    h, w = image.shape[:2]
+    small = cv2.resize(image, (max(8, w // s), max(8, h // s)), interpolation=cv2.INTER_AREA)
+    small = small.astype(np.float32)
+    gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)
+    # per pixel, the channel with the largest step gives the direction
+    mag2 = gx * gx + gy * gy
+    ch = np.argmax(mag2, axis=2)
+    ii, jj = np.indices(ch.shape)
+    gxm, gym = gx[ii, jj, ch], gy[ii, jj, ch]
+    mag = np.sqrt(gxm * gxm + gym * gym)
+    ys, xs = np.nonzero(mag > 8 * 6.0)  # Sobel 3×3 gain 8 on the noise floor
+    if xs.size == 0:
+        return []
+    ux, uy = gxm[ys, xs] / mag[ys, xs], gym[ys, xs] / mag[ys, xs]
+    r0 = expected_radius_px / s
+    hs, ws = small.shape[:2]
+    acc = np.zeros(hs * ws, np.float32)
+    for r in np.linspace(0.8 * r0, 1.3 * r0, 6):
+        for sign in (1.0, -1.0):
+            vx = np.rint(xs + sign * r * ux).astype(np.int64)
+            vy = np.rint(ys + sign * r * uy).astype(np.int64)
+            ok = (vx >= 0) & (vx < ws) & (vy >= 0) & (vy < hs)
+            acc += np.bincount(vy[ok] * ws + vx[ok], minlength=hs * ws).astype(np.float32)
+    a = cv2.GaussianBlur(acc.reshape(hs, ws), (0, 0), max(1.0, r0 / 6))
+    out: list[tuple[float, float]] = []
+    sup = max(2, int(r0 * 0.8))
+    for _ in range(count):
+        j = int(np.argmax(a))
+        if a.flat[j] <= 0:
+            break
+        yy, xx = divmod(j, ws)
+        out.append((xx * s + (s - 1) / 2, yy * s + (s - 1) / 2))
+        a[max(0, yy - sup) : yy + sup + 1, max(0, xx - sup) : xx + sup + 1] = 0
+    return out
