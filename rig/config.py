@@ -337,6 +337,7 @@ class SimConfig:
     motion_blur: bool = False
     uv_cast_rgb: tuple[int, int, int] = (70, 20, 110)
     robot_slip: float = 0.0  # fractional wheel-speed error, per wheel
+    wheel_slip: float = 0.0  # std of each wheel's random slip (rig.sim.slip); 0 = off
     light_jitter_ms: float = (
         1.0  # mean extra switch latency (exponential), on top of lights.latency_ms
     )
@@ -598,6 +599,7 @@ def load_config(path: str | Path) -> RigConfig:
         motion_blur=s.flag("motion_blur", sd.motion_blur),
         uv_cast_rgb=s.rgb("uv_cast_rgb", sd.uv_cast_rgb),
         robot_slip=s.num("robot_slip", sd.robot_slip, lo=0, hi=0.5),
+        wheel_slip=s.num("wheel_slip", sd.wheel_slip, lo=0, hi=0.5),
         light_jitter_ms=s.num("light_jitter_ms", sd.light_jitter_ms, lo=0, hi=1000, unit=" ms"),
         hide_ink_fraction=s.num("hide_ink_fraction", sd.hide_ink_fraction, lo=0, hi=1),
     )

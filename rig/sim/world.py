@@ -21,6 +21,7 @@ from rig.robots.kinematics import (
 from rig.robots.select import dish_base_z_mm
 from rig.sim.geometry import DishPose, Pinhole
 from rig.sim.render import SceneRenderer
+from rig.sim.slip import WheelSlip
 
 STEP_S = 0.005
 
@@ -68,6 +69,10 @@ class TwinWorld:
             tuple(1.0 + self.rng.uniform(-slip, slip) for _ in range(2)) if slip else (1.0, 1.0)
         )
         self.dish_yaw_offset = float(self.rng.uniform(0, 2 * math.pi))
+        # random slip on its own stream: off (None), sessions are what they were without it
+        self.wheel_slip = (
+            WheelSlip(cfg.sim.wheel_slip, self.seed) if cfg.sim.wheel_slip > 0 else None
+        )
         self.dish_z = dish_base_z_mm(dish, robot.kind, robot.has_tilt and use_tilt)
         # guide
         self.guide_z = cfg.guide.sweep_min_mm
@@ -105,7 +110,11 @@ class TwinWorld:
         vl, vr = self.wheel_cmd
         self.odo[0] += vl * dt
         self.odo[1] += vr * dt
-        p = integrate(self.pose, vl * dt * self.slip[0], vr * dt * self.slip[1], self.axle_mm)
+        sl, sr = self.slip
+        if self.wheel_slip is not None:
+            fl, fr = self.wheel_slip.factors(self.t)
+            sl, sr = sl * fl, sr * fr
+        p = integrate(self.pose, vl * dt * sl, vr * dt * sr, self.axle_mm)
         # guard rails: the body stops against them
         a = self.area
         self.pose = Pose(min(max(p.x_mm, a.x0), a.x1), min(max(p.y_mm, a.y0), a.y1), p.heading_rad)

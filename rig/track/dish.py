@@ -169,6 +169,7 @@ class DishTracker:
         step_mag = np.zeros(px.shape, np.float32)
         step_mag[:, d:-d] = np.linalg.norm(prof[:, 2 * d :] - prof[:, : -2 * d], axis=2)
         step_mag[~inside] = 0
+        step_mag *= _silhouette_weight(prof, d + 1)
         path_r, path_s = _ring_path(step_mag, prof, radii, cfg.noise_floor)
         fit = self._fit(path_r, path_s)
         if fit is None:
@@ -226,6 +227,32 @@ class DishTracker:
         return coef, agree, resid
 
 
+def _silhouette_weight(prof: np.ndarray, off: int) -> np.ndarray:
+    """How much each sample looks like the dish's own outline: dish inside, not dish
+    outside. The dish's colour is measured here, at the inner end of the rays (on the
+    dish whenever the prior is), and a colour is dish-like when it lies near the
+    line through black and that colour at no less than a fifth of its brightness:
+    shading scales a dish's colour, it does not change its hue, so the shaded wall
+    stays dish-like while green cloth, dark felt and grey-blue bars do not. Edges
+    inside the dish (shading bands, the foot ring) then weigh less than its outline,
+    and clutter outside it less still."""
+    ref = np.median(prof[:, :3].reshape(-1, 3), axis=0)
+    norm = float(np.linalg.norm(ref))
+    if norm < 20:
+        return np.ones(prof.shape[:2], np.float32)
+    u = ref / norm
+    k = prof @ u  # (rays, samples) brightness along the dish's colour
+    perp = np.linalg.norm(prof - k[..., None] * u, axis=2)
+    like = np.exp(-((perp / (8 + 0.12 * np.maximum(k, 0))) ** 2)) * (k > 0.2 * norm)
+    inside = np.empty_like(like)
+    outside = np.empty_like(like)
+    inside[:, off:] = like[:, :-off]
+    inside[:, :off] = like[:, :1]
+    outside[:, :-off] = like[:, off:]
+    outside[:, -off:] = like[:, -1:]
+    return np.asarray(0.2 + 0.8 * inside * (1 - outside), np.float32)
+
+
 def _ring_path(
     mag: np.ndarray,
     prof: np.ndarray,
@@ -245,7 +272,7 @@ def _ring_path(
     and strength (0: no edge there)."""
     n, m = mag.shape
     step = radii[1] - radii[0]
-    score = np.where(mag > floor, mag / (mag + 4 * floor), 0.0)
+    score = np.where(mag > floor, mag / (mag + 10 * floor), 0.0)
     back_off = int(round(inside_px / step))
     inside = np.empty_like(prof)
     inside[:, back_off:] = prof[:, : m - back_off]
