@@ -19,6 +19,8 @@ GUIDE = "/guide/state"  # rig.GuideState
 TILT = "/tilt/state"  # rig.TiltState
 TRUTH = "/sim/truth"  # rig.SimTruth, simulated sessions only
 EVENT = "/sweep/event"  # rig.Event: start, stop, errors, safe-stop steps
+TRACK = "/track/dish"  # rig.DishTrack: the dish found in a white frame (rig.track)
+FUSED = "/robot/fused"  # rig.FusedPose: odometry corrected by the camera, what the sweep steers by
 
 # Metadata record names (values are str → str, as MCAP requires).
 META_SESSION = "rig.session"
@@ -33,6 +35,8 @@ _num = {"type": "number"}
 _opt_num = {"type": ["number", "null"]}
 _str = {"type": "string"}
 _int = {"type": "integer"}
+_bool = {"type": "boolean"}
+_opt_nums = {"type": ["array", "null"], "items": _num}
 
 # foxglove.CompressedImage as foxglove/schemas publishes it (schemas/jsonschema), verbatim
 # in structure and descriptions, so every Foxglove version recognises the channel.
@@ -159,4 +163,40 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
         ),
     ),
     EVENT: ("rig.Event", _obj("rig.Event", {"t": _num, "kind": _str, "message": _str})),
+    TRACK: (
+        "rig.DishTrack",
+        _obj(
+            "rig.DishTrack",
+            {
+                "t": _num,
+                "seq": _int,
+                "frame_t": _num,
+                "found": _bool,
+                "centre_px": _opt_nums,
+                "radius_px": _opt_num,
+                "box_px": _opt_nums,
+                "confidence": _num,
+                "edges": _int,
+                "fix_mm": _opt_nums,
+                "used": _bool,
+            },
+        ),
+    ),
+    FUSED: (
+        "rig.FusedPose",
+        _obj(
+            "rig.FusedPose",
+            {
+                "t": _num,
+                "x_mm": _num,
+                "y_mm": _num,
+                "heading_deg": _num,
+                "sd_x_mm": _num,
+                "sd_y_mm": _num,
+                "sd_heading_deg": _num,
+                "fixes": _int,
+                "rejected": _int,
+            },
+        ),
+    ),
 }

@@ -25,6 +25,7 @@ from rig.sweep.metadata import session_metadata
 from rig.sweep.motion import MotionProgram
 from rig.sweep.record import SessionLog, Sink
 from rig.sweep.steps import Progress, label_frame, take_snapshot
+from rig.sweep.tracking import Tracking
 
 if TYPE_CHECKING:
     from rig.sweep.live import LiveView
@@ -51,6 +52,7 @@ class Capture:
     log: SessionLog
     progress: Progress
     t_start: float = 0.0
+    tracking: Tracking | None = None  # None: steer by odometry alone
 
     def step(self, index: int) -> None:
         """Capture frame number `index` of this sweep."""
@@ -59,8 +61,11 @@ class Capture:
         light = label_frame(frame, self.lights.switches)
         snap = take_snapshot(self.rig, self.motion.odometry)
         self.log.frame(frame, light, snap)
+        pose = snap.pose
+        if self.tracking is not None:
+            pose = self.tracking.step(frame, light.label, snap).pose
         self.progress.count(light.label)
-        self.motion.update(clock.now(), snap.pose, snap.guide.z_mm)
+        self.motion.update(clock.now(), pose, snap.guide.z_mm)
         self.progress.coverage = self.motion.grid.fraction
         self.progress.t_elapsed = clock.now() - self.t_start
         self.lights.after_frame(index, frame)
@@ -102,6 +107,7 @@ def run_sweep(
     stop: threading.Event | None = None,
     progress: ProgressFn | None = None,
     live: LiveView | None = None,
+    track: bool = True,
 ) -> SweepResult:
     """Run one sweep and leave a valid session at `out`, whatever happens.
     Ctrl-C (KeyboardInterrupt) or `stop` ends it cleanly; other errors are
@@ -128,7 +134,21 @@ def run_sweep(
     lights = FrameLockedLights(
         rig.lights, cfg.lights.every_n_frames, latency_s, lambda sw: log.switch(sw, latency_s)
     )
-    capture = Capture(rig, lights, motion, log, Progress())
+    tracking = (
+        Tracking(
+            cfg,
+            dish,
+            robot,
+            rig.robot.axle_mm,
+            robot.has_tilt and rig.tilt is not None,
+            motion.odometry.pose,
+            sink,
+            deterministic=sim,
+        )
+        if track
+        else None
+    )
+    capture = Capture(rig, lights, motion, log, Progress(), tracking=tracking)
     stopped_by = "limit"
     error: BaseException | None = None
     try:
@@ -142,6 +162,8 @@ def run_sweep(
         stopped_by = f"error: {type(e).__name__}: {e}"
         error = e
     finally:
+        if tracking is not None:
+            tracking.close()
         problems = rig.safe_stop()
         _end_session(log, lights, stopped_by, problems)
         recorder.close()

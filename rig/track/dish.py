@@ -86,11 +86,19 @@ class DishTracker:
 
     # --- the whole per-frame job ----------------------------------------------------------
 
-    def follow(self, image: np.ndarray, expected_radius_px: float) -> DishFix:
-        """Track from the last good fix; re-acquire over the whole frame when lost."""
+    def follow(
+        self,
+        image: np.ndarray,
+        expected_radius_px: float,
+        predicted_px: tuple[float, float] | None = None,
+    ) -> DishFix:
+        """Track from the last good fix, else from where the pose estimate predicts
+        the dish; search the whole frame when both fail."""
         fix = DishFix.none()
         if self.last is not None and self.last.found:
             fix = self.track(image, self.last.centre_px, expected_radius_px)
+        if not fix.found and predicted_px is not None:
+            fix = self.track(image, predicted_px, expected_radius_px)
         if not fix.found:
             fix = self.acquire(image, expected_radius_px)
         self.last = fix if fix.found else None
@@ -125,7 +133,8 @@ class DishTracker:
         self, image: np.ndarray, centre: tuple[float, float], r_exp: float
     ) -> DishFix:
         cfg = self.cfg
-        s = cfg.scale
+        # small dishes (small frames, high camera) keep at least ~20 work pixels of radius
+        s = max(1, min(cfg.scale, int(r_exp // 20)))
         h, w = image.shape[:2]
         if not (math.isfinite(centre[0]) and math.isfinite(centre[1])) or r_exp <= 2:
             return DishFix.none()
@@ -195,9 +204,9 @@ class DishTracker:
         found = conf >= cfg.min_confidence
         return DishFix(
             found,
-            ((box[0] + box[2]) / 2, (box[1] + box[3]) / 2),
+            (float(box[0] + box[2]) / 2, float(box[1] + box[3]) / 2),
             float(s * coef[0]),
-            box,
+            (float(box[0]), float(box[1]), float(box[2]), float(box[3])),
             conf,
             agree,
         )

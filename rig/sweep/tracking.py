@@ -1,0 +1,139 @@
+"""The tracking step of the capture loop: the camera as a position sensor.
+
+Per frame: advance the pose filter with the wheel odometry, apply the newest
+tracker result (of an earlier white frame) as a camera fix, record both, and hand
+this frame to the tracker if it is white. The fused pose is what the motion
+programs steer by (rig.track.fusion explains the filter, rig.track.runner how the
+tracker runs beside the loop and why simulated sessions stay deterministic)."""
+
+from __future__ import annotations
+
+import math
+
+from rig.config import Dish, RigConfig, RobotConfig
+from rig.devices import Frame
+from rig.robots.kinematics import Pose
+from rig.robots.select import dish_base_z_mm
+from rig.session import channels as ch
+from rig.sweep.record import Sink
+from rig.sweep.steps import Snapshot
+from rig.track.dish import DishTracker
+from rig.track.fusion import FusedPose, PoseFilter
+from rig.track.runner import InlineRunner, Runner, ThreadRunner, TrackJob, TrackResult
+from rig.track.silhouette import Camera, Silhouette
+
+
+class Tracking:
+    def __init__(
+        self,
+        cfg: RigConfig,
+        dish: Dish,
+        robot: RobotConfig,
+        axle_mm: float,
+        tilt_platform: bool,
+        start: Pose,
+        sink: Sink,
+        *,
+        deterministic: bool,
+    ) -> None:
+        i = cfg.camera.intrinsics()
+        self.cam = Camera(i.fx, i.fy, i.cx, i.cy)
+        self.height_at_zero_mm = cfg.guide.height_at_zero_mm
+        self.silhouette = Silhouette(dish, dish_base_z_mm(dish, robot.kind, tilt_platform))
+        self.filter = PoseFilter(start, axle_mm)
+        tracker = DishTracker()
+        self.runner: Runner = InlineRunner(tracker) if deterministic else ThreadRunner(tracker)
+        self.sink = sink
+        self.last = self.filter.estimate()
+
+    def step(self, frame: Frame, light: str, snap: Snapshot) -> FusedPose:
+        rs = snap.robot
+        self.filter.predict(rs.t, rs.left_mm, rs.right_mm)
+        result = self.runner.take()
+        if result is not None:
+            self._fix(rs.t, result)
+        est = self.filter.estimate()
+        self.last = est
+        p = est.pose
+        self.sink.message(
+            ch.FUSED,
+            rs.t,
+            {
+                "t": rs.t,
+                "x_mm": p.x_mm,
+                "y_mm": p.y_mm,
+                "heading_deg": p.heading_deg,
+                "sd_x_mm": est.sd_x_mm,
+                "sd_y_mm": est.sd_y_mm,
+                "sd_heading_deg": est.sd_heading_deg,
+                "fixes": est.fixes,
+                "rejected": est.rejected,
+            },
+        )
+        if light == "white":
+            self.runner.submit(self._job(frame, snap, p))
+        return est
+
+    def close(self) -> None:
+        self.runner.close()
+
+    def _job(self, frame: Frame, snap: Snapshot, pose: Pose) -> TrackJob:
+        cam_h = self.height_at_zero_mm + snap.guide.z_mm
+        tilt, direction = _tilt_of(snap)
+        world_dir = (direction + pose.heading_deg) % 360  # the platform turns with the robot
+        predicted = self.silhouette.box_centre_px(
+            pose.x_mm, pose.y_mm, cam_h, self.cam, tilt, world_dir
+        )
+        return TrackJob(
+            frame.seq,
+            frame.t + (frame.exposure_s + frame.readout_s) / 2,
+            frame.image,
+            self.silhouette.rim_radius_px(cam_h, self.cam),
+            predicted,
+            cam_h,
+            tilt,
+            direction,
+        )
+
+    def _fix(self, t: float, r: TrackResult) -> None:
+        fix = r.fix
+        fix_mm: list[float] | None = None
+        used = False
+        if fix.found:
+            heading = math.degrees(self.filter.pose.heading_rad)
+            x, y = self.silhouette.locate(
+                fix.centre_px,
+                r.camera_height_mm,
+                self.cam,
+                r.tilt_deg,
+                (r.tilt_direction_deg + heading) % 360,
+            )
+            fix_mm = [x, y]
+            used = self.filter.update(r.t_mid, x, y, fix.confidence)
+        self.sink.message(
+            ch.TRACK,
+            t,
+            {
+                "t": t,
+                "seq": r.seq,
+                "frame_t": r.t_mid,
+                "found": fix.found,
+                "centre_px": list(fix.centre_px) if fix.found else None,
+                "radius_px": fix.radius_px if fix.found else None,
+                "box_px": list(fix.box_px) if fix.found else None,
+                "confidence": fix.confidence,
+                "edges": fix.edges,
+                "fix_mm": fix_mm,
+                "used": used,
+            },
+        )
+
+
+def _tilt_of(snap: Snapshot) -> tuple[float, float]:
+    """The platform's tilt and direction (on the robot): measured when it is, else commanded."""
+    ts = snap.tilt
+    if ts is None:
+        return 0.0, 0.0
+    tilt = ts.measured_tilt_deg if ts.measured_tilt_deg is not None else ts.commanded_tilt_deg
+    d = ts.measured_direction_deg
+    return tilt, d if d is not None else ts.commanded_direction_deg

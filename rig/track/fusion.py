@@ -1,0 +1,150 @@
+"""The robot's pose for planning: wheel odometry corrected by the camera fix.
+
+An extended Kalman filter on (x, y, heading) in the platform frame:
+
+- **predict** with each odometry increment (the wheels' travel since the last
+  snapshot), its noise growing with the distance driven and turned: wheels slip
+  by a few per cent, unequally, so heading and position error grow without bound;
+- **update** with each camera fix (the dish's platform position from the
+  tracker, rig.track.silhouette), a position measurement. The fix is of a frame
+  taken earlier than the latest odometry: the innovation is taken against the
+  filter's own estimate at the frame's time (interpolated from its recent
+  history), and the correction applied to the present estimate and its history.
+  Heading is not measured; it becomes observable through motion (driving along
+  a wrong heading moves the fixes sideways of the odometry), which the EKF's
+  cross-covariance turns into a heading correction.
+- **gating**: a fix farther from the estimate than its uncertainty allows
+  (Mahalanobis distance² > `gate`) is rejected and counted, so a tracker that
+  locks onto clutter for a frame cannot drag the pose.
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_left
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from rig.robots.kinematics import Pose, integrate
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    slip: float = 0.05  # 1σ wheel slip, fraction of each wheel's travel
+    start_sd_mm: float = 10.0  # how well the robot was placed by hand at the start
+    start_sd_deg: float = 5.0
+    fix_sd_mm: float = 1.0  # 1σ camera fix at full confidence
+    gate: float = 25.0  # Mahalanobis distance² beyond which a fix is rejected
+    history_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class FusedPose:
+    pose: Pose
+    sd_x_mm: float
+    sd_y_mm: float
+    sd_heading_deg: float
+    fixes: int  # camera fixes accepted so far
+    rejected: int  # camera fixes rejected by the gate so far
+
+
+class PoseFilter:
+    def __init__(self, start: Pose, axle_mm: float, cfg: FilterConfig | None = None) -> None:
+        self.cfg = cfg or FilterConfig()
+        self.axle = axle_mm
+        self.x = np.array([start.x_mm, start.y_mm, start.heading_rad])
+        c = self.cfg
+        self.P = np.diag([c.start_sd_mm**2, c.start_sd_mm**2, math.radians(c.start_sd_deg) ** 2])
+        self.fixes = 0
+        self.rejected = 0
+        self._wheels: tuple[float, float] | None = None
+        self._times: deque[float] = deque()
+        self._xy: deque[tuple[float, float]] = deque()
+
+    # --- odometry -------------------------------------------------------------------------
+
+    def predict(self, t: float, left_mm: float, right_mm: float) -> None:
+        """Advance by the wheels' travel since the last call (continuous counters)."""
+        if self._wheels is not None:
+            dl, dr = left_mm - self._wheels[0], right_mm - self._wheels[1]
+            x, y, psi = self.x
+            ds = 0.5 * (dl + dr)
+            dpsi = (dr - dl) / self.axle
+            p = integrate(Pose(x, y, psi), dl, dr, self.axle)
+            mid = psi + dpsi / 2
+            f = np.array(
+                [[1.0, 0.0, -ds * math.sin(mid)], [0.0, 1.0, -ds * math.cos(mid)], [0, 0, 1.0]]
+            )
+            # each wheel's slip is independent: σ_l = slip·|dl|, σ_r = slip·|dr|
+            sl, sr = self.cfg.slip * abs(dl), self.cfg.slip * abs(dr)
+            g = np.array(
+                [
+                    [0.5 * math.cos(mid), 0.5 * math.cos(mid)],
+                    [-0.5 * math.sin(mid), -0.5 * math.sin(mid)],
+                    [-1.0 / self.axle, 1.0 / self.axle],
+                ]
+            )
+            q = g @ np.diag([sl * sl + 1e-4, sr * sr + 1e-4]) @ g.T
+            self.x = np.array([p.x_mm, p.y_mm, p.heading_rad])
+            self.P = f @ self.P @ f.T + q
+        self._wheels = (left_mm, right_mm)
+        self._remember(t)
+
+    # --- camera ---------------------------------------------------------------------------
+
+    def update(self, t_fix: float, x_mm: float, y_mm: float, confidence: float) -> bool:
+        """Correct with a camera fix of the frame at `t_fix`; False if gated out."""
+        then = self._position_at(t_fix)
+        innov = np.array([x_mm - then[0], y_mm - then[1]])
+        h = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+        sd = self.cfg.fix_sd_mm / max(0.1, confidence)
+        s = h @ self.P @ h.T + np.eye(2) * sd * sd
+        d2 = float(innov @ np.linalg.solve(s, innov))
+        if d2 > self.cfg.gate:
+            self.rejected += 1
+            return False
+        k = self.P @ h.T @ np.linalg.inv(s)
+        dx = k @ innov
+        self.x = self.x + dx
+        self.P = (np.eye(3) - k @ h) @ self.P
+        self._xy = deque((a + dx[0], b + dx[1]) for a, b in self._xy)
+        self.fixes += 1
+        return True
+
+    # --- what planning uses -----------------------------------------------------------------
+
+    @property
+    def pose(self) -> Pose:
+        return Pose(float(self.x[0]), float(self.x[1]), float(self.x[2]))
+
+    def estimate(self) -> FusedPose:
+        sd = np.sqrt(np.maximum(np.diag(self.P), 0.0))
+        return FusedPose(
+            self.pose,
+            float(sd[0]),
+            float(sd[1]),
+            math.degrees(float(sd[2])),
+            self.fixes,
+            self.rejected,
+        )
+
+    def _remember(self, t: float) -> None:
+        self._times.append(t)
+        self._xy.append((float(self.x[0]), float(self.x[1])))
+        while self._times and self._times[0] < t - self.cfg.history_s:
+            self._times.popleft()
+            self._xy.popleft()
+
+    def _position_at(self, t: float) -> tuple[float, float]:
+        ts = self._times
+        if not ts or t >= ts[-1]:
+            return float(self.x[0]), float(self.x[1])
+        if t <= ts[0]:
+            return self._xy[0]
+        i = bisect_left(ts, t)
+        t0, t1 = ts[i - 1], ts[i]
+        a = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
+        (x0, y0), (x1, y1) = self._xy[i - 1], self._xy[i]
+        return x0 + a * (x1 - x0), y0 + a * (y1 - y0)
