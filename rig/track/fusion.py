@@ -1,10 +1,16 @@
 """The robot's pose for planning: wheel odometry corrected by the camera fix.
 
-An extended Kalman filter on (x, y, heading) in the platform frame:
+An extended Kalman filter on (x, y, heading, left slip, right slip) in the
+platform frame:
 
 - **predict** with each odometry increment (the wheels' travel since the last
-  snapshot), its noise growing with the distance driven and turned: wheels slip
-  by a few per cent, unequally, so heading and position error grow without bound;
+  snapshot), each wheel's travel scaled by (1 + its slip). Slip persists for a
+  second or more (wet cloth, a turn, a worn tyre), so it is part of the state, a
+  Gauss-Markov process the fixes estimate, not only noise: with slip as white
+  noise the estimate lags a steady slip by its drift over the filter's time
+  constant (measured: ~5 mm at 80 mm/s and 5 % slip), with slip in the state
+  that bias is learned and removed. Wheels also slip at random from step to step
+  (`noise` of the travel);
 - **update** with each camera fix (the dish's platform position from the
   tracker, rig.track.silhouette), a position measurement. The fix is of a frame
   taken earlier than the latest odometry: the innovation is taken against the
@@ -32,7 +38,9 @@ from rig.robots.kinematics import Pose, integrate
 
 @dataclass(frozen=True)
 class FilterConfig:
-    slip: float = 0.05  # 1σ wheel slip, fraction of each wheel's travel
+    slip: float = 0.05  # 1σ persistent wheel slip, fraction of each wheel's travel
+    slip_tau_s: float = 2.0  # how long a slip persists
+    noise: float = 0.01  # 1σ random slip from step to step, fraction of travel
     start_sd_mm: float = 10.0  # how well the robot was placed by hand at the start
     start_sd_deg: float = 5.0
     fix_sd_mm: float = 1.0  # 1σ camera fix at full confidence
@@ -54,12 +62,21 @@ class PoseFilter:
     def __init__(self, start: Pose, axle_mm: float, cfg: FilterConfig | None = None) -> None:
         self.cfg = cfg or FilterConfig()
         self.axle = axle_mm
-        self.x = np.array([start.x_mm, start.y_mm, start.heading_rad])
+        self.x = np.array([start.x_mm, start.y_mm, start.heading_rad, 0.0, 0.0])
         c = self.cfg
-        self.P = np.diag([c.start_sd_mm**2, c.start_sd_mm**2, math.radians(c.start_sd_deg) ** 2])
+        self.P = np.diag(
+            [
+                c.start_sd_mm**2,
+                c.start_sd_mm**2,
+                math.radians(c.start_sd_deg) ** 2,
+                c.slip**2,
+                c.slip**2,
+            ]
+        )
         self.fixes = 0
         self.rejected = 0
         self._wheels: tuple[float, float] | None = None
+        self._t: float | None = None
         self._times: deque[float] = deque()
         self._xy: deque[tuple[float, float]] = deque()
 
@@ -67,29 +84,39 @@ class PoseFilter:
 
     def predict(self, t: float, left_mm: float, right_mm: float) -> None:
         """Advance by the wheels' travel since the last call (continuous counters)."""
-        if self._wheels is not None:
+        if self._wheels is not None and self._t is not None:
+            c = self.cfg
+            dt = max(0.0, t - self._t)
             dl, dr = left_mm - self._wheels[0], right_mm - self._wheels[1]
-            x, y, psi = self.x
-            ds = 0.5 * (dl + dr)
-            dpsi = (dr - dl) / self.axle
-            p = integrate(Pose(x, y, psi), dl, dr, self.axle)
-            mid = psi + dpsi / 2
-            f = np.array(
-                [[1.0, 0.0, -ds * math.sin(mid)], [0.0, 1.0, -ds * math.cos(mid)], [0, 0, 1.0]]
-            )
-            # each wheel's slip is independent: σ_l = slip·|dl|, σ_r = slip·|dr|
-            sl, sr = self.cfg.slip * abs(dl), self.cfg.slip * abs(dr)
+            x, y, psi, bl, br = self.x
+            el, er = dl * (1 + bl), dr * (1 + br)  # what the wheels moved the robot
+            ds = 0.5 * (el + er)
+            a = self.axle
+            mid = psi + (er - el) / (2 * a)
+            p = integrate(Pose(x, y, psi), el, er, a)
+            cm, sm = math.cos(mid), math.sin(mid)
+            # ∂(x, y, psi) / ∂(el, er)
             g = np.array(
                 [
-                    [0.5 * math.cos(mid), 0.5 * math.cos(mid)],
-                    [-0.5 * math.sin(mid), -0.5 * math.sin(mid)],
-                    [-1.0 / self.axle, 1.0 / self.axle],
+                    [0.5 * cm + ds * sm / (2 * a), 0.5 * cm - ds * sm / (2 * a)],
+                    [-0.5 * sm + ds * cm / (2 * a), -0.5 * sm - ds * cm / (2 * a)],
+                    [-1.0 / a, 1.0 / a],
                 ]
             )
-            q = g @ np.diag([sl * sl + 1e-4, sr * sr + 1e-4]) @ g.T
-            self.x = np.array([p.x_mm, p.y_mm, p.heading_rad])
+            decay = math.exp(-dt / c.slip_tau_s)
+            f = np.eye(5)
+            f[0, 2], f[1, 2] = -ds * sm, -ds * cm
+            f[:3, 3] = g[:, 0] * dl
+            f[:3, 4] = g[:, 1] * dr
+            f[3, 3] = f[4, 4] = decay
+            q = np.zeros((5, 5))
+            nl, nr = c.noise * abs(dl) + 1e-3, c.noise * abs(dr) + 1e-3
+            q[:3, :3] = g @ np.diag([nl * nl, nr * nr]) @ g.T
+            q[3, 3] = q[4, 4] = c.slip**2 * (1 - decay * decay)
+            self.x = np.array([p.x_mm, p.y_mm, p.heading_rad, bl * decay, br * decay])
             self.P = f @ self.P @ f.T + q
         self._wheels = (left_mm, right_mm)
+        self._t = t
         self._remember(t)
 
     # --- camera ---------------------------------------------------------------------------
@@ -98,7 +125,8 @@ class PoseFilter:
         """Correct with a camera fix of the frame at `t_fix`; False if gated out."""
         then = self._position_at(t_fix)
         innov = np.array([x_mm - then[0], y_mm - then[1]])
-        h = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+        h = np.zeros((2, 5))
+        h[0, 0] = h[1, 1] = 1.0
         sd = self.cfg.fix_sd_mm / max(0.1, confidence)
         s = h @ self.P @ h.T + np.eye(2) * sd * sd
         d2 = float(innov @ np.linalg.solve(s, innov))
@@ -108,7 +136,7 @@ class PoseFilter:
         k = self.P @ h.T @ np.linalg.inv(s)
         dx = k @ innov
         self.x = self.x + dx
-        self.P = (np.eye(3) - k @ h) @ self.P
+        self.P = (np.eye(5) - k @ h) @ self.P
         self._xy = deque((a + dx[0], b + dx[1]) for a, b in self._xy)
         self.fixes += 1
         return True
