@@ -44,10 +44,11 @@ CANDIDATES_PER_RAY = 3
 @dataclass(frozen=True)
 class TrackerConfig:
     scale: int = 2  # work at 1/scale resolution
-    rays: int = 64
+    rays: int = 48
     band: tuple[float, float] = (0.72, 1.5)  # searched radii, × the expected rim radius
     noise_floor: float = 6.0  # colour step (grey levels) below which nothing is an edge
     min_confidence: float = 0.5  # below this the fix is "not found"
+    acquire_every: int = 3  # while lost (a glare spot over the dish), search the frame this often
 
 
 @dataclass(frozen=True)
@@ -83,6 +84,8 @@ class DishTracker:
         self._dense_basis = np.hstack([np.ones((dense.size, 1)), np.cos(dang), np.sin(dang)])
         self._dense_cs = np.cos(dense), np.sin(dense)
         self.last: DishFix | None = None
+        self._before: DishFix | None = None
+        self.lost = 0  # white frames since the last good fix
 
     # --- the whole per-frame job ----------------------------------------------------------
 
@@ -92,24 +95,37 @@ class DishTracker:
         expected_radius_px: float,
         predicted_px: tuple[float, float] | None = None,
     ) -> DishFix:
-        """Track from the last good fix, else from where the pose estimate predicts
-        the dish; search the whole frame when both fail."""
+        """Track from where the pose estimate predicts the dish, else from the last
+        fixes (extrapolated at constant velocity); search the whole frame when
+        that fails. A prior within a few pixels needs one pass, not two."""
         fix = DishFix.none()
-        if self.last is not None and self.last.found:
-            fix = self.track(image, self.last.centre_px, expected_radius_px)
-        if not fix.found and predicted_px is not None:
-            fix = self.track(image, predicted_px, expected_radius_px)
-        if not fix.found:
+        priors = [predicted_px] if predicted_px is not None else []
+        if self.last is not None:
+            priors.append(self.last.centre_px)
+            if self._before is not None:
+                (x1, y1), (x0, y0) = self.last.centre_px, self._before.centre_px
+                priors.insert(0 if predicted_px is None else 1, (2 * x1 - x0, 2 * y1 - y0))
+        for prior in priors[:2]:
+            fix = self.track(image, prior, expected_radius_px)
+            if fix.found:
+                break
+        if not fix.found and self.lost % self.cfg.acquire_every == 0:
             fix = self.acquire(image, expected_radius_px)
+        self.lost = 0 if fix.found else self.lost + 1
+        self._before = self.last if fix.found else None
         self.last = fix if fix.found else None
         return fix
 
-    def acquire(self, image: np.ndarray, expected_radius_px: float, tries: int = 4) -> DishFix:
+    def acquire(self, image: np.ndarray, expected_radius_px: float, tries: int = 3) -> DishFix:
+        """The whole frame: one pass from each Hough candidate, the best refined."""
         best = DishFix.none()
+        start = (math.nan, math.nan)
         for c in hough_candidates(image, expected_radius_px, tries):
-            fix = self.track(image, c, expected_radius_px)
+            fix = self._pass(image, c, expected_radius_px)
             if fix.confidence > best.confidence:
-                best = fix
+                best, start = fix, c
+        if best.confidence > 0.2:
+            best = self.track(image, start, expected_radius_px)
         return best
 
     def track(
@@ -154,7 +170,6 @@ class DishTracker:
             if s > 1
             else crop
         )
-        work = work.astype(np.float32)
         # full-res coordinate of work pixel i: c0 + s·i + (s−1)/2
         off = np.array([cx0 + (s - 1) / 2, cy0 + (s - 1) / 2])
         pc = (np.asarray(centre, np.float64) - off) / s  # prior centre in work pixels
@@ -169,7 +184,7 @@ class DishTracker:
             py.astype(np.float32),
             cv2.INTER_LINEAR,
             borderMode=cv2.BORDER_REPLICATE,
-        )  # (rays, samples, 3)
+        ).astype(np.float32)  # (rays, samples, 3)
         wh = work.shape[1] - 1, work.shape[0] - 1
         inside = (px >= 0) & (px <= wh[0]) & (py >= 0) & (py <= wh[1])
         # the image border is not the dish's edge: candidates there are invalid
@@ -179,7 +194,8 @@ class DishTracker:
         step_mag[:, d:-d] = np.linalg.norm(prof[:, 2 * d :] - prof[:, : -2 * d], axis=2)
         step_mag[~inside] = 0
         step_mag *= _silhouette_weight(prof, d + 1)
-        path_r, path_s = _ring_path(step_mag, prof, radii, cfg.noise_floor)
+        path = _ring_path(step_mag, prof, radii, cfg.noise_floor)
+        path_r, path_s = _snap(step_mag, path, radii, cfg.noise_floor)
         fit = self._fit(path_r, path_s)
         if fit is None:
             return DishFix.none()
@@ -222,8 +238,8 @@ class DishTracker:
         res = np.zeros_like(path_r)
         tol = 0.0
         for it in range(4):
-            sw = np.sqrt(w)
-            coef = np.linalg.lstsq(self._basis * sw[:, None], path_r * sw, rcond=None)[0]
+            bw = self._basis * w[:, None]
+            coef = np.linalg.solve(bw.T @ self._basis + 1e-9 * np.eye(bw.shape[1]), bw.T @ path_r)
             res = np.abs(path_r - self._basis @ coef)
             # the tolerance tightens from a fraction of the radius to ~1 work pixel
             tol = max(1.0, coef[0] * (0.08, 0.04, 0.025, 0.02)[it])
@@ -270,7 +286,7 @@ def _ring_path(
     max_jump: int = 2,
     inside_px: float = 2.0,
     colour_scale: float = 40.0,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> np.ndarray:
     """The closed ring of strongest edges around the centre: dynamic programming
     over rays, the radius changing by at most `max_jump` samples between
     neighbouring rays (a smooth outline). Each sample scores its saturating edge
@@ -319,9 +335,19 @@ def _ring_path(
     path = np.zeros(n, np.int64)
     for i in range(extra, total):
         path[i % n] = idx[i]
+    return path
+
+
+def _snap(
+    mag: np.ndarray, path: np.ndarray, radii: np.ndarray, floor: float, reach: int = 2
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per ray, the edge peak within `reach` samples of the path (the path may run
+    beside a peak where it bends), refined to sub-sample by a parabola: radius and
+    strength (0: no edge there)."""
+    n, m = mag.shape
+    step = radii[1] - radii[0]
     rows = np.arange(n)
-    # the path may run beside a peak where it bends: snap to the local maximum
-    win = np.clip(path[:, None] + np.arange(-2, 3)[None], 0, m - 1)
+    win = np.clip(path[:, None] + np.arange(-reach, reach + 1)[None], 0, m - 1)
     jm = np.clip(win[rows, np.argmax(mag[rows[:, None], win], axis=1)], 1, m - 2)
     lo, md, hi = mag[rows, jm - 1], mag[rows, jm], mag[rows, jm + 1]
     den = lo - 2 * md + hi
