@@ -268,7 +268,7 @@ def _silhouette_weight(prof: np.ndarray, off: int) -> np.ndarray:
     u = ref / norm
     k = prof @ u  # (rays, samples) brightness along the dish's colour
     perp = np.linalg.norm(prof - k[..., None] * u, axis=2)
-    like = np.exp(-((perp / (8 + 0.12 * np.maximum(k, 0))) ** 2)) * (k > 0.2 * norm)
+    like = np.exp(-((perp / (6 + 0.06 * np.maximum(k, 0))) ** 2)) * (k > 0.2 * norm)
     inside = np.empty_like(like)
     outside = np.empty_like(like)
     inside[:, off:] = like[:, :-off]

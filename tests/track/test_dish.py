@@ -1,0 +1,137 @@
+"""The dish tracker: on drawn scenes made here (not by rig.sim), properties that
+must hold whatever the scene (locality, gain invariance, sub-pixel accuracy), and
+generous accuracy on a few rendered frames."""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from rig.config import load_config
+from rig.devices import Light
+from rig.rig import open_sim_rig
+from rig.robots.kinematics import Pose
+from rig.robots.select import choose_robot, dish_base_z_mm
+from rig.track.dish import DishTracker
+from tests.simrig import small_config
+
+W, H = 640, 360
+
+
+def _scene(
+    cx: float, cy: float, r: float, bg: str = "cloth", seed: int = 0, dish=(225, 225, 220)
+) -> np.ndarray:
+    """A disc, shaded darker on one side, on a textured cloth or a bar grid."""
+    rng = np.random.default_rng(seed)
+    img = np.empty((H, W, 3), np.float32)
+    if bg == "cloth":
+        img[:] = (60, 150, 40)
+        img += cv2.GaussianBlur(rng.normal(0, 8, (H, W, 1)).astype(np.float32), (0, 0), 2)[..., None]
+    else:  # bars, brighter than the disc's shadowed side
+        img[:] = (30, 30, 32)
+        for x in range(7, W, 23):
+            img[:, x : x + 5] = (150, 135, 120)
+        for y in range(11, H, 23):
+            img[y : y + 5, :] = (140, 125, 110)
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+    d = np.hypot(xx - cx, yy - cy)
+    alpha = np.clip(r + 0.5 - d, 0, 1)[..., None]  # anti-aliased edge at radius r
+    shade = 0.45 + 0.55 * np.clip(0.5 - 0.5 * (xx - cx + yy - cy) / (1.5 * r), 0, 1)
+    disc = shade[..., None] * np.array(dish, np.float32)
+    out = img * (1 - alpha) + disc * alpha
+    out += rng.normal(0, 2.0, out.shape).astype(np.float32)
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("bg", ["cloth", "bars"])
+def test_sub_pixel_centre_and_radius_on_drawn_discs(bg):
+    rng = np.random.default_rng(1)
+    tr = DishTracker()
+    for i in range(8):
+        r = rng.uniform(35, 90)
+        cx, cy = rng.uniform(r + 5, W - r - 5), rng.uniform(r + 5, H - r - 5)
+        img = _scene(cx, cy, r, bg, seed=i)
+        prior = (cx + rng.uniform(-8, 8), cy + rng.uniform(-8, 8))
+        fix = tr.track(img, prior, r * rng.uniform(0.9, 1.1))
+        assert fix.found, (i, fix)
+        # on bars, a bar edge tangent to the disc's dark side can pull the outline by ~2 px
+        bound = 0.8 if bg == "cloth" else 2.5
+        assert math.dist(fix.centre_px, (cx, cy)) < bound, (i, fix.centre_px, (cx, cy))
+        assert abs(fix.radius_px - r) < 1.5
+        assert 0.5 < fix.confidence <= 1.0
+
+
+def test_locality_clutter_and_light_far_from_the_dish_change_nothing():
+    img = _scene(200, 180, 60)
+    tr = DishTracker()
+    base = tr.track(img, (205, 176), 60)
+    other = img.copy()
+    # far away: a bright rail, a glare blob, the cloth twice as bright
+    other[:, 420:] = np.clip(other[:, 420:].astype(np.int32) * 2, 0, 255).astype(np.uint8)
+    other[10:30, 330:640] = 240
+    cv2.circle(other, (560, 300), 50, (255, 255, 255), -1)
+    moved = tr.track(other, (205, 176), 60)
+    assert moved.centre_px == base.centre_px and moved.confidence == base.confidence
+
+
+def test_gain_invariance():
+    img = _scene(300, 170, 70, "bars")
+    tr = DishTracker()
+    base = tr.track(img, (296, 175), 70)
+    for gain in (0.6, 1.3):
+        dim = np.clip(img.astype(np.float32) * gain, 0, 255).astype(np.uint8)
+        fix = tr.track(dim, (296, 175), 70)
+        assert fix.found and math.dist(fix.centre_px, base.centre_px) < 0.3, gain
+
+
+def test_no_dish_is_not_found_and_acquisition_finds_one_without_a_prior():
+    rng = np.random.default_rng(3)
+    empty = _scene(-500, -500, 10)
+    tr = DishTracker()
+    assert not tr.track(empty, (320, 180), 60).found
+    assert not tr.follow(empty, 60).found
+    img = _scene(470, 120, 55, seed=4)
+    fix = DishTracker().follow(img, 55 * rng.uniform(0.95, 1.05))
+    assert fix.found and math.dist(fix.centre_px, (470, 120)) < 1.0
+
+
+def test_dish_partly_out_of_the_frame_uses_the_rays_inside():
+    img = _scene(40, 180, 70, seed=5)  # 30 px of it beyond the left edge
+    fix = DishTracker().track(img, (45, 178), 70)
+    # the box is of the visible part's outline fit: its centre keeps the true y
+    assert fix.found and abs(fix.centre_px[1] - 180) < 1.5
+
+
+@pytest.mark.parametrize(
+    "dish,bg", [("sauce-dish", "rack"), ("soup-bowl", "green"), ("dinner-plate", "black")]
+)
+def test_rendered_frames_centre_within_2px_of_the_truth_box(tmp_path, dish, bg):
+    cfg = load_config(small_config(tmp_path, width=640, height=360, background=bg, seed=4))
+    d = cfg.catalog.get(dish)
+    robot = choose_robot(d, cfg.robots)
+    rig = open_sim_rig(cfg, d, robot, use_tilt=True)
+    w, cam = rig.sim, rig.camera
+    assert w is not None
+    rng = np.random.default_rng(2)
+    tr = DishTracker()
+    errs = []
+    for _ in range(6):
+        a = w.area
+        w.pose = Pose(rng.uniform(a.x0, a.x1), rng.uniform(a.y0, a.y1), rng.uniform(0, 6.3))
+        w.guide_z = w.guide_target = rng.uniform(0, 300)
+        if w.has_tilt:
+            t, p = rng.uniform(0, 15), rng.uniform(0, 6.3)
+            w.tilt_vec = w.tilt_target = np.array([t * math.cos(p), -t * math.sin(p)])
+        w.set_light(Light.WHITE, w.clock.now() - 0.5)
+        f = cam.read()
+        box = cam.truth_message(f.seq)["box_px"]
+        c = ((box[0] + box[2]) / 2, (box[1] + box[3]) / 2)
+        rim = dish_base_z_mm(d, robot.kind, w.has_tilt)
+        r_exp = d.diameter_mm / 2 * cam.intrinsics.fx / (w.camera_height_mm - rim)
+        fix = tr.track(f.image, (c[0] + rng.uniform(-6, 6), c[1] + rng.uniform(-6, 6)), r_exp)
+        errs.append(math.dist(fix.centre_px, c) if fix.found else math.inf)
+    assert sorted(errs)[-2] < 2.0, errs  # generous: one frame of six may miss
+    rig.close()
