@@ -86,6 +86,7 @@ class WaypointFollower:
         speed_mm_s: float,
         axle_mm: float,
         reach_mm: float = 4.0,
+        lookahead_mm: float = 40.0,
     ) -> None:
         if not path:
             raise ValueError("empty path")
@@ -93,8 +94,24 @@ class WaypointFollower:
         self.speed = speed_mm_s
         self.axle = axle_mm
         self.reach = reach_mm
+        self.lookahead = lookahead_mm
         self.index = 0
         self.laps = 0
+
+    def _aim(self, pose: Pose, tx: float, ty: float, dist: float) -> tuple[float, float]:
+        """A point `lookahead_mm` ahead on the segment from the previous waypoint to the
+        target: steering at it holds the lane (the cross-track error turns into a heading
+        error), where steering at the far end lets a slipping robot drift sideways
+        into a rail along a lane that runs beside it."""
+        px, py = self.path[self.index - 1]
+        sx, sy = tx - px, ty - py
+        length = math.hypot(sx, sy)
+        if length < 1e-6 or dist <= self.lookahead:
+            return tx, ty
+        ux, uy = sx / length, sy / length
+        along = (pose.x_mm - px) * ux + (pose.y_mm - py) * uy + self.lookahead
+        along = min(max(along, 0.0), length)
+        return px + ux * along, py + uy * along
 
     def command(self, pose: Pose) -> tuple[float, float]:
         """Wheel speeds (left, right) in mm/s for the current pose estimate."""
@@ -108,7 +125,8 @@ class WaypointFollower:
             if self.index >= len(self.path):
                 self.index = 0
                 self.laps += 1
-        bearing = math.atan2(-dy, dx)  # visual-CCW convention
+        ax, ay = self._aim(pose, tx, ty, dist)
+        bearing = math.atan2(-(ay - pose.y_mm), ax - pose.x_mm)  # visual-CCW convention
         err = wrap_angle(bearing - pose.heading_rad)
         turn_speed = 0.5 * self.speed
         # turn in place until nearly on course: driving off with a large heading error
