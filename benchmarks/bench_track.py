@@ -142,8 +142,10 @@ def main() -> None:
     ap.add_argument("--width", type=int, default=1280)
     args = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.1f}; {args.width} px wide, {args.frames} frames each")
-    print(f"{'dish':13s} {'background':10s} {'noise':6s} {'frames':>6s} {'<=2px':>7s} "
-          f"{'p50 px':>7s} {'p99 px':>7s} {'tilt°':>6s} {'cpu ms':>7s} {'wall ms':>7s}")
+    print(
+        f"{'dish':13s} {'background':10s} {'noise':6s} {'frames':>6s} {'<=2px':>7s} "
+        f"{'p50 px':>7s} {'p99 px':>7s} {'tilt°':>6s} {'cpu ms':>7s} {'wall ms':>7s}"
+    )
     total = hit = 0.0
     cpu: list[float] = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -162,9 +164,11 @@ def main() -> None:
                         f"{m['max_tilt']:6.1f} {m['cpu_ms']:7.2f} {m['wall_ms']:7.2f}"
                     )
                     path.unlink()
-    print(f"all: {100 * hit / max(1, total):.2f}% of {int(total)} white frames with the dish "
-          f"fully in view within 2 px; tracker CPU {np.mean(cpu):.2f} ms/frame mean, "
-          f"{max(cpu):.2f} worst session")
+    print(
+        f"all: {100 * hit / max(1, total):.2f}% of {int(total)} white frames with the dish "
+        f"fully in view within 2 px; tracker CPU {np.mean(cpu):.2f} ms/frame mean, "
+        f"{max(cpu):.2f} worst session"
+    )
 
 
 if __name__ == "__main__":

@@ -145,9 +145,7 @@ class DishTracker:
 
     # --- one pass ----------------------------------------------------------------------------
 
-    def _pass(
-        self, image: np.ndarray, centre: tuple[float, float], r_exp: float
-    ) -> DishFix:
+    def _pass(self, image: np.ndarray, centre: tuple[float, float], r_exp: float) -> DishFix:
         cfg = self.cfg
         # small dishes (small frames, high camera) keep at least ~20 work pixels of radius
         s = max(1, min(cfg.scale, int(r_exp // 20)))

@@ -48,13 +48,17 @@ def _errors(path):
         rows = np.array([(x.data["t"], x.data["x_mm"], x.data["y_mm"]) for x in r.records([topic])])
         if rows.size == 0:
             return np.zeros(0)
-        return np.hypot(rows[:, 1] - np.interp(rows[:, 0], tt, tx), rows[:, 2] - np.interp(rows[:, 0], tt, ty))
+        return np.hypot(
+            rows[:, 1] - np.interp(rows[:, 0], tt, tx), rows[:, 2] - np.interp(rows[:, 0], tt, ty)
+        )
 
     return err(ch.ROBOT), err(ch.FUSED), tx, ty
 
 
 def _rail_margin(cfg, robot, tx, ty):
-    a = reachable(cfg.arena.width_mm, cfg.arena.depth_mm, cfg.arena.guard_mm, BODY_RADIUS_MM[robot.kind])
+    a = reachable(
+        cfg.arena.width_mm, cfg.arena.depth_mm, cfg.arena.guard_mm, BODY_RADIUS_MM[robot.kind]
+    )
     return float(np.min([tx - a.x0, a.x1 - tx, ty - a.y0, a.y1 - ty]))
 
 

@@ -29,7 +29,9 @@ def _scene(
     img = np.empty((H, W, 3), np.float32)
     if bg == "cloth":
         img[:] = (60, 150, 40)
-        img += cv2.GaussianBlur(rng.normal(0, 8, (H, W, 1)).astype(np.float32), (0, 0), 2)[..., None]
+        img += cv2.GaussianBlur(rng.normal(0, 8, (H, W, 1)).astype(np.float32), (0, 0), 2)[
+            ..., None
+        ]
     else:  # bars, brighter than the disc's shadowed side
         img[:] = (30, 30, 32)
         for x in range(7, W, 23):
