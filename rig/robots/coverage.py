@@ -86,7 +86,7 @@ class WaypointFollower:
         speed_mm_s: float,
         axle_mm: float,
         reach_mm: float = 4.0,
-        lookahead_mm: float = 40.0,
+        lookahead_mm: float = 25.0,
     ) -> None:
         if not path:
             raise ValueError("empty path")
