@@ -29,6 +29,7 @@ from rig.sweep.motion import MotionProgram
 from rig.sweep.outage import CameraWatchdog, OutageControl, Reopener
 from rig.sweep.record import SessionLog, Sink
 from rig.sweep.steps import FrameLabeller, Progress, Snapshot, take_snapshot
+from rig.sweep.tracking import Tracking
 
 if TYPE_CHECKING:
     from rig.sweep.live import LiveView
@@ -69,6 +70,7 @@ class Capture:
     # the health step: may this frame be recorded with these states? (rig.sweep.outage)
     admit: Callable[[Frame, Snapshot], bool] | None = None
     last_snap: Snapshot | None = None
+    tracking: Tracking | None = None  # None: steer by odometry alone
 
     def step(self, index: int) -> None:
         """Capture frame number `index` of this sweep."""
@@ -80,8 +82,11 @@ class Capture:
         if self.admit is not None and not self.admit(frame, snap):
             return  # paused: nothing recorded beside a stale state, no motion
         self.log.frame(frame, light, snap)
+        pose = snap.pose
+        if self.tracking is not None:
+            pose = self.tracking.step(frame, light.label, snap).pose
         self.progress.count(light.label, light.dropped_before)
-        self.motion.update(clock.now(), snap.pose, snap.guide.z_mm)
+        self.motion.update(clock.now(), pose, snap.guide.z_mm)
         self.progress.coverage = self.motion.grid.fraction
         self.progress.t_elapsed = clock.now() - self.t_start
         self.lights.after_frame(index, frame, light)
@@ -124,6 +129,7 @@ def run_sweep(
     progress: ProgressFn | None = None,
     stop_reason: Callable[[], str] | None = None,
     live: LiveView | None = None,
+    track: bool = True,
 ) -> SweepResult:
     """Run one sweep and leave a valid session at `out`, whatever happens.
     Ctrl-C (KeyboardInterrupt) or `stop` ends it cleanly; other errors are
@@ -151,6 +157,21 @@ def run_sweep(
     capture = Capture(
         rig, lights, motion, log, Progress(), FrameLabeller(lights.switches, RowCheck())
     )
+    tracking = (
+        Tracking(
+            cfg,
+            dish,
+            robot,
+            rig.robot.axle_mm,
+            robot.has_tilt and rig.tilt is not None,
+            motion.odometry.pose,
+            sink,
+            deterministic=sim,
+        )
+        if track
+        else None
+    )
+    capture.tracking = tracking
     outage = OutageControl(
         rig,
         capture.motion,
@@ -184,6 +205,8 @@ def run_sweep(
         if watchdog is not None:
             watchdog.close()
         outage.give_up()
+        if tracking is not None:
+            tracking.close()
         problems = rig.safe_stop()
         _end_session(log, lights, stopped_by, problems)
         recorder.close()
