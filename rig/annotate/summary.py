@@ -29,6 +29,9 @@ class SessionStats:
     interp: Counter[str] = field(default_factory=Counter)
     boxes: Counter[str] = field(default_factory=Counter)
     models: dict[str, Any] = field(default_factory=dict)
+    # frames the camera dropped (the sweep's `dropped_before`): seq of the frame after each gap
+    camera_drops: int = 0
+    camera_drop_seqs: list[int] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -37,6 +40,8 @@ class SessionStats:
             "frames": self.frames,
             "frames_by_label": dict(self.frames_by_label),
             "frames_by_image_check": dict(self.frames_by_image),
+            "frames_dropped_by_camera": self.camera_drops,
+            "dropped_before_seqs": self.camera_drop_seqs[:100],
             "pairs_seen": self.pairs_seen,
             "pairs_kept": self.kept,
             "pairs_dropped": sum(self.dropped.values()),
@@ -89,6 +94,7 @@ def build_summary(
         "frames": frames,
         "frames_by_label": dict(by_label),
         "frames_by_image_check": dict(by_image),
+        "frames_dropped_by_camera": sum(s.camera_drops for s in sessions),
         "pairs_seen": seen,
         "pairs_kept": kept,
         "pairs_dropped": seen - kept,

@@ -50,6 +50,13 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
         lines.append(f"  dropped {n:6d}  {reason}")
     for reason, n in sorted(s["frames_unpaired_by_reason"].items(), key=lambda x: -x[1]):
         lines.append(f"  unpaired frames {n:6d}  {reason}")
+    if s.get("frames_dropped_by_camera"):
+        seqs = [q for ses in s["sessions"] for q in ses["dropped_before_seqs"]]
+        shown = ", ".join(str(q) for q in seqs[:8]) + (", …" if len(seqs) > 8 else "")
+        lines.append(
+            f"dropped by the camera: {s['frames_dropped_by_camera']} frames (before seq "
+            f"{shown}); no pair spans a drop"
+        )
     motion: dict[str, int] = {}
     for ses in s["sessions"]:
         for k, n in ses["labels_motion_compensation"].items():

@@ -46,6 +46,9 @@ def test_dropped_frames_are_counted_recorded_and_inspected(tmp_path):
     r = CliRunner().invoke(main, ["inspect", str(out)])
     assert r.exit_code == 0, r.output
     assert "dropped by the camera (before recorded frames): 3" in r.output
+    r = CliRunner().invoke(main, ["annotate", str(out), "--out", str(tmp_path / "ds")])
+    # flat colour frames hold no dish: what matters here is that the drops are reported
+    assert "dropped by the camera: 3 frames (before seq 6, 19); no pair spans a drop" in r.output
 
 
 def test_replay_drop_options_are_checked(tmp_path):
