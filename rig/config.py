@@ -344,7 +344,26 @@ class SimConfig:
 
 
 @dataclass(frozen=True)
+class CoverageConfig:
+    """The bins of dataset coverage (rig.coverage, docs/coverage.md)."""
+
+    cells_x: int = 16  # field-of-view cells across the image
+    cells_y: int = 0  # down the image; 0 = square-ish cells from the aspect ratio
+    height_bands: int = 3  # camera-height bands over guide.sweep_min_mm..sweep_max_mm
+    tilt_bins: int = 3  # tilt-magnitude bins over 0..tilt.sweep_max_deg
+    k: int = 3  # kept pairs a bin needs to be full
+    path_cell_mm: float = 40.0  # cells of the reachable area for path coverage
+
+    def rows(self, width: int, height: int) -> int:
+        return self.cells_y or max(1, round(self.cells_x * height / width))
+
+
+PLANNERS = ("coverage", "boustrophedon")
+
+
+@dataclass(frozen=True)
 class SweepConfig:
+    planner: str = "coverage"  # "coverage": toward the emptiest bins; "boustrophedon": open loop
     lane_mm: float = 0.0  # coverage lane spacing; 0 = derived from the dish size
     z_period_s: float = 40.0
     tilt_period_s: float = 23.0
@@ -363,6 +382,7 @@ class RigConfig:
     tilt: TiltConfig | None
     sim: SimConfig
     sweep: SweepConfig
+    coverage: CoverageConfig = field(default_factory=CoverageConfig)
     raw_toml: str = field(default="", repr=False)
 
     def robot(self, name: str) -> RobotConfig:
@@ -606,12 +626,25 @@ def load_config(path: str | Path) -> RigConfig:
     w = top.sub("sweep")
     wd = SweepConfig()
     sweep = SweepConfig(
+        planner=w.text("planner", wd.planner, PLANNERS),
         lane_mm=w.num("lane_mm", wd.lane_mm, lo=0, hi=1000, unit=" mm"),
         z_period_s=w.num("z_period_s", wd.z_period_s, lo=1, hi=3600, unit=" s"),
         tilt_period_s=w.num("tilt_period_s", wd.tilt_period_s, lo=1, hi=3600, unit=" s"),
         flush_every_s=w.num("flush_every_s", wd.flush_every_s, lo=0.05, hi=60, unit=" s"),
     )
     w.done()
+
+    cv = top.sub("coverage")
+    cd = CoverageConfig()
+    coverage = CoverageConfig(
+        cells_x=cv.integer("cells_x", cd.cells_x, lo=1, hi=512),
+        cells_y=cv.integer("cells_y", cd.cells_y, lo=0, hi=512),
+        height_bands=cv.integer("height_bands", cd.height_bands, lo=1, hi=100),
+        tilt_bins=cv.integer("tilt_bins", cd.tilt_bins, lo=1, hi=100),
+        k=cv.integer("k", cd.k, lo=1, hi=100000),
+        path_cell_mm=cv.num("path_cell_mm", cd.path_cell_mm, lo=1, hi=1000, unit=" mm"),
+    )
+    cv.done()
     top.done()
 
     return RigConfig(
@@ -625,5 +658,6 @@ def load_config(path: str | Path) -> RigConfig:
         tilt=tilt,
         sim=sim,
         sweep=sweep,
+        coverage=coverage,
         raw_toml=path.read_text(encoding="utf-8"),
     )

@@ -17,7 +17,10 @@ class _ProgressLine:
     """One status line, redrawn at most 5 times a second on a terminal,
     or a plain line every 10 % when output goes to a file."""
 
-    def __init__(self, total_frames: int | None, total_s: float | None) -> None:
+    def __init__(
+        self, total_frames: int | None, total_s: float | None, until: float | None = None
+    ) -> None:
+        self.until = until
         self.total_frames = total_frames
         self.total_s = total_s
         self.tty = sys.stderr.isatty()
@@ -33,12 +36,16 @@ class _ProgressLine:
             frac = p.t_elapsed / self.total_s
         else:
             frac = 0.0
+        ds = p.figures.dataset if p.figures is not None else 0.0
+        if self.until is not None:
+            frac = max(frac, min(1.0, ds / self.until))
         frac = min(1.0, frac)
         fps = p.frames / max(1e-6, now - self.t0)
         line = (
             f"frames {p.frames}"
             + (f"/{self.total_frames}" if self.total_frames else "")
-            + f"  pairs {p.pairs}  coverage {100 * p.coverage:5.1f}%  mixed {p.by_light['mixed']}"
+            + f"  pairs {p.pairs} (unique {p.unique})  dataset coverage {100 * ds:5.1f} %"
+            + f"  path coverage {100 * p.coverage:5.1f} %  mixed {p.by_light['mixed']}"
             + f"  t {p.t_elapsed:6.1f}s  {fps:5.1f} frames/s (wall)"
         )
         if self.tty:
@@ -55,6 +62,22 @@ class _ProgressLine:
     def done(self) -> None:
         if self.tty:
             click.echo("", err=True)
+
+
+def _coverage_lines(res: Any, until: float | None) -> None:
+    """The sweep's estimate of the coverage figures, and what is missing when a cap
+    ended a sweep that was to reach a dataset coverage."""
+    from rig.coverage import summary_line
+
+    f = res.figures
+    click.echo(f"estimated at sweep time: {summary_line(f)}")
+    if res.stopped_by == "coverage":
+        click.echo(f"reached dataset coverage {100 * f.dataset:.1f} % (asked {100 * until:.0f} %)")
+    elif until is not None and f.missing:
+        click.echo(
+            f"dataset coverage {100 * f.dataset:.1f} % is short of {100 * until:.0f} %; "
+            "still missing: " + "; ".join(f.missing)
+        )
 
 
 def _start_live(host: str, port: int, every_n_frames: int) -> Any:
@@ -90,6 +113,12 @@ def _close_live(viewer: Any) -> None:
     "--seconds",
     type=click.FloatRange(min=0.01),
     help="Stop after this long (virtual seconds with --sim).",
+)
+@click.option(
+    "--until-coverage",
+    type=click.FloatRange(min=0.0, max=1.0, min_open=True),
+    help="Stop when the dataset coverage (docs/coverage.md), as the sweep estimates it, "
+    "reaches this fraction (e.g. 0.95); --seconds/--frames then cap the sweep.",
 )
 @click.option(
     "--sim", is_flag=True, help="Use the simulated twin rig instead of the devices' URLs."
@@ -131,6 +160,7 @@ def sweep(
     out: str,
     frames: int | None,
     seconds: float | None,
+    until_coverage: float | None,
     sim: bool,
     robot_name: str | None,
     tilt: bool | None,
@@ -176,7 +206,7 @@ def sweep(
         check_geometry(cfg, d, robot, use_tilt)
     except (ConfigError, NoRobotForDish) as e:
         raise click.ClickException(str(e)) from None
-    if frames is None and seconds is None:
+    if frames is None and seconds is None and until_coverage is None:
         frames = 600
     outp = Path(out)
     if outp.exists() and not force:
@@ -201,7 +231,7 @@ def sweep(
     )
     # SIGTERM takes the same safe path as Ctrl-C
     previous = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
-    bar = _ProgressLine(frames, seconds)
+    bar = _ProgressLine(frames, seconds, until_coverage)
     try:
         res = run_sweep(
             rig,
@@ -214,6 +244,7 @@ def sweep(
             sim=sim,
             progress=bar,
             live=viewer,
+            until_coverage=until_coverage,
         )
     except Exception as e:
         bar.done()
@@ -236,9 +267,10 @@ def sweep(
         f"{'stopped by Ctrl-C: ' if res.stopped_by == 'interrupt' else ''}"
         f"recorded {p.frames} frames "
         f"({p.by_light['white']} white, {p.by_light['uv']} uv, {p.by_light['mixed']} mixed, "
-        f"{p.by_light['dark']} dark), {p.pairs} pairs, coverage {100 * p.coverage:.1f}% "
+        f"{p.by_light['dark']} dark), {p.pairs} pairs ({p.unique} unique) "
         f"in {p.t_elapsed:.1f} s of rig time"
     )
+    _coverage_lines(res, until_coverage)
     for prob in res.safe_stop_problems + problems:
         click.echo(f"warning: safe stop: {prob}", err=True)
     if viewer is not None:

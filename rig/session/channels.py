@@ -26,6 +26,7 @@ META_CONFIG = "rig.config"
 META_DISH = "rig.dish"
 META_CAMERA = "rig.camera"
 META_CATALOG = "rig.catalog"
+META_COVERAGE = "rig.coverage"  # the bins and k of dataset coverage (rig.coverage)
 
 LIGHT_LABELS = ("white", "uv", "mixed", "dark")
 

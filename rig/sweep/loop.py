@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rig.config import Dish, RigConfig, RobotConfig
+from rig.coverage import Figures
 from rig.devices import Light
 from rig.rig import Rig
 from rig.session.recorder import Recorder
@@ -36,9 +37,10 @@ ProgressFn = Callable[[Progress], None]
 class SweepResult:
     path: str
     progress: Progress
-    stopped_by: str  # "limit" | "interrupt" | "error: ..."
+    stopped_by: str  # "limit" | "coverage" | "interrupt" | "error: ..."
     safe_stop_problems: list[str]
     images_bytes: int = 0
+    figures: Figures | None = None  # the sweep's estimate of the coverage figures
 
 
 @dataclass
@@ -60,8 +62,11 @@ class Capture:
         snap = take_snapshot(self.rig, self.motion.odometry)
         self.log.frame(frame, light, snap)
         self.progress.count(light.label)
+        if self.motion.observe(light.label, snap.pose, snap.guide.z_mm, snap.tilt):
+            self.progress.unique = self.motion.estimate.unique
+            self.progress.figures = self.motion.estimate.count.figures()
         self.motion.update(clock.now(), snap.pose, snap.guide.z_mm)
-        self.progress.coverage = self.motion.grid.fraction
+        self.progress.coverage = self.motion.estimate.count.path.fraction
         self.progress.t_elapsed = clock.now() - self.t_start
         self.lights.after_frame(index, frame)
 
@@ -71,8 +76,10 @@ class Capture:
         seconds: float | None,
         stop: threading.Event | None,
         progress: ProgressFn | None,
+        until_coverage: float | None = None,
     ) -> str:
-        """Step until a limit or `stop`; returns what ended it."""
+        """Step until a limit, the dataset coverage `until_coverage` or `stop`; returns
+        what ended it."""
         clock = self.rig.clock
         self.t_start = clock.now()
         i = 0
@@ -83,6 +90,8 @@ class Capture:
                 return "limit"
             if stop is not None and stop.is_set():
                 return "interrupt"
+            if until_coverage is not None and self.motion.estimate.count.dataset >= until_coverage:
+                return "coverage"
             self.step(i)
             i += 1
             if progress is not None:
@@ -102,12 +111,13 @@ def run_sweep(
     stop: threading.Event | None = None,
     progress: ProgressFn | None = None,
     live: LiveView | None = None,
+    until_coverage: float | None = None,
 ) -> SweepResult:
     """Run one sweep and leave a valid session at `out`, whatever happens.
     Ctrl-C (KeyboardInterrupt) or `stop` ends it cleanly; other errors are
     recorded in the session, the rig is stopped safely, then the error is raised."""
-    if frames is None and seconds is None:
-        raise ValueError("give frames or seconds")
+    if frames is None and seconds is None and until_coverage is None:
+        raise ValueError("give frames, seconds or until_coverage")
     writer = SessionWriter(out, flush_every_s=cfg.sweep.flush_every_s, profile="rig")
     seed = cfg.sim.seed if sim else None
     for name, values in session_metadata(cfg, dish, robot, sim, seed, rig.tilt is not None).items():
@@ -135,7 +145,7 @@ def run_sweep(
         capture.motion.start()
         log.event("start", f"dish {dish.name} on {robot.name} ({robot.kind})")
         lights.begin()
-        stopped_by = capture.run(frames, seconds, stop, progress)
+        stopped_by = capture.run(frames, seconds, stop, progress, until_coverage)
     except KeyboardInterrupt:
         stopped_by = "interrupt"
     except BaseException as e:
@@ -147,7 +157,14 @@ def run_sweep(
         recorder.close()
     if progress is not None:
         progress(capture.progress)
-    result = SweepResult(str(out), capture.progress, stopped_by, problems, recorder.bytes_images)
+    result = SweepResult(
+        str(out),
+        capture.progress,
+        stopped_by,
+        problems,
+        recorder.bytes_images,
+        motion.estimate.count.figures(),
+    )
     if error is not None:
         raise error
     return result

@@ -7,6 +7,7 @@ import json
 
 from rig import __version__
 from rig.config import Dish, RigConfig, RobotConfig
+from rig.coverage import spec_from_config
 from rig.session import channels as ch
 
 
@@ -57,4 +58,5 @@ def session_metadata(
         },
         ch.META_CATALOG: {"names": json.dumps({str(k): v for k, v in cfg.catalog.names().items()})},
         ch.META_CONFIG: {"path": cfg.path, "toml": cfg.raw_toml},
+        ch.META_COVERAGE: dict(spec_from_config(cfg, dish, robot.kind, tilt).to_metadata()),
     }

@@ -8,9 +8,12 @@ from __future__ import annotations
 import math
 
 from rig.config import Dish, RigConfig, RobotConfig
+from rig.coverage import CoverageSpec, PoseSample, SweepEstimate, spec_from_config
+from rig.devices import TiltState
 from rig.rig import Rig
 from rig.robots.coverage import WaypointFollower, coverage_path, sweep_area
 from rig.robots.kinematics import BODY_RADIUS_MM, Odometry, Pose
+from rig.sweep.planner import CoveragePlanner, Limits, drive
 
 
 class CoverageGrid:
@@ -31,11 +34,25 @@ class CoverageGrid:
 
 
 class MotionProgram:
-    """Coverage path for the robot, a triangle wave for the camera height and a
-    continuously varying tilt (any angle 0..max, any direction)."""
+    """Where the robot, the camera height and the tilt go next, by `[sweep] planner`:
+
+    * ``"boustrophedon"`` (open loop): a coverage path for the robot, a triangle wave
+      for the camera height and a continuously varying tilt (any angle 0..max, any
+      direction);
+    * ``"coverage"`` (closed loop): toward the emptiest reachable bins of dataset
+      coverage, as the sweep's own estimate counts them (rig.sweep.planner); the tilt
+      direction keeps turning so that pairs stay unique while the robot stands.
+
+    Both keep the sweep's estimate of the coverage figures (`estimate`)."""
 
     def __init__(
-        self, cfg: RigConfig, dish: Dish, robot: RobotConfig, rig: Rig, axle_mm: float
+        self,
+        cfg: RigConfig,
+        dish: Dish,
+        robot: RobotConfig,
+        rig: Rig,
+        axle_mm: float,
+        spec: CoverageSpec | None = None,
     ) -> None:
         self.cfg = cfg
         self.rig = rig
@@ -48,6 +65,33 @@ class MotionProgram:
         x, y = self.follower.path[0]
         self.odometry = Odometry(Pose(x, y, 0.0), axle_mm)
         self.grid = CoverageGrid(area.x0, area.y0, area.x1, area.y1, lane)
+        self.spec = spec or spec_from_config(cfg, dish, robot.kind, rig.tilt is not None)
+        g0 = cfg.guide.height_at_zero_mm + cfg.guide.sweep_min_mm
+        ring_mm = dish.diameter_mm / 2 if dish.keypoints == "nine" else 0.0
+        ring_px = self.spec.fx * ring_mm / max(1.0, g0 - self.spec.grasp_z_mm)
+        self.estimate = SweepEstimate(self.spec, ring_px)
+        self.closed_loop = cfg.sweep.planner == "coverage"
+        self.planner: CoveragePlanner | None = None
+        if self.closed_loop:
+            tilt = rig.tilt
+            t_max = 0.0
+            if tilt is not None and cfg.tilt is not None:
+                t_max = min(cfg.tilt.sweep_max_deg, tilt.max_tilt_deg)
+            limits = Limits(
+                area,
+                robot.speed_mm_s,
+                cfg.guide.sweep_min_mm,
+                cfg.guide.sweep_max_mm,
+                cfg.guide.speed_mm_s,
+                cfg.guide.height_at_zero_mm,
+                t_max,
+                cfg.tilt.rate_dps if cfg.tilt is not None else 30.0,
+            )
+            self.planner = CoveragePlanner(self.spec, self.estimate, limits)
+            self.goal_follower = WaypointFollower([(x, y)], robot.speed_mm_s, axle_mm, 2.0)
+            self.tilt_phi = 0.0
+            self.tilt_t: float | None = None
+            self.guide_goal: float | None = None
         g = cfg.guide
         self.z_lo, self.z_hi = g.sweep_min_mm, g.sweep_max_mm
         span = self.z_hi - self.z_lo
@@ -66,9 +110,26 @@ class MotionProgram:
         if self.rig.tilt is not None:
             self.rig.tilt.level()
 
+    def observe(self, label: str, pose: Pose, z_mm: float, tilt: TiltState | None) -> bool:
+        """Count one frame into the sweep's coverage estimate (True: it completed a
+        unique pair)."""
+        tau, phi = 0.0, 0.0
+        if tilt is not None:
+            tau = tilt.measured_tilt_deg
+            tau = tilt.commanded_tilt_deg if tau is None else tau
+            phi = tilt.measured_direction_deg
+            phi = tilt.commanded_direction_deg if phi is None else phi
+        h = self.cfg.guide.height_at_zero_mm + z_mm
+        return self.estimate.frame(
+            label, PoseSample(pose.x_mm, pose.y_mm, pose.heading_rad, h, tau, phi)
+        )
+
     def update(self, t: float, pose: Pose, z_mm: float) -> None:
         if self.t0 is None:
             self.t0 = t
+        if self.planner is not None:
+            self._update_closed(t, pose, z_mm)
+            return
         el = t - self.t0
         left, right = self.follower.command(pose)
         self.rig.robot.set_wheel_speeds(left, right)
@@ -86,3 +147,31 @@ class MotionProgram:
             tau = amp * abs(math.sin(math.pi * el / period))
             phi = (360.0 * el / (2.7 * period)) % 360.0
             tilt.set_tilt(min(tau, tilt.max_tilt_deg), phi)
+
+    def _update_closed(self, t: float, pose: Pose, z_mm: float) -> None:
+        assert self.planner is not None
+        self.grid.visit(pose.x_mm, pose.y_mm)
+        h_now = self.cfg.guide.height_at_zero_mm + z_mm
+        tilt = self.rig.tilt
+        tau_now = 0.0
+        if tilt is not None:
+            ts = tilt.state()
+            tau_now = ts.commanded_tilt_deg if ts.measured_tilt_deg is None else ts.measured_tilt_deg
+        goal = self.planner.goal(t, pose, h_now, tau_now)
+        if goal is None:  # every bin is full: keep the rig still
+            self.rig.robot.set_wheel_speeds(0.0, 0.0)
+            return
+        left, right = drive(self.goal_follower, pose, goal.x_mm, goal.y_mm)
+        self.rig.robot.set_wheel_speeds(left, right)
+        if self.guide_goal is None or abs(goal.guide_mm - self.guide_goal) > 0.5:
+            self.guide_goal = goal.guide_mm
+            self.rig.guide.move_to(goal.guide_mm, self.cfg.guide.speed_mm_s)
+        if tilt is not None and (self.tilt_t is None or t - self.tilt_t >= 0.2):
+            # the direction turns at about the platform's rate, so the tilt vector moves
+            # by more than dedup's threshold between pairs even while the robot stands
+            dt = 0.0 if self.tilt_t is None else t - self.tilt_t
+            self.tilt_t = t
+            rate = self.planner.lim.tilt_rate_dps
+            if goal.tilt_deg > 0.5:
+                self.tilt_phi = (self.tilt_phi + math.degrees(0.8 * rate * dt / goal.tilt_deg)) % 360
+            tilt.set_tilt(min(goal.tilt_deg, tilt.max_tilt_deg), self.tilt_phi)

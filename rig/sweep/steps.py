@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from rig.coverage import Figures
 from rig.devices import Frame, GuideState, RobotState, TiltState
 from rig.lighting.schedule import FrameLight, SwitchLog
 from rig.rig import Rig
@@ -30,7 +31,9 @@ class Snapshot:
 class Progress:
     frames: int = 0
     pairs: int = 0
-    coverage: float = 0.0
+    coverage: float = 0.0  # path coverage (rig.coverage), of the sweep's own path
+    unique: int = 0  # pairs the sweep expects `rig annotate` to keep (rig.coverage.UniqueRule)
+    figures: Figures | None = None  # the sweep's estimate of the coverage figures
     by_light: dict[str, int] = field(default_factory=lambda: {k: 0 for k in ch.LIGHT_LABELS})
     t_elapsed: float = 0.0
     _prev_label: str | None = field(default=None, repr=False)

@@ -1,0 +1,164 @@
+"""Closed-loop coverage planning: send the robot, the camera and the tilt toward the
+emptiest reachable bins (rig.coverage), greedily, one bin at a time.
+
+The next bin is the one with pairs still missing that the rig reaches soonest: the
+robot, the guide and the tilt move at once, so a bin costs the slowest of the three
+moves; bins that hold fewer pairs win ties, and a bin the rig failed to fill in
+time is put back at a penalty. Goals stay inside the sweep area (inside the guard
+rails by the body radius and a clearance), the camera inside the guide's sweep
+range, the tilt inside the platform's sweep and hardware limits.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rig.coverage import CoverageSpec, SweepEstimate
+from rig.robots.coverage import Rect, WaypointFollower
+from rig.robots.kinematics import Pose
+
+ARRIVE_MM = 6.0  # the robot is at its goal within this
+TURN_S = 0.4  # a rough turn-in-place allowance per goal
+GIVE_UP_S = 12.0  # a bin not filled in this long is put back, at a penalty
+
+
+@dataclass(frozen=True)
+class Limits:
+    area: Rect  # where the dish centre may be sent
+    robot_speed_mm_s: float
+    guide_lo_mm: float  # guide positions (not camera heights)
+    guide_hi_mm: float
+    guide_speed_mm_s: float
+    height_at_zero_mm: float
+    tilt_max_deg: float  # 0: no tilt
+    tilt_rate_dps: float
+
+
+@dataclass(frozen=True)
+class Goal:
+    x_mm: float
+    y_mm: float
+    guide_mm: float
+    tilt_deg: float
+
+
+@dataclass(frozen=True)
+class Bin:
+    band: int
+    tilt: int
+    row: int
+    col: int
+
+
+class CoveragePlanner:
+    def __init__(self, spec: CoverageSpec, estimate: SweepEstimate, limits: Limits) -> None:
+        self.spec = spec
+        self.estimate = estimate
+        self.lim = limits
+        self.target: Bin | None = None
+        self.chosen_at = 0.0
+        self.arrived_at: float | None = None
+        self.penalty = np.zeros(estimate.count.counts.shape)
+        self.dwell_s = 0.6
+        self.bins_chosen = 0
+
+    # --- which bin next -------------------------------------------------------------------
+
+    def _band_height(self, band: int, h_now: float) -> float:
+        """The camera height to aim at in `band`: stay where we are if inside it."""
+        lo, hi = self.spec.height_edges_mm[band], self.spec.height_edges_mm[band + 1]
+        lim = self.lim
+        lo = max(lo, lim.height_at_zero_mm + lim.guide_lo_mm)
+        hi = min(hi, lim.height_at_zero_mm + lim.guide_hi_mm)
+        margin = min(5.0, (hi - lo) / 4)
+        return min(max(h_now, lo + margin), hi - margin)
+
+    def _tilt_target(self, tbin: int, tau_now: float) -> float:
+        lo, hi = self.spec.tilt_edges_deg[tbin], self.spec.tilt_edges_deg[tbin + 1]
+        top = min(hi, self.lim.tilt_max_deg)
+        if top <= 0:
+            return 0.0
+        mid = (lo + top) / 2
+        return mid if not (lo <= tau_now <= top) else min(max(tau_now, lo + 0.2), top - 0.2)
+
+    def choose(self, t: float, pose: Pose, h_now: float, tau_now: float) -> Bin | None:
+        need = self.estimate.count.need()
+        idx = np.argwhere(need > 0)
+        if not len(idx):
+            self.target = None
+            return None
+        spec, lim = self.spec, self.lim
+        band, tb, row, col = idx[:, 0], idx[:, 1], idx[:, 2], idx[:, 3]
+        h_edges = np.asarray(spec.height_edges_mm)
+        h_goal = np.clip(h_now, h_edges[band] + 1.0, h_edges[band + 1] - 1.0)
+        u = (col + 0.5) * spec.width / spec.cells_x
+        v = (row + 0.5) * spec.height / spec.cells_y
+        d = np.maximum(1.0, h_goal - spec.grasp_z_mm)
+        x = np.clip((u - spec.cx) * d / spec.fx, lim.area.x0, lim.area.x1)
+        y = np.clip((v - spec.cy) * d / spec.fy, lim.area.y0, lim.area.y1)
+        dist = np.hypot(x - pose.x_mm, y - pose.y_mm)
+        t_robot = dist / lim.robot_speed_mm_s + np.where(dist > ARRIVE_MM, TURN_S, 0.0)
+        t_guide = np.abs(h_goal - h_now) / lim.guide_speed_mm_s
+        t_edges = np.asarray(spec.tilt_edges_deg)
+        tau_goal = np.clip(tau_now, t_edges[tb], t_edges[tb + 1])
+        t_tilt = np.abs(tau_goal - tau_now) / max(lim.tilt_rate_dps, 1e-6)
+        have = self.estimate.count.counts[band, tb, row, col]
+        cost = np.maximum(np.maximum(t_robot, t_guide), t_tilt) + 0.05 * have
+        cost = cost + self.penalty[band, tb, row, col]
+        i = int(np.argmin(cost))
+        self.target = Bin(int(band[i]), int(tb[i]), int(row[i]), int(col[i]))
+        self.chosen_at = t
+        self.arrived_at = None
+        self.bins_chosen += 1
+        return self.target
+
+    # --- where to go for it ---------------------------------------------------------------
+
+    def goal(self, t: float, pose: Pose, h_now: float, tau_now: float) -> Goal | None:
+        """The goal for this frame; picks a new bin when the current one is full, was
+        dwelt on long enough, or could not be filled in time."""
+        b = self.target
+        if b is not None:
+            full = self.estimate.count.need()[b.band, b.tilt, b.row, b.col] == 0
+            stale = t - self.chosen_at > GIVE_UP_S
+            dwelt = self.arrived_at is not None and t - self.arrived_at > self.dwell_s
+            if stale:
+                self.penalty[b.band, b.tilt, b.row, b.col] += GIVE_UP_S
+            if full or stale or dwelt:
+                b = None
+        if b is None:
+            b = self.choose(t, pose, h_now, tau_now)
+            if b is None:
+                return None
+        spec, lim = self.spec, self.lim
+        h = self._band_height(b.band, h_now)
+        u, v = spec.cell_centre(b.row, b.col)
+        # aim for where the cell's centre is at the camera's current height, so the
+        # grasp point lands in the cell while the guide is still travelling
+        x, y = spec.position(u, v, min(max(h_now, spec.height_edges_mm[0]), h))
+        x = min(max(x, lim.area.x0), lim.area.x1)
+        y = min(max(y, lim.area.y0), lim.area.y1)
+        tau = self._tilt_target(b.tilt, tau_now)
+        in_band = spec.band_of(h_now) == b.band
+        in_tilt = lim.tilt_max_deg <= 0 or spec.tilt_of(tau_now) == b.tilt
+        if (
+            self.arrived_at is None
+            and math.hypot(x - pose.x_mm, y - pose.y_mm) < ARRIVE_MM
+            and in_band
+            and in_tilt
+        ):
+            self.arrived_at = t
+        return Goal(x, y, h - lim.height_at_zero_mm, tau)
+
+
+def drive(follower: WaypointFollower, pose: Pose, x: float, y: float) -> tuple[float, float]:
+    """Wheel speeds toward (x, y); stopped within ARRIVE_MM (a single-goal follower
+    would otherwise spin on the spot chasing a point under its own centre)."""
+    if math.hypot(x - pose.x_mm, y - pose.y_mm) < ARRIVE_MM / 2:
+        return 0.0, 0.0
+    follower.path = [(x, y)]
+    follower.index = 0
+    return follower.command(pose)
