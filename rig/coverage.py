@@ -146,7 +146,9 @@ class CoverageSpec:
             try:
                 return tuple(float(x) for x in get(key).split(","))
             except ValueError:
-                raise ValueError(f"rig.coverage metadata: {key!r} is not a list of numbers")
+                raise ValueError(
+                    f"rig.coverage metadata: {key!r} is not a list of numbers"
+                ) from None
 
         try:
             reach = nums("reach_mm")
@@ -249,7 +251,7 @@ class CoverageCount:
         return i
 
     def need(self) -> np.ndarray:
-        """Pairs each bin still needs (0 where full or not reachable), (bands, tilts, rows, cols)."""
+        """Pairs each bin still needs (0 where full or unreachable): bands, tilts, rows, cols."""
         m = np.broadcast_to(self.mask[:, None], self.counts.shape)
         return np.where(m, np.clip(self.spec.k - self.counts, 0, None), 0)
 

@@ -74,7 +74,9 @@ _target = [
     click.argument("name", required=False),
     click.option("--config", "config", type=click.Path(dir_okay=False), help="rig.toml"),
     click.option("--kind", type=click.Choice(ROBOT_KINDS), help="robot type, with --url"),
-    click.option("--url", help="serial:///dev/rfcomm0, tcp://HOST[:PORT], ssh://USER@HOST?command=..."),
+    click.option(
+        "--url", help="serial:///dev/rfcomm0, tcp://HOST[:PORT], ssh://USER@HOST?command=..."
+    ),
 ]
 
 

@@ -71,7 +71,7 @@ def _coverage_lines(res: Any, until: float | None) -> None:
 
     f = res.figures
     click.echo(f"estimated at sweep time: {summary_line(f)}")
-    if res.stopped_by == "coverage":
+    if res.stopped_by == "coverage" and until is not None:
         click.echo(f"reached dataset coverage {100 * f.dataset:.1f} % (asked {100 * until:.0f} %)")
     elif until is not None and f.missing:
         click.echo(

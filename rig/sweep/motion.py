@@ -115,10 +115,9 @@ class MotionProgram:
         unique pair)."""
         tau, phi = 0.0, 0.0
         if tilt is not None:
-            tau = tilt.measured_tilt_deg
-            tau = tilt.commanded_tilt_deg if tau is None else tau
-            phi = tilt.measured_direction_deg
-            phi = tilt.commanded_direction_deg if phi is None else phi
+            mt, md = tilt.measured_tilt_deg, tilt.measured_direction_deg
+            tau = tilt.commanded_tilt_deg if mt is None else mt
+            phi = tilt.commanded_direction_deg if md is None else md
         h = self.cfg.guide.height_at_zero_mm + z_mm
         return self.estimate.frame(
             label, PoseSample(pose.x_mm, pose.y_mm, pose.heading_rad, h, tau, phi)
@@ -156,7 +155,8 @@ class MotionProgram:
         tau_now = 0.0
         if tilt is not None:
             ts = tilt.state()
-            tau_now = ts.commanded_tilt_deg if ts.measured_tilt_deg is None else ts.measured_tilt_deg
+            mt = ts.measured_tilt_deg
+            tau_now = ts.commanded_tilt_deg if mt is None else mt
         goal = self.planner.goal(t, pose, h_now, tau_now)
         if goal is None:  # every bin is full: keep the rig still
             self.rig.robot.set_wheel_speeds(0.0, 0.0)
@@ -173,5 +173,6 @@ class MotionProgram:
             self.tilt_t = t
             rate = self.planner.lim.tilt_rate_dps
             if goal.tilt_deg > 0.5:
-                self.tilt_phi = (self.tilt_phi + math.degrees(0.8 * rate * dt / goal.tilt_deg)) % 360
+                step = math.degrees(0.8 * rate * dt / goal.tilt_deg)
+                self.tilt_phi = (self.tilt_phi + step) % 360
             tilt.set_tilt(min(goal.tilt_deg, tilt.max_tilt_deg), self.tilt_phi)

@@ -62,7 +62,9 @@ class CoveragePlanner:
         self.chosen_at = 0.0
         self.arrived_at: float | None = None
         self.penalty = np.zeros(estimate.count.counts.shape)
-        self.dwell_s = 0.6
+        # with a tilt, turning its direction makes new pairs while the robot stands;
+        # without one a standing robot makes none, so it moves on at once
+        self.dwell_s = 0.6 if limits.tilt_max_deg > 0 else 0.0
         self.bins_chosen = 0
 
     # --- which bin next -------------------------------------------------------------------
@@ -81,8 +83,10 @@ class CoveragePlanner:
         top = min(hi, self.lim.tilt_max_deg)
         if top <= 0:
             return 0.0
-        mid = (lo + top) / 2
-        return mid if not (lo <= tau_now <= top) else min(max(tau_now, lo + 0.2), top - 0.2)
+        # inside the bin's middle half: far enough from 0 that turning the direction
+        # moves the tilt vector, and from the edges that it stays in the bin
+        q = (top - lo) / 4
+        return min(max(tau_now, lo + q), top - q)
 
     def choose(self, t: float, pose: Pose, h_now: float, tau_now: float) -> Bin | None:
         need = self.estimate.count.need()
@@ -127,6 +131,8 @@ class CoveragePlanner:
             dwelt = self.arrived_at is not None and t - self.arrived_at > self.dwell_s
             if stale:
                 self.penalty[b.band, b.tilt, b.row, b.col] += GIVE_UP_S
+            elif dwelt and not full:  # come back later, after the others
+                self.penalty[b.band, b.tilt, b.row, b.col] += 1.0
             if full or stale or dwelt:
                 b = None
         if b is None:

@@ -1,7 +1,7 @@
 """GCtronic e-puck2: sans-IO codec, threaded driver, and an emulator of the robot.
 
-    robot = open_robot(RobotConfig(name="e1", kind="epuck2", url="serial:///dev/rfcomm0"),
-                       SystemClock())
+robot = open_robot(RobotConfig(name="e1", kind="epuck2", url="serial:///dev/rfcomm0"),
+                   SystemClock())
 """
 
 from __future__ import annotations

@@ -321,7 +321,13 @@ class GetAllSensors:
 
 
 Command = (
-    SetSpeeds | SetSteps | SetActuators | GetSteps | GetSpeeds | GetProximity | GetBattery
+    SetSpeeds
+    | SetSteps
+    | SetActuators
+    | GetSteps
+    | GetSpeeds
+    | GetProximity
+    | GetBattery
     | GetAllSensors
 )
 Reply = WheelPair | Proximity | Battery | SensorBlock

@@ -275,7 +275,7 @@ class SercomMachine:
         if letter == "C":
             return f"c,{m.selector}\r\n".encode()
         if letter == "H":
-            return b'\n"D,#,#\"   Set motor speed left,right\r\n"V"       Version of SerCom\r\n'
+            return b'\n"D,#,#"   Set motor speed left,right\r\n"V"       Version of SerCom\r\n'
         return codec.UNKNOWN_COMMAND
 
 

@@ -284,4 +284,3 @@ class WifiSession:
 def _reading(ev: SensorsReply) -> Reading:
     b = ev.block
     return Reading(b.steps.left, b.steps.right, b.proximity, b.battery_volts)
-

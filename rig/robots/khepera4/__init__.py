@@ -1,8 +1,8 @@
 """K-Team Khepera IV over kh4server: codec, threaded driver, and an emulator.
 
-    robot = open_robot(RobotConfig(name="k1", kind="khepera4",
-                                   url="ssh://root@khepera4?command=kh4server%20/dev/tty&pty=1"),
-                       SystemClock())
+robot = open_robot(RobotConfig(name="k1", kind="khepera4",
+                               url="ssh://root@khepera4?command=kh4server%20/dev/tty&pty=1"),
+                   SystemClock())
 """
 
 from __future__ import annotations
