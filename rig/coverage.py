@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -463,4 +463,53 @@ def spec_from_config(
         cells_y=cv.rows(cam.width, cam.height),
         k=cv.k,
         path_cell_mm=cv.path_cell_mm,
+    )
+
+
+def spec_from_session(
+    meta: Mapping[str, Mapping[str, str]], width: int, height: int
+) -> tuple[CoverageSpec, str | None]:
+    """The spec a session was recorded with (its `rig.coverage` record), rescaled to
+    the image size seen; for sessions without one, a stand-in where every
+    field-of-view cell counts, in one camera-height band and one tilt bin, and a note
+    saying so."""
+    rec = meta.get("rig.coverage")
+    if rec:
+        try:
+            spec = CoverageSpec.from_metadata(rec)
+            if spec.width != width:
+                s = width / spec.width
+                spec = replace(
+                    spec,
+                    width=width,
+                    height=height,
+                    fx=spec.fx * s,
+                    fy=spec.fy * s,
+                    cx=spec.cx * s,
+                    cy=spec.cy * s,
+                )
+            return spec, None
+        except ValueError as e:
+            note = f"{e}; coverage counts every field-of-view cell"
+    else:
+        note = "no rig.coverage metadata: coverage counts every field-of-view cell, one band"
+    cam = meta.get("rig.camera", {})
+    fx = float(cam.get("fx", width))
+    big = 1e9
+    return (
+        CoverageSpec(
+            width=width,
+            height=height,
+            fx=fx,
+            fy=float(cam.get("fy", fx)),
+            cx=float(cam.get("cx", (width - 1) / 2)),
+            cy=float(cam.get("cy", (height - 1) / 2)),
+            reach=(-big, -big, big, big),
+            grasp_z_mm=0.0,
+            height_edges_mm=(0.0, big),
+            tilt_edges_deg=(0.0, 90.0),
+            cells_x=16,
+            cells_y=max(1, round(16 * height / width)),
+        ),
+        note,
     )

@@ -70,6 +70,7 @@ from rig.annotate.source import (
     read_metadata,
 )
 from rig.annotate.split import Splitter
+from rig.coverage import spec_from_session
 from rig.session import channels
 
 
@@ -342,6 +343,17 @@ class Annotator:
         write_json(opts.out / "summary.json", summary)
         return summary
 
+    def _coverage(self) -> dict[str, Any]:
+        """The coverage figures of the kept pairs (rig.coverage, docs/coverage.md)."""
+        if self.coverage is None:
+            return {"dataset_coverage": 0.0, "note": "no kept pairs"}
+        out = self.coverage.figures().as_dict()
+        del out["path_coverage"]  # the dish centre's path is the sweep's to count
+        out["bins_definition"] = self.coverage.spec.describe()
+        if self.coverage.note:
+            out["note"] = self.coverage.note
+        return out
+
     def _summary(self, elapsed: float, files: dict[str, Any], removed: list[str]) -> dict[str, Any]:
         from rig import __version__ as version
 
@@ -369,7 +381,7 @@ class Annotator:
             "dropped_by_reason": dict(dropped),
             "frames_unpaired_by_reason": dict(unpaired),
             "splits": dict(self.yolo.counts),
-            "coverage_fraction": round(self.coverage.fraction(), 4) if self.coverage else 0.0,
+            "coverage": self._coverage(),
             "timing": {
                 "seconds": round(elapsed, 3),
                 "pairs_per_s": round(seen / elapsed, 1) if elapsed > 0 else None,
@@ -871,8 +883,8 @@ class Annotator:
             self.coco.add(label)
         st.kept += 1
         if self.coverage is None:
-            self.coverage = Coverage(width, height)
-        self.coverage.add(*grasp)
+            self.coverage = Coverage(*spec_from_session(info.metadata, width, height))
+        self.coverage.add(grasp, h, tilt_deg or 0.0)
         wb, ub = w.image_b64 or "", u.image_b64
         self.reservoir.offer(lambda: Sample(replace(label), wb, ub))
 

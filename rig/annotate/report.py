@@ -14,6 +14,8 @@ import cv2
 import numpy as np
 
 from rig.annotate.labels import Label
+from rig.coverage import CoverageCount, CoverageSpec, Figures
+from rig.coverage import Sample as CoverageSample
 
 KP_COLOURS = [
     (0, 0, 255),
@@ -132,49 +134,58 @@ def contact_sheet(samples: list[Sample], path: Path, tile_w: int = 320, cols: in
 
 
 class Coverage:
-    """Grasp points over the field of view: a histogram and the fraction of cells visited."""
+    """Kept pairs in the bins of rig.coverage (the session's `rig.coverage` spec), and
+    a field-of-view heatmap per camera-height band."""
 
-    def __init__(self, width: int, height: int, cells_x: int = 16) -> None:
-        self.width, self.height = width, height
-        self.cx = cells_x
-        self.cy = max(1, int(round(cells_x * height / width)))
-        self.fine = np.zeros((self.cy * 4, self.cx * 4), np.int64)
+    def __init__(self, spec: CoverageSpec, note: str | None = None) -> None:
+        self.spec = spec
+        self.note = note
+        self.count = CoverageCount(spec)
 
-    def add(self, x: float, y: float) -> None:
-        i = min(self.fine.shape[1] - 1, max(0, int(x / self.width * self.fine.shape[1])))
-        j = min(self.fine.shape[0] - 1, max(0, int(y / self.height * self.fine.shape[0])))
-        self.fine[j, i] += 1
+    def add(self, grasp: tuple[float, float], camera_height_mm: float | None, tilt: float) -> None:
+        h = camera_height_mm if camera_height_mm is not None else self.spec.height_edges_mm[0]
+        self.count.add(CoverageSample(grasp[0], grasp[1], h, tilt))
 
-    def fraction(self) -> float:
-        coarse = self.fine.reshape(self.cy, 4, self.cx, 4).sum(axis=(1, 3))
-        return float((coarse > 0).mean())
+    def figures(self) -> Figures:
+        return self.count.figures()
 
-    def heatmap(self, path: Path, out_w: int = 640) -> bool:
-        h = np.log1p(self.fine.astype(np.float64))
-        if h.max() > 0:
-            h = h / h.max()
-        img = cv2.applyColorMap((h * 255).astype(np.uint8), cv2.COLORMAP_INFERNO)
-        out_h = int(round(out_w * self.height / self.width))
-        img = cv2.resize(img, (out_w, out_h), interpolation=cv2.INTER_NEAREST)
-        for i in range(1, self.cx):
-            x = int(i * out_w / self.cx)
-            cv2.line(img, (x, 0), (x, out_h - 1), (70, 70, 70), 1)
-        for j in range(1, self.cy):
-            y = int(j * out_h / self.cy)
-            cv2.line(img, (0, y), (out_w - 1, y), (70, 70, 70), 1)
-        n = int(self.fine.sum())
-        cv2.putText(
-            img,
-            f"{n} grasp points, {100 * self.fraction():.0f}% of {self.cx}x{self.cy} cells",
-            (6, out_h - 8),
-            cv2.FONT_HERSHEY_PLAIN,
-            1.0,
-            (255, 255, 255),
-            1,
-            cv2.LINE_AA,
-        )
+    def heatmap(self, path: Path, tile_w: int = 400) -> bool:
+        """One tile per camera-height band: kept pairs per field-of-view cell (all tilt
+        bins), unreachable cells hatched grey, full cells (>= k in every tilt bin)
+        outlined green, with the band's dataset coverage written under it."""
+        spec, c = self.spec, self.count
+        per_cell = c.counts.sum(axis=1)  # (bands, rows, cols)
+        full = (c.need().sum(axis=1) == 0) & c.mask
+        top = max(1, int(per_cell.max()))
+        tile_h = int(round(tile_w * spec.height / spec.width))
+        cw, chh = tile_w / spec.cells_x, tile_h / spec.cells_y
+        tiles = []
+        for b in range(spec.bands):
+            lvl = np.log1p(per_cell[b].astype(np.float64)) / math.log1p(top)
+            img = cv2.applyColorMap((lvl * 255).astype(np.uint8), cv2.COLORMAP_INFERNO)
+            img = cv2.resize(img, (tile_w, tile_h), interpolation=cv2.INTER_NEAREST)
+            for r in range(spec.cells_y):
+                for col in range(spec.cells_x):
+                    p0 = (int(col * cw), int(r * chh))
+                    p1 = (int((col + 1) * cw) - 1, int((r + 1) * chh) - 1)
+                    if not c.mask[b, r, col]:
+                        cv2.rectangle(img, p0, p1, (90, 90, 90), -1)
+                    elif full[b, r, col]:
+                        cv2.rectangle(img, p0, p1, (0, 200, 0), 2)
+                    else:
+                        cv2.rectangle(img, p0, p1, (70, 70, 70), 1)
+            bins = int(c.mask[b].sum()) * spec.tilts
+            nfull = int(((c.counts[b] >= spec.k) & c.mask[b][None]).sum())
+            lo, hi = spec.height_edges_mm[b], spec.height_edges_mm[b + 1]
+            text = f"camera {lo:.0f}-{hi:.0f} mm: {nfull}/{bins} bins >= {spec.k}"
+            foot = np.zeros((22, tile_w, 3), np.uint8)
+            cv2.putText(
+                foot, text, (4, 16), cv2.FONT_HERSHEY_PLAIN, 1.0, (255, 255, 255), 1, cv2.LINE_AA
+            )
+            tile = np.vstack([img, foot])
+            tiles.append(cv2.copyMakeBorder(tile, 2, 2, 2, 2, cv2.BORDER_CONSTANT))
         path.parent.mkdir(parents=True, exist_ok=True)
-        return bool(cv2.imwrite(str(path), img))
+        return bool(cv2.imwrite(str(path), np.hstack(tiles)))
 
 
 def write_json(path: Path, data: dict[str, Any]) -> None:

@@ -46,9 +46,21 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
         lines.append(f"  dropped {n:6d}  {reason}")
     for reason, n in sorted(s["frames_unpaired_by_reason"].items(), key=lambda x: -x[1]):
         lines.append(f"  unpaired frames {n:6d}  {reason}")
-    lines.append(
-        f"splits: {s['splits']}  coverage {100 * s['coverage_fraction']:.0f}% of the field of view"
-    )
+    lines.append(f"splits: {s['splits']}")
+    cov = s["coverage"]
+    if "bins" in cov:
+        from rig.coverage import percent
+
+        lines.append(
+            f"dataset coverage {percent(cov['dataset_coverage'])} ({cov['bins_full']}/"
+            f"{cov['bins']} bins with >= {cov['k']} kept pairs)  view coverage "
+            f"{percent(cov['view_coverage'])}  height×tilt coverage "
+            f"{percent(cov['height_tilt_coverage'])}"
+        )
+        if cov.get("missing") and cov["dataset_coverage"] < 1:
+            lines.append("  still missing: " + "; ".join(cov["missing"]))
+        if cov.get("note"):
+            lines.append(f"  coverage: {cov['note']}")
     t = s["timing"]
     lines.append(
         f"time: {t['seconds']} s, {t['pairs_per_s']} pairs/s ({t['workers']} {t['executor']} "

@@ -144,7 +144,9 @@ def test_coco_and_report(nine_run):
     for png in ("report/contact_sheet.png", "report/coverage.png"):
         img = cv2.imread(str(out / png))
         assert img is not None and img.shape[0] > 50
-    assert 0 < s["coverage_fraction"] <= 1
+    cov = s["coverage"]
+    assert 0 < cov["view_coverage"] <= 1 and 0 <= cov["dataset_coverage"] <= 1
+    assert cov["bins"] > 0 and cov["k"] >= 1
 
 
 def test_every_drop_says_why(nine_run):
