@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import base64
 import json
-import math
-import tomllib
 import warnings
 from collections import Counter
 from pathlib import Path
@@ -15,7 +13,46 @@ import click
 import numpy as np
 
 
-def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> dict[str, Any]:
+def _track(df: Any, col: str, t: np.ndarray, default: float) -> np.ndarray:
+    """A recorded value at each frame time (held before the first sample)."""
+    d = df.dropna(subset=[col]) if col in df else df.iloc[0:0]
+    if not len(d):
+        return np.full(len(t), default)
+    return np.interp(t, d.index.to_numpy(), d[col].to_numpy(dtype=np.float64))
+
+
+def _coverage(meta: Any, tables: Any, fdf: Any, labels: list[str], cam: Any) -> Any:
+    """The coverage figures as the sweep estimates them (rig.coverage.SweepEstimate),
+    from the recorded robot pose, camera height and tilt at each frame."""
+    from rig.coverage import PoseSample, SweepEstimate, spec_from_session
+
+    if cam is None or not len(fdf) or not len(tables.robot.dropna(subset=["x_mm"])):
+        return None
+    spec, note = spec_from_session(meta, cam.width, cam.height)
+    t = fdf.index.to_numpy()
+    xs, ys = _track(tables.robot, "x_mm", t, 0.0), _track(tables.robot, "y_mm", t, 0.0)
+    hd = np.radians(_track(tables.robot, "heading_deg", t, 0.0))
+    hs = _track(tables.guide, "camera_height_mm", t, spec.height_edges_mm[0])
+    tau = _track(tables.tilt, "commanded_tilt_deg", t, 0.0)
+    phi = _track(tables.tilt, "commanded_direction_deg", t, 0.0)
+    if "measured_tilt_deg" in tables.tilt and tables.tilt["measured_tilt_deg"].notna().any():
+        tau = _track(tables.tilt, "measured_tilt_deg", t, 0.0)
+        phi = _track(tables.tilt, "measured_direction_deg", t, 0.0)
+    dish = meta.get("rig.dish", {})
+    ring_mm = float(dish.get("diameter_mm", 0)) / 2 if dish.get("keypoints") == "nine" else 0.0
+    ring_px = spec.fx * ring_mm / max(1.0, spec.height_edges_mm[0] - spec.grasp_z_mm)
+    est = SweepEstimate(spec, ring_px)
+    for i, lab in enumerate(labels):
+        est.frame(lab, PoseSample(xs[i], ys[i], hd[i], hs[i], tau[i], phi[i]))
+    out = est.count.figures().as_dict()
+    out["unique_pairs"] = est.unique
+    out["bins_definition"] = spec.describe()
+    if note:
+        out["note"] = note
+    return out
+
+
+def inspect_session(path: Path, images: bool = False) -> dict[str, Any]:
     from rig.annotate.pairing import FrameRef, LightChecker, LightModel, Pair, Pairer, label_light
     from rig.annotate.source import AnnotateError, camera_from_metadata
     from rig.annotate.tasks import frame_features
@@ -40,14 +77,8 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
     t0 = t1 = None
     frames = 0
     checker = LightChecker(LightModel())
-    positions: list[tuple[float, float]] = []
+    labels: list[str] = []
     fdf = tables.frames[tables.frames["image_bytes"].notna()]  # frames whose image was recorded
-    robot = tables.robot.dropna(subset=["x_mm", "y_mm"])
-    if len(robot):  # the robot's odometry pose at each frame's time
-        ti, ft = robot.index.to_numpy(), fdf.index.to_numpy()
-        xs = np.interp(ft, ti, robot["x_mm"].to_numpy())
-        ys = np.interp(ft, ti, robot["y_mm"].to_numpy())
-        positions = [(float(x), float(y)) for x, y in zip(xs, ys, strict=True)]
     for t, fr in zip(fdf.index, fdf.to_dict("records"), strict=True):
         frames += 1
         t0 = t if t0 is None else t0
@@ -66,33 +97,12 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
                 if lab != "unknown" and v.light != lab:
                     disagree[f"{lab} -> {v.light}"] += 1
                 light = v.light if (lab == "unknown" or v.light == "mixed") else lab
+        labels.append(light)
         ref = FrameRef(int(fr["seq"]), t, light)
         pairs += sum(1 for o in pairer.push(ref) if isinstance(o, Pair))
     for _ in pairer.finish():
         pass
-    # coverage of the arena by the robot, in cells of cell_mm
-    arena = None
-    toml = meta.get(channels.META_CONFIG, {}).get("toml")
-    if toml:
-        try:
-            a = tomllib.loads(toml).get("arena", {})
-            arena = (float(a.get("width_mm", 500)), float(a.get("depth_mm", 320)))
-        except (tomllib.TOMLDecodeError, ValueError, TypeError):
-            arena = None
-    coverage = None
-    if positions:
-        if arena is None:
-            xs, ys = [p[0] for p in positions], [p[1] for p in positions]
-            arena = (max(xs) - min(xs) + cell_mm, max(ys) - min(ys) + cell_mm)
-        nx, ny = max(1, math.ceil(arena[0] / cell_mm)), max(1, math.ceil(arena[1] / cell_mm))
-        cells = {
-            (
-                min(nx - 1, max(0, int((x + arena[0] / 2) // cell_mm))),
-                min(ny - 1, max(0, int((y + arena[1] / 2) // cell_mm))),
-            )
-            for x, y in positions
-        }
-        coverage = len(cells) / (nx * ny)
+    coverage = _coverage(meta, tables, fdf, labels, cam)
     dish = meta.get(channels.META_DISH, {})
     session = meta.get(channels.META_SESSION, {})
     _ = AnnotateError
@@ -110,8 +120,7 @@ def inspect_session(path: Path, images: bool = False, cell_mm: float = 40.0) -> 
         "frames_by_image_check": dict(by_image) if images else None,
         "label_vs_image": dict(disagree) if images else None,
         "pairs": pairs,
-        "robot_coverage": round(coverage, 4) if coverage is not None else None,
-        "coverage_cell_mm": cell_mm,
+        "coverage": coverage,
         "truncated": tables.truncated,
         "problem": tables.problem,
         "metadata": sorted(meta),
@@ -167,10 +176,17 @@ def inspect(session: Path, images: bool, as_json: bool) -> None:
                 "label vs image: " + ", ".join(f"{k} {v}" for k, v in r["label_vs_image"].items())
             )
     click.echo(f"pairs (UV + adjacent white): {r['pairs']}")
-    if r["robot_coverage"] is not None:
+    cov = r["coverage"]
+    if cov is not None:
+        from rig.coverage import percent
+
         click.echo(
-            f"coverage: {100 * r['robot_coverage']:.1f}% of the arena in "
-            f"{r['coverage_cell_mm']:.0f} mm cells"
+            f"estimated from the recorded poses ({cov['unique_pairs']} unique pairs): "
+            f"dataset coverage {percent(cov['dataset_coverage'])} ({cov['bins_full']}/"
+            f"{cov['bins']} bins with >= {cov['k']} kept pairs)  view coverage "
+            f"{percent(cov['view_coverage'])}  height×tilt coverage "
+            f"{percent(cov['height_tilt_coverage'])}  path coverage "
+            f"{percent(cov['path_coverage'])}"
         )
     if r["truncated"]:
         click.echo(f"truncated: yes ({r['problem']}); everything before the damage is readable")

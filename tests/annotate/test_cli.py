@@ -137,7 +137,7 @@ def test_inspect(nine_session, tmp_path):
     r = invoke("inspect", str(nine_session))
     assert r.exit_code == 0, r.output
     assert "frames: 360" in r.output and "pairs (UV + adjacent white): 180" in r.output
-    assert "truncated: no" in r.output and "coverage:" in r.output
+    assert "truncated: no" in r.output and "dataset coverage" in r.output
     r = invoke("inspect", str(nine_session), "--images", "--json")
     d = json.loads(r.output)
     assert d["frames_by_label"] == {"white": 180, "uv": 180}
