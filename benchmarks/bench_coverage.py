@@ -1,0 +1,129 @@
+"""Rig time to 95 % dataset coverage, closed loop against open loop, per catalog dish.
+
+    .venv/bin/python benchmarks/bench_coverage.py [--width 320] [--cap 300] [--dish NAME]
+        [--agreement]
+
+For each dish of examples/dishes.toml, two simulated sweeps on the same arena and
+bins (rig.coverage, docs/coverage.md): `[sweep] planner = "coverage"` (closed loop,
+toward the emptiest bins) and `"boustrophedon"` (today's open-loop path), each
+`--until-coverage 0.95` capped at `--cap` rig seconds. Prints the rig time each
+took to reach 95 % (">cap" when it did not, with the coverage reached), the ratio,
+and unique pairs per rig minute (the sweep's estimate of pairs `rig annotate`
+keeps). `--agreement` also annotates each closed-loop session and prints the
+dataset coverage and kept pairs `rig annotate` counts beside the sweep's estimate.
+
+Runs at a small resolution (`--width`) so it takes minutes: the bins scale with the
+image, but dedup's 8 px threshold does not, so unique pairs per minute are lower
+here than at 1280x720 (at width 320 one pixel is 4x as many mm).
+Targets: closed loop >= 2x faster to 95 %, >= 600 unique pairs per rig minute.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from rig.config import RigConfig, load_config
+from rig.rig import open_sim_rig
+from rig.robots.select import choose_robot
+from rig.sweep import run_sweep
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def sized(cfg: RigConfig, width: int, planner: str) -> RigConfig:
+    cam = cfg.camera
+    height = round(cam.height * width / cam.width)
+    return dataclasses.replace(
+        cfg,
+        camera=dataclasses.replace(cam, width=width, height=height),
+        sweep=dataclasses.replace(cfg.sweep, planner=planner),
+    )
+
+
+def sweep(cfg: RigConfig, dish: str, out: Path, cap: float) -> dict[str, float | str]:
+    d = cfg.catalog.get(dish)
+    robot = choose_robot(d, cfg.robots)
+    rig = open_sim_rig(cfg, d, robot, use_tilt=robot.has_tilt)
+    w0 = time.perf_counter()
+    try:
+        res = run_sweep(rig, cfg, d, robot, out, seconds=cap, sim=True, until_coverage=0.95)
+    finally:
+        rig.close()
+    p, f = res.progress, res.figures
+    assert f is not None
+    return {
+        "t": p.t_elapsed,
+        "reached": res.stopped_by == "coverage",
+        "coverage": f.dataset,
+        "bins": f"{f.bins_full}/{f.bins}",
+        "unique_per_min": 60 * p.unique / max(1e-9, p.t_elapsed),
+        "wall": time.perf_counter() - w0,
+    }
+
+
+def annotated(session: Path, out: Path) -> tuple[float, int]:
+    from rig.annotate.pipeline import Options, annotate
+
+    s = annotate([session], Options(out=out, workers=1))
+    return float(s["coverage"]["dataset_coverage"]), int(s["pairs_kept"])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--width", type=int, default=320)
+    ap.add_argument("--cap", type=float, default=300.0, help="rig seconds per sweep")
+    ap.add_argument("--dish", action="append", help="only these dishes")
+    ap.add_argument("--agreement", action="store_true")
+    a = ap.parse_args()
+    base = load_config(ROOT / "examples" / "sim.toml")
+    dishes = a.dish or [d.name for d in base.catalog.dishes]
+    print(f"load average {os.getloadavg()[0]:.1f}; {a.width} px wide, cap {a.cap:g} s rig time")
+    print(
+        f"{'dish':14s} {'bins':>5s} {'closed s':>9s} {'open s':>9s} {'speed-up':>9s} "
+        f"{'closed u/min':>12s} {'open u/min':>10s}"
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in dishes:
+            r = {}
+            for planner in ("coverage", "boustrophedon"):
+                out = Path(tmp) / f"{name}-{planner}.mcap"
+                r[planner] = sweep(sized(base, a.width, planner), name, out, a.cap)
+            c, o = r["coverage"], r["boustrophedon"]
+
+            def t(x: dict[str, float | str]) -> str:
+                return (
+                    f"{x['t']:.0f}"
+                    if x["reached"]
+                    else f">{a.cap:.0f} ({100 * float(x['coverage']):.0f}%)"
+                )
+
+            ratio = (
+                f"{float(o['t']) / float(c['t']):.1f}x"
+                if c["reached"] and o["reached"]
+                else (f">{a.cap / float(c['t']):.1f}x" if c["reached"] else "n/a")
+            )
+            print(
+                f"{name:14s} {str(c['bins']).split('/')[1]:>5s} {t(c):>9s} {t(o):>9s} "
+                f"{ratio:>9s} {float(c['unique_per_min']):12.0f} "
+                f"{float(o['unique_per_min']):10.0f}",
+                flush=True,
+            )
+            if a.agreement:
+                cov, kept = annotated(Path(tmp) / f"{name}-coverage.mcap", Path(tmp) / name)
+                print(
+                    f"  agreement: sweep estimate {100 * float(c['coverage']):.1f} % "
+                    f"({c['bins']} bins), rig annotate {100 * cov:.1f} %, {kept} kept pairs",
+                    flush=True,
+                )
+
+
+if __name__ == "__main__":
+    main()
