@@ -13,8 +13,9 @@ keeps). `--agreement` also annotates each closed-loop session and prints the
 dataset coverage and kept pairs `rig annotate` counts beside the sweep's estimate.
 
 Runs at a small resolution (`--width`) so it takes minutes: the bins scale with the
-image, but dedup's 8 px threshold does not, so unique pairs per minute are lower
-here than at 1280x720 (at width 320 one pixel is 4x as many mm).
+image, and so does the dedup threshold (`[coverage] dedup_px` for the sweep's
+estimate, `--dedup-px` for annotate): 8 px at 1280 wide, 2 px at 320, the same mm
+on the arena, so unique pairs per minute are those of the full-size rig.
 Targets: closed loop >= 2x faster to 95 %, >= 600 unique pairs per rig minute.
 """
 
@@ -45,7 +46,13 @@ def sized(cfg: RigConfig, width: int, planner: str) -> RigConfig:
         cfg,
         camera=dataclasses.replace(cam, width=width, height=height),
         sweep=dataclasses.replace(cfg.sweep, planner=planner),
+        coverage=dataclasses.replace(cfg.coverage, dedup_px=dedup_px(cam.width, width)),
     )
+
+
+def dedup_px(full: int, width: int) -> float:
+    """Dedup's 8 px at full resolution, in this run's pixels: the same mm on the arena."""
+    return 8.0 * width / full
 
 
 def sweep(cfg: RigConfig, dish: str, out: Path, cap: float) -> dict[str, float | str]:
@@ -69,10 +76,11 @@ def sweep(cfg: RigConfig, dish: str, out: Path, cap: float) -> dict[str, float |
     }
 
 
-def annotated(session: Path, out: Path) -> tuple[float, int]:
+def annotated(session: Path, out: Path, px: float) -> tuple[float, int]:
+    from rig.annotate.dedup import DedupConfig
     from rig.annotate.pipeline import Options, annotate
 
-    s = annotate([session], Options(out=out, workers=1))
+    s = annotate([session], Options(out=out, workers=1, dedup=DedupConfig(px=px)))
     return float(s["coverage"]["dataset_coverage"]), int(s["pairs_kept"])
 
 
@@ -117,7 +125,8 @@ def main() -> None:
                 flush=True,
             )
             if a.agreement:
-                cov, kept = annotated(Path(tmp) / f"{name}-coverage.mcap", Path(tmp) / name)
+                px = dedup_px(base.camera.width, a.width)
+                cov, kept = annotated(Path(tmp) / f"{name}-coverage.mcap", Path(tmp) / name, px)
                 print(
                     f"  agreement: sweep estimate {100 * float(c['coverage']):.1f} % "
                     f"({c['bins']} bins), rig annotate {100 * cov:.1f} %, {kept} kept pairs",

@@ -353,6 +353,7 @@ class CoverageConfig:
     tilt_bins: int = 3  # tilt-magnitude bins over 0..tilt.sweep_max_deg
     k: int = 3  # kept pairs a bin needs to be full
     path_cell_mm: float = 40.0  # cells of the reachable area for path coverage
+    dedup_px: float = 8.0  # the `rig annotate --dedup-px` the sweep's estimate expects
 
     def rows(self, width: int, height: int) -> int:
         return self.cells_y or max(1, round(self.cells_x * height / width))
@@ -643,6 +644,7 @@ def load_config(path: str | Path) -> RigConfig:
         tilt_bins=cv.integer("tilt_bins", cd.tilt_bins, lo=1, hi=100),
         k=cv.integer("k", cd.k, lo=1, hi=100000),
         path_cell_mm=cv.num("path_cell_mm", cd.path_cell_mm, lo=1, hi=1000, unit=" mm"),
+        dedup_px=cv.num("dedup_px", cd.dedup_px, lo=0, hi=1000, unit=" px"),
     )
     cv.done()
     top.done()

@@ -53,6 +53,7 @@ class CoverageSpec:
     cells_y: int = 9
     k: int = 3
     path_cell_mm: float = 40.0
+    dedup_px: float = 8.0  # the dedup threshold the sweep's estimate expects annotate to use
 
     def __post_init__(self) -> None:
         if len(self.height_edges_mm) < 2 or len(self.tilt_edges_deg) < 2:
@@ -125,6 +126,7 @@ class CoverageSpec:
             "reach_mm": ",".join(f"{r:g}" for r in self.reach),
             "grasp_z_mm": f"{self.grasp_z_mm:g}",
             "path_cell_mm": f"{self.path_cell_mm:g}",
+            "dedup_px": f"{self.dedup_px:g}",
             "width": str(self.width),
             "height": str(self.height),
             "fx": f"{self.fx!r}",
@@ -169,6 +171,7 @@ class CoverageSpec:
                 cells_y=int(get("cells_y")),
                 k=int(get("k")),
                 path_cell_mm=float(get("path_cell_mm")),
+                dedup_px=float(rec.get("dedup_px", 8.0)),  # type: ignore[arg-type]
             )
         except ValueError as e:
             if str(e).startswith("rig.coverage"):
@@ -363,6 +366,7 @@ class SweepEstimate:
 
     def __post_init__(self) -> None:
         self.count = CoverageCount(self.spec)
+        self.rule = replace(self.rule, px=self.spec.dedup_px)
 
     def frame(self, label: str, p: PoseSample) -> bool:
         """One frame; returns True when it completed a kept (unique) pair."""
@@ -463,6 +467,7 @@ def spec_from_config(
         cells_y=cv.rows(cam.width, cam.height),
         k=cv.k,
         path_cell_mm=cv.path_cell_mm,
+        dedup_px=cv.dedup_px * s,
     )
 
 

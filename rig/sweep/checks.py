@@ -22,6 +22,16 @@ def check_geometry(cfg: RigConfig, dish: Dish, robot: RobotConfig, tilt: bool) -
             f"{CAMERA_CLEARANCE_MM:g} mm above the top of {dish.name} on the {robot.kind} "
             f"({top:.0f} mm); raise height_at_zero_mm or sweep_min_mm",
         )
+    from rig.coverage import spec_from_config
+
+    if not spec_from_config(cfg, dish, robot.kind, tilt).reachable().any():
+        raise ConfigError(
+            cfg.path,
+            "coverage.cells_x",
+            f"no field-of-view cell's centre is reachable by {dish.name} on the {robot.kind} "
+            "at any camera height band (docs/coverage.md): raise cells_x/cells_y or "
+            "height_bands",
+        )
 
 
 def timing_warnings(cfg: RigConfig, guard_ms: float = 2.0, delivery_ms: float = 1.0) -> list[str]:

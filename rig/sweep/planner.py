@@ -66,17 +66,27 @@ class CoveragePlanner:
         # without one a standing robot makes none, so it moves on at once
         self.dwell_s = 0.6 if limits.tilt_max_deg > 0 else 0.0
         self.bins_chosen = 0
+        self.going_up = True
 
     # --- which bin next -------------------------------------------------------------------
 
     def _band_height(self, band: int, h_now: float) -> float:
-        """The camera height to aim at in `band`: stay where we are if inside it."""
+        """The camera height to aim at in `band`: inside it, the camera keeps moving
+        between the band's ends (a changing height makes new pairs, and the robot's
+        goal follows it); outside, the nearer end."""
         lo, hi = self.spec.height_edges_mm[band], self.spec.height_edges_mm[band + 1]
         lim = self.lim
         lo = max(lo, lim.height_at_zero_mm + lim.guide_lo_mm)
         hi = min(hi, lim.height_at_zero_mm + lim.guide_hi_mm)
         margin = min(5.0, (hi - lo) / 4)
-        return min(max(h_now, lo + margin), hi - margin)
+        lo, hi = lo + margin, hi - margin
+        if not lo - 1.0 <= h_now <= hi + 1.0:
+            return min(max(h_now, lo), hi)
+        if h_now >= hi - 1.0:
+            self.going_up = False
+        elif h_now <= lo + 1.0:
+            self.going_up = True
+        return hi if self.going_up else lo
 
     def _tilt_target(self, tbin: int, tau_now: float) -> float:
         lo, hi = self.spec.tilt_edges_deg[tbin], self.spec.tilt_edges_deg[tbin + 1]
@@ -144,7 +154,8 @@ class CoveragePlanner:
         u, v = spec.cell_centre(b.row, b.col)
         # aim for where the cell's centre is at the camera's current height, so the
         # grasp point lands in the cell while the guide is still travelling
-        x, y = spec.position(u, v, min(max(h_now, spec.height_edges_mm[0]), h))
+        h_lo, h_hi = spec.height_edges_mm[b.band], spec.height_edges_mm[b.band + 1]
+        x, y = spec.position(u, v, min(max(h_now, h_lo), h_hi))
         x = min(max(x, lim.area.x0), lim.area.x1)
         y = min(max(y, lim.area.y0), lim.area.y1)
         tau = self._tilt_target(b.tilt, tau_now)
