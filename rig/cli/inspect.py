@@ -14,11 +14,16 @@ import numpy as np
 
 
 def _track(df: Any, col: str, t: np.ndarray, default: float) -> np.ndarray:
-    """A recorded value at each frame time (held before the first sample)."""
+    """A recorded value at each frame. A sweep records every device's state once per
+    frame, beside it: then the n-th state is the one the sweep saw at the n-th frame;
+    otherwise the value is interpolated at the frame's time."""
     d = df.dropna(subset=[col]) if col in df else df.iloc[0:0]
     if not len(d):
         return np.full(len(t), default)
-    return np.interp(t, d.index.to_numpy(), d[col].to_numpy(dtype=np.float64))
+    v = d[col].to_numpy(dtype=np.float64)
+    if len(v) == len(t):
+        return v
+    return np.interp(t, d.index.to_numpy(), v)
 
 
 def _coverage(meta: Any, tables: Any, fdf: Any, labels: list[str], cam: Any) -> Any:
