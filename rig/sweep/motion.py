@@ -86,6 +86,7 @@ class MotionProgram:
                 cfg.guide.height_at_zero_mm,
                 t_max,
                 cfg.tilt.rate_dps if cfg.tilt is not None else 30.0,
+                robot.speed_mm_s / axle_mm,  # the follower turns with ±speed/2 per wheel
             )
             self.planner = CoveragePlanner(self.spec, self.estimate, limits)
             self.goal_follower = WaypointFollower([(x, y)], robot.speed_mm_s, axle_mm, 2.0)

@@ -20,9 +20,9 @@ from rig.coverage import CoverageSpec, SweepEstimate
 from rig.robots.coverage import Rect, WaypointFollower
 from rig.robots.kinematics import Pose
 
-ARRIVE_MM = 6.0  # the robot is at its goal within this
-TURN_S = 0.4  # a rough turn-in-place allowance per goal
+ARRIVE_MM = 15.0  # the grasp point is well inside the goal cell within this
 GIVE_UP_S = 12.0  # a bin not filled in this long is put back, at a penalty
+STOP_MM = 3.0  # the robot stops this close to its goal
 
 
 @dataclass(frozen=True)
@@ -35,6 +35,7 @@ class Limits:
     height_at_zero_mm: float
     tilt_max_deg: float  # 0: no tilt
     tilt_rate_dps: float
+    turn_rate_rad_s: float = 1.0  # turning in place (the follower turns at half speed)
 
 
 @dataclass(frozen=True)
@@ -114,7 +115,11 @@ class CoveragePlanner:
         x = np.clip((u - spec.cx) * d / spec.fx, lim.area.x0, lim.area.x1)
         y = np.clip((v - spec.cy) * d / spec.fy, lim.area.y0, lim.area.y1)
         dist = np.hypot(x - pose.x_mm, y - pose.y_mm)
-        t_robot = dist / lim.robot_speed_mm_s + np.where(dist > ARRIVE_MM, TURN_S, 0.0)
+        # turning in place makes no new pairs, so a goal straight ahead is cheaper
+        bearing = np.arctan2(-(y - pose.y_mm), x - pose.x_mm)  # visual-CCW, as the follower
+        turn = np.abs((bearing - pose.heading_rad + np.pi) % (2 * np.pi) - np.pi)
+        t_turn = np.where(dist > ARRIVE_MM, turn / lim.turn_rate_rad_s, 0.0)
+        t_robot = dist / lim.robot_speed_mm_s + t_turn
         t_guide = np.abs(h_goal - h_now) / lim.guide_speed_mm_s
         t_edges = np.asarray(spec.tilt_edges_deg)
         tau_goal = np.clip(tau_now, t_edges[tb], t_edges[tb + 1])
@@ -172,9 +177,9 @@ class CoveragePlanner:
 
 
 def drive(follower: WaypointFollower, pose: Pose, x: float, y: float) -> tuple[float, float]:
-    """Wheel speeds toward (x, y); stopped within ARRIVE_MM (a single-goal follower
+    """Wheel speeds toward (x, y); stopped within STOP_MM (a single-goal follower
     would otherwise spin on the spot chasing a point under its own centre)."""
-    if math.hypot(x - pose.x_mm, y - pose.y_mm) < ARRIVE_MM / 2:
+    if math.hypot(x - pose.x_mm, y - pose.y_mm) < STOP_MM:
         return 0.0, 0.0
     follower.path = [(x, y)]
     follower.index = 0
