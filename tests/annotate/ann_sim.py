@@ -20,8 +20,11 @@ def write_config(
     sim: dict[str, object] | None = None,
     guide: dict[str, object] | None = None,
 ) -> Path:
-    """examples/sim.toml at another size, with [sim] and [guide] keys overridden."""
-    return sim_config(dest, width, height, {"sim": sim or {}, "guide": guide or {}})
+    """examples/sim.toml at another size, with [sim] and [guide] keys overridden. The
+    annotation material keeps the open-loop path its figures were measured on (the
+    closed-loop planner stands the robot still more, making other pairs)."""
+    sections = {"sim": sim or {}, "guide": guide or {}, "sweep": {"planner": "boustrophedon"}}
+    return sim_config(dest, width, height, sections)
 
 
 def record(config: Path, dish: str, frames: int, out: Path, seed: int | None = None) -> Path:
