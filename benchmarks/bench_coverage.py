@@ -1,7 +1,7 @@
 """Rig time to 95 % dataset coverage, closed loop against open loop, per catalog dish.
 
     .venv/bin/python benchmarks/bench_coverage.py [--width 320] [--cap 300] [--dish NAME]
-        [--agreement]
+        [--open-cap SECONDS] [--agreement]
 
 For each dish of examples/dishes.toml, two simulated sweeps on the same arena and
 bins (rig.coverage, docs/coverage.md): `[sweep] planner = "coverage"` (closed loop,
@@ -88,6 +88,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--cap", type=float, default=300.0, help="rig seconds per sweep")
+    ap.add_argument("--open-cap", type=float, help="rig seconds for the open loop (default: --cap)")
     ap.add_argument("--dish", action="append", help="only these dishes")
     ap.add_argument("--agreement", action="store_true")
     a = ap.parse_args()
@@ -101,9 +102,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for name in dishes:
             r = {}
-            for planner in ("coverage", "boustrophedon"):
+            caps = {"coverage": a.cap, "boustrophedon": a.open_cap or a.cap}
+            for planner, cap in caps.items():
                 out = Path(tmp) / f"{name}-{planner}.mcap"
-                r[planner] = sweep(sized(base, a.width, planner), name, out, a.cap)
+                r[planner] = sweep(sized(base, a.width, planner), name, out, cap)
             c, o = r["coverage"], r["boustrophedon"]
 
             def t(x: dict[str, float | str]) -> str:
@@ -116,7 +118,7 @@ def main() -> None:
             ratio = (
                 f"{float(o['t']) / float(c['t']):.1f}x"
                 if c["reached"] and o["reached"]
-                else (f">{a.cap / float(c['t']):.1f}x" if c["reached"] else "n/a")
+                else (f">{float(o['t']) / float(c['t']):.1f}x" if c["reached"] else "n/a")
             )
             print(
                 f"{name:14s} {str(c['bins']).split('/')[1]:>5s} {t(c):>9s} {t(o):>9s} "
