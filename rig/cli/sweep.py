@@ -172,14 +172,18 @@ def sweep(
 ) -> None:
     """Sweep a dish across the platform and record every frame to a session.
 
-    The robot follows a coverage path inside the guard rails, the camera height
-    and (with the tilt platform) the tilt vary continuously, and the lights
-    alternate white/UV every N frames. Ctrl-C stops the robot, levels the tilt,
-    switches the lights off and leaves a valid session.
+    With `[sweep] planner = "coverage"` (the default) the robot, the camera
+    height and (with the tilt platform) the tilt go toward the emptiest bins of
+    dataset coverage (docs/coverage.md); with "boustrophedon" the robot follows
+    open-loop lanes inside the guard rails while height and tilt vary
+    continuously. The lights alternate white/UV every N frames. Ctrl-C stops the
+    robot, levels the tilt, switches the lights off and leaves a valid session.
 
     \b
     Example:
       rig sweep --sim --config examples/sim.toml --dish sauce-dish --frames 600 --out s.mcap
+      rig sweep --sim --config examples/sim.toml --dish soup-bowl --until-coverage 0.95 \\
+        --seconds 600 --out s.mcap
     """
     import dataclasses
 

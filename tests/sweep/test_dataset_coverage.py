@@ -208,3 +208,12 @@ def test_spec_from_config_uses_the_sweep_area_and_guide_range(tmp_path: Path) ->
     assert s.height_edges_mm[-1] == g.height_at_zero_mm + g.sweep_max_mm
     assert s.tilt_edges_deg[-1] == cfg.tilt.sweep_max_deg  # type: ignore[union-attr]
     assert spec_from_config(cfg, d, "khepera4", False).tilts == 1
+
+
+def test_bad_coverage_config_names_the_key(tmp_path: Path) -> None:
+    from rig.config import ConfigError
+
+    with pytest.raises(ConfigError, match=r"sweep.planner.*boustrophedon"):
+        load_config(sim_config(tmp_path / "a", sections={"sweep": {"planner": "zigzag"}}))
+    with pytest.raises(ConfigError, match=r"coverage.k"):
+        load_config(sim_config(tmp_path / "b", sections={"coverage": {"k": 0}}))
