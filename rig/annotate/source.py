@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import bisect
 import json
+import math
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -208,10 +209,18 @@ class FrameStream:
         self.reader = reader
         self.guide = Track()
         self.tilt = Track()
-        self.robot = Track()
+        self.robot = Track()  # x_mm, y_mm, heading_deg unwrapped (continuous), or nan
+        self._heading: float | None = None
         self.duplicates = 0
         self.images_without_meta = 0
         self.meta_without_image = 0
+
+    def _unwrap(self, deg: float) -> float:
+        """The heading made continuous across +-180 so that it interpolates."""
+        if self._heading is not None:
+            deg = self._heading + (deg - self._heading + 180.0) % 360.0 - 180.0
+        self._heading = deg
+        return deg
 
     def __iter__(self) -> Iterator[Frame]:
         pending: dict[int, dict[str, Any]] = {}
@@ -256,8 +265,6 @@ class FrameStream:
                     if not isinstance(tau, int | float):
                         tau, phi = d.get("commanded_tilt_deg"), d.get("commanded_direction_deg")
                     if isinstance(tau, int | float) and isinstance(phi, int | float):
-                        import math
-
                         a = math.radians(float(phi))
                         self.tilt.add(
                             float(d.get("t", rec.t)),
@@ -268,7 +275,9 @@ class FrameStream:
                 if topic == channels.ROBOT:
                     x, y = d.get("x_mm"), d.get("y_mm")
                     if isinstance(x, int | float) and isinstance(y, int | float):
-                        self.robot.add(float(d.get("t", rec.t)), float(x), float(y))
+                        hd = d.get("heading_deg")
+                        head = self._unwrap(float(hd)) if isinstance(hd, int | float) else math.nan
+                        self.robot.add(float(d.get("t", rec.t)), float(x), float(y), head)
                     continue
                 seq = d.get("seq")
                 if not isinstance(seq, int):
@@ -302,3 +311,65 @@ def open_session(path: str | Path) -> SessionReader:
         return SessionReader(path)
     except SessionError as e:
         raise AnnotateError(str(e)) from None
+
+
+def dish_from_catalog(catalog: Path, name: str) -> DishInfo:
+    """The dish NAME of a catalog file (for sessions without rig.dish metadata)."""
+    from rig.config import ConfigError, load_catalog
+
+    try:
+        d = load_catalog(catalog).get(name)
+    except ConfigError as e:
+        raise AnnotateError(str(e)) from None
+    return DishInfo(
+        name=d.name,
+        class_id=d.class_id,
+        diameter_mm=d.diameter_mm,
+        height_mm=d.height_mm,
+        box_mm=d.box_mm,
+        ink_rgb=d.ink_rgb,
+        keypoints=d.keypoints,
+        shape=d.shape,
+        top_diameter_mm=d.top_diameter_mm,
+        pick_rim_diameter_mm=d.pick_rim_diameter_mm,
+    )
+
+
+def session_info(
+    path: Path, name: str, dish: DishInfo | None = None
+) -> tuple[SessionInfo, SessionReader]:
+    """Open a session and read what annotating it needs up front; `dish` overrides
+    the session's own rig.dish."""
+    reader = open_session(path)
+    meta = read_metadata(reader)
+    warnings: list[str] = []
+    dish = dish or dish_from_metadata(meta, str(path))
+    if dish is None:
+        raise AnnotateError(
+            f"{path}: no rig.dish metadata (not recorded by rig?); pass --catalog FILE --dish NAME"
+        )
+    cam = camera_from_metadata(meta)
+    if cam is not None and cam.assumed:
+        warnings.append("no camera intrinsics in the session: assuming a 90 degree field of view")
+    names = parse_catalog_names(meta)
+    names.setdefault(dish.class_id, dish.name)
+    sim = meta.get(channels.META_SESSION, {}).get("sim", "false").lower() == "true"
+    return SessionInfo(str(path), name, sim, dish, cam, names, meta, tuple(warnings)), reader
+
+
+def assumed_camera(width: int, height: int) -> CameraInfo:
+    """A camera of this frame size with a 90 degree field of view."""
+    return CameraInfo(
+        width, height, 30.0, width / 2, width / 2, (width - 1) / 2, (height - 1) / 2, assumed=True
+    )
+
+
+def session_names(paths: list[Path]) -> list[str]:
+    """Unique short names for file names, from the sessions' file stems."""
+    used: dict[str, int] = {}
+    out = []
+    for path in paths:
+        stem = "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in path.stem) or "session"
+        used[stem] = used.get(stem, 0) + 1
+        out.append(stem if used[stem] == 1 else f"{stem}_{used[stem]}")
+    return out

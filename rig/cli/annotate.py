@@ -1,4 +1,7 @@
-"""`rig annotate`: parse, call rig.annotate.pipeline, print the summary."""
+"""`rig annotate`: parse, call rig.annotate.pipeline into a staged folder, print the summary.
+
+The dataset is built beside --out and swapped in only when the run succeeds
+(rig.outdir), so a failing run never costs the previous dataset."""
 
 from __future__ import annotations
 
@@ -46,6 +49,12 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
         lines.append(f"  dropped {n:6d}  {reason}")
     for reason, n in sorted(s["frames_unpaired_by_reason"].items(), key=lambda x: -x[1]):
         lines.append(f"  unpaired frames {n:6d}  {reason}")
+    motion: dict[str, int] = {}
+    for ses in s["sessions"]:
+        for k, n in ses["labels_motion_compensation"].items():
+            motion[k] = motion.get(k, 0) + n
+    if motion:
+        lines.append(f"motion compensation: {motion}")
     lines.append(f"splits: {s['splits']}")
     cov = s["coverage"]
     if "bins" in cov:
@@ -76,7 +85,10 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
             )
         b = acc["box_iou"]
         if b.get("n"):
-            lines.append(f"vs truth: tight box IoU median {b['median']} (n={b['n']})")
+            lines.append(
+                f"vs truth: tight box IoU p1 {b['p1']}, median {b['median']}, "
+                f"{b['below_0_9']} of {b['n']} below 0.9"
+            )
         kpa = acc["keypoints"]
         if kpa["visible"]:
             lines.append(
@@ -88,6 +100,8 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
             "vs truth: markers on hidden-ink frames "
             f"{hi['markers_found_on_those']}/{hi['frames_with_all_ink_hidden']}"
         )
+    for w in s.get("warnings", []):
+        lines.append(f"warning: {w}")
     for ses in s["sessions"]:
         for w in ses["warnings"]:
             lines.append(f"warning: {ses['name']}: {w}")
@@ -104,7 +118,8 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
     "out",
     required=True,
     type=click.Path(file_okay=False, path_type=Path),
-    help="Dataset folder.",
+    help="Dataset folder. Built beside it and swapped in only when the run succeeds: a "
+    "failing run leaves the previous dataset as it was.",
 )
 @click.option(
     "--box",
@@ -205,6 +220,13 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
     help="Dish catalog, with --dish, for sessions without rig.dish metadata.",
 )
 @click.option("--dish", default=None, help="Dish name in --catalog.")
+@click.option(
+    "--keep-uncompensated",
+    is_flag=True,
+    help="Keep labels whose markers could not be carried to the white frame's time "
+    "(no UV frame, white-frame outline or odometry nearby); they are marked "
+    "interp=uncompensated in manifest.csv.",
+)
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def annotate(
     sessions: tuple[Path, ...],
@@ -227,6 +249,7 @@ def annotate(
     light: str,
     catalog: Path | None,
     dish: str | None,
+    keep_uncompensated: bool,
     quiet: bool,
 ) -> None:
     """Turn sessions into a YOLO dataset: pair UV and white frames, find the ink
@@ -238,8 +261,7 @@ def annotate(
       rig annotate a.mcap b.mcap --out datasets/bowls --pose --coco --split 0.8,0.1,0.1
     """
     from rig.annotate.dedup import DedupConfig
-    from rig.annotate.pipeline import AnnotateError, Options
-    from rig.annotate.pipeline import annotate as run
+    from rig.annotate.pipeline import Options
     from rig.annotate.source import frame_count
     from rig.annotate.split import parse_ratios
 
@@ -274,6 +296,7 @@ def annotate(
         light=light,
         catalog=catalog,
         dish=dish,
+        keep_uncompensated=keep_uncompensated,
     )
     total = sum(n for n in (frame_count(p) for p in sessions) if n) or None
     progress = (
@@ -281,15 +304,64 @@ def annotate(
         if quiet or (not sys.stderr.isatty() and not _force_progress())
         else _progress_printer(total)
     )
-    try:
-        summary = run(list(sessions), opts, progress)
-    except AnnotateError as e:
-        raise click.ClickException(str(e)) from None
+    summary, problems, overlays = _annotate_staged(list(sessions), opts, progress)
     lines = _summary_lines(summary)
-    for line in lines[:-1]:
+    for line in lines[:-1] + overlays:
         click.echo(line)
-    _overlays(out, sessions)
+    if problems:  # a failed run leaves no summary.json: the lines above are the details
+        raise click.ClickException(problems)
     click.echo(lines[-1])  # where the summary is stays the last line
+
+
+def _annotate_staged(
+    sessions: list[Path], opts: Any, progress: Any
+) -> tuple[dict[str, Any], str, list[str]]:
+    """Run the pipeline into a folder beside --out and swap it in only on success, so a
+    failing run (bad session, full disk, Ctrl-C, nothing kept) leaves the previous
+    dataset as it was. Returns the summary, the problem that makes the run fail, and
+    the lines about the overlays."""
+    import dataclasses
+
+    from rig.annotate.export_yolo import MANAGED, MARKER
+    from rig.annotate.pipeline import AnnotateError
+    from rig.annotate.pipeline import annotate as run
+    from rig.annotate.report import write_json
+    from rig.config import ConfigError
+    from rig.outdir import OutputDirError, StagedDir, os_problem
+    from rig.session.reader import SessionError
+
+    out: Path = opts.out
+    kept = f"; {out} is unchanged" if out.exists() else ""
+    try:
+        with StagedDir(out, MANAGED, MARKER) as stage:
+            summary = run(sessions, dataclasses.replace(opts, out=stage.path), progress)
+            summary["dataset"] = str(out)
+            summary["removed_from_previous_export"] = stage.replaced
+            for ses in summary.get("sessions", []):
+                if ses.get("problem") and not ses.get("truncated"):
+                    ses["warnings"].append(
+                        f"session is damaged ({ses['problem']}); annotated every record of "
+                        "every intact chunk"
+                    )
+            write_json(stage.path / "summary.json", summary)
+            problems = _problems(summary, out)
+            if not problems:
+                stage.commit()
+    except (AnnotateError, SessionError, ConfigError) as e:
+        raise click.ClickException(f"{e}{kept}") from None
+    except OutputDirError as e:
+        raise click.ClickException(str(e)) from None
+    except OSError as e:
+        raise click.ClickException(f"writing the dataset: {os_problem(e, out)}{kept}") from None
+    if problems and out.exists():
+        problems += f"; the previous dataset in {out} is unchanged"
+    # A post-pass over the dataset in place, whose failure is only a warning (it names
+    # the dataset's own path inside the overlays, so it runs after the swap).
+    overlays = [] if problems else _overlays(out, sessions)
+    return summary, problems, overlays
+
+
+def _problems(summary: dict[str, Any], out: Path) -> str:
     problems = []
     if summary["pairs_seen"] == 0:
         uvs = summary["frames_by_label"].get("uv", 0) + summary["frames_by_image_check"].get(
@@ -304,13 +376,18 @@ def annotate(
         reasons = summary["dropped_by_reason"]
         if reasons.get("no marker", 0) == summary["pairs_dropped"]:
             problems.append("no markers found in any UV frame (wrong ink colour? try --calibrate)")
+        elif reasons.get("uncompensated motion", 0):
+            problems.append(
+                "no pair was kept; some labels had no way to carry their markers to the white "
+                "frame's time (no UV frame, outline or odometry nearby: --keep-uncompensated "
+                "keeps them)"
+            )
         else:
             problems.append("no pair was kept")
-    if problems:
-        raise click.ClickException("; ".join(problems) + f" (details: {out / 'summary.json'})")
+    return "; ".join(problems)
 
 
-def _overlays(out: Path, sessions: tuple[Path, ...]) -> None:
+def _overlays(out: Path, sessions: list[Path]) -> list[str]:
     """The post-pass: labels as Foxglove image annotations (rig.annotate.overlays)."""
     from rig.annotate.overlays import write_overlays
     from rig.annotate.tables import DatasetError
@@ -320,12 +397,12 @@ def _overlays(out: Path, sessions: tuple[Path, ...]) -> None:
         results = write_overlays(out, list(sessions))
     except (DatasetError, SessionError, OSError) as e:
         click.echo(f"warning: no overlays written: {e}", err=True)
-        return
-    for r in results:
-        click.echo(
-            f"overlays: {r.path} ({r.pairs} pairs over {r.images} images; open it with "
-            f"{r.session}'s session in Foxglove)"
-        )
+        return []
+    return [
+        f"overlays: {r.path} ({r.pairs} pairs over {r.images} images; open it with "
+        f"{r.session}'s session in Foxglove)"
+        for r in results
+    ]
 
 
 def _force_progress() -> bool:

@@ -23,6 +23,7 @@ import pandas as pd
 
 from rig.session import channels
 from rig.session.reader import SessionReader
+from rig.session.scan import Damage
 
 # table name -> topic, in the order exports list them
 TABLES: dict[str, str] = {
@@ -69,6 +70,8 @@ class SessionTables:
     truncated: bool = False
     problem: str = ""
     other_topics: dict[str, int] = field(default_factory=dict)
+    damaged: list[Damage] = field(default_factory=list)  # skipped spans, by file offset
+    orphan_messages: int = 0  # skipped: their channel was defined in a damaged chunk
 
     def tables(self) -> dict[str, pd.DataFrame]:
         """Every channel table by name, in the order of TABLES."""
@@ -122,10 +125,10 @@ def read(path: str | Path, *, images: bool = False) -> SessionTables:
     tables = {name: _table(name, rows[name], log_times[name], epoch) for name in TABLES}
     tables["frames"] = _join_images(tables["frames"], image_rows, images, epoch)
     st = reader.status
-    if st.truncated:
+    if not st.complete:
         warnings.warn(
-            f"{reader.path}: session is truncated ({st.problem}); the tables hold everything "
-            "before the damage",
+            f"{reader.path}: session is {'truncated' if st.truncated else 'damaged'} "
+            f"({st.problem}); the tables hold every record that could be read",
             TruncatedSessionWarning,
             stacklevel=2,
         )
@@ -136,6 +139,8 @@ def read(path: str | Path, *, images: bool = False) -> SessionTables:
         truncated=st.truncated,
         problem=st.problem,
         other_topics=other,
+        damaged=list(st.damaged),
+        orphan_messages=st.orphan_messages,
         **tables,
     )
 

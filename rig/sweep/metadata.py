@@ -57,6 +57,6 @@ def session_metadata(
             "pick_rim_diameter_mm": dish.pick_rim_diameter_mm,
         },
         ch.META_CATALOG: {"names": json.dumps({str(k): v for k, v in cfg.catalog.names().items()})},
-        ch.META_CONFIG: {"path": cfg.path, "toml": cfg.raw_toml},
+        ch.META_CONFIG: {"path": cfg.path, "toml": cfg.redacted_toml()},
         ch.META_COVERAGE: dict(spec_from_config(cfg, dish, robot.kind, tilt).to_metadata()),
     }
