@@ -112,7 +112,7 @@ def main() -> None:
                 return (
                     f"{x['t']:.0f}"
                     if x["reached"]
-                    else f">{a.cap:.0f} ({100 * float(x['coverage']):.0f}%)"
+                    else f">{float(x['t']):.0f} ({100 * float(x['coverage']):.0f}%)"
                 )
 
             ratio = (
