@@ -275,7 +275,7 @@ class CoverageCount:
             k=spec.k,
             view=view,
             height_tilt=float(ht.mean()),
-            path=self.path.fraction if self.path.visits else None,
+            path=self.path.fraction if self.path.visits else None,  # unknown reach: None
             pairs=self.n,
             missing=tuple(self.missing(n_missing)),
         )
@@ -309,10 +309,14 @@ class PathCount:
         self.x0, self.y0, self.cell = x0, y0, spec.path_cell_mm
         self.nx = max(1, math.ceil((x1 - x0) / self.cell - 1e-9))
         self.ny = max(1, math.ceil((y1 - y0) / self.cell - 1e-9))
-        self.seen = np.zeros((self.ny, self.nx), bool)
+        # a spec without a known reach (a session without rig.coverage) has no path cells
+        self.known = self.nx * self.ny <= 1_000_000
+        self.seen = np.zeros((self.ny, self.nx) if self.known else (1, 1), bool)
         self.visits = 0
 
     def visit(self, x_mm: float, y_mm: float) -> None:
+        if not self.known:
+            return
         i = min(self.nx - 1, max(0, int((x_mm - self.x0) // self.cell)))
         j = min(self.ny - 1, max(0, int((y_mm - self.y0) // self.cell)))
         self.seen[j, i] = True
