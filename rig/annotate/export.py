@@ -13,6 +13,7 @@ from rig.annotate.export_yolo import DatasetError, ManifestWriter, YoloWriter, p
 from rig.annotate.labels import Label
 from rig.annotate.report import Coverage, Reservoir, Sample, contact_sheet
 from rig.annotate.source import AnnotateError
+from rig.coverage import spec_from_session
 
 
 class Exporter:
@@ -37,6 +38,12 @@ class Exporter:
         self.coco = CocoWriter(root, names, splits, sigmas) if coco else None
         self.reservoir = Reservoir(samples, seed)
         self.coverage: Coverage | None = None
+        self.coverage_meta: dict[str, dict[str, str]] = {}
+
+    def session(self, metadata: dict[str, dict[str, str]]) -> None:
+        """A session begins: the first one's `rig.coverage` record sets the bins."""
+        if not self.coverage_meta:
+            self.coverage_meta = metadata
 
     def drop(
         self,
@@ -56,9 +63,11 @@ class Exporter:
         if self.coco is not None:
             self.coco.add(label)
         if self.coverage is None:
-            self.coverage = Coverage(label.width, label.height)
+            self.coverage = Coverage(
+                *spec_from_session(self.coverage_meta, label.width, label.height)
+            )
         if label.grasp is not None:
-            self.coverage.add(*label.grasp)
+            self.coverage.add(label.grasp, label.camera_height_mm, label.tilt_deg or 0.0)
         self.reservoir.offer(lambda: Sample(label, white_b64 or "", uv_b64))
         return label
 
@@ -82,5 +91,13 @@ class Exporter:
             files["coverage_heatmap"] = "report/coverage.png"
         return files
 
-    def coverage_fraction(self) -> float:
-        return self.coverage.fraction() if self.coverage is not None else 0.0
+    def coverage_summary(self) -> dict[str, Any]:
+        """The coverage figures of the kept pairs (rig.coverage, docs/coverage.md)."""
+        if self.coverage is None:
+            return {"dataset_coverage": 0.0, "note": "no kept pairs"}
+        out = self.coverage.figures().as_dict()
+        del out["path_coverage"]  # the dish centre's path is the sweep's to count
+        out["bins_definition"] = self.coverage.spec.describe()
+        if self.coverage.note:
+            out["note"] = self.coverage.note
+        return out

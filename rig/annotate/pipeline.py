@@ -442,6 +442,7 @@ class Annotator:
             for info, reader in infos:
                 if info.sim and accuracy is None:
                     accuracy = Accuracy(opts.dedup.px)
+                out.session(info.metadata)
                 run = SessionRun(
                     opts, info, reader, ex, ring, out, splitter, balancer, pose, accuracy
                 )
@@ -457,7 +458,7 @@ class Annotator:
         result = RunResult(
             pose=pose,
             splits=dict(out.yolo.counts),
-            coverage_fraction=out.coverage_fraction(),
+            coverage=out.coverage_summary(),
             files=files,
             removed=out.removed,
             accuracy=accuracy.summary() if accuracy is not None else None,

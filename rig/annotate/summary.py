@@ -63,7 +63,7 @@ class RunResult:
 
     pose: bool
     splits: dict[str, int]
-    coverage_fraction: float
+    coverage: dict[str, Any]  # rig.coverage figures (Exporter.coverage_summary)
     files: dict[str, Any]
     removed: list[str]
     accuracy: dict[str, Any] | None
@@ -102,7 +102,7 @@ def build_summary(
         "frames_unpaired_by_reason": dict(unpaired),
         "splits": dict(run.splits),
         "split_fractions": {k: round(v / kept, 4) if kept else 0.0 for k, v in run.splits.items()},
-        "coverage_fraction": round(run.coverage_fraction, 4),
+        "coverage": run.coverage,
         "timing": {
             "seconds": round(elapsed, 3),
             "pairs_per_s": round(seen / elapsed, 1) if elapsed > 0 else None,

@@ -18,7 +18,10 @@ class _ProgressLine:
     """One status line, redrawn at most 5 times a second on a terminal,
     or a plain line every 10 % when output goes to a file."""
 
-    def __init__(self, total_frames: int | None, total_s: float | None) -> None:
+    def __init__(
+        self, total_frames: int | None, total_s: float | None, until: float | None = None
+    ) -> None:
+        self.until = until
         self.total_frames = total_frames
         self.total_s = total_s
         self.tty = sys.stderr.isatty()
@@ -34,12 +37,16 @@ class _ProgressLine:
             frac = p.t_elapsed / self.total_s
         else:
             frac = 0.0
+        ds = p.figures.dataset if p.figures is not None else 0.0
+        if self.until is not None:
+            frac = max(frac, min(1.0, ds / self.until))
         frac = min(1.0, frac)
         fps = p.frames / max(1e-6, now - self.t0)
         line = (
             f"frames {p.frames}"
             + (f"/{self.total_frames}" if self.total_frames else "")
-            + f"  pairs {p.pairs}  coverage {100 * p.coverage:5.1f}%  mixed {p.by_light['mixed']}"
+            + f"  pairs {p.pairs} (unique {p.unique})  dataset coverage {100 * ds:5.1f} %"
+            + f"  path coverage {100 * p.coverage:5.1f} %  mixed {p.by_light['mixed']}"
             + f"  t {p.t_elapsed:6.1f}s  {fps:5.1f} frames/s (wall)"
         )
         if self.tty:
@@ -59,6 +66,22 @@ class _ProgressLine:
         if self.tty:
             with contextlib.suppress(OSError, ValueError, RuntimeError):
                 click.echo("", err=True)
+
+
+def _coverage_lines(res: Any, until: float | None) -> None:
+    """The sweep's estimate of the coverage figures, and what is missing when a cap
+    ended a sweep that was to reach a dataset coverage."""
+    from rig.coverage import summary_line
+
+    f = res.figures
+    click.echo(f"estimated at sweep time: {summary_line(f)}")
+    if res.stopped_by == "coverage" and until is not None:
+        click.echo(f"reached dataset coverage {100 * f.dataset:.1f} % (asked {100 * until:.0f} %)")
+    elif until is not None and f.missing:
+        click.echo(
+            f"dataset coverage {100 * f.dataset:.1f} % is short of {100 * until:.0f} %; "
+            "still missing: " + "; ".join(f.missing)
+        )
 
 
 def _start_live(host: str, port: int, every_n_frames: int) -> Any:
@@ -94,6 +117,12 @@ def _close_live(viewer: Any) -> None:
     "--seconds",
     type=PositiveFinite(unit=" s"),
     help="Stop after this long (virtual seconds with --sim).",
+)
+@click.option(
+    "--until-coverage",
+    type=click.FloatRange(min=0.0, max=1.0, min_open=True),
+    help="Stop when the dataset coverage (docs/coverage.md), as the sweep estimates it, "
+    "reaches this fraction (e.g. 0.95); --seconds/--frames then cap the sweep.",
 )
 @click.option(
     "--sim", is_flag=True, help="Use the simulated twin rig instead of the devices' URLs."
@@ -135,6 +164,7 @@ def sweep(
     out: str,
     frames: int | None,
     seconds: float | None,
+    until_coverage: float | None,
     sim: bool,
     robot_name: str | None,
     tilt: bool | None,
@@ -146,20 +176,24 @@ def sweep(
 ) -> None:
     """Sweep a dish across the platform and record every frame to a session.
 
-    The robot follows a coverage path inside the guard rails, the camera height
-    and (with the tilt platform) the tilt vary continuously, and the lights
-    alternate white/UV every N frames. Ctrl-C, SIGTERM and SIGHUP stop the
-    robot, level the tilt, switch the lights off and leave a valid session
-    (exit 128 + the signal's number). With real devices a guardian process
-    does the same if this one is killed or crashes, and writes what it did to
-    OUT.guardian.jsonl (`rig recover` imports it). A device whose state grows
-    older than its [health] limit pauses the sweep until it is reconnected
-    (up to [sweep] reconnect_s). Exit 1 when the sweep failed or any safe-stop
-    step could not be confirmed. See docs/safety.md.
+    With `[sweep] planner = "coverage"` (the default) the robot, the camera
+    height and (with the tilt platform) the tilt go toward the emptiest bins of
+    dataset coverage (docs/coverage.md); with "boustrophedon" the robot follows
+    open-loop lanes inside the guard rails while height and tilt vary
+    continuously. The lights alternate white/UV every N frames. Ctrl-C, SIGTERM
+    and SIGHUP stop the robot, level the tilt, switch the lights off and leave a
+    valid session (exit 128 + the signal's number). With real devices a
+    guardian process does the same if this one is killed or crashes, and writes
+    what it did to OUT.guardian.jsonl (`rig recover` imports it). A device whose
+    state grows older than its [health] limit pauses the sweep until it is
+    reconnected (up to [sweep] reconnect_s). Exit 1 when the sweep failed or any
+    safe-stop step could not be confirmed. See docs/safety.md.
 
     \b
     Example:
       rig sweep --sim --config examples/sim.toml --dish sauce-dish --frames 600 --out s.mcap
+      rig sweep --sim --config examples/sim.toml --dish soup-bowl --until-coverage 0.95 \\
+        --seconds 600 --out s.mcap
     """
     t_start = time.monotonic()
     import dataclasses
@@ -189,7 +223,7 @@ def sweep(
         check_geometry(cfg, d, robot, use_tilt)
     except (ConfigError, NoRobotForDish) as e:
         raise click.ClickException(str(e)) from None
-    if frames is None and seconds is None:
+    if frames is None and seconds is None and until_coverage is None:
         frames = 600
     outp = Path(out)
     if outp.exists() and not force:
@@ -230,7 +264,21 @@ def sweep(
         reported = reported_timing(rig.camera)  # what a real camera says it does
         for warning in timing_warnings(cfg, **reported) if reported else []:
             _say(f"warning: {warning}")
-        _run(rig, cfg, d, robot, outp, frames, seconds, sim, sig, guardian, viewer, t_start)
+        _run(
+            rig,
+            cfg,
+            d,
+            robot,
+            outp,
+            frames,
+            seconds,
+            sim,
+            sig,
+            guardian,
+            viewer,
+            t_start,
+            until_coverage,
+        )
 
 
 def _run(
@@ -246,6 +294,7 @@ def _run(
     guardian: Any,
     viewer: Any,
     t_start: float,
+    until_coverage: float | None,
 ) -> None:
     from rig.sweep import SweepFailed, run_sweep
 
@@ -255,7 +304,7 @@ def _run(
         f"{' in simulation' if sim else ''} → {out}"
         + (f" (guardian pid {guardian.pid})" if guardian is not None else "")
     )
-    bar = _ProgressLine(frames, seconds)
+    bar = _ProgressLine(frames, seconds, until_coverage)
     failure: str | None = None
     res = None
     try:
@@ -272,6 +321,7 @@ def _run(
             stop=sig.event,
             stop_reason=lambda: f"signal {sig.name}",
             live=viewer,
+            until_coverage=until_coverage,
         )
     except SweepFailed as e:
         failure, res = str(e), e.result
@@ -290,10 +340,11 @@ def _run(
             f"{f'stopped by {sig.name}: ' if sig.signum is not None else ''}"
             f"recorded {p.frames} frames "
             f"({p.by_light['white']} white, {p.by_light['uv']} uv, {p.by_light['mixed']} mixed, "
-            f"{p.by_light['dark']} dark), {p.pairs} pairs, coverage {100 * p.coverage:.1f}% "
+            f"{p.by_light['dark']} dark), {p.pairs} pairs ({p.unique} unique) "
             f"in {p.t_elapsed:.1f} s of rig time, {p.dropped} frames dropped by the camera",
             err=False,
         )
+        _coverage_lines(res, until_coverage)
         for warning in res.light_warnings:
             _say(f"warning: lights: {warning}")
     for prob in problems:

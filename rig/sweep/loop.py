@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rig.config import Dish, RigConfig, RobotConfig
+from rig.coverage import Figures
 from rig.devices import Frame, Light
 from rig.lighting.rows import RowCheck
 from rig.rig import Rig
@@ -41,10 +42,11 @@ ProgressFn = Callable[[Progress], None]
 class SweepResult:
     path: str
     progress: Progress
-    stopped_by: str  # "limit" | "interrupt" | "error: ..."
+    stopped_by: str  # "limit" | "coverage" | "interrupt" | "error: ..."
     safe_stop_problems: list[str]
     images_bytes: int = 0
     light_warnings: list[str] = field(default_factory=list)
+    figures: Figures | None = None  # the sweep's estimate of the coverage figures
 
 
 class SweepFailed(RuntimeError):
@@ -86,8 +88,11 @@ class Capture:
         if self.tracking is not None:
             pose = self.tracking.step(frame, light.label, snap).pose
         self.progress.count(light.label, light.dropped_before)
+        if self.motion.observe(light.label, pose, snap.guide.z_mm, snap.tilt):
+            self.progress.unique = self.motion.estimate.unique
+            self.progress.figures = self.motion.estimate.count.figures()
         self.motion.update(clock.now(), pose, snap.guide.z_mm)
-        self.progress.coverage = self.motion.grid.fraction
+        self.progress.coverage = self.motion.estimate.count.path.fraction
         self.progress.t_elapsed = clock.now() - self.t_start
         self.lights.after_frame(index, frame, light)
 
@@ -97,8 +102,10 @@ class Capture:
         seconds: float | None,
         stop: threading.Event | None,
         progress: ProgressFn | None,
+        until_coverage: float | None = None,
     ) -> str:
-        """Step until a limit or `stop`; returns what ended it."""
+        """Step until a limit, the dataset coverage `until_coverage` or `stop`; returns
+        what ended it."""
         clock = self.rig.clock
         self.t_start = clock.now()
         i = 0
@@ -109,6 +116,8 @@ class Capture:
                 return "limit"
             if stop is not None and stop.is_set():
                 return "interrupt"
+            if until_coverage is not None and self.motion.estimate.count.dataset >= until_coverage:
+                return "coverage"
             self.step(i)
             i += 1
             if progress is not None:
@@ -130,13 +139,14 @@ def run_sweep(
     stop_reason: Callable[[], str] | None = None,
     live: LiveView | None = None,
     track: bool = True,
+    until_coverage: float | None = None,
 ) -> SweepResult:
     """Run one sweep and leave a valid session at `out`, whatever happens.
     Ctrl-C (KeyboardInterrupt) or `stop` ends it cleanly; other errors are
     recorded in the session, the rig is stopped safely, then SweepFailed is raised
     from the error. `stop_reason` says why `stop` was set (e.g. which signal)."""
-    if frames is None and seconds is None:
-        raise ValueError("give frames or seconds")
+    if frames is None and seconds is None and until_coverage is None:
+        raise ValueError("give frames, seconds or until_coverage")
     writer = SessionWriter(out, flush_every_s=cfg.sweep.flush_every_s, profile="rig")
     seed = cfg.sim.seed if sim else None
     for name, values in session_metadata(cfg, dish, robot, sim, seed, rig.tilt is not None).items():
@@ -192,7 +202,7 @@ def run_sweep(
         lights.begin()
         if watchdog is not None:
             watchdog.start()
-        stopped_by = capture.run(frames, seconds, stop, progress)
+        stopped_by = capture.run(frames, seconds, stop, progress, until_coverage)
         if stopped_by == "interrupt" and stop_reason is not None:
             stopped_by = f"interrupt: {stop_reason()}"
     except KeyboardInterrupt:
@@ -213,7 +223,13 @@ def run_sweep(
     if progress is not None:
         progress(capture.progress)
     result = SweepResult(
-        str(out), capture.progress, stopped_by, problems, recorder.bytes_images, lights.warnings
+        str(out),
+        capture.progress,
+        stopped_by,
+        problems,
+        recorder.bytes_images,
+        lights.warnings,
+        motion.estimate.count.figures(),
     )
     if error is not None:
         raise SweepFailed(result, error) from error

@@ -9,6 +9,7 @@ from pathlib import Path
 
 from rig import __version__
 from rig.config import Dish, RigConfig, RobotConfig
+from rig.coverage import spec_from_config
 from rig.session import channels as ch
 
 
@@ -66,4 +67,5 @@ def session_metadata(
         },
         ch.META_CATALOG: {"names": json.dumps({str(k): v for k, v in cfg.catalog.names().items()})},
         ch.META_CONFIG: {"path": cfg.path, "toml": cfg.redacted_toml()},
+        ch.META_COVERAGE: dict(spec_from_config(cfg, dish, robot.kind, tilt).to_metadata()),
     }

@@ -10,6 +10,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TypeVar
 
+from rig.coverage import Figures
 from rig.devices import DeviceError, Frame, GuideState, Light, RobotState, TiltState
 from rig.lighting.rows import RowCheck, RowVerdict, row_means
 from rig.lighting.schedule import FrameLight, SwitchLog
@@ -46,7 +47,9 @@ class Snapshot:
 class Progress:
     frames: int = 0
     pairs: int = 0
-    coverage: float = 0.0
+    coverage: float = 0.0  # path coverage (rig.coverage), of the sweep's own path
+    unique: int = 0  # pairs the sweep expects `rig annotate` to keep (rig.coverage.UniqueRule)
+    figures: Figures | None = None  # the sweep's estimate of the coverage figures
     by_light: dict[str, int] = field(default_factory=lambda: {k: 0 for k in ch.LIGHT_LABELS})
     t_elapsed: float = 0.0
     dropped: int = 0  # frames the camera dropped (sequence or timestamp gaps)

@@ -214,7 +214,7 @@ def test_exporter_writes_every_file_of_a_kept_label_and_the_summary_adds_up(tmp_
     assert (root / "report" / "contact_sheet.png").exists()
     st = SessionStats("s.mcap", "s", frames=4, pairs_seen=2, kept=1)
     st.dropped["no marker"] += 1
-    res = RunResult(True, dict(out.yolo.counts), out.coverage_fraction(), files, [], None)
+    res = RunResult(True, dict(out.yolo.counts), out.coverage_summary(), files, [], None)
     summary = build_summary(Options(out=root), [st], res, 2.0)
     assert summary["pairs_seen"] == 2 == summary["pairs_kept"] + summary["pairs_dropped"]
     assert summary["split_fractions"] == {"train": 0.0, "val": 1.0}
