@@ -18,11 +18,13 @@ from rig.robots.select import choose_robot
 from rig.session import SessionReader
 from rig.session import channels as ch
 from rig.sweep import run_sweep
-from tests.simrig import small_config
+from tests.simrig import sim_config, small_config
 
 
 def _sweep(tmp_path, name, seconds, track=True, dish="soup-bowl", **sim):
-    cfg = load_config(small_config(tmp_path / name, **sim))
+    # the open-loop lanes: the rail checks below are about steering one known path
+    sections = {"sim": sim, "sweep": {"planner": "boustrophedon"}}
+    cfg = load_config(sim_config(tmp_path / name, sections=sections))
     d = cfg.catalog.get(dish)
     robot = choose_robot(d, cfg.robots)
     rig = open_sim_rig(cfg, d, robot, use_tilt=True)
