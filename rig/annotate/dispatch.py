@@ -2,8 +2,10 @@
 comes back as a `Detection`, the few fields of `tasks.PairOutput` the later stages read.
 
 The pool is processes by default (fork, OpenCV single-threaded in the parent first),
-threads or inline on request. Image payloads travel still base64-encoded; with
-processes they go through a ring of shared-memory slots instead of the pipe.
+threads or inline on request, or a Dask distributed cluster (`--executor dask`).
+Image payloads travel still base64-encoded; with processes they go through a ring
+of shared-memory slots instead of the pipe; to a Dask cluster only where they lie
+in the session file goes, and each worker reads them itself (rig.annotate.fetch).
 """
 
 from __future__ import annotations
@@ -12,17 +14,18 @@ import os
 from collections.abc import Callable
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, replace
-from typing import Any
+from pathlib import Path
+from typing import Any, Protocol
 
 import cv2
 import numpy as np
 
-from rig.annotate import tasks
+from rig.annotate import fetch, tasks
 from rig.annotate.boxes import Box
 from rig.annotate.keypoints import K_NINE, Keypoints, RingScale
 from rig.annotate.markers import ColourModel, MarkerLimits
 from rig.annotate.pairing import Pair
-from rig.annotate.source import CameraInfo, DishInfo, Frame
+from rig.annotate.source import AnnotateError, CameraInfo, DishInfo, Frame
 
 DEFAULT_HEIGHT_MM = 500.0  # camera height assumed when the session records none
 
@@ -39,7 +42,7 @@ class PayloadRing:
         self.seg = shared_memory.SharedMemory(create=True, size=slots * slot_bytes)
         self.free = list(range(slots))
 
-    def put(self, a: bytes, b: bytes) -> tuple[tuple[str, int, int, int], int] | None:
+    def put(self, a: bytes, b: bytes) -> tuple[fetch.SharedImages, int] | None:
         if not self.free or len(a) + len(b) > self.slot_bytes:
             return None
         slot = self.free.pop()
@@ -48,7 +51,20 @@ class PayloadRing:
         assert buf is not None
         buf[off : off + len(a)] = a
         buf[off + len(a) : off + len(a) + len(b)] = b
-        return (self.seg.name, off, len(a), len(b)), slot
+        return fetch.SharedImages(self.seg.name, off, (len(a), len(b))), slot
+
+    def pair(
+        self, session: str, uv: Frame, white: Frame
+    ) -> tuple[fetch.ImageFetch | None, int | None]:
+        a, b = uv.image_b64, white.image_b64
+        if isinstance(a, bytes) and isinstance(b, bytes):
+            placed = self.put(a, b)
+            if placed is not None:
+                return placed
+        return None, None
+
+    def frame(self, session: str, fr: Frame) -> fetch.ImageFetch | None:
+        return None  # single frames are rare (unlabelled ones): through the pipe
 
     def release(self, slot: int | None) -> None:
         if slot is not None:
@@ -61,6 +77,88 @@ class PayloadRing:
             self.seg.unlink()
 
 
+class Payloads(Protocol):
+    """How a job's images reach its worker: None from pair()/frame() means in the job
+    itself; otherwise the fetch the job carries (with a slot to release, or None)."""
+
+    def pair(
+        self, session: str, uv: Frame, white: Frame
+    ) -> tuple[fetch.ImageFetch | None, int | None]: ...
+
+    def frame(self, session: str, fr: Frame) -> fetch.ImageFetch | None: ...
+
+    def release(self, slot: int | None) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class InJob:
+    """The payloads in the job (inline, threads, or processes without shared memory)."""
+
+    def pair(
+        self, session: str, uv: Frame, white: Frame
+    ) -> tuple[fetch.ImageFetch | None, int | None]:
+        return None, None
+
+    def frame(self, session: str, fr: Frame) -> fetch.ImageFetch | None:
+        return None
+
+    def release(self, slot: int | None) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+class FromSession(InJob):
+    """Workers read the images from the session file (a shared filesystem): the job
+    carries the file's absolute path and where each image message lies in it."""
+
+    def pair(
+        self, session: str, uv: Frame, white: Frame
+    ) -> tuple[fetch.ImageFetch | None, int | None]:
+        if uv.image_pos is None or white.image_pos is None:
+            return None, None  # not read from a file: send the bytes
+        path = str(Path(session).resolve())
+        return fetch.SessionImages(path, (uv.image_pos, white.image_pos)), None
+
+    def frame(self, session: str, fr: Frame) -> fetch.ImageFetch | None:
+        if fr.image_pos is None:
+            return None
+        return fetch.SessionImages(str(Path(session).resolve()), (fr.image_pos,))
+
+
+class DaskExecutor(Executor):
+    """A Dask distributed cluster through its concurrent.futures executor."""
+
+    def __init__(self, scheduler: str, timeout_s: float = 10.0) -> None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise AnnotateError(
+                "--executor dask needs Dask's distributed scheduler: pip install 'rig[dask]'"
+            ) from None
+        try:
+            self.client = Client(scheduler, timeout=timeout_s, set_as_default=False)
+        except (OSError, TimeoutError, ValueError) as e:
+            raise AnnotateError(
+                f"cannot reach the Dask scheduler at {scheduler} ({type(e).__name__}: {e}); is "
+                "`dask scheduler` running there and the port open?"
+            ) from None
+        self.threads = max(1, sum(self.client.nthreads().values()))
+        self._ex = self.client.get_executor(pure=False)
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        f: Future[Any] = self._ex.submit(fn, *args, **kwargs)
+        return f
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        try:
+            self._ex.shutdown(wait=wait and not cancel_futures)
+        finally:
+            self.client.close()
+
+
 class _Inline(Executor):
     def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
         f: Future[Any] = Future()
@@ -71,7 +169,11 @@ class _Inline(Executor):
         return f
 
 
-def make_executor(kind: str, workers: int) -> Executor:
+def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Executor:
+    if kind == "dask":
+        if not scheduler:
+            raise AnnotateError("--executor dask needs --scheduler ADDRESS (tcp://HOST:8786)")
+        return DaskExecutor(scheduler)
     if kind == "inline" or workers <= 0:
         return _Inline()
     if kind == "thread":
@@ -95,11 +197,19 @@ def make_executor(kind: str, workers: int) -> Executor:
     return ProcessPoolExecutor(max_workers=workers, initializer=tasks.init_worker, mp_context=ctx)
 
 
-def make_ring(ex: Executor, workers: int) -> PayloadRing | None:
-    """Shared memory for process pools (RIG_ANNOTATE_SHM=0 turns it off)."""
+def make_payloads(ex: Executor, workers: int) -> Payloads:
+    """Shared memory for process pools (RIG_ANNOTATE_SHM=0 turns it off), the session
+    file for a cluster, the job itself otherwise."""
+    if isinstance(ex, DaskExecutor):
+        return FromSession()
     if isinstance(ex, ProcessPoolExecutor) and os.environ.get("RIG_ANNOTATE_SHM", "1") == "1":
         return PayloadRing(8 * max(1, workers) + 8)
-    return None
+    return InJob()
+
+
+def slots(ex: Executor, workers: int) -> int:
+    """How many jobs the pool runs at once (a cluster's threads, else --workers)."""
+    return ex.threads if isinstance(ex, DaskExecutor) else max(1, workers)
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,7 +265,10 @@ class InFlight:
         return self.fut.done()
 
     def detection(self) -> Detection:
-        return Detection.from_output(self.fut.result())
+        try:
+            return Detection.from_output(self.fut.result())
+        except fetch.ImageFetchError as e:
+            raise AnnotateError(str(e)) from None
 
 
 @dataclass(frozen=True)
@@ -216,7 +329,8 @@ class JobMaker:
 
 def submit(
     ex: Executor,
-    ring: PayloadRing | None,
+    payloads: Payloads,
+    session: str,
     maker: JobMaker,
     cam: CameraInfo,
     h: float | None,
@@ -226,11 +340,8 @@ def submit(
     from_image: bool,
 ) -> InFlight:
     job = maker.job(cam, h, uv, white)
-    slot = None
-    if ring is not None and isinstance(job.uv_b64, bytes) and isinstance(job.white_b64, bytes):
-        placed = ring.put(job.uv_b64, job.white_b64)
-        if placed is not None:
-            job = replace(job, uv_b64=b"", white_b64=b"", shm=placed[0])
-            slot = placed[1]
+    how, slot = payloads.pair(session, uv, white)
+    if how is not None:
+        job = replace(job, uv_b64=b"", white_b64=b"", fetch=how)
     fut = ex.submit(tasks.process_pair, job)
     return InFlight(pair, white, uv, fut, h, job.dish_radius_px, from_image, slot)

@@ -11,11 +11,14 @@ from collections import deque
 from collections.abc import Iterator
 from concurrent.futures import Executor, Future
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from rig.annotate import tasks
+from rig.annotate import fetch, tasks
 from rig.annotate.pairing import FrameRef, LightChecker, LightVerdict, label_light
-from rig.annotate.source import Frame
+from rig.annotate.source import AnnotateError, Frame
+
+if TYPE_CHECKING:
+    from rig.annotate.dispatch import Payloads
 
 IMAGE_FORMATS = ("jpeg", "jpg", "png", "webp")
 
@@ -41,9 +44,16 @@ def frame_label(meta: dict[str, Any] | None, image_only: bool) -> tuple[str, str
 
 
 class FrameLights:
-    def __init__(self, ex: Executor, checker: LightChecker) -> None:
+    def __init__(
+        self,
+        ex: Executor,
+        checker: LightChecker,
+        payloads: Payloads | None = None,  # how images reach the pool: in the job if None
+        session: str = "",
+    ) -> None:
         self.ex = ex
         self.checker = checker
+        self.payloads, self.session = payloads, session
         self._q: deque[_Pending] = deque()
 
     def __len__(self) -> int:
@@ -52,8 +62,11 @@ class FrameLights:
     def push(self, fr: Frame, lab: str, why: str, from_image: bool, width: int) -> None:
         if from_image:
             ref = FrameRef(fr.seq, fr.t, "unknown", why)
-            fut: Future[Any] | None = self.ex.submit(
-                tasks.frame_features, fr.image_b64 or "", width
+            how = None if self.payloads is None else self.payloads.frame(self.session, fr)
+            fut: Future[Any] | None = (
+                self.ex.submit(tasks.frame_features, fr.image_b64 or "", width)
+                if how is None
+                else self.ex.submit(fetch.frame_features, how, width)
             )
         else:
             reason = "label" if lab in ("white", "uv") else f"labelled {lab}"
@@ -68,7 +81,10 @@ class FrameLights:
             if s.fut is None:
                 yield LitFrame(s.frame, s.ref, None)
                 continue
-            feats, _ = s.fut.result()
+            try:
+                feats, _ = s.fut.result()
+            except fetch.ImageFetchError as e:
+                raise AnnotateError(str(e)) from None
             if feats is None:
                 ref = FrameRef(s.ref.seq, s.ref.t, "undecodable", "image could not be decoded")
                 yield LitFrame(s.frame, ref, None)

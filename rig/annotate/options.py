@@ -21,7 +21,8 @@ class Options:
     calibrate: bool = False
     dedup: DedupConfig = field(default_factory=DedupConfig)
     workers: int = 2
-    executor: str = "process"  # process | thread | inline
+    executor: str = "process"  # process | thread | inline | dask
+    scheduler: str | None = None  # the Dask scheduler's address, with executor "dask"
     coco: bool = False
     light: str = "both"  # both: label and image must agree | image: ignore labels
     catalog: Path | None = None

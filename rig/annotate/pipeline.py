@@ -29,9 +29,10 @@ from rig.annotate.dispatch import (
     Detection,
     InFlight,
     JobMaker,
-    PayloadRing,
+    Payloads,
     make_executor,
-    make_ring,
+    make_payloads,
+    slots,
     submit,
 )
 from rig.annotate.export import Exporter
@@ -80,14 +81,15 @@ class SessionRun:
         info: SessionInfo,
         reader: SessionReader,
         ex: Executor,
-        ring: PayloadRing | None,
+        payloads: Payloads,
         out: Exporter,
         splitter: Splitter,
         balancer: Balancer,
         pose: bool,
         accuracy: Accuracy | None,
     ) -> None:
-        self.opts, self.info, self.reader, self.ex, self.ring = opts, info, reader, ex, ring
+        self.opts, self.info, self.reader, self.ex = opts, info, reader, ex
+        self.payloads = payloads
         self.out, self.accuracy = out, accuracy
         self.st = SessionStats(info.path, info.name, warnings=list(info.warnings))
         colour = ColourModel.from_catalog(info.dish.ink_rgb)
@@ -105,7 +107,7 @@ class SessionRun:
         self.cam = info.camera
         self.dedup = Deduper(opts.dedup)
         self.stream = FrameStream(reader)
-        self.lights = FrameLights(ex, self.checker)
+        self.lights = FrameLights(ex, self.checker, payloads, info.path)
         self.window = PairWindow(light)
         self.period = 1.0 / (self.cam.fps if self.cam else 30.0)
         n = frame_count(info.path)
@@ -125,7 +127,7 @@ class SessionRun:
 
     def run(self, progress: Progress | None) -> SessionStats:
         st, t_start = self.st, time.perf_counter()
-        max_inflight = max(4, 6 * max(1, self.opts.workers))
+        max_inflight = max(4, 6 * slots(self.ex, self.opts.workers))
         for fr in self.stream:
             st.frames += 1
             if self.t_first is None:
@@ -222,7 +224,18 @@ class SessionRun:
                 h = self._height(w.t)
                 st.pairs_seen += 1
                 self.window.add(
-                    submit(self.ex, self.ring, self.maker, cam, h, o, w, u, o.uv.reason == "image")
+                    submit(
+                        self.ex,
+                        self.payloads,
+                        self.info.path,
+                        self.maker,
+                        cam,
+                        h,
+                        o,
+                        w,
+                        u,
+                        o.uv.reason == "image",
+                    )
                 )
             else:
                 assert isinstance(o, Unpaired)
@@ -261,8 +274,7 @@ class SessionRun:
 
     def _finalise(self, p: InFlight) -> Drop | None:
         d = p.detection()
-        if self.ring is not None:
-            self.ring.release(p.slot)
+        self.payloads.release(p.slot)
         if d.error:
             return Drop("undecodable image", d.error)
         drop = self._check_light(p, d)
@@ -432,21 +444,20 @@ class Annotator:
         )
         accuracy: Accuracy | None = None
         balancer = Balancer(splitter)
-        ex = make_executor(opts.executor, opts.workers)
-        ring = make_ring(ex, opts.workers)
+        ex = make_executor(opts.executor, opts.workers, opts.scheduler)
+        payloads = make_payloads(ex, opts.workers)
         try:
             for info, reader in infos:
                 if info.sim and accuracy is None:
                     accuracy = Accuracy(opts.dedup.px)
                 run = SessionRun(
-                    opts, info, reader, ex, ring, out, splitter, balancer, pose, accuracy
+                    opts, info, reader, ex, payloads, out, splitter, balancer, pose, accuracy
                 )
                 self.sessions.append(run.st)
                 run.run(self.progress)
         finally:
             ex.shutdown(wait=True, cancel_futures=True)
-            if ring is not None:
-                ring.close()
+            payloads.close()
             out.close()
         files = out.finish()
         warn = achieved(out.yolo.counts, opts.split)

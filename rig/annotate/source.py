@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from rig.session import SessionError, SessionReader, channels
+from rig.session.scan import MessagePos
 
 TOPICS = (
     channels.IMAGE,
@@ -195,6 +196,7 @@ class Frame:
     image_b64: bytes | str | None  # base64 JPEG as stored (decoded in the workers)
     image_format: str
     truth: dict[str, Any] | None
+    image_pos: MessagePos | None = None  # the image message in the file, for remote workers
 
     @property
     def label(self) -> str | None:
@@ -247,7 +249,13 @@ class FrameStream:
                 )
                 last_emitted = s
                 yield Frame(
-                    s, t, meta, img.get("data"), str(img.get("format", "jpeg")), p.get("truth")
+                    s,
+                    t,
+                    meta,
+                    img.get("data"),
+                    str(img.get("format", "jpeg")),
+                    p.get("truth"),
+                    p.get("image_pos"),
                 )
 
         try:
@@ -285,6 +293,7 @@ class FrameStream:
                 slot = pending.setdefault(seq, {"log_t": rec.t})
                 if topic == channels.IMAGE:
                     slot["image"] = d
+                    slot["image_pos"] = rec.pos
                 elif topic == channels.FRAME:
                     slot["meta"] = d
                 elif topic == channels.TRUTH:

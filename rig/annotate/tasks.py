@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 from rig.annotate.boxes import TightResult, tight_box
+from rig.annotate.fetch import ImageFetch
 from rig.annotate.keypoints import Keypoints, RingScale, assign, empty
 from rig.annotate.markers import (
     ColourModel,
@@ -39,32 +40,6 @@ def init_worker() -> None:
     cv2.setNumThreads(1)
 
 
-_SHM: dict[str, object] = {}
-
-
-def shm_bytes(name: str, offset: int, length: int) -> bytes:
-    """A payload the parent placed in shared memory (attached once per worker)."""
-    from multiprocessing import shared_memory
-
-    seg = _SHM.get(name)
-    if seg is None:
-        seg = shared_memory.SharedMemory(name=name)
-        import multiprocessing as mp
-
-        if mp.get_start_method(allow_none=True) != "fork":
-            # a spawned worker has its own resource tracker, which would unlink the
-            # parent's segment when the worker exits (bpo-38119); a forked one shares the
-            # parent's, which must keep its single registration
-            try:
-                from multiprocessing import resource_tracker
-
-                resource_tracker.unregister(seg._name, "shared_memory")  # type: ignore[attr-defined]
-            except Exception:
-                pass
-        _SHM[name] = seg
-    return bytes(seg.buf[offset : offset + length])  # type: ignore[attr-defined]
-
-
 def decode(b64: bytes | str, flags: int = cv2.IMREAD_COLOR) -> np.ndarray | None:
     try:
         data = np.frombuffer(base64.b64decode(b64), np.uint8)
@@ -88,9 +63,9 @@ class PairJob:
     tight: bool
     dish_radius_px: float  # expected, at this frame's camera height
     ring_scale: RingScale | None = None  # plausible nine-marker ring sizes at this frame
-    shm: tuple[str, int, int, int] | None = (
-        None  # payloads in shared memory: name, offset, len uv, len white
-    )
+    # when set, the payloads are not in the job: fetch() returns (uv, white) (shared
+    # memory, or the session file for workers on other machines: rig.annotate.fetch)
+    fetch: ImageFetch | None = None
 
 
 @dataclass
@@ -159,9 +134,8 @@ def _rescale(m: Marker, f: int) -> Marker:
 def process_pair(job: PairJob) -> PairOutput:
     out = PairOutput()
     uv_b64, white_b64 = job.uv_b64, job.white_b64
-    if job.shm is not None:
-        name, off, nu, nw = job.shm
-        uv_b64, white_b64 = shm_bytes(name, off, nu), shm_bytes(name, off + nu, nw)
+    if job.fetch is not None:
+        uv_b64, white_b64 = job.fetch()
     fu = uv_scale(job.width)
     uv = decode(uv_b64, _REDUCED[fu])
     if uv is None:

@@ -188,7 +188,20 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
     help="Parallel workers (0: in this process).",
 )
 @click.option(
-    "--executor", type=click.Choice(["process", "thread"]), default="process", show_default=True
+    "--executor",
+    type=click.Choice(["process", "thread", "dask"]),
+    default="process",
+    show_default=True,
+    help="Where the per-pair work runs: worker processes or threads here, or a Dask "
+    "distributed cluster (--scheduler; the [dask] extra). A cluster's workers read the "
+    "images from the session files themselves: the sessions must be at the same path on "
+    "every worker (a shared filesystem).",
+)
+@click.option(
+    "--scheduler",
+    default=None,
+    metavar="ADDRESS",
+    help="The Dask scheduler, with --executor dask: tcp://HOST:8786.",
 )
 @click.option(
     "--coco", is_flag=True, help="Also write COCO keypoints JSON (annotations/{split}.json)."
@@ -233,6 +246,7 @@ def annotate(
     no_dedup: bool,
     workers: int,
     executor: str,
+    scheduler: str | None,
     coco: bool,
     light: str,
     catalog: Path | None,
@@ -259,6 +273,8 @@ def annotate(
         raise click.BadParameter(str(e), param_hint="--split") from None
     if (catalog is None) != (dish is None):
         raise click.UsageError("--catalog and --dish go together")
+    if (executor == "dask") != (scheduler is not None):
+        raise click.UsageError("--executor dask and --scheduler ADDRESS go together")
     for p in sessions:
         if not p.exists():
             raise click.BadParameter(f"{p}: no such file", param_hint="SESSION")
@@ -279,7 +295,8 @@ def annotate(
             enabled=not no_dedup,
         ),
         workers=workers,
-        executor=executor if workers > 0 else "inline",
+        executor=executor if workers > 0 or executor == "dask" else "inline",
+        scheduler=scheduler,
         coco=coco,
         light=light,
         catalog=catalog,

@@ -18,7 +18,7 @@ from typing import Any
 from mcap.records import Channel, Message, Metadata
 
 from rig.session import channels
-from rig.session.scan import MAGIC, Damage, Scanner
+from rig.session.scan import MAGIC, Damage, MessagePos, Scanner
 
 
 class SessionError(RuntimeError):
@@ -30,6 +30,7 @@ class Record:
     topic: str
     log_time_ns: int
     data: dict[str, Any]
+    pos: MessagePos | None = None  # where the message lies in the file (scan.read_message_data)
 
     @property
     def t(self) -> float:
@@ -104,7 +105,7 @@ class SessionReader:
                         raise SessionError(
                             f"{self.path}: message on {topic} at {rec.log_time} ns is not JSON: {e}"
                         ) from None
-                    yield Record(topic, rec.log_time, data)
+                    yield Record(topic, rec.log_time, data, scanner.position)
                 elif isinstance(rec, Metadata):
                     meta[rec.name] = dict(rec.metadata)
             finished = True

@@ -103,6 +103,17 @@ class ScanReport:
     orphan_messages: int = 0  # messages whose Channel record was lost to damage
 
 
+@dataclass(frozen=True)
+class MessagePos:
+    """Where one message's data lies: `chunk` is the file offset of its chunk record
+    (-1 for a message outside any chunk, whose `offset` is then in the file itself),
+    `offset` where its data starts in the decompressed chunk, `length` its bytes."""
+
+    chunk: int
+    offset: int
+    length: int
+
+
 class _Bad(Exception):
     """A record's body does not parse."""
 
@@ -119,7 +130,7 @@ def _parse(cls: Any, body: bytes | memoryview) -> tuple[Any, bool]:
     return rec, stream.count == len(body)
 
 
-def _chunk_at(mm: mmap.mmap, pos: int, length: int) -> tuple[Chunk, bool]:
+def _chunk_at(mm: mmap.mmap | bytes, pos: int, length: int) -> tuple[Chunk, bool]:
     """The chunk record at `pos`, parsed from the map with one copy of its data."""
     body = pos + 9
     if length < _CHUNK_FIXED.size + 8:
@@ -147,8 +158,8 @@ def _chunk_at(mm: mmap.mmap, pos: int, length: int) -> tuple[Chunk, bool]:
     return chunk, data_at + dlen == body + length
 
 
-def _chunk_records(chunk: Chunk) -> list[McapRecord]:
-    """The records inside a chunk, after checking its CRC; raises _Bad."""
+def _chunk_data(chunk: Chunk) -> bytes | memoryview:
+    """A chunk's records, decompressed (not yet checked against its CRC); raises _Bad."""
     if chunk.uncompressed_size > _MAX_CHUNK_BYTES:
         raise _Bad(f"implausible uncompressed size {chunk.uncompressed_size}")
     try:
@@ -172,6 +183,13 @@ def _chunk_records(chunk: Chunk) -> list[McapRecord]:
         raise _Bad(f"does not decompress ({type(e).__name__}: {e})") from None
     if len(data) != chunk.uncompressed_size:
         raise _Bad(f"decompresses to {len(data)} bytes, its header says {chunk.uncompressed_size}")
+    return data
+
+
+def _chunk_records(chunk: Chunk, offsets: list[int] | None = None) -> list[McapRecord]:
+    """The records inside a chunk, after checking its CRC; raises _Bad. `offsets`, when
+    given, receives where each message's data starts in the decompressed chunk."""
+    data = _chunk_data(chunk)
     if chunk.uncompressed_crc != 0:
         crc = zlib.crc32(data)
         if crc != chunk.uncompressed_crc:
@@ -194,6 +212,8 @@ def _chunk_records(chunk: Chunk) -> list[McapRecord]:
             # Unpacked here rather than by Message.read: one copy of the payload, not three.
             channel, seq, log_time, publish_time = _MESSAGE_FIXED.unpack_from(view, pos + 9)
             data_at = pos + 9 + _MESSAGE_FIXED.size
+            if offsets is not None:
+                offsets.append(data_at)
             out.append(
                 Message(
                     channel_id=channel,
@@ -215,6 +235,9 @@ class Scanner:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.report = ScanReport()
+        # Where the message last yielded lies (see MessagePos): what a process on
+        # another machine needs to read that one message again without scanning.
+        self.position: MessagePos | None = None
 
     def records(self) -> Iterator[McapRecord]:
         with self.path.open("rb") as f:
@@ -289,16 +312,22 @@ class Scanner:
                 if opcode == Opcode.CHUNK:
                     rep.chunks += 1
                     chunk, exact = _chunk_at(mm, pos, length)
-                    inner = _chunk_records(chunk)
+                    offsets: list[int] = []
+                    inner = _chunk_records(chunk, offsets)
                     rep.chunks_ok += 1
                     yielded.add(pos)
-                    yield from inner
+                    it = iter(offsets)
+                    for r in inner:
+                        if isinstance(r, Message):
+                            self.position = MessagePos(pos, next(it), len(r.data))
+                        yield r
                 elif opcode == Opcode.MESSAGE:  # an unchunked file
                     try:
                         msg = Message.read(ReadDataStream(BytesIO(body)), length)
                     except (McapError, EOFError, ValueError, struct.error) as e:
                         raise _Bad(f"{type(e).__name__}: {e}") from None
                     exact = True
+                    self.position = MessagePos(-1, pos + 9 + _MESSAGE_FIXED.size, len(msg.data))
                     yield msg
                 else:
                     rec, exact = _parse(_READERS[opcode], body)
@@ -388,6 +417,35 @@ class Scanner:
         return True
 
 
+def read_chunk(path: str | Path, chunk: int) -> bytes | memoryview:
+    """The decompressed records of the chunk at file offset `chunk` (one read, no scan).
+    Raises OSError when the file cannot be read, ValueError when no chunk is there."""
+    with open(path, "rb") as f:
+        f.seek(chunk)
+        head = f.read(9)
+        if len(head) < 9:
+            raise ValueError(f"no chunk at offset {chunk}: the file ends there")
+        opcode, length = _HEAD.unpack(head)
+        if opcode != Opcode.CHUNK:
+            raise ValueError(f"no chunk at offset {chunk} (opcode {opcode:#04x})")
+        body = f.read(length)
+    if len(body) != length:
+        raise ValueError(f"the chunk at offset {chunk} is cut off")
+    try:
+        return _chunk_data(_chunk_at(head + body, 0, length)[0])
+    except _Bad as e:
+        raise ValueError(f"the chunk at offset {chunk} is damaged: {e}") from None
+
+
+def read_message_data(path: str | Path, pos: MessagePos) -> bytes:
+    """One message's data by its position, reading only its chunk."""
+    if pos.chunk < 0:
+        with open(path, "rb") as f:
+            f.seek(pos.offset)
+            return f.read(pos.length)
+    return bytes(read_chunk(path, pos.chunk)[pos.offset : pos.offset + pos.length])
+
+
 def _tail_offsets(mm: mmap.mmap, size: int) -> list[int]:
     """Where to resume reading in a file that ends with a footer and the magic: its
     DataEnd record, its summary, its footer (those that look like records)."""
@@ -416,4 +474,12 @@ def _data_len(mm: mmap.mmap, pos: int, clen: int) -> int:
     return int(n)
 
 
-__all__ = ["MAGIC", "Damage", "ScanReport", "Scanner"]
+__all__ = [
+    "MAGIC",
+    "Damage",
+    "MessagePos",
+    "ScanReport",
+    "Scanner",
+    "read_chunk",
+    "read_message_data",
+]
