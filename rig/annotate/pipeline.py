@@ -17,7 +17,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -445,6 +445,8 @@ class Annotator:
         accuracy: Accuracy | None = None
         balancer = Balancer(splitter)
         ex = make_executor(opts.executor, opts.workers, opts.scheduler)
+        if opts.executor == "dask":  # the cluster's size, for the summary
+            opts = replace(opts, workers=slots(ex, opts.workers))
         payloads = make_payloads(ex, opts.workers)
         try:
             for info, reader in infos:
