@@ -52,10 +52,12 @@ def record(work: Path, frames: int, width: int, height: int, dish: str) -> Path:
         {"sim": {"noise_sigma": 2.0, "motion_blur": True, "seed": 7}, "camera": {}, "guide": {}},
     )
     cmd = [str(RIG), "sweep", "--sim", "--config", str(cfg), "--dish", dish]
-    cmd += ["--frames", str(frames), "--out", str(out), "--force"]
+    part = out.with_suffix(".part.mcap")  # renamed when whole, so --keep never reuses half
+    cmd += ["--frames", str(frames), "--out", str(part), "--force"]
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
         raise SystemExit(f"sweep failed: {p.stderr}")
+    part.rename(out)
     return out
 
 
