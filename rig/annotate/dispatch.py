@@ -114,24 +114,32 @@ class FromSession(InJob):
     """Workers read the images from the session file (a shared filesystem): the job
     carries the file's absolute path and where each image message lies in it."""
 
+    def __init__(self) -> None:
+        self._paths: dict[str, str] = {}
+
+    def _path(self, session: str) -> str:
+        p = self._paths.get(session)
+        if p is None:
+            p = self._paths[session] = str(Path(session).resolve())
+        return p
+
     def pair(
         self, session: str, uv: Frame, white: Frame
     ) -> tuple[fetch.ImageFetch | None, int | None]:
         if uv.image_pos is None or white.image_pos is None:
             return None, None  # not read from a file: send the bytes
-        path = str(Path(session).resolve())
-        return fetch.SessionImages(path, (uv.image_pos, white.image_pos)), None
+        return fetch.SessionImages(self._path(session), (uv.image_pos, white.image_pos)), None
 
     def frame(self, session: str, fr: Frame) -> fetch.ImageFetch | None:
         if fr.image_pos is None:
             return None
-        return fetch.SessionImages(str(Path(session).resolve()), (fr.image_pos,))
+        return fetch.SessionImages(self._path(session), (fr.image_pos,))
 
 
 class DaskExecutor(Executor):
     """A Dask distributed cluster through its concurrent.futures executor."""
 
-    def __init__(self, scheduler: str, timeout_s: float = 10.0) -> None:
+    def __init__(self, scheduler: str) -> None:
         try:
             from distributed import Client
         except ImportError:
@@ -139,7 +147,8 @@ class DaskExecutor(Executor):
                 "--executor dask needs Dask's distributed scheduler: pip install 'rig[dask]'"
             ) from None
         try:
-            self.client = Client(scheduler, timeout=timeout_s, set_as_default=False)
+            # the connect timeout is Dask's own setting (distributed.comm.timeouts.connect)
+            self.client = Client(scheduler, set_as_default=False)
         except (OSError, TimeoutError, ValueError) as e:
             raise AnnotateError(
                 f"cannot reach the Dask scheduler at {scheduler} ({type(e).__name__}: {e}); is "
