@@ -23,7 +23,6 @@ import argparse
 import contextlib
 import json
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -59,28 +58,6 @@ def record(work: Path, frames: int, width: int, height: int, dish: str) -> Path:
         raise SystemExit(f"sweep failed: {p.stderr}")
     part.rename(out)
     return out
-
-
-def child(sessions: list[str], out: str, workers: int) -> None:
-    """Runs in the measured process: annotate, then print what it cost."""
-    from rig.annotate.pipeline import Options, annotate
-
-    t0 = time.perf_counter()
-    s = annotate(sessions, Options(out=Path(out), workers=workers))
-    wall = time.perf_counter() - t0
-    me = resource.getrusage(resource.RUSAGE_SELF)
-    kids = resource.getrusage(resource.RUSAGE_CHILDREN)  # workers, joined at shutdown
-    print(
-        json.dumps(
-            {
-                "pairs": s["pairs_seen"],
-                "seconds": wall,
-                "cpu_s": me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime,
-                "maxrss_self_mb": me.ru_maxrss / 1024,
-                "maxrss_child_mb": kids.ru_maxrss / 1024,
-            }
-        )
-    )
 
 
 def measure(sessions: list[Path], out: Path, workers: int) -> dict[str, Any]:
