@@ -294,8 +294,11 @@ class Scanner:
         anchor = pos
         yielded: set[int] = set()
         tail = _tail_offsets(mm, size)
+        released = 0
         while True:
             rep.end_offset = pos
+            if pos - released >= _RELEASE_BYTES:
+                released = _release(mm, released, min(pos, anchor))
             if pos == size:
                 rep.cut_off = f"the file ends at offset {pos} without a footer"
                 return
@@ -444,6 +447,25 @@ def read_message_data(path: str | Path, pos: MessagePos) -> bytes:
             f.seek(pos.offset)
             return f.read(pos.length)
     return bytes(read_chunk(path, pos.chunk)[pos.offset : pos.offset + pos.length])
+
+
+_RELEASE_BYTES = 16 << 20
+_PAGE = mmap.PAGESIZE
+
+
+def _release(mm: mmap.mmap, start: int, end: int) -> int:
+    """Drop the pages of [start, end) from this process's map once read: file pages a
+    map has touched count in its resident set until unmapped, so a linear pass over a
+    7 GB session would otherwise end holding 7 GB "resident" (they stay in the page
+    cache; a later touch reads them back). Returns where the next release starts."""
+    a, b = start // _PAGE * _PAGE, end // _PAGE * _PAGE
+    if b > a and hasattr(mm, "madvise") and hasattr(mmap, "MADV_DONTNEED"):
+        try:
+            mm.madvise(mmap.MADV_DONTNEED, a, b - a)
+        except OSError:
+            return start
+        return b
+    return start
 
 
 def _tail_offsets(mm: mmap.mmap, size: int) -> list[int]:
