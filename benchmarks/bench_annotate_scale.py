@@ -60,12 +60,23 @@ def record(work: Path, frames: int, width: int, height: int, dish: str) -> Path:
     return out
 
 
-def measure(sessions: list[Path], out: Path, workers: int) -> dict[str, Any]:
-    """`rig annotate` as a user runs it (its overlays post-pass included), timed and
-    its memory sampled from outside."""
-    cmd = [str(RIG), "annotate", *map(str, sessions), "--out", str(out), "--quiet"]
+PIPELINE_ONLY = (
+    "import sys; from pathlib import Path; from rig.annotate.pipeline import Options, annotate; "
+    "annotate(sys.argv[3:], Options(out=Path(sys.argv[1]), workers=int(sys.argv[2])))"
+)
+
+
+def measure(sessions: list[Path], out: Path, workers: int, overlays: bool = True) -> dict[str, Any]:
+    """`rig annotate` as a user runs it (its overlays post-pass included), or with
+    overlays=False the annotation pipeline alone, timed and its memory sampled from
+    outside."""
+    if overlays:
+        cmd = [str(RIG), "annotate", *map(str, sessions), "--out", str(out), "--quiet"]
+        cmd += ["--workers", str(workers)]
+    else:
+        cmd = [sys.executable, "-c", PIPELINE_ONLY, str(out), str(workers), *map(str, sessions)]
     t0 = time.perf_counter()
-    p = subprocess.Popen([*cmd, "--workers", str(workers)], stdout=subprocess.DEVNULL)
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, cwd=ROOT)
     peak = [0.0]
     stop = threading.Event()
     sampler: threading.Thread | None = None
@@ -176,6 +187,15 @@ def main() -> None:
         f"peak memory = {a1:.1f} MB + {1000 * b1:.3f} MB per 1000 pairs (largest residual "
         f"{100 * w1:.1f}%); a 1-hour session: {a1 + b1 * HOUR_PAIRS:.0f} MB (target <= 200 MB; "
         f"{rows[0]['peak_source']})"
+    )
+    # the same without the overlays post-pass: what the annotation itself holds
+    alone = [measure([sessions[n]], work / f"dsp{n}", a.workers, overlays=False) for n in sizes]
+    a2, b2, _ = fit(xs, [r["peak_mb"] for r in alone])
+    print(
+        "without the overlays post-pass, peak MB "
+        + ", ".join(f"{r['peak_mb']:.1f}" for r in alone)
+        + f": {a2:.1f} MB + {1000 * b2:.3f} MB per 1000 pairs; a 1-hour session: "
+        f"{a2 + b2 * HOUR_PAIRS:.0f} MB"
     )
     # several sessions in one run: do the cores stay as busy as with one?
     one = measure([sessions[sizes[1]]], work / "ds_one", a.workers)
