@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 Box = tuple[float, float, float, float]  # x0, y0, x1, y1 in pixels, x1/y1 exclusive edges
+Ellipse = tuple[float, float, float, float, float]  # cx, cy, semi-axis w, semi-axis h, degrees
 
 
 def clip_box(b: Box, width: int, height: int) -> Box | None:
@@ -242,12 +243,14 @@ def tight_box(
     full_size: tuple[int, int],
     *,
     core: Sequence[tuple[float, float]] | None = None,
+    first: tuple[Box, float, float, Ellipse] | None = None,
 ) -> TightResult:
     """img_bgr: the white frame at 1/scale of full resolution (decoded reduced).
     seeds: marker positions in full-resolution pixels; core: the ones on the dish's flat
     top (grasp, pick ring), whose colour is sampled as the dish's (default: the first
     seed). radius_px: expected dish radius in full-resolution pixels (catalog diameter
-    at the camera height).
+    at the camera height). first: the edge fit already made around the seeds (the
+    dish's silhouette), if any.
 
     Two estimates: the region of colours not on the window's border (precise when the
     background is uniform and clear), and a circle fitted to the sharp edges around the
@@ -256,7 +259,8 @@ def tight_box(
     the circle is well supported, the circle's box is taken."""
     if not seeds:
         return TightResult(None, "no seed")
-    first = edge_circle_box(img_bgr, scale, seeds, radius_px, full_size)
+    if first is None:
+        first = edge_circle_box(img_bgr, scale, seeds, radius_px, full_size)
     if first is not None and first[1] >= EDGE_SUPPORT_SURE:
         return _from_fit(first[0])
     res = _tight_colours(img_bgr, scale, seeds, radius_px, full_size, core=core)
@@ -301,11 +305,11 @@ def edge_circle_box(
     centre: tuple[float, float] | None = None,
     seed_rng: int = 0,
     rival: Box | None = None,
-) -> tuple[Box, float, float] | None:
+) -> tuple[Box, float, float, Ellipse] | None:
     """The box of an ellipse fitted (RANSAC circle, then least squares) to the strongest
     colour edges along rays from the markers' centre, at radii plausible for the dish.
     Returns (box in full-resolution pixels, fraction of rays supporting it, the same
-    fraction for the ellipse inscribed in `rival`, 0 without one) or None."""
+    fraction for the ellipse inscribed in `rival`, 0 without one, the ellipse) or None."""
     H, W = img_bgr.shape[:2]
     if centre is None:
         cx = float(np.mean([s[0] for s in seeds]))
@@ -446,4 +450,88 @@ def edge_circle_box(
     bb = clip_box(box, full_size[0], full_size[1])
     if bb is None:
         return None
-    return bb, support, rival_support
+    kf = f * scale
+    ellipse = (to_full_x(ex), to_full_y(ey), ew / 2 * kf, eh / 2 * kf, float(ea))
+    return bb, support, rival_support, ellipse
+
+
+# --- the dish's silhouette in the white frame: where markers may be -------------------------
+
+SILHOUETTE_RADIUS = (0.8, 1.35)  # of the catalog radius at the camera height: the tolerance
+SILHOUETTE_SUPPORT = EDGE_SUPPORT  # fraction of rays whose edge lies on the fitted outline
+
+
+@dataclass(frozen=True)
+class Silhouette:
+    """The dish's outline in a white frame, full-resolution pixels: an ellipse fitted to
+    the sharp colour edges around a centre, with the fraction of rays supporting it."""
+
+    cx: float
+    cy: float
+    a: float  # semi-axes along the ellipse's own axes
+    b: float
+    angle_deg: float
+    support: float
+    box: Box
+    fit: tuple[Box, float, float, Ellipse]  # as edge_circle_box returned it
+
+    def contains(self, x: float, y: float, grow_px: float = 0.0) -> bool:
+        t = math.radians(self.angle_deg)
+        dx, dy = x - self.cx, y - self.cy
+        u = dx * math.cos(t) + dy * math.sin(t)
+        v = -dx * math.sin(t) + dy * math.cos(t)
+        return (u / (self.a + grow_px)) ** 2 + (v / (self.b + grow_px)) ** 2 <= 1.0
+
+    def mask(
+        self, shape: tuple[int, int], f: float, origin: tuple[int, int], grow_px: float
+    ) -> np.ndarray:
+        """uint8 mask (255 inside) of the ellipse grown by grow_px (full-resolution pixels),
+        drawn in an image 1/f of full resolution whose pixel (0, 0) is `origin` there."""
+        m = np.zeros(shape, np.uint8)
+        sh = 4  # cv2.ellipse's fixed-point sub-pixel bits
+        cx = ((self.cx - (f - 1) / 2) / f - origin[0]) * (1 << sh)
+        cy = ((self.cy - (f - 1) / 2) / f - origin[1]) * (1 << sh)
+        ax = (self.a + grow_px) / f * (1 << sh)
+        ay = (self.b + grow_px) / f * (1 << sh)
+        cv2.ellipse(
+            m,
+            (int(round(cx)), int(round(cy))),
+            (max(1, int(round(ax))), max(1, int(round(ay)))),
+            self.angle_deg,
+            0,
+            360,
+            255,
+            -1,
+            cv2.LINE_8,
+            sh,
+        )
+        return m
+
+
+def dish_silhouette(
+    img_bgr: np.ndarray,
+    scale: float,
+    centre: tuple[float, float],
+    radius_px: float,
+    full_size: tuple[int, int],
+) -> Silhouette | None:
+    """The dish's outline near `centre` (full-resolution pixels) in the white frame decoded
+    at 1/scale, of a radius within SILHOUETTE_RADIUS of `radius_px`, supported by at least
+    SILHOUETTE_SUPPORT of the rays; None when there is no such outline."""
+    fit = edge_circle_box(img_bgr, scale, [centre], radius_px, full_size)
+    if fit is None or fit[1] < SILHOUETTE_SUPPORT:
+        return None
+    ex, ey, a, b, ang = fit[3]
+    lo, hi = SILHOUETTE_RADIUS
+    if not (lo * radius_px <= max(a, b) and min(a, b) <= hi * radius_px):
+        return None
+    return Silhouette(ex, ey, a, b, ang, fit[1], fit[0], fit)
+
+
+def contain_points(box: Box, points: Sequence[tuple[float, float]], width: int, height: int) -> Box:
+    """The box grown to hold every point with its pixel (pixel centres at integers)."""
+    x0, y0, x1, y1 = box
+    for x, y in points:
+        x0, y0 = min(x0, x - 0.5), min(y0, y - 0.5)
+        x1, y1 = max(x1, x + 0.5), max(y1, y + 0.5)
+    return clip_box((x0, y0, x1, y1), width, height) or box

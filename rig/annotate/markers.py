@@ -1,16 +1,19 @@
-"""Ink markers in a UV frame: colour model, blobs, sub-pixel centroids, confidence.
+"""Ink markers in a UV frame: colour model, local detection, sub-pixel centroids.
 
 The colour model scores each pixel by its chroma along the ink's direction:
 ``s = d · BGR`` with ``d`` a unit vector whose components sum to zero. Adding
-grey to a pixel (glare, a white veil, a flashlight) leaves ``s`` unchanged, and
-``d`` is chosen orthogonal to the UV LEDs' violet cast whenever the cast has a
-component along the ink, so the cast and violet fog score zero or below. Only
-the ink glows in its own hue, so thresholds can sit far above the background.
+grey to a pixel (glare, a white veil, an offset) leaves ``s`` unchanged, a gain
+scales it, and ``d`` is chosen orthogonal to the UV LEDs' violet cast whenever the
+cast has a component along the ink.
 
-Centroids are weighted by the score over the blob's own pixels (hysteresis:
-a blob needs a strong seed pixel, its extent is everything connected above a
-lower threshold), with the local background level subtracted, so they are
-sub-pixel and unbiased for symmetric blobs, blurred or not.
+Detection is local and gain-invariant (docs/detection.md): a marker is a peak of
+the score, smoothed at the marker's size, that stands ``Z_FOUND`` times the local
+noise above the local background, both measured on an annulus a few marker
+diameters across around it and only on pixels inside the search mask (the dish's
+silhouette). Nothing else in the frame enters a decision: no global threshold, no
+ranking against other blobs. Every test is a ratio of two quantities that scale
+with the image's gain and ignore its offset, so a gain or an offset changes no
+decision.
 """
 
 from __future__ import annotations
@@ -24,9 +27,13 @@ import numpy as np
 
 DEFAULT_CAST_RGB = (70, 20, 110)  # what cheap 395 nm LEDs do to every surface
 DEFAULT_MARKER_RADIUS_MM = 3.0
-ABS_FLOOR = 0.0  # of full-glow ink: a marker's peak must at least lean to the ink's hue
 GLARE_OK = 40.0  # grey level under which surroundings count as unwashed (UV cast, fog)
-GLARE_BAD = 90.0  # above: the blob is partly saturated; its size and centre are not to be trusted
+
+Z_FOUND = 6.0  # smoothed peak over local noise: a marker
+Z_SEED = 4.5  # the same at the coarse seed search, where a small marker is diluted
+HUE_COS = 0.6  # the blob's colour step from its surround must point this close to the ink's
+NOISE_FLOOR = 0.35  # score units: quantisation, so that a noiseless flat patch is not infinite
+CLIP_LEVEL = 250  # a channel at or above this is clipped: no evidence
 
 
 def _chroma(rgb: Sequence[float]) -> np.ndarray:
@@ -40,10 +47,6 @@ class ColourModel:
 
     ink_rgb: tuple[float, float, float]
     cast_rgb: tuple[float, float, float] = DEFAULT_CAST_RGB
-    seed_frac: float = 0.20  # a blob needs one pixel this far (fraction of full-glow ink) above
-    grow_frac: float = 0.10  # its local background, and is everything connected above this
-    min_seed: float = 16.0  # floors in grey levels: a margin over sensor and JPEG noise
-    min_grow: float = 8.0
     source: str = "catalog"
 
     @classmethod
@@ -78,10 +81,6 @@ class ColourModel:
         """Score of a pixel of fully glowing ink."""
         return float(self.direction_rgb() @ np.asarray(self.ink_rgb, np.float64))
 
-    def thresholds(self) -> tuple[float, float]:
-        full = self.full_score()
-        return max(self.min_seed, self.seed_frac * full), max(self.min_grow, self.grow_frac * full)
-
     def to_dict(self) -> dict[str, object]:
         d = asdict(self)
         d["direction_rgb"] = [round(float(x), 5) for x in self.direction_rgb()]
@@ -93,13 +92,14 @@ class ColourModel:
 class Marker:
     x: float  # sub-pixel centroid, full-resolution image pixels
     y: float
-    area: int  # pixels above the grow threshold
+    area: int  # pixels of the blob
     mass: float  # summed score above background: size-and-brightness cue (index markers ~2x)
-    peak: float  # highest score
+    peak: float  # highest score above the local background
     major_px: float  # major axis (2 sigma of the weighted second moments)
     minor_px: float
     confidence: float  # 0..1
     glare: float = 0.0  # grey level added around the blob (min channel of its surroundings)
+    z: float = 0.0  # smoothed peak over local noise (the detection statistic)
 
     def xy(self) -> tuple[float, float]:
         return (self.x, self.y)
@@ -126,6 +126,14 @@ class MarkerLimits:
             max_area=max(12.0, 6.0 * index_area * a + 8 * r),
             expected_area=a,
         )
+
+    def radius(self) -> float:
+        return math.sqrt(max(1.0, self.expected_area) / math.pi)
+
+    def scaled(self, f: float) -> MarkerLimits:
+        """The same limits in an image 1/f the size."""
+        k = f * f
+        return MarkerLimits(max(1.0, self.min_area / k), self.max_area / k, self.expected_area / k)
 
 
 def score_image(img_bgr: np.ndarray, model: ColourModel) -> np.ndarray:
@@ -157,65 +165,80 @@ def pyramid(img: np.ndarray, levels: int) -> list[np.ndarray]:
 
 
 def coarse_factor(width: int) -> int:
-    """Downsampling for the candidate search: markers stay >= ~1.5 px across."""
+    """Downsampling for the seed search: markers stay >= ~1.5 px across."""
     return 4 if width >= 1200 else 2 if width >= 560 else 1
 
 
-def _candidates(
-    img_bgr: np.ndarray,
-    model: ColourModel,
-    f: int,
-    max_radius_px: float,
-    small: np.ndarray | None = None,
-) -> list[tuple[int, int, int, int, float]]:
-    """Coarse search: local-contrast (white top-hat) of the score at 1/f scale.
-
-    Returns full-resolution search windows (x0, y0, x1, y1, strength)."""
-    h, w = img_bgr.shape[:2]
-    if small is None:
-        small = downsample(img_bgr, f)
-    d = model.direction_bgr().astype(np.float32) * 0.5
-    m = np.array([[d[0], d[1], d[2], 128.0]], np.float32)
-    s8 = cv2.transform(small, m)  # 0.5*s + 128, saturated
-    k = int(2 * math.ceil(1.6 * max_radius_px / f) + 3)
-    th = cv2.morphologyEx(s8, cv2.MORPH_TOPHAT, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
-    _, grow_t = model.thresholds()
-    coarse_t = max(2.0, 0.5 * 0.35 * grow_t)  # in the half-scaled units of s8
-    _, mask = cv2.threshold(th, coarse_t, 255, cv2.THRESH_BINARY)
-    if cv2.countNonZero(mask) == 0:
-        return []
-    n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8, ltype=cv2.CV_32S)
-    out: list[list[float]] = []
-    # the window must hold the whole blob and some background around it
-    margin = int(math.ceil(max_radius_px)) + f + 2
-    for i in range(1, n):
-        x0, y0 = int(stats[i, cv2.CC_STAT_LEFT]), int(stats[i, cv2.CC_STAT_TOP])
-        bw, bh = int(stats[i, cv2.CC_STAT_WIDTH]), int(stats[i, cv2.CC_STAT_HEIGHT])
-        X0, Y0 = max(0, x0 * f - margin), max(0, y0 * f - margin)
-        X1, Y1 = min(w, (x0 + bw) * f + margin), min(h, (y0 + bh) * f + margin)
-        out.append([X0, Y0, X1, Y1, float(stats[i, cv2.CC_STAT_AREA])])
-    return [(int(r[0]), int(r[1]), int(r[2]), int(r[3]), r[4]) for r in _merge(out)]
+# --- the local statistic -------------------------------------------------------------------
 
 
-def _merge(rects: list[list[float]]) -> list[list[float]]:
-    """Union overlapping windows so that no blob is cut by a window's edge."""
-    rects = sorted(rects)
-    merged = True
-    while merged and len(rects) > 1:
-        merged = False
-        out: list[list[float]] = []
-        for r in rects:
-            for o in out:
-                if r[0] < o[2] and o[0] < r[2] and r[1] < o[3] and o[1] < r[3]:
-                    o[0], o[1] = min(o[0], r[0]), min(o[1], r[1])
-                    o[2], o[3] = max(o[2], r[2]), max(o[3], r[3])
-                    o[4] += r[4]
-                    merged = True
-                    break
-            else:
-                out.append(list(r))
-        rects = out
-    return rects
+@dataclass(frozen=True)
+class LocalMaps:
+    """Per pixel: the score, its smoothed version, the local background and noise of the
+    smoothed score (annulus around the pixel, mask pixels only), and z."""
+
+    s: np.ndarray
+    f: np.ndarray
+    bg: np.ndarray
+    noise: np.ndarray
+    z: np.ndarray
+    inner: int  # annulus radii (pixels, square windows)
+    outer: int
+
+
+def _box(a: np.ndarray, r: int) -> np.ndarray:
+    return cv2.boxFilter(
+        a, cv2.CV_32F, (2 * r + 1, 2 * r + 1), normalize=False, borderType=cv2.BORDER_CONSTANT
+    )
+
+
+def local_maps(
+    img_bgr: np.ndarray, model: ColourModel, radius_px: float, mask: np.ndarray | None = None
+) -> LocalMaps:
+    """The detection statistic over an image (or a crop of one), `radius_px` the expected
+    marker radius in its pixels. Outside `mask` (uint8, nonzero = searchable) pixels
+    neither count as background nor as noise, and z is 0."""
+    s = score_image(img_bgr, model)
+    sg = max(0.7, 0.6 * radius_px)
+    f = cv2.GaussianBlur(s, (0, 0), sg)
+    inner = int(math.ceil(1.5 * radius_px + 1.5 * sg))
+    outer = inner + max(3, int(math.ceil(2.5 * radius_px)))
+    m = np.ones(s.shape, np.float32) if mask is None else (mask > 0).astype(np.float32)
+    # a channel the ink lacks that is clipped lifts the score without any ink: no evidence
+    d = model.direction_bgr()
+    neg = [c for c in range(3) if d[c] < 0]
+    clipped = np.zeros(s.shape, bool)
+    for c in neg:
+        clipped |= img_bgr[..., c] >= CLIP_LEVEL
+    if clipped.any():
+        clipped = cv2.dilate(clipped.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        m = np.where(clipped, 0.0, m).astype(np.float32)
+    n_ann = _box(m, outer) - _box(m, inner)
+    fm = f * m
+    bg = (_box(fm, outer) - _box(fm, inner)) / np.maximum(n_ann, 1.0)
+    dev = np.abs(f - bg) * m
+    noise = 1.25 * (_box(dev, outer) - _box(dev, inner)) / np.maximum(n_ann, 1.0)
+    noise = np.maximum(noise, NOISE_FLOOR)
+    z = (f - bg) / noise
+    z[(m == 0) | (n_ann < 8)] = 0
+    return LocalMaps(s, f, bg, noise, z, inner, outer)
+
+
+def _peaks(z: np.ndarray, thr: float) -> list[tuple[int, int, float]]:
+    dil = cv2.dilate(z, np.ones((3, 3), np.uint8))
+    ys, xs = np.nonzero((z >= thr) & (z >= dil))
+    vals = z[ys, xs]
+    order = np.argsort(-vals)
+    return [(int(xs[i]), int(ys[i]), float(vals[i])) for i in order]
+
+
+def seeds(
+    img_bgr: np.ndarray, model: ColourModel, radius_px: float, *, max_seeds: int = 64
+) -> list[tuple[float, float, float]]:
+    """Where markers may be in a whole (coarse) frame: (x, y, z) at Z_SEED, strongest
+    first. Local like the detector, but without a silhouette to confine it."""
+    lm = local_maps(img_bgr, model, radius_px)
+    return [(float(x), float(y), zv) for x, y, zv in _peaks(lm.z, Z_SEED)[:max_seeds]]
 
 
 def detect_markers(
@@ -223,104 +246,113 @@ def detect_markers(
     model: ColourModel,
     limits: MarkerLimits | None = None,
     *,
+    mask: np.ndarray | None = None,
     max_markers: int = 24,
-    coarse: int | None = None,
-    coarse_img: np.ndarray | None = None,
+    offset: tuple[int, int] = (0, 0),
 ) -> list[Marker]:
-    """Every ink blob in a UV frame (BGR uint8), biggest (mass) first.
-
-    Coarse candidates at 1/f scale, then per window at full resolution: score
-    relative to the window's border (the local background), hysteresis, area
-    limits, a weighted centroid over the blob and its soft edge."""
-    w = img_bgr.shape[1]
-    f = coarse_factor(w) if coarse is None else coarse
-    max_r = math.sqrt(limits.max_area / math.pi) if limits is not None else 0.03 * w
-    seed_t, grow_t = model.thresholds()
-    full = model.full_score()
-    d = model.direction_bgr().astype(np.float32).reshape(1, 3)
-    kern = np.ones((3, 3), np.uint8)
+    """Every marker in a UV image (BGR uint8, or a crop of one at `offset`), biggest
+    (mass) first, positions in the image's pixels. `mask`: where to search (the dish's
+    silhouette); None searches everywhere."""
+    r = limits.radius() if limits is not None else max(1.5, 0.006 * img_bgr.shape[1])
+    lm = local_maps(img_bgr, model, r, mask)
+    hh, ww = lm.s.shape
+    d = model.direction_bgr()
     found: list[Marker] = []
-    windows = _candidates(img_bgr, model, f, max_r, coarse_img)
-    if len(windows) > 8 * max_markers:  # a frame full of junk: look at the strongest only
-        windows = sorted(windows, key=lambda c: -c[4])[: 8 * max_markers]
-    for X0, Y0, X1, Y1, _ in windows:
-        roi = img_bgr[Y0:Y1, X0:X1]
-        s = cv2.transform(roi.astype(np.float32), d)
-        border = np.concatenate([s[0], s[-1], s[1:-1, 0], s[1:-1, -1]])
-        bg = float(np.median(border))
-        # UV light leaves every surface violet, with a dark green channel; grey added by a
-        # glare spot lifts the smallest channel: that is how much the blob is washed out
-        rb = np.concatenate([roi[0], roi[-1], roi[1:-1, 0], roi[1:-1, -1]])
-        glare = float(np.median(rb.min(axis=1)))
-        c = s - bg
-        grow = (c > grow_t).astype(np.uint8)
-        if not grow.any():
+    claimed = np.zeros((hh, ww), bool)
+    for px, py, zv in _peaks(lm.z, Z_FOUND)[: 4 * max_markers]:
+        if claimed[py, px]:
             continue
-        n, lab, st, _ = cv2.connectedComponentsWithStats(grow, connectivity=8, ltype=cv2.CV_32S)
-        hh, ww = s.shape
-        for i in range(1, n):
-            area = int(st[i, cv2.CC_STAT_AREA])
-            if limits is not None and not (limits.min_area <= area <= limits.max_area):
-                continue
-            bx0, by0 = int(st[i, cv2.CC_STAT_LEFT]), int(st[i, cv2.CC_STAT_TOP])
-            bx1 = bx0 + int(st[i, cv2.CC_STAT_WIDTH])
-            by1 = by0 + int(st[i, cv2.CC_STAT_HEIGHT])
-            ox0, oy0 = max(0, bx0 - 3), max(0, by0 - 3)
-            ox1, oy1 = min(ww, bx1 + 3), min(hh, by1 + 3)
-            lab_b = lab[oy0:oy1, ox0:ox1]
-            c_b = c[oy0:oy1, ox0:ox1]
-            own = lab_b == i
-            peak = float(c_b[own].max())
-            if peak < seed_t:
-                continue
-            # and in absolute terms it leans to the ink's hue: a violet surface next to a
-            # darker violet one (a dish edge) has contrast but no ink in it
-            if float(s[oy0:oy1, ox0:ox1][own].max()) < ABS_FLOOR * full:
-                continue
-            near = cv2.dilate(own.astype(np.uint8), kern, iterations=2).astype(bool) & (
-                (lab_b == 0) | own
-            )
-            wgt = np.where(near, np.clip(c_b - 0.5 * grow_t, 0, None), 0).astype(np.float64)
-            msum = wgt.sum()
-            if msum <= 0:
-                continue
-            yy, xx = np.mgrid[oy0:oy1, ox0:ox1]
-            cx = float((wgt * xx).sum() / msum)
-            cy = float((wgt * yy).sum() / msum)
-            dx, dy = xx - cx, yy - cy
-            cxx = float((wgt * dx * dx).sum() / msum)
-            cyy = float((wgt * dy * dy).sum() / msum)
-            cxy = float((wgt * dx * dy).sum() / msum)
-            gx, gy = cx + X0, cy + Y0
-            if any(abs(mk.x - gx) < 1.5 and abs(mk.y - gy) < 1.5 for mk in found):
-                continue  # the same blob seen from two overlapping windows
-            tr, det = cxx + cyy, cxx * cyy - cxy * cxy
-            disc = math.sqrt(max(0.0, tr * tr / 4 - det))
-            l1, l2 = tr / 2 + disc, max(0.0, tr / 2 - disc)
-            conf = min(1.0, peak / max(1e-6, 0.5 * full)) * max(
-                0.0, min(1.0, 1.0 - (glare - GLARE_OK) / 100.0)
-            )
-            if limits is not None and limits.expected_area > 0:
-                ratio = area / limits.expected_area
-                if ratio > 4:
-                    conf *= math.exp(-0.5 * math.log(ratio / 4) ** 2)
-                elif ratio < 0.25:
-                    conf *= ratio / 0.25
-            found.append(
-                Marker(
-                    x=gx,
-                    y=gy,
-                    area=area,
-                    mass=float(msum),
-                    peak=peak,
-                    major_px=4.0 * math.sqrt(l1),
-                    minor_px=4.0 * math.sqrt(l2),
-                    confidence=round(conf, 4),
-                    glare=glare,
-                )
-            )
+        m = _measure(img_bgr, lm, px, py, zv, d, limits, mask, claimed)
+        if m is not None:
+            found.append(replace(m, x=m.x + offset[0], y=m.y + offset[1]))
     found.sort(key=lambda mk: -mk.mass)
     return found[:max_markers]
+
+
+def _measure(
+    img: np.ndarray,
+    lm: LocalMaps,
+    px: int,
+    py: int,
+    zv: float,
+    d: np.ndarray,
+    limits: MarkerLimits | None,
+    mask: np.ndarray | None,
+    claimed: np.ndarray,
+) -> Marker | None:
+    """The blob at a peak of z: extent, hue check, centroid, moments."""
+    hh, ww = lm.s.shape
+    R = lm.inner
+    x0, y0, x1, y1 = max(0, px - R), max(0, py - R), min(ww, px + R + 1), min(hh, py + R + 1)
+    bg = float(lm.bg[py, px])
+    c = lm.s[y0:y1, x0:x1] - bg
+    lx, ly = px - x0, py - y0
+    cp = float(c[max(0, ly - 1) : ly + 2, max(0, lx - 1) : lx + 2].max())
+    if cp <= 0:
+        return None
+    # extent: connected to the peak above a fraction of its own contrast (gain-invariant)
+    t = 0.3 * cp
+    grow = (c > t).astype(np.uint8)
+    if mask is not None:
+        grow &= (mask[y0:y1, x0:x1] > 0).astype(np.uint8)
+    _, lab = cv2.connectedComponents(grow, connectivity=8)
+    sub = lab[max(0, ly - 1) : ly + 2, max(0, lx - 1) : lx + 2]
+    ids = sub[sub > 0]
+    if ids.size == 0:
+        return None
+    own = lab == int(np.bincount(ids).argmax())
+    area = int(own.sum())
+    if limits is not None and not (limits.min_area <= area <= limits.max_area):
+        return None
+    # the colour step from the surround points along the ink: texture, shading and clipped
+    # glare change the score too, but in other hues
+    roi = img[y0:y1, x0:x1].astype(np.float32)
+    ring = ~cv2.dilate(own.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    if mask is not None:
+        ring &= mask[y0:y1, x0:x1] > 0
+    if ring.sum() < 6:
+        return None
+    step = roi[own].mean(axis=0) - np.median(roi[ring], axis=0)
+    step -= step.mean()
+    nstep = float(np.linalg.norm(step))
+    if nstep <= 0 or float(step @ d) / nstep < HUE_COS:
+        return None
+    claimed[y0:y1, x0:x1] |= own
+    near = cv2.dilate(own.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    wgt = np.where(near, np.clip(c - 0.5 * t, 0, None), 0).astype(np.float64)
+    msum = float(wgt.sum())
+    if msum <= 0:
+        return None
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    cx = float((wgt * xx).sum() / msum)
+    cy = float((wgt * yy).sum() / msum)
+    dx, dy = xx - cx, yy - cy
+    cxx = float((wgt * dx * dx).sum() / msum)
+    cyy = float((wgt * dy * dy).sum() / msum)
+    cxy = float((wgt * dx * dy).sum() / msum)
+    tr, det = cxx + cyy, cxx * cyy - cxy * cxy
+    disc = math.sqrt(max(0.0, tr * tr / 4 - det))
+    l1, l2 = tr / 2 + disc, max(0.0, tr / 2 - disc)
+    glare = float(np.median(roi[ring].min(axis=1)))
+    conf = min(1.0, zv / (2 * Z_FOUND))
+    if limits is not None and limits.expected_area > 0:
+        ratio = area / limits.expected_area
+        if ratio > 4:
+            conf *= math.exp(-0.5 * math.log(ratio / 4) ** 2)
+        elif ratio < 0.25:
+            conf *= ratio / 0.25
+    return Marker(
+        x=cx,
+        y=cy,
+        area=area,
+        mass=float(np.clip(c[own], 0, None).sum()),
+        peak=cp,
+        major_px=4.0 * math.sqrt(l1),
+        minor_px=4.0 * math.sqrt(l2),
+        confidence=round(conf, 4),
+        glare=glare,
+        z=round(zv, 2),
+    )
 
 
 # --- calibration --------------------------------------------------------------------------
@@ -330,84 +362,85 @@ def detect_markers(
 class Calibration:
     model: ColourModel
     frames: int
-    ink_pixels: int
-    background_p999: float
-    ink_peak_median: float
+    ink_pixels: int  # pixels of the confirmed blobs the ink colour was estimated from
+    blobs: int  # confirmed marker blobs used
+    blobs_rejected: int  # blobs whose hue lay outside the robust spread of the others
     note: str = ""
 
 
 def calibrate(
     frames_bgr: Iterable[np.ndarray],
     prior: ColourModel,
-    *,
-    max_pixels_per_frame: int = 4000,
+    limits: MarkerLimits | None = None,
 ) -> Calibration:
-    """Refine the colour model from UV frames of a session.
+    """Refine the colour model from UV frames of a session, from confirmed marker blobs
+    only (found by the local detector with the prior, area within `limits`).
 
-    1. The cast is the median colour of the UV frames (every surface is violet).
-    2. Ink pixels are those the prior scores above its grow threshold, that lie in
-       blobs with a seed (so noise is excluded); the ink colour is their
-       score-weighted mean, lifted to full glow.
-    3. Thresholds: the seed sits at least 4x above the 99.9th percentile of the
-       background's score, and never below the prior's floors.
-    """
+    Each blob gives one vote: the unit chroma of its colour step over its own surround.
+    Haze scales a chroma and glare adds grey, neither turns it, so the votes of
+    washed-out markers still point at the ink's hue. The ink's direction is the
+    normalised per-channel median of the votes, after dropping votes more than 3 MADs
+    of angle away; the cast is the median chroma of the frames (only its direction
+    matters). The prior's brightness is kept."""
+    votes: list[np.ndarray] = []
     casts: list[np.ndarray] = []
-    ink_sum = np.zeros(3)
-    ink_w = 0.0
-    peaks: list[float] = []
-    bg_hi: list[float] = []
-    n_frames = 0
-    n_pix = 0
+    n_frames = n_pix = 0
     for img in frames_bgr:
         n_frames += 1
-        small = img[::4, ::4].reshape(-1, 3).astype(np.float64)
-        casts.append(np.median(small, axis=0)[::-1])  # RGB
-        marks = detect_markers(img, prior, None)
-        s = score_image(img, prior)
-        _, grow_t = prior.thresholds()
-        mask = s > grow_t
-        bg = s[~cv2.dilate(mask.astype(np.uint8), np.ones((7, 7), np.uint8)).astype(bool)]
-        if bg.size:
-            bg_hi.append(float(np.percentile(bg[:: max(1, bg.size // 20000)], 99.9)))
-        if not marks:
-            continue
-        peaks.extend(mk.peak for mk in marks)
-        ys, xs = np.nonzero(mask)
-        if ys.size > max_pixels_per_frame:
-            sel = np.linspace(0, ys.size - 1, max_pixels_per_frame).astype(int)
-            ys, xs = ys[sel], xs[sel]
-        px = img[ys, xs].astype(np.float64)[:, ::-1]  # RGB
-        wts = s[ys, xs].astype(np.float64)
-        ink_sum += (px * wts[:, None]).sum(0)
-        ink_w += wts.sum()
-        n_pix += int(ys.size)
+        casts.append(np.median(img[::4, ::4].reshape(-1, 3).astype(np.float64), axis=0)[::-1])
+        r = limits.radius() if limits is not None else max(1.5, 0.006 * img.shape[1])
+        for mk in detect_markers(img, prior, limits):
+            x, y = int(round(mk.x)), int(round(mk.y))
+            rr = int(math.ceil(r))
+            y0, y1, x0, x1 = max(0, y - rr), y + rr + 1, max(0, x - rr), x + rr + 1
+            core = img[y0:y1, x0:x1].reshape(-1, 3).astype(np.float64)
+            R = 3 * rr + 2
+            ring = np.concatenate(
+                [
+                    img[max(0, y - R), max(0, x - R) : x + R + 1],
+                    img[min(img.shape[0] - 1, y + R), max(0, x - R) : x + R + 1],
+                    img[max(0, y - R) : y + R + 1, max(0, x - R)],
+                    img[max(0, y - R) : y + R + 1, min(img.shape[1] - 1, x + R)],
+                ]
+            ).astype(np.float64)
+            sc = core @ prior.direction_bgr()
+            top = core[sc >= np.median(sc)]  # the blob's bright half: its glow, not its edge
+            step = (np.median(top, axis=0) - np.median(ring, axis=0))[::-1]  # RGB
+            ch = step - step.mean()
+            n = float(np.linalg.norm(ch))
+            if n > 1e-6:
+                votes.append(ch / n)
+                n_pix += int(top.shape[0])
     if n_frames == 0:
         return Calibration(
-            prior, 0, 0, 0.0, 0.0, "no UV frames to calibrate from; kept the catalog model"
+            prior, 0, 0, 0, 0, "no UV frames to calibrate from; kept the catalog model"
         )
-    cast = tuple(float(round(c, 1)) for c in np.median(np.array(casts), axis=0))
-    model = replace(prior, cast_rgb=cast, source="calibrated")  # type: ignore[arg-type]
-    note = ""
-    if ink_w > 0 and n_pix >= 20:
-        mean = ink_sum / ink_w
-        # lift towards full glow: keep the hue, scale the brightest channel to the prior's
-        scale = max(prior.ink_rgb) / max(1.0, mean.max())
-        ink = tuple(float(round(min(255.0, c * scale), 1)) for c in mean)
-        if np.linalg.norm(_chroma(ink)) >= 10:
-            model = replace(model, ink_rgb=ink)  # type: ignore[arg-type]
-        else:
-            note = "ink pixels look grey; kept the catalog ink colour"
-    else:
-        note = "no ink found with the catalog colour; kept it"
-    bg999 = float(np.median(bg_hi)) if bg_hi else 0.0
-    model = replace(
-        model, min_seed=max(prior.min_seed, 4.0 * bg999), min_grow=max(prior.min_grow, 2.0 * bg999)
-    )
+    base = np.asarray(prior.ink_rgb, np.float64)
+    cast_rgb = tuple(float(round(v, 1)) for v in np.median(np.array(casts), axis=0))
+    model = replace(prior, cast_rgb=cast_rgb, source="calibrated")  # type: ignore[arg-type]
+    if len(votes) < 3:
+        return Calibration(
+            model, n_frames, n_pix, len(votes), 0, "too few confirmed markers; kept the ink colour"
+        )
+    v = np.array(votes)
+    med = np.median(v, axis=0)
+    med /= max(np.linalg.norm(med), 1e-9)
+    ang = np.arccos(np.clip(v @ med, -1, 1))
+    mad = float(np.median(np.abs(ang - np.median(ang))))
+    keep = ang <= np.median(ang) + 3 * max(mad, 0.02)
+    direction = np.median(v[keep], axis=0)
+    direction /= max(np.linalg.norm(direction), 1e-9)
+    # an ink colour with that chroma, as bright and as saturated as the catalog's
+    ink = base.mean() + direction * np.linalg.norm(_chroma(base))
+    lo = ink.min()
+    if lo < 0:
+        ink = ink - lo
+    ink_rgb = tuple(float(round(c, 1)) for c in np.clip(ink, 0, 255))
+    model = replace(model, ink_rgb=ink_rgb)  # type: ignore[arg-type]
     return Calibration(
         model=model,
         frames=n_frames,
         ink_pixels=n_pix,
-        background_p999=round(bg999, 3),
-        ink_peak_median=round(float(np.median(peaks)), 3) if peaks else 0.0,
-        note=note,
+        blobs=int(keep.sum()),
+        blobs_rejected=int((~keep).sum()),
     )

@@ -431,8 +431,8 @@ class Annotator:
             {
                 "frames": cal.frames,
                 "ink_pixels": cal.ink_pixels,
-                "background_p999": cal.background_p999,
-                "ink_peak_median": cal.ink_peak_median,
+                "blobs": cal.blobs,
+                "blobs_rejected": cal.blobs_rejected,
                 "note": cal.note,
             },
         )

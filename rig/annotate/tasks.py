@@ -8,12 +8,13 @@ same inline, in threads (OpenCV releases the GIL) or in worker processes.
 from __future__ import annotations
 
 import base64
+import math
 from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
 
-from rig.annotate.boxes import TightResult, tight_box
+from rig.annotate.boxes import Silhouette, TightResult, contain_points, dish_silhouette, tight_box
 from rig.annotate.keypoints import Keypoints, RingScale, assign, empty
 from rig.annotate.markers import (
     ColourModel,
@@ -22,6 +23,7 @@ from rig.annotate.markers import (
     coarse_factor,
     detect_markers,
     pyramid,
+    seeds,
 )
 from rig.annotate.pairing import row_features
 
@@ -105,6 +107,7 @@ class PairOutput:
     thumb_scale: float = 1.0
     uv_size: tuple[int, int] = (0, 0)
     white_size: tuple[int, int] = (0, 0)
+    silhouette: Silhouette | None = None  # the dish's outline in the white frame, if found
 
 
 def _core_seeds(
@@ -156,6 +159,47 @@ def _rescale(m: Marker, f: int) -> Marker:
     )
 
 
+def _clusters(
+    pts: list[tuple[float, float, float]], radius: float, max_clusters: int
+) -> list[tuple[float, float]]:
+    """Seeds grouped by dish: each seed joins the first (strongest) cluster within a dish
+    radius of it; a cluster's centre is its members' mean."""
+    groups: list[list[tuple[float, float]]] = []
+    for x, y, _ in pts:
+        for g in groups:
+            gx = sum(p[0] for p in g) / len(g)
+            gy = sum(p[1] for p in g) / len(g)
+            if (x - gx) ** 2 + (y - gy) ** 2 <= (1.2 * radius) ** 2:
+                g.append((x, y))
+                break
+        else:
+            if len(groups) < max_clusters:
+                groups.append([(x, y)])
+    return [(sum(p[0] for p in g) / len(g), sum(p[1] for p in g) / len(g)) for g in groups]
+
+
+MAX_DISHES = 6  # seed clusters checked for a dish silhouette per frame, strongest first
+SILHOUETTE_GROW = 0.04  # of the dish radius, plus 2 px: motion between the white and UV frame
+
+
+def _markers_in(
+    uv: np.ndarray, fu: int, job: PairJob, sil: Silhouette, lim: MarkerLimits
+) -> list[Marker]:
+    """Markers inside one silhouette (UV decoded at 1/fu), full-resolution pixels."""
+    grow = SILHOUETTE_GROW * job.dish_radius_px + 2.0
+    pad = (grow + 4 * lim.radius() * fu) / fu
+    h, w = uv.shape[:2]
+    ext = max(sil.a, sil.b) / fu + pad
+    cx, cy = (sil.cx - (fu - 1) / 2) / fu, (sil.cy - (fu - 1) / 2) / fu
+    x0, y0 = max(0, int(math.floor(cx - ext))), max(0, int(math.floor(cy - ext)))
+    x1, y1 = min(w, int(math.ceil(cx + ext)) + 1), min(h, int(math.ceil(cy + ext)) + 1)
+    if x1 - x0 < 4 or y1 - y0 < 4:
+        return []
+    mask = sil.mask((y1 - y0, x1 - x0), fu, (x0, y0), grow)
+    found = detect_markers(uv[y0:y1, x0:x1], job.colour, lim, mask=mask, offset=(x0, y0))
+    return [_rescale(m, fu) for m in found]
+
+
 def process_pair(job: PairJob) -> PairOutput:
     out = PairOutput()
     uv_b64, white_b64 = job.uv_b64, job.white_b64
@@ -170,21 +214,12 @@ def process_pair(job: PairJob) -> PairOutput:
     out.uv_size = (uv.shape[1] * fu, uv.shape[0] * fu)
     f = coarse_factor(uv.shape[1] * fu) // fu or 1
     levels = pyramid(uv, 3)
-    coarse = levels[min(len(levels) - 1, {1: 0, 2: 1, 4: 2, 8: 3}[f])]
+    lvl = min(len(levels) - 1, {1: 0, 2: 1, 4: 2, 8: 3}[f])
+    coarse = levels[lvl]
+    fc = fu * (1 << lvl)  # coarse level: 1/fc of full resolution
     out.uv_features = row_features(uv, small=_small_for_rows(levels))
-    lim = job.limits
-    if fu > 1:
-        k = fu * fu
-        lim = MarkerLimits(max(1.0, lim.min_area / k), lim.max_area / k, lim.expected_area / k)
-    out.markers = [
-        _rescale(m, fu) for m in detect_markers(uv, job.colour, lim, coarse=f, coarse_img=coarse)
-    ]
-    out.keypoints = (
-        assign(out.markers, job.layout, job.k, job.ring_scale)
-        if out.markers
-        else empty(job.k, "no marker")
-    )
-    # the white frame decoded reduced when large: enough for boxes, thumbnails and rows
+    lim = job.limits.scaled(fu) if fu > 1 else job.limits
+    # the white frame decoded reduced when large: enough for outlines, thumbnails and rows
     ws = white_scale(job.width, job.dish_radius_px)
     white = decode(white_b64, _REDUCED[ws])
     if white is None:
@@ -192,6 +227,30 @@ def process_pair(job: PairJob) -> PairOutput:
         return out
     scale = job.width / white.shape[1]
     out.white_size = (int(round(white.shape[1] * scale)), int(round(white.shape[0] * scale)))
+    full = (job.width, job.height)
+    # 1. where ink may be (local seeds over the whole UV frame), 2. the dish's outline in
+    # the white frame around each group of seeds, 3. markers inside that outline only
+    pts = [
+        (fc * x + (fc - 1) / 2, fc * y + (fc - 1) / 2, z)
+        for x, y, z in seeds(coarse, job.colour, max(0.7, job.limits.radius() / fc))
+    ]
+    best: tuple[float, Silhouette, list[Marker]] | None = None
+    for c in _clusters(pts, job.dish_radius_px, MAX_DISHES):
+        sil = dish_silhouette(white, scale, c, job.dish_radius_px, full)
+        if sil is None:
+            continue
+        ms = _markers_in(uv, fu, job, sil, lim)
+        score = sum(m.z for m in ms)
+        if ms and (best is None or score > best[0]):
+            best = (score, sil, ms)
+    if best is not None:
+        out.silhouette = best[1]
+        out.markers = best[2]
+    out.keypoints = (
+        assign(out.markers, job.layout, job.k, job.ring_scale)
+        if out.markers
+        else empty(job.k, "no marker" if pts else "no ink seen")
+    )
     wl = pyramid(white, 3)
     small = _small_for_rows(wl)
     out.white_features = row_features(white, small=small)
@@ -201,11 +260,20 @@ def process_pair(job: PairJob) -> PairOutput:
         cv2.resize(small, (tw, th), interpolation=cv2.INTER_AREA), cv2.COLOR_BGR2GRAY
     )
     out.thumb_scale = job.width / tw
-    if job.tight and out.keypoints.grasp is not None:
-        seeds, core = _core_seeds(out.keypoints, job.layout)
-        out.tight = tight_box(
-            white, scale, seeds, job.dish_radius_px, (job.width, job.height), core=core
+    if job.tight and out.keypoints.grasp is not None and out.silhouette is not None:
+        seeds_, core = _core_seeds(out.keypoints, job.layout)
+        t = tight_box(
+            white,
+            scale,
+            seeds_,
+            job.dish_radius_px,
+            full,
+            core=core,
+            first=out.silhouette.fit,
         )
+        if t.box is not None:
+            t = replace(t, box=contain_points(t.box, seeds_, job.width, job.height))
+        out.tight = t
     return out
 
 

@@ -1,0 +1,310 @@
+"""Label figures per dish x background x nuisance, on photo-based sessions and on the
+simulated rig: recall, grasp error median/p99/max, labels on hidden ink, tight-box
+IoU p1/median, each against the targets of issue 8.
+
+    .venv/bin/python benchmarks/bench_labels.py            # the whole grid, ~10 minutes
+    .venv/bin/python benchmarks/bench_labels.py --quick    # fewer frames per row
+    .venv/bin/python benchmarks/bench_labels.py --only dark-red
+
+Photo rows: sessions from tests/photorig (scikit-image's bundled photographs,
+written with the mcap library from docs/session-format.md), read back here with
+the mcap library. Sim rows: `rig sweep --sim`. Every UV frame is paired with the
+white frame before it and goes through rig.annotate.tasks.process_pair, the
+detection stage of `rig annotate`: pairing, motion compensation and dedup are
+not measured here (bench_annotate does that). Frames whose truth says `mixed`
+are left out (the pairing stage drops them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import json
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.reader import make_reader
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from rig.annotate import tasks  # noqa: E402
+from rig.annotate.boxes import iou  # noqa: E402
+from rig.annotate.keypoints import K_NINE, RingScale  # noqa: E402
+from rig.annotate.markers import (  # noqa: E402
+    DEFAULT_MARKER_RADIUS_MM,
+    ColourModel,
+    MarkerLimits,
+)
+from tests.photorig import Scene, write_session  # noqa: E402
+from tests.simrig import sim_config  # noqa: E402
+
+TARGETS = {"recall": 0.99, "median": 0.3, "p99": 1.5, "hidden": 0, "iou_p1": 0.9}
+
+
+def read(path: Path) -> tuple[dict[str, dict[str, str]], dict[int, dict[str, Any]]]:
+    meta: dict[str, dict[str, str]] = {}
+    frames: dict[int, dict[str, Any]] = {}
+    with open(path, "rb") as fh:
+        r = make_reader(fh)
+        for m in r.iter_metadata():
+            meta[m.name] = dict(m.metadata)
+        for _, ch, msg in r.iter_messages(
+            topics=["/camera/image", "/camera/frame", "/sim/truth", "/guide/state"]
+        ):
+            d = json.loads(msg.data)
+            seq = d.get("seq")
+            if ch.topic == "/guide/state":
+                frames.setdefault(-1, {})["h"] = d.get("camera_height_mm")
+                continue
+            f = frames.setdefault(int(seq), {})
+            if ch.topic == "/camera/image":
+                f["jpeg"] = base64.b64decode(d["data"])
+            elif ch.topic == "/camera/frame":
+                f["meta"] = d
+            else:
+                f["truth"] = d
+            if ch.topic == "/camera/frame":
+                f["h"] = frames.get(-1, {}).get("h")
+    frames.pop(-1, None)
+    return meta, frames
+
+
+def jobs(
+    meta: dict[str, dict[str, str]], frames: dict[int, dict[str, Any]]
+) -> list[tuple[int, int, tasks.PairJob]]:
+    cam, dish = meta["rig.camera"], meta["rig.dish"]
+    W, H, fx = int(cam["width"]), int(cam["height"]), float(cam["fx"])
+    ink = tuple(int(float(x)) for x in dish["ink_rgb"].split(","))
+    colour = ColourModel.from_catalog(ink)
+    layout = dish.get("keypoints", "grasp")
+    d_mm = float(dish["diameter_mm"])
+    out = []
+    for seq in sorted(frames):
+        f = frames[seq]
+        if f.get("meta", {}).get("light") != "uv" or (seq - 1) not in frames:
+            continue
+        w = frames[seq - 1]
+        if w.get("meta", {}).get("light") != "white":
+            continue
+        h = float(w.get("h") or 500.0)
+        near, far = fx / max(50.0, h - 150.0), fx / max(50.0, h)
+        lo = MarkerLimits.for_scale(far, DEFAULT_MARKER_RADIUS_MM)
+        hi = MarkerLimits.for_scale(near, DEFAULT_MARKER_RADIUS_MM)
+        lim = MarkerLimits(
+            lo.min_area * 0.5, hi.max_area, (lo.expected_area + hi.expected_area) / 2
+        )
+        ring = None
+        if layout == "nine":
+            top = float(dish.get("top_diameter_mm") or 0) or d_mm * 0.45
+            pick = float(dish.get("pick_rim_diameter_mm") or 0) or top * 0.7
+            ring = RingScale.from_dish(pick / 2, d_mm / 2, fx, h)
+        job = tasks.PairJob(
+            uv_b64=base64.b64encode(f["jpeg"]),
+            white_b64=base64.b64encode(w["jpeg"]),
+            width=W,
+            height=H,
+            colour=colour,
+            limits=lim,
+            layout=layout,
+            k=K_NINE if layout == "nine" else 1,
+            tight=True,
+            dish_radius_px=d_mm / 2 * fx / h,
+            ring_scale=ring,
+        )
+        out.append((seq - 1, seq, job))
+    return out
+
+
+def evaluate(path: Path) -> dict[str, Any]:
+    meta, frames = read(path)
+    errs: list[float] = []
+    ious: list[float] = []
+    visible = found = hidden = hidden_labels = mixed = 0
+    t0 = time.perf_counter()
+    js = jobs(meta, frames)
+    for ws, us, job in js:
+        tu, tw = frames[us].get("truth") or {}, frames[ws].get("truth") or {}
+        if tu.get("light") != "uv" or tw.get("light") != "white":
+            mixed += 1
+            continue
+        r = tasks.process_pair(job)
+        g = r.keypoints.grasp if r.keypoints is not None else None
+        tg = tu.get("grasp_px")
+        if tg is None:
+            hidden += 1
+            hidden_labels += g is not None
+            continue
+        visible += 1
+        if g is not None:
+            found += 1
+            errs.append(math.hypot(g[0] - tg[0], g[1] - tg[1]))
+            if r.tight is not None and r.tight.box is not None and tw.get("box_px"):
+                ious.append(iou(r.tight.box, tw["box_px"]))
+    dt = time.perf_counter() - t0
+    e = np.array(errs) if errs else np.array([np.nan])
+    b = np.array(ious) if ious else np.array([np.nan])
+    return {
+        "pairs": len(js),
+        "mixed_skipped": mixed,
+        "visible": visible,
+        "recall": found / visible if visible else float("nan"),
+        "median": float(np.median(e)),
+        "p99": float(np.percentile(e, 99)),
+        "max": float(np.max(e)),
+        "hidden": hidden,
+        "hidden_labels": hidden_labels,
+        "iou_p1": float(np.percentile(b, 1)),
+        "iou_median": float(np.median(b)),
+        "ms_per_pair": 1000 * dt / max(1, len(js)),
+    }
+
+
+def misses(r: dict[str, Any]) -> list[str]:
+    out = []
+    if not r["recall"] >= TARGETS["recall"]:
+        out.append("recall")
+    if not r["median"] <= TARGETS["median"]:
+        out.append("median")
+    if not r["p99"] <= TARGETS["p99"]:
+        out.append("p99")
+    if r["hidden_labels"] > TARGETS["hidden"]:
+        out.append("hidden")
+    if not r["iou_p1"] >= TARGETS["iou_p1"]:
+        out.append("iou")
+    return out
+
+
+NUISANCES: dict[str, dict[str, Any]] = {
+    "clean s0 q95": {"noise_sigma": 0.0, "jpeg_quality": 95},
+    "s1 q90": {"noise_sigma": 1.0, "jpeg_quality": 90},
+    "s4 q70": {"noise_sigma": 4.0, "jpeg_quality": 70},
+    "halo s1 q90": {"halo": True},
+    "glare haze q60": {"glare_spots": 4, "haze": 0.35, "jpeg_quality": 60},
+    "blur mixed q80": {"motion_blur": True, "mixed_fraction": 0.1, "jpeg_quality": 80},
+    "gain 1.33": {"gain": 1.33},
+    "gain 0.75 dim ink": {"gain": 0.75, "ink_glow": 0.5},
+    "tilt 25": {"tilt_deg": 25.0},
+}
+PHOTO_GRID = [
+    ("dark-red", "felt"),
+    ("red", "black"),
+    ("cup", "clutter"),
+    ("brass", "rack"),
+    ("wood", "felt"),
+    ("gravel", "clutter"),
+]
+SIM_GRID = [
+    ("sauce-dish", "green", {}),
+    ("soup-bowl", "green", {"noise_sigma": 2.0, "motion_blur": True}),
+    ("soup-bowl", "black", {}),
+    ("soup-bowl", "rack", {}),
+    ("dinner-plate", "rack", {"fog": 0.6}),
+    ("rice-bowl", "green", {"glare_spots": 4}),
+]
+
+
+def sim_session(work: Path, dish: str, bg: str, sim: dict[str, Any], frames: int) -> Path:
+    d = work / f"sim_{dish}_{bg}_{len(sim)}"
+    base = {"noise_sigma": 0.0, "fog": 0.0, "glare_spots": 0, "motion_blur": False, "seed": 11}
+    cfg = sim_config(
+        d,
+        1280,
+        720,
+        {
+            "sim": {**base, "background": bg, "hide_ink_fraction": 0.2, **sim},
+            "camera": {},
+            "guide": {},
+        },
+    )
+    out = d / "session.mcap"
+    rig = Path(sys.executable).parent / "rig"
+    p = subprocess.run(
+        [
+            str(rig),
+            "sweep",
+            "--sim",
+            "--config",
+            str(cfg),
+            "--dish",
+            dish,
+            "--frames",
+            str(frames),
+            "--out",
+            str(out),
+            "--force",
+        ],
+        capture_output=True,
+        text=True,
+    )
+    if p.returncode != 0:
+        raise SystemExit(f"sweep failed: {p.stderr}")
+    return out
+
+
+def row(name: str, r: dict[str, Any]) -> str:
+    miss = misses(r)
+    return (
+        f"{name:38s} {r['visible']:>4d} {r['recall']:>6.3f} {r['median']:>6.3f} {r['p99']:>6.2f} "
+        f"{r['max']:>7.2f} {r['hidden_labels']:>3d}/{r['hidden']:<3d} {r['iou_p1']:>6.3f} "
+        f"{r['iou_median']:>6.3f}  {'ok' if not miss else 'MISS ' + ','.join(miss)}"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--frames", type=int, default=160, help="frames per photo session")
+    ap.add_argument("--sim-frames", type=int, default=240, help="frames per sim session")
+    ap.add_argument("--quick", action="store_true", help="60 photo / 120 sim frames")
+    ap.add_argument("--only", default="", help="rows whose name contains this")
+    ap.add_argument("--no-sim", action="store_true")
+    ap.add_argument("--json", type=Path, default=None)
+    a = ap.parse_args()
+    if a.quick:
+        a.frames, a.sim_frames = 60, 120
+    work = Path(tempfile.mkdtemp(prefix="bench_labels_"))
+    print(
+        f"{'row':38s} {'vis':>4s} {'recall':>6s} {'med':>6s} {'p99':>6s} {'max':>7s} "
+        f"{'hid':>7s} {'IoUp1':>6s} {'IoUmd':>6s}  targets: recall>=0.99 med<=0.3 p99<=1.5 "
+        "hidden 0 IoU p1>=0.9"
+    )
+    results: dict[str, Any] = {}
+    n_rows = n_ok = 0
+    for dish, bg in PHOTO_GRID:
+        for nname, nui in NUISANCES.items():
+            name = f"photo {dish}/{bg}/{nname}"
+            if a.only and a.only not in name:
+                continue
+            scene = Scene(dish=dish, background=bg, hidden_fraction=0.2, seed=5, **nui)
+            p = write_session(work / f"{dish}_{bg}_{len(results)}.mcap", scene, a.frames)
+            r = evaluate(p)
+            p.unlink()
+            results[name] = r
+            n_rows += 1
+            n_ok += not misses(r)
+            print(row(name, r), flush=True)
+    if not a.no_sim:
+        for dish, bg, sim in SIM_GRID:
+            name = f"sim {dish}/{bg}/{','.join(f'{k}={v}' for k, v in sim.items()) or 'clean'}"
+            if a.only and a.only not in name:
+                continue
+            r = evaluate(sim_session(work, dish, bg, sim, a.sim_frames))
+            results[name] = r
+            n_rows += 1
+            n_ok += not misses(r)
+            print(row(name, r), flush=True)
+    print(f"\n{n_ok} of {n_rows} rows meet every target")
+    if a.json:
+        a.json.write_text(json.dumps(results, indent=2))
+
+
+if __name__ == "__main__":
+    main()
