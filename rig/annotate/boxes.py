@@ -305,11 +305,16 @@ def edge_circle_box(
     centre: tuple[float, float] | None = None,
     seed_rng: int = 0,
     rival: Box | None = None,
+    work_r: float = 48.0,
+    rel_edge: float = 0.0,
 ) -> tuple[Box, float, float, Ellipse] | None:
     """The box of an ellipse fitted (RANSAC circle, then least squares) to the strongest
     colour edges along rays from the markers' centre, at radii plausible for the dish.
     Returns (box in full-resolution pixels, fraction of rays supporting it, the same
-    fraction for the ellipse inscribed in `rival`, 0 without one, the ellipse) or None."""
+    fraction for the ellipse inscribed in `rival`, 0 without one, the ellipse) or None.
+    work_r: the fit runs at a reduction where the dish's radius is work_r..2 work_r px.
+    rel_edge: edges count from this fraction of the median ray's strongest step (0: from
+    a fixed 18 grey levels)."""
     H, W = img_bgr.shape[:2]
     if centre is None:
         cx = float(np.mean([s[0] for s in seeds]))
@@ -324,7 +329,7 @@ def edge_circle_box(
     if x1 - x0 < 16 or y1 - y0 < 16:
         return None
     f = 1
-    while r / (f * 2) >= 48:
+    while r / (f * 2) >= work_r:
         f *= 2
     roi = img_bgr[y0:y1, x0:x1]
     work = (
@@ -350,7 +355,10 @@ def edge_circle_box(
     g = np.sqrt(d[..., 0] + d[..., 1] + d[..., 2])  # colour step over 1 px, at rho[1:-1]
     g[~(inside[:, 2:] & inside[:, :-2])] = 0
     # local maxima, the 3 strongest per ray
-    loc = (g[:, 1:-1] >= g[:, :-2]) & (g[:, 1:-1] > g[:, 2:]) & (g[:, 1:-1] >= 18.0)
+    # rel_edge: relative to this dish's own outline, the median ray's strongest step (haze
+    # and a dim exposure scale every step alike)
+    g_min = max(4.0, rel_edge * float(np.median(g.max(axis=1)))) if rel_edge > 0 else 18.0
+    loc = (g[:, 1:-1] >= g[:, :-2]) & (g[:, 1:-1] > g[:, 2:]) & (g[:, 1:-1] >= g_min)
     gl = np.where(loc, g[:, 1:-1], 0)
     k = 3
     idx = np.argsort(-gl, axis=1)[:, :k]
@@ -458,7 +466,8 @@ def edge_circle_box(
 # --- the dish's silhouette in the white frame: where markers may be -------------------------
 
 SILHOUETTE_RADIUS = (0.8, 1.35)  # of the catalog radius at the camera height: the tolerance
-SILHOUETTE_SUPPORT = EDGE_SUPPORT  # fraction of rays whose edge lies on the fitted outline
+SILHOUETTE_SUPPORT = 0.35  # fraction of rays whose edge lies on the fitted outline
+SILHOUETTE_WORK_R = 20.0  # the outline is fitted where the dish's radius is 20-40 px
 
 
 @dataclass(frozen=True)
@@ -518,7 +527,10 @@ def dish_silhouette(
     """The dish's outline near `centre` (full-resolution pixels) in the white frame decoded
     at 1/scale, of a radius within SILHOUETTE_RADIUS of `radius_px`, supported by at least
     SILHOUETTE_SUPPORT of the rays; None when there is no such outline."""
-    fit = edge_circle_box(img_bgr, scale, [centre], radius_px, full_size)
+    # coarser than the box's fit: fine texture and JPEG blocks make no edges there
+    fit = edge_circle_box(
+        img_bgr, scale, [centre], radius_px, full_size, work_r=SILHOUETTE_WORK_R, rel_edge=0.3
+    )
     if fit is None or fit[1] < SILHOUETTE_SUPPORT:
         return None
     ex, ey, a, b, ang = fit[3]

@@ -31,8 +31,13 @@ GLARE_OK = 40.0  # grey level under which surroundings count as unwashed (UV cas
 
 Z_FOUND = 6.0  # smoothed peak over local noise: a marker
 Z_SEED = 4.5  # the same at the coarse seed search, where a small marker is diluted
+K_RAW = 4.0  # raw peak over the surround's spread: a marker (the criterion is 5)
 HUE_COS = 0.6  # the blob's colour step from its surround must point this close to the ink's
-NOISE_FLOOR = 0.35  # score units: quantisation, so that a noiseless flat patch is not infinite
+# Noise floors in score units (grey levels along the ink's direction). 8-bit JPEG flattens
+# dark, smooth surfaces to fewer levels than their real noise: below these, a surround's
+# measured spread says nothing, and a flat patch must not make any speck a marker.
+NOISE_FLOOR = 1.0  # of the smoothed score
+SPREAD_FLOOR = 1.5  # of the raw score
 CLIP_LEVEL = 250  # a channel at or above this is clipped: no evidence
 
 
@@ -289,6 +294,18 @@ def _measure(
     lx, ly = px - x0, py - y0
     cp = float(c[max(0, ly - 1) : ly + 2, max(0, lx - 1) : lx + 2].max())
     if cp <= 0:
+        return None
+    # and the raw peak stands K_RAW times the score's spread over the surround (the pixel
+    # noise and the texture there): texture blobs pass the smoothed test, not this one
+    yy_, xx_ = np.ogrid[y0 - py : y1 - py, x0 - px : x1 - px]
+    ann = np.maximum(np.abs(yy_), np.abs(xx_)) >= R - max(2, R // 3)
+    if mask is not None:
+        ann = ann & (mask[y0:y1, x0:x1] > 0)
+    ring_s = lm.s[y0:y1, x0:x1][ann]
+    if ring_s.size < 8:
+        return None
+    spread = max(SPREAD_FLOOR, float(ring_s.std()))
+    if cp < K_RAW * spread:
         return None
     # extent: connected to the peak above a fraction of its own contrast (gain-invariant)
     t = 0.3 * cp
