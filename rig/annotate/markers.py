@@ -29,10 +29,21 @@ DEFAULT_CAST_RGB = (70, 20, 110)  # what cheap 395 nm LEDs do to every surface
 DEFAULT_MARKER_RADIUS_MM = 3.0
 GLARE_OK = 40.0  # grey level under which surroundings count as unwashed (UV cast, fog)
 
-Z_FOUND = 6.0  # smoothed peak over local noise: a marker
-Z_SEED = 4.5  # the same at the coarse seed search, where a small marker is diluted
+# A marker passes three tests, each a ratio that a gain leaves alone: its smoothed peak
+# over the smoothed score's spread on the annulus (z), its raw 3x3 peak over the raw spread
+# (the issue's "contrast over local noise"; the map with a flat annulus level, the blob
+# test with a plane through it), and the hue of its colour step.
+Z_FOUND = 2.5
+Z_SEED = 3.5  # at the coarse seed search
+K_RAW_MAP = 3.0
 K_RAW = 4.0  # raw peak over the surround's spread: a marker (the issue's criterion is 5)
-HUE_COS = 0.6  # the blob's colour step from its surround must point this close to the ink's
+# The blob's colour step from its surround points this close to the ink's chroma (cos).
+# Chroma is two-dimensional, so a hue says little alone: a paler or darker patch on a
+# coloured dish can step the same way. What only ink does is glow: add light, most in its
+# own strongest channel (green ink over any surface: about 1x to 2x the chroma step).
+HUE_COS = 0.6
+GLOW_FRAC = 0.85
+CHROMA_FRAC = 0.7  # the chroma step is at least this fraction of the grey step
 # Noise floors in score units (grey levels along the ink's direction). 8-bit JPEG flattens
 # dark, smooth surfaces to fewer levels than their real noise: below these, a surround's
 # measured spread says nothing, and a flat patch must not make any speck a marker.
@@ -191,6 +202,21 @@ class LocalMaps:
     outer: int
 
 
+def _radii(radius_px: float) -> tuple[float, int, int]:
+    """Smoothing sigma, and the annulus (inner, outer half-sides) for a marker radius."""
+    sg = max(0.6, 0.5 * radius_px)
+    inner = int(math.ceil(1.5 * radius_px + 1.5 * sg))
+    outer = inner + max(3, int(math.ceil(2.5 * radius_px)))
+    return sg, inner, outer
+
+
+def influence_radius(radius_px: float) -> int:
+    """How far (pixels, max-norm) a pixel can be from a marker and still change whether it
+    is found or where: the annulus, the smoothing kernel (4 sigma), the peak test's 3x3."""
+    sg, _, outer = _radii(radius_px)
+    return outer + int(math.ceil(4 * sg)) + 2
+
+
 def _box(a: np.ndarray, r: int) -> np.ndarray:
     return cv2.boxFilter(
         a, cv2.CV_32F, (2 * r + 1, 2 * r + 1), normalize=False, borderType=cv2.BORDER_CONSTANT
@@ -204,28 +230,43 @@ def local_maps(
     marker radius in its pixels. Outside `mask` (uint8, nonzero = searchable) pixels
     neither count as background nor as noise, and z is 0."""
     s = score_image(img_bgr, model)
-    sg = max(0.7, 0.6 * radius_px)
-    f = cv2.GaussianBlur(s, (0, 0), sg)
-    inner = int(math.ceil(1.5 * radius_px + 1.5 * sg))
-    outer = inner + max(3, int(math.ceil(2.5 * radius_px)))
+    sg, inner, outer = _radii(radius_px)
     m = np.ones(s.shape, np.float32) if mask is None else (mask > 0).astype(np.float32)
+    if mask is None:
+        f = cv2.GaussianBlur(s, (0, 0), sg)
+    else:  # normalised convolution: pixels outside the mask do not enter
+        s = s * m
+        f = cv2.GaussianBlur(s, (0, 0), sg) / np.maximum(cv2.GaussianBlur(m, (0, 0), sg), 1e-3)
     # a channel the ink lacks that is clipped lifts the score without any ink: no evidence
     d = model.direction_bgr()
-    neg = [c for c in range(3) if d[c] < 0]
     clipped = np.zeros(s.shape, bool)
-    for c in neg:
+    for c in (c for c in range(3) if d[c] < 0):
         clipped |= img_bgr[..., c] >= CLIP_LEVEL
+    clipped &= m > 0
     if clipped.any():
         clipped = cv2.dilate(clipped.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
         m = np.where(clipped, 0.0, m).astype(np.float32)
     n_ann = _box(m, outer) - _box(m, inner)
     fm = f * m
     bg = (_box(fm, outer) - _box(fm, inner)) / np.maximum(n_ann, 1.0)
-    dev = np.abs(f - bg) * m
-    noise = 1.25 * (_box(dev, outer) - _box(dev, inner)) / np.maximum(n_ann, 1.0)
-    noise = np.maximum(noise, NOISE_FLOOR)
+    # the spread of the smoothed score over the same annulus (one level of box filters, so
+    # nothing beyond the annulus enters: see influence_radius)
+    f2 = fm * f
+    var = (_box(f2, outer) - _box(f2, inner)) / np.maximum(n_ann, 1.0) - bg * bg
+    noise = np.maximum(np.sqrt(np.maximum(var, 0.0)), NOISE_FLOOR)
     z = (f - bg) / noise
-    z[(m == 0) | (n_ann < 8)] = 0
+    # and the raw score's peak (3x3) over the raw spread on the annulus
+    sm = s * m
+    bs = (_box(sm, outer) - _box(sm, inner)) / np.maximum(n_ann, 1.0)
+    vs = (_box(sm * s, outer) - _box(sm * s, inner)) / np.maximum(n_ann, 1.0) - bs * bs
+    zr = (cv2.dilate(s, np.ones((3, 3), np.uint8)) - bs) / np.maximum(
+        np.sqrt(np.maximum(vs, 0.0)), SPREAD_FLOOR
+    )
+    # a surround cut by the image's or the mask's edge to under 65 % says too little
+    full = float((2 * outer + 1) ** 2 - (2 * inner + 1) ** 2)
+    off = (m == 0) | (n_ann < 0.65 * full)
+    z[off] = 0
+    z[zr < K_RAW_MAP] = 0
     return LocalMaps(s, f, bg, noise, z, inner, outer)
 
 
@@ -262,12 +303,13 @@ def detect_markers(
     lm = local_maps(img_bgr, model, r, mask)
     hh, ww = lm.s.shape
     d = model.direction_bgr()
+    glow_ch = 2 - int(np.argmax(model.ink_rgb))  # BGR index of the ink's strongest channel
     found: list[Marker] = []
     claimed = np.zeros((hh, ww), bool)
     for px, py, zv in _peaks(lm.z, Z_FOUND)[: 4 * max_markers]:
         if claimed[py, px]:
             continue
-        m = _measure(img_bgr, lm, px, py, zv, d, limits, mask, claimed)
+        m = _measure(img_bgr, lm, px, py, zv, d, limits, mask, claimed, glow_ch)
         if m is not None:
             found.append(replace(m, x=m.x + offset[0], y=m.y + offset[1]))
     found.sort(key=lambda mk: -mk.mass)
@@ -284,27 +326,30 @@ def _measure(
     limits: MarkerLimits | None,
     mask: np.ndarray | None,
     claimed: np.ndarray,
+    glow_ch: int = 1,
 ) -> Marker | None:
     """The blob at a peak of z: extent, hue check, centroid, moments."""
     hh, ww = lm.s.shape
     R = lm.inner
     x0, y0, x1, y1 = max(0, px - R), max(0, py - R), min(ww, px + R + 1), min(hh, py + R + 1)
-    bg = float(lm.bg[py, px])
-    c = lm.s[y0:y1, x0:x1] - bg
-    lx, ly = px - x0, py - y0
-    cp = float(c[max(0, ly - 1) : ly + 2, max(0, lx - 1) : lx + 2].max())
-    if cp <= 0:
-        return None
-    # and the raw peak stands K_RAW times the score's spread over the surround (the pixel
-    # noise and the texture there): texture blobs pass the smoothed test, not this one
-    yy_, xx_ = np.ogrid[y0 - py : y1 - py, x0 - px : x1 - px]
+    # the surround: the window's outer band (mask pixels only), its level fitted as a plane
+    # so that shading and a halo on a sloped surface do not pull the centroid
+    yy_, xx_ = np.mgrid[y0 - py : y1 - py, x0 - px : x1 - px]
     ann = np.maximum(np.abs(yy_), np.abs(xx_)) >= R - max(2, R // 3)
     if mask is not None:
-        ann = ann & (mask[y0:y1, x0:x1] > 0)
-    ring_s = lm.s[y0:y1, x0:x1][ann]
+        ann &= mask[y0:y1, x0:x1] > 0
+    sw = lm.s[y0:y1, x0:x1]
+    ring_s = sw[ann].astype(np.float64)
     if ring_s.size < 8:
         return None
-    spread = max(SPREAD_FLOOR, float(ring_s.std()))
+    A = np.stack([np.ones(ring_s.size), xx_[ann], yy_[ann]], axis=1).astype(np.float64)
+    coef, *_ = np.linalg.lstsq(A, ring_s, rcond=None)
+    c = (sw - (coef[0] + coef[1] * xx_ + coef[2] * yy_)).astype(np.float32)
+    lx, ly = px - x0, py - y0
+    cp = float(c[max(0, ly - 1) : ly + 2, max(0, lx - 1) : lx + 2].max())
+    # the raw peak stands K_RAW times the surround's spread about that plane (pixel noise
+    # and texture): texture blobs pass the smoothed test, not this one
+    spread = max(SPREAD_FLOOR, float((ring_s - A @ coef).std()))
     if cp < K_RAW * spread:
         return None
     # extent: connected to the peak above a fraction of its own contrast (gain-invariant)
@@ -329,18 +374,30 @@ def _measure(
         ring &= mask[y0:y1, x0:x1] > 0
     if ring.sum() < 6:
         return None
-    step = roi[own].mean(axis=0) - np.median(roi[ring], axis=0)
-    step -= step.mean()
+    raw = roi[own].mean(axis=0) - np.median(roi[ring], axis=0)
+    step = raw - raw.mean()
     nstep = float(np.linalg.norm(step))
+    # ink glows: it adds light in its own strongest channel; tape or a paler patch over a
+    # coloured dish changes the hue the same way without adding any
+    if float(raw[glow_ch]) < GLOW_FRAC * nstep:
+        return None
+    # and its step is mostly colour, not grey: glare adds grey, and clipping it gives a hue
+    if nstep < CHROMA_FRAC * abs(float(raw.mean())):
+        return None
     if nstep <= 0 or float(step @ d) / nstep < HUE_COS:
         return None
     claimed[y0:y1, x0:x1] |= own
-    near = cv2.dilate(own.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    # centroid weights: a continuous function of the score (no threshold decides which
+    # pixel counts), over a disc the marker's size around the peak and the blob itself
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    rad = lm.inner - 1
+    near = (xx_**2 + yy_**2 <= rad * rad) | own
+    if mask is not None:
+        near &= mask[y0:y1, x0:x1] > 0
     wgt = np.where(near, np.clip(c - 0.5 * t, 0, None), 0).astype(np.float64)
     msum = float(wgt.sum())
     if msum <= 0:
         return None
-    yy, xx = np.mgrid[y0:y1, x0:x1]
     cx = float((wgt * xx).sum() / msum)
     cy = float((wgt * yy).sum() / msum)
     dx, dy = xx - cx, yy - cy
