@@ -28,6 +28,7 @@ import numpy as np
 DEFAULT_CAST_RGB = (70, 20, 110)  # what cheap 395 nm LEDs do to every surface
 DEFAULT_MARKER_RADIUS_MM = 3.0
 GLARE_OK = 40.0  # grey level under which surroundings count as unwashed (UV cast, fog)
+GLARE_BAD = 150.0  # surroundings whose darkest channel is this high are washed out
 
 # A marker passes three tests, each a ratio that a gain leaves alone: its smoothed peak
 # over the smoothed score's spread on the annulus (z), its raw 3x3 peak over the raw spread
@@ -48,7 +49,7 @@ CHROMA_FRAC = 0.7  # the chroma step is at least this fraction of the grey step
 # dark, smooth surfaces to fewer levels than their real noise: below these, a surround's
 # measured spread says nothing, and a flat patch must not make any speck a marker.
 NOISE_FLOOR = 1.0  # of the smoothed score
-SPREAD_FLOOR = 1.5  # of the raw score
+SPREAD_FLOOR = 2.0  # of the raw score
 CLIP_LEVEL = 250  # a channel at or above this is clipped: no evidence
 
 
@@ -244,7 +245,8 @@ def local_maps(
         clipped |= img_bgr[..., c] >= CLIP_LEVEL
     clipped &= m > 0
     if clipped.any():
-        clipped = cv2.dilate(clipped.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        # by a JPEG chroma block: its ringing around a clipped spot carries no ink either
+        clipped = cv2.dilate(clipped.astype(np.uint8), np.ones((11, 11), np.uint8)).astype(bool)
         m = np.where(clipped, 0.0, m).astype(np.float32)
     n_ann = _box(m, outer) - _box(m, inner)
     fm = f * m
@@ -408,6 +410,8 @@ def _measure(
     disc = math.sqrt(max(0.0, tr * tr / 4 - det))
     l1, l2 = tr / 2 + disc, max(0.0, tr / 2 - disc)
     glare = float(np.median(roi[ring].min(axis=1)))
+    if glare >= GLARE_BAD:  # washed out to near clipping: hues there are the sensor's, not ink's
+        return None
     conf = min(1.0, zv / (2 * Z_FOUND))
     if limits is not None and limits.expected_area > 0:
         ratio = area / limits.expected_area

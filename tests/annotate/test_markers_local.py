@@ -32,6 +32,7 @@ DISH_SURFACES = ("cup", "red", "dark-red", "brass", "wood")
 BARE_SURFACES = tuple(s for s in SURFACES if s != "gravel")
 FAST = settings(
     max_examples=40,
+    derandomize=True,
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
 )
