@@ -44,7 +44,8 @@ K_RAW = 4.0  # raw peak over the surround's spread: a marker (the issue's criter
 # own strongest channel (green ink over any surface: about 1x to 2x the chroma step).
 HUE_COS = 0.6
 GLOW_FRAC = 0.85
-CHROMA_FRAC = 0.7  # the chroma step is at least this fraction of the grey step
+CHROMA_FRAC = 0.4  # the chroma step is at least this fraction of the grey step (JPEG keeps
+# a small marker's luma and halves its chroma: a 3 px one is at about 0.6)
 # Noise floors in score units (grey levels along the ink's direction). 8-bit JPEG flattens
 # dark, smooth surfaces to fewer levels than their real noise: below these, a surround's
 # measured spread says nothing, and a flat patch must not make any speck a marker.
@@ -53,7 +54,7 @@ SPREAD_FLOOR = 2.0  # of the raw score
 CLIP_LEVEL = 250  # a channel at or above this is clipped: no evidence
 
 
-def _chroma(rgb: Sequence[float]) -> np.ndarray:
+def _chroma(rgb: Sequence[float] | np.ndarray) -> np.ndarray:
     v = np.asarray(rgb, np.float64)
     return v - v.mean()
 
@@ -153,6 +154,12 @@ class MarkerLimits:
         return MarkerLimits(max(1.0, self.min_area / k), self.max_area / k, self.expected_area / k)
 
 
+def default_radius(width: int) -> float:
+    """Marker radius assumed without limits: a 3 mm marker as the rig usually sees it
+    (about 3.8 px at 1280 wide). Callers that know the camera height pass limits."""
+    return max(1.5, 0.003 * width)
+
+
 def score_image(img_bgr: np.ndarray, model: ColourModel) -> np.ndarray:
     """Ink score per pixel, float32 (negative = not ink)."""
     d = model.direction_bgr().astype(np.float32).reshape(1, 3)
@@ -213,9 +220,10 @@ def _radii(radius_px: float) -> tuple[float, int, int]:
 
 def influence_radius(radius_px: float) -> int:
     """How far (pixels, max-norm) a pixel can be from a marker and still change whether it
-    is found or where: the annulus, the smoothing kernel (4 sigma), the peak test's 3x3."""
+    is found or where: twice the annulus (the noise is a mean of deviations from each
+    pixel's own background), the smoothing kernel (4 sigma), the peak test's 3x3."""
     sg, _, outer = _radii(radius_px)
-    return outer + int(math.ceil(4 * sg)) + 2
+    return 2 * outer + int(math.ceil(4 * sg)) + 2  # the noise: deviations from their own bg
 
 
 def _box(a: np.ndarray, r: int) -> np.ndarray:
@@ -251,11 +259,11 @@ def local_maps(
     n_ann = _box(m, outer) - _box(m, inner)
     fm = f * m
     bg = (_box(fm, outer) - _box(fm, inner)) / np.maximum(n_ann, 1.0)
-    # the spread of the smoothed score over the same annulus (one level of box filters, so
-    # nothing beyond the annulus enters: see influence_radius)
-    f2 = fm * f
-    var = (_box(f2, outer) - _box(f2, inner)) / np.maximum(n_ann, 1.0) - bg * bg
-    noise = np.maximum(np.sqrt(np.maximum(var, 0.0)), NOISE_FLOOR)
+    # the spread of the smoothed score over the same annulus: mean absolute deviation, so
+    # that a neighbouring marker in it (a ring of nine) raises it linearly, not squared
+    dev = np.abs(f - bg) * m
+    noise = 1.25 * (_box(dev, outer) - _box(dev, inner)) / np.maximum(n_ann, 1.0)
+    noise = np.maximum(noise, NOISE_FLOOR)
     z = (f - bg) / noise
     # and the raw score's peak (3x3) over the raw spread on the annulus
     sm = s * m
@@ -301,7 +309,7 @@ def detect_markers(
     """Every marker in a UV image (BGR uint8, or a crop of one at `offset`), biggest
     (mass) first, positions in the image's pixels. `mask`: where to search (the dish's
     silhouette); None searches everywhere."""
-    r = limits.radius() if limits is not None else max(1.5, 0.006 * img_bgr.shape[1])
+    r = limits.radius() if limits is not None else default_radius(img_bgr.shape[1])
     lm = local_maps(img_bgr, model, r, mask)
     hh, ww = lm.s.shape
     d = model.direction_bgr()
@@ -412,7 +420,7 @@ def _measure(
     glare = float(np.median(roi[ring].min(axis=1)))
     if glare >= GLARE_BAD:  # washed out to near clipping: hues there are the sensor's, not ink's
         return None
-    conf = min(1.0, zv / (2 * Z_FOUND))
+    conf = zv / (zv + 2 * Z_FOUND)  # 1/3 at the threshold, towards 1 with the evidence
     if limits is not None and limits.expected_area > 0:
         ratio = area / limits.expected_area
         if ratio > 4:
@@ -454,9 +462,9 @@ def calibrate(
     """Refine the colour model from UV frames of a session, from confirmed marker blobs
     only (found by the local detector with the prior, area within `limits`).
 
-    Each blob gives one vote: the unit chroma of its colour step over its own surround.
-    Haze scales a chroma and glare adds grey, neither turns it, so the votes of
-    washed-out markers still point at the ink's hue. The ink's direction is the
+    Each blob gives one vote: the unit chroma of its glowing core (the ink's own colour
+    where it glows fully). Haze scales a chroma and glare adds grey, neither turns it, so
+    the votes of washed-out markers still point at the ink's hue. The ink's direction is the
     normalised per-channel median of the votes, after dropping votes more than 3 MADs
     of angle away; the cast is the median chroma of the frames (only its direction
     matters). The prior's brightness is kept."""
@@ -466,24 +474,15 @@ def calibrate(
     for img in frames_bgr:
         n_frames += 1
         casts.append(np.median(img[::4, ::4].reshape(-1, 3).astype(np.float64), axis=0)[::-1])
-        r = limits.radius() if limits is not None else max(1.5, 0.006 * img.shape[1])
+        r = limits.radius() if limits is not None else default_radius(img.shape[1])
         for mk in detect_markers(img, prior, limits):
             x, y = int(round(mk.x)), int(round(mk.y))
             rr = int(math.ceil(r))
             y0, y1, x0, x1 = max(0, y - rr), y + rr + 1, max(0, x - rr), x + rr + 1
             core = img[y0:y1, x0:x1].reshape(-1, 3).astype(np.float64)
-            R = 3 * rr + 2
-            ring = np.concatenate(
-                [
-                    img[max(0, y - R), max(0, x - R) : x + R + 1],
-                    img[min(img.shape[0] - 1, y + R), max(0, x - R) : x + R + 1],
-                    img[max(0, y - R) : y + R + 1, max(0, x - R)],
-                    img[max(0, y - R) : y + R + 1, min(img.shape[1] - 1, x + R)],
-                ]
-            ).astype(np.float64)
             sc = core @ prior.direction_bgr()
             top = core[sc >= np.median(sc)]  # the blob's bright half: its glow, not its edge
-            step = (np.median(top, axis=0) - np.median(ring, axis=0))[::-1]  # RGB
+            step = np.median(top, axis=0)[::-1]  # RGB
             ch = step - step.mean()
             n = float(np.linalg.norm(ch))
             if n > 1e-6:

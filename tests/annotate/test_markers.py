@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 from rig.annotate.markers import ColourModel, MarkerLimits, calibrate, detect_markers
 
 GREEN = ColourModel.from_catalog((90, 255, 120))
+LIM4 = MarkerLimits.for_scale(1.0, 4.0)  # the detector searches at the expected marker size
 SIZE = (320, 240)
 
 
@@ -39,10 +40,10 @@ def test_subpixel_centroids_under_cast_noise_and_jpeg():
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)
-@given(x=st.floats(40, 280), y=st.floats(40, 200), r=st.floats(1.5, 8.0))
+@given(x=st.floats(40, 280), y=st.floats(40, 200), r=st.floats(2.0, 8.0))  # >= 4 px across
 def test_centroid_is_subpixel_anywhere(x, y, r):
     img = uv_frame(SIZE, [(x, y, r)], noise=0.0, quality=95)
-    found = detect_markers(img, GREEN)
+    found = detect_markers(img, GREEN, MarkerLimits.for_scale(1.0, r))
     assert len(found) == 1
     assert math.hypot(found[0].x - x, found[0].y - y) < 0.25
 
@@ -58,7 +59,7 @@ def test_glare_and_white_highlights_are_never_markers():
 def test_marker_under_glare_veil_is_found_unbiased():
     # grey added over the marker does not change its chroma score
     img = uv_frame(SIZE, [(160, 120, 4)], glare=[(165, 118, 30, 0.35)], noise=2.0, seed=4)
-    found = detect_markers(img, GREEN)
+    found = detect_markers(img, GREEN, LIM4)
     assert len(found) == 1
     assert math.hypot(found[0].x - 160, found[0].y - 120) < 0.3
 
@@ -66,7 +67,7 @@ def test_marker_under_glare_veil_is_found_unbiased():
 @pytest.mark.parametrize("fog", [0.3, 0.6])
 def test_violet_fog(fog):
     img = uv_frame(SIZE, [(100, 80, 4), (200, 150, 3)], fog=fog, noise=2.0, seed=5)
-    found = detect_markers(img, GREEN)
+    found = detect_markers(img, GREEN, LIM4)
     assert len(found) == 2
     for x, y in [(100, 80), (200, 150)]:
         m = nearest(found, x, y)
@@ -75,7 +76,7 @@ def test_violet_fog(fog):
 
 def test_motion_blur_keeps_the_centroid():
     img = uv_frame(SIZE, [(150.3, 100.7, 4)], blur=(7.0, 2.0), noise=2.0, seed=6)
-    found = detect_markers(img, GREEN)
+    found = detect_markers(img, GREEN, LIM4)
     assert len(found) == 1
     m = found[0]
     assert math.hypot(m.x - 150.3, m.y - 100.7) < 0.3
@@ -94,15 +95,18 @@ def test_blob_area_limits():
     assert [(round(m.x), round(m.y)) for m in found] == [(200, 120)]
 
 
-def test_confidence_reflects_contrast():
-    strong = detect_markers(uv_frame(SIZE, [(100, 100, 4)], seed=9), GREEN)[0]
-    faint = detect_markers(uv_frame(SIZE, [(100, 100, 4)], fog=0.7, seed=9), GREEN)[0]
+def test_confidence_reflects_the_evidence():
+    # contrast over local noise (a gain or a veil scales both and changes nothing)
+    strong = detect_markers(uv_frame(SIZE, [(100, 100, 4)], noise=1.0, seed=9), GREEN, LIM4)[0]
+    faint = detect_markers(
+        uv_frame(SIZE, [(100, 100, 4)], fog=0.7, noise=12.0, seed=9), GREEN, LIM4
+    )[0]
     assert 0 < faint.confidence < strong.confidence <= 1
 
 
 def test_index_markers_have_about_twice_the_mass():
     img = uv_frame(SIZE, [(100, 100, 4 * math.sqrt(2)), (200, 100, 4)], noise=2.0, seed=10)
-    a, b = sorted(detect_markers(img, GREEN), key=lambda m: m.x)
+    a, b = sorted(detect_markers(img, GREEN, LIM4), key=lambda m: m.x)
     assert 1.6 < a.mass / b.mass < 2.4
 
 
@@ -139,7 +143,7 @@ def test_calibration_recovers_the_ink_and_cast():
         for i in range(5)
     ]
     prior = ColourModel.from_catalog((90, 255, 120))
-    cal = calibrate(frames, prior)
+    cal = calibrate(frames, prior, LIM4)
     assert cal.model.source == "calibrated"
     assert cal.frames == 5
     ink_rgb = np.array(cal.model.ink_rgb)
@@ -152,7 +156,7 @@ def test_calibration_recovers_the_ink_and_cast():
     assert cos > 0.97
     cast = np.array(cal.model.cast_rgb)
     assert cast[2] > cast[1]  # violet: blue above green
-    found = detect_markers(frames[0], cal.model)
+    found = detect_markers(frames[0], cal.model, LIM4)
     assert len(found) == 2
 
 

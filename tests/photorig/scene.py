@@ -118,6 +118,7 @@ class PhotoRig:
             )
             for _ in range(scene.glare_spots)
         ]
+        self._glare: np.ndarray | None = None
         n = 100000
         self.hidden_blocks = rng.random(n // 30 + 1) < scene.hidden_fraction
         self.mixed = rng.random(n) < scene.mixed_fraction
@@ -172,7 +173,6 @@ class PhotoRig:
         acc_a = np.zeros(img.shape[:2], np.float32)
         glow = np.zeros(img.shape[:2], np.float32)
         rm = s.marker_radius_px
-        yy, xx = np.mgrid[0 : s.height, 0 : s.width].astype(np.float32)
         for t in times:
             cx, cy = self.centre(t)
             M = np.zeros((2, 3))
@@ -183,15 +183,22 @@ class PhotoRig:
             acc += lay * al[..., None]
             acc_a += al
             mx, my = self.marker_at(t)
+            # the marker's neighbourhood only (halo: 2 rm sigma, negligible beyond 8 rm)
+            k = int(math.ceil(8 * rm)) + 2
+            x0, y0 = max(0, int(mx) - k), max(0, int(my) - k)
+            x1, y1 = min(s.width, int(mx) + k + 1), min(s.height, int(my) + k + 1)
+            if x1 <= x0 or y1 <= y0:
+                continue
+            yy, xx = np.mgrid[y0:y1, x0:x1].astype(np.float32)
             d = np.hypot(xx - mx, yy - my)
             if hidden:
                 tape = (np.abs(xx - mx) <= 1.6 * rm) & (np.abs(yy - my) <= 1.6 * rm)
-                glow -= tape.astype(np.float32)  # marks the tape (negative = tape)
+                glow[y0:y1, x0:x1] -= tape.astype(np.float32)  # negative marks the tape
             else:
                 g = np.clip(rm + 0.5 - d, 0, 1)
                 if s.halo:
                     g = np.maximum(g, 0.35 * np.exp(-0.5 * (d / (2.0 * rm)) ** 2))
-                glow += g
+                glow[y0:y1, x0:x1] += g
         n = len(times)
         acc_a /= n
         acc /= n
@@ -211,9 +218,7 @@ class PhotoRig:
     def _nuisance(self, img: np.ndarray, seq: int) -> np.ndarray:
         s = self.s
         if self.glare:
-            yy, xx = np.mgrid[0 : s.height, 0 : s.width].astype(np.float32)
-            for gx, gy, gr, ga in self.glare:
-                img = img + ga * np.exp(-0.5 * ((xx - gx) ** 2 + (yy - gy) ** 2) / gr**2)[..., None]
+            img = img + self._glare_field()
         img = np.clip(img, 0, 255)
         if s.haze > 0:
             img = img * (1 - s.haze) + s.haze * 200.0
@@ -222,6 +227,16 @@ class PhotoRig:
             rng = np.random.default_rng((s.seed, seq))
             img = img + rng.normal(0, s.noise_sigma, img.shape).astype(np.float32)
         return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+    def _glare_field(self) -> np.ndarray:
+        if self._glare is None:
+            s = self.s
+            yy, xx = np.mgrid[0 : s.height, 0 : s.width].astype(np.float32)
+            field = np.zeros((s.height, s.width), np.float32)
+            for gx, gy, gr, ga in self.glare:
+                field += ga * np.exp(-0.5 * ((xx - gx) ** 2 + (yy - gy) ** 2) / gr**2)
+            self._glare = field[..., None]
+        return self._glare
 
     def frame(self, seq: int) -> Frame:
         s = self.s
