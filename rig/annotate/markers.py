@@ -256,25 +256,28 @@ def local_maps(
         # by a JPEG chroma block: its ringing around a clipped spot carries no ink either
         clipped = cv2.dilate(clipped.astype(np.uint8), np.ones((11, 11), np.uint8)).astype(bool)
         m = np.where(clipped, 0.0, m).astype(np.float32)
-    n_ann = _box(m, outer) - _box(m, inner)
-    fm = f * m
-    bg = (_box(fm, outer) - _box(fm, inner)) / np.maximum(n_ann, 1.0)
+    # annulus sums of four planes at once: the mask, f, s and s^2 (mask pixels only)
+    sm = s * m
+    planes = cv2.merge([m, f * m, sm, sm * s])
+    ann = _box(planes, outer) - _box(planes, inner)
+    n_ann = ann[..., 0]
+    inv = 1.0 / np.maximum(n_ann, 1.0)
+    bg = ann[..., 1] * inv
     # the spread of the smoothed score over the same annulus: mean absolute deviation, so
     # that a neighbouring marker in it (a ring of nine) raises it linearly, not squared
     dev = np.abs(f - bg) * m
-    noise = 1.25 * (_box(dev, outer) - _box(dev, inner)) / np.maximum(n_ann, 1.0)
+    noise = 1.25 * (_box(dev, outer) - _box(dev, inner)) * inv
     noise = np.maximum(noise, NOISE_FLOOR)
     z = (f - bg) / noise
     # and the raw score's peak (3x3) over the raw spread on the annulus
-    sm = s * m
-    bs = (_box(sm, outer) - _box(sm, inner)) / np.maximum(n_ann, 1.0)
-    vs = (_box(sm * s, outer) - _box(sm * s, inner)) / np.maximum(n_ann, 1.0) - bs * bs
+    bs = ann[..., 2] * inv
+    vs = ann[..., 3] * inv - bs * bs
     zr = (cv2.dilate(s, np.ones((3, 3), np.uint8)) - bs) / np.maximum(
         np.sqrt(np.maximum(vs, 0.0)), SPREAD_FLOOR
     )
-    # a surround cut by the image's or the mask's edge to under 65 % says too little
+    # a surround cut by the image's or the mask's edge to under half says too little
     full = float((2 * outer + 1) ** 2 - (2 * inner + 1) ** 2)
-    off = (m == 0) | (n_ann < 0.65 * full)
+    off = (m == 0) | (n_ann < 0.5 * full)
     z[off] = 0
     z[zr < K_RAW_MAP] = 0
     return LocalMaps(s, f, bg, noise, z, inner, outer)

@@ -179,7 +179,8 @@ def _clusters(
 
 
 MAX_DISHES = 6  # seed clusters checked for a dish silhouette per frame, strongest first
-SILHOUETTE_GROW = 0.04  # of the dish radius, plus 2 px: motion between the white and UV frame
+SILHOUETTE_GROW = 0.1  # of the dish radius, plus 2 px: motion between the white and UV frame,
+# and a surround for the rim markers
 
 
 def _markers_in(
