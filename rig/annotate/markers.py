@@ -434,7 +434,7 @@ def _measure(
         x=cx,
         y=cy,
         area=area,
-        mass=float(np.clip(c[own], 0, None).sum()),
+        mass=msum,  # the centroid weights: size and brightness (index markers ~2x)
         peak=cp,
         major_px=4.0 * math.sqrt(l1),
         minor_px=4.0 * math.sqrt(l2),
