@@ -343,12 +343,14 @@ def _measure(
 ) -> Marker | None:
     """The blob at a peak of z: extent, hue check, centroid, moments."""
     hh, ww = lm.s.shape
-    R = lm.inner
+    # the surround: a band just outside the annulus' inner edge (mask pixels only), its level
+    # fitted as a plane so that shading and a halo on a sloped surface do not pull the
+    # centroid. The band starts where the detection annulus does: inside it, an index
+    # marker (1.4x the radius) and its blur would be fitted as surround and lose mass
+    R = lm.inner + max(2, lm.inner // 3)
     x0, y0, x1, y1 = max(0, px - R), max(0, py - R), min(ww, px + R + 1), min(hh, py + R + 1)
-    # the surround: the window's outer band (mask pixels only), its level fitted as a plane
-    # so that shading and a halo on a sloped surface do not pull the centroid
     yy_, xx_ = np.mgrid[y0 - py : y1 - py, x0 - px : x1 - px]
-    ann = np.maximum(np.abs(yy_), np.abs(xx_)) >= R - max(2, R // 3)
+    ann = np.maximum(np.abs(yy_), np.abs(xx_)) >= lm.inner
     if mask is not None:
         ann &= mask[y0:y1, x0:x1] > 0
     sw = lm.s[y0:y1, x0:x1]
@@ -460,10 +462,11 @@ class Calibration:
 def calibrate(
     frames_bgr: Iterable[np.ndarray],
     prior: ColourModel,
-    limits: MarkerLimits | None = None,
+    limits: MarkerLimits | Sequence[MarkerLimits | None] | None = None,
 ) -> Calibration:
     """Refine the colour model from UV frames of a session, from confirmed marker blobs
-    only (found by the local detector with the prior, area within `limits`).
+    only (found by the local detector with the prior, area within `limits`: one for every
+    frame, or a sequence with each frame's own; None assumes `default_radius`).
 
     Each blob gives one vote: the unit chroma of its glowing core (the ink's own colour
     where it glows fully). Haze scales a chroma and glare adds grey, neither turns it, so
@@ -474,11 +477,12 @@ def calibrate(
     votes: list[np.ndarray] = []
     casts: list[np.ndarray] = []
     n_frames = n_pix = 0
-    for img in frames_bgr:
+    for i, img in enumerate(frames_bgr):
         n_frames += 1
         casts.append(np.median(img[::4, ::4].reshape(-1, 3).astype(np.float64), axis=0)[::-1])
-        r = limits.radius() if limits is not None else default_radius(img.shape[1])
-        for mk in detect_markers(img, prior, limits):
+        lim = limits if limits is None or isinstance(limits, MarkerLimits) else limits[i]
+        r = lim.radius() if lim is not None else default_radius(img.shape[1])
+        for mk in detect_markers(img, prior, lim):
             x, y = int(round(mk.x)), int(round(mk.y))
             rr = int(math.ceil(r))
             y0, y1, x0, x1 = max(0, y - rr), y + rr + 1, max(0, x - rr), x + rr + 1

@@ -17,7 +17,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -92,17 +92,23 @@ class SessionRun:
         self.st = SessionStats(info.path, info.name, warnings=list(info.warnings))
         colour = ColourModel.from_catalog(info.dish.ink_rgb)
         light = LightModel()
+        self.cam = info.camera
+        self.maker = JobMaker.for_session(
+            info.dish, colour, pose, opts.want_tight, opts.marker_radius_mm
+        )
         if opts.calibrate:
-            cal = calibrate_session(reader, colour, opts.calibrate_frames, opts.light == "image")
+            # calibration searches at the marker size detection uses (catalog mm, height)
+            cam, maker = self.cam, self.maker
+            sizes = (lambda h: maker.limits(cam, h)) if cam is not None else None
+            cal = calibrate_session(
+                reader, colour, opts.calibrate_frames, opts.light == "image", sizes
+            )
             colour, light = cal.colour, cal.light
+            self.maker = replace(self.maker, colour=colour)
             self.st.models["calibration"] = cal.info
         self.st.models["colour"] = colour.to_dict()
         self.st.models["light"] = light.to_dict()
         self.checker = LightChecker(light)
-        self.maker = JobMaker.for_session(
-            info.dish, colour, pose, opts.want_tight, opts.marker_radius_mm
-        )
-        self.cam = info.camera
         self.dedup = Deduper(opts.dedup)
         self.stream = FrameStream(reader)
         self.lights = FrameLights(ex, self.checker)

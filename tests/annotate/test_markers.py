@@ -163,3 +163,17 @@ def test_calibration_recovers_the_ink_and_cast():
 def test_calibration_without_frames_keeps_the_prior():
     cal = calibrate([], GREEN)
     assert cal.model == GREEN and "no UV frames" in cal.note
+
+
+@pytest.mark.parametrize("r", [2.2, 3.0, 4.0])
+def test_index_marker_weighs_about_twice_a_normal_one(r):
+    # keypoints orient the ring by the index marker's mass (twice the area): the surround
+    # the blob is measured against must lie outside an index marker, and real markers are
+    # up to ~1.3x the expected radius (the limits' mean over the dish's height, blur)
+    rn = 1.3 * r
+    pts = [(100.0, 120.0, rn), (100.0 + 8 * r, 120.0, rn * math.sqrt(2.0))]
+    img = uv_frame(SIZE, pts, noise=2.0, quality=90, seed=5)
+    found = detect_markers(img, GREEN, MarkerLimits.for_scale(1.0, r))
+    assert len(found) == 2
+    normal, index = nearest(found, *pts[0][:2]), nearest(found, *pts[1][:2])
+    assert 1.6 <= index.mass / normal.mass <= 2.6

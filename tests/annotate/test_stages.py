@@ -219,3 +219,24 @@ def test_exporter_writes_every_file_of_a_kept_label_and_the_summary_adds_up(tmp_
     assert summary["pairs_seen"] == 2 == summary["pairs_kept"] + summary["pairs_dropped"]
     assert summary["split_fractions"] == {"train": 0.0, "val": 1.0}
     assert summary["timing"]["pairs_per_s"] == 1.0 and summary["task"] == "pose"
+
+
+def test_calibrate_searches_at_the_marker_size_of_each_frames_height(grasp_session):
+    # --calibrate must detect at the size detection uses, not at a guess from the width
+    from rig.annotate.source import session_info
+
+    info, reader = session_info(grasp_session, "g")
+    assert info.camera is not None
+    maker = JobMaker.for_session(
+        info.dish, ColourModel.from_catalog(info.dish.ink_rgb), False, True, 3.0
+    )
+    heights: list[float | None] = []
+
+    def sizes(h):
+        heights.append(h)
+        return maker.limits(info.camera, h)
+
+    cal = calibrate_session(reader, maker.colour, 20, limits=sizes)
+    assert len(heights) == cal.info["frames"] == 20
+    assert all(h is not None and h > 0 for h in heights)  # the guide's recorded height
+    assert cal.info["blobs"] >= 10
