@@ -270,6 +270,7 @@ def process_pair(job: PairJob) -> PairOutput:
             job.dish_radius_px,
             full,
             core=core,
+            first=out.silhouette.fit,
         )
         if t.box is not None:
             t = replace(t, box=contain_points(t.box, seeds_, job.width, job.height))
