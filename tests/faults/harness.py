@@ -304,7 +304,7 @@ def run_scenario(
     kind: str,
     target: str,
     fault: str,
-    seconds: float = 5.0,
+    seconds: float = 8.0,  # long enough that a fault at ~2-4 s is judged before the end
     fault_after_s: float = 1.0,
     down_s: float = 1.0,
 ) -> Outcome:
