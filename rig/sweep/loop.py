@@ -167,33 +167,9 @@ def run_sweep(
     capture = Capture(
         rig, lights, motion, log, Progress(), FrameLabeller(lights.switches, RowCheck())
     )
-    tracking = (
-        Tracking(
-            cfg,
-            dish,
-            robot,
-            rig.robot.axle_mm,
-            robot.has_tilt and rig.tilt is not None,
-            motion.odometry.pose,
-            sink,
-            deterministic=sim,
-        )
-        if track
-        else None
-    )
+    tracking = _tracking(cfg, dish, robot, rig, motion, sink, sim) if track else None
     capture.tracking = tracking
-    outage = OutageControl(
-        rig,
-        capture.motion,
-        log,
-        HealthCheck(Limits.from_config(cfg)),
-        None if sim else Reopener(rig, cfg, robot),
-        cfg.sweep.reconnect_s,
-        cfg.health.reconnect_after_s,
-    )
-    capture.admit = outage.admit
-    # real time only: a simulated camera cannot stall, and its clock is virtual
-    watchdog = None if sim else CameraWatchdog(outage)
+    outage, watchdog = _health(cfg, robot, rig, capture, sim)
     stopped_by = "limit"
     error: BaseException | None = None
     try:
@@ -234,6 +210,46 @@ def run_sweep(
     if error is not None:
         raise SweepFailed(result, error) from error
     return result
+
+
+def _tracking(
+    cfg: RigConfig,
+    dish: Dish,
+    robot: RobotConfig,
+    rig: Rig,
+    motion: MotionProgram,
+    sink: Sink,
+    sim: bool,
+) -> Tracking:
+    """The dish tracker and the fused pose beside the loop (rig.sweep.tracking)."""
+    return Tracking(
+        cfg,
+        dish,
+        robot,
+        rig.robot.axle_mm,
+        robot.has_tilt and rig.tilt is not None,
+        motion.odometry.pose,
+        sink,
+        deterministic=sim,
+    )
+
+
+def _health(
+    cfg: RigConfig, robot: RobotConfig, rig: Rig, capture: Capture, sim: bool
+) -> tuple[OutageControl, CameraWatchdog | None]:
+    """The health step's gate on every frame, and the camera watchdog."""
+    outage = OutageControl(
+        rig,
+        capture.motion,
+        capture.log,
+        HealthCheck(Limits.from_config(cfg)),
+        None if sim else Reopener(rig, cfg, robot),
+        cfg.sweep.reconnect_s,
+        cfg.health.reconnect_after_s,
+    )
+    capture.admit = outage.admit
+    # real time only: a simulated camera cannot stall, and its clock is virtual
+    return outage, None if sim else CameraWatchdog(outage)
 
 
 def _stop_light_control(lights: LightControl) -> None:
