@@ -21,7 +21,6 @@ import argparse
 import base64
 import json
 import math
-import subprocess
 import sys
 import tempfile
 import time
@@ -33,6 +32,9 @@ from mcap.reader import make_reader
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from bench_annotate import sweep  # noqa: E402  (one way to run a sim sweep for the benchmarks)
 
 from rig.annotate import tasks  # noqa: E402
 from rig.annotate.boxes import iou  # noqa: E402
@@ -223,29 +225,7 @@ def sim_session(work: Path, dish: str, bg: str, sim: dict[str, Any], frames: int
             "guide": {},
         },
     )
-    out = d / "session.mcap"
-    rig = Path(sys.executable).parent / "rig"
-    p = subprocess.run(
-        [
-            str(rig),
-            "sweep",
-            "--sim",
-            "--config",
-            str(cfg),
-            "--dish",
-            dish,
-            "--frames",
-            str(frames),
-            "--out",
-            str(out),
-            "--force",
-        ],
-        capture_output=True,
-        text=True,
-    )
-    if p.returncode != 0:
-        raise SystemExit(f"sweep failed: {p.stderr}")
-    return out
+    return sweep(cfg, dish, frames, d / "session.mcap")[0]
 
 
 def row(name: str, r: dict[str, Any]) -> str:
