@@ -1,14 +1,16 @@
 """Emulated devices on loopback, so the whole rig runs with its real drivers and
 no hardware: e-puck2 (Wi-Fi packets on TCP), kh4server (pty), GRBL (pty), the
 tilt firmware itself (TCP, fake servos and IMU), the USB hub (the fake pyusb
-backend) and a camera replaying simulated frames in real time.
+backend) and a camera rendering the emulated rig in real time.
 
-The camera replays the twin world driven along the coverage path, rendered once
-under white light and once under UV; each frame delivered is blended row by row
-from the two by emulated LEDs that watch the fake hub's port power (with the
-`[sim]` LED latency and jitter), so light switching, mixed frames and
-`rig lights calibrate` behave as on a rig. It shows the coverage path, not the
-emulated robot, so it does not close the loop between robot and image.
+The emulators share one twin world (rig.twin): the wheel speeds the robot
+emulator is sent move the dish (with the `[sim]` wheel slip, if any), GRBL's
+carriage sets the camera height, the tilt firmware's fake servos tilt the
+platform, and the camera (`twin://`) renders that world at its fps, each frame
+lit row by row by emulated LEDs that watch the fake hub's port power (with the
+`[sim]` LED latency and jitter). So a sweep's tracker sees the dish where the
+emulated robot put it, exactly as on a rig. `camera="replay"` keeps the older
+camera instead: frames pre-rendered along a coverage path, replayed from files.
 """
 
 from __future__ import annotations
@@ -23,14 +25,19 @@ import cv2
 import numpy as np
 
 from rig.config import RigConfig
+from rig.twin.feeds import feed_guide, feed_robot
 
 
 @dataclass
 class EmulatedRig:
     cfg: RigConfig
     workdir: Path
-    replay_frames: int = 120
+    replay_frames: int = 120  # camera="replay" only
     separate: bool = False  # each robot and guide emulator in a process of its own
+    dish: str | None = None  # the dish in the twin world (default: the catalog's first)
+    truth: Path | None = None  # the twin camera appends each frame's truth here
+    camera: str = "twin"  # or "replay"
+    world: Any = None  # a TwinPublisher to the twin world's process (camera="twin")
     urls: dict[str, str] = field(default_factory=dict)  # config key -> URL
     pids: dict[str, int] = field(default_factory=dict)  # config key -> emulator process
     _stack: contextlib.ExitStack = field(default_factory=contextlib.ExitStack)
@@ -50,6 +57,7 @@ class EmulatedRig:
         from rig.tiltplatform.emulator import TiltEmulator
 
         cfg = self.cfg
+        twin_url = self._start_world() if self.camera == "twin" else None
         for r in cfg.robots:
             if self.separate:
                 break
@@ -61,6 +69,8 @@ class EmulatedRig:
                 emu = Kh4Emulator()
                 self._stack.callback(emu.close)
                 self.urls[f"robots.{r.name}.url"] = emu.serve_pty()
+            if self.world is not None:
+                feed_robot(r.kind, emu.model, self.world, r.name)
         from rig.guide.setup import plan
 
         g = cfg.guide
@@ -70,25 +80,59 @@ class EmulatedRig:
         if not g.home_on_connect:
             settings.update({22: 0.0, 20: 0.0})
         if self.separate:
-            self._start_processes(settings)
+            self._start_processes(settings, twin_url)
         else:
             start = 0.0 if g.home_on_connect else -g.travel_mm
-            grbl = GrblEmulator(settings, start_z_mm=start).start()
+            grbl = GrblEmulator(settings, start_z_mm=start)
+            if self.world is not None:
+                feed_guide(grbl, self.world)
+            grbl.start()
             self._stack.callback(grbl.close)
             self.urls["guide.url"] = grbl.url
         if cfg.tilt is not None:
-            tilt = TiltEmulator(log_path=self.workdir / "tiltfw.log")
+            tilt = TiltEmulator(
+                log_path=self.workdir / "tiltfw.log",
+                on_plant=self.world.tilt if self.world is not None else None,
+            )
             self.urls["tilt.url"] = tilt.start()
             self._stack.callback(tilt.stop)
             if tilt._proc is not None:
                 self.pids["tilt.url"] = tilt._proc.pid
         self.urls["lights.url"] = "fakehub://1-1"
-        self.urls["camera.url"] = self._render_replay()
+        if twin_url is not None:
+            self.urls["camera.url"] = twin_url
+        else:
+            self.urls["camera.url"] = self._render_replay()
 
-    def _start_processes(self, grbl_settings: dict[int, float]) -> None:
+    def _start_world(self) -> str:
+        """The twin world's server in a process of its own (`python -m rig.twin`), and
+        a publisher to it for the emulators of this process; returns its URL."""
+        import subprocess
+        import sys
+
+        from rig.twin.bus import TwinPublisher
+
+        argv = [sys.executable, "-m", "rig.twin", "--config", str(Path(self.cfg.path).resolve())]
+        argv += ["--exit-on-stdin-eof"]
+        if self.dish:
+            argv += ["--dish", self.dish]
+        if self.truth is not None:
+            argv += ["--truth", str(Path(self.truth).resolve())]
+        proc = subprocess.Popen(argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        self._stack.callback(_terminate, proc)
+        assert proc.stdout is not None
+        url = proc.stdout.readline().strip()
+        if not url.startswith("twin://"):
+            raise RuntimeError("the twin world did not start (see its message above)")
+        self.pids["camera.url"] = proc.pid
+        self.world = TwinPublisher(url)
+        self._stack.callback(self.world.close)
+        return url
+
+    def _start_processes(self, grbl_settings: dict[int, float], twin_url: str | None) -> None:
         """`python -m rig.emulate_proc` per robot and for the guide, ptys behind
         stable symlinks in the work folder, so each can be killed, frozen and
-        restarted at the same URL."""
+        restarted at the same URL; each reports to the twin world's server."""
         import subprocess
         import sys
 
@@ -100,6 +144,11 @@ class EmulatedRig:
         grbl = ["grbl", "--link", str(self.workdir / "grbl")]
         grbl += [f"--set={n}={v}" for n, v in grbl_settings.items()]
         jobs["guide.url"] = grbl + ([] if g.home_on_connect else ["--no-homing"])
+        for r in self.cfg.robots:
+            jobs[f"robots.{r.name}.url"] += ["--name", r.name]
+        if twin_url is not None:
+            for argv in jobs.values():
+                argv += ["--twin", twin_url]
         for key, argv in jobs.items():
             proc = subprocess.Popen(
                 [sys.executable, "-m", "rig.emulate_proc", *argv],

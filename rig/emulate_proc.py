@@ -10,7 +10,9 @@ with every pty, so `--link` keeps a stable symlink to it (as udev does for
 /dev/rfcomm0 or a /dev/serial/by-id name): a restarted emulator is found at
 the same URL. `--motion-log FILE` appends each wheel speed change of a robot
 emulator as a JSON line {"t": monotonic s, "left": .., "right": ..}, which is
-how the fault suite times a stop.
+how the fault suite times a stop. `--twin twin://HOST:PORT` reports what the
+emulator physically drives (a robot's wheel speeds, under `--name`; the guide's
+carriage height) to the twin world of `rig emulate` (rig.twin).
 """
 
 from __future__ import annotations
@@ -46,12 +48,21 @@ def _link(path: str, target: str) -> None:
 
 def serve(args: argparse.Namespace) -> tuple[str, Any]:
     log = open(args.motion_log, "a", encoding="utf-8") if args.motion_log else None  # noqa: SIM115
+    twin = None
+    if args.twin:
+        from rig.twin.bus import TwinPublisher
+
+        twin = TwinPublisher(args.twin)
     if args.kind == "epuck2":
         from rig.robots.epuck2.emulator import Epuck2Emulator, Epuck2Model
 
         model = Epuck2Model()
         if log is not None:
             model.speed_log = _LoggedChanges(log)
+        if twin is not None:
+            from rig.twin.feeds import feed_epuck2
+
+            feed_epuck2(model, twin, args.name)
         emu: Any = Epuck2Emulator(model)
         return emu.serve_tcp("127.0.0.1", args.port), emu
     if args.kind == "khepera4":
@@ -60,6 +71,10 @@ def serve(args: argparse.Namespace) -> tuple[str, Any]:
         kmodel = Kh4Model()
         if log is not None:
             kmodel.motor_log = _LoggedChanges(log)
+        if twin is not None:
+            from rig.twin.feeds import feed_khepera4
+
+            feed_khepera4(kmodel, twin, args.name)
         emu = Kh4Emulator(kmodel)
         url = emu.serve_pty()
     else:
@@ -72,7 +87,10 @@ def serve(args: argparse.Namespace) -> tuple[str, Any]:
         if args.no_homing:
             settings.update({22: 0.0, 20: 0.0})
         start = -args.travel if args.no_homing else 0.0
-        emu = GrblEmulator(settings, start_z_mm=start).start()
+        emu = GrblEmulator(settings, start_z_mm=start)
+        if twin is not None:
+            emu.on_position = twin.guide
+        emu.start()
         url = emu.url
     if args.link:
         path, _, query = url.removeprefix("serial://").partition("?")
@@ -87,6 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--port", type=int, default=0, help="TCP port (epuck2; 0: any free one)")
     p.add_argument("--link", help="stable symlink to the pty (khepera4, grbl)")
     p.add_argument("--motion-log", help="append wheel speed changes here (robots)")
+    p.add_argument("--twin", help="report to this twin world (twin://HOST:PORT of rig emulate)")
+    p.add_argument("--name", default="robot", help="the robot's name in the config (--twin)")
     p.add_argument("--travel", type=float, default=300.0, help="GRBL $132, mm")
     p.add_argument("--rate", type=float, default=1380.0, help="GRBL $112, mm/min")
     p.add_argument("--no-homing", action="store_true", help="GRBL $22=0 $20=0")

@@ -19,6 +19,8 @@
       ?uv=/data/uv/*.png       the same frames under UV: each frame is blended row by
                                row by the emulated LEDs on a fakehub:// hub
       ?led_latency_ms=L&led_jitter_ms=J   those LEDs' latency and jitter (σ)
+    twin://127.0.0.1:PORT      the emulated rig's camera (`rig emulate`): the twin
+                               world the emulators move, rendered in real time
 
 `camera.zed_left_eye = true` makes either source expect a side-by-side frame
 twice `camera.width` wide and keep the left half. Frames are CapturedFrame
@@ -36,6 +38,7 @@ if TYPE_CHECKING:
     from rig.camera.replay import FileCamera
     from rig.clock import Clock
     from rig.config import CameraConfig
+    from rig.twin.camera import TwinCamera
 
 _OPENCV_OPTIONS = {"api", "stamp", "fourcc"}
 _FILE_OPTIONS = {
@@ -50,7 +53,9 @@ _FILE_OPTIONS = {
 }
 
 
-def open_camera(cfg: CameraConfig, clock: Clock | None = None) -> OpenCvCamera | FileCamera:
+def open_camera(
+    cfg: CameraConfig, clock: Clock | None = None
+) -> OpenCvCamera | FileCamera | TwinCamera:
     from rig.camera.frame import STAMPS
     from rig.clock import SystemClock
     from rig.devices import DeviceError
@@ -103,6 +108,11 @@ def open_camera(cfg: CameraConfig, clock: Clock | None = None) -> OpenCvCamera |
         if fourcc is not None and len(fourcc) != 4:
             raise DeviceError(f"camera {url}: fourcc={fourcc!r} must be 4 characters")
         return OpenCvCamera(url, source, cfg, clock, api=api, stamp=stamp, fourcc=fourcc)
+    if parts.scheme == "twin":
+        check(set())
+        from rig.twin.camera import TwinCamera
+
+        return TwinCamera(url, cfg, clock)
     if parts.scheme == "file":
         check(_FILE_OPTIONS)
         from rig.camera.replay import FileCamera
@@ -146,7 +156,8 @@ def open_camera(cfg: CameraConfig, clock: Clock | None = None) -> OpenCvCamera |
             led_jitter_s=led[1],
         )
     raise DeviceError(
-        f"camera {url}: expected opencv://INDEX, opencv:///dev/videoN or file:///PATH"
+        f"camera {url}: expected opencv://INDEX, opencv:///dev/videoN, file:///PATH "
+        "or twin://HOST:PORT"
     )
 
 

@@ -58,6 +58,12 @@ class GrblEmulator:
         self._muted = False
         self.opens = 0  # how many times a client opened the port (each one a reset)
         self.received = bytearray()  # everything the driver sent, for assertions
+        # told (t, z) of the carriage's physical height above its lowest point as it
+        # moves (every `report_s`, and where it stops): the camera height in the
+        # emulated rig's twin world (rig.twin)
+        self.on_position: Callable[[float, float], None] | None = None
+        self.report_s = 0.01
+        self._reported: tuple[float, float] | None = None
 
     @property
     def url(self) -> str:
@@ -155,6 +161,7 @@ class GrblEmulator:
                         self._connected = False
                     self.machine.tick(now)
                     self.machine.take_output()
+                    self._report(now)
                     time.sleep(self._tick_s)  # POLLHUP polls return at once
                     continue
                 if not self._connected:
@@ -168,6 +175,18 @@ class GrblEmulator:
                 else:
                     self.machine.tick(now)
                 self._write(self.machine.take_output())
+                self._report(now)
+
+    def _report(self, now: float) -> None:
+        if self.on_position is None:
+            return
+        m = self.machine
+        z = m.p + m.physical_travel_mm
+        last = self._reported
+        due = last is None or (z != last[1] and (now - last[0] >= self.report_s or m.v == 0.0))
+        if due:
+            self._reported = (now, z)
+            self.on_position(now, z)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -6,14 +6,17 @@ real driver sends real hub class requests and the fake hub's port power follows.
 `latency` (plus Gaussian jitter) after each change, the way VBUS rise and the LED
 driver delay a real one; the replay camera (rig.camera.replay, `uv=` option)
 blends its white-lit and UV-lit images row by row by these lights through its
-rolling shutter. So `rig lights calibrate` and the phase-locked sweep can be run
-against the emulators with a latency they were not told.
+rolling shutter; the twin camera (rig.twin) tells its server of each change of
+the ports' power, and the server's `EmulatedLeds` lights the twin world with it.
+So `rig lights calibrate` and the phase-locked sweep can be run against the
+emulators with a latency they were not told.
 """
 
 from __future__ import annotations
 
 import math
 import threading
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -40,6 +43,8 @@ class EmulatedLeds:
         self._rng = np.random.default_rng(seed)
         self._lock = threading.Lock()
         self.events: list[tuple[float, Light]] = [(-math.inf, Light.OFF)]
+        # told (t, light) of each change of the ports' power (before the latency)
+        self.on_power: Callable[[float, Light], None] | None = None
 
     def attach(self, lights: Any) -> bool:
         """Watch the fake hub behind `lights` (an opened fakehub:// UsbHubLights);
@@ -59,12 +64,20 @@ class EmulatedLeds:
         light = Light.UV if uv and not white else Light.WHITE if white and not uv else Light.OFF
         if white and uv:
             light = Light.WHITE  # both lit: white swamps the violet cast
+        self.switch(self.clock.now(), light)
+
+    def switch(self, t_power: float, light: Light) -> None:
+        """The ports' power changed at `t_power` to give `light`: it is seen after
+        the latency (and jitter). The twin camera's server is told of the changes by
+        its client this way (rig.twin)."""
         jitter = float(self._rng.normal(0.0, self.jitter_s)) if self.jitter_s > 0 else 0.0
-        t = self.clock.now() + max(0.0, self.latency_s + jitter)
+        t = t_power + max(0.0, self.latency_s + jitter)
         with self._lock:
             t = max(t, self.events[-1][0])
             if light != self.events[-1][1]:
                 self.events.append((t, light))
+        if self.on_power is not None:
+            self.on_power(t_power, light)
 
     def row_weights(
         self, t0: float, exposure_s: float, readout_s: float, rows: int

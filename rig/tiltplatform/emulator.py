@@ -17,7 +17,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import IO
@@ -54,7 +54,11 @@ class TiltEmulator:
         python: str = sys.executable,
         startup_timeout_s: float = 10.0,
         log_path: Path | None = None,
+        on_plant: Callable[[float, float, float, float], None] | None = None,
     ) -> None:
+        """`on_plant(t, tilt_deg, direction_deg, heave_mm)` is told the fake platform's
+        true pose as it moves (the firmware's `--fake-report-pose`), on a thread of
+        its own: what tilts the dish in the emulated rig's twin world (rig.twin)."""
         self._host = host
         self._port = port
         self._watchdog_s = watchdog_s
@@ -68,6 +72,7 @@ class TiltEmulator:
         self._drain: threading.Thread | None = None
         self.url = ""
         self.ready: dict[str, object] = {}
+        self._on_plant = on_plant
 
     def command(self) -> list[str]:
         cmd = [self._python, "-m", "tiltfw", "--fake-hardware", "--exit-on-stdin-eof"]
@@ -75,6 +80,8 @@ class TiltEmulator:
         cmd += ["--port", str(self._port)]
         if self._watchdog_s is not None:
             cmd += ["--watchdog-s", str(self._watchdog_s)]
+        if self._on_plant is not None:
+            cmd += ["--fake-report-pose"]
         return cmd + self._extra
 
     def start(self) -> str:
@@ -101,7 +108,7 @@ class TiltEmulator:
             env=env,
         )
         try:
-            line = self._read_ready_line()
+            line, rest = self._read_ready_line()
         except BaseException:
             self.stop()
             raise
@@ -109,12 +116,15 @@ class TiltEmulator:
         self.url = str(self.ready["url"])
         assert self._proc.stdout is not None
         self._drain = threading.Thread(
-            target=_drain, args=(self._proc.stdout,), name="tiltfw-stdout", daemon=True
+            target=_drain,
+            args=(self._proc.stdout, rest, self._on_plant),
+            name="tiltfw-stdout",
+            daemon=True,
         )
         self._drain.start()
         return self.url
 
-    def _read_ready_line(self) -> bytes:
+    def _read_ready_line(self) -> tuple[bytes, bytes]:
         proc = self._proc
         assert proc is not None and proc.stdout is not None
         deadline = time.monotonic() + self._startup_timeout_s
@@ -137,7 +147,8 @@ class TiltEmulator:
                         f"(command: {' '.join(self.command())})"
                     )
                 buf += chunk
-        return buf.split(b"\n", 1)[0]
+        line, _, rest = buf.partition(b"\n")
+        return line, rest
 
     @property
     def running(self) -> bool:
@@ -180,9 +191,36 @@ class TiltEmulator:
         self.stop()
 
 
-def _drain(stream: IO[bytes]) -> None:
+def _drain(
+    stream: IO[bytes],
+    rest: bytes,
+    on_plant: Callable[[float, float, float, float], None] | None,
+) -> None:
+    """Reads the firmware's stdout to its end (an unread pipe would block it),
+    handing the fake platform's pose reports to `on_plant`."""
+    fd = stream.fileno()
+    buf = rest
     try:
-        while stream.read(4096):
-            pass
+        while True:
+            *lines, buf = buf.split(b"\n")
+            for line in lines:
+                if on_plant is not None:
+                    _plant(line, on_plant)
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                return
+            buf += chunk
     except (OSError, ValueError):
         pass
+
+
+def _plant(line: bytes, on_plant: Callable[[float, float, float, float], None]) -> None:
+    try:
+        msg = json.loads(line)
+        if msg.get("event") != "plant":
+            return
+        pose = (float(msg["t"]), float(msg["tilt_deg"]), float(msg["direction_deg"]))
+        heave = float(msg.get("heave_mm", 0.0))
+    except (ValueError, KeyError, TypeError, AttributeError):
+        return
+    on_plant(*pose, heave)

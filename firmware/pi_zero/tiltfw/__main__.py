@@ -15,13 +15,16 @@ import logging
 import pkgutil
 import signal
 import sys
+import time
 from dataclasses import replace
 
 from tiltfw import __version__
 from tiltfw.auth import SecretError, load_secret
 from tiltfw.config import ConfigError, FirmwareConfig, load_config
 from tiltfw.device import Device
+from tiltfw.fakes import FakePlant
 from tiltfw.hardware import FakeOptions, Hardware, open_fake, open_real
+from tiltfw.kinematics import Pose
 from tiltfw.server import Server
 
 log = logging.getLogger("tiltfw")
@@ -72,6 +75,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     p.add_argument("--fake-ideal", action="store_true", help="fake IMU without offsets or noise")
     p.add_argument(
+        "--fake-report-pose",
+        action="store_true",
+        help="print the fake platform's true pose to stdout as it moves, one JSON line "
+        '{"event": "plant", "t": MONOTONIC_S, "tilt_deg", "direction_deg", "heave_mm"} '
+        "each (for an emulated rig's camera)",
+    )
+    p.add_argument(
         "--exit-on-stdin-eof",
         action="store_true",
         help="for launchers (rig's emulator): level and exit when stdin reaches end of file, "
@@ -102,6 +112,21 @@ def configure(args: argparse.Namespace) -> FirmwareConfig:
     if args.control_hz is not None:
         cfg = replace(cfg, control_hz=args.control_hz)
     return cfg
+
+
+def report_pose(plant: FakePlant) -> None:
+    def out(t: float, pose: Pose) -> None:
+        line = {
+            "event": "plant",
+            "t": t,
+            "tilt_deg": pose.tilt_deg,
+            "direction_deg": pose.direction_deg,
+            "heave_mm": pose.heave_mm,
+        }
+        print(json.dumps(line), flush=True)
+
+    plant.on_pose = out
+    out(time.monotonic(), plant.pose())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -156,6 +181,8 @@ def main(argv: list[str] | None = None) -> int:
         "auth": secret is not None,
     }
     print(json.dumps(ready), flush=True)
+    if args.fake_report_pose and hw.plant is not None:
+        report_pose(hw.plant)  # after the ready line, which a launcher reads first
     log.info(
         "tiltfw %s listening on %s (servos: %s, control %s)",
         __version__,

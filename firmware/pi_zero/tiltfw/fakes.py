@@ -72,6 +72,9 @@ class FakePlant:
         self._rng = random.Random(params.seed)
         self._last_imu: tuple[float, vec.Mat3] | None = None
         self.pulses: tuple[float, ...] | None = None
+        # told (t, pose) whenever the horns move the dish: how an emulated rig's camera
+        # learns the platform's true pose (`--fake-report-pose`)
+        self.on_pose: Callable[[float, Pose], None] | None = None
 
     # --- servo side -----------------------------------------------------------------
 
@@ -106,6 +109,8 @@ class FakePlant:
                 moved = True
         if moved:
             self._pose = pose_from_horn_angles(self._horns, self.params.geometry, self._pose)
+            if self.on_pose is not None:
+                self.on_pose(t, self._pose)
 
     def pose(self) -> Pose:
         self.advance()

@@ -64,6 +64,9 @@ class Epuck2Model:
     leds: int = 0
     calibrations: int = 0
     speed_log: list[SpeedChange] = field(default_factory=list)
+    # told (t, left, right steps/s) of every change of the speeds in effect: what moves
+    # the robot in the emulated rig's twin world (rig.twin)
+    on_speed: Callable[[float, int, int], None] | None = None
     set_commands: int = 0
     _pos: list[float] = field(default_factory=lambda: [0.0, 0.0])
     _t: float | None = None
@@ -84,9 +87,12 @@ class Epuck2Model:
             self.set_commands += 1
             self.echo = (left, right)
             left, right = max(-clamp, min(clamp, left)), max(-clamp, min(clamp, right))
-            if (left, right) != (self.left, self.right):
+            changed = (left, right) != (self.left, self.right)
+            if changed:
                 self.speed_log.append(SpeedChange(self.now(), left, right))
             self.left, self.right = left, right
+            if changed and self.on_speed is not None:
+                self.on_speed(self._t if self._t is not None else self.now(), left, right)
 
     def set_steps(self, left: int, right: int) -> None:
         with self.lock:

@@ -72,6 +72,9 @@ class Kh4Model:
     left: int = 0  # speed units (pulses / 10 ms)
     right: int = 0
     motor_log: list[MotorChange] = field(default_factory=list)
+    # told (t, left, right speed units) of every change of the motors' speeds: what
+    # moves the robot in the emulated rig's twin world (rig.twin)
+    on_motor: Callable[[float, int, int], None] | None = None
     commands: int = 0
     refuse: set[str] = field(default_factory=set)  # letters answered with `$` (tests)
     _pos: list[float] = field(default_factory=lambda: [0.0, 0.0])
@@ -89,9 +92,12 @@ class Kh4Model:
     def set_motors(self, mode: str, left: int, right: int) -> None:
         with self.lock:
             self._advance()
+            moved = (left, right) != (self.left, self.right)
             if (mode, left, right) != (self.mode, self.left, self.right):
                 self.motor_log.append(MotorChange(self.now(), mode, left, right))
             self.mode, self.left, self.right = mode, left, right
+            if moved and self.on_motor is not None:
+                self.on_motor(self._t if self._t is not None else self.now(), left, right)
 
     def encoders(self) -> tuple[int, int]:
         with self.lock:

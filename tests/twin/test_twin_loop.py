@@ -1,0 +1,290 @@
+"""The emulators share one twin world, and a real-time sweep through the real
+drivers closes the loop on it: real transports throughout (TCP, ptys, the tilt
+firmware's process, the fake USB backend, the twin world's own process).
+
+Expectations come from kinematics and the pinhole model, not from the renderer:
+a dish of rim radius R whose rim plane is at z0, seen from height H, spans an
+image radius between fx·R/(H − z0) and fx·R/(H − z0 − h) (its widest ring lies
+somewhere on its height h), and a translation by dx moves its box centre by
+fx·dx/(H − z) for the same z range."""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from rig.cli import main
+from rig.clock import SystemClock
+from rig.config import load_config
+from rig.devices import DeviceError, Light
+from rig.emulate import EmulatedRig, rewrite_urls
+from rig.rig import open_device, open_real_rig
+from rig.robots.select import choose_robot, dish_base_z_mm
+from rig.session import SessionReader
+from rig.session import channels as ch
+from rig.sweep import run_sweep
+from rig.twin.bus import TwinLink
+from tests.simrig import sim_config
+
+DISH = "soup-bowl"  # on the Khepera IV, riding the tilt platform
+
+
+def _read_truth(path: Path) -> dict[float, dict]:
+    out = {}
+    for line in path.read_text().splitlines():
+        d = json.loads(line)
+        out[d["t"]] = d
+    return out
+
+
+class Twin:
+    def __init__(self, tmp: Path, separate: bool = False, dish: str = DISH) -> None:
+        cfg = load_config(sim_config(tmp, 320, 180, {"guide": {"speed_mm_s": 60, "microsteps": 8}}))
+        self.truth = tmp / "truth.jsonl"
+        self.em = EmulatedRig(cfg, tmp, separate=separate, dish=dish, truth=self.truth)
+        self.em.start()
+        path = tmp / "emulated.toml"
+        path.write_text(rewrite_urls(cfg.raw_toml, self.em.urls, catalog=cfg.catalog.path))
+        self.cfg = load_config(path)
+        self.dish = self.cfg.catalog.get(dish)
+        self.robot = choose_robot(self.dish, self.cfg.robots)
+        self.clock = SystemClock()
+
+    def open(self, kind: str):
+        sections = {"camera": self.cfg.camera, "guide": self.cfg.guide, "lights": self.cfg.lights}
+        if kind == "robot":
+            return open_device(self.robot.kind, self.robot, self.clock)
+        if kind == "tilt":
+            return open_device("tilt", self.cfg.tilt, self.clock)
+        return open_device(kind, sections[kind], self.clock)
+
+    def latest(self, camera, seconds: float = 0.3) -> dict:
+        """The truth of the newest frame read over `seconds`."""
+        end = time.monotonic() + seconds
+        frame = camera.read()
+        while time.monotonic() < end:
+            frame = camera.read()
+        for _ in range(50):  # the sensor writes the truth before it sends the frame
+            truth = _read_truth(self.truth).get(frame.t)
+            if truth is not None:
+                return truth
+            time.sleep(0.01)
+        raise AssertionError(f"no truth for the frame at t={frame.t}")
+
+    def state(self):
+        link = TwinLink(self.cfg.camera.url)
+        try:
+            return link.state()
+        finally:
+            link.close()
+
+    def geometry(self, camera_height_mm: float) -> tuple[float, float, float]:
+        """fx, and the distances from the camera to the dish's rim and top planes."""
+        fx = self.cfg.camera.intrinsics().fx
+        z0 = dish_base_z_mm(self.dish, self.robot.kind, self.robot.has_tilt)
+        return fx, camera_height_mm - z0, camera_height_mm - z0 - self.dish.height_mm
+
+    def close(self) -> None:
+        self.em.close()
+
+
+@pytest.fixture(scope="module")
+def twin(tmp_path_factory):
+    t = Twin(tmp_path_factory.mktemp("twin"))
+    yield t
+    t.close()
+
+
+def _radius_px(truth: dict) -> float:
+    x0, y0, x1, y1 = truth["box_px"]
+    return ((x1 - x0) + (y1 - y0)) / 4
+
+
+def test_wheel_commands_move_the_dish_as_kinematics_and_intrinsics_say(twin):
+    camera, robot = twin.open("camera"), twin.open("robot")
+    try:
+        before, odo0 = twin.latest(camera), robot.state()
+        for _ in range(10):  # refreshed, as the driver's dead-man timer wants
+            robot.set_wheel_speeds(60.0, 60.0)
+            time.sleep(0.1)
+        robot.stop()
+        time.sleep(0.3)
+        after, odo1 = twin.latest(camera), robot.state()
+    finally:
+        robot.close()
+        camera.close()
+    assert odo1.left_mm_s == 0 and odo1.right_mm_s == 0
+    dx = after["dish_xy_mm"][0] - before["dish_xy_mm"][0]
+    dy = after["dish_xy_mm"][1] - before["dish_xy_mm"][1]
+    travel = ((odo1.left_mm - odo0.left_mm) + (odo1.right_mm - odo0.right_mm)) / 2
+    # heading 0 drives along +x; the world moved the dish by what the wheels turned
+    assert 40 < dx < 90 and abs(dy) < 0.5
+    assert dx == pytest.approx(travel, abs=1.0)
+    assert after["heading_deg"] == pytest.approx(before["heading_deg"], abs=0.1)
+    fx, d_rim, d_top = twin.geometry(after["camera_height_mm"])
+    du = after["centre_px"][0] - before["centre_px"][0]
+    dv = after["centre_px"][1] - before["centre_px"][1]
+    assert fx * dx / d_rim - 0.5 <= du <= fx * dx / d_top + 0.5
+    assert abs(dv) < 0.5
+
+
+def test_the_guide_sets_the_camera_height_and_so_the_apparent_radius(twin):
+    camera, guide = twin.open("camera"), twin.open("guide")
+    radii, heights = [], []
+    try:
+        for z in (0.0, 100.0):
+            guide.move_to(z)
+            deadline = time.monotonic() + 15
+            while abs(guide.state().z_mm - z) > 0.01 or guide.state().status != "Idle":
+                assert time.monotonic() < deadline, guide.state()
+                time.sleep(0.05)
+            truth = twin.latest(camera)
+            assert truth["camera_height_mm"] == pytest.approx(
+                twin.cfg.guide.height_at_zero_mm + guide.state().z_mm, abs=0.1
+            )
+            radii.append(_radius_px(truth))
+            heights.append(truth["camera_height_mm"])
+    finally:
+        guide.move_to(0.0)
+        guide.close()
+        camera.close()
+    R = twin.dish.diameter_mm / 2
+    for r, h in zip(radii, heights, strict=True):
+        fx, d_rim, d_top = twin.geometry(h)
+        assert fx * R / d_rim - 1.0 <= r <= fx * R / d_top + 1.0
+    # higher camera, smaller dish: by the ratio of the distances, whichever ring is widest
+    _, rim0, top0 = twin.geometry(heights[0])
+    _, rim1, top1 = twin.geometry(heights[1])
+    assert (
+        min(rim1 / rim0, top1 / top0) - 0.02
+        <= radii[0] / radii[1]
+        <= max(rim1 / rim0, top1 / top0) + 0.02
+    )
+
+
+def test_the_firmware_fake_servos_tilt_the_platform(twin):
+    tilt = twin.open("tilt")
+    try:
+        tilt.set_tilt(10.0, 90.0)
+        deadline = time.monotonic() + 5
+        while abs(twin.state().tilt_deg - 10.0) > 0.3:
+            assert time.monotonic() < deadline, twin.state()
+            time.sleep(0.05)
+        time.sleep(0.3)
+        s = twin.state()
+        measured = tilt.state()
+    finally:
+        tilt.close()  # levels
+    assert s.tilt_deg == pytest.approx(10.0, abs=0.3)
+    # the platform turns with the robot: its direction on the arena adds the heading
+    assert (s.tilt_direction_deg - (90.0 + s.heading_deg) + 180) % 360 - 180 == pytest.approx(
+        0.0, abs=1.0
+    )
+    assert measured.measured_tilt_deg == pytest.approx(s.tilt_deg, abs=1.5)  # its own IMU agrees
+    deadline = time.monotonic() + 5
+    while twin.state().tilt_deg > 0.1:
+        assert time.monotonic() < deadline, "the platform did not level in the twin world"
+        time.sleep(0.05)
+
+
+def test_the_hub_ports_light_the_scene(twin):
+    camera, lights = twin.open("camera"), twin.open("lights")
+    seen = {}
+    try:
+        assert camera.watch_lights(lights)
+        for light in (Light.UV, Light.WHITE, Light.OFF):
+            lights.set(light)
+            time.sleep(0.15)  # past the LEDs' latency
+            truth = twin.latest(camera, 0.15)
+            frame = camera.read()
+            seen[light] = (truth["light"], frame.image.reshape(-1, 3).mean(0))
+    finally:
+        lights.close()
+        camera.close()
+    assert [seen[lt][0] for lt in (Light.UV, Light.WHITE, Light.OFF)] == ["uv", "white", "dark"]
+    (b_uv, _, r_uv), white, dark = seen[Light.UV][1], seen[Light.WHITE][1], seen[Light.OFF][1]
+    assert b_uv > r_uv  # the violet cast of the UV LEDs
+    assert dark.mean() < 0.25 * white.mean()
+
+
+def test_a_real_time_sweep_tracks_the_dish_where_the_emulated_robot_put_it(twin, tmp_path):
+    rig = open_real_rig(twin.cfg, twin.robot, use_tilt=True)
+    out = tmp_path / "closed.mcap"
+    try:
+        run_sweep(rig, twin.cfg, twin.dish, twin.robot, out, seconds=3.0)
+    finally:
+        problems = rig.close()
+    assert problems == []
+    truth = _read_truth(twin.truth)
+    r = SessionReader(out)
+    half = (twin.cfg.camera.exposure_ms + twin.cfg.camera.readout_ms) / 2e3
+    errors, moved = [], []
+    for m in r.records([ch.TRACK]):
+        d = m.data
+        if not d["found"]:
+            continue
+        t0 = d["frame_t"] - half
+        near = min(truth, key=lambda t, t0=t0: abs(t - t0))
+        assert abs(near - t0) < 1e-3, "every tracked frame has its truth"
+        tr = truth[near]
+        u, v = d["centre_px"]
+        errors.append(((u - tr["centre_px"][0]) ** 2 + (v - tr["centre_px"][1]) ** 2) ** 0.5)
+        moved.append(tr["dish_xy_mm"])
+    assert len(errors) >= 5, "the tracker found the dish in the sweep's white frames"
+    assert statistics.median(errors) < 1.5
+    assert sorted(errors)[int(0.9 * (len(errors) - 1))] < 3.0
+    # ...and the dish it found was moving: the sweep drove the emulated robot
+    (x0, y0), (x1, y1) = moved[0], moved[-1]
+    assert ((x1 - x0) ** 2 + (y1 - y0) ** 2) ** 0.5 > 5.0
+
+
+def test_separate_emulator_processes_move_the_same_world(tmp_path):
+    twin = Twin(tmp_path, separate=True, dish="sauce-dish")  # the e-puck2, its own process
+    try:
+        assert twin.robot.kind == "epuck2"
+        robot, guide = twin.open("robot"), twin.open("guide")
+        try:
+            s0, odo0 = twin.state(), robot.state()
+            guide.move_to(20.0)
+            for _ in range(8):
+                robot.set_wheel_speeds(40.0, 40.0)
+                time.sleep(0.1)
+            robot.stop()
+            deadline = time.monotonic() + 10
+            while guide.state().status != "Idle" or guide.state().z_mm < 19.99:
+                assert time.monotonic() < deadline
+                time.sleep(0.05)
+            time.sleep(0.2)
+            s1, odo1 = twin.state(), robot.state()
+        finally:
+            robot.close()
+            guide.close()
+    finally:
+        twin.close()
+    travel = ((odo1.left_mm - odo0.left_mm) + (odo1.right_mm - odo0.right_mm)) / 2
+    assert travel > 15
+    assert s1.x_mm - s0.x_mm == pytest.approx(travel, abs=1.0)
+    assert s1.camera_height_mm - s0.camera_height_mm == pytest.approx(20.0, abs=0.1)
+
+
+def test_a_camera_url_without_a_twin_world_is_one_clear_error(tmp_path):
+    cfg = load_config(sim_config(tmp_path))
+    from dataclasses import replace
+
+    from rig.camera import open_camera
+
+    with pytest.raises(DeviceError, match="rig emulate"):
+        open_camera(replace(cfg.camera, url="twin://127.0.0.1:9"))
+    with pytest.raises(DeviceError, match="unknown option"):
+        open_camera(replace(cfg.camera, url="twin://127.0.0.1:9?fps=3"))
+
+
+def test_emulate_help_names_the_truth_record():
+    r = CliRunner().invoke(main, ["emulate", "--help"])
+    assert r.exit_code == 0
+    assert "--truth" in r.output and "docs/emulate.md" in r.output and "--dish" in r.output
