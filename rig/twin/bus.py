@@ -10,9 +10,11 @@ camera, in whatever process opens `twin://HOST:PORT`, asks it with `TwinLink`.
     {"op": "hello"}      → {"config": PATH, "dish": NAME, "robot": NAME}
     {"op": "state", "t": T} → the WorldState at T (or now, if T is in the past)
     {"op": "stats"}      → per camera: frames rendered, frame times missed, render time
-    {"op": "camera", SensorSpec fields...}   this connection becomes a camera's:
-        the server streams frames, each a JSON line {"seq", "t", "width", "height"}
-        then width × height × 3 bytes of BGR; the driver then sends only
+    {"op": "camera", SensorSpec fields...} → {"ready": true} once the sensor can render;
+        this connection is then a camera's, and the driver sends only
+    {"op": "stream"}     start streaming (at its first read, as OpenCV's V4L2 backend
+        starts the stream at its first grab): frames, each a JSON line
+        {"seq", "t", "width", "height"} then width × height × 3 bytes of BGR
     {"op": "light", "t": T, "light": "white"|"uv"|"off"}   the hub's ports changed
 
 Times are CLOCK_MONOTONIC seconds, shared by every process of the machine.
@@ -36,6 +38,9 @@ from rig.twin.world import LiveWorld, WorldState
 log = logging.getLogger(__name__)
 
 TICK_S = 0.5  # the world is integrated at least this often, so a late query stays cheap
+
+
+_CAMERA_OPS = ("camera", "stream", "light")
 
 
 class _Handler(socketserver.StreamRequestHandler):
@@ -77,6 +82,9 @@ class _Handler(socketserver.StreamRequestHandler):
         op = msg["op"]
         if op == "camera" and self.sensor is None:
             self.sensor = self.server.twin.sensor(SensorSpec.from_dict(msg), self._send)
+            return {"ready": True}
+        if op == "stream" and self.sensor is not None:
+            self.sensor.start()
             return None
         if op == "light" and self.sensor is not None:
             self.sensor.light(float(msg["t"]), Light(msg["light"]))
@@ -131,7 +139,7 @@ class TwinServer:
         self.cameras += 1
         sensor = Sensor(self.world, spec, send, self.truth, self._truth_lock, self.cameras)
         self.sensors.append(sensor)
-        return sensor.start()
+        return sensor
 
     def dispatch(self, msg: dict[str, Any]) -> dict[str, Any] | None:
         op, w = msg["op"], self.world

@@ -3,7 +3,8 @@
 It connects to the twin world's server, says how the camera is configured
 (size, fps, intrinsics, exposure, readout) and receives the frames the
 server's sensor renders of the twin world in real time (rig.twin.sensor),
-stamped with the start of their exposure on CLOCK_MONOTONIC. A reader thread
+stamped with the start of their exposure on CLOCK_MONOTONIC, from the first
+read on (OpenCV's V4L2 backend, too, starts the stream at its first grab). A reader thread
 holds the BUFFERS newest frames, as a V4L2 driver set to few buffers does; a
 reader slower than that loses the oldest (`dropped`, and a gap in `seq`).
 `watch_lights` forwards each change of the fake hub's port power to the
@@ -25,8 +26,9 @@ from rig.config import CameraConfig
 from rig.devices import DeviceError, DeviceTimeout, Light
 from rig.twin.bus import TwinLink
 
-BUFFERS = 2
+BUFFERS = 4
 READ_TIMEOUT_S = 2.0
+OPEN_TIMEOUT_S = 20.0  # the sensor builds its scene and warms its renderer up
 
 
 class TwinCamera(CameraGeometry):
@@ -48,7 +50,12 @@ class TwinCamera(CameraGeometry):
             "exposure_s": self.exposure_s,
             "readout_s": self.readout_s,
         }
-        self._link.send(spec)
+        self._link.settimeout(OPEN_TIMEOUT_S)
+        try:
+            self._link.ask(spec)
+        except BaseException:
+            self._link.close()
+            raise
         self._link.settimeout(None)
         self.dropped = 0
         self.delivered = 0
@@ -56,8 +63,8 @@ class TwinCamera(CameraGeometry):
         self._ready = threading.Condition()
         self._error: DeviceError | None = None
         self._closed = False
+        self._streaming = False
         self._thread = threading.Thread(target=self._receive, name="twin-camera", daemon=True)
-        self._thread.start()
 
     def watch_lights(self, lights: Any) -> bool:
         """Forward the fake hub's port power behind `lights` to the sensor; False when
@@ -108,6 +115,10 @@ class TwinCamera(CameraGeometry):
                 self._ready.notify_all()
 
     def read(self) -> CapturedFrame:
+        if not self._streaming and not self._closed:
+            self._streaming = True
+            self._link.send({"op": "stream"})
+            self._thread.start()
         deadline = time.monotonic() + READ_TIMEOUT_S
         with self._ready:
             while not self._queue:
@@ -127,4 +138,5 @@ class TwinCamera(CameraGeometry):
             self._closed = True
             self._ready.notify_all()
         self._link.close()
-        self._thread.join(timeout=2)
+        if self._thread.is_alive():
+            self._thread.join(timeout=2)

@@ -95,17 +95,27 @@ class Sensor:
             g.height_at_zero_mm + g.sweep_max_mm,
             cfg.sim.seed,
         )
+        self._warm_up(g.height_at_zero_mm)
         self.true_readout_s = spec.readout_s if s.readout_ms is None else s.readout_ms / 1e3
         self.motion_blur = s.motion_blur
-        self.start_t = self.clock.now() + 1.0 / spec.fps
+        self.start_t = math.inf
         self.missed = 0
         self.rendered = 0
         self.render_s = 0.0  # wall time spent rendering
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="twin-sensor", daemon=True)
 
+    def _warm_up(self, cam_h: float) -> None:
+        """The renderer builds its per-light caches on first use (hundreds of ms):
+        done now, so the first frames of the stream are on time."""
+        proj = self.renderer.project(DishPose(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), cam_h)
+        for light in (Light.WHITE, Light.UV, Light.OFF):
+            self.renderer.render(proj, {light: np.ones(self.spec.height)}, 0.0, 0)
+
     def start(self) -> Sensor:
-        self._thread.start()
+        if not self._thread.is_alive():
+            self.start_t = self.clock.now() + 1.0 / self.spec.fps
+            self._thread.start()
         return self
 
     def light(self, t_power: float, light: Light) -> None:
