@@ -19,7 +19,9 @@ Over SSH (what the tests do against a real sshd on loopback):
     ssh://USER@127.0.0.1:PORT?command=/path/to/python%20-m%20rig.robots.khepera4.emulator%20--stdio
 
 Command line: `python -m rig.robots.khepera4.emulator --pty` prints the URL and
-runs until Ctrl-C; `--stdio` serves stdin/stdout until EOF.
+runs until Ctrl-C; `--stdio` serves stdin/stdout until EOF. `--twin twin://HOST:PORT
+--name NAME` moves the robot NAME of `rig emulate`'s twin world (docs/emulate.md)
+from here, e.g. behind sshd.
 """
 
 from __future__ import annotations
@@ -245,8 +247,15 @@ def main(argv: list[str] | None = None) -> int:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--pty", action="store_true", help="serve on a new pty, print its URL")
     g.add_argument("--stdio", action="store_true", help="serve stdin/stdout (for SSH)")
+    p.add_argument("--twin", help="report the wheel speeds to this twin world (rig emulate)")
+    p.add_argument("--name", default="khepera", help="the robot's name in the config (--twin)")
     args = p.parse_args(argv)
     emu = Kh4Emulator()
+    if args.twin:
+        from rig.twin.bus import TwinPublisher
+        from rig.twin.feeds import feed_khepera4
+
+        feed_khepera4(emu.model, TwinPublisher(args.twin), args.name)
     try:
         if args.stdio:
             emu.serve_stdio()
