@@ -11,6 +11,7 @@ fx·dx/(H − z) for the same z range."""
 from __future__ import annotations
 
 import json
+import math
 import statistics
 import time
 from pathlib import Path
@@ -288,3 +289,97 @@ def test_emulate_help_names_the_truth_record():
     r = CliRunner().invoke(main, ["emulate", "--help"])
     assert r.exit_code == 0
     assert "--truth" in r.output and "docs/emulate.md" in r.output and "--dish" in r.output
+
+
+def _world(tmp: Path, **sim):
+    from rig.twin.world import LiveWorld
+    from tests.simrig import small_config
+
+    cfg = load_config(small_config(tmp, **sim))
+    dish = cfg.catalog.get("sauce-dish")
+    return LiveWorld(cfg, dish, choose_robot(dish, cfg.robots), now=lambda: 0.0)
+
+
+def test_the_world_integrates_each_reported_wheel_speed_from_its_own_time(tmp_path):
+    w = _world(tmp_path)
+    name, axle = w.robot.name, w.world.axle_mm
+    s0 = w.state(0.0)
+    w.wheels(name, 1.0, 50.0, 50.0)
+    w.wheels("another-robot", 1.5, -80.0, 80.0)  # carries no dish: moves nothing seen
+    w.wheels(name, 2.0, 0.0, 0.0)
+    s1 = w.state(3.0)
+    assert s1.x_mm - s0.x_mm == pytest.approx(50.0, abs=1e-9) and s1.y_mm == s0.y_mm
+    w.wheels(name, 3.0, -10.0, 10.0)  # turning on the spot, CCW seen from above
+    w.wheels(name, 4.0, 0.0, 0.0)
+    s2 = w.state(5.0)
+    assert s2.heading_deg - s1.heading_deg == pytest.approx(math.degrees(20.0 / axle), abs=1e-6)
+    assert (s2.x_mm, s2.y_mm) == pytest.approx((s1.x_mm, s1.y_mm), abs=1e-9)
+    w.guide(5.0, 123.0)
+    assert w.state(5.0).camera_height_mm == w.cfg.guide.height_at_zero_mm + 123.0
+
+
+def test_with_wheel_slip_the_dish_moves_by_the_slipping_wheels_not_the_odometry(tmp_path):
+    w = _world(tmp_path, wheel_slip=0.05)
+    s0 = w.state(0.0)
+    w.wheels(w.robot.name, 0.0, 40.0, 40.0)
+    s1 = w.state(5.0)
+    travelled = math.hypot(s1.x_mm - s0.x_mm, s1.y_mm - s0.y_mm)
+    assert travelled != pytest.approx(200.0, abs=0.5)  # the wheels slipped...
+    assert travelled == pytest.approx(200.0, rel=0.25)  # ...by a few per cent
+    assert s1.heading_deg != pytest.approx(0.0, abs=0.01)  # unequally: the heading drifts
+
+
+def test_rig_emulate_then_rig_sweep_close_the_loop_from_the_command_line(tmp_path):
+    import subprocess
+    import sys
+
+    from tests.simrig import small_config
+
+    config, emulated, truth = small_config(tmp_path), tmp_path / "E.toml", tmp_path / "t.jsonl"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "rig.cli",
+            "emulate",
+            "--config",
+            str(config),
+            "--write",
+            str(emulated),
+            "--dish",
+            "sauce-dish",
+            "--truth",
+            str(truth),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
+    try:
+        for line in proc.stdout:  # type: ignore[union-attr]
+            if line.startswith("config written"):
+                break
+        out = tmp_path / "s.mcap"
+        r = CliRunner().invoke(
+            main,
+            [
+                "sweep",
+                "--config",
+                str(emulated),
+                "--dish",
+                "sauce-dish",
+                "--seconds",
+                "2",
+                "--out",
+                str(out),
+            ],
+        )
+        assert r.exit_code == 0, r.output
+    finally:
+        proc.terminate()
+        assert proc.wait(timeout=20) == 0
+    frames = [m.data["t"] for m in SessionReader(out).records([ch.FRAME])]
+    seen = _read_truth(truth)
+    assert len(frames) >= 20 and all(t in seen for t in frames)  # every frame has its truth
+    xy = [seen[t]["dish_xy_mm"] for t in frames]
+    assert math.dist(xy[0], xy[-1]) > 5.0  # the sweep's wheel commands moved the dish
