@@ -37,7 +37,7 @@ class EmulatedRig:
     dish: str | None = None  # the dish in the twin world (default: the catalog's first)
     truth: Path | None = None  # the twin camera appends each frame's truth here
     camera: str = "twin"  # or "replay"
-    world: Any = None  # a TwinPublisher to the twin world's process (camera="twin")
+    twin: Any = None  # a TwinPublisher to the twin world's process (camera="twin")
     urls: dict[str, str] = field(default_factory=dict)  # config key -> URL
     pids: dict[str, int] = field(default_factory=dict)  # config key -> emulator process
     _stack: contextlib.ExitStack = field(default_factory=contextlib.ExitStack)
@@ -69,8 +69,8 @@ class EmulatedRig:
                 emu = Kh4Emulator()
                 self._stack.callback(emu.close)
                 self.urls[f"robots.{r.name}.url"] = emu.serve_pty()
-            if self.world is not None:
-                feed_robot(r.kind, emu.model, self.world, r.name)
+            if self.twin is not None:
+                feed_robot(r.kind, emu.model, self.twin, r.name)
         from rig.guide.setup import plan
 
         g = cfg.guide
@@ -84,15 +84,15 @@ class EmulatedRig:
         else:
             start = 0.0 if g.home_on_connect else -g.travel_mm
             grbl = GrblEmulator(settings, start_z_mm=start)
-            if self.world is not None:
-                feed_guide(grbl, self.world)
+            if self.twin is not None:
+                feed_guide(grbl, self.twin)
             grbl.start()
             self._stack.callback(grbl.close)
             self.urls["guide.url"] = grbl.url
         if cfg.tilt is not None:
             tilt = TiltEmulator(
                 log_path=self.workdir / "tiltfw.log",
-                on_plant=self.world.tilt if self.world is not None else None,
+                on_plant=self.twin.tilt if self.twin is not None else None,
             )
             self.urls["tilt.url"] = tilt.start()
             self._stack.callback(tilt.stop)
@@ -125,8 +125,8 @@ class EmulatedRig:
         if not url.startswith("twin://"):
             raise RuntimeError("the twin world did not start (see its message above)")
         self.pids["camera.url"] = proc.pid
-        self.world = TwinPublisher(url)
-        self._stack.callback(self.world.close)
+        self.twin = TwinPublisher(url)
+        self._stack.callback(self.twin.close)
         return url
 
     def _start_processes(self, grbl_settings: dict[int, float], twin_url: str | None) -> None:

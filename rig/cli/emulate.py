@@ -72,7 +72,7 @@ def emulate(
     the camera saw, frame by frame (docs/emulate.md):
 
     \b
-      rig emulate --config examples/sim.toml --write /tmp/emulated.toml &
+      rig emulate --config examples/sim.toml --write /tmp/emulated.toml --dish sauce-dish &
       # once it says "emulating":
       rig sweep --config /tmp/emulated.toml --dish sauce-dish --seconds 10 --out e.mcap
       kill %1     # or Ctrl-C in its own terminal: every emulator stops
