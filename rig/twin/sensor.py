@@ -113,7 +113,7 @@ class Sensor:
             self.renderer.render(proj, {light: np.ones(self.spec.height)}, 0.0, 0)
 
     def start(self) -> Sensor:
-        if not self._thread.is_alive():
+        if self._thread.ident is None:  # once: a second `stream` changes nothing
             self.start_t = self.clock.now() + 1.0 / self.spec.fps
             self._thread.start()
         return self
