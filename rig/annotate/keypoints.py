@@ -157,44 +157,80 @@ def _slot(theta: float, ref: float) -> tuple[int, float]:
     return k, off
 
 
-def _grasp_score(i: int, xy: np.ndarray, mass: np.ndarray) -> tuple[float, list[int], float]:
-    """How well marker i explains a pick ring around it: (score, ring members, radius)."""
-    d = np.hypot(*(xy - xy[i]).T)
-    order = [j for j in np.argsort(d) if j != i]
-    if not order:
-        return 0.0, [], 0.0
-    r0 = d[order[0]]
-    if r0 <= 1e-6:
-        return -1.0, [], 0.0
-    ring = [order[0]]
-    for j in order[1:4]:
-        if d[j] <= r0 * 1.3:  # pick-ring members all sit at one distance (x cos tilt)
-            ring.append(j)
-        else:
-            break
-    rs = d[ring]
-    radius = float(np.median(rs))
-    spread = float(np.std(rs) / max(radius, 1e-6))
-    # angular regularity: members at multiples of 90 degrees from each other
-    angles = [_angle(*(xy[j] - xy[i])) for j in ring]
-    reg = 0.0
-    slots = {0}
-    for a in angles[1:]:
-        k, off = _slot(a, angles[0])
-        reg += off
-        slots.add(k)
+def _row_medians(a: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """Median of each row's first length[i] values (as np.median of them)."""
+    rows = np.arange(len(a))
+    srt = np.sort(np.where(np.arange(a.shape[1])[None, :] < length[:, None], a, np.inf), axis=1)
+    lo, hi = srt[rows, (length - 1) // 2], srt[rows, length // 2]
+    out: np.ndarray = np.where(length % 2 == 1, lo, (lo + hi) / 2)
+    return out
+
+
+def grasp_scores(xy: np.ndarray, mass: np.ndarray) -> list[tuple[float, list[int], float]]:
+    """How well each marker explains a pick ring around it: (score, ring members, radius)
+    for every marker at once (NumPy over the n x n distances, n <= 16).
+
+    The ring of marker i is its nearest neighbour and the next ones (up to 4 in all) in
+    order of distance while within 1.3x the nearest: pick-ring members all sit at one
+    distance (x cos tilt). The score rewards members in distinct 90-degree slots around
+    i, at one distance, with a clear gap to the next marker out (the rim, whose markers
+    are at one distance too) and penalises an i heavier than its ring (an index marker)."""
+    n = len(xy)
+    if n < 2:
+        return [(0.0, [], 0.0)] * n
+    diff = xy[None, :, :] - xy[:, None, :]  # [i, j] = xy[j] - xy[i]
+    d = np.hypot(diff[..., 0], diff[..., 1])
+    # neighbours, nearest first (each row sorted as a 1-D argsort of it would be: the same
+    # order among equal distances), without the marker itself
+    full = np.argsort(d, axis=1)
+    rows = np.arange(n)[:, None]
+    order = full[full != rows].reshape(n, n - 1)
+    ds = d[rows, order]
+    r0 = ds[:, 0]
+    m = min(4, n - 1)
+    # ring length: the nearest, then members while within 1.3x the nearest
+    within = ds[:, 1:m] <= (r0 * 1.3)[:, None]
+    length = 1 + np.cumprod(within, axis=1).sum(axis=1)
+    inring = np.arange(m)[None, :] < length[:, None]
+    rs = np.where(inring, ds[:, :m], 0.0)
+    radius = _row_medians(ds[:, :m], length)
+    mean = rs.sum(axis=1) / length
+    dev = np.where(inring, (rs - mean[:, None]) ** 2, 0.0)
+    spread = np.sqrt(dev.sum(axis=1) / length) / np.maximum(radius, 1e-6)
+    # angular regularity: members at multiples of 90 degrees from the first
+    dv = diff[rows, order[:, :m]]
+    ang = np.arctan2(-dv[..., 1], dv[..., 0])
+    q = ((ang[:, 1:] - ang[:, :1]) / (math.pi / 2)) % 4.0
+    rq = np.round(q)
+    k = rq.astype(np.int64) % 4
+    member = inring[:, 1:]
+    reg = np.where(member, np.abs(q - rq), 0.0).sum(axis=1)
+    occupied = np.zeros((n, 4), bool)
+    occupied[:, 0] = True
+    occupied[np.nonzero(member)[0], k[member]] = True
+    slots = occupied.sum(axis=1)
     # a ring occupies distinct slots; a far-away marker sees a bunched cluster in one
-    score = len(slots) - 4.0 * spread - 2.0 * reg - 0.5 * (len(ring) - len(slots))
+    score = slots - 4.0 * spread - 2.0 * reg - 0.5 * (length - slots)
     # the next marker out should be clearly farther (the rim), if there is one
-    rest = [j for j in order if j not in ring]
-    if rest and d[rest[0]] < RING_GAP * radius:
-        score -= 0.75
-    if mass[i] >= INDEX_MASS_RATIO * float(np.median(mass[ring])):
-        score -= 1.0  # the grasp marker is a normal one, never heavier than its ring
-    if len(rest) >= 2:  # seen from the grasp point the rim markers are at one distance too
-        rd = d[rest[:4]]
-        score -= float(np.std(rd) / max(float(np.mean(rd)), 1e-6))
-    return score, ring, radius
+    nrest = (n - 1) - length
+    first_rest = ds[rows[:, 0], np.minimum(length, n - 2)]
+    score = score - np.where((nrest > 0) & (first_rest < RING_GAP * radius), 0.75, 0.0)
+    heavy = mass >= INDEX_MASS_RATIO * _row_medians(mass[order[:, :m]], length)
+    score = score - np.where(heavy, 1.0, 0.0)  # the grasp marker is never heavier than its ring
+    # seen from the grasp point the rim markers (the next 4 out) are at one distance too
+    col = np.arange(n - 1)[None, :]
+    rim = (col >= length[:, None]) & (col < (length + 4)[:, None])
+    nrim = np.maximum(rim.sum(axis=1), 1)
+    rd = np.where(rim, ds, 0.0)
+    rmean = rd.sum(axis=1) / nrim
+    rstd = np.sqrt(np.where(rim, (ds - rmean[:, None]) ** 2, 0.0).sum(axis=1) / nrim)
+    score = score - np.where(nrest >= 2, rstd / np.maximum(rmean, 1e-6), 0.0)
+    return [
+        (float(score[i]), [int(j) for j in order[i, : length[i]]], float(radius[i]))
+        if r0[i] > 1e-6
+        else (-1.0, [], 0.0)
+        for i in range(n)
+    ]
 
 
 def order_nine(markers: Sequence[Marker], scale: RingScale | None = None) -> Keypoints:
@@ -212,7 +248,7 @@ def order_nine(markers: Sequence[Marker], scale: RingScale | None = None) -> Key
         # which of the nine it is cannot be told: no label rather than a wrong one
         return empty(k, "one marker: cannot tell which of the nine")
 
-    scored = [(_grasp_score(i, xy, mass), i) for i in range(len(ms))]
+    scored = [(sc, i) for i, sc in enumerate(grasp_scores(xy, mass))]
     if scale is not None:
         scored = [(sc, i) for sc, i in scored if sc[1] and scale.pick_lo <= sc[2] <= scale.pick_hi]
         if not scored:
