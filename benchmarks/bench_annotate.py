@@ -3,6 +3,7 @@ then the grasp error with each noise source alone.
 
     .venv/bin/python benchmarks/bench_annotate.py            # ~3 minutes on 2 cores
     .venv/bin/python benchmarks/bench_annotate.py --quick    # smaller sessions
+    .venv/bin/python benchmarks/bench_annotate.py --speed --frames 900   # pairs/s only
 
 Records simulated sessions with `rig sweep --sim` from temporary variants of
 examples/sim.toml, annotates them with `rig annotate`'s pipeline, and prints the
@@ -23,6 +24,9 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from decode_limits import decode_limits, describe  # noqa: E402
 
 from rig.annotate.dedup import DedupConfig  # noqa: E402
 from rig.annotate.pipeline import Options, annotate  # noqa: E402
@@ -91,6 +95,9 @@ def main() -> None:
     ap.add_argument("--height", type=int, default=720)
     ap.add_argument("--dish", default="soup-bowl", help="nine markers: every figure applies")
     ap.add_argument("--quick", action="store_true", help="600 + 200 frames")
+    ap.add_argument(
+        "--speed", action="store_true", help="the main session only: speed, decode limits, accuracy"
+    )
     ap.add_argument("--keep", type=Path, default=None, help="keep sessions and datasets here")
     ap.add_argument("--json", type=Path, default=None, help="also write all figures as JSON")
     a = ap.parse_args()
@@ -138,6 +145,16 @@ def main() -> None:
                 f"  annotate, {workers} {executor} workers: {t['seconds']:.2f} s, "
                 f"{t['pairs_per_s']:.1f} pairs/s, {t['frames_per_s']:.1f} frames/s"
             )
+    # the decode limits in the same run, so that the ratio holds on a noisy machine
+    limits = decode_limits(session, a.frames)
+    figures["decode_limits_pairs_per_s"] = limits
+    print("decode limits, pairs/s (size x processes): " + describe(limits))
+    med = sorted(runs)[1]
+    print(
+        f"  annotate (2 processes, median) = {med / limits['full x2']:.2f} x the full-size "
+        f"decode limit, {med / limits['1/2 x2']:.2f} x the 1/2, {med / limits['1/4 x2']:.2f} x "
+        f"the 1/4 (load average now {os.getloadavg()[0]:.2f})"
+    )
     s = json.loads((work / "main" / "ds_process" / "summary.json").read_text())
     figures["speed"] = speed
     figures["main"] = {
@@ -154,7 +171,7 @@ def main() -> None:
     )
     print(
         f"\nend to end, 2 processes: best {max(runs):.1f} pairs/s, median {sorted(runs)[1]:.1f} "
-        f"of 3 runs (target >= 150)"
+        f"of 3 runs (target >= 400)"
     )
     print(f"pairs seen {s['pairs_seen']}, kept {s['pairs_kept']}, dropped {s['dropped_by_reason']}")
     print(
@@ -189,6 +206,11 @@ def main() -> None:
         f"({d['dropped_fraction_of_not_moved_excluding_state_keeps']} excluding keeps for "
         "height/tilt changes)"
     )
+
+    if a.speed:
+        if a.keep is None:
+            shutil.rmtree(work, ignore_errors=True)
+        return
 
     # 2. dedup on motion alone: camera height fixed, no tilt (E-puck dish)
     cfg = config(
