@@ -8,7 +8,9 @@ hidden ink), exports REV with `git archive` to a temporary folder, then annotate
 the session alternately with each tree (2 worker processes, COCO on, as
 bench_annotate.py does), in alternating order. Prints pairs/s per run and the CPU
 seconds each run used (main process and workers): on a loaded machine wall time
-is mostly other people's work, CPU time is this code's.
+is mostly other people's work, CPU time is this code's. Then the accuracy of both
+trees against the simulator's truth on three sessions (the README's main job, and
+two other dishes on other backgrounds) and the deltas.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import sys
 import tarfile
 import tempfile
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -37,8 +40,26 @@ from rig.annotate.pipeline import Options, annotate
 out = Path(sys.argv[2])
 shutil.rmtree(out, ignore_errors=True)
 s = annotate([Path(sys.argv[1])], Options(out=out, workers=2, executor="process", coco=True))
-print(json.dumps({"pairs_per_s": s["timing"]["pairs_per_s"], "rig": rig.__file__}))
+a = s["accuracy"]
+print(json.dumps({"pairs_per_s": s["timing"]["pairs_per_s"], "rig": rig.__file__,
+                  "grasp": a["grasp_error_px"], "iou": a["box_iou"],
+                  "order": a["keypoints"]["order_accuracy"], "kept": s["pairs_kept"]}))
 """
+
+# the README's main job and two other dishes on other backgrounds
+SESSIONS = (
+    ("readme (soup-bowl, examples/sim.toml)", None, "soup-bowl"),
+    (
+        "sauce-dish, rack background",
+        {"background": "rack", "noise_sigma": 2.0, "seed": 11},
+        "sauce-dish",
+    ),
+    (
+        "rice-bowl, black background",
+        {"background": "black", "motion_blur": True, "seed": 12},
+        "rice-bowl",
+    ),
+)
 
 
 def export(rev: str, dest: Path) -> Path:
@@ -51,7 +72,7 @@ def export(rev: str, dest: Path) -> Path:
     return tree
 
 
-def one(tree: Path, session: Path, out: Path) -> tuple[float, float]:
+def one(tree: Path, session: Path, out: Path) -> tuple[float, float, dict[str, Any]]:
     r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     # run from the tree's folder: its `rig` comes first on sys.path
     p = subprocess.run(
@@ -66,7 +87,39 @@ def one(tree: Path, session: Path, out: Path) -> tuple[float, float]:
     d = json.loads(p.stdout.strip().splitlines()[-1])
     if not str(d["rig"]).startswith(str(tree)):
         raise SystemExit(f"{tree}: imported rig from {d['rig']}")
-    return float(d["pairs_per_s"]), (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return float(d["pairs_per_s"]), cpu, d
+
+
+def _acc(d: dict[str, Any]) -> dict[str, float]:
+    g, b = d["grasp"], d["iou"]
+    out = {"grasp median px": g["median"], "grasp p99 px": g["p99"]}
+    if b.get("n"):
+        out["box IoU p1"] = b["p1"] if "p1" in b else b["min"]
+        out["box IoU median"] = b["median"]
+    out["kp order"] = float(d["order"] or 0.0)
+    out["kept"] = float(d["kept"])
+    return out
+
+
+def accuracy(trees: dict[str, Path], work: Path, frames: int) -> None:
+    """Accuracy of both trees on the same sessions, and the deltas (this - base)."""
+    print(
+        "\naccuracy, this - base, on the same sessions (issue 11: grasp within 0.02 px, box "
+        "IoU within 0.005)"
+    )
+    for i, (name, sim, dish) in enumerate(SESSIONS):
+        folder = work / f"acc{i}"
+        if sim is None:
+            cfg = ROOT / "examples" / "sim.toml"
+        else:
+            cfg = bench.config(folder, 1280, 720, sim)
+        session, _ = bench.sweep(cfg, dish, frames, folder / "session.mcap")
+        res = {k: _acc(one(t, session, folder / f"ds_{k}")[2]) for k, t in trees.items()}
+        print(f"  {name}, {frames} frames:")
+        for key, vb in res["base"].items():
+            vt = res["this"].get(key, float("nan"))
+            print(f"    {key:15s} base {vb:9.4f}  this {vt:9.4f}  delta {vt - vb:+.4f}")
 
 
 def main() -> None:
@@ -76,6 +129,9 @@ def main() -> None:
     ap.add_argument("--base", required=True, help="git revision to compare with")
     ap.add_argument("--frames", type=int, default=1200)
     ap.add_argument("--runs", type=int, default=6, help="runs per tree")
+    ap.add_argument(
+        "--accuracy-frames", type=int, default=900, help="frames of each accuracy session (0: none)"
+    )
     a = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench_annotate_ab_"))
     cfg = bench.config(
@@ -92,7 +148,7 @@ def main() -> None:
     for i in range(a.runs):
         for name in ("base", "this") if i % 2 == 0 else ("this", "base"):
             load = os.getloadavg()[0]
-            pps, c = one(trees[name], session, work / f"ds_{name}")
+            pps, c, _ = one(trees[name], session, work / f"ds_{name}")
             speed[name].append(pps)
             cpu[name].append(c)
             print(f"  {name:4s} {pps:6.1f} pairs/s, {c:6.2f} CPU s   (load average {load:.2f})")
@@ -107,6 +163,8 @@ def main() -> None:
         f"{max(speed['this']) / max(speed['base']):.3f}; CPU per run "
         f"{statistics.median(cpu['this']) / statistics.median(cpu['base']):.3f}"
     )
+    if a.accuracy_frames:
+        accuracy(trees, work, a.accuracy_frames)
 
 
 if __name__ == "__main__":

@@ -16,6 +16,7 @@ import numpy as np
 
 from rig.annotate.boxes import Silhouette, TightResult, contain_points, dish_silhouette, tight_box
 from rig.annotate.fetch import ImageFetch
+from rig.annotate.frame_image import FrameImage
 from rig.annotate.keypoints import Keypoints, RingScale, assign, empty
 from rig.annotate.markers import (
     ColourModel,
@@ -29,12 +30,6 @@ from rig.annotate.markers import (
 from rig.annotate.pairing import row_features
 
 THUMB_W = 96
-_REDUCED = {
-    1: cv2.IMREAD_COLOR,
-    2: cv2.IMREAD_REDUCED_COLOR_2,
-    4: cv2.IMREAD_REDUCED_COLOR_4,
-    8: cv2.IMREAD_REDUCED_COLOR_8,
-}
 
 
 def init_worker() -> None:
@@ -182,7 +177,9 @@ def process_pair(job: PairJob) -> PairOutput:
     if job.fetch is not None:
         uv_b64, white_b64 = job.fetch()
     fu = uv_scale(job.width)
-    uv = decode(uv_b64, _REDUCED[fu])
+    uv_image = FrameImage(uv_b64, job.width, job.height)
+    white_image = FrameImage(white_b64, job.width, job.height)
+    uv = uv_image.reduced(fu)
     if uv is None:
         out.error = "UV image could not be decoded"
         return out
@@ -196,7 +193,7 @@ def process_pair(job: PairJob) -> PairOutput:
     lim = job.limits.scaled(fu) if fu > 1 else job.limits
     # the white frame decoded reduced when large: enough for outlines, thumbnails and rows
     ws = white_scale(job.width, job.dish_radius_px)
-    white = decode(white_b64, _REDUCED[ws])
+    white = white_image.reduced(ws)
     if white is None:
         out.error = "white image could not be decoded"
         return out
@@ -255,16 +252,8 @@ def process_pair(job: PairJob) -> PairOutput:
 def frame_features(b64: bytes | str, width: int) -> tuple[np.ndarray | None, tuple[int, int]]:
     """Row profiles of one frame (for frames without a trusted label), from a reduced
     decode that gives the same rows as row_features on the full image."""
-    f, flag = 1, cv2.IMREAD_COLOR
-    for k, fl in (
-        (8, cv2.IMREAD_REDUCED_COLOR_8),
-        (4, cv2.IMREAD_REDUCED_COLOR_4),
-        (2, cv2.IMREAD_REDUCED_COLOR_2),
-    ):
-        if width // k >= 160:
-            f, flag = k, fl
-            break
-    img = decode(b64, flag)
+    f = next((k for k in (8, 4, 2) if width // k >= 160), 1)
+    img = FrameImage(b64, width, 0).reduced(f)
     if img is None:
         return None, (0, 0)
     return row_features(img), (img.shape[1] * f, img.shape[0] * f)
