@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import base64
 import binascii
+from typing import Protocol
 
 import cv2
 import numpy as np
@@ -27,6 +28,18 @@ _FLAGS = {
     4: cv2.IMREAD_REDUCED_COLOR_4,
     8: cv2.IMREAD_REDUCED_COLOR_8,
 }
+
+
+class LazyImage(Protocol):
+    """What a stage that wants a frame at some size takes (boxes, markers): FrameImage,
+    or a test's stand-in built from an array."""
+
+    width: int
+    height: int
+
+    def reduced(self, k: int) -> np.ndarray | None: ...
+
+    def region(self, x0: int, y0: int, x1: int, y1: int) -> np.ndarray | None: ...
 
 
 class FrameImage:

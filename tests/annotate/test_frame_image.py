@@ -79,3 +79,10 @@ def test_bad_payloads_give_none() -> None:
         assert fi.region(0, 0, 10, 10) is None
     with pytest.raises(ValueError):
         FrameImage(_payload(_scene()), 640, 360).reduced(3)
+
+
+def test_is_a_lazy_image() -> None:
+    from rig.annotate.frame_image import LazyImage
+
+    img: LazyImage = FrameImage(_payload(_scene()), 640, 360)
+    assert img.reduced(2) is not None and (img.width, img.height) == (640, 360)
