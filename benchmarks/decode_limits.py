@@ -76,6 +76,9 @@ def decode_limits(session: Path, max_images: int = 900) -> dict[str, float]:
     if len(_PAYLOADS) < 2:
         raise SystemExit(f"{session}: fewer than 2 images")
     out: dict[str, float] = {}
+    # a child forked while OpenCV's thread pool runs hangs on its first cv2 call (as in
+    # rig.annotate.dispatch): one thread here before forking
+    cv2.setNumThreads(1)
     ctx = mp.get_context("fork")
     for procs in (1, 2):
         with ctx.Pool(procs) as pool:
