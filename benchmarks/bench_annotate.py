@@ -4,6 +4,7 @@ then the grasp error with each noise source alone.
     .venv/bin/python benchmarks/bench_annotate.py            # ~3 minutes on 2 cores
     .venv/bin/python benchmarks/bench_annotate.py --quick    # smaller sessions
     .venv/bin/python benchmarks/bench_annotate.py --speed --frames 900   # pairs/s only
+    .venv/bin/python benchmarks/bench_annotate.py --speed --session s.mcap   # the README's
 
 Records simulated sessions with `rig sweep --sim` from temporary variants of
 examples/sim.toml, annotates them with `rig annotate`'s pipeline, and prints the
@@ -96,7 +97,15 @@ def main() -> None:
     ap.add_argument("--dish", default="soup-bowl", help="nine markers: every figure applies")
     ap.add_argument("--quick", action="store_true", help="600 + 200 frames")
     ap.add_argument(
-        "--speed", action="store_true", help="the main session only: speed, decode limits, accuracy"
+        "--speed",
+        action="store_true",
+        help="the main session only, 2 processes: pairs/s, decode limits, accuracy",
+    )
+    ap.add_argument(
+        "--session",
+        type=Path,
+        default=None,
+        help="with --speed: annotate this session instead of recording one (e.g. the README's)",
     )
     ap.add_argument("--keep", type=Path, default=None, help="keep sessions and datasets here")
     ap.add_argument("--json", type=Path, default=None, help="also write all figures as JSON")
@@ -115,11 +124,15 @@ def main() -> None:
         H,
         {"noise_sigma": 2.0, "motion_blur": True, "hide_ink_fraction": 0.2, "seed": 7},
     )
-    session, t_sweep = sweep(cfg, a.dish, a.frames, work / "main" / "session.mcap")
-    print(
-        f"recorded {a.frames} frames at {W}x{H} in {t_sweep:.1f} s ({a.frames / t_sweep:.0f} "
-        "frames/s)"
-    )
+    if a.speed and a.session is not None:
+        session = a.session
+        print(f"session {session}")
+    else:
+        session, t_sweep = sweep(cfg, a.dish, a.frames, work / "main" / "session.mcap")
+        print(
+            f"recorded {a.frames} frames at {W}x{H} in {t_sweep:.1f} s "
+            f"({a.frames / t_sweep:.0f} frames/s)"
+        )
     import os
 
     print(
@@ -128,7 +141,8 @@ def main() -> None:
     )
     speed: dict[str, Any] = {}
     runs = []
-    for executor, workers, repeat in (("process", 2, 3), ("thread", 2, 1), ("inline", 0, 1)):
+    kinds = [("process", 2, 3)] + ([] if a.speed else [("thread", 2, 1), ("inline", 0, 1)])
+    for executor, workers, repeat in kinds:
         for _ in range(repeat):
             s = run(
                 session,
