@@ -221,8 +221,9 @@ def _tracking(
     sink: Sink,
     sim: bool,
 ) -> Tracking:
-    """The dish tracker and the fused pose beside the loop (rig.sweep.tracking)."""
-    return Tracking(
+    """The dish tracker and the fused pose beside the loop (rig.sweep.tracking); its
+    filter rebases with the sweep's odometry when the robot reconnects."""
+    tracking = Tracking(
         cfg,
         dish,
         robot,
@@ -232,6 +233,8 @@ def _tracking(
         sink,
         deterministic=sim,
     )
+    motion.odometry.on_rebase.append(tracking.filter.rebase)
+    return tracking
 
 
 def _health(

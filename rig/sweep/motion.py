@@ -6,6 +6,7 @@ on the capture thread."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 from rig.config import Dish, RigConfig, RobotConfig
 from rig.coverage import CoverageSpec, PoseSample, SweepEstimate, spec_from_config
@@ -14,6 +15,22 @@ from rig.rig import Rig
 from rig.robots.coverage import WaypointFollower, coverage_path, sweep_area
 from rig.robots.kinematics import BODY_RADIUS_MM, Odometry, Pose
 from rig.sweep.planner import CoveragePlanner, Limits, drive
+
+
+class LinkOdometry(Odometry):
+    """The sweep's odometry. A robot reconnected on a new link counts its wheels from
+    zero (rig.sweep.outage rebases this odometry then); whoever else integrates the
+    same counters (the pose filter, rig.sweep.tracking) registers in `on_rebase`
+    to rebase with it, or it would take that jump for motion."""
+
+    def __init__(self, start: Pose, axle_mm: float) -> None:
+        super().__init__(start, axle_mm)
+        self.on_rebase: list[Callable[[], None]] = []
+
+    def rebase(self) -> None:
+        super().rebase()
+        for f in self.on_rebase:
+            f()
 
 
 class CoverageGrid:
@@ -63,7 +80,7 @@ class MotionProgram:
         self.follower = WaypointFollower(coverage_path(area, lane), robot.speed_mm_s, axle_mm)
         # the robot is placed by hand at the first waypoint, facing +x
         x, y = self.follower.path[0]
-        self.odometry = Odometry(Pose(x, y, 0.0), axle_mm)
+        self.odometry = LinkOdometry(Pose(x, y, 0.0), axle_mm)
         self.grid = CoverageGrid(area.x0, area.y0, area.x1, area.y1, lane)
         self.spec = spec or spec_from_config(cfg, dish, robot.kind, rig.tilt is not None)
         g0 = cfg.guide.height_at_zero_mm + cfg.guide.sweep_min_mm

@@ -19,6 +19,11 @@ platform frame:
   Heading is not measured; it becomes observable through motion (driving along
   a wrong heading moves the fixes sideways of the odometry), which the EKF's
   cross-covariance turns into a heading correction.
+- **rebase**: a robot reconnected on a new link counts its wheels from zero again;
+  `rebase` forgets the last wheel reading (that jump is not motion) and widens the
+  position and heading uncertainty by a hand placement's, since the robot may have
+  coasted while its link was down, so the next fixes re-anchor the pose instead of
+  being gated out as too far from a pose that is too sure of itself.
 - **gating**: a fix farther from the estimate than its uncertainty allows
   (Mahalanobis distance² > `gate`) is rejected and counted, so a tracker that
   locks onto clutter for a frame cannot drag the pose.
@@ -118,6 +123,15 @@ class PoseFilter:
         self._wheels = (left_mm, right_mm)
         self._t = t
         self._remember(t)
+
+    def rebase(self) -> None:
+        """The odometry counters restart (a new link): keep the pose, forget the last
+        wheel reading, and widen the pose's uncertainty by a hand placement's."""
+        self._wheels = None
+        c = self.cfg
+        self.P[0, 0] += c.start_sd_mm**2
+        self.P[1, 1] += c.start_sd_mm**2
+        self.P[2, 2] += math.radians(c.start_sd_deg) ** 2
 
     # --- camera ---------------------------------------------------------------------------
 

@@ -4,6 +4,7 @@ stays off the rails, and the session stays deterministic."""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 
@@ -11,6 +12,7 @@ import jsonschema
 import numpy as np
 
 from rig.config import load_config
+from rig.devices import DeviceError
 from rig.rig import open_sim_rig
 from rig.robots.coverage import reachable
 from rig.robots.kinematics import BODY_RADIUS_MM
@@ -123,3 +125,94 @@ def test_slip_draws_from_its_own_stream(tmp_path):
     assert w0.wheel_slip is None and w1.wheel_slip is not None
     assert w0.dish_yaw_offset == w1.dish_yaw_offset
     assert w0.rng.bit_generator.state == w1.rng.bit_generator.state
+
+
+class _Link:
+    """The simulated robot over a link that fails at rig time `fail_at`; like a real
+    robot's, its wheel counters start from zero on every new link."""
+
+    def __init__(self, inner, fail_at=None):
+        self.inner = inner
+        st = inner.state()
+        self.zero = (st.left_mm, st.right_mm)
+        self.fail_at = fail_at
+        self.name, self.kind, self.axle_mm = inner.name, inner.kind, inner.axle_mm
+        self.max_speed_mm_s = inner.max_speed_mm_s
+
+    def _check(self):
+        if self.fail_at is not None and self.inner.world.clock.now() >= self.fail_at:
+            raise DeviceError("link lost")
+
+    def state(self):
+        self._check()
+        s = self.inner.state()
+        return dataclasses.replace(
+            s, left_mm=s.left_mm - self.zero[0], right_mm=s.right_mm - self.zero[1]
+        )
+
+    def set_wheel_speeds(self, left, right):
+        self._check()
+        self.inner.set_wheel_speeds(left, right)
+
+    def stop(self):
+        self.inner.stop()  # the robot's dead-man stops it whatever the link does
+        self._check()
+
+    def close(self):
+        pass
+
+
+class _Reopen:
+    def __init__(self, rig, inner):
+        self.rig, self.inner, self.opened = rig, inner, 0
+
+    def open(self, dev):
+        self.opened += 1
+        return _Link(self.inner)
+
+    def install(self, dev, new):
+        self.rig.robot = new
+
+
+def test_after_a_robot_reconnect_the_fused_pose_stays_on_the_truth(tmp_path, monkeypatch):
+    """The robot's link fails mid-sweep and is reopened by the outage machinery; the
+    new link counts the wheels from zero, the odometry and the pose filter rebase."""
+    import rig.sweep.loop as loop
+    from rig.sweep.health import HealthCheck, Limits
+    from rig.sweep.outage import OutageControl
+
+    cfg = load_config(small_config(tmp_path / "c", wheel_slip=0.05))
+    d = cfg.catalog.get("soup-bowl")
+    robot = choose_robot(d, cfg.robots)
+    rig = open_sim_rig(cfg, d, robot, use_tilt=True)
+    inner = rig.robot
+    rig.robot = _Link(inner, fail_at=6.0)
+    reopen = _Reopen(rig, inner)
+
+    def health(cfg, robot, rig, capture, sim):
+        ctl = OutageControl(
+            rig,
+            capture.motion,
+            capture.log,
+            HealthCheck(Limits.from_config(cfg)),
+            reopen,
+            10.0,
+            1.0,
+        )
+        capture.admit = ctl.admit
+        return ctl, None
+
+    monkeypatch.setattr(loop, "_health", health)
+    out = tmp_path / "reconnect.mcap"
+    try:
+        run_sweep(rig, cfg, d, robot, out, seconds=12.0, sim=True)
+    finally:
+        rig.close()
+    r = SessionReader(out)
+    kinds = [x.data["kind"] for x in r.records([ch.EVENT])]
+    assert "reconnect" in kinds and "resume" in kinds and reopen.opened == 1
+    lefts = np.array([x.data["left_mm"] for x in r.records([ch.ROBOT])])
+    assert np.min(np.diff(lefts)) < -100  # the counters did restart from zero
+    odo, fused, _, _ = _errors(out)
+    assert fused.max() < 5.0, fused.max()
+    assert odo.max() < 60.0  # the odometry rebased too (drifting by slip alone)

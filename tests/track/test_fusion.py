@@ -87,3 +87,17 @@ def test_a_fix_far_off_is_rejected_and_counted():
     before = filt.pose
     assert not filt.update(0.1, 80.0, 40.0, 1.0)
     assert filt.pose == before and filt.estimate().rejected == 1
+
+
+def test_rebase_keeps_the_pose_when_the_counters_restart_and_lets_fixes_re_anchor():
+    filt = PoseFilter(Pose(0, 0, 0), 53.0)
+    rng = np.random.default_rng(3)
+    _drive(filt, (1.0, 1.0), 300, True, rng)  # settled: a fix 15 mm off would be gated
+    before = filt.pose
+    filt.rebase()
+    filt.predict(11.0, 0.0, 0.0)  # the new link's first reading
+    assert filt.pose == before
+    filt.predict(11.1, 5.0, 5.0)
+    assert math.dist((filt.pose.x_mm, filt.pose.y_mm), (before.x_mm, before.y_mm)) < 6
+    # the robot may have coasted while its link was down: a fix 15 mm away is taken
+    assert filt.update(11.1, filt.pose.x_mm + 15.0, filt.pose.y_mm, 1.0)
