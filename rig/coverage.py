@@ -360,7 +360,7 @@ class SweepEstimate:
     `UniqueRule` for which pairs are kept."""
 
     spec: CoverageSpec
-    ring_px: float = 0.0  # radius of the outermost markers, pixels at the lowest camera
+    ring_mm: float = 0.0  # radius of the outermost markers on the dish (0: grasp point only)
     rule: UniqueRule = field(default_factory=UniqueRule)
     count: CoverageCount = field(init=False)
     pairs: int = 0
@@ -398,7 +398,11 @@ class SweepEstimate:
         pa = self.spec.pixel(p.x_mm, p.y_mm, p.camera_height_mm)
         pb = self.spec.pixel(k.x_mm, k.y_mm, k.camera_height_mm)
         dturn = abs(math.remainder(p.heading_rad - k.heading_rad, 2 * math.pi))
-        moved = math.hypot(pa[0] - pb[0], pa[1] - pb[1]) + 2 * self.ring_px * math.sin(dturn / 2)
+        # the ring as large as it looks from the higher of the two cameras: a turn moves
+        # its markers by less there (dedup compares marker by marker)
+        h = max(p.camera_height_mm, k.camera_height_mm)
+        ring_px = self.spec.fx * self.ring_mm / max(1.0, h - self.spec.grasp_z_mm)
+        moved = math.hypot(pa[0] - pb[0], pa[1] - pb[1]) + 2 * ring_px * math.sin(dturn / 2)
         if moved >= r.px - r.margin_px:
             return True
         if abs(p.camera_height_mm - k.camera_height_mm) >= r.height_mm:

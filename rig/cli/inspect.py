@@ -26,17 +26,32 @@ def _track(df: Any, col: str, t: np.ndarray, default: float) -> np.ndarray:
     return np.interp(t, d.index.to_numpy(), v)
 
 
-def _coverage(meta: Any, tables: Any, fdf: Any, labels: list[str], cam: Any) -> Any:
+def _fused(path: Path) -> Any:
+    """The pose the sweep steered and counted coverage by (`/robot/fused`), as a
+    DataFrame like the robot table's; empty when the session has none."""
+    import pandas as pd
+
+    from rig.session import SessionReader, channels
+
+    rows = [x.data for x in SessionReader(path).records([channels.FUSED])]
+    return pd.DataFrame(rows, columns=["t", "x_mm", "y_mm", "heading_deg"]).set_index("t")
+
+
+def _coverage(meta: Any, tables: Any, fdf: Any, labels: list[str], cam: Any, path: Path) -> Any:
     """The coverage figures as the sweep estimates them (rig.coverage.SweepEstimate),
-    from the recorded robot pose, camera height and tilt at each frame."""
+    from the recorded robot pose, camera height and tilt at each frame. The pose is the
+    fused one the sweep counted with (`/robot/fused`) where it was recorded, else the
+    odometry's, so `rig inspect` prints the sweep's own figure."""
     from rig.coverage import PoseSample, SweepEstimate, spec_from_session
 
     if cam is None or not len(fdf) or not len(tables.robot.dropna(subset=["x_mm"])):
         return None
     spec, note = spec_from_session(meta, cam.width, cam.height)
     t = fdf.index.to_numpy()
-    xs, ys = _track(tables.robot, "x_mm", t, 0.0), _track(tables.robot, "y_mm", t, 0.0)
-    hd = np.radians(_track(tables.robot, "heading_deg", t, 0.0))
+    fused = _fused(path)
+    poses = fused if len(fused) else tables.robot
+    xs, ys = _track(poses, "x_mm", t, 0.0), _track(poses, "y_mm", t, 0.0)
+    hd = np.radians(_track(poses, "heading_deg", t, 0.0))
     hs = _track(tables.guide, "camera_height_mm", t, spec.height_edges_mm[0])
     tau = _track(tables.tilt, "commanded_tilt_deg", t, 0.0)
     phi = _track(tables.tilt, "commanded_direction_deg", t, 0.0)
@@ -45,8 +60,7 @@ def _coverage(meta: Any, tables: Any, fdf: Any, labels: list[str], cam: Any) -> 
         phi = _track(tables.tilt, "measured_direction_deg", t, 0.0)
     dish = meta.get("rig.dish", {})
     ring_mm = float(dish.get("diameter_mm", 0)) / 2 if dish.get("keypoints") == "nine" else 0.0
-    ring_px = spec.fx * ring_mm / max(1.0, spec.height_edges_mm[0] - spec.grasp_z_mm)
-    est = SweepEstimate(spec, ring_px)
+    est = SweepEstimate(spec, ring_mm)
     for i, lab in enumerate(labels):
         est.frame(lab, PoseSample(xs[i], ys[i], hd[i], hs[i], tau[i], phi[i]))
     out = est.count.figures().as_dict()
@@ -109,7 +123,7 @@ def inspect_session(path: Path, images: bool = False) -> dict[str, Any]:
         pairs += sum(1 for o in pairer.push(ref) if isinstance(o, Pair))
     for _ in pairer.finish():
         pass
-    coverage = _coverage(meta, tables, fdf, labels, cam)
+    coverage = _coverage(meta, tables, fdf, labels, cam, path)
     dish = meta.get(channels.META_DISH, {})
     session = meta.get(channels.META_SESSION, {})
     _ = AnnotateError

@@ -83,10 +83,8 @@ class MotionProgram:
         self.odometry = LinkOdometry(Pose(x, y, 0.0), axle_mm)
         self.grid = CoverageGrid(area.x0, area.y0, area.x1, area.y1, lane)
         self.spec = spec or spec_from_config(cfg, dish, robot.kind, rig.tilt is not None)
-        g0 = cfg.guide.height_at_zero_mm + cfg.guide.sweep_min_mm
         ring_mm = dish.diameter_mm / 2 if dish.keypoints == "nine" else 0.0
-        ring_px = self.spec.fx * ring_mm / max(1.0, g0 - self.spec.grasp_z_mm)
-        self.estimate = SweepEstimate(self.spec, ring_px)
+        self.estimate = SweepEstimate(self.spec, ring_mm)
         self.closed_loop = cfg.sweep.planner == "coverage"
         self.planner: CoveragePlanner | None = None
         if self.closed_loop:
@@ -179,7 +177,7 @@ class MotionProgram:
         if goal is None:  # every bin is full: keep the rig still
             self.rig.robot.set_wheel_speeds(0.0, 0.0)
             return
-        left, right = drive(self.goal_follower, pose, goal.x_mm, goal.y_mm)
+        left, right = drive(self.goal_follower, pose, goal.x_mm, goal.y_mm, self.planner.lim.area)
         self.rig.robot.set_wheel_speeds(left, right)
         if self.guide_goal is None or abs(goal.guide_mm - self.guide_goal) > 0.5:
             self.guide_goal = goal.guide_mm

@@ -18,11 +18,12 @@ import numpy as np
 
 from rig.coverage import CoverageSpec, SweepEstimate
 from rig.robots.coverage import Rect, WaypointFollower
-from rig.robots.kinematics import Pose
+from rig.robots.kinematics import Pose, integrate
 
 ARRIVE_MM = 15.0  # the grasp point is well inside the goal cell within this
 GIVE_UP_S = 12.0  # a bin not filled in this long is put back, at a penalty
 STOP_MM = 3.0  # the robot stops this close to its goal
+TURN_FAST_DEG = 20.0  # turns in place beyond this heading error run at the wheels' full speed
 
 
 @dataclass(frozen=True)
@@ -63,9 +64,10 @@ class CoveragePlanner:
         self.chosen_at = 0.0
         self.arrived_at: float | None = None
         self.penalty = np.zeros(estimate.count.counts.shape)
-        # with a tilt, turning its direction makes new pairs while the robot stands;
-        # without one a standing robot makes none, so it moves on at once
-        self.dwell_s = 0.6 if limits.tilt_max_deg > 0 else 0.0
+        # a standing robot makes few new pairs (without a tilt none; with one, the tilt
+        # moves at most rate/fps per pair, at 30 °/s and 30 fps just dedup's 2°), so
+        # the planner moves on as soon as it arrives and comes back for a bin still short
+        self.dwell_s = 0.0
         self.bins_chosen = 0
         self.going_up = True
 
@@ -125,7 +127,10 @@ class CoveragePlanner:
         tau_goal = np.clip(tau_now, t_edges[tb], t_edges[tb + 1])
         t_tilt = np.abs(tau_goal - tau_now) / max(lim.tilt_rate_dps, 1e-6)
         have = self.estimate.count.counts[band, tb, row, col]
-        cost = np.maximum(np.maximum(t_robot, t_guide), t_tilt) + 0.05 * have
+        t_rig = np.maximum(t_guide, t_tilt)
+        # a robot standing while the guide or the tilt catches up makes few new pairs:
+        # that wait counts twice
+        cost = np.maximum(t_robot, t_rig) + np.maximum(0.0, t_rig - t_robot) + 0.05 * have
         cost = cost + self.penalty[band, tb, row, col]
         i = int(np.argmin(cost))
         self.target = Bin(int(band[i]), int(tb[i]), int(row[i]), int(col[i]))
@@ -176,11 +181,57 @@ class CoveragePlanner:
         return Goal(x, y, h - lim.height_at_zero_mm, tau)
 
 
-def drive(follower: WaypointFollower, pose: Pose, x: float, y: float) -> tuple[float, float]:
+def drive(
+    follower: WaypointFollower, pose: Pose, x: float, y: float, area: Rect | None = None
+) -> tuple[float, float]:
     """Wheel speeds toward (x, y); stopped within STOP_MM (a single-goal follower
-    would otherwise spin on the spot chasing a point under its own centre)."""
-    if math.hypot(x - pose.x_mm, y - pose.y_mm) < STOP_MM:
+    would otherwise spin on the spot chasing a point under its own centre).
+
+    Every pair should see the dish somewhere new, so the robot keeps moving: full
+    speed until ARRIVE_MM from the goal (where the planner usually picks the next
+    bin, so it need not slow down for each), and a turn toward a goal off its
+    heading pivots on the inner wheel (the dish centre moves at half speed, at the
+    turn rate of a turn in place) when the whole arc stays inside `area`, the
+    sweep area; elsewhere, next to a rail, it turns in place as the follower does."""
+    dist = math.hypot(x - pose.x_mm, y - pose.y_mm)
+    if dist < STOP_MM:
         return 0.0, 0.0
     follower.path = [(x, y)]
     follower.index = 0
+    speed = follower.speed
+    bearing = math.atan2(-(y - pose.y_mm), x - pose.x_mm)  # visual-CCW, as the follower
+    err = (bearing - pose.heading_rad + math.pi) % (2 * math.pi) - math.pi
+    if abs(err) <= math.radians(8):
+        v = speed if dist > ARRIVE_MM else min(speed, 2.0 * dist + 5.0)
+        dv = 3.0 * err * follower.axle / 2
+        # the outer wheel at most at the robot's speed
+        v = min(v, speed - abs(dv))
+        return v - dv, v + dv
+    wheels = (0.0, speed) if err > 0 else (speed, 0.0)
+    if (
+        area is not None
+        and dist > follower.axle
+        and _arc_inside(pose, err, wheels, follower.axle, area)
+    ):
+        return wheels
+    if abs(err) > math.radians(TURN_FAST_DEG):
+        # turning in place makes no new view of a grasp point: turn at the wheels' full
+        # speed, and leave the last degrees to the follower's slower, finer turn
+        w = math.copysign(speed, err)
+        return -w, w
     return follower.command(pose)
+
+
+def _arc_inside(
+    pose: Pose, err: float, wheels: tuple[float, float], axle: float, area: Rect
+) -> bool:
+    """Does the pivot turn through `err` keep the robot centre inside `area`?"""
+    steps = max(2, math.ceil(abs(err) / math.radians(15)))
+    travel = abs(err) * axle / steps  # the outer wheel's travel per step
+    dl, dr = (travel if wheels[0] else 0.0), (travel if wheels[1] else 0.0)
+    p = pose
+    for _ in range(steps):
+        p = integrate(p, dl, dr, axle)
+        if not area.contains(p.x_mm, p.y_mm):
+            return False
+    return True

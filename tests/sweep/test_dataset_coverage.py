@@ -171,8 +171,10 @@ def test_closed_loop_fills_more_bins_than_open_loop_inside_the_limits(tmp_path: 
 
 
 def test_until_coverage_stops_and_the_three_commands_agree(tmp_path: Path) -> None:
+    # 320 wide: at 160 the sauce dish's grasp marker is under a pixel and rig annotate
+    # misses it on most pairs, which says nothing about the figures' agreement
     cfg_path = sim_config(
-        tmp_path, 160, 90, {"coverage": {"cells_x": 8, "k": 1, "height_bands": 1}}
+        tmp_path, 320, 180, {"coverage": {"cells_x": 8, "k": 1, "height_bands": 1}}
     )
     out = tmp_path / "s.mcap"
     r = CliRunner().invoke(
