@@ -1,9 +1,12 @@
 """Odometry corrected by the camera, on the simulated rig with slipping wheels.
 
     .venv/bin/python benchmarks/bench_fusion.py [--seconds 300] [--slip 0.05] [--width 320]
+        [--dish soup-bowl] [--planner coverage|boustrophedon]
 
 One sweep of `--seconds` rig time with `[sim] wheel_slip`, steering by the fused
-pose (the default), and the same sweep steering by odometry alone. For each: the
+pose (the default), and the same sweep steering by odometry alone, both driven by
+`--planner` (`[sweep] planner`: the closed-loop coverage planner by default, or the
+open-loop lanes). For each: the
 raw odometry pose's distance to the truth (its drift), the fused pose's distance
 to the truth at the same rig time (max and 99th percentile), the fraction of white
 frames tracked and of fixes the filter used, and the robot's smallest distance to
@@ -32,11 +35,14 @@ from rig.robots.select import choose_robot
 from rig.session import SessionReader
 from rig.session import channels as ch
 from rig.sweep import run_sweep
-from tests.simrig import small_config
+from tests.simrig import sim_config
 
 
-def one(tmp: Path, seconds: float, slip: float, width: int, dish: str, track: bool) -> str:
-    cfg = load_config(small_config(tmp, width=width, height=width * 9 // 16, wheel_slip=slip))
+def one(
+    tmp: Path, seconds: float, slip: float, width: int, dish: str, track: bool, planner: str
+) -> str:
+    sections = {"sim": {"wheel_slip": slip}, "sweep": {"planner": planner}}
+    cfg = load_config(sim_config(tmp, width, width * 9 // 16, sections))
     d = cfg.catalog.get(dish)
     robot = choose_robot(d, cfg.robots)
     rig = open_sim_rig(cfg, d, robot, use_tilt=True)
@@ -82,7 +88,7 @@ def one(tmp: Path, seconds: float, slip: float, width: int, dish: str, track: bo
             f" | tracked {100 * np.mean([t['found'] for t in tracks]):5.1f}%,"
             f" fixes used {100 * np.mean([t['used'] for t in tracks]):5.1f}%"
         )
-    line += f" | closest to a rail {margin:5.2f} mm | wall {wall:.0f} s"
+    line += f" | min clearance to a rail {margin:5.2f} mm | wall {wall:.0f} s"
     return line
 
 
@@ -92,14 +98,17 @@ def main() -> None:
     ap.add_argument("--slip", type=float, default=0.05)
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--dish", default="soup-bowl")
+    ap.add_argument("--planner", default="coverage", choices=("coverage", "boustrophedon"))
     args = ap.parse_args()
     print(
         f"load average {os.getloadavg()[0]:.1f}; {args.dish}, {args.seconds:g} s rig time, "
-        f"wheel_slip {args.slip}, {args.width} px wide"
+        f"wheel_slip {args.slip}, {args.width} px wide, planner {args.planner}"
     )
     for track in (True, False):
         with tempfile.TemporaryDirectory() as tmp:
-            print(one(Path(tmp), args.seconds, args.slip, args.width, args.dish, track))
+            print(
+                one(Path(tmp), args.seconds, args.slip, args.width, args.dish, track, args.planner)
+            )
 
 
 if __name__ == "__main__":

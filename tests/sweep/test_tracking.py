@@ -23,9 +23,9 @@ from rig.sweep import run_sweep
 from tests.simrig import sim_config, small_config
 
 
-def _sweep(tmp_path, name, seconds, track=True, dish="soup-bowl", **sim):
-    # the open-loop lanes: the rail checks below are about steering one known path
-    sections = {"sim": sim, "sweep": {"planner": "boustrophedon"}}
+def _sweep(tmp_path, name, seconds, track=True, dish="soup-bowl", planner="boustrophedon", **sim):
+    # the open-loop lanes by default: the rail checks below are about steering one known path
+    sections = {"sim": sim, "sweep": {"planner": planner}}
     cfg = load_config(sim_config(tmp_path / name, sections=sections))
     d = cfg.catalog.get(dish)
     robot = choose_robot(d, cfg.robots)
@@ -74,6 +74,21 @@ def test_strong_slip_fused_pose_follows_truth_and_robot_stays_off_the_rails(tmp_
     assert _rail_margin(cfg, robot, tx, ty) > 0.0  # never pressed against a rail
     tracks = [x.data for x in SessionReader(out).records([ch.TRACK])]
     assert len(tracks) >= 250 and np.mean([t["used"] for t in tracks]) > 0.95
+
+
+def test_the_coverage_planner_steers_by_the_fused_pose_and_stays_off_the_rails(tmp_path):
+    """The closed loop sends the robot to the arena's edges and corners, turning often:
+    with strong slip the fused pose still follows the truth and the body never touches
+    a rail (benchmarks/bench_fusion.py runs this for 5 minutes)."""
+    out, cfg, robot = _sweep(tmp_path, "cov", 30.0, planner="coverage", wheel_slip=0.1)
+    odo, fused, tx, ty = _errors(out)
+    assert odo.max() > 20  # raw odometry drifts
+    assert fused.max() < 5.0, fused.max()
+    assert _rail_margin(cfg, robot, tx, ty) > 0.0
+    # steering by odometry alone, the same plan with the same slip touches a rail
+    out, cfg, robot = _sweep(tmp_path, "cov-blind", 30.0, False, planner="coverage", wheel_slip=0.1)
+    _, _, tx, ty = _errors(out)
+    assert _rail_margin(cfg, robot, tx, ty) <= 0.0
 
 
 def test_without_the_camera_the_same_slip_drives_into_a_rail(tmp_path):
