@@ -24,6 +24,7 @@ ARRIVE_MM = 15.0  # the grasp point is well inside the goal cell within this
 GIVE_UP_S = 12.0  # a bin not filled in this long is put back, at a penalty
 STOP_MM = 3.0  # the robot stops this close to its goal
 TURN_FAST_DEG = 20.0  # turns in place beyond this heading error run at the wheels' full speed
+ALIGN_DEG = 3.0  # the robot drives off toward its goal within this of its bearing
 
 
 @dataclass(frozen=True)
@@ -184,42 +185,35 @@ class CoveragePlanner:
 def drive(
     follower: WaypointFollower, pose: Pose, x: float, y: float, area: Rect | None = None
 ) -> tuple[float, float]:
-    """Wheel speeds toward (x, y); stopped within STOP_MM (a single-goal follower
-    would otherwise spin on the spot chasing a point under its own centre).
+    """Wheel speeds toward (x, y) at the follower's speed, for its axle; stopped within
+    STOP_MM (a single-goal drive would otherwise spin on the spot chasing a point under
+    its own centre).
 
     Every pair should see the dish somewhere new, so the robot keeps moving: full
     speed until ARRIVE_MM from the goal (where the planner usually picks the next
     bin, so it need not slow down for each), and a turn toward a goal off its
     heading pivots on the inner wheel (the dish centre moves at half speed, at the
-    turn rate of a turn in place) when the whole arc stays inside `area`, the
-    sweep area; elsewhere, next to a rail, it turns in place as the follower does."""
+    turn rate of a turn in place) when the whole arc stays inside `area`, the sweep
+    area; elsewhere, next to a rail, it turns in place, at the wheels' full speed
+    until the last TURN_FAST_DEG. It drives off within ALIGN_DEG of the goal's
+    bearing: a leg steered straight from a larger error bows out sideways, past the
+    sweep area when the leg runs along its edge."""
     dist = math.hypot(x - pose.x_mm, y - pose.y_mm)
     if dist < STOP_MM:
         return 0.0, 0.0
-    follower.path = [(x, y)]
-    follower.index = 0
-    speed = follower.speed
+    speed, axle = follower.speed, follower.axle
     bearing = math.atan2(-(y - pose.y_mm), x - pose.x_mm)  # visual-CCW, as the follower
     err = (bearing - pose.heading_rad + math.pi) % (2 * math.pi) - math.pi
-    if abs(err) <= math.radians(8):
+    if abs(err) <= math.radians(ALIGN_DEG):
         v = speed if dist > ARRIVE_MM else min(speed, 2.0 * dist + 5.0)
-        dv = 3.0 * err * follower.axle / 2
-        # the outer wheel at most at the robot's speed
-        v = min(v, speed - abs(dv))
+        dv = 3.0 * err * axle / 2
+        v = min(v, speed - abs(dv))  # the outer wheel at most at the robot's speed
         return v - dv, v + dv
     wheels = (0.0, speed) if err > 0 else (speed, 0.0)
-    if (
-        area is not None
-        and dist > follower.axle
-        and _arc_inside(pose, err, wheels, follower.axle, area)
-    ):
+    if area is not None and dist > axle and _arc_inside(pose, err, wheels, axle, area):
         return wheels
-    if abs(err) > math.radians(TURN_FAST_DEG):
-        # turning in place makes no new view of a grasp point: turn at the wheels' full
-        # speed, and leave the last degrees to the follower's slower, finer turn
-        w = math.copysign(speed, err)
-        return -w, w
-    return follower.command(pose)
+    w = math.copysign(speed if abs(err) > math.radians(TURN_FAST_DEG) else 0.5 * speed, err)
+    return -w, w
 
 
 def _arc_inside(

@@ -1,0 +1,48 @@
+"""The coverage planner's drive: it keeps the dish moving, and never leaves the sweep
+area, whatever the pose and the goal inside it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rig.robots.coverage import WaypointFollower, sweep_area
+from rig.robots.kinematics import AXLE_MM, BODY_RADIUS_MM, Pose, integrate
+from rig.sweep.planner import drive
+
+FPS = 30.0
+
+
+@pytest.mark.parametrize("kind, speed", [("epuck2", 60.0), ("khepera4", 80.0)])
+def test_random_goals_never_take_the_robot_out_of_the_sweep_area(kind, speed):
+    """A property over random poses and goals in the arena of examples/sim.toml: the
+    robot centre, integrated exactly from the commanded wheel speeds, stays in the
+    area (straight legs run between points of a convex area; pivot turns only where
+    their arc is checked to stay in it)."""
+    area = sweep_area(500, 320, 10, BODY_RADIUS_MM[kind])
+    axle = AXLE_MM[kind]
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    moving = frames = 0
+    for _ in range(60):
+        pose = Pose(
+            rng.uniform(area.x0, area.x1), rng.uniform(area.y0, area.y1), rng.uniform(-3.2, 3.2)
+        )
+        f = WaypointFollower([(0.0, 0.0)], speed, axle, 2.0)
+        for _ in range(8):  # a chain of goals, as the planner sends them
+            gx, gy = rng.uniform(area.x0, area.x1), rng.uniform(area.y0, area.y1)
+            for _ in range(int(20 * FPS)):
+                left, right = drive(f, pose, gx, gy, area)
+                assert max(abs(left), abs(right)) <= speed + 1e-9
+                pose = integrate(pose, left / FPS, right / FPS, axle)
+                out = max(area.x0 - pose.x_mm, pose.x_mm - area.x1)
+                out = max(out, area.y0 - pose.y_mm, pose.y_mm - area.y1)
+                worst = max(worst, out)
+                frames += 1
+                moving += (left + right) / 2 > 0.2 * speed
+                if math.hypot(gx - pose.x_mm, gy - pose.y_mm) < 15.0:
+                    break  # arrived: the planner sends the next goal
+    assert worst < 0.5, worst  # the pivot's arc is checked at 15° steps: its sagitta
+    assert moving / frames > 0.6  # mostly driving forward, not turning on the spot
