@@ -1,7 +1,7 @@
 """Rig time to 95 % dataset coverage, closed loop against open loop, per catalog dish.
 
     .venv/bin/python benchmarks/bench_coverage.py [--width 320] [--cap 300] [--dish NAME]
-        [--open-cap SECONDS] [--agreement]
+        [--open-cap SECONDS] [--agreement] [--speed epuck2=80]
 
 For each dish of examples/dishes.toml, two simulated sweeps on the same arena and
 bins (rig.coverage, docs/coverage.md): `[sweep] planner = "coverage"` (closed loop,
@@ -17,6 +17,9 @@ image, and so does the dedup threshold (`[coverage] dedup_px` for the sweep's
 estimate, `--dedup-px` for annotate): 8 px at 1280 wide, 2 px at 320, the same mm
 on the arena, so unique pairs per minute are those of the full-size rig.
 Targets: closed loop >= 2x faster to 95 %, >= 600 unique pairs per rig minute.
+`--speed KIND=MM_S` drives robots of that kind at another `speed_mm_s` (unique
+pairs per minute scale with it where the dish moves less than dedup's threshold
+between pairs).
 """
 
 from __future__ import annotations
@@ -91,10 +94,24 @@ def main() -> None:
     ap.add_argument("--open-cap", type=float, help="rig seconds for the open loop (default: --cap)")
     ap.add_argument("--dish", action="append", help="only these dishes")
     ap.add_argument("--agreement", action="store_true")
+    ap.add_argument("--speed", action="append", default=[], help="KIND=MM_S, e.g. epuck2=80")
     a = ap.parse_args()
     base = load_config(ROOT / "examples" / "sim.toml")
+    for kv in a.speed:
+        kind, _, v = kv.partition("=")
+        base = dataclasses.replace(
+            base,
+            robots=tuple(
+                dataclasses.replace(r, speed_mm_s=float(v)) if r.kind == kind else r
+                for r in base.robots
+            ),
+        )
     dishes = a.dish or [d.name for d in base.catalog.dishes]
-    print(f"load average {os.getloadavg()[0]:.1f}; {a.width} px wide, cap {a.cap:g} s rig time")
+    speeds = ", ".join(f"{r.kind} {r.speed_mm_s:g} mm/s" for r in base.robots)
+    print(
+        f"load average {os.getloadavg()[0]:.1f}; {a.width} px wide, cap {a.cap:g} s rig time; "
+        f"{speeds}"
+    )
     print(
         f"{'dish':14s} {'bins':>5s} {'closed s':>9s} {'open s':>9s} {'speed-up':>9s} "
         f"{'closed u/min':>12s} {'open u/min':>10s}"
