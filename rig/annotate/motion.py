@@ -17,13 +17,25 @@ preference, the motion comes from:
 
 A step further than a dish can move in the time is a different marker (or a
 glitch), never motion.
+
+Interpolating in time assumes the dish moves at constant velocity between the UV
+frames, two frame periods apart. It does not when the robot turns on the spot
+while the platform is tilted (the dish top whirls about the tilt pivot) or the
+closed-loop planner changes the wheel speeds from one frame to the next: linear
+interpolation was then 0.27 px off at the median and 1.6 px at p99 on the
+README's session. Where the rig recorded its state (robot pose, tilt, camera
+height) the interpolated label gets a second-order correction from it
+(`StateModel.curvature`): the recorded motion's own departure from a straight
+line over the same times. The correction needs the geometry only roughly: it is
+the difference of a model with itself, so an error in the model's scale scales
+only the small curvature term.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from rig.annotate.keypoints import Keypoints
 
@@ -35,6 +47,8 @@ PoseAt = Callable[[float], tuple[float, float, float] | None]  # x_mm, y_mm, hea
 HELPER_SEQS = 3  # how many frames away a helper UV frame may be
 HELPER_PERIODS = 2.5  # and how far in time from the frame it helps with
 SILHOUETTE_SEQS = 4  # how far a neighbouring white frame may be
+
+CURVATURE_MAX_PERIODS = 0.5  # a correction larger than this fraction of a step is bad state
 
 METHODS = ("interpolated", "extrapolated", "silhouette", "odometry", "uncompensated")
 
@@ -56,6 +70,69 @@ class PairTimes:
 
     def max_step(self, dt: float) -> float:
         return max(3.0, 0.35 * self.radius_px) * max(1.0, abs(dt) / self.period)
+
+
+@dataclass(frozen=True)
+class RigState:
+    """The rig's recorded state at one instant, interpolated between its samples."""
+
+    x_mm: float  # robot on the platform: x right, y down (image-aligned), as the rig records it
+    y_mm: float
+    heading_deg: float  # counter-clockwise as seen from the camera
+    tilt_x_deg: float  # tilt vector (tilt * cos, tilt * sin of its direction), platform-relative
+    tilt_y_deg: float
+    camera_height_mm: float
+
+
+StateAt = Callable[[float], RigState | None]
+
+
+@dataclass(frozen=True)
+class StateModel:
+    """Where the dish top's centre is in the image for a recorded rig state.
+
+    The dish stands on the robot's tilt platform, which turns with the robot; the
+    markers sit on its top, ``top_mm`` above where it stands, so a tilt moves them
+    by top_mm * sin(tilt) towards the tilt's direction. Pinhole camera looking
+    straight down, the platform's origin under the principal point (the rig's
+    convention, rig.robots.kinematics).
+    """
+
+    state_at: StateAt
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    top_mm: float
+    image_delay_s: float  # from a frame's timestamp (exposure start) to the instant it shows
+
+    def grasp_px(self, t: float) -> tuple[float, float] | None:
+        s = self.state_at(t + self.image_delay_s)
+        if s is None:
+            return None
+        tau = math.radians(math.hypot(s.tilt_x_deg, s.tilt_y_deg))
+        phi = math.atan2(s.tilt_y_deg, s.tilt_x_deg) + math.radians(s.heading_deg)
+        lean = self.top_mm * math.sin(tau)
+        x = s.x_mm + lean * math.cos(phi)
+        y = s.y_mm - lean * math.sin(phi)  # a direction at angle a is (cos a, -sin a)
+        depth = s.camera_height_mm - self.top_mm
+        if depth <= 1.0:
+            return None
+        out = (self.cx + self.fx * x / depth, self.cy + self.fy * y / depth)
+        return out if all(math.isfinite(v) for v in out) else None
+
+    def curvature(self, p: PairTimes, t_h: float) -> tuple[float, float] | None:
+        """The model at the white frame's time minus its linear interpolation from the
+        UV frame's and the helper's times: what interpolating in time misses."""
+        m_w, m_u, m_h = self.grasp_px(p.white_t), self.grasp_px(p.uv_t), self.grasp_px(t_h)
+        if m_w is None or m_u is None or m_h is None or t_h == p.uv_t:
+            return None
+        a = (p.white_t - p.uv_t) / (t_h - p.uv_t)
+        dx = m_w[0] - (m_u[0] + a * (m_h[0] - m_u[0]))
+        dy = m_w[1] - (m_u[1] + a * (m_h[1] - m_u[1]))
+        if math.hypot(dx, dy) > CURVATURE_MAX_PERIODS * p.max_step(t_h - p.uv_t):
+            return None
+        return dx, dy
 
 
 def uv_helpers(p: PairTimes, lookup: UvLookup) -> Iterator[tuple[float, Keypoints]]:
@@ -167,11 +244,17 @@ def compensate(
     centres: CentreLookup,
     pose_at: PoseAt,
     px_per_mm: float | None,
+    state: StateModel | None = None,
 ) -> Carried:
     for h in uv_helpers(p, uv_lookup):
         c = by_uv(kp, p, h)
         if c is not None:
-            return c
+            corr = state.curvature(p, h[0]) if state is not None else None
+            if corr is None:
+                return c
+            dx, dy = corr
+            pts = tuple((x + dx, y + dy, v) if v > 0 else (x, y, v) for x, y, v in c.points)
+            return replace(c, points=pts)
     c = by_silhouette(kp, p, own_centre, centres)
     if c is None:
         c = by_odometry(kp, p, pose_at, px_per_mm)

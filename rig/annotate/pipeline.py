@@ -14,6 +14,7 @@ run gives the same dataset as an inline one. The session files are only read.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, wait
@@ -41,7 +42,7 @@ from rig.annotate.frame_light import IMAGE_FORMATS, FrameLights, LitFrame, frame
 from rig.annotate.keypoints import Keypoints
 from rig.annotate.labels import Label, choose_box, in_image, tilt_angles
 from rig.annotate.markers import ColourModel
-from rig.annotate.motion import Carried, PairTimes, compensate
+from rig.annotate.motion import Carried, PairTimes, RigState, StateModel, compensate
 from rig.annotate.options import Options
 from rig.annotate.pairing import LightChecker, LightModel, Pair, Pairer, Unpaired
 from rig.annotate.report import write_json
@@ -261,6 +262,27 @@ class SessionRun:
         v = self.stream.robot.at(t)
         return (v[0], v[1], v[2] if len(v) > 2 else float("nan")) if v else None
 
+    def _state_at(self, t: float) -> RigState | None:
+        """Robot pose, tilt and camera height as recorded, at time t (None without a pose
+        or a height; no tilt recorded is a level platform)."""
+        pose, h = self.stream.robot.at(t), self._height(t)
+        if not pose or len(pose) < 3 or h is None or not all(map(math.isfinite, pose)):
+            return None
+        tilt = self.stream.tilt.at(t) or (0.0, 0.0)
+        return RigState(pose[0], pose[1], pose[2], tilt[0], tilt[1], h)
+
+    def _state_model(self) -> StateModel:
+        cam = self.camera()
+        return StateModel(
+            self._state_at,
+            cam.fx,
+            cam.fy,
+            cam.cx,
+            cam.cy,
+            self.info.dish.height_mm,
+            cam.exposure_s / 2 + cam.readout_s / 2,
+        )
+
     def _height(self, t: float) -> float | None:
         v = self.stream.guide.at(t)
         return v[0] if v else None
@@ -334,6 +356,7 @@ class SessionRun:
             self.window.dish_centre,
             self._pose_at,
             self.camera().fx / max(50.0, h - self.info.dish.height_mm) if h else None,
+            self._state_model(),
         )
         self.st.interp[moved.interp] += 1
         return moved

@@ -5,10 +5,19 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from rig.annotate.keypoints import Keypoints
-from rig.annotate.motion import PairTimes, by_odometry, by_silhouette, compensate
+from rig.annotate.motion import (
+    PairTimes,
+    RigState,
+    StateModel,
+    by_odometry,
+    by_silhouette,
+    compensate,
+)
+from rig.sim.geometry import tilt_matrix
 
 P = 1 / 30  # frame period
 V = (90.0, -45.0)  # px/s: 3 px and -1.5 px per frame
@@ -142,3 +151,86 @@ def test_order_of_preference_and_the_last_resort():
     assert compensate(uv[5], p, lookup_from(uv), None, nothing, still, 1.0).interp == "odometry"
     last = compensate(uv[5], p, lookup_from(uv), None, nothing, lambda t: None, 1.0)
     assert last.interp == "uncompensated" and last.points == tuple(uv[5].points)
+
+
+# --- the recorded rig state's curvature correction ------------------------------------------
+# The dish top whirls: the robot turns on the spot with the platform tilted 11 degrees
+# and the tilt's direction moving, the camera rising. Truth comes from rig.sim's own
+# geometry (the tilt rotation of the dish's up axis), not from the model under test.
+
+FX, CX, CY, TOP = 900.0, 640.0, 360.0, 70.0
+
+
+def whirl(t: float) -> RigState:
+    return RigState(
+        -150.0,
+        -10.0,
+        40.0 + 90.0 * t,  # deg: 3 deg per frame
+        11.0 * math.cos(math.radians(200 + 150 * t)),
+        11.0 * math.sin(math.radians(200 + 150 * t)),
+        460.0 + 23.0 * t,
+    )
+
+
+def true_top_px(t: float) -> tuple[float, float]:
+    s = whirl(t)
+    tau = math.hypot(s.tilt_x_deg, s.tilt_y_deg)
+    phi = math.degrees(math.atan2(s.tilt_y_deg, s.tilt_x_deg)) + s.heading_deg
+    top = tilt_matrix(tau, phi) @ np.array([0.0, 0.0, TOP])
+    depth = s.camera_height_mm - top[2]
+    return CX + FX * (s.x_mm + top[0]) / depth, CY + FX * (s.y_mm + top[1]) / depth
+
+
+def grasp_at(t: float) -> Keypoints:
+    x, y = true_top_px(t)
+    return Keypoints([(x, y, 2)], [1.0])
+
+
+def model(top_mm: float = TOP, state=whirl) -> StateModel:
+    return StateModel(state, FX, FX, CX, CY, top_mm, 0.0)
+
+
+def test_recorded_state_corrects_interpolation_of_a_whirling_dish():
+    uv = {3: grasp_at(3 * P), 5: grasp_at(5 * P)}
+    want = true_top_px(4 * P)
+    plain = compensate(uv[5], times(4, 5), lookup_from(uv), None, nothing, lambda t: None, None)
+    fixed = compensate(
+        uv[5], times(4, 5), lookup_from(uv), None, nothing, lambda t: None, None, model()
+    )
+    assert plain.interp == fixed.interp == "interpolated"
+    e_plain = math.dist(plain.points[0][:2], want)
+    e_fixed = math.dist(fixed.points[0][:2], want)
+    assert e_plain > 0.2  # the curvature interpolation in time misses
+    assert e_fixed < 0.05 * e_plain
+    # the model's geometry 30 % off still removes most of it (a difference of itself)
+    rough = compensate(
+        uv[5], times(4, 5), lookup_from(uv), None, nothing, lambda t: None, None, model(0.7 * TOP)
+    )
+    assert math.dist(rough.points[0][:2], want) < 0.4 * e_plain
+
+
+def test_extrapolation_after_a_gap_is_corrected_too():
+    uv = {5: grasp_at(5 * P), 7: grasp_at(7 * P)}
+    want = true_top_px(4 * P)
+    plain = compensate(uv[5], times(4, 5), lookup_from(uv), None, nothing, lambda t: None, None)
+    fixed = compensate(
+        uv[5], times(4, 5), lookup_from(uv), None, nothing, lambda t: None, None, model()
+    )
+    assert fixed.interp == "extrapolated"
+    assert math.dist(fixed.points[0][:2], want) < 0.1 * math.dist(plain.points[0][:2], want)
+
+
+def test_no_recorded_state_leaves_plain_interpolation():
+    uv = {3: grasp_at(3 * P), 5: grasp_at(5 * P)}
+    plain = compensate(uv[5], times(4, 5), lookup_from(uv), None, nothing, lambda t: None, None)
+    none = compensate(
+        uv[5],
+        times(4, 5),
+        lookup_from(uv),
+        None,
+        nothing,
+        lambda t: None,
+        None,
+        model(state=lambda t: None),
+    )
+    assert none == plain
