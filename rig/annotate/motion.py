@@ -208,17 +208,27 @@ def by_silhouette(
 
 
 def by_odometry(
-    kp: Keypoints, p: PairTimes, pose_at: PoseAt, px_per_mm: float | None
+    kp: Keypoints,
+    p: PairTimes,
+    pose_at: PoseAt,
+    px_per_mm: float | None,
+    state: StateModel | None = None,
 ) -> Carried | None:
     """The robot's pose change between the two exposures, as seen at the dish top:
     the grasp point (the dish's centre, over the robot) moves with the robot, the
-    other keypoints also turn about it with the heading."""
+    other keypoints also turn about it with the heading. With the whole recorded
+    state (`state`), the grasp point moves as the model of it does: the tilt's lean
+    and the camera's height too."""
     if not px_per_mm or px_per_mm <= 0:
         return None
     a, b = pose_at(p.uv_t), pose_at(p.white_t)
     if a is None or b is None:
         return None
     dx, dy = (b[0] - a[0]) * px_per_mm, (b[1] - a[1]) * px_per_mm
+    m_u = state.grasp_px(p.uv_t) if state is not None else None
+    m_w = state.grasp_px(p.white_t) if state is not None else None
+    if m_u is not None and m_w is not None:
+        dx, dy = m_w[0] - m_u[0], m_w[1] - m_u[1]
     if not (math.isfinite(dx) and math.isfinite(dy)):
         return None
     if math.hypot(dx, dy) > p.max_step(p.white_t - p.uv_t):
@@ -257,5 +267,5 @@ def compensate(
             return replace(c, points=pts)
     c = by_silhouette(kp, p, own_centre, centres)
     if c is None:
-        c = by_odometry(kp, p, pose_at, px_per_mm)
+        c = by_odometry(kp, p, pose_at, px_per_mm, state)
     return c if c is not None else Carried(tuple(kp.points), "uncompensated")

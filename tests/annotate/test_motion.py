@@ -234,3 +234,18 @@ def test_no_recorded_state_leaves_plain_interpolation():
         model(state=lambda t: None),
     )
     assert none == plain
+
+
+def test_odometry_with_the_recorded_state_follows_the_whirl():
+    """No UV frame and no outline nearby: the recorded pose alone misses the tilt's lean,
+    the whole recorded state carries it."""
+    uv5 = grasp_at(5 * P)
+    want = true_top_px(4 * P)
+    s = lambda t: (whirl(t).x_mm, whirl(t).y_mm, whirl(t).heading_deg)  # noqa: E731
+    k = FX / (whirl(4 * P).camera_height_mm - TOP)
+    pose_only = by_odometry(uv5, times(4, 5), s, k)
+    full = compensate(uv5, times(4, 5), nothing, None, nothing, s, k, model())
+    assert pose_only is not None and full.interp == "odometry"
+    e_pose = math.dist(pose_only.points[0][:2], want)
+    assert e_pose > 0.5
+    assert math.dist(full.points[0][:2], want) < 0.02 * e_pose
