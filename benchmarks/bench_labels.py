@@ -5,14 +5,17 @@ IoU p1/median, each against the targets of issue 8.
     .venv/bin/python benchmarks/bench_labels.py            # the whole grid, ~10 minutes
     .venv/bin/python benchmarks/bench_labels.py --quick    # fewer frames per row
     .venv/bin/python benchmarks/bench_labels.py --only dark-red
+    .venv/bin/python benchmarks/bench_labels.py --crops    # properties 1 and 3 on crops
 
 Photo rows: sessions from tests/photorig (scikit-image's bundled photographs,
 written with the mcap library from docs/session-format.md), read back here with
 the mcap library. Sim rows: `rig sweep --sim`. Every UV frame is paired with the
 white frame before it and goes through rig.annotate.tasks.process_pair, the
-detection stage of `rig annotate`: pairing, motion compensation and dedup are
-not measured here (bench_annotate does that). Frames whose truth says `mixed`
-are left out (the pairing stage drops them).
+detection stage of `rig annotate`: the UV frame's grasp point against the UV
+frame's truth. Frames whose truth says `mixed` are left out (the pairing stage
+drops them). Sim rows are also annotated whole by `rig annotate`'s pipeline, and
+`label med/p99` is its label (carried to the white frame's time by motion
+compensation) against the white frame's truth: what a dataset gets.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from bench_annotate import sweep  # noqa: E402  (one way to run a sim sweep for the benchmarks)
+from bench_annotate import run, sweep  # noqa: E402  (the benchmarks' sim sweep and annotate)
 
 from rig.annotate import tasks  # noqa: E402
 from rig.annotate.boxes import iou  # noqa: E402
@@ -43,8 +46,10 @@ from rig.annotate.markers import (  # noqa: E402
     DEFAULT_MARKER_RADIUS_MM,
     ColourModel,
     MarkerLimits,
+    detect_markers,
 )
 from tests.photorig import Scene, write_session  # noqa: E402
+from tests.photorig.crops import SURFACES, Crop, render, render_float  # noqa: E402
 from tests.simrig import sim_config  # noqa: E402
 
 TARGETS = {"recall": 0.99, "median": 0.3, "p99": 1.5, "hidden": 0, "iou_p1": 0.9}
@@ -176,6 +181,10 @@ def misses(r: dict[str, Any]) -> list[str]:
         out.append("median")
     if not r["p99"] <= TARGETS["p99"]:
         out.append("p99")
+    if r.get("label_median") is not None and not r["label_median"] <= TARGETS["median"]:
+        out.append("label median")
+    if r.get("label_p99") is not None and not r["label_p99"] <= TARGETS["p99"]:
+        out.append("label p99")
     if r["hidden_labels"] > TARGETS["hidden"]:
         out.append("hidden")
     if not r["iou_p1"] >= TARGETS["iou_p1"]:
@@ -230,10 +239,110 @@ def sim_session(work: Path, dish: str, bg: str, sim: dict[str, Any], frames: int
 
 def row(name: str, r: dict[str, Any]) -> str:
     miss = misses(r)
+    label = ""
+    if r.get("label_median") is not None:
+        label = f"  label med {r['label_median']:.3f} p99 {r['label_p99']:.2f}"
     return (
         f"{name:38s} {r['visible']:>4d} {r['recall']:>6.3f} {r['median']:>6.3f} {r['p99']:>6.2f} "
         f"{r['max']:>7.2f} {r['hidden_labels']:>3d}/{r['hidden']:<3d} {r['iou_p1']:>6.3f} "
-        f"{r['iou_median']:>6.3f}  {'ok' if not miss else 'MISS ' + ','.join(miss)}"
+        f"{r['iou_median']:>6.3f}  {'ok' if not miss else 'MISS ' + ','.join(miss)}{label}"
+    )
+
+
+CROP_DISHES = ("cup", "red", "dark-red", "brass", "wood", "gravel")
+GREEN = ColourModel.from_catalog((90, 255, 120))
+
+
+def crop_limits(radius: float) -> MarkerLimits:
+    a = math.pi * radius * radius
+    return MarkerLimits(0.08 * a, 12 * a + 8 * radius, a)
+
+
+def nearest(found: list[Any], x: float, y: float, tol: float = 1.0) -> Any:
+    ok = [m for m in found if math.hypot(m.x - x, m.y - y) <= tol]
+    return ok[0] if ok else None
+
+
+def crops(n: int) -> None:
+    """Properties 1 and 3 of issue 8 on real-photo crops (tests/photorig/crops.py), by
+    surface: recall of markers 4-9 px across at 5-6x and 8-12x the local noise (noise
+    sigma 0-4, with and without a halo), false markers on bare and taped crops (noise,
+    glare, haze, JPEG 60-95), and the centroid's shift under a gain of x0.75..x1.33 and
+    an offset of +-10 where nothing clips (the issue's bound: 0.05 px)."""
+    rng = np.random.default_rng(8)
+    print(f"{'surface':10s} {'rec 5x':>7s} {'rec 8x':>7s} {'false':>9s}")
+    shifts: list[float] = []
+    for surface in CROP_DISHES:
+        hits = {5: [0, 0], 8: [0, 0]}
+        for _ in range(n):
+            for lo, hi, key in ((5.0, 6.0, 5), (8.0, 12.0, 8)):
+                c = Crop(
+                    surface=surface,
+                    pick=int(rng.integers(0, 50)),
+                    x=float(rng.uniform(36, 44)),
+                    y=float(rng.uniform(36, 44)),
+                    radius=float(rng.uniform(2.0, 4.5)),
+                    contrast=float(rng.uniform(lo, hi)),
+                    halo=bool(rng.integers(0, 2)),
+                    noise=float(rng.choice([0.0, 1.0, 2.0, 4.0])),
+                )
+                img, _ = render(c)
+                lim = crop_limits(c.radius)
+                m = nearest(detect_markers(img, GREEN, lim), c.x, c.y)
+                hits[key][0] += m is not None
+                hits[key][1] += 1
+                if key != 8 or m is None:
+                    continue
+                gain, off = float(rng.uniform(0.75, 1.33)), float(rng.uniform(-10, 10))
+                f, _ = render_float(c)
+                if (
+                    min((f * gain + off).min(), f.min()) < 0.5
+                    or max((f * gain + off).max(), f.max()) > 249
+                ):
+                    continue
+                m2 = nearest(detect_markers(render(c, gain, off)[0], GREEN, lim), c.x, c.y)
+                if m2 is not None:
+                    shifts.append(math.hypot(m.x - m2.x, m.y - m2.y))
+        print(
+            f"{surface:10s} {hits[5][0] / hits[5][1]:7.3f} {hits[8][0] / hits[8][1]:7.3f}",
+            end=" ",
+        )
+        false = 0
+        for _ in range(n):
+            b = Crop(
+                surface=surface,
+                pick=int(rng.integers(0, 50)),
+                radius=float(rng.uniform(2.0, 4.5)),
+                tape=bool(rng.integers(0, 2)),
+                marker=False,
+                noise=float(rng.choice([0.0, 1.0, 4.0])),
+                glare=float(rng.choice([0.0, 120.0, 250.0])),
+                haze=float(rng.choice([0.0, 0.4])),
+                jpeg=int(rng.choice([0, 60, 75, 95])),
+            )
+            false += bool(detect_markers(render(b)[0], GREEN, crop_limits(b.radius)))
+        print(f"{false:>4d}/{n:<4d}")
+    for bg in (s for s in SURFACES if s not in CROP_DISHES):
+        false = 0
+        for _ in range(n):
+            b = Crop(
+                surface=bg,
+                pick=int(rng.integers(0, 50)),
+                radius=float(rng.uniform(2.0, 4.5)),
+                tape=bool(rng.integers(0, 2)),
+                marker=False,
+                noise=float(rng.choice([0.0, 1.0, 4.0])),
+                glare=float(rng.choice([0.0, 120.0, 250.0])),
+                haze=float(rng.choice([0.0, 0.4])),
+                jpeg=int(rng.choice([0, 60, 75, 95])),
+            )
+            false += bool(detect_markers(render(b)[0], GREEN, crop_limits(b.radius)))
+        print(f"{bg:10s} {'-':>7s} {'-':>7s} {false:>4d}/{n:<4d}")
+    a = np.array(shifts)
+    print(
+        f"\ncentroid shift under gain x0.75..x1.33 / offset +-10 (8-12x markers, n={a.size}): "
+        f"median {np.median(a):.4f} p99 {np.percentile(a, 99):.4f} max {a.max():.4f} px, "
+        f"{int((a > 0.05).sum())} over 0.05"
     )
 
 
@@ -247,7 +356,13 @@ def main() -> None:
     ap.add_argument("--only", default="", help="rows whose name contains this")
     ap.add_argument("--no-sim", action="store_true")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument(
+        "--crops", type=int, nargs="?", const=100, default=0, help="crop figures (N per cell)"
+    )
     a = ap.parse_args()
+    if a.crops:
+        crops(a.crops)
+        return
     if a.quick:
         a.frames, a.sim_frames = 60, 120
     work = Path(tempfile.mkdtemp(prefix="bench_labels_"))
@@ -276,7 +391,10 @@ def main() -> None:
             name = f"sim {dish}/{bg}/{','.join(f'{k}={v}' for k, v in sim.items()) or 'clean'}"
             if a.only and a.only not in name:
                 continue
-            r = evaluate(sim_session(work, dish, bg, sim, a.sim_frames))
+            sess = sim_session(work, dish, bg, sim, a.sim_frames)
+            r = evaluate(sess)
+            lab = run(sess, sess.parent / "dataset")["accuracy"]["grasp_error_px"]
+            r["label_median"], r["label_p99"] = lab.get("median"), lab.get("p99")
             results[name] = r
             n_rows += 1
             n_ok += not misses(r)

@@ -208,6 +208,7 @@ class LocalMaps:
     z: np.ndarray
     inner: int  # annulus radii (pixels, square windows)
     outer: int
+    radius: float = 0.0  # the expected marker radius the maps were made for (pixels)
 
 
 def _radii(radius_px: float) -> tuple[float, int, int]:
@@ -280,7 +281,7 @@ def local_maps(
     off = (m == 0) | (n_ann < 0.5 * full)
     z[off] = 0
     z[zr < K_RAW_MAP] = 0
-    return LocalMaps(s, f, bg, noise, z, inner, outer)
+    return LocalMaps(s, f, bg, noise, z, inner, outer, radius_px)
 
 
 def _peaks(z: np.ndarray, thr: float) -> list[tuple[int, int, float]]:
@@ -416,6 +417,8 @@ def _measure(
     cx = float((wgt * xx).sum() / msum)
     cy = float((wgt * yy).sum() / msum)
     dx, dy = xx - cx, yy - cy
+    win = _windowed_centroid(lm.s, mask, cx, cy, lm.radius, lm.inner)
+    px_, py_ = win if win is not None else (cx, cy)
     cxx = float((wgt * dx * dx).sum() / msum)
     cyy = float((wgt * dy * dy).sum() / msum)
     cxy = float((wgt * dx * dy).sum() / msum)
@@ -433,8 +436,8 @@ def _measure(
         elif ratio < 0.25:
             conf *= ratio / 0.25
     return Marker(
-        x=cx,
-        y=cy,
+        x=px_,
+        y=py_,
         area=area,
         mass=msum,  # the centroid weights: size and brightness (index markers ~2x)
         peak=cp,
@@ -444,6 +447,92 @@ def _measure(
         glare=glare,
         z=round(zv, 2),
     )
+
+
+WINDOW_SIGMA = 0.85  # of the expected marker radius: about a blurred disc's own spread
+WINDOW_ITER = 40  # window steps per background fit (each about halves the distance left)
+WINDOW_REFITS = 4  # background fits: the plane hardly moves with a sub-pixel shift
+WINDOW_TOL = 2e-4  # px
+RAMP_PX = 1.0  # the background annulus fades in and out over this many pixels
+
+
+def _ramp(d: np.ndarray, edge: float) -> np.ndarray:
+    """0 below edge - RAMP_PX/2, 1 above edge + RAMP_PX/2, linear between."""
+    return np.clip((d - edge) / RAMP_PX + 0.5, 0.0, 1.0)
+
+
+def _windowed_centroid(
+    score: np.ndarray,
+    mask: np.ndarray | None,
+    x: float,
+    y: float,
+    radius_px: float,
+    inner: int,
+) -> tuple[float, float] | None:
+    """The marker's centroid: the score minus a plane fitted to a surrounding annulus,
+    weighted by a Gaussian window, both centred on the estimate and iterated to their
+    fixed point (SExtractor's XWIN centroid, with its own local background).
+
+    Every weight is a continuous function of the position and of nothing in the image,
+    and the weighted quantity is the score itself: a gain scales it, an offset leaves it
+    (the score's direction sums to zero), so in the continuous case the result is exactly
+    gain- and offset-equivariant and no threshold, integer peak or blob outline enters.
+    8-bit rounding then moves it by about the rounding noise over the marker's contrast.
+    The annulus starts at the detection annulus' inner edge (an index marker and its blur
+    lie inside). None if the window's mass is not positive or it runs off its patch."""
+    hh, ww = score.shape
+    sg = max(0.7, WINDOW_SIGMA * radius_px)
+    r_in, r_out = float(inner), float(inner + max(3, inner // 2))
+    half = int(math.ceil(r_out + RAMP_PX + 2))
+    xi, yi = int(round(x)), int(round(y))
+    x0, y0 = max(0, xi - half), max(0, yi - half)
+    x1, y1 = min(ww, xi + half + 1), min(hh, yi + half + 1)
+    sw = score[y0:y1, x0:x1].astype(np.float64)
+    inside = np.ones(sw.shape) if mask is None else (mask[y0:y1, x0:x1] > 0).astype(np.float64)
+    xs = np.arange(x0, x1, dtype=np.float64)
+    ys = np.arange(y0, y1, dtype=np.float64)
+    for _ in range(WINDOW_REFITS):
+        # the background plane on the annulus around the current estimate
+        dx, dy = xs[None, :] - x, ys[:, None] - y
+        d = np.hypot(dx, dy)
+        wa = _ramp(d, r_in) * (1.0 - _ramp(d, r_out)) * inside
+        n = float(wa.sum())
+        if n < 8:
+            return None
+        ex, ey = (wa * dx).sum(), (wa * dy).sum()
+        normal = np.array(
+            [
+                [n, ex, ey],
+                [ex, (wa * dx * dx).sum(), (wa * dx * dy).sum()],
+                [ey, (wa * dx * dy).sum(), (wa * dy * dy).sum()],
+            ]
+        )
+        rhs = np.array([(wa * sw).sum(), (wa * sw * dx).sum(), (wa * sw * dy).sum()])
+        try:
+            a, bx, by = np.linalg.solve(normal, rhs)
+        except np.linalg.LinAlgError:
+            return None
+        # the plane in absolute coordinates, so that the window can move under it
+        c = (sw - (a - bx * x - by * y + bx * xs[None, :] + by * ys[:, None])) * inside
+        x_prev, y_prev = x, y
+        for _ in range(WINDOW_ITER):
+            gx = np.exp(-0.5 * ((xs - x) / sg) ** 2)
+            gy = np.exp(-0.5 * ((ys - y) / sg) ** 2)
+            cg = c @ gx  # per row
+            m = float(gy @ cg)
+            if m <= 0:
+                return None
+            nx = float(gy @ (c @ (gx * xs))) / m
+            ny = float((gy * ys) @ cg) / m
+            step = abs(nx - x) + abs(ny - y)
+            x, y = nx, ny
+            if abs(x - xi) > half - r_out or abs(y - yi) > half - r_out:
+                return None  # walked away from its patch: not this marker's centre
+            if step < WINDOW_TOL:
+                break
+        if abs(x - x_prev) + abs(y - y_prev) < WINDOW_TOL:
+            break
+    return x, y
 
 
 # --- calibration --------------------------------------------------------------------------

@@ -49,6 +49,9 @@ HELPER_PERIODS = 2.5  # and how far in time from the frame it helps with
 SILHOUETTE_SEQS = 4  # how far a neighbouring white frame may be
 
 CURVATURE_MAX_PERIODS = 0.5  # a correction larger than this fraction of a step is bad state
+# The model must predict the detected step between the UV frames this well to be used
+AGREE_PX = 0.75
+AGREE_FRAC = 0.25
 
 METHODS = ("interpolated", "extrapolated", "silhouette", "odometry", "uncompensated")
 
@@ -121,11 +124,19 @@ class StateModel:
         out = (self.cx + self.fx * x / depth, self.cy + self.fy * y / depth)
         return out if all(math.isfinite(v) for v in out) else None
 
-    def curvature(self, p: PairTimes, t_h: float) -> tuple[float, float] | None:
+    def curvature(
+        self, p: PairTimes, t_h: float, seen: tuple[float, float]
+    ) -> tuple[float, float] | None:
         """The model at the white frame's time minus its linear interpolation from the
-        UV frame's and the helper's times: what interpolating in time misses."""
+        UV frame's and the helper's times: what interpolating in time misses. `seen` is
+        the grasp point's step from the UV frame to the helper as detected: a model that
+        does not predict it (another frame's odometry, a wrong tilt convention) is no
+        evidence of the curvature either, and gives None."""
         m_w, m_u, m_h = self.grasp_px(p.white_t), self.grasp_px(p.uv_t), self.grasp_px(t_h)
         if m_w is None or m_u is None or m_h is None or t_h == p.uv_t:
+            return None
+        miss = math.hypot(m_h[0] - m_u[0] - seen[0], m_h[1] - m_u[1] - seen[1])
+        if miss > AGREE_PX + AGREE_FRAC * math.hypot(*seen):
             return None
         a = (p.white_t - p.uv_t) / (t_h - p.uv_t)
         dx = m_w[0] - (m_u[0] + a * (m_h[0] - m_u[0]))
@@ -259,7 +270,9 @@ def compensate(
     for h in uv_helpers(p, uv_lookup):
         c = by_uv(kp, p, h)
         if c is not None:
-            corr = state.curvature(p, h[0]) if state is not None else None
+            g, hg = kp.points[-1], h[1].points[-1]
+            seen = (hg[0] - g[0], hg[1] - g[1])
+            corr = state.curvature(p, h[0], seen) if state is not None else None
             if corr is None:
                 return c
             dx, dy = corr

@@ -82,12 +82,13 @@ def test_gain_and_offset_change_no_decision_and_move_no_centroid(c, gain, offset
     assert ma is not None, (c, a)
     mb = near(b, c.x, c.y)
     assert mb is not None, (c, gain, offset, b)
-    # 8-bit rounding alone (the offset and gain change which way each pixel rounds)
-    # moves the centroid of a faint marker by up to tenths of a pixel
-    if min(contrast, contrast * gain) >= 60:
-        assert math.hypot(ma.x - mb.x, ma.y - mb.y) <= 0.05
-    else:
-        assert math.hypot(ma.x - mb.x, ma.y - mb.y) <= 0.3
+    # the centroid's weights are the score itself under a window (exactly equivariant in
+    # the continuous case), so only 8-bit rounding moves it: the bound from three
+    # times the noise floor up; fainter markers on noise-free texture (rounding is not
+    # dithered there) a little more
+    shift = math.hypot(ma.x - mb.x, ma.y - mb.y)
+    faint = min(contrast, contrast * gain) < 3 * K_RAW * SPREAD_FLOOR
+    assert shift <= (0.1 if faint else 0.05), (c, gain, offset, ma, mb)
     # and nothing clear of the threshold appears or disappears (8-bit rounding jitters the
     # statistic of whatever sits right at it)
     for x, y in ((m.x, m.y) for m in a if m.z >= 2 * Z_FOUND):

@@ -249,3 +249,36 @@ def test_odometry_with_the_recorded_state_follows_the_whirl():
     e_pose = math.dist(pose_only.points[0][:2], want)
     assert e_pose > 0.5
     assert math.dist(full.points[0][:2], want) < 0.02 * e_pose
+
+
+def test_a_state_that_does_not_predict_the_seen_motion_is_not_used():
+    """Odometry in a frame turned against the image's (a robot's own start frame): its
+    'curvature' is no evidence, and the label is left to plain interpolation."""
+
+    def turned(t: float) -> RigState:
+        s = whirl(t)
+        x, y = s.x_mm + 120.0 * t, s.y_mm - 60.0 * t  # driving, seen turned a quarter
+        return RigState(-y, x, s.heading_deg, s.tilt_x_deg, s.tilt_y_deg, s.camera_height_mm)
+
+    def driving(t: float) -> tuple[float, float]:
+        s = whirl(t)
+        k = FX / (s.camera_height_mm - TOP)
+        x, y = true_top_px(t)
+        return x + k * 120.0 * t, y - k * 60.0 * t
+
+    uv = {
+        s: Keypoints([(*driving(s * P), 2)], [1.0])  # type: ignore[list-item]
+        for s in (3, 5)
+    }
+    plain = compensate(uv[5], times(4, 5), lookup_from(uv), None, nothing, lambda t: None, None)
+    wrong = compensate(
+        uv[5],
+        times(4, 5),
+        lookup_from(uv),
+        None,
+        nothing,
+        lambda t: None,
+        None,
+        model(state=turned),
+    )
+    assert wrong == plain
