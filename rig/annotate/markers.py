@@ -36,6 +36,11 @@ GLARE_BAD = 150.0  # surroundings whose darkest channel is this high are washed 
 # test with a plane through it), and the hue of its colour step.
 Z_FOUND = 2.5
 Z_SEED = 3.5  # at the coarse seed search
+# What a marker's own evidence must reach. Measured on real-photo crops (bench_labels.py
+# --crops): markers 4-9 px across at 5-6x the local noise stand at z >= 4.1 on every
+# dish; the texture blobs that pass every other test (gravel or brass under a glare
+# spot's flank, where a curved grey ramp looks like added light) at z <= 3.5.
+Z_EVIDENCE = 3.75
 K_RAW_MAP = 3.0
 K_RAW = 4.0  # raw peak over the surround's spread: a marker (the issue's criterion is 5)
 # The blob's colour step from its surround points this close to the ink's chroma (cos).
@@ -343,6 +348,8 @@ def _measure(
     glow_ch: int = 1,
 ) -> Marker | None:
     """The blob at a peak of z: extent, hue check, centroid, moments."""
+    if zv < Z_EVIDENCE:
+        return None
     hh, ww = lm.s.shape
     # the surround: a band just outside the annulus' inner edge (mask pixels only), its level
     # fitted as a plane so that shading and a halo on a sloped surface do not pull the
@@ -453,6 +460,7 @@ WINDOW_SIGMA = 0.85  # of the expected marker radius: about a blurred disc's own
 WINDOW_ITER = 40  # window steps per background fit (each about halves the distance left)
 WINDOW_REFITS = 4  # background fits: the plane hardly moves with a sub-pixel shift
 WINDOW_TOL = 2e-4  # px
+WINDOW_FLOOR = 0.15  # of the windowed peak: the score's part below it carries no weight
 RAMP_PX = 1.0  # the background annulus fades in and out over this many pixels
 
 
@@ -473,10 +481,12 @@ def _windowed_centroid(
     weighted by a Gaussian window, both centred on the estimate and iterated to their
     fixed point (SExtractor's XWIN centroid, with its own local background).
 
-    Every weight is a continuous function of the position and of nothing in the image,
-    and the weighted quantity is the score itself: a gain scales it, an offset leaves it
-    (the score's direction sums to zero), so in the continuous case the result is exactly
-    gain- and offset-equivariant and no threshold, integer peak or blob outline enters.
+    The window is a continuous function of the position alone, and the weighted quantity
+    is the score above a fraction of its own windowed peak (so that texture and noise in
+    the window's flanks do not pull it): a gain scales both, an offset leaves both (the
+    score's direction sums to zero), so in the continuous case the result is exactly
+    gain- and offset-equivariant, and no blob outline, integer peak or fixed threshold
+    enters.
     8-bit rounding then moves it by about the rounding noise over the marker's contrast.
     The annulus starts at the detection annulus' inner edge (an index marker and its blur
     lie inside). None if the window's mass is not positive or it runs off its patch."""
@@ -518,11 +528,17 @@ def _windowed_centroid(
         for _ in range(WINDOW_ITER):
             gx = np.exp(-0.5 * ((xs - x) / sg) ** 2)
             gy = np.exp(-0.5 * ((ys - y) / sg) ** 2)
-            cg = c @ gx  # per row
+            cw = c
+            if WINDOW_FLOOR > 0:
+                # texture and noise below a fraction of the windowed peak do not pull it
+                # (the windowed peak is continuous in the data and in the position)
+                top = float((c * gy[:, None] * gx[None, :]).max())
+                cw = np.clip(c - WINDOW_FLOOR * top, 0.0, None)
+            cg = cw @ gx  # per row
             m = float(gy @ cg)
             if m <= 0:
                 return None
-            nx = float(gy @ (c @ (gx * xs))) / m
+            nx = float(gy @ (cw @ (gx * xs))) / m
             ny = float((gy * ys) @ cg) / m
             step = abs(nx - x) + abs(ny - y)
             x, y = nx, ny

@@ -27,9 +27,10 @@ from rig.annotate.markers import (
 )
 
 GREEN = ColourModel.from_catalog((90, 255, 120))
-# gravel (stoneware with stone-sized grain) is left out: see docs/detection.md, Limits
+# gravel (stoneware with stone-sized grain) is left out of the recall properties (see
+# docs/detection.md, Limits); it gives no marker where there is none
 DISH_SURFACES = ("cup", "red", "dark-red", "brass", "wood")
-BARE_SURFACES = tuple(s for s in SURFACES if s != "gravel")
+BARE_SURFACES = SURFACES
 FAST = settings(
     max_examples=40,
     derandomize=True,
