@@ -1,20 +1,31 @@
-"""The dish tracker on simulated sessions: accuracy against the truth and cost.
+"""The dish tracker on simulated and photo-based sessions: accuracy against the truth
+and cost per frame on one core.
 
-    .venv/bin/python benchmarks/bench_track.py [--frames N] [--width W]
+    .venv/bin/python benchmarks/bench_track.py [--frames N] [--width W] [--dish NAME ...]
+        [--background BG ...] [--no-noise] [--no-photo] [--no-sim] [--dump DIR]
 
-For every catalog dish, on green, black and rack backgrounds, clean and with fog,
-glare and motion blur, one sweep (tilting where the dish's robot has the platform;
-short camera-height and tilt periods so a few seconds visit many heights and
-tilts) is recorded with the tracker running as it does in `rig sweep`. Then:
+Simulated sessions: for every catalog dish, on green, black and rack backgrounds,
+clean and with fog, glare and motion blur, one sweep (tilting where the dish's robot
+has the platform; short camera-height and tilt periods so a few seconds visit many
+heights and tilts) is recorded with the tracker running as it does in `rig sweep`.
 
-- accuracy: for each white frame whose dish is fully in view (the truth's box
-  does not touch the image border), the distance from the tracked centre
-  (`/track/dish` centre_px) to the centre of the truth's `box_px`, in
-  full-resolution pixels; a frame with no fix counts as a miss. Prints the
-  fraction within 2 px, the median and the 99th percentile;
-- cost: the tracker re-run on the session's decoded white frames, in the same
-  order, CPU ms per frame of the calling thread (`time.thread_time`, what one core
-  spends, not inflated by other processes on a loaded machine) and wall ms.
+Photo sessions (tests/photorig: scikit-image photographs, a renderer that shares no
+code with rig.sim): every photo dish on every photo background, tilted 12°, written
+through the documented session format; the tracker is run on them offline, as it runs
+in a sweep but with no pose prediction (the photo rig has no robot), so only its own
+constant-velocity prediction and whole-frame acquisition.
+
+- accuracy: for each white frame whose dish is fully in view (the truth's box does not
+  touch the image border), the distance from the tracked centre (`/track/dish`
+  centre_px; for photo sessions, the offline run's) to the centre of the truth's
+  `box_px`, in full-resolution pixels; a frame with no fix counts as a miss. Prints
+  the fraction within 2 px, the median and the 99th percentile of the error;
+- cost: the tracker re-run on the session's decoded white frames, in order, on this
+  thread with OpenCV's own threads off (`cv2.setNumThreads(1)`): CPU ms per frame of
+  the calling thread (`time.thread_time`: what one core spends, not inflated by other
+  processes on a loaded machine), median and 99th percentile over the frames.
+- `--dump DIR`: each miss (> 2 px) as a PNG crop around the dish, truth box in green,
+  the tracker's box in red (none when not found), named dish_bg_seq_error.png.
 """
 
 from __future__ import annotations
@@ -25,6 +36,8 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -39,17 +52,36 @@ from rig.session import SessionReader
 from rig.session import channels as ch
 from rig.session.reader import decode_image_message
 from rig.sweep import run_sweep
-from rig.track.dish import DishTracker
+from rig.track.dish import DishFix, DishTracker
 from tests.simrig import sim_config
 
 NOISY = {"fog": 0.5, "glare_spots": 3, "motion_blur": True}
+SIM_BACKGROUNDS = ("green", "black", "rack")
 
 
-def session(tmp: Path, dish: str, bg: str, noisy: bool, frames: int, width: int) -> Path:
+@dataclass
+class Row:
+    errs: list[float]
+    ms: list[float]
+    max_tilt: float
+
+
+@dataclass(frozen=True)
+class WhiteFrame:
+    seq: int
+    image: np.ndarray
+    expected_radius_px: float
+    truth: dict[str, object]
+
+
+def sim_session(tmp: Path, dish: str, bg: str, noisy: bool, frames: int, width: int) -> Path:
     sim: dict[str, object] = {"background": bg, "seed": 5}
     if noisy:
         sim.update(NOISY)
-    sections = {"sim": sim, "sweep": {"z_period_s": 8, "tilt_period_s": 5}}
+    sections: dict[str, dict[str, object]] = {
+        "sim": sim,
+        "sweep": {"z_period_s": 8, "tilt_period_s": 5},
+    }
     name = f"{dish}_{bg}_{'noisy' if noisy else 'clean'}"
     cfg = load_config(sim_config(tmp / name, width, width * 9 // 16, sections))
     d = cfg.catalog.get(dish)
@@ -63,112 +95,216 @@ def session(tmp: Path, dish: str, bg: str, noisy: bool, frames: int, width: int)
     return out
 
 
-def measure(path: Path) -> dict[str, float]:
+def photo_session(tmp: Path, dish: str, bg: str, frames: int, width: int) -> Path:
+    from tests.photorig import Scene, write_session
+
+    scene = Scene(
+        width=width,
+        height=width * 9 // 16,
+        dish=dish,
+        background=bg,
+        tilt_deg=12.0,
+        speed_px_per_frame=3.0,
+        noise_sigma=2.0,
+        glare_spots=2,
+        seed=7,
+    )
+    return write_session(tmp / f"photo_{dish}_{bg}.mcap", scene, frames)
+
+
+def rim_z_mm(meta: dict[str, dict[str, str]]) -> float:
+    """The rim's height over the floor, as the sweep's tracking step computes it."""
+    s = meta[ch.META_SESSION]
+    name = meta[ch.META_DISH]["name"]
+    if name.startswith("photo-"):
+        return 0.0  # the photo rig's dish is a flat disc on the floor
+    cfg = load_config(sim_config(Path(tempfile.mkdtemp())))
+    return dish_base_z_mm(cfg.catalog.get(name), s["robot_kind"], s["tilt"] == "true")
+
+
+def white_frames(r: SessionReader) -> Iterator[WhiteFrame]:
+    """Each white frame with the expected rim radius from the catalog diameter and the
+    camera height of the guide state recorded last before it."""
+    meta = r.metadata()
+    fx = float(meta[ch.META_CAMERA]["fx"])
+    diameter = float(meta[ch.META_DISH]["diameter_mm"])
+    rim = rim_z_mm(meta)
+    truth = {x.data["seq"]: x.data for x in r.records([ch.TRUTH])}
+    light = {x.data["seq"]: x.data["light"] for x in r.records([ch.FRAME])}
+    cam_h = math.nan
+    for rec in r.records([ch.GUIDE, ch.IMAGE]):
+        if rec.topic == ch.GUIDE:
+            cam_h = float(rec.data["camera_height_mm"])
+            continue
+        seq = rec.data["seq"]
+        if light.get(seq) != "white" or not math.isfinite(cam_h):
+            continue
+        img = cv2.imdecode(np.frombuffer(decode_image_message(rec.data), np.uint8), 1)
+        if img is None:
+            raise SystemExit(f"{r.path}: frame {seq} is not a decodable image")
+        yield WhiteFrame(seq, img, diameter / 2 * fx / (cam_h - rim), truth.get(seq, {}))
+
+
+def replay(r: SessionReader) -> tuple[dict[int, DishFix], list[float]]:
+    """The tracker run on the session's white frames in order: fixes and CPU ms each."""
+    tracker = DishTracker()
+    fixes: dict[int, DishFix] = {}
+    ms: list[float] = []
+    for f in white_frames(r):
+        c0 = time.thread_time()
+        fixes[f.seq] = tracker.follow(f.image, f.expected_radius_px)
+        ms.append(1e3 * (time.thread_time() - c0))
+    return fixes, ms
+
+
+def in_view(box: list[float] | None, w: int, h: int) -> bool:
+    if box is None:
+        return False
+    return box[0] > 0.5 and box[1] > 0.5 and box[2] < w - 1.5 and box[3] < h - 1.5
+
+
+def measure(path: Path, recorded: bool, dump: Path | None, tag: str) -> Row:
     r = SessionReader(path)
     meta = r.metadata()
     w, h = int(meta[ch.META_CAMERA]["width"]), int(meta[ch.META_CAMERA]["height"])
-    truth = {x.data["seq"]: x.data for x in r.records([ch.TRUTH])}
-    tracks = {x.data["seq"]: x.data for x in r.records([ch.TRACK])}
+    replayed, ms = replay(r)
+    fixes: dict[int, DishFix] = replayed
+    if recorded:  # what the sweep itself recorded, with its pose prediction
+        fixes = {}
+        for x in r.records([ch.TRACK]):
+            d = x.data
+            if d["found"]:
+                fixes[d["seq"]] = DishFix(
+                    True, tuple(d["centre_px"]), d["radius_px"], tuple(d["box_px"]),
+                    d["confidence"], d["edges"],
+                )  # fmt: skip
+            else:
+                fixes[d["seq"]] = DishFix.none()
     errs: list[float] = []
     tilts: list[float] = []
-    for seq, tr in truth.items():
+    misses: list[tuple[int, float]] = []
+    for x in r.records([ch.TRUTH]):
+        tr = x.data
         box = tr["box_px"]
-        if tr["light"] != "white" or box is None:
+        if tr["light"] != "white" or not in_view(box, w, h):
             continue
-        if not (box[0] > 0.5 and box[1] > 0.5 and box[2] < w - 1.5 and box[3] < h - 1.5):
-            continue
-        fix = tracks.get(seq)
+        fix = fixes.get(tr["seq"])
         if fix is None:  # the last white frame's result is taken after the sweep ends
             continue
         c = ((box[0] + box[2]) / 2, (box[1] + box[3]) / 2)
-        e = math.dist(fix["centre_px"], c) if fix["found"] else math.inf
+        e = math.dist(fix.centre_px, c) if fix.found else math.inf
         errs.append(e)
         tilts.append(tr["tilt_deg"])
-    cpu, wall = replay(r, meta)
-    a = np.array(errs)
-    return {
-        "n": float(a.size),
-        "within2": float(np.mean(a <= 2.0)) if a.size else math.nan,
-        "p50": float(np.median(a)) if a.size else math.nan,
-        "p99": float(np.percentile(a, 99)) if a.size else math.nan,
-        "max_tilt": max(tilts, default=0.0),
-        "cpu_ms": cpu,
-        "wall_ms": wall,
-    }
+        if e > 2.0:
+            misses.append((tr["seq"], e))
+    if dump is not None and misses:
+        dump_misses(r, dict(misses), fixes, dump, tag)
+    return Row(errs, ms, max(tilts, default=0.0))
 
 
-def replay(r: SessionReader, meta: dict[str, dict[str, str]]) -> tuple[float, float]:
-    """The tracker's cost per white frame on this session's frames."""
-    cam = meta[ch.META_CAMERA]
-    dish_meta = meta[ch.META_DISH]
-    fx = float(cam["fx"])
-    h0 = float(cam["height_at_zero_mm"])
-    cfg = load_config_from_meta(meta)
-    d = cfg.catalog.get(dish_meta["name"])
-    kind = meta[ch.META_SESSION]["robot_kind"]
-    tilt = meta[ch.META_SESSION]["tilt"] == "true"
-    rim_z = dish_base_z_mm(d, kind, tilt)
-    light = {x.data["seq"]: x.data["light"] for x in r.records([ch.FRAME])}
-    z = [x.data["z_mm"] for x in r.records([ch.GUIDE])]
-    tracker = DishTracker()
-    cpu = wall = 0.0
-    n = 0
-    for i, rec in enumerate(r.records([ch.IMAGE])):
-        seq = rec.data["seq"]
-        if light.get(seq) != "white":
+def dump_misses(
+    r: SessionReader, misses: dict[int, float], fixes: dict[int, DishFix], out: Path, tag: str
+) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    for f in white_frames(r):
+        if f.seq not in misses:
             continue
-        img = cv2.imdecode(np.frombuffer(decode_image_message(rec.data), np.uint8), 1)
-        r_exp = d.diameter_mm / 2 * fx / (h0 + z[min(i, len(z) - 1)] - rim_z)
-        c0, w0 = time.thread_time(), time.perf_counter()
-        tracker.follow(img, r_exp)
-        cpu += time.thread_time() - c0
-        wall += time.perf_counter() - w0
-        n += 1
-    return 1e3 * cpu / max(1, n), 1e3 * wall / max(1, n)
+        box = f.truth["box_px"]
+        assert isinstance(box, list)
+        img = f.image.copy()
+        cv2.rectangle(img, _pt(box[0], box[1]), _pt(box[2], box[3]), (0, 255, 0), 1)
+        fix = fixes[f.seq]
+        if fix.found:
+            b = fix.box_px
+            cv2.rectangle(img, _pt(b[0], b[1]), _pt(b[2], b[3]), (0, 0, 255), 1)
+            cv2.circle(img, _pt(*fix.centre_px), 2, (0, 0, 255), -1)
+        m = int(0.4 * (box[2] - box[0])) + 10
+        crop = img[
+            max(0, int(box[1]) - m) : int(box[3]) + m, max(0, int(box[0]) - m) : int(box[2]) + m
+        ]
+        crop = cv2.resize(crop, None, fx=2, fy=2, interpolation=cv2.INTER_NEAREST)
+        e = misses[f.seq]
+        cv2.imwrite(str(out / f"{tag}_{f.seq:05d}_{min(e, 999):.1f}.png"), crop)
 
 
-def load_config_from_meta(meta: dict[str, dict[str, str]]):  # type: ignore[no-untyped-def]
-    tmp = Path(tempfile.mkdtemp())
-    (tmp / "rig.toml").write_text(meta[ch.META_CONFIG]["toml"])
-    from tests.simrig import ROOT
+def _pt(x: float, y: float) -> tuple[int, int]:
+    return int(round(x)), int(round(y))
 
-    (tmp / "dishes.toml").write_text((ROOT / "examples" / "dishes.toml").read_text())
-    return load_config(tmp / "rig.toml")
+
+def line(name: str, bg: str, noise: str, row: Row) -> str:
+    a = np.array(row.errs)
+    ms = np.array(row.ms)
+    n = a.size
+    within = 100 * float(np.mean(a <= 2.0)) if n else math.nan
+    p50 = float(np.median(a)) if n else math.nan
+    p99 = float(np.percentile(a, 99)) if n else math.nan
+    m50 = float(np.median(ms)) if ms.size else math.nan
+    m99 = float(np.percentile(ms, 99)) if ms.size else math.nan
+    return (
+        f"{name:16s} {bg:8s} {noise:6s} {n:6d} {within:6.1f}% {p50:7.2f} {p99:7.2f} "
+        f"{row.max_tilt:6.1f} {m50:7.2f} {m99:7.2f}"
+    )
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--width", type=int, default=1280)
+    ap.add_argument("--dish", action="append", help="only these dishes (sim or photo names)")
+    ap.add_argument("--background", action="append", help="only these backgrounds")
+    ap.add_argument("--no-noise", action="store_true", help="sim: clean sessions only")
+    ap.add_argument("--no-sim", action="store_true")
+    ap.add_argument("--no-photo", action="store_true")
+    ap.add_argument("--dump", type=Path, help="write each miss as a PNG here")
     args = ap.parse_args()
-    print(f"load average {os.getloadavg()[0]:.1f}; {args.width} px wide, {args.frames} frames each")
+    cv2.setNumThreads(1)
     print(
-        f"{'dish':13s} {'background':10s} {'noise':6s} {'frames':>6s} {'<=2px':>7s} "
-        f"{'p50 px':>7s} {'p99 px':>7s} {'tilt°':>6s} {'cpu ms':>7s} {'wall ms':>7s}"
+        f"load average {os.getloadavg()[0]:.1f}; {args.width} px wide, {args.frames} frames "
+        "each; tracker on one thread (cv2.setNumThreads(1))"
     )
-    total = hit = 0.0
-    cpu: list[float] = []
-    with tempfile.TemporaryDirectory() as tmp:
-        cat = load_config(sim_config(Path(tmp) / "cat")).catalog
-        for dish in [x.name for x in cat.dishes]:
-            for bg in ("green", "black", "rack"):
-                for noisy in (False, True):
-                    path = session(Path(tmp), dish, bg, noisy, args.frames, args.width)
-                    m = measure(path)
-                    total += m["n"]
-                    hit += m["within2"] * m["n"]
-                    cpu.append(m["cpu_ms"])
-                    print(
-                        f"{dish:13s} {bg:10s} {'yes' if noisy else 'no':6s} {int(m['n']):6d} "
-                        f"{100 * m['within2']:6.1f}% {m['p50']:7.2f} {m['p99']:7.2f} "
-                        f"{m['max_tilt']:6.1f} {m['cpu_ms']:7.2f} {m['wall_ms']:7.2f}"
-                    )
+    print(
+        f"{'dish':16s} {'bg':8s} {'noise':6s} {'frames':>6s} {'<=2px':>7s} "
+        f"{'p50 px':>7s} {'p99 px':>7s} {'tilt°':>6s} {'ms p50':>7s} {'ms p99':>7s}"
+    )
+    keep_dish = set(args.dish or [])
+    keep_bg = set(args.background or [])
+    groups: dict[str, Row] = {}
+    with tempfile.TemporaryDirectory() as tmp_s:
+        tmp = Path(tmp_s)
+        if not args.no_sim:
+            cat = load_config(sim_config(tmp / "cat")).catalog
+            for dish in [x.name for x in cat.dishes]:
+                for bg in SIM_BACKGROUNDS:
+                    if (keep_dish and dish not in keep_dish) or (keep_bg and bg not in keep_bg):
+                        continue
+                    for noisy in (False,) if args.no_noise else (False, True):
+                        path = sim_session(tmp, dish, bg, noisy, args.frames, args.width)
+                        noise = "noisy" if noisy else "clean"
+                        row = measure(path, True, args.dump, f"{dish}_{bg}_{noise}")
+                        print(line(dish, bg, noise, row), flush=True)
+                        _add(groups, "sim", row)
+                        path.unlink()
+        if not args.no_photo:
+            from tests.photorig import BACKGROUNDS, DISHES
+
+            for dish in DISHES:
+                for bg in BACKGROUNDS:
+                    if (keep_dish and dish not in keep_dish) or (keep_bg and bg not in keep_bg):
+                        continue
+                    path = photo_session(tmp, dish, bg, args.frames, args.width)
+                    row = measure(path, False, args.dump, f"photo-{dish}_{bg}")
+                    print(line(f"photo-{dish}", bg, "photo", row), flush=True)
+                    _add(groups, "photo", row)
                     path.unlink()
-    print(
-        f"all: {100 * hit / max(1, total):.2f}% of {int(total)} white frames with the dish "
-        f"fully in view within 2 px; tracker CPU {np.mean(cpu):.2f} ms/frame mean, "
-        f"{max(cpu):.2f} worst session"
-    )
+    for kind, row in groups.items():
+        print(line(f"all {kind}", "", "", row))
+
+
+def _add(groups: dict[str, Row], kind: str, row: Row) -> None:
+    g = groups.setdefault(kind, Row([], [], 0.0))
+    g.errs += row.errs
+    g.ms += row.ms
+    g.max_tilt = max(g.max_tilt, row.max_tilt)
 
 
 if __name__ == "__main__":
