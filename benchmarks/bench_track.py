@@ -71,6 +71,8 @@ class WhiteFrame:
     seq: int
     image: np.ndarray
     expected_radius_px: float
+    camera_height_mm: float
+    principal_px: tuple[float, float]
     truth: dict[str, object]
 
 
@@ -127,6 +129,7 @@ def white_frames(r: SessionReader) -> Iterator[WhiteFrame]:
     camera height of the guide state recorded last before it."""
     meta = r.metadata()
     fx = float(meta[ch.META_CAMERA]["fx"])
+    pp = float(meta[ch.META_CAMERA]["cx"]), float(meta[ch.META_CAMERA]["cy"])
     diameter = float(meta[ch.META_DISH]["diameter_mm"])
     rim = rim_z_mm(meta)
     truth = {x.data["seq"]: x.data for x in r.records([ch.TRUTH])}
@@ -142,7 +145,8 @@ def white_frames(r: SessionReader) -> Iterator[WhiteFrame]:
         img = cv2.imdecode(np.frombuffer(decode_image_message(rec.data), np.uint8), 1)
         if img is None:
             raise SystemExit(f"{r.path}: frame {seq} is not a decodable image")
-        yield WhiteFrame(seq, img, diameter / 2 * fx / (cam_h - rim), truth.get(seq, {}))
+        r_exp = diameter / 2 * fx / (cam_h - rim)
+        yield WhiteFrame(seq, img, r_exp, cam_h, pp, truth.get(seq, {}))
 
 
 def replay(r: SessionReader) -> tuple[dict[int, DishFix], list[float]]:
@@ -152,7 +156,9 @@ def replay(r: SessionReader) -> tuple[dict[int, DishFix], list[float]]:
     ms: list[float] = []
     for f in white_frames(r):
         c0 = time.thread_time()
-        fixes[f.seq] = tracker.follow(f.image, f.expected_radius_px)
+        fixes[f.seq] = tracker.follow(
+            f.image, f.expected_radius_px, None, f.camera_height_mm, f.principal_px
+        )
         ms.append(1e3 * (time.thread_time() - c0))
     return fixes, ms
 

@@ -37,6 +37,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from rig.track.floor import FloorModel, View, Window
+
 ORDER = 3  # Fourier order of the outline
 CANDIDATES_PER_RAY = 3
 
@@ -49,6 +51,18 @@ class TrackerConfig:
     noise_floor: float = 6.0  # colour step (grey levels) below which nothing is an edge
     min_confidence: float = 0.5  # below this the fix is "not found"
     acquire_every: int = 3  # while lost (a glare spot over the dish), search the frame this often
+    learn_confidence: float = 0.7  # fixes at least this sure teach the floor model
+    floor_margin: float = 0.03  # the floor model skips the dish's outline + this × radius + 2 px
+
+
+@dataclass(frozen=True)
+class _PassState:
+    """What the floor model needs from the pass that gave a fix."""
+
+    win: Window
+    work: np.ndarray
+    centre: tuple[float, float]  # outline's centre, work pixels
+    r_max: float  # outline's largest radius, work pixels
 
 
 @dataclass(frozen=True)
@@ -86,6 +100,9 @@ class DishTracker:
         self.last: DishFix | None = None
         self._before: DishFix | None = None
         self.lost = 0  # white frames since the last good fix
+        self.floor: FloorModel | None = None
+        self._view: View | None = None  # the frame being tracked (None: no floor model)
+        self._state: _PassState | None = None
 
     # --- the whole per-frame job ----------------------------------------------------------
 
@@ -94,10 +111,17 @@ class DishTracker:
         image: np.ndarray,
         expected_radius_px: float,
         predicted_px: tuple[float, float] | None = None,
+        camera_height_mm: float | None = None,
+        principal_px: tuple[float, float] | None = None,
     ) -> DishFix:
         """Track from where the pose estimate predicts the dish, else from the last
         fixes (extrapolated at constant velocity); search the whole frame when
-        that fails. A prior within a few pixels needs one pass, not two."""
+        that fails. A prior within a few pixels needs one pass, not two.
+
+        With the camera height (and the principal point, else the image centre),
+        the tracker learns the floor around the dish (rig.track.floor) and tells
+        the dish's outline from the floor's own edges with it."""
+        self._use_view(image, camera_height_mm, principal_px)
         fix = DishFix.none()
         priors = [predicted_px] if predicted_px is not None else []
         if self.last is not None:
@@ -114,14 +138,44 @@ class DishTracker:
         self.lost = 0 if fix.found else self.lost + 1
         self._before = self.last if fix.found else None
         self.last = fix if fix.found else None
+        if fix.found and fix.confidence >= self.cfg.learn_confidence:
+            self._learn(expected_radius_px)
+        self._view = None
         return fix
+
+    def _use_view(
+        self,
+        image: np.ndarray,
+        camera_height_mm: float | None,
+        principal_px: tuple[float, float] | None,
+    ) -> None:
+        self._view = None
+        self._state = None
+        if camera_height_mm is None or not math.isfinite(camera_height_mm):
+            return
+        h, w = image.shape[:2]
+        pp = principal_px if principal_px is not None else ((w - 1) / 2, (h - 1) / 2)
+        view = View(float(camera_height_mm), pp)
+        if self.floor is None or self.floor.frame_shape != (h, w):
+            self.floor = FloorModel((h, w), self.cfg.scale, view)
+        self._view = view
+
+    def _learn(self, expected_radius_px: float) -> None:
+        st, view = self._state, self._view
+        if st is None or view is None or self.floor is None:
+            return
+        # skipped: the outline (at least as large as the catalog says the rim is: a
+        # fit that shrank onto an inner ring must not teach the floor the dish's
+        # edge) plus a margin for blur and anti-aliasing
+        r = max(st.r_max, expected_radius_px / st.win.s)
+        self.floor.update(view, st.win, st.work, st.centre, r * (1 + self.cfg.floor_margin) + 2)
 
     def acquire(self, image: np.ndarray, expected_radius_px: float, tries: int = 3) -> DishFix:
         """The whole frame: one pass from each Hough candidate, the best refined."""
         best = DishFix.none()
         start = (math.nan, math.nan)
         for c in hough_candidates(image, expected_radius_px, tries):
-            fix = self._pass(image, c, expected_radius_px)
+            fix, _ = self._pass(image, c, expected_radius_px)
             if fix.confidence > best.confidence:
                 best, start = fix, c
         if best.confidence > 0.2:
@@ -133,25 +187,28 @@ class DishTracker:
     ) -> DishFix:
         """The outline around `prior_px`, searched for radii in the band around
         `expected_radius_px` (the rim's radius at this camera height, full-res px)."""
-        fix = self._pass(image, prior_px, expected_radius_px)
+        fix, state = self._pass(image, prior_px, expected_radius_px)
         moved = math.dist(fix.centre_px, prior_px) if fix.found else math.inf
         if fix.confidence > 0.2 and not moved < 0.08 * expected_radius_px:
             # a second pass from the first pass's centre: the rays then cross the
             # outline nearly square, and the band is centred on it
-            again = self._pass(image, fix.centre_px, expected_radius_px)
+            again, st2 = self._pass(image, fix.centre_px, expected_radius_px)
             if again.confidence >= fix.confidence * 0.9:
-                fix = again
+                fix, state = again, st2
+        self._state = state
         return fix
 
     # --- one pass ----------------------------------------------------------------------------
 
-    def _pass(self, image: np.ndarray, centre: tuple[float, float], r_exp: float) -> DishFix:
+    def _pass(
+        self, image: np.ndarray, centre: tuple[float, float], r_exp: float
+    ) -> tuple[DishFix, _PassState | None]:
         cfg = self.cfg
         # small dishes (small frames, high camera) keep at least ~20 work pixels of radius
         s = max(1, min(cfg.scale, int(r_exp // 20)))
         h, w = image.shape[:2]
         if not (math.isfinite(centre[0]) and math.isfinite(centre[1])) or r_exp <= 2:
-            return DishFix.none()
+            return DishFix.none(), None
         r_hi_full = cfg.band[1] * r_exp + 2 * s
         x0 = int(math.floor(centre[0] - r_hi_full)) // s * s
         y0 = int(math.floor(centre[1] - r_hi_full)) // s * s
@@ -161,7 +218,7 @@ class DishTracker:
         cx1 = cx0 + (cx1 - cx0) // s * s
         cy1 = cy0 + (cy1 - cy0) // s * s
         if cx1 - cx0 < 4 * s or cy1 - cy0 < 4 * s:
-            return DishFix.none()
+            return DishFix.none(), None
         crop = image[cy0:cy1, cx0:cx1]
         work = (
             cv2.resize(crop, ((cx1 - cx0) // s, (cy1 - cy0) // s), interpolation=cv2.INTER_AREA)
@@ -191,12 +248,13 @@ class DishTracker:
         step_mag = np.zeros(px.shape, np.float32)
         step_mag[:, d:-d] = np.linalg.norm(prof[:, 2 * d :] - prof[:, : -2 * d], axis=2)
         step_mag[~inside] = 0
-        step_mag *= _silhouette_weight(prof, d + 1)
+        win = Window(cx0, cy0, s, work.shape[1], work.shape[0])
+        step_mag *= self._outline_weight(prof, win, work, px, py, d + 1)
         path = _ring_path(step_mag, prof, radii, cfg.noise_floor)
         path_r, path_s = _snap(step_mag, path, radii, cfg.noise_floor)
         fit = self._fit(path_r, path_s)
         if fit is None:
-            return DishFix.none()
+            return DishFix.none(), None
         coef, agree, resid = fit
         # outline in work pixels around pc → full-res
         rr = self._dense_basis @ coef
@@ -216,7 +274,7 @@ class DishTracker:
         if valid_rays < cfg.rays * 0.4:
             conf *= valid_rays / (cfg.rays * 0.4)
         found = conf >= cfg.min_confidence
-        return DishFix(
+        fix = DishFix(
             found,
             (float(box[0] + box[2]) / 2, float(box[1] + box[3]) / 2),
             float(s * coef[0]),
@@ -224,6 +282,33 @@ class DishTracker:
             conf,
             agree,
         )
+        state = _PassState(
+            win,
+            work,
+            ((bx0 + bx1) / 2, (by0 + by1) / 2),
+            float(np.hypot(ox - pc[0], oy - pc[1]).max()),
+        )
+        return fix, state
+
+    def _outline_weight(
+        self,
+        prof: np.ndarray,
+        win: Window,
+        work: np.ndarray,
+        px: np.ndarray,
+        py: np.ndarray,
+        off: int,
+    ) -> np.ndarray:
+        """Per ray sample, how much an edge there looks like the dish's outline: by
+        the floor model where it knows the floor on both sides, else by colour."""
+        weight = _silhouette_weight(prof, off)
+        if self.floor is None or self._view is None:
+            return weight
+        dist, known = self.floor.distance(self._view, win, work)
+        mx, my = px.astype(np.float32), py.astype(np.float32)
+        d = cv2.remap(dist, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        k = cv2.remap(known, mx, my, cv2.INTER_NEAREST, borderValue=0.0)
+        return _floor_weight(d, k, off, self.floor.scale(2 * self.cfg.noise_floor), weight)
 
     def _fit(self, path_r: np.ndarray, path_s: np.ndarray) -> tuple[np.ndarray, int, float] | None:
         """Polar Fourier outline through the ring path, by iteratively reweighted least
@@ -274,6 +359,34 @@ def _silhouette_weight(prof: np.ndarray, off: int) -> np.ndarray:
     outside[:, :-off] = like[:, off:]
     outside[:, -off:] = like[:, -1:]
     return np.asarray(0.2 + 0.8 * inside * (1 - outside), np.float32)
+
+
+def _floor_weight(
+    dist: np.ndarray, known: np.ndarray, off: int, scale: float, fallback: np.ndarray
+) -> np.ndarray:
+    """The outline is where the floor begins: not floor inside, floor outside. An
+    edge with floor on both sides (a rack bar, a print, a rail) or dish on both
+    (shading, the foot ring, a dish's own pattern) weighs little, whatever its
+    contrast. Where the model has not seen the outer side, `fallback` stays."""
+    floor = np.exp(-((dist / scale) ** 2))
+    inner = np.empty_like(floor)
+    outer = np.empty_like(floor)
+    inner[:, off:] = floor[:, :-off]
+    inner[:, :off] = floor[:, :1]
+    outer[:, :-off] = floor[:, off:]
+    outer[:, -off:] = floor[:, -1:]
+    k_in = np.empty_like(known)
+    k_out = np.empty_like(known)
+    k_in[:, off:] = known[:, :-off]
+    k_in[:, :off] = known[:, :1]
+    k_out[:, :-off] = known[:, off:]
+    k_out[:, -off:] = known[:, -1:]
+    both = 0.1 + 0.9 * (1 - inner) * outer
+    # inside not seen yet (the floor under where the dish has always been): the
+    # colour says dish inside, the model says floor outside
+    outside_only = fallback * (0.1 + 0.9 * outer)
+    w = np.where(k_out > 0.5, np.where(k_in > 0.5, both, outside_only), fallback)
+    return w.astype(np.float32)
 
 
 def _ring_path(

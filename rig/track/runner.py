@@ -36,6 +36,7 @@ class TrackJob:
     camera_height_mm: float
     tilt_deg: float
     tilt_direction_deg: float  # platform frame
+    principal_px: tuple[float, float] | None = None  # None: the image centre
 
 
 @dataclass(frozen=True)
@@ -51,7 +52,9 @@ class TrackResult:
 
 def run_job(tracker: DishTracker, job: TrackJob) -> TrackResult:
     c0 = time.thread_time()
-    fix = tracker.follow(job.image, job.expected_radius_px, job.predicted_px)
+    fix = tracker.follow(
+        job.image, job.expected_radius_px, job.predicted_px, job.camera_height_mm, job.principal_px
+    )
     ms = (time.thread_time() - c0) * 1e3
     return TrackResult(
         job.seq,

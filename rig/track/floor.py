@@ -1,0 +1,132 @@
+"""What the platform looks like where the dish is not: a background model learned
+from the tracker's own windows, so the dish's outline can be told from edges that
+belong to the floor (rack bars, rails, prints, a dish-coloured cloth).
+
+The camera moves only along its optical axis (the guide), so the floor seen at
+camera height H is the floor seen at a reference height scaled about the principal
+point by H_ref / H. The model is kept in those reference coordinates (a mosaic at
+the tracker's working resolution), which makes it valid at every camera height.
+
+Each white frame with a trusted fix writes the window's pixels outside the dish
+(its outline plus a margin) into the mosaic with an exponential running mean: a
+region the dish leaves is learned at once, slow changes (a glare spot wandering,
+steam) are followed. Where the dish will move next is inside the window already
+(the window reaches half a radius beyond the rim), so the model is usually known
+there before the dish covers it.
+
+Comparing a frame with the model tolerates a pixel or two of misregistration (the
+recorded camera height lags the moving guide a little, sensor noise, JPEG): the
+distance of each pixel's colour to the box spanned by the model's colours in a
+3x3 neighbourhood, against a noise scale measured on the floor itself (the median
+distance over the pixels last written), not a fixed threshold.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+SPAN = 2.0  # the mosaic spans this many times the frame at the reference height
+
+
+@dataclass(frozen=True)
+class View:
+    """How a frame sees the floor: the camera's height over it and its principal point."""
+
+    camera_height_mm: float
+    principal_px: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class Window:
+    """A tracker window: work pixel (i, j) is full-res (x0 + s·i + (s−1)/2, y0 + ...)."""
+
+    x0: int
+    y0: int
+    s: int
+    width: int  # in work pixels
+    height: int
+
+
+class FloorModel:
+    def __init__(self, frame_shape: tuple[int, int], cell_px: int, ref: View, rate: float = 0.3):
+        h, w = frame_shape
+        self.frame_shape = frame_shape
+        self.cell_px = cell_px  # full-res pixels per mosaic cell at the reference height
+        self.ref = ref
+        self.rate = rate
+        self.shape = (int(math.ceil(h * SPAN / cell_px)), int(math.ceil(w * SPAN / cell_px)))
+        self.mean = np.zeros((*self.shape, 3), np.float32)
+        self.known = np.zeros(self.shape, np.float32)  # 1 where the floor has been seen
+        self.noise = math.nan  # median colour distance of the floor to the model
+
+    def _affine(self, view: View, win: Window) -> tuple[float, float, float]:
+        """Work pixel (i, j) → mosaic (a·i + bx, a·j + by)."""
+        g = view.camera_height_mm / (self.ref.camera_height_mm * self.cell_px)
+        ppx, ppy = view.principal_px
+        mx0, my0 = self.shape[1] / 2, self.shape[0] / 2
+        off = (win.s - 1) / 2
+        return win.s * g, (win.x0 + off - ppx) * g + mx0, (win.y0 + off - ppy) * g + my0
+
+    def distance(self, view: View, win: Window, work: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per work pixel: the colour distance to the floor model (grey levels) and
+        whether the model is known there (both float32, the window's shape)."""
+        a, bx, by = self._affine(view, win)
+        m = np.array([[a, 0, bx], [0, a, by]], np.float64)
+        size = (win.width, win.height)
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        model = cv2.warpAffine(self.mean, m, size, flags=flags, borderMode=cv2.BORDER_REPLICATE)
+        known = cv2.warpAffine(self.known, m, size, flags=flags, borderValue=0.0)
+        k = np.ones((3, 3), np.uint8)
+        hi, lo = cv2.dilate(model, k), cv2.erode(model, k)
+        img = work.astype(np.float32)
+        out = np.maximum(img - hi, 0) + np.maximum(lo - img, 0)
+        dist = np.sqrt((out * out).sum(axis=2))
+        known = cv2.erode(known, k)
+        return dist, (known > 0.99).astype(np.float32)
+
+    def scale(self, fallback: float) -> float:
+        """The colour distance that still counts as floor: a few times its noise."""
+        return fallback if not math.isfinite(self.noise) else max(fallback, 4.0 * self.noise)
+
+    def update(
+        self,
+        view: View,
+        win: Window,
+        work: np.ndarray,
+        dish_centre: tuple[float, float],
+        exclude_radius: float,
+    ) -> None:
+        """Write the window's floor into the mosaic: every work pixel farther than
+        `exclude_radius` (work pixels) from `dish_centre` (work pixels)."""
+        a, bx, by = self._affine(view, win)
+        rx0, ry0 = max(0, int(math.floor(bx))), max(0, int(math.floor(by)))
+        rx1 = min(self.shape[1], int(math.ceil(bx + a * win.width)))
+        ry1 = min(self.shape[0], int(math.ceil(by + a * win.height)))
+        if rx1 - rx0 < 2 or ry1 - ry0 < 2:
+            return
+        # mosaic (rx0 + u, ry0 + v) ← work ((rx0 + u − bx)/a, ...)
+        m = np.array([[1 / a, 0, (rx0 - bx) / a], [0, 1 / a, (ry0 - by) / a]], np.float64)
+        size = (rx1 - rx0, ry1 - ry0)
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        img = cv2.warpAffine(work.astype(np.float32), m, size, flags=flags)
+        uu = (np.arange(rx0, rx1, dtype=np.float32) - bx) / a  # work coordinates of the cells
+        vv = (np.arange(ry0, ry1, dtype=np.float32) - by) / a
+        ok_u = (uu >= 1) & (uu <= win.width - 2)
+        ok_v = (vv >= 1) & (vv <= win.height - 2)
+        d2 = (uu[None, :] - dish_centre[0]) ** 2 + (vv[:, None] - dish_centre[1]) ** 2
+        write = (d2 > exclude_radius**2) & ok_u[None, :] & ok_v[:, None]
+        if not write.any():
+            return
+        mean = self.mean[ry0:ry1, rx0:rx1]
+        known = self.known[ry0:ry1, rx0:rx1] > 0.5
+        seen = write & known
+        if seen.any():
+            diff = np.linalg.norm(img[seen] - mean[seen], axis=1)
+            self.noise = float(np.median(diff[:: max(1, diff.size // 2000)]))
+        rate = np.where(known, self.rate, 1.0)[..., None]
+        mean[write] += (rate[write] * (img[write] - mean[write])).astype(np.float32)
+        self.known[ry0:ry1, rx0:rx1][write] = 1.0
