@@ -93,7 +93,7 @@ class DishTracker:
         k = np.arange(1, ORDER + 1)
         ang = self._theta[:, None] * k[None]
         self._basis = np.hstack([np.ones((n, 1)), np.cos(ang), np.sin(ang)])  # (n, 2·ORDER+1)
-        dense = np.linspace(0, 2 * math.pi, 720, endpoint=False)
+        dense = np.linspace(0, 2 * math.pi, 240, endpoint=False)
         dang = dense[:, None] * k[None]
         self._dense_basis = np.hstack([np.ones((dense.size, 1)), np.cos(dang), np.sin(dang)])
         self._dense_cs = np.cos(dense), np.sin(dense)
@@ -249,7 +249,7 @@ class DishTracker:
         step_mag[:, d:-d] = np.linalg.norm(prof[:, 2 * d :] - prof[:, : -2 * d], axis=2)
         step_mag[~inside] = 0
         win = Window(cx0, cy0, s, work.shape[1], work.shape[0])
-        step_mag *= self._outline_weight(prof, win, work, px, py, d + 1)
+        step_mag *= self._outline_weight(prof, win, px, py, d + 1)
         path = _ring_path(step_mag, prof, radii, cfg.noise_floor)
         path_r, path_s = _snap(step_mag, path, radii, cfg.noise_floor)
         fit = self._fit(path_r, path_s)
@@ -294,7 +294,6 @@ class DishTracker:
         self,
         prof: np.ndarray,
         win: Window,
-        work: np.ndarray,
         px: np.ndarray,
         py: np.ndarray,
         off: int,
@@ -304,10 +303,7 @@ class DishTracker:
         weight = _silhouette_weight(prof, off)
         if self.floor is None or self._view is None:
             return weight
-        dist, known = self.floor.distance(self._view, win, work)
-        mx, my = px.astype(np.float32), py.astype(np.float32)
-        d = cv2.remap(dist, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        k = cv2.remap(known, mx, my, cv2.INTER_NEAREST, borderValue=0.0)
+        d, k = self.floor.distance(self._view, win, px, py, prof)
         return _floor_weight(d, k, off, self.floor.scale(2 * self.cfg.noise_floor), weight)
 
     def _fit(self, path_r: np.ndarray, path_s: np.ndarray) -> tuple[np.ndarray, int, float] | None:

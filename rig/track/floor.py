@@ -71,9 +71,12 @@ class FloorModel:
         off = (win.s - 1) / 2
         return win.s * g, (win.x0 + off - ppx) * g + mx0, (win.y0 + off - ppy) * g + my0
 
-    def distance(self, view: View, win: Window, work: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per work pixel: the colour distance to the floor model (grey levels) and
-        whether the model is known there (both float32, the window's shape)."""
+    def distance(
+        self, view: View, win: Window, px: np.ndarray, py: np.ndarray, colours: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """At window points (px, py) (work pixels) whose frame colours are `colours`
+        (..., 3): the colour distance to the floor model (grey levels) and whether
+        the model knows the floor there (1.0 / 0.0), both float32 of px's shape."""
         a, bx, by = self._affine(view, win)
         m = np.array([[a, 0, bx], [0, a, by]], np.float64)
         size = (win.width, win.height)
@@ -81,12 +84,13 @@ class FloorModel:
         model = cv2.warpAffine(self.mean, m, size, flags=flags, borderMode=cv2.BORDER_REPLICATE)
         known = cv2.warpAffine(self.known, m, size, flags=flags, borderValue=0.0)
         k = np.ones((3, 3), np.uint8)
-        hi, lo = cv2.dilate(model, k), cv2.erode(model, k)
-        img = work.astype(np.float32)
-        out = np.maximum(img - hi, 0) + np.maximum(lo - img, 0)
-        dist = np.sqrt((out * out).sum(axis=2))
-        known = cv2.erode(known, k)
-        return dist, (known > 0.99).astype(np.float32)
+        mx, my = px.astype(np.float32), py.astype(np.float32)
+        hi = cv2.remap(cv2.dilate(model, k), mx, my, cv2.INTER_LINEAR, cv2.BORDER_REPLICATE)
+        lo = cv2.remap(cv2.erode(model, k), mx, my, cv2.INTER_LINEAR, cv2.BORDER_REPLICATE)
+        kn = cv2.remap(cv2.erode(known, k), mx, my, cv2.INTER_NEAREST, borderValue=0.0)
+        out = np.maximum(colours - hi, 0) + np.maximum(lo - colours, 0)
+        dist = np.sqrt((out * out).sum(axis=-1))
+        return dist, (kn > 0.99).astype(np.float32)
 
     def scale(self, fallback: float) -> float:
         """The colour distance that still counts as floor: a few times its noise."""
@@ -121,12 +125,15 @@ class FloorModel:
         write = (d2 > exclude_radius**2) & ok_u[None, :] & ok_v[:, None]
         if not write.any():
             return
-        mean = self.mean[ry0:ry1, rx0:rx1]
-        known = self.known[ry0:ry1, rx0:rx1] > 0.5
-        seen = write & known
-        if seen.any():
-            diff = np.linalg.norm(img[seen] - mean[seen], axis=1)
-            self.noise = float(np.median(diff[:: max(1, diff.size // 2000)]))
-        rate = np.where(known, self.rate, 1.0)[..., None]
-        mean[write] += (rate[write] * (img[write] - mean[write])).astype(np.float32)
-        self.known[ry0:ry1, rx0:rx1][write] = 1.0
+        mean = self.mean[ry0:ry1, rx0:rx1]  # views: written in place
+        seen = self.known[ry0:ry1, rx0:rx1]
+        known = seen > 0.5
+        # the floor's noise, on a sparse grid of the cells seen before and now
+        g = (slice(None, None, 3), slice(None, None, 3))
+        both = write[g] & known[g]
+        if both.any():
+            diff = np.linalg.norm(img[g][both] - mean[g][both], axis=1)
+            self.noise = float(np.median(diff))
+        rate = np.where(write, np.where(known, np.float32(self.rate), np.float32(1)), 0)
+        mean += rate[..., None].astype(np.float32) * (img - mean)
+        np.maximum(seen, write.astype(np.float32), out=seen)

@@ -137,3 +137,107 @@ def test_rendered_frames_centre_within_2px_of_the_truth_box(tmp_path, dish, bg):
         errs.append(math.dist(fix.centre_px, c) if fix.found else math.inf)
     assert sorted(errs)[-2] < 2.0, errs  # generous: one frame of six may miss
     rig.close()
+
+
+# --- properties that must hold whatever the scene -------------------------------------------
+
+
+def _moving(bg: str, path: list[tuple[float, float]], r: float, seed: int = 0) -> list[np.ndarray]:
+    return [_scene(x, y, r, bg, seed=seed + i) for i, (x, y) in enumerate(path)]
+
+
+@pytest.mark.parametrize("bg", ["cloth", "bars"])
+def test_translation_equivariance(bg):
+    """Moving the whole scene by (dx, dy) moves the estimate by (dx, dy)."""
+    img = _scene(300, 170, 62, bg, seed=1)
+    base = DishTracker().track(img, (304, 166), 62)
+    for dx, dy in ((17, 0), (0, -23), (-31, 12)):
+        shifted = np.roll(img, (dy, dx), axis=(0, 1))
+        fix = DishTracker().track(shifted, (304 + dx, 166 + dy), 62)
+        assert fix.found
+        moved = (fix.centre_px[0] - base.centre_px[0], fix.centre_px[1] - base.centre_px[1])
+        assert math.dist(moved, (dx, dy)) < 0.3, (dx, dy, moved)
+
+
+def test_out_of_view_is_low_confidence_not_a_guess():
+    """Dish gone (left the frame, or covered): no fix, low confidence, and the
+    tracker finds the dish again when it comes back."""
+    tr = DishTracker()
+    path = [(200 + 6 * i, 180) for i in range(5)]
+    for img in _moving("cloth", path, 55):
+        assert tr.follow(img, 55, None, 600.0).found
+    empty = _scene(-500, -500, 10, seed=9)
+    for _ in range(4):
+        fix = tr.follow(empty, 55, None, 600.0)
+        assert not fix.found and fix.confidence < tr.cfg.min_confidence
+    back = _scene(420, 150, 55, seed=11)
+    fix = DishTracker().follow(back, 55, None, 600.0)
+    for _ in range(3):
+        fix = tr.follow(back, 55, None, 600.0)
+        if fix.found:
+            break
+    assert fix.found and math.dist(fix.centre_px, (420, 150)) < 1.0
+
+
+def test_floor_model_ignores_changes_beyond_the_window():
+    """With the floor learned, the fix depends on the pixels near the dish only."""
+    path = [(150 + 8 * i, 180 + 2 * i) for i in range(8)]
+    frames = _moving("bars", path, 60)
+    a, b = DishTracker(), DishTracker()
+    for img in frames:
+        fa = a.follow(img, 60, None, 600.0)
+        other = img.copy()
+        other[:, 470:] = 255 - other[:, 470:]  # far from the dish: inverted
+        fb = b.follow(other, 60, None, 600.0)
+        assert fa.centre_px == fb.centre_px and fa.confidence == fb.confidence
+
+
+def test_bar_edges_near_the_dark_rim_weigh_less_once_the_floor_is_learned():
+    """Bars brighter than the dish's shaded side pull a colour-edge outline toward
+    them; with the floor learned from where the dish was before (camera height
+    given), the bar edges are the floor's and the outline stays on the dish."""
+
+    def errors(camera_height_mm: float | None) -> np.ndarray:
+        tr = DishTracker()
+        errs = []
+        for i in range(30):
+            cx, cy = 150 + 7.3 * i, 120 + 3.1 * i
+            fix = tr.follow(_scene(cx, cy, 60, "bars", seed=i), 60, None, camera_height_mm)
+            errs.append(math.dist(fix.centre_px, (cx, cy)) if fix.found else math.inf)
+        return np.array(errs[10:])  # after the first frames have shown the floor
+
+    colour_only, with_floor = errors(None), errors(600.0)
+    rms = lambda e: float(np.sqrt(np.mean(e**2)))  # noqa: E731
+    assert rms(with_floor) < 0.75 * rms(colour_only), (with_floor, colour_only)
+    assert with_floor.max() < 1.4, with_floor
+
+
+def test_floor_model_is_valid_at_other_camera_heights():
+    """The floor seen from 600 mm, compared with the same floor seen from 500 mm
+    (scaled about the principal point by 600/500): the distance is the noise's."""
+    from rig.track.floor import FloorModel, View, Window
+
+    rng = np.random.default_rng(8)
+    world = cv2.GaussianBlur(rng.uniform(0, 255, (900, 1600, 3)).astype(np.float32), (0, 0), 6)
+    world = np.clip((world - 127) * 6 + 127, 0, 255)  # texture with edges
+
+    def view_at(hgt: float) -> np.ndarray:
+        k = 600.0 / hgt  # magnification relative to 600 mm
+        pp = ((W - 1) / 2, (H - 1) / 2)
+        m = np.array([[k, 0, pp[0] - k * 800], [0, k, pp[1] - k * 450]])
+        return cv2.warpAffine(world, m, (W, H), flags=cv2.INTER_LINEAR).astype(np.uint8)
+
+    pp = ((W - 1) / 2, (H - 1) / 2)
+    model = FloorModel((H, W), 2, View(600.0, pp))
+    win = Window(0, 0, 2, W // 2, H // 2)
+    at600 = cv2.resize(view_at(600.0), (W // 2, H // 2), interpolation=cv2.INTER_AREA)
+    model.update(View(600.0, pp), win, at600, (-1000.0, -1000.0), 1.0)
+    at500 = cv2.resize(view_at(500.0), (W // 2, H // 2), interpolation=cv2.INTER_AREA)
+    ys, xs = np.mgrid[40:140, 60:260].astype(np.float32)
+    colours = at500[ys.astype(int), xs.astype(int)].astype(np.float32)
+    d, known = model.distance(View(500.0, pp), win, xs, ys, colours)
+    assert known.mean() > 0.99
+    assert np.median(d) < 3.0, np.median(d)
+    # and a wrong height is seen as not floor: the test can fail
+    d_wrong, _ = model.distance(View(560.0, pp), win, xs, ys, colours)
+    assert np.median(d_wrong) > 3 * max(1.0, float(np.median(d)))
