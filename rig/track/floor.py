@@ -85,8 +85,12 @@ class FloorModel:
         known = cv2.warpAffine(self.known, m, size, flags=flags, borderValue=0.0)
         k = np.ones((3, 3), np.uint8)
         mx, my = px.astype(np.float32), py.astype(np.float32)
-        hi = cv2.remap(cv2.dilate(model, k), mx, my, cv2.INTER_LINEAR, cv2.BORDER_REPLICATE)
-        lo = cv2.remap(cv2.erode(model, k), mx, my, cv2.INTER_LINEAR, cv2.BORDER_REPLICATE)
+        hi = cv2.remap(
+            cv2.dilate(model, k), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
+        lo = cv2.remap(
+            cv2.erode(model, k), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        )
         kn = cv2.remap(cv2.erode(known, k), mx, my, cv2.INTER_NEAREST, borderValue=0.0)
         out = np.maximum(colours - hi, 0) + np.maximum(lo - colours, 0)
         dist = np.sqrt((out * out).sum(axis=-1))
