@@ -1,32 +1,45 @@
 """Where the dish is in a white frame: its outline's box centre and radius, with
-a confidence, from the colour edges along rays around the last known position.
+a confidence, from the colour edges along rays around the predicted position.
 
-How (all of it local to the dish: no decision depends on pixels far from it):
+How (local to the dish: no pixel that was never inside a window around the dish
+can change an answer):
 
-1. **Window.** Around the prior centre, a window a little larger than the
-   largest outline the dish can have at this camera height, shrunk by `scale`
-   (area averaging). Clutter outside the window cannot change the result.
+1. **Window.** Around the prior centre (the pose prediction, else the last two
+   fixes extrapolated at constant velocity, else the last fix), a window a little
+   larger than the largest outline the dish can have at this camera height,
+   shrunk by `scale` (area averaging).
 2. **Rays.** `rays` rays from the prior centre are sampled (bilinear) over a
-   radius band around the expected rim radius; along each, the colour step
-   |I(r+δ) − I(r−δ)| (vector norm over B, G, R, so a shaded rim against green
-   cloth, whose grey levels may match, still makes an edge) gives up to three
-   candidate edges: local maxima above a noise floor, refined to sub-sample by a
-   parabola.
-3. **Robust outline.** A RANSAC circle through candidates of three rays, scored by
-   how many rays hold a candidate within a tolerance, picks the dish's outline
-   over rack bars, rails and highlights (straight lines and blobs do not agree on a
-   dish-sized circle); then a polar Fourier series r(θ) of order 3, fitted by
-   iteratively reweighted least squares to each ray's candidate nearest the
-   current fit, follows the egg-shaped outline that parallax and tilt give a tall
-   dish off the optical axis.
-4. **Box.** The fitted outline's extremes give the box and its centre (what the
-   truth's `box_px` measures); the radius is the series' mean term.
+   radius band around the expected rim radius (catalog diameter, camera height
+   from the guide state); along each, the colour step |I(r+δ) − I(r−δ)| (vector
+   norm over B, G, R, so a shaded rim against green cloth, whose grey levels may
+   match, still makes an edge).
+3. **Which edges are the outline's.** Each step is weighted by how much it looks
+   like the dish's outline: dish inside, floor outside. "Floor" is what the floor
+   model (rig.track.floor) learned from earlier windows where the dish was not,
+   in coordinates that hold at every camera height; an edge with floor on both
+   sides (a rack bar, a print, a rail) or dish on both (shading, the foot ring)
+   weighs little whatever its contrast. Where the model has not seen the floor
+   yet, a colour model stands in: the dish's colour measured at the rays' inner
+   ends, shading allowed.
+4. **Robust outline.** The closed ring of strongest weighted edges by dynamic
+   programming over the rays (the radius changes smoothly from ray to ray), each
+   ray's edge refined to sub-sample by a parabola, then a polar Fourier series
+   r(θ) of order 3 fitted by iteratively reweighted least squares with outlier
+   rejection (Tukey weights, the tolerance tightening to ~1 work pixel): rays
+   whose edge is clutter get no weight, and the series follows the egg-shaped
+   outline that parallax and tilt give a tall dish off the optical axis.
+5. **Box.** The fitted outline's extremes give its box; `centre_px` is the box's
+   centre, the same quantity as the centre of the truth's `box_px` (the box of
+   the projected silhouette: for a tilted or off-axis dish that is not the image
+   of the dish's centre; rig.track.silhouette inverts that). `radius_px` is the
+   series' mean term.
 
 The confidence is the fraction of rays whose edge agrees with the fit, times a
 factor falling with the fit's residual: a geometric measure, independent of the
 image's gain. Lost (confidence low, or no prior): `acquire` finds candidate
 centres with a gradient Hough vote for dish-sized circles on a 1/8-scale image
-and keeps the candidate the ray fit trusts most.
+and keeps the candidate the ray fit trusts most (a static dish-sized circle, a
+photograph of a cup, can win that vote when no pose prediction is given).
 """
 
 from __future__ import annotations
