@@ -241,3 +241,21 @@ def test_floor_model_is_valid_at_other_camera_heights():
     # and a wrong height is seen as not floor: the test can fail
     d_wrong, _ = model.distance(View(560.0, pp), win, xs, ys, colours)
     assert np.median(d_wrong) > 3 * max(1.0, float(np.median(d)))
+
+
+@pytest.mark.parametrize("dish,bg", [("brass", "rack"), ("wood", "felt"), ("gravel", "black")])
+def test_photo_dishes_centre_within_a_pixel_of_the_truth_box(dish, bg):
+    """Material made without rig.sim: real photographs (tests/photorig), tilted, moving."""
+    from tests.photorig import PhotoRig, Scene
+
+    scene = Scene(width=640, height=360, dish=dish, background=bg, tilt_deg=10.0, seed=3)
+    rig = PhotoRig(scene)
+    tr = DishTracker()
+    errs = []
+    for seq in range(0, 40, 2):  # the white frames
+        f = rig.frame(seq)
+        fix = tr.follow(f.image, scene.dish_radius_px, None, scene.camera_height_mm)
+        b = f.truth["box_px"]
+        c = ((b[0] + b[2]) / 2, (b[1] + b[3]) / 2)
+        errs.append(math.dist(fix.centre_px, c) if fix.found else math.inf)
+    assert np.mean(np.array(errs) < 1.0) >= 0.9, errs
