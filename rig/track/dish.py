@@ -59,6 +59,8 @@ CANDIDATES_PER_RAY = 3
 @dataclass(frozen=True)
 class TrackerConfig:
     scale: int = 2  # work at 1/scale resolution
+    scale_large: int = 4  # ... or up to 1/scale_large for a rim radius >= 3 large_radius
+    large_radius: float = 40.0
     rays: int = 48
     band: tuple[float, float] = (0.72, 1.5)  # searched radii, × the expected rim radius
     noise_floor: float = 6.0  # colour step (grey levels) below which nothing is an edge
@@ -152,7 +154,7 @@ class DishTracker:
         self._before = self.last if fix.found else None
         self.last = fix if fix.found else None
         if fix.found and fix.confidence >= self.cfg.learn_confidence:
-            self._learn(expected_radius_px)
+            self._learn(image, expected_radius_px)
         self._view = None
         return fix
 
@@ -169,14 +171,16 @@ class DishTracker:
         h, w = image.shape[:2]
         pp = principal_px if principal_px is not None else ((w - 1) / 2, (h - 1) / 2)
         view = View(float(camera_height_mm), pp)
-        if self.floor is None or self.floor.frame_shape != (h, w):
-            self.floor = FloorModel((h, w), self.cfg.scale, view)
+        if self.floor is not None and self.floor.frame_shape != (h, w):
+            self.floor = None  # another camera: created again at the first fix
         self._view = view
 
-    def _learn(self, expected_radius_px: float) -> None:
+    def _learn(self, image: np.ndarray, expected_radius_px: float) -> None:
         st, view = self._state, self._view
-        if st is None or view is None or self.floor is None:
+        if st is None or view is None:
             return
+        if self.floor is None:  # its cells as coarse as the tracker's work pixels
+            self.floor = FloorModel(image.shape[:2], st.win.s, view)
         # skipped: the outline (at least as large as the catalog says the rim is: a
         # fit that shrank onto an inner ring must not teach the floor the dish's
         # edge) plus a margin for blur and anti-aliasing
@@ -217,8 +221,12 @@ class DishTracker:
         self, image: np.ndarray, centre: tuple[float, float], r_exp: float
     ) -> tuple[DishFix, _PassState | None]:
         cfg = self.cfg
-        # small dishes (small frames, high camera) keep at least ~20 work pixels of radius
+        # small dishes (small frames, high camera) keep at least ~20 work pixels of radius;
+        # large ones (a dinner plate on a low camera) work coarser, keeping >= 40, so the
+        # cost (the window and the floor model's part of it) stays bounded
         s = max(1, min(cfg.scale, int(r_exp // 20)))
+        if r_exp >= 3 * cfg.large_radius:
+            s = max(s, min(cfg.scale_large, int(r_exp // cfg.large_radius)))
         h, w = image.shape[:2]
         if not (math.isfinite(centre[0]) and math.isfinite(centre[1])) or r_exp <= 2:
             return DishFix.none(), None
