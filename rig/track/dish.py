@@ -59,7 +59,10 @@ CANDIDATES_PER_RAY = 3
 @dataclass(frozen=True)
 class TrackerConfig:
     scale: int = 2  # work at 1/scale resolution
-    scale_large: int = 4  # ... or up to 1/scale_large for a rim radius >= 3 large_radius
+    # ... or up to 1/scale_large for a rim radius >= 3 large_radius: halves a dinner
+    # plate's cost, but at 1/4 its rack bars alias (rack 100 -> 88 % within 2 px, one
+    # run), so it is off by default
+    scale_large: int = 2
     large_radius: float = 40.0
     rays: int = 48
     band: tuple[float, float] = (0.72, 1.5)  # searched radii, × the expected rim radius
