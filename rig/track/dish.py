@@ -1,32 +1,45 @@
 """Where the dish is in a white frame: its outline's box centre and radius, with
-a confidence, from the colour edges along rays around the last known position.
+a confidence, from the colour edges along rays around the predicted position.
 
-How (all of it local to the dish: no decision depends on pixels far from it):
+How (local to the dish: no pixel that was never inside a window around the dish
+can change an answer):
 
-1. **Window.** Around the prior centre, a window a little larger than the
-   largest outline the dish can have at this camera height, shrunk by `scale`
-   (area averaging). Clutter outside the window cannot change the result.
+1. **Window.** Around the prior centre (the pose prediction, else the last two
+   fixes extrapolated at constant velocity, else the last fix), a window a little
+   larger than the largest outline the dish can have at this camera height,
+   shrunk by `scale` (area averaging).
 2. **Rays.** `rays` rays from the prior centre are sampled (bilinear) over a
-   radius band around the expected rim radius; along each, the colour step
-   |I(r+δ) − I(r−δ)| (vector norm over B, G, R, so a shaded rim against green
-   cloth, whose grey levels may match, still makes an edge) gives up to three
-   candidate edges: local maxima above a noise floor, refined to sub-sample by a
-   parabola.
-3. **Robust outline.** A RANSAC circle through candidates of three rays, scored by
-   how many rays hold a candidate within a tolerance, picks the dish's outline
-   over rack bars, rails and highlights (straight lines and blobs do not agree on a
-   dish-sized circle); then a polar Fourier series r(θ) of order 3, fitted by
-   iteratively reweighted least squares to each ray's candidate nearest the
-   current fit, follows the egg-shaped outline that parallax and tilt give a tall
-   dish off the optical axis.
-4. **Box.** The fitted outline's extremes give the box and its centre (what the
-   truth's `box_px` measures); the radius is the series' mean term.
+   radius band around the expected rim radius (catalog diameter, camera height
+   from the guide state); along each, the colour step |I(r+δ) − I(r−δ)| (vector
+   norm over B, G, R, so a shaded rim against green cloth, whose grey levels may
+   match, still makes an edge).
+3. **Which edges are the outline's.** Each step is weighted by how much it looks
+   like the dish's outline: dish inside, floor outside. "Floor" is what the floor
+   model (rig.track.floor) learned from earlier windows where the dish was not,
+   in coordinates that hold at every camera height; an edge with floor on both
+   sides (a rack bar, a print, a rail) or dish on both (shading, the foot ring)
+   weighs little whatever its contrast. Where the model has not seen the floor
+   yet, a colour model stands in: the dish's colour measured at the rays' inner
+   ends, shading allowed.
+4. **Robust outline.** The closed ring of strongest weighted edges by dynamic
+   programming over the rays (the radius changes smoothly from ray to ray), each
+   ray's edge refined to sub-sample by a parabola, then a polar Fourier series
+   r(θ) of order 3 fitted by iteratively reweighted least squares with outlier
+   rejection (Tukey weights, the tolerance tightening to ~1 work pixel): rays
+   whose edge is clutter get no weight, and the series follows the egg-shaped
+   outline that parallax and tilt give a tall dish off the optical axis.
+5. **Box.** The fitted outline's extremes give its box; `centre_px` is the box's
+   centre, the same quantity as the centre of the truth's `box_px` (the box of
+   the projected silhouette: for a tilted or off-axis dish that is not the image
+   of the dish's centre; rig.track.silhouette inverts that). `radius_px` is the
+   series' mean term.
 
 The confidence is the fraction of rays whose edge agrees with the fit, times a
 factor falling with the fit's residual: a geometric measure, independent of the
 image's gain. Lost (confidence low, or no prior): `acquire` finds candidate
 centres with a gradient Hough vote for dish-sized circles on a 1/8-scale image
-and keeps the candidate the ray fit trusts most.
+and keeps the candidate the ray fit trusts most (a static dish-sized circle, a
+photograph of a cup, can win that vote when no pose prediction is given).
 """
 
 from __future__ import annotations
@@ -37,6 +50,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from rig.track.floor import FloorModel, View, Window
+
 ORDER = 3  # Fourier order of the outline
 CANDIDATES_PER_RAY = 3
 
@@ -44,11 +59,28 @@ CANDIDATES_PER_RAY = 3
 @dataclass(frozen=True)
 class TrackerConfig:
     scale: int = 2  # work at 1/scale resolution
+    # ... or up to 1/scale_large for a rim radius >= 3 large_radius: halves a dinner
+    # plate's cost, but at 1/4 its rack bars alias (rack 100 -> 88 % within 2 px, one
+    # run), so it is off by default
+    scale_large: int = 2
+    large_radius: float = 40.0
     rays: int = 48
     band: tuple[float, float] = (0.72, 1.5)  # searched radii, × the expected rim radius
     noise_floor: float = 6.0  # colour step (grey levels) below which nothing is an edge
     min_confidence: float = 0.5  # below this the fix is "not found"
     acquire_every: int = 3  # while lost (a glare spot over the dish), search the frame this often
+    learn_confidence: float = 0.7  # fixes at least this sure teach the floor model
+    floor_margin: float = 0.03  # the floor model skips the dish's outline + this × radius + 2 px
+
+
+@dataclass(frozen=True)
+class _PassState:
+    """What the floor model needs from the pass that gave a fix."""
+
+    win: Window
+    work: np.ndarray
+    centre: tuple[float, float]  # outline's centre, work pixels
+    r_max: float  # outline's largest radius, work pixels
 
 
 @dataclass(frozen=True)
@@ -79,13 +111,16 @@ class DishTracker:
         k = np.arange(1, ORDER + 1)
         ang = self._theta[:, None] * k[None]
         self._basis = np.hstack([np.ones((n, 1)), np.cos(ang), np.sin(ang)])  # (n, 2·ORDER+1)
-        dense = np.linspace(0, 2 * math.pi, 720, endpoint=False)
+        dense = np.linspace(0, 2 * math.pi, 240, endpoint=False)
         dang = dense[:, None] * k[None]
         self._dense_basis = np.hstack([np.ones((dense.size, 1)), np.cos(dang), np.sin(dang)])
         self._dense_cs = np.cos(dense), np.sin(dense)
         self.last: DishFix | None = None
         self._before: DishFix | None = None
         self.lost = 0  # white frames since the last good fix
+        self.floor: FloorModel | None = None
+        self._view: View | None = None  # the frame being tracked (None: no floor model)
+        self._state: _PassState | None = None
 
     # --- the whole per-frame job ----------------------------------------------------------
 
@@ -94,10 +129,17 @@ class DishTracker:
         image: np.ndarray,
         expected_radius_px: float,
         predicted_px: tuple[float, float] | None = None,
+        camera_height_mm: float | None = None,
+        principal_px: tuple[float, float] | None = None,
     ) -> DishFix:
         """Track from where the pose estimate predicts the dish, else from the last
         fixes (extrapolated at constant velocity); search the whole frame when
-        that fails. A prior within a few pixels needs one pass, not two."""
+        that fails. A prior within a few pixels needs one pass, not two.
+
+        With the camera height (and the principal point, else the image centre),
+        the tracker learns the floor around the dish (rig.track.floor) and tells
+        the dish's outline from the floor's own edges with it."""
+        self._use_view(image, camera_height_mm, principal_px)
         fix = DishFix.none()
         priors = [predicted_px] if predicted_px is not None else []
         if self.last is not None:
@@ -114,14 +156,46 @@ class DishTracker:
         self.lost = 0 if fix.found else self.lost + 1
         self._before = self.last if fix.found else None
         self.last = fix if fix.found else None
+        if fix.found and fix.confidence >= self.cfg.learn_confidence:
+            self._learn(image, expected_radius_px)
+        self._view = None
         return fix
+
+    def _use_view(
+        self,
+        image: np.ndarray,
+        camera_height_mm: float | None,
+        principal_px: tuple[float, float] | None,
+    ) -> None:
+        self._view = None
+        self._state = None
+        if camera_height_mm is None or not math.isfinite(camera_height_mm):
+            return
+        h, w = image.shape[:2]
+        pp = principal_px if principal_px is not None else ((w - 1) / 2, (h - 1) / 2)
+        view = View(float(camera_height_mm), pp)
+        if self.floor is not None and self.floor.frame_shape != (h, w):
+            self.floor = None  # another camera: created again at the first fix
+        self._view = view
+
+    def _learn(self, image: np.ndarray, expected_radius_px: float) -> None:
+        st, view = self._state, self._view
+        if st is None or view is None:
+            return
+        if self.floor is None:  # its cells as coarse as the tracker's work pixels
+            self.floor = FloorModel(image.shape[:2], st.win.s, view)
+        # skipped: the outline (at least as large as the catalog says the rim is: a
+        # fit that shrank onto an inner ring must not teach the floor the dish's
+        # edge) plus a margin for blur and anti-aliasing
+        r = max(st.r_max, expected_radius_px / st.win.s)
+        self.floor.update(view, st.win, st.work, st.centre, r * (1 + self.cfg.floor_margin) + 2)
 
     def acquire(self, image: np.ndarray, expected_radius_px: float, tries: int = 3) -> DishFix:
         """The whole frame: one pass from each Hough candidate, the best refined."""
         best = DishFix.none()
         start = (math.nan, math.nan)
         for c in hough_candidates(image, expected_radius_px, tries):
-            fix = self._pass(image, c, expected_radius_px)
+            fix, _ = self._pass(image, c, expected_radius_px)
             if fix.confidence > best.confidence:
                 best, start = fix, c
         if best.confidence > 0.2:
@@ -133,25 +207,32 @@ class DishTracker:
     ) -> DishFix:
         """The outline around `prior_px`, searched for radii in the band around
         `expected_radius_px` (the rim's radius at this camera height, full-res px)."""
-        fix = self._pass(image, prior_px, expected_radius_px)
+        fix, state = self._pass(image, prior_px, expected_radius_px)
         moved = math.dist(fix.centre_px, prior_px) if fix.found else math.inf
         if fix.confidence > 0.2 and not moved < 0.08 * expected_radius_px:
             # a second pass from the first pass's centre: the rays then cross the
             # outline nearly square, and the band is centred on it
-            again = self._pass(image, fix.centre_px, expected_radius_px)
+            again, st2 = self._pass(image, fix.centre_px, expected_radius_px)
             if again.confidence >= fix.confidence * 0.9:
-                fix = again
+                fix, state = again, st2
+        self._state = state
         return fix
 
     # --- one pass ----------------------------------------------------------------------------
 
-    def _pass(self, image: np.ndarray, centre: tuple[float, float], r_exp: float) -> DishFix:
+    def _pass(
+        self, image: np.ndarray, centre: tuple[float, float], r_exp: float
+    ) -> tuple[DishFix, _PassState | None]:
         cfg = self.cfg
-        # small dishes (small frames, high camera) keep at least ~20 work pixels of radius
+        # small dishes (small frames, high camera) keep at least ~20 work pixels of radius;
+        # large ones (a dinner plate on a low camera) work coarser, keeping >= 40, so the
+        # cost (the window and the floor model's part of it) stays bounded
         s = max(1, min(cfg.scale, int(r_exp // 20)))
+        if r_exp >= 3 * cfg.large_radius:
+            s = max(s, min(cfg.scale_large, int(r_exp // cfg.large_radius)))
         h, w = image.shape[:2]
         if not (math.isfinite(centre[0]) and math.isfinite(centre[1])) or r_exp <= 2:
-            return DishFix.none()
+            return DishFix.none(), None
         r_hi_full = cfg.band[1] * r_exp + 2 * s
         x0 = int(math.floor(centre[0] - r_hi_full)) // s * s
         y0 = int(math.floor(centre[1] - r_hi_full)) // s * s
@@ -161,7 +242,7 @@ class DishTracker:
         cx1 = cx0 + (cx1 - cx0) // s * s
         cy1 = cy0 + (cy1 - cy0) // s * s
         if cx1 - cx0 < 4 * s or cy1 - cy0 < 4 * s:
-            return DishFix.none()
+            return DishFix.none(), None
         crop = image[cy0:cy1, cx0:cx1]
         work = (
             cv2.resize(crop, ((cx1 - cx0) // s, (cy1 - cy0) // s), interpolation=cv2.INTER_AREA)
@@ -191,12 +272,13 @@ class DishTracker:
         step_mag = np.zeros(px.shape, np.float32)
         step_mag[:, d:-d] = np.linalg.norm(prof[:, 2 * d :] - prof[:, : -2 * d], axis=2)
         step_mag[~inside] = 0
-        step_mag *= _silhouette_weight(prof, d + 1)
+        win = Window(cx0, cy0, s, work.shape[1], work.shape[0])
+        step_mag *= self._outline_weight(prof, win, px, py, d + 1)
         path = _ring_path(step_mag, prof, radii, cfg.noise_floor)
         path_r, path_s = _snap(step_mag, path, radii, cfg.noise_floor)
         fit = self._fit(path_r, path_s)
         if fit is None:
-            return DishFix.none()
+            return DishFix.none(), None
         coef, agree, resid = fit
         # outline in work pixels around pc → full-res
         rr = self._dense_basis @ coef
@@ -216,7 +298,7 @@ class DishTracker:
         if valid_rays < cfg.rays * 0.4:
             conf *= valid_rays / (cfg.rays * 0.4)
         found = conf >= cfg.min_confidence
-        return DishFix(
+        fix = DishFix(
             found,
             (float(box[0] + box[2]) / 2, float(box[1] + box[3]) / 2),
             float(s * coef[0]),
@@ -224,6 +306,29 @@ class DishTracker:
             conf,
             agree,
         )
+        state = _PassState(
+            win,
+            work,
+            ((bx0 + bx1) / 2, (by0 + by1) / 2),
+            float(np.hypot(ox - pc[0], oy - pc[1]).max()),
+        )
+        return fix, state
+
+    def _outline_weight(
+        self,
+        prof: np.ndarray,
+        win: Window,
+        px: np.ndarray,
+        py: np.ndarray,
+        off: int,
+    ) -> np.ndarray:
+        """Per ray sample, how much an edge there looks like the dish's outline: by
+        the floor model where it knows the floor on both sides, else by colour."""
+        weight = _silhouette_weight(prof, off)
+        if self.floor is None or self._view is None:
+            return weight
+        d, k = self.floor.distance(self._view, win, px, py, prof)
+        return _floor_weight(d, k, off, self.floor.scale(2 * self.cfg.noise_floor), weight)
 
     def _fit(self, path_r: np.ndarray, path_s: np.ndarray) -> tuple[np.ndarray, int, float] | None:
         """Polar Fourier outline through the ring path, by iteratively reweighted least
@@ -274,6 +379,34 @@ def _silhouette_weight(prof: np.ndarray, off: int) -> np.ndarray:
     outside[:, :-off] = like[:, off:]
     outside[:, -off:] = like[:, -1:]
     return np.asarray(0.2 + 0.8 * inside * (1 - outside), np.float32)
+
+
+def _floor_weight(
+    dist: np.ndarray, known: np.ndarray, off: int, scale: float, fallback: np.ndarray
+) -> np.ndarray:
+    """The outline is where the floor begins: not floor inside, floor outside. An
+    edge with floor on both sides (a rack bar, a print, a rail) or dish on both
+    (shading, the foot ring, a dish's own pattern) weighs little, whatever its
+    contrast. Where the model has not seen the outer side, `fallback` stays."""
+    floor = np.exp(-((dist / scale) ** 2))
+    inner = np.empty_like(floor)
+    outer = np.empty_like(floor)
+    inner[:, off:] = floor[:, :-off]
+    inner[:, :off] = floor[:, :1]
+    outer[:, :-off] = floor[:, off:]
+    outer[:, -off:] = floor[:, -1:]
+    k_in = np.empty_like(known)
+    k_out = np.empty_like(known)
+    k_in[:, off:] = known[:, :-off]
+    k_in[:, :off] = known[:, :1]
+    k_out[:, :-off] = known[:, off:]
+    k_out[:, -off:] = known[:, -1:]
+    both = 0.1 + 0.9 * (1 - inner) * outer
+    # inside not seen yet (the floor under where the dish has always been): the
+    # colour says dish inside, the model says floor outside
+    outside_only = fallback * (0.1 + 0.9 * outer)
+    w = np.where(k_out > 0.5, np.where(k_in > 0.5, both, outside_only), fallback)
+    return w.astype(np.float32)
 
 
 def _ring_path(
