@@ -93,6 +93,7 @@ class Tracking:
             cam_h,
             tilt,
             direction,
+            principal_px=(self.cam.cx, self.cam.cy),
         )
 
     def _fix(self, t: float, r: TrackResult) -> None:
