@@ -39,9 +39,32 @@ _CLASS = (Light.WHITE, Light.UV, Light.OFF)
 
 
 def row_means(image: np.ndarray) -> np.ndarray:
-    """(3, rows) float32: the mean B, G and R of every row."""
-    m = cv2.reduce(np.ascontiguousarray(image), 1, cv2.REDUCE_AVG, dtype=cv2.CV_32F)
-    return np.ascontiguousarray(m.reshape(image.shape[0], 3).T)
+    """(3, rows) float32: the mean B, G and R of every row of a BGR uint8 image.
+
+    Bit for bit cv2.reduce(image, 1, REDUCE_AVG, CV_32F), which on a 3-channel image
+    is not vectorised (a sixth of the capture loop's time at 720p): the sums are exact
+    integers either way, and REDUCE_AVG scales them by float32(1/width) as done here."""
+    sums = np.ascontiguousarray(_row_sums(image).T).astype(np.float32)
+    sums *= np.float32(1.0 / image.shape[1])
+    return sums
+
+
+def _row_sums(image: np.ndarray) -> np.ndarray:
+    """(rows, 3) exact per-row channel sums: the row folded in halves with saturating
+    uint16 adds (vectorised) while no element can exceed 65535, then reduced."""
+    a = image
+    cols = 1  # the most image columns one element of `a` holds
+    while a.shape[1] > 1 and cols * 3 * 255 <= 65535:
+        half = a.shape[1] // 2
+        s = cv2.add(a[:, :half], a[:, half : 2 * half], dtype=cv2.CV_16U)
+        if a.shape[1] % 2:  # the odd column joins the first: it then holds up to 3 × cols
+            s[:, :1] = cv2.add(s[:, :1], a[:, 2 * half :], dtype=cv2.CV_16U)
+            cols *= 3
+        else:
+            cols *= 2
+        a = s
+    out = cv2.reduce(np.ascontiguousarray(a), 1, cv2.REDUCE_SUM, dtype=cv2.CV_64F)
+    return np.asarray(out).reshape(image.shape[0], 3)
 
 
 def row_classes(means: np.ndarray) -> np.ndarray:

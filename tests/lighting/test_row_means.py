@@ -1,0 +1,43 @@
+"""row_means is OpenCV's own per-row average (REDUCE_AVG to float32), bit for bit:
+the light labels of every recorded session depend on these values."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from rig.lighting.rows import row_means
+
+
+def _opencv_row_average(image: np.ndarray) -> np.ndarray:
+    m = cv2.reduce(np.ascontiguousarray(image), 1, cv2.REDUCE_AVG, dtype=cv2.CV_32F)
+    return np.ascontiguousarray(m.reshape(image.shape[0], 3).T)
+
+
+@pytest.mark.parametrize("width", [1, 7, 320, 333, 1280, 1920])
+def test_random_images(width: int) -> None:
+    img = np.random.default_rng(width).integers(0, 256, (50, width, 3), dtype=np.uint8)
+    got = row_means(img)
+    assert got.dtype == np.float32 and got.shape == (3, 50)
+    assert np.array_equal(got.view(np.uint32), _opencv_row_average(img).view(np.uint32))
+
+
+@pytest.mark.parametrize(("width", "step"), [(64, 1), (1280, 61)])
+def test_row_sums_over_their_range(width: int, step: int) -> None:
+    """Row sums 0 .. 255·width (every one for a narrow image, every 61st at 720p
+    width): a row of 255s, one partial value, then 0s; another order in G."""
+    sums = np.append(np.arange(0, 255 * width + 1, step), 255 * width)
+    full, rest = sums // 255, sums % 255
+    k = np.arange(width)
+    rows = np.where(k < full[:, None], 255, np.where(k == full[:, None], rest[:, None], 0))
+    img = np.repeat(rows.astype(np.uint8)[:, :, None], 3, axis=2)
+    img[:, :, 1] = img[:, ::-1, 1]
+    got = row_means(img)
+    assert np.array_equal(got.view(np.uint32), _opencv_row_average(img).view(np.uint32))
+
+
+def test_a_view_of_a_larger_image() -> None:
+    big = np.random.default_rng(3).integers(0, 256, (60, 400, 3), dtype=np.uint8)
+    view = big[5:45, 17:333]
+    assert np.array_equal(row_means(view), _opencv_row_average(view))
