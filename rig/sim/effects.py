@@ -26,11 +26,12 @@ class SensorNoise:
         self.pos: list[np.ndarray] = []
         self.neg: list[np.ndarray] = []
         for _ in range(3):
-            n = np.clip(rng.normal(0, sigma, (height + 16, width + 16, 3)), -127, 127).astype(
-                np.int16
-            )
-            self.pos.append(np.maximum(n, 0).astype(np.uint8))
-            self.neg.append(np.maximum(-n, 0).astype(np.uint8))
+            # max(trunc(clip(n, -127, 127)), 0) is trunc(clip(n, 0, 127)), and its
+            # negative part trunc(clip(-n, 0, 127)): the same bytes without an int16 field
+            n = rng.normal(0, sigma, (height + 16, width + 16, 3))
+            self.pos.append(np.clip(n, 0, 127).astype(np.uint8))
+            np.negative(n, out=n)
+            self.neg.append(np.clip(n, 0, 127, out=n).astype(np.uint8))
 
     def apply(self, img: np.ndarray, seed: int, frame_index: int, split: RowSplit) -> np.ndarray:
         """Adds the frame's noise to img in place (img must be a uint8 frame we own)."""
