@@ -305,14 +305,17 @@ class SceneRenderer:
         pure = next((lt for lt in lights if np.all(row_weights[lt] >= 1.0 - PURE_TOLERANCE)), None)
         if pure is not None:
             lights = [pure]
+
         # the platform is warped on the helper thread while this one rasterises the dish
-        warped = self.split.submit(
-            lambda: {lt: self.platform.view(lt, proj.cam_h) for lt in lights}
-        )
+        # (or here after it, if the helper has not begun by then)
+        def views() -> dict[Light, np.ndarray]:
+            return {lt: self.platform.view(lt, proj.cam_h) for lt in lights}
+
+        warped = self.split.submit(views)
         try:
             paint = self._paint(proj, lights, ink_hidden)
         finally:
-            images = warped.result()
+            images = self.split.result_or_run(warped, views)
         if paint is not None:
             self._composite(paint, images, blur_px)
         if self.fog is not None:
