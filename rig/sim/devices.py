@@ -169,8 +169,9 @@ class SimCamera:
         w.advance(t0 + span / 2)
         pose = w.dish_pose()
         cam_h = w.camera_height_mm
-        proj = w.renderer.project(pose, cam_h)
         weights = w.row_weights(t0, self.exposure_s, self.true_readout_s, self.height)
+        w.renderer.prepare(weights, cam_h)  # the platform is warped while the dish is projected
+        proj = w.renderer.project(pose, cam_h)
         hidden = w.ink_hidden(t0)
         blur = (0.0, 0.0)
         if w.cfg.sim.motion_blur:

@@ -10,6 +10,8 @@ specified by (tests/sim/reference_render.py); see rig.sim.shading for how.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import dataclass
 
 import cv2
@@ -31,6 +33,17 @@ from rig.sim.photo import DishPhoto
 PURE_TOLERANCE = 1e-9
 _LIGHT_ORDER = (Light.WHITE, Light.UV, Light.OFF)  # a fixed blend order: bytes do not
 # depend on set iteration (string hashing differs per process)
+
+
+Views = dict[Light, np.ndarray]  # the bare platform as seen under each light
+
+
+@dataclass(frozen=True)
+class _Prepared:
+    cam_h: float
+    lights: list[Light]
+    job: Future[Views]
+    views: Callable[[], Views]
 
 
 @dataclass(frozen=True)
@@ -141,6 +154,7 @@ class SceneRenderer:
         self.split = RowSplit()
         self.photo = DishPhoto.load(dish.texture) if dish.texture else None
         self._frame = _DishFrame.of(self.model)
+        self._prepared: _Prepared | None = None  # platform views started by prepare()
 
     # --- geometry ---------------------------------------------------------------------------
 
@@ -290,6 +304,17 @@ class SceneRenderer:
 
         self.split.run(ch, rows)
 
+    def prepare(self, row_weights: dict[Light, np.ndarray], cam_h: float) -> None:
+        """Starts the next frame's platform views on the helper thread: they depend on
+        the camera height and the lights alone, so they are warped while the caller
+        projects the dish. render() with the same weights and height takes them."""
+        lights, _ = _frame_lights(row_weights)
+        views = self._views(lights, cam_h)
+        self._prepared = _Prepared(cam_h, lights, self.split.submit(views), views)
+
+    def _views(self, lights: list[Light], cam_h: float) -> Callable[[], Views]:
+        return lambda: {lt: self.platform.view(lt, cam_h) for lt in lights}
+
     def render(
         self,
         proj: Projection,
@@ -301,20 +326,18 @@ class SceneRenderer:
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """row_weights: per light, the fraction of each row's exposure under it (sums to 1).
         Returns the BGR frame and per-marker occlusion-visibility."""
-        lights = [lt for lt in _LIGHT_ORDER if lt in row_weights and np.any(row_weights[lt] > 0)]
-        pure = next((lt for lt in lights if np.all(row_weights[lt] >= 1.0 - PURE_TOLERANCE)), None)
-        if pure is not None:
-            lights = [pure]
-
-        # the platform is warped on the helper thread while this one rasterises the dish
-        # (or here after it, if the helper has not begun by then)
-        def views() -> dict[Light, np.ndarray]:
-            return {lt: self.platform.view(lt, proj.cam_h) for lt in lights}
-
-        warped = self.split.submit(views)
+        lights, pure = _frame_lights(row_weights)
+        prepared, self._prepared = self._prepared, None
+        if prepared is not None and (prepared.cam_h, prepared.lights) == (proj.cam_h, lights):
+            warped, views = prepared.job, prepared.views
+        else:
+            # the platform is warped on the helper thread while this one rasterises
+            views = self._views(lights, proj.cam_h)
+            warped = self.split.submit(views)
         try:
             paint = self._paint(proj, lights, ink_hidden)
         finally:
+            # (or here after it, if the helper has not begun by then)
             images = self.split.result_or_run(warped, views)
         if paint is not None:
             self._composite(paint, images, blur_px)
@@ -329,6 +352,13 @@ class SceneRenderer:
 
     def close(self) -> None:
         self.split.close()
+
+
+def _frame_lights(row_weights: dict[Light, np.ndarray]) -> tuple[list[Light], Light | None]:
+    """The lights a frame shows, in blend order, and the one it shows alone (if any)."""
+    lights = [lt for lt in _LIGHT_ORDER if lt in row_weights and np.any(row_weights[lt] > 0)]
+    pure = next((lt for lt in lights if np.all(row_weights[lt] >= 1.0 - PURE_TOLERANCE)), None)
+    return ([pure] if pure is not None else lights), pure
 
 
 def _blend_rows(

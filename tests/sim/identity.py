@@ -32,6 +32,9 @@ VOLATILE_METADATA = {("rig.session", "created_utc")}
 
 
 class ReferenceRenderer(_Reference):
+    def prepare(self, row_weights: object, cam_h: float) -> None:
+        pass  # the specification renders each frame whole, in render()
+
     def close(self) -> None:
         pass
 
