@@ -1,11 +1,16 @@
 """Records off the capture path: a thread encodes JPEGs and writes the MCAP,
 fed by a bounded queue. Every frame is recorded; when the disk is slower than
-the camera the queue fills and the capture loop waits rather than drops."""
+the camera the queue fills and the capture loop waits rather than drops.
+
+The recorder thread is woken by images (one a frame), by a queue half full and by
+close, not by every small message: the few state messages of a frame are written in
+one go with its image, instead of each handing the GIL to the recorder thread and
+back. A message never waits longer than `linger_s` to be written."""
 
 from __future__ import annotations
 
-import queue
 import threading
+from collections import deque
 from collections.abc import Mapping
 from typing import Any
 
@@ -22,10 +27,19 @@ class RecorderError(RuntimeError):
 
 
 class Recorder:
-    def __init__(self, writer: SessionWriter, jpeg_quality: int = 92, depth: int = 32) -> None:
+    def __init__(
+        self,
+        writer: SessionWriter,
+        jpeg_quality: int = 92,
+        depth: int = 32,
+        linger_s: float = 0.05,
+    ) -> None:
         self.writer = writer
         self.jpeg_quality = jpeg_quality
-        self._q: queue.Queue[Any] = queue.Queue(maxsize=depth)
+        self.depth = depth
+        self.linger_s = linger_s
+        self._items: deque[Any] = deque()
+        self._cond = threading.Condition()
         self._error: BaseException | None = None
         self.images = 0
         self.bytes_images = 0
@@ -38,41 +52,63 @@ class Recorder:
                 f"recording to {self.writer.path} failed: {self._error}"
             ) from self._error
 
+    def _put(self, item: Any, wake: bool) -> None:
+        with self._cond:
+            while len(self._items) >= self.depth:
+                self._cond.notify_all()
+                self._cond.wait()
+            self._items.append(item)
+            if wake or 2 * len(self._items) >= self.depth:
+                self._cond.notify_all()
+
     def message(self, topic: str, t: float, data: Mapping[str, Any]) -> None:
         self._check()
-        self._q.put(("msg", topic, t, dict(data)))
+        self._put(("msg", topic, t, dict(data)), wake=False)
 
     def image(self, seq: int, t: float, image: np.ndarray) -> None:
         self._check()
-        self._q.put(("img", seq, t, image))
+        self._put(("img", seq, t, image), wake=True)
+
+    def _take(self) -> list[Any]:
+        """Everything queued, waiting for a wake-up (or linger_s) when nothing is."""
+        with self._cond:
+            while not self._items:
+                self._cond.wait(self.linger_s)
+            batch = list(self._items)
+            self._items.clear()
+            self._cond.notify_all()  # a producer may be waiting for room
+        return batch
 
     def _run(self) -> None:
         params = [cv2.IMWRITE_JPEG_QUALITY, self.jpeg_quality]
         while True:
-            item = self._q.get()
-            if item is _STOP:
-                return
-            if self._error is not None:
-                continue  # drain so the producer never blocks forever
-            try:
-                if item[0] == "msg":
-                    _, topic, t, data = item
-                    self.writer.write(topic, t, data)
-                else:
-                    _, seq, t, img = item
-                    ok, buf = cv2.imencode(".jpg", img, params)
-                    if not ok:
-                        raise RecorderError(f"JPEG encoding of frame {seq} failed")
-                    data = buf.tobytes()
-                    self.writer.write_image(t, seq, data)
-                    self.images += 1
-                    self.bytes_images += len(data)
-            except BaseException as e:
-                self._error = e
+            for item in self._take():
+                if item is _STOP:
+                    return
+                if self._error is not None:
+                    continue  # drain so the producer never blocks forever
+                try:
+                    self._write(item, params)
+                except BaseException as e:
+                    self._error = e
+
+    def _write(self, item: Any, params: list[int]) -> None:
+        if item[0] == "msg":
+            _, topic, t, data = item
+            self.writer.write(topic, t, data)
+            return
+        _, seq, t, img = item
+        ok, buf = cv2.imencode(".jpg", img, params)
+        if not ok:
+            raise RecorderError(f"JPEG encoding of frame {seq} failed")
+        data = buf.tobytes()
+        self.writer.write_image(t, seq, data)
+        self.images += 1
+        self.bytes_images += len(data)
 
     def close(self) -> None:
         """Drain everything queued, then finish the file (always, even after an error)."""
-        self._q.put(_STOP)
+        self._put(_STOP, wake=True)
         self._thread.join()
         try:
             self.writer.close()
