@@ -64,6 +64,7 @@ def read(path: Path) -> tuple[dict[str, dict[str, str]], dict[int, dict[str, Any
             seq = d.get("seq")
             if ch.topic == "/guide/state":
                 frames.setdefault(-1, {})["h"] = d.get("camera_height_mm")
+                frames[-1].setdefault("first", d.get("camera_height_mm"))
                 continue
             f = frames.setdefault(int(seq), {})
             if ch.topic == "/camera/image":
@@ -74,7 +75,10 @@ def read(path: Path) -> tuple[dict[str, dict[str, str]], dict[int, dict[str, Any
                 f["truth"] = d
             if ch.topic == "/camera/frame":
                 f["h"] = frames.get(-1, {}).get("h")
-    frames.pop(-1, None)
+    first_h = frames.pop(-1, {}).get("first")
+    for f in frames.values():  # frames before the first guide state: the guide's first height
+        if f.get("h") is None:
+            f["h"] = first_h
     return meta, frames
 
 

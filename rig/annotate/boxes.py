@@ -25,6 +25,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from rig.annotate.outline import fit_outline
+
 Box = tuple[float, float, float, float]  # x0, y0, x1, y1 in pixels, x1/y1 exclusive edges
 Ellipse = tuple[float, float, float, float, float]  # cx, cy, semi-axis w, semi-axis h, degrees
 
@@ -259,6 +261,9 @@ def tight_box(
     the circle is well supported, the circle's box is taken."""
     if not seeds:
         return TightResult(None, "no seed")
+    out = _outline_box(img_bgr, scale, seeds, radius_px, full_size, first)
+    if out is not None:
+        return out
     if first is None:
         first = edge_circle_box(img_bgr, scale, seeds, radius_px, full_size)
     if first is not None and first[1] >= EDGE_SUPPORT_SURE:
@@ -280,6 +285,43 @@ def tight_box(
     if res.box is not None and iou(res.box, fit[0]) >= EDGE_AGREE:
         return res
     return _from_fit(fit[0])
+
+
+OUTLINE_SUPPORT = 0.6  # of the rays in the image: the outline ellipse is taken from here
+
+
+def _outline_box(
+    img_bgr: np.ndarray,
+    scale: float,
+    seeds: Sequence[tuple[float, float]],
+    radius_px: float,
+    full_size: tuple[int, int],
+    first: tuple[Box, float, float, Ellipse] | None,
+) -> TightResult | None:
+    """The box of the outline ellipse (rig.annotate.outline), refined from the silhouette's
+    when there is one; None when no ellipse explains OUTLINE_SUPPORT of the rays."""
+    mx = float(np.mean([s[0] for s in seeds]))
+    my = float(np.mean([s[1] for s in seeds]))
+    prior = first[3] if first is not None else None
+    centre = (mx, my)
+    if prior is not None and _inside(prior, mx, my, 0.5):
+        centre = (prior[0], prior[1])  # rays from the outline's centre meet it squarely
+    o = fit_outline(img_bgr, scale, centre, radius_px, full_size, prior=prior)
+    if o is None or o.support < OUTLINE_SUPPORT:
+        return None
+    b = clip_box(o.box, full_size[0], full_size[1])
+    if b is None:
+        return None
+    return TightResult(b, "", math.pi * o.ellipse[2] * o.ellipse[3], 0.0)
+
+
+def _inside(e: Ellipse, x: float, y: float, frac: float) -> bool:
+    """(x, y) lies inside the ellipse shrunk to `frac` of its size."""
+    t = math.radians(e[4])
+    dx, dy = x - e[0], y - e[1]
+    u = dx * math.cos(t) + dy * math.sin(t)
+    v = -dx * math.sin(t) + dy * math.cos(t)
+    return (u / (frac * e[2])) ** 2 + (v / (frac * e[3])) ** 2 <= 1.0
 
 
 def _from_fit(b: Box) -> TightResult:

@@ -1,0 +1,404 @@
+"""The dish's outline in a white frame as an ellipse, for the tight box.
+
+Seen from above, a dish's silhouette is the convex hull of its rings: an ellipse when
+the dish is tilted (the rim's circle foreshortened, the wall's near side showing), and
+close to one where perspective shows the wall of a dish far off the optical axis. So
+the outline is fitted as a general ellipse (five free parameters, not a circle):
+
+1. rays from a centre (the silhouette's, the track's prediction, or the markers'),
+   sampled at radii plausible for the dish (the catalog's size at the camera height,
+   SIZE tolerance), give every ray's strongest colour steps, to sub-pixel;
+2. unless a prior outline (the silhouette's, the track's) already explains most rays,
+   a Hough vote over circles of a plausible centre and size, one vote per ray: rack
+   bars and rails make straight edges, shadows and glare soft or one-sided ones, none
+   explains most rays of one circle;
+3. least squares (cv2.fitEllipse) on each ray's step nearest the best hypothesis,
+   twice, with the tolerance shrinking to sub-pixel;
+4. the box is the ellipse's extent (exact for a conic: no sampling of the curve).
+
+Everything happens in the image given (the white frame as decoded, reduced by `scale`)
+and is returned in full-resolution pixels whose centres are at integers (the
+projection's convention, and /sim/truth's).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+Box = tuple[float, float, float, float]
+Ellipse = tuple[float, float, float, float, float]  # cx, cy, semi-axis a, semi-axis b, degrees
+
+RAYS = 72
+SIZE = (0.8, 1.35)  # semi-axes, of the catalog radius at the camera height: the tolerance
+MIN_AXIS_RATIO = 0.6  # minor / major: 53 deg of tilt, far beyond any rig's platform
+SEARCH = (0.55, 1.7)  # radii sampled along each ray, of the catalog radius
+HOUGH_GRID = 15  # circle centres per side
+OUTER_SHARE = 0.9  # a concentric outer outline with this share of the best one's votes wins
+OUTER_GROW = 0.1  # looked for up to this much larger
+CONTOUR_ORDER = 2  # harmonics of the outline's correction to its ellipse
+CONTOUR_RIDGE = 2.0  # its ridge: with few rays the correction stays near 0
+OUTER_MIN = 0.6  # explaining this share of the inner one's rays
+PER_RAY = 12  # colour steps kept per ray (rack bars and rails make several)
+WORK_R = 40.0  # the fit runs where the dish's radius is WORK_R..2 WORK_R px
+PRIOR_SUPPORT = 0.8  # of the rays with steps: a prior explaining this many is not searched
+
+
+@dataclass(frozen=True)
+class Outline:
+    ellipse: Ellipse  # full-resolution pixels
+    box: Box  # the ellipse's extent, full-resolution pixels, not clipped
+    support: float  # fraction of the rays in the image with a step on the ellipse
+    rms_px: float  # those steps' distance to it (full-resolution pixels)
+
+
+@dataclass(frozen=True)
+class _Steps:
+    """Colour steps along rays from an origin, in work pixels relative to it."""
+
+    rho: np.ndarray  # (rays, PER_RAY) radius of each step, NaN where none
+    strength: np.ndarray  # (rays, PER_RAY)
+    ux: np.ndarray  # (rays,) ray directions
+    uy: np.ndarray
+    seen: np.ndarray  # (rays, n_rho) the sample lies inside the image
+
+
+def _ray_steps(work: np.ndarray, ox: float, oy: float, r: float) -> _Steps:
+    ang = np.linspace(0, 2 * np.pi, RAYS, endpoint=False)
+    ux, uy = np.cos(ang), np.sin(ang)
+    rho = np.arange(SEARCH[0] * r, SEARCH[1] * r, 0.5, dtype=np.float32)
+    mx = (ox + ux[:, None] * rho[None, :]).astype(np.float32)
+    my = (oy + uy[:, None] * rho[None, :]).astype(np.float32)
+    prof = cv2.remap(work, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    prof = prof.astype(np.float32)
+    h, w = work.shape[:2]
+    seen = (mx >= 0) & (my >= 0) & (mx <= w - 1) & (my <= h - 1)
+    # colour step over 2 px (a shaded dish's rim is soft beside a rack bar's), at rho[2:-2],
+    # padded to rho's length
+    d = prof[:, 4:] - prof[:, :-4]
+    g = np.zeros(prof.shape[:2], np.float32)
+    g[:, 2:-2] = np.sqrt((d * d).sum(axis=2))
+    g[~seen] = 0
+    g[:, 2:-2][~(seen[:, 4:] & seen[:, :-4])] = 0
+    # relative to this dish's own outline (the median ray's strongest step): haze and a
+    # dim exposure scale every step alike; the floor is above sensor noise and JPEG
+    g_min = max(6.0, 0.2 * float(np.median(g.max(axis=1))))
+    loc = (g[:, 1:-1] >= g[:, :-2]) & (g[:, 1:-1] > g[:, 2:]) & (g[:, 1:-1] >= g_min)
+    gl = np.where(loc, g[:, 1:-1], 0.0)
+    idx = np.argsort(-gl, axis=1)[:, :PER_RAY]
+    val = np.take_along_axis(gl, idx, axis=1)
+    # sub-pixel: the centroid of the step over +-2 px. For an area-sampled edge under
+    # linear interpolation the first moment of the profile's derivative is the edge's
+    # position exactly (a parabola through the peak is biased by up to 0.3 px)
+    j = idx + 1  # index into g and rho
+    win = np.arange(-4, 5)
+    jj = np.clip(j[..., None] + win, 0, g.shape[1] - 1)
+    gw = np.take_along_axis(g[:, None, :], jj, axis=2)
+    gw = np.where(np.abs(jj - j[..., None]) == np.abs(win), gw, 0.0)  # clipped: dropped
+    rr = (gw * rho[jj]).sum(axis=2) / np.maximum(gw.sum(axis=2), 1e-6)
+    rr = np.where(val > 0, rr, np.nan)
+    return _Steps(rr, val, ux, uy, seen)
+
+
+def _conics(px: np.ndarray, py: np.ndarray, unit: float) -> np.ndarray:
+    """(n, 5) points -> (n, 5) conics A x^2 + B xy + C y^2 + D x + E y = 1 through them
+    (rows NaN where the points are degenerate); solved in units of `unit` px."""
+    x, y = px / unit, py / unit
+    m = np.stack([x * x, x * y, y * y, x, y], axis=-1)
+    ok = np.abs(np.linalg.det(m)) > 1e-6
+    m[~ok] = np.eye(5)
+    sol = np.linalg.solve(m, np.ones(x.shape)[..., None])[..., 0]
+    sol[~ok] = np.nan
+    return sol / np.array([unit * unit, unit * unit, unit * unit, unit, unit])
+
+
+def _radial(con: np.ndarray, ux: np.ndarray, uy: np.ndarray) -> np.ndarray:
+    """Radius along each ray (from the origin) where it meets each conic: (n, rays)."""
+    a, b, c, d, e = (con[:, i : i + 1] for i in range(5))
+    q2 = a * ux * ux + b * ux * uy + c * uy * uy
+    q1 = d * ux + e * uy
+    disc = q1 * q1 + 4 * q2  # F = -1
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (-q1 + np.sqrt(disc)) / (2 * q2)
+
+
+def _shape(con: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Centre, semi-axes (major, minor) and half-extents of each conic (NaN if no ellipse
+    around the origin)."""
+    a, b, c, d, e = (con[:, i] for i in range(5))
+    det = a * c - b * b / 4
+    ell = (a > 0) & (c > 0) & (det > 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        x0 = (-d * c + e * b / 2) / (2 * det)
+        y0 = (-e * a + d * b / 2) / (2 * det)
+        k = 1 - (d * x0 + e * y0) / 2  # -Q(centre), F = -1
+        mid = (a + c) / 2
+        dif = np.sqrt(((a - c) / 2) ** 2 + (b / 2) ** 2)
+        major = np.sqrt(k / (mid - dif))
+        minor = np.sqrt(k / (mid + dif))
+        hx = np.sqrt(k * c / det)
+        hy = np.sqrt(k * a / det)
+    bad = ~ell | ~(k > 0)
+    for v in (x0, y0, major, minor, hx, hy):
+        v[bad] = np.nan
+    return x0, y0, major, minor, hx, hy
+
+
+def _conic_of(ellipse: tuple[tuple[float, float], tuple[float, float], float]) -> np.ndarray:
+    """cv2.fitEllipse's ((cx, cy), (w, h), deg), relative to the origin, as a conic row."""
+    (cx, cy), (w, h), deg = ellipse
+    t = math.radians(deg)
+    ca, sa = math.cos(t), math.sin(t)
+    ia, ib = 1 / max(1e-6, (w / 2) ** 2), 1 / max(1e-6, (h / 2) ** 2)
+    a = ca * ca * ia + sa * sa * ib
+    c = sa * sa * ia + ca * ca * ib
+    b = 2 * ca * sa * (ia - ib)
+    d = -2 * a * cx - b * cy
+    e = -2 * c * cy - b * cx
+    f = a * cx * cx + b * cx * cy + c * cy * cy - 1
+    if f >= 0:  # the origin is not inside: no ray meets it once
+        return np.full((1, 5), np.nan)
+    return np.array([[a, b, c, d, e]]) / -f
+
+
+def fit_outline(
+    img_bgr: np.ndarray,
+    scale: float,
+    centre: tuple[float, float],
+    radius_px: float,
+    full_size: tuple[int, int],
+    *,
+    prior: Ellipse | None = None,
+) -> Outline | None:
+    """The dish's outline near `centre` (full-resolution pixels, inside the dish) in the
+    white frame decoded at 1/scale; radius_px: the catalog radius at the camera height
+    (full-resolution pixels). prior: an outline already known roughly (the silhouette's,
+    the track's prediction): refined first, and the Hough vote runs only when it explains fewer
+    than PRIOR_SUPPORT of the rays. None when no plausible ellipse explains enough rays."""
+    H, W = img_bgr.shape[:2]
+    r = radius_px / scale
+    sx, sy = (centre[0] - (scale - 1) / 2) / scale, (centre[1] - (scale - 1) / 2) / scale
+    half = SEARCH[1] * r + 3
+    x0, y0 = int(max(0, math.floor(sx - half))), int(max(0, math.floor(sy - half)))
+    x1, y1 = int(min(W, math.ceil(sx + half) + 1)), int(min(H, math.ceil(sy + half) + 1))
+    if x1 - x0 < 16 or y1 - y0 < 16:
+        return None
+    f = 1
+    while r / (f * 2) >= WORK_R:
+        f *= 2
+    roi = img_bgr[y0:y1, x0:x1]
+    if f > 1:
+        roi = cv2.resize(roi, ((x1 - x0) // f, (y1 - y0) // f), interpolation=cv2.INTER_AREA)
+    work = cv2.GaussianBlur(roi, (3, 3), 0)
+    rw = r / f
+    ox = ((sx - x0) - (f - 1) / 2) / f
+    oy = ((sy - y0) - (f - 1) / 2) / f
+    st = _ray_steps(work, ox, oy, rw)
+    has = ~np.isnan(st.rho[:, 0])
+    if has.sum() < 0.4 * RAYS:
+        return None
+    fit = None
+    if prior is not None:
+        pc = _conic_of(_work_ellipse(prior, scale, f, (x0 + ox * f, y0 + oy * f)))
+        if _plausible(pc, rw)[0]:
+            fit = _refine(st, pc, rw)
+    if fit is None or fit[1] < PRIOR_SUPPORT * has.sum():
+        best = _hough(st, rw)
+        alt = _refine(st, best, rw) if best is not None else None
+        if alt is not None and (fit is None or alt[1] > fit[1]):
+            fit = alt
+    if fit is None:
+        return None
+    fit = _outermost(st, fit, rw)
+    con, votes, rms = fit
+    # the rays whose point on the ellipse lies in the image are the ones that could vote
+    rad = _radial(con, st.ux, st.uy)[0]
+    vx, vy = ox + st.ux * rad, oy + st.uy * rad
+    seen = (vx >= 0) & (vy >= 0) & (vx <= work.shape[1] - 1) & (vy <= work.shape[0] - 1)
+    support = votes / max(RAYS // 2, int(seen.sum()))
+    ex, ey, major, minor, hx, hy = (float(v[0]) for v in _shape(con))
+    if not math.isfinite(major):
+        return None
+    cont = _contour(st, con, rw)
+
+    def full_x(xw: float) -> float:
+        return (x0 + (ox + xw) * f + (f - 1) / 2) * scale + (scale - 1) / 2
+
+    def full_y(yw: float) -> float:
+        return (y0 + (oy + yw) * f + (f - 1) / 2) * scale + (scale - 1) / 2
+
+    k = f * scale
+    a_, b_, c_ = con[0, 0], con[0, 1], con[0, 2]
+    angle = 0.5 * math.degrees(math.atan2(b_, a_ - c_)) + 90.0  # the major axis' direction
+    if cont is None:
+        box = (full_x(ex - hx), full_y(ey - hy), full_x(ex + hx), full_y(ey + hy))
+    else:
+        cxs, cys, n_on = cont
+        box = (full_x(cxs.min()), full_y(cys.min()), full_x(cxs.max()), full_y(cys.max()))
+        support = max(support, n_on / max(RAYS // 2, int(seen.sum())))
+    return Outline((full_x(ex), full_y(ey), major * k, minor * k, angle), box, support, rms * k)
+
+
+def _work_ellipse(
+    e: Ellipse, scale: float, f: int, origin: tuple[float, float]
+) -> tuple[tuple[float, float], tuple[float, float], float]:
+    """A full-resolution ellipse in cv2.fitEllipse's form, in work pixels relative to
+    `origin` (work pixel coordinates scaled back to the decoded image's)."""
+    cx = ((e[0] - (scale - 1) / 2) / scale - (f - 1) / 2 - origin[0]) / f
+    cy = ((e[1] - (scale - 1) / 2) / scale - (f - 1) / 2 - origin[1]) / f
+    k = scale * f
+    return (cx, cy), (2 * e[2] / k, 2 * e[3] / k), e[4]
+
+
+def _plausible(con: np.ndarray, rw: float) -> np.ndarray:
+    x0, y0, major, minor, _, _ = _shape(con)
+    with np.errstate(invalid="ignore"):
+        return (
+            (minor >= SIZE[0] * MIN_AXIS_RATIO * rw)
+            & (major <= SIZE[1] * rw)
+            & (major >= SIZE[0] * rw)
+            & (minor >= MIN_AXIS_RATIO * major)
+            & (np.hypot(x0, y0) <= 0.6 * rw)
+        )
+
+
+def _hough(st: _Steps, rw: float) -> np.ndarray | None:
+    """The circle explaining most rays (one vote per ray), centres on a grid within
+    0.4 of the radius of the rays' origin, radii within SIZE: the steps of rack bars and
+    rails lie on lines and vote for no one circle."""
+    g = np.linspace(-0.4 * rw, 0.4 * rw, HOUGH_GRID, dtype=np.float32)
+    cx, cy = (v.ravel() for v in np.meshgrid(g, g))
+    ok = ~np.isnan(st.rho)
+    ray = np.broadcast_to(np.arange(RAYS)[:, None], st.rho.shape)[ok]
+    px = (st.rho * st.ux[:, None])[ok].astype(np.float32)
+    py = (st.rho * st.uy[:, None])[ok].astype(np.float32)
+    d = np.hypot(px[None, :] - cx[:, None], py[None, :] - cy[:, None])  # (centres, steps)
+    width = max(1.0, 0.03 * rw)
+    lo = SIZE[0] * rw
+    nb = int(math.ceil((SIZE[1] - SIZE[0]) * rw / width)) + 1
+    b = np.floor((d - lo) / width).astype(np.int32)
+    inb = (b >= 0) & (b < nb)
+    ci, si = np.nonzero(inb)
+    votes = np.zeros((cx.size, nb + 1, RAYS), bool)
+    votes[ci, b[ci, si], ray[si]] = True
+    votes[ci, b[ci, si] + 1, ray[si]] = True  # bins overlap: a tilted rim spreads its radii
+    score = votes.sum(axis=2)
+    k = int(np.argmax(score))
+    c, bb = divmod(k, nb + 1)
+    if score[c, bb] < 8:
+        return None
+    # The silhouette is the outermost closed outline: a concentric circle inside it as
+    # well supported (the rim's bevel, a shading band, the foot) is not the dish's extent.
+    near = np.hypot(cx - cx[c], cy - cy[c]) <= 0.1 * rw
+    good = near[:, None] & (score >= OUTER_SHARE * score[c, bb])
+    ci_, bi_ = np.nonzero(good)
+    j = int(np.argmax(bi_))
+    c, bb = int(ci_[j]), int(bi_[j])
+    r = lo + bb * width  # the two bins voting here: [r - width, r + width)
+    x0, y0 = float(cx[c]), float(cy[c])
+    return np.array([[1 / r**2, 0, 1 / r**2, -2 * x0 / r**2, -2 * y0 / r**2]]) / (
+        1 - (x0 * x0 + y0 * y0) / r**2
+    )
+
+
+def _fourier(theta: np.ndarray) -> np.ndarray:
+    k = np.arange(1, CONTOUR_ORDER + 1)
+    t = theta[:, None] * k[None, :]
+    return np.concatenate([np.ones((theta.size, 1)), np.cos(t), np.sin(t)], axis=1)
+
+
+def _contour(st: _Steps, con: np.ndarray, rw: float) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """The outline itself, densely, in work pixels relative to the origin: the ellipse plus
+    a smooth radial correction (a Fourier series of CONTOUR_ORDER, robustly fitted to
+    each ray's step nearest the ellipse). A dish off the optical axis shows its wall on
+    the far side, so its silhouette is egg-shaped, which no ellipse follows; where rays
+    saw no step (the image's edge) the correction fades to the ellipse (ridge). Also
+    returns how many rays have their step on it (within the last band)."""
+    rad = _radial(con, st.ux, st.uy)[0]
+    theta = np.arctan2(st.uy, st.ux)
+    a = _fourier(theta)
+    ridge = CONTOUR_RIDGE * np.eye(a.shape[1])
+    coef = np.zeros(a.shape[1])
+    rows = np.arange(RAYS)
+    for band in (0.25 * rw, 0.12 * rw, 0.06 * rw, max(1.5, 0.03 * rw)):
+        cur = rad + a @ coef
+        dist = np.abs(st.rho - cur[:, None])
+        dist = np.where(np.isnan(dist), np.inf, dist)
+        j = np.argmin(dist, axis=1)
+        res = st.rho[rows, j] - rad
+        use = dist[rows, j] <= band
+        for _ in range(2):
+            if use.sum() < 2 * CONTOUR_ORDER + 4:
+                return None
+            aw = a[use]
+            coef = np.linalg.solve(aw.T @ aw + ridge, aw.T @ res[use])
+            err = np.abs(res - a @ coef)
+            use &= err <= max(0.75, 3.0 * float(np.median(err[use])))
+    dense = np.linspace(-np.pi, np.pi, 360, endpoint=False)
+    ux, uy = np.cos(dense), np.sin(dense)
+    rr = _radial(con, ux, uy)[0] + _fourier(dense) @ coef
+    if not np.isfinite(rr).all():
+        return None
+    return ux * rr, uy * rr, int(use.sum())
+
+
+def _scaled(con: np.ndarray, s: float) -> np.ndarray:
+    """The conic's ellipse scaled by s about its own centre."""
+    a, b, c = (float(con[0, i]) for i in range(3))
+    x0, y0, *_ = (float(v[0]) for v in _shape(con))
+    k = 1 - (float(con[0, 3]) * x0 + float(con[0, 4]) * y0) / 2
+    cmc = a * x0 * x0 + b * x0 * y0 + c * y0 * y0
+    d = -2 * (a * x0 + b / 2 * y0)
+    e = -2 * (b / 2 * x0 + c * y0)
+    return np.array([[a, b, c, d, e]]) / (k * s * s - cmc)
+
+
+def _outermost(
+    st: _Steps, fit: tuple[np.ndarray, int, float], rw: float
+) -> tuple[np.ndarray, int, float]:
+    """The outermost of the outlines concentric with the fit (up to OUTER_GROW larger) that
+    still explain OUTER_SHARE of its rays: a dish's shaded rim can be fainter than the
+    band of shading just inside it, and the dish's extent is its outermost outline."""
+    con, votes, _ = fit
+    if not math.isfinite(float(_shape(con)[0][0])):
+        return fit
+    tol = max(0.75, 0.012 * rw)
+    best = None
+    for s in np.arange(1.0 + tol / rw, 1.0 + OUTER_GROW, tol / rw):
+        sc = _scaled(con, float(s))
+        rad = _radial(sc, st.ux, st.uy)[0]
+        n = int((np.abs(st.rho - rad[:, None]) <= tol).any(axis=1).sum())
+        if n >= OUTER_MIN * votes:
+            best = sc
+    if best is None:
+        return fit
+    out = _refine(st, best, rw, tols=(1.5 * tol, tol))
+    return out if out is not None and out[1] >= OUTER_MIN * votes else fit
+
+
+def _refine(
+    st: _Steps, con: np.ndarray, rw: float, tols: tuple[float, ...] | None = None
+) -> tuple[np.ndarray, int, float] | None:
+    """Least squares on each ray's step nearest the conic, tolerance shrinking."""
+    votes, rms = 0, 0.0
+    for tol in tols or (max(2.0, 0.06 * rw), max(1.5, 0.04 * rw), max(1.0, 0.025 * rw), 0.75):
+        rad = _radial(con, st.ux, st.uy)[0]
+        dist = np.abs(st.rho - rad[:, None])
+        dist = np.where(np.isnan(dist), np.inf, dist)
+        j = np.argmin(dist, axis=1)
+        dj = dist[np.arange(RAYS), j]
+        use = dj <= tol
+        if use.sum() < 8:
+            return None
+        rr = st.rho[np.arange(RAYS), j][use]
+        pts = np.stack([rr * st.ux[use], rr * st.uy[use]], axis=1).astype(np.float32)
+        (ecx, ecy), (ew, eh), ea = cv2.fitEllipse(pts)
+        new = _conic_of(((ecx, ecy), (ew, eh), ea))
+        if not _plausible(new, rw)[0]:
+            return None
+        con = new
+        votes, rms = int(use.sum()), float(np.sqrt(np.mean(dj[use] ** 2)))
+    return con, votes, rms
