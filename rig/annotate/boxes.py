@@ -582,6 +582,31 @@ def dish_silhouette(
     return Silhouette(ex, ey, a, b, ang, fit[1], fit[0], fit)
 
 
+def track_silhouette(
+    img_bgr: np.ndarray,
+    scale: float,
+    track: tuple[float, float, float],
+    radius_px: float,
+    full_size: tuple[int, int],
+) -> Silhouette | None:
+    """The silhouette predicted from the dish's track (/track/dish: centre and mean radius
+    in full-resolution pixels) where the white frame's own search found none: the
+    outline fitted from the track's circle when one explains SILHOUETTE_SUPPORT of the
+    rays, else the track's circle itself. None when the track's radius is not within
+    SILHOUETTE_RADIUS of the catalog's at this height (it tracks something else)."""
+    tx, ty, tr = track
+    lo, hi = SILHOUETTE_RADIUS
+    if not (lo * radius_px <= tr <= hi * radius_px):
+        return None
+    o = fit_outline(img_bgr, scale, (tx, ty), radius_px, full_size, prior=(tx, ty, tr, tr, 0.0))
+    if o is not None and o.support >= SILHOUETTE_SUPPORT:
+        e = o.ellipse
+        fit = (o.box, o.support, 0.0, e)
+        return Silhouette(e[0], e[1], e[2], e[3], e[4], o.support, o.box, fit)
+    box = (tx - tr, ty - tr, tx + tr, ty + tr)
+    return Silhouette(tx, ty, tr, tr, 0.0, 0.0, box, (box, 0.0, 0.0, (tx, ty, tr, tr, 0.0)))
+
+
 def contain_points(box: Box, points: Sequence[tuple[float, float]], width: int, height: int) -> Box:
     """The box grown to hold every point with its pixel (pixel centres at integers)."""
     x0, y0, x1, y1 = box

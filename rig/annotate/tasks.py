@@ -14,7 +14,14 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
-from rig.annotate.boxes import Silhouette, TightResult, contain_points, dish_silhouette, tight_box
+from rig.annotate.boxes import (
+    Silhouette,
+    TightResult,
+    contain_points,
+    dish_silhouette,
+    tight_box,
+    track_silhouette,
+)
 from rig.annotate.fetch import ImageFetch
 from rig.annotate.keypoints import Keypoints, RingScale, assign, empty
 from rig.annotate.markers import (
@@ -68,6 +75,9 @@ class PairJob:
     # when set, the payloads are not in the job: fetch() returns (uv, white) (shared
     # memory, or the session file for workers on other machines: rig.annotate.fetch)
     fetch: ImageFetch | None = None
+    # the dish predicted from its track (/track/dish centre x, y and radius, full-resolution
+    # pixels), where the session has one: the silhouette when the white frame gives none
+    track: tuple[float, float, float] | None = None
 
 
 @dataclass
@@ -218,6 +228,11 @@ def process_pair(job: PairJob) -> PairOutput:
         score = sum(m.z for m in ms)
         if ms and (best is None or score > best[0]):
             best = (score, sil, ms)
+    if best is None and job.track is not None:
+        sil = track_silhouette(white, scale, job.track, job.dish_radius_px, full)
+        ms = _markers_in(uv, fu, job, sil, lim) if sil is not None else []
+        if sil is not None and ms:
+            best = (sum(m.z for m in ms), sil, ms)
     if best is not None:
         out.silhouette = best[1]
         out.markers = best[2]

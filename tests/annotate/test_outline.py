@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from rig.annotate import tasks
-from rig.annotate.boxes import contain_points, iou, tight_box
+from rig.annotate.boxes import contain_points, iou, tight_box, track_silhouette
 from rig.annotate.markers import DEFAULT_MARKER_RADIUS_MM, ColourModel, MarkerLimits
 from rig.annotate.outline import fit_outline
 
@@ -204,3 +204,21 @@ def test_photo_sessions_boxes_hold_the_dish_and_its_markers(tmp_path, dish, back
 def test_contain_points_grows_the_box_to_every_point():
     b = contain_points((10.0, 10.0, 20.0, 20.0), [(25.0, 15.0), (5.2, 30.0)], 100, 100)
     assert b == pytest.approx((4.7, 10.0, 25.5, 30.5))
+
+
+def test_track_prediction_gives_the_silhouette_and_falls_back_to_its_circle():
+    W, H = 640, 360
+    e = (300.6, 170.2, 62.0, 57.0, 35.0)
+    img, truth = tilted_disk((W, H), e, (40, 140, 55))
+    # the track's prediction: a few px off, its radius 8 % off
+    sil = track_silhouette(img, 1.0, (305.0, 167.0, 56.0), 60.0, (W, H))
+    assert sil is not None and sil.support > 0.5
+    assert max(abs(p - q) for p, q in zip(sil.box, truth, strict=True)) <= 1.0
+    assert sil.contains(e[0], e[1])
+    # nothing to see (the dish is the background's colour): the predicted circle itself
+    blank = np.full((H, W, 3), 128, np.uint8)
+    sil = track_silhouette(blank, 1.0, (305.0, 167.0, 56.0), 60.0, (W, H))
+    assert sil is not None and sil.support == 0.0
+    assert sil.box == pytest.approx((249.0, 111.0, 361.0, 223.0))
+    # a track whose radius is not the dish's at this height is not used
+    assert track_silhouette(img, 1.0, (305.0, 167.0, 20.0), 60.0, (W, H)) is None
