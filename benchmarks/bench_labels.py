@@ -5,6 +5,8 @@ IoU p1/median, each against the targets of issue 8.
     .venv/bin/python benchmarks/bench_labels.py            # the whole grid, ~10 minutes
     .venv/bin/python benchmarks/bench_labels.py --quick    # fewer frames per row
     .venv/bin/python benchmarks/bench_labels.py --only dark-red
+    .venv/bin/python benchmarks/bench_labels.py --boxes --compare --sim-frames 500
+                                   # tight boxes: every catalog dish x green/black/rack
 
 Photo rows: sessions from tests/photorig (scikit-image's bundled photographs,
 written with the mcap library from docs/session-format.md), read back here with
@@ -232,6 +234,72 @@ def sim_session(work: Path, dish: str, bg: str, sim: dict[str, Any], frames: int
     return sweep(cfg, dish, frames, d / "session.mcap")[0]
 
 
+BOX_BACKGROUNDS = ("green", "black", "rack")
+
+
+def box_rows(work: Path, frames: int, only: str, compare: bool) -> None:
+    """Tight-box figures per catalog dish x background on the simulated rig, tilt on
+    (examples/sim.toml tilts the platform), against /sim/truth: n, IoU p1, median, how
+    many below 0.9 and 0.8, and the box stage's own time per pair (tight_box alone).
+    compare: also the previous box (edge circle and colour region, without the outline)
+    on the same sessions."""
+    import tomllib
+
+    from rig.annotate import boxes
+
+    dishes = [d["name"] for d in tomllib.loads((ROOT / "examples/dishes.toml").read_text())["dish"]]
+    spent = [0.0, 0]
+    inner = tasks.tight_box
+
+    def timed(*a: Any, **k: Any) -> Any:
+        t = time.perf_counter()
+        try:
+            return inner(*a, **k)
+        finally:
+            spent[0] += time.perf_counter() - t
+            spent[1] += 1
+
+    print(
+        f"{'box row':34s} {'n':>4s} {'IoUp1':>6s} {'IoUmd':>6s} {'<0.9':>5s} {'<0.8':>5s} "
+        f"{'ms/box':>7s}  target: >= 99 % at 0.9, none below 0.8"
+    )
+    variants = [("outline", boxes._outline_box)]
+    if compare:
+        variants.append(("previous", lambda *a, **k: None))
+    tasks.tight_box = timed  # type: ignore[assignment]
+    try:
+        for dish in dishes:
+            for bg in BOX_BACKGROUNDS:
+                name = f"sim {dish}/{bg}/tilt"
+                if only and only not in name:
+                    continue
+                path = sim_session(work, dish, bg, {"noise_sigma": 2.0}, frames)
+                meta, fr = read(path)
+                js = jobs(meta, fr)
+                for vname, fn in variants:
+                    boxes._outline_box = fn  # type: ignore[assignment]
+                    spent[:] = [0.0, 0]
+                    ious = []
+                    for ws, us, job in js:
+                        tu, tw = fr[us].get("truth") or {}, fr[ws].get("truth") or {}
+                        if tu.get("light") != "uv" or tw.get("light") != "white":
+                            continue
+                        r = tasks.process_pair(job)
+                        if r.tight is not None and r.tight.box is not None and tw.get("box_px"):
+                            ious.append(iou(r.tight.box, tw["box_px"]))
+                    b = np.array(ious) if ious else np.array([np.nan])
+                    ok = ious and (b < 0.9).sum() <= 0.01 * b.size and (b >= 0.8).all()
+                    print(
+                        f"{name + ' ' + vname:34s} {len(ious):>4d} {np.percentile(b, 1):>6.3f} "
+                        f"{np.median(b):>6.3f} {(b < 0.9).sum():>5d} {(b < 0.8).sum():>5d} "
+                        f"{1000 * spent[0] / max(1, spent[1]):>7.2f}  {'ok' if ok else 'MISS'}",
+                        flush=True,
+                    )
+                boxes._outline_box = variants[0][1]  # type: ignore[assignment]
+    finally:
+        tasks.tight_box = inner  # type: ignore[assignment]
+
+
 def row(name: str, r: dict[str, Any]) -> str:
     miss = misses(r)
     return (
@@ -251,10 +319,19 @@ def main() -> None:
     ap.add_argument("--only", default="", help="rows whose name contains this")
     ap.add_argument("--no-sim", action="store_true")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument(
+        "--boxes",
+        action="store_true",
+        help="only the tight-box rows: every catalog dish x green/black/rack, tilt on",
+    )
+    ap.add_argument("--compare", action="store_true", help="--boxes: also the previous box")
     a = ap.parse_args()
     if a.quick:
         a.frames, a.sim_frames = 60, 120
     work = Path(tempfile.mkdtemp(prefix="bench_labels_"))
+    if a.boxes:
+        box_rows(work, a.sim_frames, a.only, a.compare)
+        return
     print(
         f"{'row':38s} {'vis':>4s} {'recall':>6s} {'med':>6s} {'p99':>6s} {'max':>7s} "
         f"{'hid':>7s} {'IoUp1':>6s} {'IoUmd':>6s}  targets: recall>=0.99 med<=0.3 p99<=1.5 "
