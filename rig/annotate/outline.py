@@ -345,15 +345,15 @@ def _contour(st: _Steps, con: np.ndarray, rw: float) -> tuple[np.ndarray, np.nda
     return ux * rr, uy * rr, int(use.sum())
 
 
-def _scaled(con: np.ndarray, s: float) -> np.ndarray:
-    """The conic's ellipse scaled by s about its own centre."""
+def _scaled(con: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """The conic's ellipse scaled by each of s about its own centre: (len(s), 5)."""
     a, b, c = (float(con[0, i]) for i in range(3))
     x0, y0, *_ = (float(v[0]) for v in _shape(con))
     k = 1 - (float(con[0, 3]) * x0 + float(con[0, 4]) * y0) / 2
     cmc = a * x0 * x0 + b * x0 * y0 + c * y0 * y0
     d = -2 * (a * x0 + b / 2 * y0)
     e = -2 * (b / 2 * x0 + c * y0)
-    return np.array([[a, b, c, d, e]]) / (k * s * s - cmc)
+    return np.array([[a, b, c, d, e]]) / (k * s[:, None] ** 2 - cmc)
 
 
 def _outermost(
@@ -366,15 +366,13 @@ def _outermost(
     if not math.isfinite(float(_shape(con)[0][0])):
         return fit
     tol = max(0.75, 0.012 * rw)
-    best = None
-    for s in np.arange(1.0 + tol / rw, 1.0 + OUTER_GROW, tol / rw):
-        sc = _scaled(con, float(s))
-        rad = _radial(sc, st.ux, st.uy)[0]
-        n = int((np.abs(st.rho - rad[:, None]) <= tol).any(axis=1).sum())
-        if n >= OUTER_MIN * votes:
-            best = sc
-    if best is None:
+    sc = _scaled(con, np.arange(1.0 + tol / rw, 1.0 + OUTER_GROW, tol / rw))
+    rad = _radial(sc, st.ux, st.uy)  # (scales, rays)
+    n = (np.abs(st.rho[None] - rad[:, :, None]) <= tol).any(axis=2).sum(axis=1)
+    far = np.flatnonzero(n >= OUTER_MIN * votes)
+    if far.size == 0:
         return fit
+    best = sc[far[-1] : far[-1] + 1]
     out = _refine(st, best, rw, tols=(1.5 * tol, tol))
     return out if out is not None and out[1] >= OUTER_MIN * votes else fit
 
