@@ -25,7 +25,6 @@ its top-left corner, so every point is shifted by half a pixel.
 from __future__ import annotations
 
 import json
-import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,7 +33,8 @@ from typing import Any
 from mcap.writer import CompressionType, Writer
 
 from rig.annotate.keypoints import KEYPOINT_NAMES
-from rig.annotate.tables import DatasetError, DatasetTables, read_dataset
+from rig.annotate.overlay_sources import PairRows, SessionImages, as_float, as_int
+from rig.annotate.tables import DatasetError
 
 WHITE = "/labels/white"
 UV = "/labels/uv"
@@ -327,14 +327,6 @@ class PairLabel:
     keypoints: tuple[tuple[float, float, int], ...] = ()
 
 
-def _f(v: Any) -> float | None:
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return None
-    return None if f != f else f
-
-
 def _label_keypoints(path: Path, w: int, h: int) -> tuple[tuple[float, float, int], ...]:
     """Keypoints of a YOLO pose label row (class cx cy w h, then x y v per keypoint,
     normalised); empty for a detect row."""
@@ -350,48 +342,35 @@ def _label_keypoints(path: Path, w: int, h: int) -> tuple[tuple[float, float, in
     return tuple(out)
 
 
-def pair_labels(ds: DatasetTables, session: str, width: int, height: int) -> list[PairLabel]:
-    """Every pair of `session` the dataset saw, kept (manifest) or dropped."""
-    out: list[PairLabel] = []
-    m = ds.manifest[ds.manifest["session"] == session]
-    for r in m.to_dict("records"):
-        box = tuple(_f(r[k]) for k in ("box_x0", "box_y0", "box_x1", "box_y1"))
-        gx, gy = _f(r["grasp_x"]), _f(r["grasp_y"])
-        stem = Path(str(r["image"])).stem
-        kps = _label_keypoints(ds.root / "labels" / str(r["split"]) / f"{stem}.txt", width, height)
-        text = (
-            f"keep {stem} ({r['split']}): {r['keep_reason']}; box {r['box_mode']}, "
-            f"markers {r['interp']}"
-        )
-        out.append(
-            PairLabel(
-                int(r["white_seq"]),
-                int(r["uv_seq"]),
-                True,
-                text,
-                box if None not in box else None,  # type: ignore[arg-type]
-                (gx, gy) if gx is not None and gy is not None else None,
-                kps,
-            )
-        )
-    d = ds.dropped[ds.dropped["session"] == session]
-    for r in d.to_dict("records"):
-        why = f"drop: {r['reason']}"
-        if r["duplicate_of"]:
-            why += f" of {r['duplicate_of']}"
-        if r["detail"]:
-            why += f" ({r['detail']})"
-        ws = None if r["white_seq"] is None or r["white_seq"] != r["white_seq"] else r["white_seq"]
-        us = None if r["uv_seq"] is None or r["uv_seq"] != r["uv_seq"] else r["uv_seq"]
-        out.append(PairLabel(_int(ws), _int(us), False, why))
-    return out
+def kept_label(root: Path, r: dict[str, str], width: int, height: int) -> PairLabel:
+    """A manifest.csv row (its text fields, as read) as drawn."""
+    box = tuple(as_float(r[k]) for k in ("box_x0", "box_y0", "box_x1", "box_y1"))
+    gx, gy = as_float(r["grasp_x"]), as_float(r["grasp_y"])
+    stem = Path(r["image"]).stem
+    kps = _label_keypoints(root / "labels" / r["split"] / f"{stem}.txt", width, height)
+    text = (
+        f"keep {stem} ({r['split']}): {r['keep_reason']}; box {r['box_mode']}, "
+        f"markers {r['interp']}"
+    )
+    return PairLabel(
+        int(r["white_seq"]),
+        int(r["uv_seq"]),
+        True,
+        text,
+        box if None not in box else None,  # type: ignore[arg-type]
+        (gx, gy) if gx is not None and gy is not None else None,
+        kps,
+    )
 
 
-def _int(v: Any) -> int | None:
-    try:
-        return int(v)
-    except (TypeError, ValueError):
-        return None
+def dropped_label(r: dict[str, str]) -> PairLabel:
+    """A dropped.csv row as drawn."""
+    why = f"drop: {r['reason']}"
+    if r["duplicate_of"]:
+        why += f" of {r['duplicate_of']}"
+    if r["detail"]:
+        why += f" ({r['detail']})"
+    return PairLabel(as_int(r["white_seq"]), as_int(r["uv_seq"]), False, why)
 
 
 def draw_pair(dw: Drawing, p: PairLabel, role: str, names: Sequence[str], size: float) -> None:
@@ -412,7 +391,7 @@ def draw_pair(dw: Drawing, p: PairLabel, role: str, names: Sequence[str], size: 
 
 def draw_truth(dw: Drawing, t: dict[str, Any], size: float) -> None:
     """One row of the session's truth table (rig.session.read)."""
-    box = [_f(t.get(k)) for k in ("box_x0", "box_y0", "box_x1", "box_y1")]
+    box = [as_float(t.get(k)) for k in ("box_x0", "box_y0", "box_x1", "box_y1")]
     if None not in box:
         draw_box(dw, box, TRUTH_COLOR)  # type: ignore[arg-type]
     raw = t.get("keypoints_px")
@@ -424,7 +403,7 @@ def draw_truth(dw: Drawing, t: dict[str, Any], size: float) -> None:
     for x, y, v in kps[:-1] if len(kps) > 1 else []:
         if v > 0:  # small rings, unnamed: the label's named keypoints stay readable
             dw.circle(x, y, 6.0, TRUTH_COLOR, 1.0)
-    gx, gy = _f(t.get("grasp_x")), _f(t.get("grasp_y"))
+    gx, gy = as_float(t.get("grasp_x")), as_float(t.get("grasp_y"))
     if gx is not None and gy is not None:
         draw_grasp(dw, gx, gy, TRUTH_COLOR, 5.0)
     dw.text(4, 12 + 3 * size, f"truth: light {t.get('light')}", TRUTH_COLOR, size)
@@ -442,14 +421,25 @@ class OverlayResult:
     messages: int
 
 
-def _session_paths(ds: DatasetTables, sessions: Sequence[str | Path] | None) -> list[Path]:
+def _summary(root: Path) -> dict[str, Any]:
+    path = root / "summary.json"
+    if not path.exists():
+        return {}
+    try:
+        out: dict[str, Any] = json.loads(path.read_text())
+    except ValueError as e:
+        raise DatasetError(f"{path}: not JSON ({e})") from None
+    return out
+
+
+def _session_paths(summary: dict[str, Any], sessions: Sequence[str | Path] | None) -> list[Path]:
     if sessions:
         return [Path(s) for s in sessions]
-    return [Path(str(s["path"])) for s in ds.summary.get("sessions", []) if s.get("path")]
+    return [Path(str(s["path"])) for s in summary.get("sessions", []) if s.get("path")]
 
 
-def _session_name(ds: DatasetTables, path: Path) -> str:
-    for s in ds.summary.get("sessions", []):
+def _session_name(summary: dict[str, Any], path: Path) -> str:
+    for s in summary.get("sessions", []):
         if Path(str(s.get("path", ""))) == path:
             return str(s.get("name", path.stem))
     return path.stem
@@ -462,77 +452,80 @@ def write_overlays(
 ) -> list[OverlayResult]:
     """Write the overlays of `dataset` for each of its sessions (from summary.json unless
     given) into out_dir (default DATASET/report): overlays.mcap for one session,
-    overlays_NAME.mcap each for several."""
-    ds = read_dataset(dataset)
-    paths = _session_paths(ds, sessions)
+    overlays_NAME.mcap each for several.
+
+    Streaming: memory does not grow with the session (rig.annotate.overlay_sources); the
+    session is read twice when it has truth (image times, then the truth records)."""
+    root = Path(dataset)
+    summary = _summary(root)
+    for name in ("manifest.csv", "dropped.csv"):
+        if not (root / name).exists():
+            raise DatasetError(f"{root / name}: missing; is {root} a folder `rig annotate` wrote?")
+    paths = _session_paths(summary, sessions)
     if not paths:
         raise DatasetError(f"{dataset}: summary.json names no session to draw over")
-    out = Path(out_dir) if out_dir is not None else ds.root / "report"
+    out = Path(out_dir) if out_dir is not None else root / "report"
     out.mkdir(parents=True, exist_ok=True)
     results = []
     for p in paths:
-        name = _session_name(ds, p)
+        name = _session_name(summary, p)
         dst = out / ("overlays.mcap" if len(paths) == 1 else f"overlays_{name}.mcap")
-        results.append(write_session_overlays(ds, p, name, dst))
+        results.append(write_session_overlays(root, p, name, dst))
     return results
 
 
-def _messages(
-    ds: DatasetTables, session: Path, name: str
-) -> Iterator[tuple[str, int, dict[str, Any]]]:
-    from rig.session.frames import TruncatedSessionWarning, read
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", TruncatedSessionWarning)  # annotation said so already
-        s = read(session)
-    f = s.frames[s.frames["image_stamp_ns"].notna()]
-    width = int(_f(f["width"].max()) or 0) if len(f) else 0
-    height = int(_f(f["height"].max()) or 0) if len(f) else 0
+def _frame_size(images: SessionImages) -> tuple[int, int]:
+    width = int(images.width or 0)
+    height = int(images.height or 0)
     if not width:
-        cam = s.metadata.get("rig.camera", {})
+        cam = images.metadata.get("rig.camera", {})
         width, height = int(float(cam.get("width", 0))), int(float(cam.get("height", 0)))
+    return width, height
+
+
+def _messages(
+    root: Path, images: SessionImages, rows: PairRows
+) -> Iterator[tuple[str, int, dict[str, Any]]]:
+    width, height = _frame_size(images)
     size = max(10.0, round(height / 40))
     names = KEYPOINT_NAMES
-    by_white: dict[int, PairLabel] = {}
-    by_uv: dict[int, PairLabel] = {}
-    for p in pair_labels(ds, name, width, height):
-        if p.white_seq is not None:
-            by_white.setdefault(p.white_seq, p)
-        if p.uv_seq is not None:
-            by_uv.setdefault(p.uv_seq, p)
-    truth = {int(r["seq"]): r for r in s.truth.to_dict("records") if _int(r.get("seq")) is not None}
-    topics = [WHITE, UV, *([TRUTH] if truth else [])]
-    for seq, ns in sorted(
-        zip(f["seq"].astype("int64"), f["image_stamp_ns"].astype("int64"), strict=True),
-        key=lambda x: (x[1], x[0]),
-    ):
-        ts = stamp(int(ns))
+    topics = [WHITE, UV, *([TRUTH] if images.has_truth else [])]
+
+    def label(role: str, seq: int) -> PairLabel | None:
+        hit = rows.row(role, seq)
+        if hit is None:
+            return None
+        kept, r = hit
+        return kept_label(root, r, width, height) if kept else dropped_label(r)
+
+    for im in images:
+        ts = stamp(im.stamp_ns)
         for topic in topics:
             dw = Drawing(ts)
-            if topic == WHITE and seq in by_white:
-                draw_pair(dw, by_white[seq], "white", names, size)
-            elif topic == UV and seq in by_uv:
-                draw_pair(dw, by_uv[seq], "uv", names, size)
-            elif topic == TRUTH and seq in truth:
-                draw_truth(dw, truth[seq], size)
-            yield topic, int(ns), dw.message()
+            if topic == WHITE and (p := label("white", im.seq)) is not None:
+                draw_pair(dw, p, "white", names, size)
+            elif topic == UV and (p := label("uv", im.seq)) is not None:
+                draw_pair(dw, p, "uv", names, size)
+            elif topic == TRUTH and im.truth is not None:
+                draw_truth(dw, im.truth, size)
+            yield topic, im.stamp_ns, dw.message()
 
 
-def write_session_overlays(ds: DatasetTables, session: Path, name: str, dst: Path) -> OverlayResult:
+def write_session_overlays(root: Path, session: Path, name: str, dst: Path) -> OverlayResult:
     schema = json.dumps(IMAGE_ANNOTATIONS_SCHEMA).encode()
     n = 0
-    images: set[int] = set()
-    with dst.open("wb") as fh:
+    images = SessionImages(session)
+    with PairRows(root, name) as rows, dst.open("wb") as fh:
         w = Writer(fh, compression=CompressionType.ZSTD)
         w.start(profile="", library="rig-overlays")
         sid = w.register_schema(name=SCHEMA_NAME, encoding="jsonschema", data=schema)
         chans: dict[str, int] = {}
         w.add_metadata(
             "rig.overlays",
-            {"session": str(session), "session_name": name, "dataset": str(ds.root)},
+            {"session": str(session), "session_name": name, "dataset": str(root)},
         )
         seqs: dict[str, int] = {}
-        for topic, ns, msg in _messages(ds, session, name):
+        for topic, ns, msg in _messages(root, images, rows):
             if topic not in chans:
                 chans[topic] = w.register_channel(topic, "json", sid)
             seq = seqs.get(topic, 0)
@@ -540,11 +533,10 @@ def write_session_overlays(ds: DatasetTables, session: Path, name: str, dst: Pat
             w.add_message(
                 chans[topic], ns, json.dumps(msg, separators=(",", ":")).encode(), ns, seq
             )
-            images.add(ns)
             n += 1
         w.finish()
-    pairs = int(((ds.manifest["session"] == name).sum()) + (ds.dropped["session"] == name).sum())
-    return OverlayResult(dst, name, len(images), pairs, n)
+        pairs = rows.pairs
+    return OverlayResult(dst, name, images.images if n else 0, pairs, n)
 
 
 __all__ = [

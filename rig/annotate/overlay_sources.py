@@ -1,0 +1,333 @@
+"""What the overlays draw from, streamed so that memory does not grow with the session.
+
+- `PairRows`: the dataset's pairs of one session (manifest.csv, then dropped.csv),
+  found by white or UV seq. Only three integers per pair are held (the seq and the
+  row's byte offset in its file, in numpy arrays); a row is read back from disk when
+  its image is drawn.
+- `SessionImages`: the session's images in the order the overlays stamp them
+  (image timestamp, then seq), each with its `/sim/truth` record. A first pass over
+  the session keeps (timestamp, seq) of every image and where each seq's truth is,
+  as numpy arrays (16 bytes an image); a second pass reads only the truth records,
+  each held until its image is drawn.
+
+Both give exactly what `rig.annotate.tables.read_dataset` and `rig.session.read`
+give the same rows (the pandas tables a notebook loads), without holding them.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from rig.annotate.tables import DatasetError
+from rig.session import channels
+from rig.session.reader import SessionReader
+
+_I64 = np.int64
+
+
+def as_float(v: Any) -> float | None:
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return None
+    return None if f != f else f
+
+
+def as_int(v: Any) -> int | None:
+    if isinstance(v, bool):
+        return None
+    if isinstance(v, int):
+        return v
+    if isinstance(v, float) and math.isfinite(v) and v == int(v):
+        return int(v)
+    if isinstance(v, str) and v.strip():
+        try:
+            return int(v)
+        except ValueError:
+            return None
+    return None
+
+
+# --- the dataset's CSV rows ----------------------------------------------------------------
+
+
+def _records(fh: IO[bytes]) -> Iterator[tuple[int, bytes]]:
+    """(byte offset, bytes) of each CSV record, a quoted field's newlines included."""
+    while True:
+        at = fh.tell()
+        line = fh.readline()
+        if not line:
+            return
+        while line.count(b'"') % 2:  # inside a quoted field: the record goes on
+            more = fh.readline()
+            if not more:
+                break
+            line += more
+        yield at, line
+
+
+def _parse(raw: bytes, path: Path) -> list[str]:
+    try:
+        return next(csv.reader(io.StringIO(raw.decode("utf-8"), newline="")), [])
+    except (UnicodeDecodeError, csv.Error) as e:
+        raise DatasetError(f"{path}: not a table rig wrote ({e})") from None
+
+
+class _Table:
+    """One CSV file of the dataset, open for reading rows back by offset."""
+
+    def __init__(self, path: Path, needed: tuple[str, ...]) -> None:
+        if not path.exists():
+            raise DatasetError(f"{path}: missing; is {path.parent} a folder `rig annotate` wrote?")
+        self.path = path
+        self.fh = path.open("rb")
+        head = self.fh.readline()
+        self.cols = {c: i for i, c in enumerate(_parse(head, path))}
+        missing = [c for c in needed if c not in self.cols]
+        if missing:
+            raise DatasetError(f"{path}: not a table rig wrote (no column {', '.join(missing)})")
+
+    def rows(self) -> Iterator[tuple[int, dict[str, str]]]:
+        for at, raw in _records(self.fh):
+            vals = _parse(raw, self.path)
+            if vals:
+                yield at, self._dict(vals)
+
+    def _dict(self, vals: list[str]) -> dict[str, str]:
+        return {c: (vals[i] if i < len(vals) else "") for c, i in self.cols.items()}
+
+    def row_at(self, offset: int) -> dict[str, str]:
+        self.fh.seek(offset)
+        _, raw = next(_records(self.fh))
+        return self._dict(_parse(raw, self.path))
+
+    def close(self) -> None:
+        self.fh.close()
+
+
+_MANIFEST = ("image", "session", "white_seq", "uv_seq", "split", "keep_reason", "box_mode")
+_DROPPED = ("session", "white_seq", "uv_seq", "reason", "duplicate_of", "detail")
+
+
+@dataclass(frozen=True)
+class _Lookup:
+    """seq -> (file, offset) of the first row naming it, as sorted arrays."""
+
+    seqs: np.ndarray
+    kept: np.ndarray  # bool: a manifest row (else dropped.csv)
+    offsets: np.ndarray
+
+    @classmethod
+    def build(cls, seqs: list[int], kept: list[bool], offsets: list[int]) -> _Lookup:
+        s = np.asarray(seqs, _I64)
+        k = np.asarray(kept, bool)
+        o = np.asarray(offsets, _I64)
+        rank = np.arange(s.size)  # manifest rows first, each file in order: the first wins
+        order = np.lexsort((rank, s))
+        s, k, o = s[order], k[order], o[order]
+        first = np.ones(s.size, bool)
+        first[1:] = s[1:] != s[:-1]
+        return cls(s[first], k[first], o[first])
+
+    def find(self, seq: int) -> tuple[bool, int] | None:
+        i = int(np.searchsorted(self.seqs, seq))
+        if i < self.seqs.size and int(self.seqs[i]) == seq:
+            return bool(self.kept[i]), int(self.offsets[i])
+        return None
+
+
+class PairRows:
+    """The dataset rows of one session's pairs, by the seq of either frame."""
+
+    def __init__(self, root: Path, session: str) -> None:
+        self.root = root
+        self.manifest = _Table(root / "manifest.csv", _MANIFEST)
+        try:
+            self.dropped = _Table(root / "dropped.csv", _DROPPED)
+        except DatasetError:
+            self.manifest.close()
+            raise
+        cols: dict[str, tuple[list[int], list[bool], list[int]]] = {
+            r: ([], [], []) for r in ("white_seq", "uv_seq")
+        }
+        self.pairs = 0
+        for kept, table in ((True, self.manifest), (False, self.dropped)):
+            for at, row in table.rows():
+                if row["session"] != session:
+                    continue
+                self.pairs += 1
+                for role, (seqs, ks, offs) in cols.items():
+                    s = as_int(row[role])
+                    if s is not None:
+                        seqs.append(s)
+                        ks.append(kept)
+                        offs.append(at)
+        self.white = _Lookup.build(*cols["white_seq"])
+        self.uv = _Lookup.build(*cols["uv_seq"])
+
+    def row(self, role: str, seq: int) -> tuple[bool, dict[str, str]] | None:
+        """(kept, the row) of the pair whose `role` ("white" or "uv") frame is seq."""
+        hit = (self.white if role == "white" else self.uv).find(seq)
+        if hit is None:
+            return None
+        kept, at = hit
+        return kept, (self.manifest if kept else self.dropped).row_at(at)
+
+    def close(self) -> None:
+        self.manifest.close()
+        self.dropped.close()
+
+    def __enter__(self) -> PairRows:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# --- the session's images and truth -----------------------------------------------------------
+
+
+_TRUTH_SPLIT = {
+    "grasp_px": ("grasp_x", "grasp_y"),
+    "box_px": ("box_x0", "box_y0", "box_x1", "box_y1"),
+}
+
+
+def truth_row(d: dict[str, Any]) -> dict[str, Any]:
+    """A /sim/truth message as a row of rig.session.read's truth table (the fields the
+    overlays draw): list fields split into scalar columns, NaN where absent."""
+    row: dict[str, Any] = {"light": d.get("light"), "keypoints_px": d.get("keypoints_px")}
+    for src, parts in _TRUTH_SPLIT.items():
+        v = d.get(src)
+        ok = isinstance(v, list) and len(v) == len(parts)
+        for k, part in enumerate(parts):
+            row[part] = float(v[k]) if ok else math.nan  # type: ignore[index]
+    return row
+
+
+@dataclass(frozen=True)
+class ImageRow:
+    seq: int
+    stamp_ns: int
+    truth: dict[str, Any] | None
+
+
+class SessionImages:
+    """One session's images in overlay order, with their truth (see the module's doc)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        reader = SessionReader(path)
+        img_seq: list[int] = []
+        img_ns: list[int] = []
+        frame_seq: list[int] = []
+        frame_w: list[float] = []
+        frame_h: list[float] = []
+        truth_seq: list[int] = []
+        for rec in reader.records(
+            (channels.IMAGE, channels.FRAME, channels.TRUTH), raw_image_data=True
+        ):
+            d = rec.data
+            if rec.topic == channels.IMAGE:
+                s = as_int(d.get("seq"))
+                if s is None:
+                    continue
+                ts = d.get("timestamp") or {}
+                img_seq.append(s)
+                img_ns.append(int(ts.get("sec", 0)) * 1_000_000_000 + int(ts.get("nsec", 0)))
+            elif rec.topic == channels.FRAME:
+                s = as_int(d.get("seq"))
+                if s is not None:
+                    frame_seq.append(s)
+                    frame_w.append(as_float(d.get("width")) or math.nan)
+                    frame_h.append(as_float(d.get("height")) or math.nan)
+            else:  # every truth record counts in the ordinals, a seq-less one as -1
+                s = as_int(d.get("seq"))
+                truth_seq.append(-1 if s is None else s)
+        self.metadata = reader.metadata()
+        # one image per seq (the first), one row per /camera/frame record of its seq (an
+        # image without one still has its row), in (timestamp, seq) order
+        iseq = np.asarray(img_seq, _I64)
+        ins = np.asarray(img_ns, _I64)
+        iseq, first = np.unique(iseq, return_index=True)
+        ins = ins[first]
+        fseq = np.asarray(frame_seq, _I64)
+        fu, fcount = np.unique(fseq, return_counts=True)
+        reps = np.ones(iseq.size, _I64)
+        if fu.size:
+            pos = np.minimum(np.searchsorted(fu, iseq), fu.size - 1)
+            reps = np.where(fu[pos] == iseq, fcount[pos], 1)
+        order = np.lexsort((iseq, ins))
+        self.seqs = np.repeat(iseq[order], reps[order])
+        self.stamps = np.repeat(ins[order], reps[order])
+        with_image = np.isin(fseq, iseq)
+        self.width = _max(np.asarray(frame_w)[with_image])
+        self.height = _max(np.asarray(frame_h)[with_image])
+        # truth: the last record of each seq (as the truth table keyed by seq keeps it)
+        tseq = np.asarray(truth_seq, _I64)
+        self.has_truth = bool((tseq >= 0).any())
+        ords = np.arange(tseq.size)
+        valid = tseq >= 0
+        last = np.lexsort((-ords[valid], tseq[valid]))
+        ts_sorted = tseq[valid][last]
+        firsts = np.ones(ts_sorted.size, bool)
+        firsts[1:] = ts_sorted[1:] != ts_sorted[:-1]
+        self._truth_seqs = ts_sorted[firsts]
+        self._truth_last = ords[valid][last][firsts]
+
+    @property
+    def images(self) -> int:
+        """Distinct image timestamps."""
+        return int(np.unique(self.stamps).size)
+
+    def _truth_ord(self, seq: int) -> int | None:
+        i = int(np.searchsorted(self._truth_seqs, seq))
+        if i < self._truth_seqs.size and int(self._truth_seqs[i]) == seq:
+            return int(self._truth_last[i])
+        return None
+
+    def __iter__(self) -> Iterator[ImageRow]:
+        truths = self._truths() if self.has_truth else iter(())
+        held: dict[int, dict[str, Any]] = {}  # read ahead of their image
+        read_to = -1
+        cur: tuple[int, dict[str, Any] | None] | None = None
+        for seq, ns in zip(self.seqs.tolist(), self.stamps.tolist(), strict=True):
+            if cur is None or cur[0] != seq:
+                want = self._truth_ord(seq)
+                t = None
+                if want is not None:
+                    while read_to < want:
+                        got = next(truths, None)
+                        if got is None:
+                            break
+                        read_to, s, d = got
+                        if self._truth_ord(s) == read_to:  # the last of its seq: keep it
+                            held[s] = d
+                    t = held.pop(seq, None)
+                cur = (seq, t)
+            yield ImageRow(seq, ns, cur[1])
+
+    def _truths(self) -> Iterator[tuple[int, int, dict[str, Any]]]:
+        """(ordinal among truth records, seq, row) in file order."""
+        i = -1
+        for rec in SessionReader(self.path).records((channels.TRUTH,)):
+            i += 1
+            s = as_int(rec.data.get("seq"))
+            if s is not None:
+                yield i, s, truth_row(rec.data)
+
+
+def _max(a: np.ndarray) -> float | None:
+    a = a[~np.isnan(a)]
+    return float(a.max()) if a.size else None
+
+
+__all__ = ["ImageRow", "PairRows", "SessionImages", "as_float", "as_int", "truth_row"]
