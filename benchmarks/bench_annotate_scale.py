@@ -1,25 +1,32 @@
 """Annotation of long sessions: time and peak memory at three session sizes, the linear
 fit of each against pairs, and what they extrapolate to for a 1-hour session (30 fps:
-54,000 pairs); then CPU use of one run over two sessions against one session.
+54,000 pairs); then how busy the cores are with 1, 2 and 4 sessions in one run.
 
-    .venv/bin/python benchmarks/bench_annotate_scale.py                  # 300, 900, 2700 frames
-    .venv/bin/python benchmarks/bench_annotate_scale.py --sizes 200,600,1800 --width 640 \
-        --height 360
+    .venv/bin/python benchmarks/bench_annotate_scale.py                 # 900, 3600, 9000 frames
+    .venv/bin/python benchmarks/bench_annotate_scale.py --sizes 300,900,2700 --keep /tmp/sc
 
-Each size is recorded with `rig sweep --sim`, then annotated by `rig annotate` as a
-user runs it (2 worker processes, the default; its overlays post-pass included), one
-command per size, so each peak is its own. Seconds are the command's wall time
-(start-up included: the fit's intercept). Peak memory, with psutil: the largest of
-50 ms samples of the proportional set size (PSS) summed over the command and its
-workers (a page the forked workers share with the parent counts once in all); also,
-as "rusage MB", the command's ru_maxrss from wait4 (the largest of it and its
-workers) once per process: an upper bound counting shared pages in each. Figures
-depend on the machine and its load: compare the sizes measured in one run.
+One session of `--base` frames is recorded with `rig sweep --sim`; the longer ones are
+that session repeated through rig's SessionWriter (`repeat_session`: each copy's times
+and seqs shifted on, so pairs, odometry and truth stay valid and alternate as before;
+rendering an hour of frames would take longer than annotating it). Each size is then
+annotated by `rig annotate` as a user runs it (2 worker processes, the default; the
+overlays pass included), one command per size, so each peak is its own.
+
+Seconds are the command's wall time (start-up included: the fit's intercept). Memory,
+sampled every 50 ms over the command and its worker processes (psutil):
+- "PSS MB": the proportional set size summed over the tree, the memory the run holds
+  (a page the forked workers share with the parent counts once in all);
+- "RSS sum": the resident set sizes summed, shared pages (the libraries OpenCV and
+  numpy map in every process) counted once per process: an upper bound;
+- "maxrss": ru_maxrss from wait4, the largest single process of the tree.
+The verdict is on the PSS peak. Figures depend on the machine and its load: compare
+the sizes measured in one run.
 """
 
 from __future__ import annotations
 
 import argparse
+import base64
 import contextlib
 import json
 import os
@@ -34,14 +41,20 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from rig.session import channels  # noqa: E402
+from rig.session.frames import epoch_of  # noqa: E402
+from rig.session.reader import SessionReader  # noqa: E402
+from rig.session.writer import SessionWriter  # noqa: E402
 from tests.simrig import sim_config  # noqa: E402
 
 RIG = Path(sys.executable).parent / "rig"
 HOUR_PAIRS = 54_000  # an hour at 30 fps, frames alternating white and UV
+TARGET_MB = 200.0
+_SEQ_TOPICS = {channels.IMAGE, channels.FRAME, channels.TRUTH, channels.TRACK}
 
 
 def record(work: Path, frames: int, width: int, height: int, dish: str) -> Path:
-    out = work / f"s{frames}.mcap"
+    out = work / f"s{frames}_{width}x{height}_{dish}.mcap"
     if out.exists():  # --keep: recorded by an earlier run with the same settings
         return out
     cfg = sim_config(
@@ -60,76 +73,114 @@ def record(work: Path, frames: int, width: int, height: int, dish: str) -> Path:
     return out
 
 
-PIPELINE_ONLY = (
-    "import sys; from pathlib import Path; from rig.annotate.pipeline import Options, annotate; "
-    "annotate(sys.argv[3:], Options(out=Path(sys.argv[1]), workers=int(sys.argv[2])))"
-)
+def repeat_session(src: Path, dst: Path, frames: int) -> Path:
+    """`src` played again and again into `dst` until it holds `frames` images: each
+    copy's times follow on one frame period after the last frame, its seqs after the
+    last seq (images, frame records, truth, tracks), metadata as recorded."""
+    if dst.exists():
+        return dst
+    meta = SessionReader(src).metadata()
+    epoch = epoch_of(meta)
+    ts, seqs = [], []
+    for rec in SessionReader(src).records([channels.FRAME]):
+        ts.append(float(rec.data["t"]))
+        seqs.append(int(rec.data["seq"]))
+    n = max(seqs) + 1
+    span = (ts[-1] - ts[0]) * (1 + 1 / max(1, len(ts) - 1))  # one period past the last
+    part = dst.with_suffix(".part.mcap")
+    written, k = 0, 0
+    with SessionWriter(part, epoch_ns=epoch) as w:
+        for name, vals in meta.items():
+            w.metadata(name, vals)
+        while written < frames:
+            dt, ds = k * span, k * n
+            for rec in SessionReader(src).records(raw_image_data=True):
+                d = rec.data
+                t = (rec.log_time_ns - epoch) / 1e9 + dt
+                if rec.topic in _SEQ_TOPICS and isinstance(d.get("seq"), int):
+                    if d["seq"] + ds >= frames:
+                        continue
+                    d["seq"] += ds
+                if rec.topic == channels.IMAGE:
+                    w.write_image(t, d["seq"], base64.b64decode(d["data"]))
+                    written += 1
+                    continue
+                for key in ("t", "frame_t"):
+                    if isinstance(d.get(key), int | float):
+                        d[key] += dt
+                w.write(rec.topic, t, d)
+            k += 1
+    part.rename(dst)
+    return dst
 
 
-def measure(sessions: list[Path], out: Path, workers: int, overlays: bool = True) -> dict[str, Any]:
-    """`rig annotate` as a user runs it (its overlays post-pass included), or with
-    overlays=False the annotation pipeline alone, timed and its memory sampled from
-    outside."""
-    if overlays:
-        cmd = [str(RIG), "annotate", *map(str, sessions), "--out", str(out), "--quiet"]
-        cmd += ["--workers", str(workers)]
-    else:
-        cmd = [sys.executable, "-c", PIPELINE_ONLY, str(out), str(workers), *map(str, sessions)]
+class TreeSampler:
+    """Peak PSS and RSS summed over a process and its descendants, every `every` s."""
+
+    def __init__(self, pid: int, every: float = 0.05) -> None:
+        self.pid, self.every = pid, every
+        self.pss = 0.0
+        self.rss = 0.0
+        self.ok = False
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self) -> TreeSampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        try:
+            import psutil
+        except ImportError:
+            return
+        try:
+            proc = psutil.Process(self.pid)
+        except psutil.Error:
+            return
+        while not self._stop.is_set():
+            pss = rss = 0
+            try:
+                tree = [proc, *proc.children(recursive=True)]
+            except psutil.Error:
+                return
+            for q in tree:
+                with contextlib.suppress(psutil.Error):
+                    full = q.memory_full_info()
+                    pss += int(getattr(full, "pss", full.rss))
+                    rss += int(full.rss)
+            self.pss = max(self.pss, pss / 2**20)
+            self.rss = max(self.rss, rss / 2**20)
+            self.ok = True
+            self._stop.wait(self.every)
+
+
+def measure(sessions: list[Path], out: Path, workers: int) -> dict[str, Any]:
+    """`rig annotate` as a user runs it, timed, its memory sampled from outside."""
+    cmd = [str(RIG), "annotate", *map(str, sessions), "--out", str(out), "--quiet"]
+    cmd += ["--workers", str(workers)]
     t0 = time.perf_counter()
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, cwd=ROOT)
-    peak = [0.0]
-    stop = threading.Event()
-    sampler: threading.Thread | None = None
-    try:
-        import psutil
-
-        def pss(q: Any) -> int:
-            # proportional set size: a page shared by n processes counts 1/n in each, so
-            # the tree's sum is what it holds (forked workers share the parent's libraries)
-            try:
-                return int(q.memory_full_info().pss)
-            except (AttributeError, psutil.AccessDenied):
-                return int(q.memory_info().rss)
-
-        def sample() -> None:
-            proc = psutil.Process(p.pid)
-            while not stop.is_set():
-                try:
-                    total = 0
-                    for q in [proc, *proc.children(recursive=True)]:
-                        with contextlib.suppress(psutil.Error):
-                            total += pss(q)
-                    peak[0] = max(peak[0], total / 2**20)
-                except psutil.Error:
-                    return
-                stop.wait(0.05)
-
-        sampler = threading.Thread(target=sample, daemon=True)
-        sampler.start()
-    except ImportError:
-        pass
-    # wait4: this command's own resource use, its workers' included (they are reaped
-    # by it), whatever else this script ran before
-    _, status, ru = os.wait4(p.pid, 0)
-    p.returncode = os.waitstatus_to_exitcode(status)
+    with TreeSampler(p.pid) as mem:
+        # wait4: this command's own resource use, its workers' included (it reaps them)
+        _, status, ru = os.wait4(p.pid, 0)
     wall = time.perf_counter() - t0
-    stop.set()
-    if sampler is not None:
-        sampler.join()
-    if p.returncode != 0:
+    if os.waitstatus_to_exitcode(status) != 0:
         raise SystemExit(f"{' '.join(cmd)} failed")
     s = json.loads((out / "summary.json").read_text())
-    # ru_maxrss is the largest of the command and its reaped workers: an upper bound
-    # of the tree is it once per process (shared pages counted in each)
-    rusage_mb = ru.ru_maxrss / 1024 * (1 + workers)
     return {
         "pairs": s["pairs_seen"],
+        "kept": s["pairs_kept"],
         "seconds": wall,
         "pipeline_s": s["timing"]["seconds"],
         "cpu_s": ru.ru_utime + ru.ru_stime,
-        "peak_mb": peak[0] if sampler is not None else rusage_mb,
-        "peak_source": "PSS of the process tree" if sampler is not None else "ru_maxrss",
-        "rusage_mb": rusage_mb,
+        "pss_mb": mem.pss if mem.ok else float("nan"),
+        "rss_sum_mb": mem.rss if mem.ok else float("nan"),
+        "maxrss_mb": ru.ru_maxrss / 1024,
     }
 
 
@@ -145,74 +196,109 @@ def fit(xs: list[float], ys: list[float]) -> tuple[float, float, float]:
     return a, b, worst
 
 
+def sizes_table(
+    base: Path, sizes: list[int], work: Path, workers: int
+) -> tuple[list[dict[str, Any]], list[str]]:
+    """Annotate the base session repeated to each size; the rows and the printed lines."""
+    lines = []
+    rows = []
+    head = "frames  pairs   kept  seconds  ms/pair   PSS MB  RSS sum  maxrss"
+    lines.append(head)
+    print(head, flush=True)
+    for n in sizes:
+        ses = repeat_session(base, work / f"r{n}.mcap", n)
+        r = measure([ses], work / f"ds{n}", workers)
+        rows.append(r)
+        line = (
+            f"{n:6d} {r['pairs']:6d} {r['kept']:6d} {r['seconds']:8.1f} "
+            f"{1000 * r['seconds'] / r['pairs']:8.2f} {r['pss_mb']:8.1f} "
+            f"{r['rss_sum_mb']:8.1f} {r['maxrss_mb']:7.1f}"
+        )
+        lines.append(line)
+        print(line, flush=True)
+    xs = [float(r["pairs"]) for r in rows]
+    a0, b0, w0 = fit(xs, [r["seconds"] for r in rows])
+    a1, b1, w1 = fit(xs, [r["pss_mb"] for r in rows])
+    a2, b2, _ = fit(xs, [r["rss_sum_mb"] for r in rows])
+    hour_s = a0 + b0 * HOUR_PAIRS
+    hour_mb = a1 + b1 * HOUR_PAIRS
+    out = [
+        f"time = {a0:.2f} s + {1000 * b0:.2f} ms/pair (largest residual {100 * w0:.1f}% of the "
+        f"measured time); a 1-hour session ({HOUR_PAIRS} pairs): {hour_s / 60:.1f} min on this "
+        "machine now",
+        f"PSS peak = {a1:.1f} MB + {1000 * b1:.3f} MB per 1000 pairs (largest residual "
+        f"{100 * w1:.1f}%); a 1-hour session: {hour_mb:.0f} MB (target <= {TARGET_MB:.0f} MB)",
+        f"RSS sum peak = {a2:.1f} MB + {1000 * b2:.3f} MB per 1000 pairs; a 1-hour session: "
+        f"{a2 + b2 * HOUR_PAIRS:.0f} MB (shared libraries counted once per process)",
+    ]
+    linear = w0 <= 0.15
+    flat = hour_mb <= TARGET_MB and max(r["pss_mb"] for r in rows) <= TARGET_MB
+    out.append(
+        "verdict: memory "
+        + ("within" if flat else "NOT within")
+        + f" {TARGET_MB:.0f} MB for an hour (PSS, extrapolated); time "
+        + ("linear in pairs" if linear else "NOT linear in pairs (residual > 15%; noisy machine?)")
+    )
+    for line in out:
+        print(line, flush=True)
+    return rows, lines + out
+
+
+def sessions_table(base: Path, work: Path, workers: int, counts: tuple[int, ...]) -> list[str]:
+    """1, 2, 4 ... copies of the base session in one `rig annotate` call: cores busy."""
+    lines = []
+    one: dict[str, Any] | None = None
+    for k in counts:
+        copies = []
+        for i in range(k):
+            c = work / f"copy{i}.mcap"
+            if not c.exists():
+                os.link(base, c)  # the same bytes under another session name
+            copies.append(c)
+        r = measure(copies, work / f"ds_{k}sessions", workers)
+        one = one or r
+        busy = r["cpu_s"] / r["seconds"]
+        rate = r["pairs"] / r["seconds"]
+        line = (
+            f"{k} session{'s' if k > 1 else ' '} in one run: {r['pairs']:5d} pairs in "
+            f"{r['seconds']:6.1f} s, CPU {r['cpu_s']:6.1f} s = {busy:.2f} cores busy, "
+            f"{rate:6.1f} pairs/s ({rate / (one['pairs'] / one['seconds']):.2f}x one session's)"
+        )
+        lines.append(line)
+        print(line, flush=True)
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--sizes", default="300,900,2700", help="frames of the three sessions")
+    ap.add_argument("--sizes", default="900,3600,9000", help="frames of the three sessions")
+    ap.add_argument("--base", type=int, default=900, help="frames recorded (then repeated)")
     ap.add_argument("--width", type=int, default=1280)
     ap.add_argument("--height", type=int, default=720)
     ap.add_argument("--dish", default="soup-bowl")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--sessions", default="1,2,4", help="sessions per run for the CPU table")
     ap.add_argument("--keep", type=Path, default=None, help="keep (and reuse) sessions here")
     a = ap.parse_args()
-    sizes = [int(x) for x in a.sizes.split(",")]
     work = a.keep or Path(tempfile.mkdtemp(prefix="bench_scale_"))
     work.mkdir(parents=True, exist_ok=True)
-    sessions = {}
-    for n in sizes:
-        t = time.perf_counter()
-        sessions[n] = record(work, n, a.width, a.height, a.dish)
-        print(f"recorded {n} frames at {a.width}x{a.height} in {time.perf_counter() - t:.1f} s")
+    t = time.perf_counter()
+    base = record(work, a.base, a.width, a.height, a.dish)
+    print(f"recorded {a.base} frames at {a.width}x{a.height} in {time.perf_counter() - t:.1f} s")
     print(f"load average before annotating: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    rows = []
-    head = ("frames", 7), ("pairs", 6), ("seconds", 8), ("pairs/s", 8), ("peak MB", 8)
-    print("\n" + " ".join(f"{h:>{w}}" for h, w in head) + " rusage MB  pipeline s")
-    for n in sizes:
-        r = measure([sessions[n]], work / f"ds{n}", a.workers)
-        rows.append(r)
-        print(
-            f"{n:7d} {r['pairs']:6d} {r['seconds']:8.2f} {r['pairs'] / r['seconds']:8.1f} "
-            f"{r['peak_mb']:8.1f} {r['rusage_mb']:9.1f} {r['pipeline_s']:11.2f}"
-        )
-    xs = [float(r["pairs"]) for r in rows]
-    a0, b0, w0 = fit(xs, [r["seconds"] for r in rows])
-    a1, b1, w1 = fit(xs, [r["peak_mb"] for r in rows])
-    print(
-        f"\ntime = {a0:.2f} s + {1000 * b0:.2f} ms/pair (largest residual {100 * w0:.1f}% of the "
-        f"measured time); a 1-hour session ({HOUR_PAIRS} pairs): {(a0 + b0 * HOUR_PAIRS) / 60:.1f} "
-        "min on this machine now"
-    )
-    print(
-        f"peak memory = {a1:.1f} MB + {1000 * b1:.3f} MB per 1000 pairs (largest residual "
-        f"{100 * w1:.1f}%); a 1-hour session: {a1 + b1 * HOUR_PAIRS:.0f} MB (target <= 200 MB; "
-        f"{rows[0]['peak_source']})"
-    )
-    # the same without the overlays post-pass: what the annotation itself holds
-    alone = [measure([sessions[n]], work / f"dsp{n}", a.workers, overlays=False) for n in sizes]
-    a2, b2, _ = fit(xs, [r["peak_mb"] for r in alone])
-    print(
-        "without the overlays post-pass, peak MB "
-        + ", ".join(f"{r['peak_mb']:.1f}" for r in alone)
-        + f": {a2:.1f} MB + {1000 * b2:.3f} MB per 1000 pairs; a 1-hour session: "
-        f"{a2 + b2 * HOUR_PAIRS:.0f} MB"
-    )
-    # several sessions in one run: do the cores stay as busy as with one?
-    one = measure([sessions[sizes[1]]], work / "ds_one", a.workers)
-    two = measure([sessions[sizes[0]], sessions[sizes[1]]], work / "ds_two", a.workers)
-    for name, r in (("one session", one), ("two sessions", two)):
-        print(
-            f"{name:>13}: {r['pairs']} pairs in {r['seconds']:.2f} s, CPU {r['cpu_s']:.2f} s = "
-            f"{r['cpu_s'] / r['seconds']:.2f} cores busy, {r['pairs'] / r['seconds']:.1f} pairs/s"
-        )
-    print(
-        f"two sessions / one: {two['cpu_s'] / two['seconds'] / (one['cpu_s'] / one['seconds']):.2f}"
-        " of the cores' use, "
-        f"{two['pairs'] / two['seconds'] / (one['pairs'] / one['seconds']):.2f} of the pairs/s"
-    )
+    sizes_table(base, [int(x) for x in a.sizes.split(",")], work, a.workers)
+    if a.sessions:
+        print()
+        sessions_table(base, work, a.workers, tuple(int(x) for x in a.sessions.split(",")))
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     if a.keep:
         print(f"sessions and datasets kept in {work}")
+    else:
+        import shutil
+
+        shutil.rmtree(work, ignore_errors=True)
 
 
 if __name__ == "__main__":

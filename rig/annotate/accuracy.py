@@ -3,11 +3,16 @@
 The label belongs to the white frame (the training image), so it is compared with
 the white frame's truth. The raw UV detections are compared with the UV frame's
 truth too (detector accuracy without any motion between the frames).
+
+Bounded for long sessions: errors and IoUs are kept as packed float64 arrays (8
+bytes a pair, the exact percentiles of an hour's 54,000 pairs in under 3 MB), the
+examples capped; nothing per pair is held as a Python object.
 """
 
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Sequence
 from typing import Any
 
@@ -17,8 +22,12 @@ from rig.annotate.boxes import iou
 from rig.annotate.keypoints import Keypoints
 
 
+def _values() -> array[float]:
+    return array("d")
+
+
 def _stats(xs: Sequence[float]) -> dict[str, float | int]:
-    if not xs:
+    if not len(xs):
         return {"n": 0}
     a = np.asarray(xs, np.float64)
     return {
@@ -35,9 +44,10 @@ def _stats(xs: Sequence[float]) -> dict[str, float | int]:
 def _iou_stats(xs: Sequence[float]) -> dict[str, float | int]:
     """_stats, and how many boxes fall below the IoU 0.9 and 0.8 marks."""
     out = _stats(xs)
-    if xs:
-        out["below_0_9"] = int(sum(1 for x in xs if x < 0.9))
-        out["below_0_8"] = int(sum(1 for x in xs if x < 0.8))
+    if len(xs):
+        a = np.asarray(xs, np.float64)
+        out["below_0_9"] = int((a < 0.9).sum())
+        out["below_0_8"] = int((a < 0.8).sum())
     return out
 
 
@@ -67,13 +77,13 @@ class Accuracy:
     def __init__(self, dedup_threshold_px: float, kp_tol_px: float = 3.0) -> None:
         self.thr = dedup_threshold_px
         self.kp_tol = kp_tol_px
-        self.grasp_err: list[float] = []
-        self.grasp_err_kept: list[float] = []
-        self.grasp_err_uv: list[float] = []
-        self.grasp_err_uninterpolated: list[float] = []
-        self.box_iou: list[float] = []
-        self.box_iou_kept: list[float] = []
-        self.square_iou: list[float] = []
+        self.grasp_err = _values()
+        self.grasp_err_kept = _values()
+        self.grasp_err_uv = _values()
+        self.grasp_err_uninterpolated = _values()
+        self.box_iou = _values()
+        self.box_iou_kept = _values()
+        self.square_iou = _values()
         self.kp_correct = 0
         self.kp_wrong = 0
         self.kp_missed = 0

@@ -7,13 +7,20 @@ keypoints 9 x (x, y, v) as pixel indices (pixel centres at integers, as ours:
 unchanged), v=0 with 0, 0 for keypoints not seen. Categories carry keypoint
 names, a 1-based skeleton and `sigmas`, the per-keypoint OKS constants that
 COCOeval needs for anything but COCO's 17 person keypoints.
+
+Streamed: each image and annotation entry is written as JSON to an unnamed
+temporary file as its label comes, and the files are assembled at the end, so
+memory does not grow with the dataset (the bytes are those of one json.dumps).
 """
 
 from __future__ import annotations
 
 import json
+import shutil
+import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import IO
 
 from rig.annotate.keypoints import K_NINE, KEYPOINT_NAMES, SKELETON
 from rig.annotate.labels import Label
@@ -46,8 +53,8 @@ class CocoWriter:
         self.names = names
         self.splits = splits
         self.sigmas = dict(sigmas or {})
-        self.images: dict[str, list[dict[str, object]]] = {s: [] for s in splits}
-        self.anns: dict[str, list[dict[str, object]]] = {s: [] for s in splits}
+        self.images = {s: _JsonList(root) for s in splits}
+        self.anns = {s: _JsonList(root) for s in splits}
 
     def add(self, lb: Label) -> None:
         s = lb.split
@@ -113,15 +120,52 @@ class CocoWriter:
         d.mkdir(parents=True, exist_ok=True)
         for s in self.splits:
             p = d / f"{s}.json"
-            p.write_text(
-                json.dumps(
-                    {
-                        "info": {"description": "written by rig annotate", "version": "1"},
-                        "images": self.images[s],
-                        "annotations": self.anns[s],
-                        "categories": cats,
-                    }
-                )
-            )
+            # the bytes of json.dumps({"info", "images", "annotations", "categories"})
+            info = {"description": "written by rig annotate", "version": "1"}
+            with p.open("w") as fh:
+                fh.write(f'{{"info": {json.dumps(info)}, "images": ')
+                self.images[s].copy_to(fh)
+                fh.write(', "annotations": ')
+                self.anns[s].copy_to(fh)
+                fh.write(f', "categories": {json.dumps(cats)}}}')
             out.append(str(p.relative_to(self.root)))
+        self.close()
         return out
+
+    def close(self) -> None:
+        for parts in (self.images, self.anns):
+            for jl in parts.values():
+                jl.close()
+
+
+class _JsonList:
+    """A JSON array written entry by entry to an unnamed temporary file."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self.n = 0
+        self._f: IO[str] | None = None
+
+    def __len__(self) -> int:
+        return self.n
+
+    def append(self, item: object) -> None:
+        if self._f is None:
+            # closed in close() (finish calls it); unnamed, so a crash leaves nothing behind
+            self._f = tempfile.TemporaryFile(  # noqa: SIM115
+                "w+", dir=self.root if self.root.is_dir() else None
+            )
+        self._f.write((", " if self.n else "") + json.dumps(item))
+        self.n += 1
+
+    def copy_to(self, fh: IO[str]) -> None:
+        fh.write("[")
+        if self._f is not None:
+            self._f.seek(0)
+            shutil.copyfileobj(self._f, fh)
+        fh.write("]")
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.close()
+            self._f = None

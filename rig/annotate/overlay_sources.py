@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+from array import array
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -126,7 +127,7 @@ class _Lookup:
     offsets: np.ndarray
 
     @classmethod
-    def build(cls, seqs: list[int], kept: list[bool], offsets: list[int]) -> _Lookup:
+    def build(cls, seqs: array[int], kept: array[int], offsets: array[int]) -> _Lookup:
         s = np.asarray(seqs, _I64)
         k = np.asarray(kept, bool)
         o = np.asarray(offsets, _I64)
@@ -155,11 +156,11 @@ class PairRows:
         except DatasetError:
             self.manifest.close()
             raise
-        cols: dict[str, tuple[list[int], list[bool], list[int]]] = {
-            r: ([], [], []) for r in ("white_seq", "uv_seq")
+        cols: dict[str, tuple[array[int], array[int], array[int]]] = {
+            r: (array("q"), array("b"), array("q")) for r in ("white_seq", "uv_seq")
         }
         self.pairs = 0
-        for kept, table in ((True, self.manifest), (False, self.dropped)):
+        for kept, table in ((1, self.manifest), (0, self.dropped)):
             for at, row in table.rows():
                 if row["session"] != session:
                     continue
@@ -226,12 +227,9 @@ class SessionImages:
     def __init__(self, path: Path) -> None:
         self.path = path
         reader = SessionReader(path)
-        img_seq: list[int] = []
-        img_ns: list[int] = []
-        frame_seq: list[int] = []
-        frame_w: list[float] = []
-        frame_h: list[float] = []
-        truth_seq: list[int] = []
+        # packed 8-byte entries while reading, not Python ints (~36 bytes each)
+        img_seq, img_ns, frame_seq, truth_seq = array("q"), array("q"), array("q"), array("q")
+        frame_w, frame_h = array("d"), array("d")
         for rec in reader.records(
             (channels.IMAGE, channels.FRAME, channels.TRUTH), raw_image_data=True
         ):

@@ -41,6 +41,7 @@ UV = "/labels/uv"
 TRUTH = "/labels/truth"
 SCHEMA_NAME = "foxglove.ImageAnnotations"
 HALF_PX = 0.5  # rig pixel centres -> Foxglove pixel corners
+CHUNK_BYTES = 1 << 20  # MCAP chunk (the writer's default): what the writer holds at most
 
 # PointsAnnotationType
 POINTS, LINE_LOOP, LINE_LIST = 1, 2, 4
@@ -516,7 +517,7 @@ def write_session_overlays(root: Path, session: Path, name: str, dst: Path) -> O
     n = 0
     images = SessionImages(session)
     with PairRows(root, name) as rows, dst.open("wb") as fh:
-        w = Writer(fh, compression=CompressionType.ZSTD)
+        w = Writer(fh, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
         w.start(profile="", library="rig-overlays")
         sid = w.register_schema(name=SCHEMA_NAME, encoding="jsonschema", data=schema)
         chans: dict[str, int] = {}

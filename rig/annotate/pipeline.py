@@ -189,8 +189,7 @@ class SessionRun:
         st.frames_by_label[lab if lab != "unknown" else "unlabelled"] += 1
         dropped = (fr.meta or {}).get("dropped_before")
         if isinstance(dropped, int) and dropped > 0:  # pairing never spans the gap (seq, time)
-            st.camera_drops += dropped
-            st.camera_drop_seqs.append(fr.seq)
+            st.camera_drop(fr.seq, dropped)
         if fr.image_b64 is None:
             return False
         if self.cam is None:

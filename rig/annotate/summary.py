@@ -8,6 +8,8 @@ from typing import Any
 
 from rig.annotate.options import Options
 
+SEQS_LISTED = 100
+
 
 @dataclass
 class SessionStats:
@@ -29,9 +31,15 @@ class SessionStats:
     interp: Counter[str] = field(default_factory=Counter)
     boxes: Counter[str] = field(default_factory=Counter)
     models: dict[str, Any] = field(default_factory=dict)
-    # frames the camera dropped (the sweep's `dropped_before`): seq of the frame after each gap
+    # frames the camera dropped (the sweep's `dropped_before`): seq of the frame after each of
+    # the first SEQS_LISTED gaps (the summary lists no more, and a long session may have many)
     camera_drops: int = 0
     camera_drop_seqs: list[int] = field(default_factory=list)
+
+    def camera_drop(self, seq: int, dropped: int) -> None:
+        self.camera_drops += dropped
+        if len(self.camera_drop_seqs) < SEQS_LISTED:
+            self.camera_drop_seqs.append(seq)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -41,7 +49,7 @@ class SessionStats:
             "frames_by_label": dict(self.frames_by_label),
             "frames_by_image_check": dict(self.frames_by_image),
             "frames_dropped_by_camera": self.camera_drops,
-            "dropped_before_seqs": self.camera_drop_seqs[:100],
+            "dropped_before_seqs": self.camera_drop_seqs[:SEQS_LISTED],
             "pairs_seen": self.pairs_seen,
             "pairs_kept": self.kept,
             "pairs_dropped": sum(self.dropped.values()),
