@@ -13,7 +13,9 @@ from rig.robots.khepera4.driver import connect_khepera4
 
 
 def _start(*args: str) -> tuple[subprocess.Popen[str], list[str]]:
-    proc = subprocess.Popen([sys.executable, "-m", *args], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", *args], stdout=subprocess.PIPE, text=True
+    )
     assert proc.stdout is not None
     return proc, [proc.stdout.readline().strip()]
 

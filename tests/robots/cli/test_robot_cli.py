@@ -29,19 +29,8 @@ def run(*args: str):
 
 def test_drive_in_mm_s_then_stop(epuck):
     url = epuck.serve_tcp()
-    r = run(
-        "drive",
-        "--kind",
-        "epuck2",
-        "--url",
-        url,
-        "--left",
-        "64.4",
-        "--right",
-        "-64.4",
-        "--seconds",
-        "0.4",
-    )
+    r = run("drive", "--kind", "epuck2", "--url", url, "--left", "64.4", "--right", "-64.4",
+            "--seconds", "0.4")
     assert r.exit_code == 0, r.output
     assert "done:" in r.output and r.output.strip().endswith("stopped")
     changes = [(c.left, c.right) for c in epuck.model.speed_log]
@@ -60,19 +49,8 @@ def test_drive_raw_units_on_a_khepera_by_config_name(tmp_path: Path):
         (tmp_path / "rig.toml").write_text(
             f'[rig]\ncatalog = "dishes.toml"\n[robots.khep]\nkind = "khepera4"\nurl = "{url}"\n'
         )
-        r = run(
-            "drive",
-            "khep",
-            "--config",
-            str(tmp_path / "rig.toml"),
-            "--left",
-            "300",
-            "--right",
-            "300",
-            "--seconds",
-            "0.2",
-            "--raw",
-        )
+        r = run("drive", "khep", "--config", str(tmp_path / "rig.toml"), "--left", "300",
+                "--right", "300", "--seconds", "0.2", "--raw")
         assert r.exit_code == 0, r.output
         modes = [(c.mode, c.left) for c in emu.model.motor_log]
         # connecting stops (D,0,0), then the drive, then the stop and the idle on close
@@ -82,9 +60,8 @@ def test_drive_raw_units_on_a_khepera_by_config_name(tmp_path: Path):
 
 
 def test_over_limit_is_refused_and_nothing_moves(epuck):
-    r = run(
-        "drive", "--kind", "epuck2", "--url", epuck.serve_pty(), "--left", "500", "--right", "0"
-    )
+    r = run("drive", "--kind", "epuck2", "--url", epuck.serve_pty(), "--left", "500",
+            "--right", "0")
     assert r.exit_code == 1 and "exceeds ±128.8 mm/s" in r.output
     assert epuck.model.left == 0
 
@@ -98,18 +75,8 @@ def test_stop_command(epuck):
 
 
 def test_unreachable_and_silent_robots_exit_nonzero_naming_them(epuck):
-    r = run(
-        "drive",
-        "bot",
-        "--kind",
-        "epuck2",
-        "--url",
-        "tcp://127.0.0.1:1",
-        "--left",
-        "1",
-        "--right",
-        "1",
-    )
+    r = run("drive", "bot", "--kind", "epuck2", "--url", "tcp://127.0.0.1:1", "--left", "1",
+            "--right", "1")
     assert r.exit_code == 1
     assert "robot 'bot' (tcp://127.0.0.1:1)" in r.output and "refused" in r.output
     epuck.mute = True
@@ -128,23 +95,8 @@ def test_usage_errors():
 def test_ctrl_c_kill_or_hangup_stops_the_robot(epuck, sig):
     url = epuck.serve_tcp()
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "rig.cli",
-            "robot",
-            "drive",
-            "--kind",
-            "epuck2",
-            "--url",
-            url,
-            "--left",
-            "50",
-            "--right",
-            "50",
-            "--seconds",
-            "30",
-        ],
+        [sys.executable, "-m", "rig.cli", "robot", "drive", "--kind", "epuck2", "--url", url,
+         "--left", "50", "--right", "50", "--seconds", "30"],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,

@@ -155,9 +155,8 @@ def test_a_robot_that_never_answers_times_out_at_open(emu, link_url):
         if t is not None:
             Epuck2("e1", SercomSession(t, handshake_timeout_s=0.3), SystemClock())
         else:
-            Epuck2(
-                "e1", WifiSession(open_transport(link_url), handshake_timeout_s=0.3), SystemClock()
-            )
+            Epuck2("e1", WifiSession(open_transport(link_url), handshake_timeout_s=0.3),
+                   SystemClock())
     assert time.monotonic() - t0 < 1.5
 
 
