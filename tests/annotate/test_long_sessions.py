@@ -13,14 +13,16 @@ from __future__ import annotations
 
 import csv
 import json
+import threading
 import tracemalloc
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import cv2
 import numpy as np
 from mcap.reader import make_reader
 
-from rig.annotate import overlays
+from rig.annotate import overlays, pipeline
 from rig.annotate.accuracy import Accuracy
 from rig.annotate.export_coco import CocoWriter
 from rig.annotate.export_yolo import MANIFEST_FIELDS
@@ -253,3 +255,42 @@ def test_camera_drop_seqs_are_capped_but_counted():
     assert st.camera_drops == 6 * SEQS_LISTED
     assert len(st.camera_drop_seqs) == SEQS_LISTED
     assert st.to_dict()["dropped_before_seqs"] == list(range(SEQS_LISTED))
+
+
+class _CountingPool(ThreadPoolExecutor):
+    """A thread pool that records the most futures outstanding at once."""
+
+    def __init__(self, workers: int) -> None:
+        super().__init__(max_workers=workers)
+        self.lock = threading.Lock()
+        self.outstanding = self.most = self.submitted = 0
+
+    def submit(self, fn, /, *args, **kwargs):  # type: ignore[no-untyped-def, override]
+        with self.lock:
+            self.outstanding += 1
+            self.submitted += 1
+            self.most = max(self.most, self.outstanding)
+        fut = super().submit(fn, *args, **kwargs)
+        fut.add_done_callback(self._done)
+        return fut
+
+    def _done(self, _fut: object) -> None:
+        with self.lock:
+            self.outstanding -= 1
+
+
+def test_dispatch_never_queues_the_session(grasp_session, tmp_path, monkeypatch):
+    """The reader waits for the pool: jobs outstanding stay within the in-flight window
+    (6 x workers pairs, and the frames whose light is being checked) however long the
+    session is."""
+    pools: list[_CountingPool] = []
+
+    def make(kind: str, workers: int, scheduler: str | None = None) -> _CountingPool:
+        pools.append(_CountingPool(workers))
+        return pools[-1]
+
+    monkeypatch.setattr(pipeline, "make_executor", make)
+    s = pipeline.annotate([grasp_session], pipeline.Options(out=tmp_path / "ds", workers=2))
+    (pool,) = pools
+    assert s["pairs_seen"] > 100 and pool.submitted >= s["pairs_seen"]
+    assert pool.most <= 6 * 2 + 2, pool.most
