@@ -3,6 +3,7 @@ then the grasp error with each noise source alone.
 
     .venv/bin/python benchmarks/bench_annotate.py            # ~3 minutes on 2 cores
     .venv/bin/python benchmarks/bench_annotate.py --quick    # smaller sessions
+    .venv/bin/python benchmarks/bench_annotate.py --scale ""  # without the long sessions
 
 Records simulated sessions with `rig sweep --sim` from temporary variants of
 examples/sim.toml, annotates them with `rig annotate`'s pipeline, and prints the
@@ -93,9 +94,16 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="600 + 200 frames")
     ap.add_argument("--keep", type=Path, default=None, help="keep sessions and datasets here")
     ap.add_argument("--json", type=Path, default=None, help="also write all figures as JSON")
+    ap.add_argument(
+        "--scale",
+        default="900,3600,9000",
+        help="frames of the three long-session sizes (the main session repeated; "
+        "bench_annotate_scale.py); empty to skip",
+    )
     a = ap.parse_args()
     if a.quick:
         a.frames, a.noise_frames = 600, 200
+        a.scale = a.scale and "300,900,2700"
     work = a.keep or Path(tempfile.mkdtemp(prefix="bench_annotate_"))
     work.mkdir(parents=True, exist_ok=True)
     W, H = a.width, a.height
@@ -242,6 +250,15 @@ def main() -> None:
             f"{an['keypoints']['recall']!s:>7s} "
             f"{sn['pairs_kept']:>5d}"
         )
+    # 4. long sessions: the main session repeated to three sizes, time and peak memory
+    if a.scale:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from bench_annotate_scale import sizes_table
+
+        sizes = [int(x) for x in a.scale.split(",")]
+        print(f"\nlong sessions (the main session repeated to {a.scale} frames, 2 workers):")
+        rows, _ = sizes_table(session, sizes, work / "scale", 2)
+        figures["scale"] = rows
     if a.json:
         a.json.write_text(json.dumps(figures, indent=2))
     if a.keep is None:

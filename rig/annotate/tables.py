@@ -11,9 +11,10 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import pandas as pd
+if TYPE_CHECKING:  # imported when a table is loaded: the overlays pass needs only the error
+    import pandas as pd
 
 _MANIFEST_INT = ("white_seq", "uv_seq", "class", "keypoints_visible")
 _MANIFEST_STR = ("image", "session", "class_name", "split", "box_mode", "interp", "keep_reason")
@@ -34,6 +35,8 @@ class DatasetTables:
 
 
 def _load(path: Path, ints: tuple[str, ...], strs: tuple[str, ...]) -> pd.DataFrame:
+    import pandas as pd
+
     if not path.exists():
         raise DatasetError(f"{path}: missing; is {path.parent} a folder `rig annotate` wrote?")
     dtypes: dict[str, Any] = {c: "Int64" for c in ints}
