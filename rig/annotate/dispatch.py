@@ -333,6 +333,7 @@ class JobMaker:
             tight=self.tight,
             dish_radius_px=self.radius_px(cam, h),
             ring_scale=self.ring_scale(cam, h),
+            track=white.track,
         )
 
 

@@ -27,6 +27,7 @@ TOPICS = (
     channels.GUIDE,
     channels.TILT,
     channels.ROBOT,
+    channels.TRACK,
 )
 
 
@@ -197,6 +198,9 @@ class Frame:
     image_format: str
     truth: dict[str, Any] | None
     image_pos: MessagePos | None = None  # the image message in the file, for remote workers
+    # the sweep's /track/dish fix of this frame (centre x, y, radius in full-resolution
+    # pixels), when it found the dish: the box stage's fallback silhouette
+    track: tuple[float, float, float] | None = None
 
     @property
     def label(self) -> str | None:
@@ -256,6 +260,7 @@ class FrameStream:
                     str(img.get("format", "jpeg")),
                     p.get("truth"),
                     p.get("image_pos"),
+                    p.get("track"),
                 )
 
         try:
@@ -290,6 +295,12 @@ class FrameStream:
                 seq = d.get("seq")
                 if not isinstance(seq, int):
                     continue
+                if topic == channels.TRACK:
+                    # written a frame or more late: kept when its frame is still pending,
+                    # and it says nothing about which frames are complete
+                    if seq in pending:
+                        pending[seq]["track"] = _track_fix(d)
+                    continue
                 slot = pending.setdefault(seq, {"log_t": rec.t})
                 if topic == channels.IMAGE:
                     slot["image"] = d
@@ -303,6 +314,16 @@ class FrameStream:
         finally:
             pass
         yield from flush(1 << 62)
+
+
+def _track_fix(d: dict[str, Any]) -> tuple[float, float, float] | None:
+    """A /track/dish record's centre and radius, or None when it did not find the dish."""
+    c, r = d.get("centre_px"), d.get("radius_px")
+    if not d.get("found") or not isinstance(c, list) or len(c) != 2:
+        return None
+    if not all(isinstance(v, int | float) for v in (*c, r)):
+        return None
+    return float(c[0]), float(c[1]), float(r)
 
 
 def parse_catalog_names(meta: dict[str, dict[str, str]]) -> dict[int, str]:
