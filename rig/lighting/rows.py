@@ -12,7 +12,16 @@ mean of B, G and R (means blend linearly with the light, medians do not). With
 the profiles of the last clean white and UV frames as references, w(r) is read
 off the (G − B) profile row by row, a line is fitted to the ramp's rows, and r½
 comes out with sub-row precision, even when the ramp is cut by the frame's edge.
-Without references yet, the rows' colour class (violet = UV) still shows a
+
+A light change reaches every column of a row at once; a bright object moving into
+the frame (a white dinner plate crossing the top rows) changes only the columns
+it covers. So the means are also kept per vertical strip of the width, and
+whether a pure-looking frame leaks the other light is decided from each row's
+median share over the strips: a switch moves all strips of a row alike, an
+object covering under half the width moves none of the median. The references
+are replaced by every frame confirmed pure, so content that does cover the
+whole width (slowly, as a dish moves) is only compared with the same rows a
+frame or two earlier. Without references yet, the rows' colour class (violet = UV) still shows a
 frame with both lights in it, only less precisely.
 
 The row class follows rig.annotate.pairing's chroma test (log((G+8)/(B+8))
@@ -34,18 +43,38 @@ UV_BELOW = -0.45  # row chroma log((G+8)/(B+8)) under this: UV
 DARK_BELOW = 10.0  # row max channel under this: unlit
 LEAK = 0.06  # a row with this much of the other light in it is not pure
 MIN_CONTRAST = 8.0  # rows where white and UV differ less in G − B say nothing about w
+STRIPS = 8  # vertical strips of the width whose means are kept apart
 
 _CLASS = (Light.WHITE, Light.UV, Light.OFF)
 
 
-def row_means(image: np.ndarray) -> np.ndarray:
-    """(3, rows) float32: the mean B, G and R of every row."""
-    m = cv2.reduce(np.ascontiguousarray(image), 1, cv2.REDUCE_AVG, dtype=cv2.CV_32F)
-    return np.ascontiguousarray(m.reshape(image.shape[0], 3).T)
+def row_means(image: np.ndarray, strips: int = STRIPS) -> np.ndarray:
+    """(3, rows, strips) float32: the mean B, G and R of every row in each of
+    `strips` vertical strips of (nearly) equal width."""
+    h, w = image.shape[:2]
+    strips = max(1, min(strips, w))
+    edges = np.linspace(0, w, strips + 1).round().astype(int)
+    out = np.empty((3, h, strips), np.float32)
+    for i in range(strips):
+        part = np.ascontiguousarray(image[:, edges[i] : edges[i + 1]])
+        m = cv2.reduce(part, 1, cv2.REDUCE_AVG, dtype=cv2.CV_32F)
+        out[:, :, i] = m.reshape(h, 3).T
+    return out
+
+
+def _strips(means: np.ndarray) -> np.ndarray:
+    """Means as (3, rows, strips); a (3, rows) profile is one strip."""
+    return means if means.ndim == 3 else means[:, :, None]
+
+
+def _whole_rows(means: np.ndarray) -> np.ndarray:
+    """(3, rows): the mean over the strips (the whole row, for equal strips)."""
+    return means.mean(axis=2) if means.ndim == 3 else means
 
 
 def row_classes(means: np.ndarray) -> np.ndarray:
     """Per row 0 white, 1 UV, 2 dark."""
+    means = _whole_rows(means)
     b, g = means[0], means[1]
     chroma = np.log((g + 8.0) / (b + 8.0))
     value = means.max(axis=0)
@@ -115,15 +144,37 @@ class RowCheck:
 
     def __init__(self, leak: float = LEAK) -> None:
         self.leak = leak
-        self.refs: dict[Light, np.ndarray] = {}
+        self.refs: dict[Light, np.ndarray] = {}  # G − B of whole rows
+        self.strip_refs: dict[Light, np.ndarray] = {}  # G − B per row and strip
 
     def reference(self, light: Light, means: np.ndarray) -> None:
         """A frame known to be lit by `light` alone (its profile becomes the reference)."""
         if light in (Light.WHITE, Light.UV):
-            self.refs[light] = (means[1] - means[0]).astype(np.float32)
+            whole, strips = _whole_rows(means), _strips(means)
+            self.refs[light] = (whole[1] - whole[0]).astype(np.float32)
+            self.strip_refs[light] = (strips[1] - strips[0]).astype(np.float32)
+
+    def _leak(self, means: np.ndarray, frm: Light, to: Light) -> tuple[np.ndarray, np.ndarray]:
+        """Per row the median over the strips of the share of `to` light, and whether
+        enough strips had the contrast to say (a light change moves every strip of
+        a row alike; an object moving in moves only those it covers)."""
+        strips = _strips(means)
+        a, b = self.strip_refs[frm], self.strip_refs[to]
+        if a.shape != strips.shape[1:] or b.shape != a.shape:
+            return self._weights(means, frm, to)
+        d = b - a
+        ok = np.abs(d) >= MIN_CONTRAST
+        ws = np.where(ok, (strips[1] - strips[0] - a) / np.where(ok, d, 1.0), np.nan)
+        enough = ok.sum(axis=1) >= min(2, ok.shape[1])
+        with np.errstate(all="ignore"):
+            med = np.nanmedian(np.where(enough[:, None], ws, 0.0), axis=1)
+        w = np.where(enough, med, 0.0).astype(np.float32)
+        w = cv2.medianBlur(w.reshape(-1, 1), 3).ravel()
+        return w, enough
 
     def _weights(self, means: np.ndarray, frm: Light, to: Light) -> tuple[np.ndarray, np.ndarray]:
         a, b = self.refs[frm], self.refs[to]
+        means = _whole_rows(means)
         f = means[1] - means[0]
         d = b - a
         valid = np.abs(d) >= MIN_CONTRAST
@@ -134,7 +185,7 @@ class RowCheck:
 
     def _has_refs(self, shape: tuple[int, ...]) -> bool:
         return all(
-            lt in self.refs and self.refs[lt].shape == shape[1:] for lt in (Light.WHITE, Light.UV)
+            lt in self.refs and self.refs[lt].shape == shape[1:2] for lt in (Light.WHITE, Light.UV)
         )
 
     def check(self, means: np.ndarray) -> RowVerdict:
@@ -164,7 +215,7 @@ class RowCheck:
                 {Light.WHITE: "white", Light.UV: "uv", Light.OFF: "dark"}[light], "row colour"
             )
         other = Light.UV if light == Light.WHITE else Light.WHITE
-        w, valid = self._weights(means, light, other)
+        w, valid = self._leak(means, light, other)
         leaky = valid & (w > self.leak)
         top = _band_from(leaky | ~valid, top=True) if valid[:min_rows].any() else 0
         bottom = _band_from(leaky | ~valid, top=False) if valid[-min_rows:].any() else 0

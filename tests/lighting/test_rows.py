@@ -87,3 +87,59 @@ def test_without_references_the_row_colours_still_see_both_lights():
     assert v.light == "mixed" and v.edge is not None and not v.edge.precise
     assert v.edge.before == Light.WHITE and v.edge.after == Light.UV
     assert RowCheck().check(row_means(_frame(1.0, uv, uv))).light == "uv"
+
+
+def _plate(y_bottom: float, under_uv: bool) -> np.ndarray:
+    """A bright disc (a white dinner plate, 0.6 of the width across) whose lowest
+    point is at row `y_bottom`, drawn with numpy onto a zero image: under white
+    it is near-white, under UV the cheap LEDs' violet cast makes it bright violet."""
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float64)
+    r = 0.3 * W
+    cy, cx = y_bottom - r, 0.45 * W
+    inside = ((yy - cy) ** 2 + (xx - cx) ** 2) <= r * r
+    colour = np.array([235.0, 90.0, 170.0]) if under_uv else np.array([235.0, 240.0, 238.0])
+    return inside[:, :, None] * colour
+
+
+def _with_plate(scene: np.ndarray, y_bottom: float, under_uv: bool) -> np.ndarray:
+    plate = _plate(y_bottom, under_uv)
+    return np.where(plate.any(axis=2, keepdims=True), plate, scene)
+
+
+def test_a_bright_plate_moving_into_the_top_rows_of_uv_frames_leaves_them_pure():
+    """The plate crosses the top rows frame by frame, under both lights alike (as
+    it does on a moving dish, 8 rows a frame pair): no light changed, so every
+    frame is pure. References follow the frames found pure, as the sweep's label
+    step does, so one wrong verdict would stop them following."""
+    white, uv = _scenes()
+    rc = _checker(white, uv)
+    for k, y in enumerate(np.arange(-10.0, 0.6 * H, 8.0)):
+        # no change inside the frame (t = 1 s): one light, the plate 1.5 rows lower
+        wf = _frame(1.0, _with_plate(white, float(y), False), white, seed=2 * k)
+        uf = _frame(1.0, _with_plate(uv, float(y) + 1.5, True), uv, seed=2 * k + 1)
+        vw, vu = rc.check(row_means(wf)), rc.check(row_means(uf))
+        for v, f, light in ((vw, wf, Light.WHITE), (vu, uf, Light.UV)):
+            if v.light == light.value:
+                rc.reference(light, row_means(f))
+        assert (vw.light, vu.light) == ("white", "uv"), (k, vw.reason, vu.reason)
+
+
+@pytest.mark.parametrize("direction", ["white->uv", "uv->white"])
+def test_a_real_switch_is_still_caught_with_the_plate_in_the_top_rows(direction):
+    """The same scene with the plate half in: a light change inside the frame
+    (near the top, where the plate is, and near the bottom) is mixed and its
+    half row found as without the plate."""
+    y = 0.3 * H
+    white = _with_plate(_scenes()[0], y, False)
+    uv = _with_plate(_scenes()[1], y, True)
+    rc = _checker(white, uv)
+    a, b = (white, uv) if direction == "white->uv" else (uv, white)
+    for t in (0.0015, 0.004, 0.012, R + E - 0.0015):
+        v = rc.check(row_means(_frame(t, a, b)))
+        assert v.light == "mixed", t
+        assert v.edge is not None and v.edge.precise
+        assert v.edge.row == pytest.approx((t - E / 2) * H / R, abs=0.5)
+    # 20 % of the top rows under the old light, only in a frame still lit mostly
+    # by it, is caught with the plate covering those rows
+    v = rc.check(row_means(_frame(0.001, a, b)))
+    assert v.light == "mixed"
