@@ -168,9 +168,9 @@ class RowCheck:
         enough = ok.sum(axis=1) >= min(2, ok.shape[1])
         with np.errstate(all="ignore"):
             med = np.nanmedian(np.where(enough[:, None], ws, 0.0), axis=1)
-        w = np.where(enough, med, 0.0).astype(np.float32)
-        w = cv2.medianBlur(w.reshape(-1, 1), 3).ravel()
-        return w, enough
+        share = np.where(enough, med, 0.0).astype(np.float32)
+        # one row's scene change (a dish edge moving) must not look like a ramp
+        return cv2.medianBlur(share.reshape(-1, 1), 3).ravel(), enough
 
     def _weights(self, means: np.ndarray, frm: Light, to: Light) -> tuple[np.ndarray, np.ndarray]:
         a, b = self.refs[frm], self.refs[to]
