@@ -1,5 +1,5 @@
-"""row_means is OpenCV's own per-row average (REDUCE_AVG to float32), bit for bit:
-the light labels of every recorded session depend on these values."""
+"""row_means is OpenCV's own per-row average (REDUCE_AVG to float32), bit for bit, in
+each of its strips: the light labels of every recorded session depend on these values."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ def _opencv_row_average(image: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("width", [1, 7, 320, 333, 1280, 1920])
 def test_random_images(width: int) -> None:
     img = np.random.default_rng(width).integers(0, 256, (50, width, 3), dtype=np.uint8)
-    got = row_means(img)
+    got = row_means(img, strips=1)[:, :, 0]
     assert got.dtype == np.float32 and got.shape == (3, 50)
     assert np.array_equal(got.view(np.uint32), _opencv_row_average(img).view(np.uint32))
 
@@ -33,11 +33,22 @@ def test_row_sums_over_their_range(width: int, step: int) -> None:
     rows = np.where(k < full[:, None], 255, np.where(k == full[:, None], rest[:, None], 0))
     img = np.repeat(rows.astype(np.uint8)[:, :, None], 3, axis=2)
     img[:, :, 1] = img[:, ::-1, 1]
-    got = row_means(img)
+    got = row_means(img, strips=1)[:, :, 0]
     assert np.array_equal(got.view(np.uint32), _opencv_row_average(img).view(np.uint32))
 
 
 def test_a_view_of_a_larger_image() -> None:
     big = np.random.default_rng(3).integers(0, 256, (60, 400, 3), dtype=np.uint8)
     view = big[5:45, 17:333]
-    assert np.array_equal(row_means(view), _opencv_row_average(view))
+    assert np.array_equal(row_means(view, strips=1)[:, :, 0], _opencv_row_average(view))
+
+
+@pytest.mark.parametrize("width", [8, 333, 1280])
+def test_each_strip_is_its_own_opencv_average(width: int) -> None:
+    img = np.random.default_rng(width + 1).integers(0, 256, (40, width, 3), dtype=np.uint8)
+    got = row_means(img, strips=8)
+    edges = np.linspace(0, width, 9).round().astype(int)
+    assert got.shape == (3, 40, 8)
+    for i in range(8):
+        want = _opencv_row_average(img[:, edges[i] : edges[i + 1]])
+        assert np.array_equal(got[:, :, i].view(np.uint32), want.view(np.uint32))
