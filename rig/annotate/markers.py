@@ -359,8 +359,9 @@ def _measure(
     x0, y0, x1, y1 = max(0, px - R), max(0, py - R), min(ww, px + R + 1), min(hh, py + R + 1)
     yy_, xx_ = np.mgrid[y0 - py : y1 - py, x0 - px : x1 - px]
     ann = np.maximum(np.abs(yy_), np.abs(xx_)) >= lm.inner
-    if mask is not None:
-        ann &= mask[y0:y1, x0:x1] > 0
+    inside = None if mask is None else mask[y0:y1, x0:x1] > 0  # the patch's mask, once
+    if inside is not None:
+        ann &= inside
     sw = lm.s[y0:y1, x0:x1]
     ring_s = sw[ann].astype(np.float64)
     if ring_s.size < 8:
@@ -378,8 +379,8 @@ def _measure(
     # extent: connected to the peak above a fraction of its own contrast (gain-invariant)
     t = 0.3 * cp
     grow = (c > t).astype(np.uint8)
-    if mask is not None:
-        grow &= (mask[y0:y1, x0:x1] > 0).astype(np.uint8)
+    if inside is not None:
+        grow &= inside.astype(np.uint8)
     _, lab = cv2.connectedComponents(grow, connectivity=8)
     sub = lab[max(0, ly - 1) : ly + 2, max(0, lx - 1) : lx + 2]
     ids = sub[sub > 0]
@@ -393,11 +394,12 @@ def _measure(
     # glare change the score too, but in other hues
     roi = img[y0:y1, x0:x1].astype(np.float32)
     ring = ~cv2.dilate(own.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-    if mask is not None:
-        ring &= mask[y0:y1, x0:x1] > 0
+    if inside is not None:
+        ring &= inside
     if ring.sum() < 6:
         return None
-    raw = roi[own].mean(axis=0) - np.median(roi[ring], axis=0)
+    roi_ring = roi[ring]
+    raw = roi[own].mean(axis=0) - np.median(roi_ring, axis=0)
     step = raw - raw.mean()
     nstep = float(np.linalg.norm(step))
     # ink glows: it adds light in its own strongest channel; tape or a paler patch over a
@@ -410,14 +412,18 @@ def _measure(
     if nstep <= 0 or float(step @ d) / nstep < HUE_COS:
         return None
     claimed[y0:y1, x0:x1] |= own
+    # a washed-out blob is rejected before its (costly) centroid; it has claimed its pixels
+    glare = float(np.median(roi_ring.min(axis=1)))
+    if glare >= GLARE_BAD:  # washed out to near clipping: hues there are the sensor's, not ink's
+        return None
     # centroid weights: a continuous function of the score (no threshold decides which
     # pixel counts), over a disc the marker's size around the peak and the blob itself
-    yy, xx = np.mgrid[y0:y1, x0:x1]
+    yy, xx = yy_ + py, xx_ + px  # the patch's absolute pixel coordinates
     rad = lm.inner - 1
     near = (xx_**2 + yy_**2 <= rad * rad) | own
-    if mask is not None:
-        near &= mask[y0:y1, x0:x1] > 0
-    wgt = np.where(near, np.clip(c - 0.5 * t, 0, None), 0).astype(np.float64)
+    if inside is not None:
+        near &= inside
+    wgt = np.where(near, np.maximum(c - 0.5 * t, 0), 0).astype(np.float64)
     msum = float(wgt.sum())
     if msum <= 0:
         return None
@@ -426,15 +432,13 @@ def _measure(
     dx, dy = xx - cx, yy - cy
     win = _windowed_centroid(lm.s, mask, cx, cy, lm.radius, lm.inner)
     px_, py_ = win if win is not None else (cx, cy)
-    cxx = float((wgt * dx * dx).sum() / msum)
+    wdx = wgt * dx
+    cxx = float((wdx * dx).sum() / msum)
     cyy = float((wgt * dy * dy).sum() / msum)
-    cxy = float((wgt * dx * dy).sum() / msum)
+    cxy = float((wdx * dy).sum() / msum)
     tr, det = cxx + cyy, cxx * cyy - cxy * cxy
     disc = math.sqrt(max(0.0, tr * tr / 4 - det))
     l1, l2 = tr / 2 + disc, max(0.0, tr / 2 - disc)
-    glare = float(np.median(roi[ring].min(axis=1)))
-    if glare >= GLARE_BAD:  # washed out to near clipping: hues there are the sensor's, not ink's
-        return None
     conf = zv / (zv + 2 * Z_FOUND)  # 1/3 at the threshold, towards 1 with the evidence
     if limits is not None and limits.expected_area > 0:
         ratio = area / limits.expected_area
