@@ -470,7 +470,8 @@ RAMP_PX = 1.0  # the background annulus fades in and out over this many pixels
 
 def _ramp(d: np.ndarray, edge: float) -> np.ndarray:
     """0 below edge - RAMP_PX/2, 1 above edge + RAMP_PX/2, linear between."""
-    return np.clip((d - edge) / RAMP_PX + 0.5, 0.0, 1.0)
+    v = (d - edge) / RAMP_PX + 0.5
+    return np.minimum(np.maximum(v, 0.0, out=v), 1.0, out=v)  # np.clip's values, less overhead
 
 
 def _windowed_centroid(
@@ -502,42 +503,55 @@ def _windowed_centroid(
     x0, y0 = max(0, xi - half), max(0, yi - half)
     x1, y1 = min(ww, xi + half + 1), min(hh, yi + half + 1)
     sw = score[y0:y1, x0:x1].astype(np.float64)
-    inside = np.ones(sw.shape) if mask is None else (mask[y0:y1, x0:x1] > 0).astype(np.float64)
+    # without a mask every pixel is inside: multiplying by ones changes nothing, so skip it
+    inside = None if mask is None else (mask[y0:y1, x0:x1] > 0).astype(np.float64)
     xs = np.arange(x0, x1, dtype=np.float64)
     ys = np.arange(y0, y1, dtype=np.float64)
+    prod = np.empty(sw.shape)  # scratch for the window loop's per-pixel products
+    cw = np.empty(sw.shape)
     for _ in range(WINDOW_REFITS):
         # the background plane on the annulus around the current estimate
         dx, dy = xs[None, :] - x, ys[:, None] - y
         d = np.hypot(dx, dy)
-        wa = _ramp(d, r_in) * (1.0 - _ramp(d, r_out)) * inside
+        wa = _ramp(d, r_in) * (1.0 - _ramp(d, r_out))
+        if inside is not None:
+            wa *= inside
         n = float(wa.sum())
         if n < 8:
             return None
-        ex, ey = (wa * dx).sum(), (wa * dy).sum()
+        wdx, wdy, wsw = wa * dx, wa * dy, wa * sw
+        ex, ey = wdx.sum(), wdy.sum()
+        exy = (wdx * dy).sum()
         normal = np.array(
             [
                 [n, ex, ey],
-                [ex, (wa * dx * dx).sum(), (wa * dx * dy).sum()],
-                [ey, (wa * dx * dy).sum(), (wa * dy * dy).sum()],
+                [ex, (wdx * dx).sum(), exy],
+                [ey, exy, (wdy * dy).sum()],
             ]
         )
-        rhs = np.array([(wa * sw).sum(), (wa * sw * dx).sum(), (wa * sw * dy).sum()])
+        rhs = np.array([wsw.sum(), (wsw * dx).sum(), (wsw * dy).sum()])
         try:
             a, bx, by = np.linalg.solve(normal, rhs)
         except np.linalg.LinAlgError:
             return None
         # the plane in absolute coordinates, so that the window can move under it
-        c = (sw - (a - bx * x - by * y + bx * xs[None, :] + by * ys[:, None])) * inside
+        c = sw - (a - bx * x - by * y + bx * xs[None, :] + by * ys[:, None])
+        if inside is not None:
+            c *= inside
         x_prev, y_prev = x, y
         for _ in range(WINDOW_ITER):
             gx = np.exp(-0.5 * ((xs - x) / sg) ** 2)
             gy = np.exp(-0.5 * ((ys - y) / sg) ** 2)
-            cw = c
             if WINDOW_FLOOR > 0:
                 # texture and noise below a fraction of the windowed peak do not pull it
                 # (the windowed peak is continuous in the data and in the position)
-                top = float((c * gy[:, None] * gx[None, :]).max())
-                cw = np.clip(c - WINDOW_FLOOR * top, 0.0, None)
+                np.multiply(c, gy[:, None], out=prod)
+                np.multiply(prod, gx[None, :], out=prod)
+                top = float(prod.max())
+                np.subtract(c, WINDOW_FLOOR * top, out=cw)
+                np.maximum(cw, 0.0, out=cw)
+            else:
+                cw[...] = c
             cg = cw @ gx  # per row
             m = float(gy @ cg)
             if m <= 0:
