@@ -335,6 +335,18 @@ def detect_markers(
     return found[:max_markers]
 
 
+def _median0(a: np.ndarray) -> np.ndarray:
+    """np.median(a, axis=0) of finite values, bit for bit (the middle order statistics,
+    the two middle ones' float mean), without its generic machinery: it runs twice per
+    candidate blob."""
+    n = a.shape[0]
+    h = n // 2
+    if n % 2:
+        return np.partition(a, h, axis=0)[h]
+    p = np.partition(a, (h - 1, h), axis=0)
+    return (p[h - 1] + p[h]) / 2
+
+
 def _measure(
     img: np.ndarray,
     lm: LocalMaps,
@@ -357,7 +369,9 @@ def _measure(
     # marker (1.4x the radius) and its blur would be fitted as surround and lose mass
     R = lm.inner + max(2, lm.inner // 3)
     x0, y0, x1, y1 = max(0, px - R), max(0, py - R), min(ww, px + R + 1), min(hh, py + R + 1)
-    yy_, xx_ = np.mgrid[y0 - py : y1 - py, x0 - px : x1 - px]
+    shape = (y1 - y0, x1 - x0)
+    yy_ = np.broadcast_to(np.arange(y0 - py, y1 - py)[:, None], shape)  # np.mgrid's values
+    xx_ = np.broadcast_to(np.arange(x0 - px, x1 - px)[None, :], shape)
     ann = np.maximum(np.abs(yy_), np.abs(xx_)) >= lm.inner
     inside = None if mask is None else mask[y0:y1, x0:x1] > 0  # the patch's mask, once
     if inside is not None:
@@ -399,7 +413,7 @@ def _measure(
     if ring.sum() < 6:
         return None
     roi_ring = roi[ring]
-    raw = roi[own].mean(axis=0) - np.median(roi_ring, axis=0)
+    raw = roi[own].mean(axis=0) - _median0(roi_ring)
     step = raw - raw.mean()
     nstep = float(np.linalg.norm(step))
     # ink glows: it adds light in its own strongest channel; tape or a paler patch over a
@@ -413,7 +427,7 @@ def _measure(
         return None
     claimed[y0:y1, x0:x1] |= own
     # a washed-out blob is rejected before its (costly) centroid; it has claimed its pixels
-    glare = float(np.median(roi_ring.min(axis=1)))
+    glare = float(_median0(roi_ring.min(axis=1)))
     if glare >= GLARE_BAD:  # washed out to near clipping: hues there are the sensor's, not ink's
         return None
     # centroid weights: a continuous function of the score (no threshold decides which
