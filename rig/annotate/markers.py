@@ -258,12 +258,15 @@ def local_maps(
     for c in (c for c in range(3) if d[c] < 0):
         clipped |= img_bgr[..., c] >= CLIP_LEVEL
     clipped &= m > 0
+    # s is already s * m (with a mask; without one m is all ones), and m is 0 or 1, so a
+    # second product changes no bit: only a clipped spot, which changes m, needs it again
+    sm = s
     if clipped.any():
         # by a JPEG chroma block: its ringing around a clipped spot carries no ink either
         clipped = cv2.dilate(clipped.astype(np.uint8), np.ones((11, 11), np.uint8)).astype(bool)
         m = np.where(clipped, 0.0, m).astype(np.float32)
+        sm = s * m
     # annulus sums of four planes at once: the mask, f, s and s^2 (mask pixels only)
-    sm = s * m
     planes = cv2.merge([m, f * m, sm, sm * s])
     ann = _box(planes, outer) - _box(planes, inner)
     n_ann = ann[..., 0]
@@ -380,7 +383,10 @@ def _measure(
     ring_s = sw[ann].astype(np.float64)
     if ring_s.size < 8:
         return None
-    A = np.stack([np.ones(ring_s.size), xx_[ann], yy_[ann]], axis=1).astype(np.float64)
+    A = np.empty((ring_s.size, 3))  # columns 1, x, y: what np.stack built, in place
+    A[:, 0] = 1.0
+    A[:, 1] = xx_[ann]
+    A[:, 2] = yy_[ann]
     coef, *_ = np.linalg.lstsq(A, ring_s, rcond=None)
     c = (sw - (coef[0] + coef[1] * xx_ + coef[2] * yy_)).astype(np.float32)
     lx, ly = px - x0, py - y0
