@@ -1,0 +1,22 @@
+"""The blob measurement's median is np.median's, bit for bit: a speed-up must not move a label."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rig.annotate.markers import _median0
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 6, 7, 40, 41, 255, 256])
+def test_median0_equals_numpy_median_bit_for_bit(n: int) -> None:
+    rng = np.random.default_rng(n)
+    for _ in range(25):
+        # what the detector feeds it: float32 pixel values (with ties), per channel and flat
+        a = rng.integers(0, 256, (n, 3)).astype(np.float32)
+        a[rng.random((n, 3)) < 0.5] += rng.random() * 0.5
+        got, want = _median0(a), np.median(a, axis=0)
+        assert got.dtype == want.dtype
+        assert got.tobytes() == want.tobytes()
+        flat = a.min(axis=1)
+        assert float(_median0(flat)) == float(np.median(flat))
