@@ -258,12 +258,15 @@ def local_maps(
     for c in (c for c in range(3) if d[c] < 0):
         clipped |= img_bgr[..., c] >= CLIP_LEVEL
     clipped &= m > 0
+    # s is already s * m (with a mask; without one m is all ones), and m is 0 or 1, so a
+    # second product changes no bit: only a clipped spot, which changes m, needs it again
+    sm = s
     if clipped.any():
         # by a JPEG chroma block: its ringing around a clipped spot carries no ink either
         clipped = cv2.dilate(clipped.astype(np.uint8), np.ones((11, 11), np.uint8)).astype(bool)
         m = np.where(clipped, 0.0, m).astype(np.float32)
+        sm = s * m
     # annulus sums of four planes at once: the mask, f, s and s^2 (mask pixels only)
-    sm = s * m
     planes = cv2.merge([m, f * m, sm, sm * s])
     ann = _box(planes, outer) - _box(planes, inner)
     n_ann = ann[..., 0]
@@ -335,6 +338,18 @@ def detect_markers(
     return found[:max_markers]
 
 
+def _median0(a: np.ndarray) -> np.ndarray:
+    """np.median(a, axis=0) of finite values, bit for bit (the middle order statistics,
+    the two middle ones' float mean), without its generic machinery: it runs twice per
+    candidate blob."""
+    n = a.shape[0]
+    h = n // 2
+    if n % 2:
+        return np.partition(a, h, axis=0)[h]
+    p = np.partition(a, (h - 1, h), axis=0)
+    return (p[h - 1] + p[h]) / 2
+
+
 def _measure(
     img: np.ndarray,
     lm: LocalMaps,
@@ -357,15 +372,21 @@ def _measure(
     # marker (1.4x the radius) and its blur would be fitted as surround and lose mass
     R = lm.inner + max(2, lm.inner // 3)
     x0, y0, x1, y1 = max(0, px - R), max(0, py - R), min(ww, px + R + 1), min(hh, py + R + 1)
-    yy_, xx_ = np.mgrid[y0 - py : y1 - py, x0 - px : x1 - px]
+    shape = (y1 - y0, x1 - x0)
+    yy_ = np.broadcast_to(np.arange(y0 - py, y1 - py)[:, None], shape)  # np.mgrid's values
+    xx_ = np.broadcast_to(np.arange(x0 - px, x1 - px)[None, :], shape)
     ann = np.maximum(np.abs(yy_), np.abs(xx_)) >= lm.inner
-    if mask is not None:
-        ann &= mask[y0:y1, x0:x1] > 0
+    inside = None if mask is None else mask[y0:y1, x0:x1] > 0  # the patch's mask, once
+    if inside is not None:
+        ann &= inside
     sw = lm.s[y0:y1, x0:x1]
     ring_s = sw[ann].astype(np.float64)
     if ring_s.size < 8:
         return None
-    A = np.stack([np.ones(ring_s.size), xx_[ann], yy_[ann]], axis=1).astype(np.float64)
+    A = np.empty((ring_s.size, 3))  # columns 1, x, y: what np.stack built, in place
+    A[:, 0] = 1.0
+    A[:, 1] = xx_[ann]
+    A[:, 2] = yy_[ann]
     coef, *_ = np.linalg.lstsq(A, ring_s, rcond=None)
     c = (sw - (coef[0] + coef[1] * xx_ + coef[2] * yy_)).astype(np.float32)
     lx, ly = px - x0, py - y0
@@ -378,8 +399,8 @@ def _measure(
     # extent: connected to the peak above a fraction of its own contrast (gain-invariant)
     t = 0.3 * cp
     grow = (c > t).astype(np.uint8)
-    if mask is not None:
-        grow &= (mask[y0:y1, x0:x1] > 0).astype(np.uint8)
+    if inside is not None:
+        grow &= inside.astype(np.uint8)
     _, lab = cv2.connectedComponents(grow, connectivity=8)
     sub = lab[max(0, ly - 1) : ly + 2, max(0, lx - 1) : lx + 2]
     ids = sub[sub > 0]
@@ -393,11 +414,12 @@ def _measure(
     # glare change the score too, but in other hues
     roi = img[y0:y1, x0:x1].astype(np.float32)
     ring = ~cv2.dilate(own.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-    if mask is not None:
-        ring &= mask[y0:y1, x0:x1] > 0
+    if inside is not None:
+        ring &= inside
     if ring.sum() < 6:
         return None
-    raw = roi[own].mean(axis=0) - np.median(roi[ring], axis=0)
+    roi_ring = roi[ring]
+    raw = roi[own].mean(axis=0) - _median0(roi_ring)
     step = raw - raw.mean()
     nstep = float(np.linalg.norm(step))
     # ink glows: it adds light in its own strongest channel; tape or a paler patch over a
@@ -410,14 +432,18 @@ def _measure(
     if nstep <= 0 or float(step @ d) / nstep < HUE_COS:
         return None
     claimed[y0:y1, x0:x1] |= own
+    # a washed-out blob is rejected before its (costly) centroid; it has claimed its pixels
+    glare = float(_median0(roi_ring.min(axis=1)))
+    if glare >= GLARE_BAD:  # washed out to near clipping: hues there are the sensor's, not ink's
+        return None
     # centroid weights: a continuous function of the score (no threshold decides which
     # pixel counts), over a disc the marker's size around the peak and the blob itself
-    yy, xx = np.mgrid[y0:y1, x0:x1]
+    yy, xx = yy_ + py, xx_ + px  # the patch's absolute pixel coordinates
     rad = lm.inner - 1
     near = (xx_**2 + yy_**2 <= rad * rad) | own
-    if mask is not None:
-        near &= mask[y0:y1, x0:x1] > 0
-    wgt = np.where(near, np.clip(c - 0.5 * t, 0, None), 0).astype(np.float64)
+    if inside is not None:
+        near &= inside
+    wgt = np.where(near, np.maximum(c - 0.5 * t, 0), 0).astype(np.float64)
     msum = float(wgt.sum())
     if msum <= 0:
         return None
@@ -426,15 +452,13 @@ def _measure(
     dx, dy = xx - cx, yy - cy
     win = _windowed_centroid(lm.s, mask, cx, cy, lm.radius, lm.inner)
     px_, py_ = win if win is not None else (cx, cy)
-    cxx = float((wgt * dx * dx).sum() / msum)
+    wdx = wgt * dx
+    cxx = float((wdx * dx).sum() / msum)
     cyy = float((wgt * dy * dy).sum() / msum)
-    cxy = float((wgt * dx * dy).sum() / msum)
+    cxy = float((wdx * dy).sum() / msum)
     tr, det = cxx + cyy, cxx * cyy - cxy * cxy
     disc = math.sqrt(max(0.0, tr * tr / 4 - det))
     l1, l2 = tr / 2 + disc, max(0.0, tr / 2 - disc)
-    glare = float(np.median(roi[ring].min(axis=1)))
-    if glare >= GLARE_BAD:  # washed out to near clipping: hues there are the sensor's, not ink's
-        return None
     conf = zv / (zv + 2 * Z_FOUND)  # 1/3 at the threshold, towards 1 with the evidence
     if limits is not None and limits.expected_area > 0:
         ratio = area / limits.expected_area
@@ -466,7 +490,8 @@ RAMP_PX = 1.0  # the background annulus fades in and out over this many pixels
 
 def _ramp(d: np.ndarray, edge: float) -> np.ndarray:
     """0 below edge - RAMP_PX/2, 1 above edge + RAMP_PX/2, linear between."""
-    return np.clip((d - edge) / RAMP_PX + 0.5, 0.0, 1.0)
+    v = (d - edge) / RAMP_PX + 0.5
+    return np.minimum(np.maximum(v, 0.0, out=v), 1.0, out=v)  # np.clip's values, less overhead
 
 
 def _windowed_centroid(
@@ -498,42 +523,55 @@ def _windowed_centroid(
     x0, y0 = max(0, xi - half), max(0, yi - half)
     x1, y1 = min(ww, xi + half + 1), min(hh, yi + half + 1)
     sw = score[y0:y1, x0:x1].astype(np.float64)
-    inside = np.ones(sw.shape) if mask is None else (mask[y0:y1, x0:x1] > 0).astype(np.float64)
+    # without a mask every pixel is inside: multiplying by ones changes nothing, so skip it
+    inside = None if mask is None else (mask[y0:y1, x0:x1] > 0).astype(np.float64)
     xs = np.arange(x0, x1, dtype=np.float64)
     ys = np.arange(y0, y1, dtype=np.float64)
+    prod = np.empty(sw.shape)  # scratch for the window loop's per-pixel products
+    cw = np.empty(sw.shape)
     for _ in range(WINDOW_REFITS):
         # the background plane on the annulus around the current estimate
         dx, dy = xs[None, :] - x, ys[:, None] - y
         d = np.hypot(dx, dy)
-        wa = _ramp(d, r_in) * (1.0 - _ramp(d, r_out)) * inside
+        wa = _ramp(d, r_in) * (1.0 - _ramp(d, r_out))
+        if inside is not None:
+            wa *= inside
         n = float(wa.sum())
         if n < 8:
             return None
-        ex, ey = (wa * dx).sum(), (wa * dy).sum()
+        wdx, wdy, wsw = wa * dx, wa * dy, wa * sw
+        ex, ey = wdx.sum(), wdy.sum()
+        exy = (wdx * dy).sum()
         normal = np.array(
             [
                 [n, ex, ey],
-                [ex, (wa * dx * dx).sum(), (wa * dx * dy).sum()],
-                [ey, (wa * dx * dy).sum(), (wa * dy * dy).sum()],
+                [ex, (wdx * dx).sum(), exy],
+                [ey, exy, (wdy * dy).sum()],
             ]
         )
-        rhs = np.array([(wa * sw).sum(), (wa * sw * dx).sum(), (wa * sw * dy).sum()])
+        rhs = np.array([wsw.sum(), (wsw * dx).sum(), (wsw * dy).sum()])
         try:
             a, bx, by = np.linalg.solve(normal, rhs)
         except np.linalg.LinAlgError:
             return None
         # the plane in absolute coordinates, so that the window can move under it
-        c = (sw - (a - bx * x - by * y + bx * xs[None, :] + by * ys[:, None])) * inside
+        c = sw - (a - bx * x - by * y + bx * xs[None, :] + by * ys[:, None])
+        if inside is not None:
+            c *= inside
         x_prev, y_prev = x, y
         for _ in range(WINDOW_ITER):
             gx = np.exp(-0.5 * ((xs - x) / sg) ** 2)
             gy = np.exp(-0.5 * ((ys - y) / sg) ** 2)
-            cw = c
             if WINDOW_FLOOR > 0:
                 # texture and noise below a fraction of the windowed peak do not pull it
                 # (the windowed peak is continuous in the data and in the position)
-                top = float((c * gy[:, None] * gx[None, :]).max())
-                cw = np.clip(c - WINDOW_FLOOR * top, 0.0, None)
+                np.multiply(c, gy[:, None], out=prod)
+                np.multiply(prod, gx[None, :], out=prod)
+                top = float(prod.max())
+                np.subtract(c, WINDOW_FLOOR * top, out=cw)
+                np.maximum(cw, 0.0, out=cw)
+            else:
+                cw[...] = c
             cg = cw @ gx  # per row
             m = float(gy @ cg)
             if m <= 0:
