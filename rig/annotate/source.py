@@ -321,9 +321,12 @@ def _track_fix(d: dict[str, Any]) -> tuple[float, float, float] | None:
     c, r = d.get("centre_px"), d.get("radius_px")
     if not d.get("found") or not isinstance(c, list) or len(c) != 2:
         return None
-    if not all(isinstance(v, int | float) for v in (*c, r)):
+    x, y = c
+    if not (isinstance(x, int | float) and isinstance(y, int | float)):
         return None
-    return float(c[0]), float(c[1]), float(r)
+    if not isinstance(r, int | float):
+        return None
+    return float(x), float(y), float(r)
 
 
 def parse_catalog_names(meta: dict[str, dict[str, str]]) -> dict[int, str]:
