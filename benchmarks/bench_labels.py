@@ -335,6 +335,25 @@ def nearest(found: list[Any], x: float, y: float, tol: float = 1.0) -> Any:
     return ok[0] if ok else None
 
 
+def _false_markers(surface: str, n: int, rng: np.random.Generator) -> int:
+    """Markers found on n random crops of SURFACE without one (bare or taped ink)."""
+    false = 0
+    for _ in range(n):
+        b = Crop(
+            surface=surface,
+            pick=int(rng.integers(0, 50)),
+            radius=float(rng.uniform(2.0, 4.5)),
+            tape=bool(rng.integers(0, 2)),
+            marker=False,
+            noise=float(rng.choice([0.0, 1.0, 4.0])),
+            glare=float(rng.choice([0.0, 120.0, 250.0])),
+            haze=float(rng.choice([0.0, 0.4])),
+            jpeg=int(rng.choice([0, 60, 75, 95])),
+        )
+        false += bool(detect_markers(render(b)[0], GREEN, crop_limits(b.radius)))
+    return false
+
+
 def crops(n: int) -> None:
     """Properties 1 and 3 of issue 8 on real-photo crops (tests/photorig/crops.py), by
     surface: recall of markers 4-9 px across at 5-6x and 8-12x the local noise (noise
@@ -379,36 +398,10 @@ def crops(n: int) -> None:
             f"{surface:10s} {hits[5][0] / hits[5][1]:7.3f} {hits[8][0] / hits[8][1]:7.3f}",
             end=" ",
         )
-        false = 0
-        for _ in range(n):
-            b = Crop(
-                surface=surface,
-                pick=int(rng.integers(0, 50)),
-                radius=float(rng.uniform(2.0, 4.5)),
-                tape=bool(rng.integers(0, 2)),
-                marker=False,
-                noise=float(rng.choice([0.0, 1.0, 4.0])),
-                glare=float(rng.choice([0.0, 120.0, 250.0])),
-                haze=float(rng.choice([0.0, 0.4])),
-                jpeg=int(rng.choice([0, 60, 75, 95])),
-            )
-            false += bool(detect_markers(render(b)[0], GREEN, crop_limits(b.radius)))
+        false = _false_markers(surface, n, rng)
         print(f"{false:>4d}/{n:<4d}")
     for bg in (s for s in SURFACES if s not in CROP_DISHES):
-        false = 0
-        for _ in range(n):
-            b = Crop(
-                surface=bg,
-                pick=int(rng.integers(0, 50)),
-                radius=float(rng.uniform(2.0, 4.5)),
-                tape=bool(rng.integers(0, 2)),
-                marker=False,
-                noise=float(rng.choice([0.0, 1.0, 4.0])),
-                glare=float(rng.choice([0.0, 120.0, 250.0])),
-                haze=float(rng.choice([0.0, 0.4])),
-                jpeg=int(rng.choice([0, 60, 75, 95])),
-            )
-            false += bool(detect_markers(render(b)[0], GREEN, crop_limits(b.radius)))
+        false = _false_markers(bg, n, rng)
         print(f"{bg:10s} {'-':>7s} {'-':>7s} {false:>4d}/{n:<4d}")
     a = np.array(shifts)
     print(
