@@ -27,6 +27,19 @@ platform frame:
 - **gating**: a fix farther from the estimate than its uncertainty allows
   (Mahalanobis distance² > `gate`) is rejected and counted, so a tracker that
   locks onto clutter for a frame cannot drag the pose.
+- **re-anchoring**: a gate alone trusts the estimate forever, so a robot that is
+  not where odometry assumes (put down elsewhere, moved by hand or by an earlier
+  sweep, turned) would have every fix rejected and the pose run on odometry for
+  the whole sweep. Rejected fixes are therefore kept (rig.track.anchor): when the
+  last `reanchor_fixes` consecutive ones (`anchor_fixes` before any fix has been
+  accepted: the start pose is only a hand placement) agree with each other, that
+  is, the odometry track over their times maps onto them by one rotation and
+  translation within `consistent_mm` rms, that rigid motion is applied to the pose
+  and its history (the heading turned by the rotation, when the track is long
+  enough to show it) and the uncertainty is reset to what the fit supports. An
+  isolated wrong fix, a burst shorter than that, or clutter that stays put while
+  the odometry moves, does not agree and stays rejected; an accepted fix clears
+  what was kept.
 """
 
 from __future__ import annotations
@@ -39,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rig.robots.kinematics import Pose, integrate
+from rig.track.anchor import Anchor, Disagreement
 
 
 @dataclass(frozen=True)
@@ -51,6 +65,12 @@ class FilterConfig:
     fix_sd_mm: float = 1.0  # 1σ camera fix at full confidence
     gate: float = 25.0  # Mahalanobis distance² beyond which a fix is rejected
     history_s: float = 1.0
+    # re-anchoring on consistently rejected fixes (module docstring)
+    anchor_fixes: int = 3  # before any fix was accepted
+    reanchor_fixes: int = 8  # after: ~0.5 s of white frames at 30 fps
+    consistent_mm: float = 3.0  # rms of their rigid fit to the odometry track
+    anchor_confidence: float = 0.6  # weaker rejected fixes neither count nor break a run
+    turn_span_mm: float = 4.0  # rms spread of the track below which heading is kept
 
 
 @dataclass(frozen=True)
@@ -61,6 +81,7 @@ class FusedPose:
     sd_heading_deg: float
     fixes: int  # camera fixes accepted so far
     rejected: int  # camera fixes rejected by the gate so far
+    reanchored: int = 0  # times consistently rejected fixes moved the pose to them
 
 
 class PoseFilter:
@@ -80,6 +101,8 @@ class PoseFilter:
         )
         self.fixes = 0
         self.rejected = 0
+        self.reanchored = 0
+        self.disagreement = Disagreement()
         self._wheels: tuple[float, float] | None = None
         self._t: float | None = None
         self._times: deque[float] = deque()
@@ -128,6 +151,7 @@ class PoseFilter:
         """The odometry counters restart (a new link): keep the pose, forget the last
         wheel reading, and widen the pose's uncertainty by a hand placement's."""
         self._wheels = None
+        self.disagreement.clear()
         c = self.cfg
         self.P[0, 0] += c.start_sd_mm**2
         self.P[1, 1] += c.start_sd_mm**2
@@ -145,8 +169,11 @@ class PoseFilter:
         s = h @ self.P @ h.T + np.eye(2) * sd * sd
         d2 = float(innov @ np.linalg.solve(s, innov))
         if d2 > self.cfg.gate:
+            if self._disagree(t_fix, then, (x_mm, y_mm), confidence):
+                return True
             self.rejected += 1
             return False
+        self.disagreement.clear()
         k = self.P @ h.T @ np.linalg.inv(s)
         dx = k @ innov
         self.x = self.x + dx
@@ -154,6 +181,42 @@ class PoseFilter:
         self._xy = deque((a + dx[0], b + dx[1]) for a, b in self._xy)
         self.fixes += 1
         return True
+
+    def _disagree(
+        self,
+        t_fix: float,
+        then: tuple[float, float],
+        fix: tuple[float, float],
+        confidence: float,
+    ) -> bool:
+        """A gated-out fix: kept, and the pose re-anchored on it and the ones before
+        it if they agree (module docstring). True when it re-anchored."""
+        c = self.cfg
+        if confidence < c.anchor_confidence:
+            return False
+        n = c.reanchor_fixes if self.fixes or self.reanchored else c.anchor_fixes
+        self.disagreement.add(t_fix, then, fix, n)
+        a = self.disagreement.fit(n, c.consistent_mm, c.turn_span_mm)
+        if a is None:
+            return False
+        self._reanchor(a)
+        return True
+
+    def _reanchor(self, a: Anchor) -> None:
+        c = self.cfg
+        self.x[0], self.x[1] = a.apply(float(self.x[0]), float(self.x[1]))
+        self.x[2] = self.x[2] + a.heading_change_rad
+        self._xy = deque(a.apply(x, y) for x, y in self._xy)
+        pos_sd = max(c.fix_sd_mm, a.rms_mm) * 2
+        head_sd = a.heading_sd_rad if a.heading_sd_rad is not None else math.pi / 6
+        p = np.zeros((5, 5))
+        p[0, 0] = p[1, 1] = pos_sd**2
+        p[2, 2] = max(head_sd, math.radians(c.start_sd_deg) / 5) ** 2
+        p[3:, 3:] = self.P[3:, 3:]
+        self.P = p
+        self.reanchored += 1
+        self.fixes += 1
+        self.disagreement.clear()
 
     # --- what planning uses -----------------------------------------------------------------
 
@@ -170,6 +233,7 @@ class PoseFilter:
             math.degrees(float(sd[2])),
             self.fixes,
             self.rejected,
+            self.reanchored,
         )
 
     def _remember(self, t: float) -> None:

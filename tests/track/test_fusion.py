@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from rig.config import load_config
 from rig.devices import Light
@@ -101,3 +102,84 @@ def test_rebase_keeps_the_pose_when_the_counters_restart_and_lets_fixes_re_ancho
     assert math.dist((filt.pose.x_mm, filt.pose.y_mm), (before.x_mm, before.y_mm)) < 6
     # the robot may have coasted while its link was down: a fix 15 mm away is taken
     assert filt.update(11.1, filt.pose.x_mm + 15.0, filt.pose.y_mm, 1.0)
+
+
+def _path(filt: PoseFilter, truth: Pose, steps: int, rng, outliers=(), t0: float = 0.0):
+    """Drive `truth` along a gentle curve, feeding the filter the wheels' travel and a
+    fix of the true position every other step (except at `outliers`, where the fix
+    is 40 mm off); returns the fix results, the final truth and the errors."""
+    left = right = 0.0
+    filt.predict(t0, left, right)
+    used, errs = [], []
+    for k in range(steps):
+        t = t0 + (k + 1) / 30
+        dl, dr = (64.0 / 30, 60.0 / 30) if (k // 60) % 2 else (60.0 / 30, 64.0 / 30)
+        truth = integrate(truth, dl, dr, 53.0)
+        left, right = left + dl, right + dr
+        filt.predict(t, left, right)
+        if k % 2 == 0:
+            fx, fy = truth.x_mm + rng.normal(0, 0.5), truth.y_mm + rng.normal(0, 0.5)
+            if k in outliers:
+                fx, fy = fx + 40.0, fy - 25.0
+            used.append(filt.update(t, fx, fy, 0.95))
+        errs.append(math.hypot(filt.pose.x_mm - truth.x_mm, filt.pose.y_mm - truth.y_mm))
+    return used, truth, np.array(errs)
+
+
+def _heading_error(filt: PoseFilter, truth: Pose) -> float:
+    return abs(math.remainder(filt.pose.heading_rad - truth.heading_rad, 2 * math.pi))
+
+
+@pytest.mark.parametrize(
+    "offset,turn_deg",
+    [
+        ((60.0, 0.0), 0.0),
+        ((-45.0, 70.0), 0.0),
+        ((60.0, -40.0), 35.0),
+        ((0.0, 0.0), 170.0),
+        ((5.0, 0.0), -90.0),
+    ],
+)
+def test_a_robot_not_where_odometry_assumes_is_re_anchored_by_consistent_fixes(offset, turn_deg):
+    """Placed elsewhere and turned (a previous sweep left it there): the fixes agree
+    with each other, not with the start pose, and the pose moves to them."""
+    rng = np.random.default_rng(4)
+    truth = Pose(offset[0], offset[1], math.radians(turn_deg))
+    filt = PoseFilter(Pose(0, 0, 0), 53.0)
+    used, truth, errs = _path(filt, truth, 600, rng)
+    assert filt.estimate().reanchored >= 1
+    assert sum(used) >= len(used) - 12  # a few at the start, until they agree
+    assert errs[-300:].max() < 2.0 and errs[-1] < 1.0
+    assert _heading_error(filt, truth) < math.radians(1.5)
+
+
+def test_an_isolated_wrong_fix_is_still_rejected():
+    rng = np.random.default_rng(5)
+    filt = PoseFilter(Pose(0, 0, 0), 53.0)
+    outliers = {200, 300, 302, 304}  # one alone, then a burst of three that agree
+    used, _, errs = _path(filt, Pose(0, 0, 0), 400, rng, outliers)
+    for k in outliers:
+        assert used[k // 2] is False
+    assert filt.estimate().reanchored == 0 and filt.estimate().rejected == len(outliers)
+    assert errs.max() < 2.0  # the pose never followed them
+
+
+def test_clutter_that_stays_put_while_the_robot_drives_is_never_anchored_on():
+    """The tracker locked onto something still (a cup on the cloth) for a second and
+    a half: its fixes agree with each other but not with any rigid motion of the
+    track odometry drove, so they stay rejected."""
+    rng = np.random.default_rng(6)
+    filt = PoseFilter(Pose(0, 0, 0), 53.0)
+    _path(filt, Pose(0, 0, 0), 100, rng)
+    before = filt.estimate()
+    left = right = 0.0
+    filt.rebase()  # (reuse _path's counters from zero: the jump is not motion)
+    filt.predict(10.0, left, right)
+    filt.P[:2, :2] = np.eye(2) * 0.25  # settled
+    for k in range(45):
+        left, right = left + 2.0, right + 2.0
+        filt.predict(10.0 + (k + 1) / 30, left, right)
+        if k % 2 == 0:
+            assert not filt.update(10.0 + (k + 1) / 30, 150.0 + rng.normal(0, 0.3), 90.0, 0.95)
+    assert filt.estimate().reanchored == 0
+    assert filt.estimate().rejected - before.rejected == 23

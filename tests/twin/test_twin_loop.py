@@ -16,6 +16,7 @@ import statistics
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -134,6 +135,19 @@ def test_wheel_commands_move_the_dish_as_kinematics_and_intrinsics_say(twin):
     assert abs(dv) < 0.5
 
 
+def _park(guide, timeout_s: float = 20.0) -> None:
+    """Back at the bottom, and there before the port closes: closing holds the
+    carriage where it is, and the next connection (a reset: the emulated GRBL, like
+    the real one without homing, counts from wherever the carriage stands) would
+    take that for z = 0, so every later test's camera would be higher than its
+    driver believes (a 100 mm error scales every camera fix by a quarter)."""
+    guide.move_to(0.0)
+    deadline = time.monotonic() + timeout_s
+    while abs(guide.state().z_mm) > 0.01 or guide.state().status != "Idle":
+        assert time.monotonic() < deadline, guide.state()
+        time.sleep(0.05)
+
+
 def test_the_guide_sets_the_camera_height_and_so_the_apparent_radius(twin):
     camera, guide = twin.open("camera"), twin.open("guide")
     radii, heights = [], []
@@ -151,7 +165,7 @@ def test_the_guide_sets_the_camera_height_and_so_the_apparent_radius(twin):
             radii.append(_radius_px(truth))
             heights.append(truth["camera_height_mm"])
     finally:
-        guide.move_to(0.0)
+        _park(guide)
         guide.close()
         camera.close()
     R = twin.dish.diameter_mm / 2
@@ -242,6 +256,95 @@ def test_a_real_time_sweep_tracks_the_dish_where_the_emulated_robot_put_it(twin,
     # ...and the dish it found was moving: the sweep drove the emulated robot
     (x0, y0), (x1, y1) = moved[0], moved[-1]
     assert ((x1 - x0) ** 2 + (y1 - y0) ** 2) ** 0.5 > 5.0
+
+
+def _truth_of_camera(truth: dict[float, dict], frame_ts: list[float]) -> list[dict]:
+    """The truth lines of the camera that delivered these frames, in time order."""
+    cams = {truth[t]["camera"] for t in frame_ts if t in truth}
+    assert len(cams) == 1, "every recorded frame has its truth line, from one camera"
+    cam = cams.pop()
+    return sorted((d for d in truth.values() if d["camera"] == cam), key=lambda d: d["t"])
+
+
+def test_a_sweep_that_starts_where_odometry_does_not_assume_re_anchors_on_the_camera(tmp_path):
+    """The robot was moved and turned before the sweep (by hand, or by an earlier
+    sweep: the world keeps it where it was left), so the sweep's odometry starts
+    from the wrong corner and heading. The camera fixes agree with each other, not
+    with that start: the pose filter moves to them, uses the fixes from then on, and
+    the fused pose follows the twin's truth; the sweep's coverage, counted by the
+    fused pose, is the coverage the truth gives."""
+    from rig.coverage import PoseSample, SweepEstimate, spec_from_config
+
+    t = Twin(tmp_path)
+    try:
+        robot = t.open("robot")
+        try:
+            for left, right, n in ((60.0, 60.0, 12), (-40.0, 40.0, 6)):  # forward, then turn
+                for _ in range(n):
+                    robot.set_wheel_speeds(left, right)
+                    time.sleep(0.1)
+            robot.stop()
+            time.sleep(0.3)
+        finally:
+            robot.close()
+        s0 = t.state()
+        assert s0.x_mm > -140 and abs(s0.heading_deg) > 20  # the corner is (-165, -75), 0°
+        rig = open_real_rig(t.cfg, t.robot, use_tilt=True)
+        out = tmp_path / "moved.mcap"
+        try:
+            run_sweep(rig, t.cfg, t.dish, t.robot, out, seconds=4.0)
+        finally:
+            problems = rig.close()
+        assert problems == []
+        r = SessionReader(out)
+        frames = [m.data for m in r.records([ch.FRAME])]
+        truth = _truth_of_camera(_read_truth(t.truth), [f["t"] for f in frames])
+    finally:
+        t.close()
+    tracks = [m.data for m in r.records([ch.TRACK]) if m.data["found"]]
+    used = [d["used"] for d in tracks]
+    assert len(used) >= 10
+    first = used.index(True)
+    assert first <= 8, f"the first {first} fixes rejected: no anchor on consistent fixes"
+    assert sum(used[first:]) >= len(used[first:]) - 2, used  # ...and used from then on
+    # the fused pose against the truth of the world at the same rig time (the
+    # state's own time: mid-exposure plus however late the sensor sampled it)
+    span = (frames[0]["exposure_s"] + frames[0]["readout_s"]) / 2
+    tt = [d["t"] + span + d["sampled_late_s"] for d in truth]
+    tx = [d["dish_xy_mm"][0] for d in truth]
+    ty = [d["dish_xy_mm"][1] for d in truth]
+    settled = tracks[first]["t"] + 0.5
+    errors = [
+        math.hypot(f["x_mm"] - np.interp(f["t"], tt, tx), f["y_mm"] - np.interp(f["t"], tt, ty))
+        for f in (m.data for m in r.records([ch.FUSED]))
+        if settled <= f["t"] <= tt[-1]
+    ]
+    assert len(errors) >= 30
+    assert max(errors) < 5.0, max(errors)
+    # coverage as the sweep counts it (its fused pose, rig inspect's figure) against
+    # the same count from the truth of each recorded frame
+    spec = spec_from_config(t.cfg, t.dish, t.robot.kind, True)
+    by_t = {d["t"]: d for d in truth}
+    fused = [(m.data["t"], m.data) for m in r.records([ch.FUSED])]
+    sweep_est, truth_est = SweepEstimate(spec), SweepEstimate(spec)
+    for f in frames:
+        d = by_t[f["t"]]
+        fz = max((x for x in fused if x[0] <= f["t"] + span), key=lambda x: x[0], default=fused[0])[
+            1
+        ]
+        tilt = (d["tilt_deg"], d["tilt_direction_deg"])
+        h = d["camera_height_mm"]
+        hd = math.radians(d["heading_deg"])
+        x, y = d["dish_xy_mm"]
+        truth_est.frame(f["light"], PoseSample(x, y, hd, h, *tilt))
+        fx, fy = fz["x_mm"], fz["y_mm"]
+        sweep_est.frame(f["light"], PoseSample(fx, fy, math.radians(fz["heading_deg"]), h, *tilt))
+    a, b = sweep_est.count, truth_est.count
+    assert b.n >= 20
+    agree = int(np.minimum(a.counts, b.counts).sum())
+    assert agree >= 0.8 * b.n, (agree, b.n)  # the same bins, up to a cell edge here and there
+    assert abs(a.figures().view - b.figures().view) <= 0.05
+    assert a.figures().path == pytest.approx(b.figures().path, abs=0.05)
 
 
 def test_separate_emulator_processes_move_the_same_world(tmp_path):
