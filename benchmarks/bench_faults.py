@@ -55,8 +55,7 @@ def _frames(o: Outcome) -> str:
     before = [f["seq"] for f in o.frames if f["t"] < o.t_fault - margin]
     if not before:
         return "none"
-    missing = before[-1] - before[0] + 1 - len(before) - o.skipped_before(o.t_fault - margin)
-    return f"{len(before)} ({missing} unaccounted)"
+    return f"{len(before)} ({o.unaccounted_before(o.t_fault - margin)} unaccounted)"
 
 
 def main() -> None:

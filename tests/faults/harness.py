@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -239,6 +240,49 @@ def events_of(out: Path) -> list[dict[str, Any]]:
     return [m.data for m in SessionReader(out).records([ch.EVENT])]
 
 
+def stream_of(out: Path) -> list[tuple[str, dict[str, Any]]]:
+    """Frame records and events in file order (the order the sweep wrote them)."""
+    try:
+        return [(m.topic, m.data) for m in SessionReader(out).records([ch.FRAME, ch.EVENT])]
+    except Exception:
+        return []
+
+
+NOT_RECORDED = re.compile(r"(\d+) frames not recorded")
+
+
+def skipped_in_span(stream: list[tuple[str, dict[str, Any]]], before_t: float) -> int:
+    """Frames the sweep reported not recording (each `resume` event's count, for
+    outages resumed before `before_t`) that lie inside the seq span of the frames
+    recorded before `before_t`. An outage that began before any frame was recorded
+    (a device stale from the sweep's first frame) skipped frames before the first
+    recorded one: the span starts after them, so they are not missing from it and
+    must not be subtracted again."""
+    n = 0
+    recorded = False  # a frame was recorded before the outage now open began
+    counts = False
+    for topic, d in stream:
+        if topic == ch.FRAME:
+            recorded = True
+        elif d["kind"] == "outage":
+            counts = recorded
+        elif d["kind"] == "resume" and d["t"] < before_t and counts:
+            m = NOT_RECORDED.search(d["message"])
+            if m is None:
+                raise AssertionError(f"a resume event without its count: {d['message']!r}")
+            n += int(m.group(1))
+    return n
+
+
+def unaccounted(stream: list[tuple[str, dict[str, Any]]], before_t: float) -> int:
+    """Frames missing from the seq span of those recorded before `before_t` that the
+    sweep's own events do not account for (0 when nothing was lost silently)."""
+    seqs = [d["seq"] for topic, d in stream if topic == ch.FRAME and d["t"] < before_t]
+    if not seqs:
+        return 0
+    return seqs[-1] - seqs[0] + 1 - len(seqs) - skipped_in_span(stream, before_t)
+
+
 def robot_moving(log: Path) -> bool:
     lines = log.read_text().splitlines() if log.exists() else []
     if not lines:
@@ -281,17 +325,19 @@ class Outcome:
     events: list[dict[str, Any]]
     frames: list[dict[str, Any]]
     guardian: list[dict[str, Any]]
+    stream: list[tuple[str, dict[str, Any]]] = field(default_factory=list)  # frames + events
 
     def kinds(self) -> list[str]:
         return [e["kind"] for e in self.events]
 
     def skipped_before(self, t: float) -> int:
-        """Frames the sweep reported not recording (outages resumed before t)."""
-        n = 0
-        for e in self.events:
-            if e["kind"] == "resume" and e["t"] < t:
-                n += int(e["message"].split("; ")[-2].split("(")[-1].split()[0])
-        return n
+        """Frames the sweep reported not recording between its first recorded frame
+        and t (rig.sweep.outage): see `skipped_in_span`."""
+        return skipped_in_span(self.stream, t)
+
+    def unaccounted_before(self, t: float) -> int:
+        """Frames missing from the seq span recorded before t that no event explains."""
+        return unaccounted(self.stream, t)
 
 
 SWEEP_FAULTS = ("kill9", "hup", "term2")
@@ -360,4 +406,5 @@ def run_scenario(
         events_of(out) if out.exists() else [],
         frames_of(out),
         guardian,
+        stream_of(out) if out.exists() else [],
     )

@@ -32,9 +32,7 @@ def _frames_before_fault_present(o: Outcome, margin_s: float = 0.0) -> None:
     sweep itself reported not recording (outage resume events say how many)."""
     before = [f for f in o.frames if f["t"] < o.t_fault - margin_s]
     assert before, "no frame recorded before the fault"
-    seqs = [f["seq"] for f in before]
-    expected = seqs[-1] - seqs[0] + 1
-    assert len(seqs) == expected - o.skipped_before(o.t_fault - margin_s), seqs
+    assert o.unaccounted_before(o.t_fault - margin_s) == 0, [f["seq"] for f in before]
 
 
 @pytest.mark.parametrize("kind", ["epuck2", "khepera4"])
