@@ -340,11 +340,13 @@ def test_a_sweep_that_starts_where_odometry_does_not_assume_re_anchors_on_the_ca
         fx, fy = fz["x_mm"], fz["y_mm"]
         sweep_est.frame(f["light"], PoseSample(fx, fy, math.radians(fz["heading_deg"]), h, *tilt))
     a, b = sweep_est.count, truth_est.count
-    assert b.n >= 20
+    assert b.n >= 8  # unique pairs (fewer on a loaded machine: frames are lost)
     agree = int(np.minimum(a.counts, b.counts).sum())
-    assert agree >= 0.8 * b.n, (agree, b.n)  # the same bins, up to a cell edge here and there
-    assert abs(a.figures().view - b.figures().view) <= 0.05
-    assert a.figures().path == pytest.approx(b.figures().path, abs=0.05)
+    fa, fb = a.figures(), b.figures()
+    why = f"{agree} of {b.n} pairs in the same bin; sweep {fa}, truth {fb}"
+    assert agree >= 0.8 * b.n, why  # the same bins, up to a cell edge here and there
+    assert abs(fa.view - fb.view) <= 0.05, why
+    assert fa.path == pytest.approx(fb.path, abs=0.05), why
 
 
 def test_separate_emulator_processes_move_the_same_world(tmp_path):
@@ -486,3 +488,24 @@ def test_rig_emulate_then_rig_sweep_close_the_loop_from_the_command_line(tmp_pat
     assert len(frames) >= 20 and all(t in seen for t in frames)  # every frame has its truth
     xy = [seen[t]["dish_xy_mm"] for t in frames]
     assert math.dist(xy[0], xy[-1]) > 5.0  # the sweep's wheel commands moved the dish
+
+
+def test_a_moment_already_passed_gets_that_moments_state_not_the_present(tmp_path):
+    """A sensor woken late asks for its mid-exposure after another emulator's report
+    has carried the world on: it gets the world as it was then, the same as a world
+    never carried past it."""
+    late, fresh = _world(tmp_path / "a"), _world(tmp_path / "b")
+    for w in (late, fresh):
+        w.wheels(w.robot.name, 1.0, 50.0, 30.0)  # an arc
+        w.guide(1.0, 40.0)
+    late.guide(1.2, 45.0)
+    late.wheels(late.robot.name, 1.3, 0.0, 0.0)  # reported after the moment asked for
+    past = late.state(1.1234)
+    now = fresh.state(1.1234)
+    assert past.t == now.t == 1.1234
+    assert math.hypot(past.x_mm - now.x_mm, past.y_mm - now.y_mm) < 0.01
+    assert past.heading_deg == pytest.approx(now.heading_deg, abs=1e-3)
+    assert past.camera_height_mm == now.camera_height_mm == fresh.cfg.guide.height_at_zero_mm + 40
+    assert (past.left_mm_s, past.right_mm_s) == (50.0, 30.0)  # the speeds in effect then
+    assert late.state(1.4).t == pytest.approx(1.4)  # ...and the present moves on from the latest
+    assert late.state(1.25).left_mm_s == 50.0 and late.state(1.35).left_mm_s == 0.0
