@@ -100,6 +100,7 @@ class Sensor:
         self.motion_blur = s.motion_blur
         self.start_t = math.inf
         self.missed = 0
+        self._woke_late = 0.0
         self.rendered = 0
         self.render_s = 0.0  # wall time spent rendering
         self._stop = threading.Event()
@@ -140,9 +141,11 @@ class Sensor:
                     self.missed += skip
                     seq += skip
                     continue
-                # woken a little late, the world is as it is now: a sub-frame error the
-                # truth records (sampled_late_s)
+                # woken a little late (a loaded machine), other emulators' reports may
+                # have carried the world past t_mid: it answers from its kept past, so
+                # the frame shows the dish where it was at its stamp (rig.twin.world)
                 state = self.world.state(t_mid)
+                self._woke_late = late
                 if self._stop.wait(max(0.0, t0 + span + TRANSFER_S - clock.now())):
                     return
                 c0 = time.perf_counter()
@@ -205,6 +208,7 @@ class Sensor:
             "mm_per_px": s.camera_height_mm / self.cam.fx,
             "wheels_mm_s": [s.left_mm_s, s.right_mm_s],
             "sampled_late_s": s.t - (t0 + (self.spec.exposure_s + self.true_readout_s) / 2),
+            "woke_late_s": self._woke_late,
         }
         with self._truth_lock:
             self._truth.write(json.dumps(line) + "\n")
