@@ -235,27 +235,28 @@ def test_a_real_time_sweep_tracks_the_dish_where_the_emulated_robot_put_it(twin,
     finally:
         problems = rig.close()
     assert problems == []
-    truth = _read_truth(twin.truth)
     r = SessionReader(out)
-    half = (twin.cfg.camera.exposure_ms + twin.cfg.camera.readout_ms) / 2e3
+    frame_t = {m.data["seq"]: m.data["t"] for m in r.records([ch.FRAME])}
+    # each tracked frame's own truth line: by its seq's exact stamp, from the sweep's
+    # camera (the file holds every camera's frames since `rig emulate` started)
+    truth = {d["t"]: d for d in _truth_of_camera(_read_truth(twin.truth), list(frame_t.values()))}
     errors, moved = [], []
     for m in r.records([ch.TRACK]):
         d = m.data
         if not d["found"]:
             continue
-        t0 = d["frame_t"] - half
-        near = min(truth, key=lambda t, t0=t0: abs(t - t0))
-        assert abs(near - t0) < 1e-3, "every tracked frame has its truth"
-        tr = truth[near]
+        tr = truth[frame_t[d["seq"]]]
         u, v = d["centre_px"]
         errors.append(((u - tr["centre_px"][0]) ** 2 + (v - tr["centre_px"][1]) ** 2) ** 0.5)
-        moved.append(tr["dish_xy_mm"])
+        moved.append((*tr["dish_xy_mm"], tr["heading_deg"]))
     assert len(errors) >= 5, "the tracker found the dish in the sweep's white frames"
     assert statistics.median(errors) < 1.5
-    assert sorted(errors)[int(0.9 * (len(errors) - 1))] < 3.0
-    # ...and the dish it found was moving: the sweep drove the emulated robot
-    (x0, y0), (x1, y1) = moved[0], moved[-1]
-    assert ((x1 - x0) ** 2 + (y1 - y0) ** 2) ** 0.5 > 5.0
+    assert sorted(errors)[int(0.9 * (len(errors) - 1))] < 3.0, sorted(errors)
+    # ...and the dish it found was moving: the sweep drove the emulated robot (or
+    # turned it on the spot towards its first goal: the dish rides on its centre)
+    (x0, y0, h0), (x1, y1, h1) = moved[0], moved[-1]
+    turned = abs(math.remainder(h1 - h0, 360.0))
+    assert math.hypot(x1 - x0, y1 - y0) > 5.0 or turned > 10.0, moved
 
 
 def _truth_of_camera(truth: dict[float, dict], frame_ts: list[float]) -> list[dict]:
