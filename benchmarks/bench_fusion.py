@@ -1,7 +1,7 @@
 """Odometry corrected by the camera, on the simulated rig with slipping wheels.
 
     .venv/bin/python benchmarks/bench_fusion.py [--seconds 300] [--slip 0.05] [--width 320]
-        [--dish soup-bowl] [--planner coverage|boustrophedon]
+        [--dish soup-bowl] [--planner coverage|boustrophedon] [--moved DX,DY,DEG]
 
 One sweep of `--seconds` rig time with `[sim] wheel_slip`, steering by the fused
 pose (the default), and the same sweep steering by odometry alone, both driven by
@@ -12,11 +12,17 @@ to the truth at the same rig time (max and 99th percentile), the fraction of whi
 frames tracked and of fixes the filter used, and the robot's smallest distance to
 where its body touches a guard rail (0 = it was against a rail), all from the
 recorded session (`/robot/state`, `/robot/fused`, `/track/dish`, `/sim/truth`).
+
+`--moved DX,DY,DEG` puts the simulated robot DX, DY mm and DEG degrees away from
+where the sweep's odometry assumes it starts (a robot left elsewhere by an earlier
+sweep, or put down by hand): the fused line then also says after how many fixes
+the filter anchored on the camera and its error from one second after that on.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import tempfile
@@ -30,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from rig.config import load_config
 from rig.rig import open_sim_rig
 from rig.robots.coverage import reachable
-from rig.robots.kinematics import BODY_RADIUS_MM
+from rig.robots.kinematics import BODY_RADIUS_MM, Pose
 from rig.robots.select import choose_robot
 from rig.session import SessionReader
 from rig.session import channels as ch
@@ -39,13 +45,22 @@ from tests.simrig import sim_config
 
 
 def one(
-    tmp: Path, seconds: float, slip: float, width: int, dish: str, track: bool, planner: str
+    tmp: Path,
+    seconds: float,
+    slip: float,
+    width: int,
+    dish: str,
+    track: bool,
+    planner: str,
+    moved: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> str:
     sections = {"sim": {"wheel_slip": slip}, "sweep": {"planner": planner}}
     cfg = load_config(sim_config(tmp, width, width * 9 // 16, sections))
     d = cfg.catalog.get(dish)
     robot = choose_robot(d, cfg.robots)
     rig = open_sim_rig(cfg, d, robot, use_tilt=True)
+    w = rig.sim
+    w.pose = Pose(w.pose.x_mm + moved[0], w.pose.y_mm + moved[1], math.radians(moved[2]))
     out = tmp / "s.mcap"
     t0 = time.perf_counter()
     try:
@@ -63,8 +78,9 @@ def one(
     )
     tt, tx, ty = truth.T
 
-    def err(topic: str) -> np.ndarray:
+    def err(topic: str, after: float = -math.inf) -> np.ndarray:
         rows = [(x.data["t"], x.data["x_mm"], x.data["y_mm"]) for x in r.records([topic])]
+        rows = [row for row in rows if row[0] >= after]
         if not rows:
             return np.zeros(0)
         a = np.array(rows)
@@ -88,6 +104,17 @@ def one(
             f" | tracked {100 * np.mean([t['found'] for t in tracks]):5.1f}%,"
             f" fixes used {100 * np.mean([t['used'] for t in tracks]):5.1f}%"
         )
+        if any(moved):
+            used = [t for t in tracks if t["used"]]
+            if used:
+                late = err(ch.FUSED, used[0]["t"] + 1.0)
+                late_max = f"{late.max():5.2f}" if late.size else "  n/a"
+                line += (
+                    f" | anchored at fix {tracks.index(used[0]) + 1}, error max {late_max} mm"
+                    " from 1 s after"
+                )
+            else:
+                line += " | never anchored on the camera"
     line += f" | min clearance to a rail {margin:5.2f} mm | wall {wall:.0f} s"
     return line
 
@@ -99,15 +126,27 @@ def main() -> None:
     ap.add_argument("--width", type=int, default=320)
     ap.add_argument("--dish", default="soup-bowl")
     ap.add_argument("--planner", default="coverage", choices=("coverage", "boustrophedon"))
+    ap.add_argument("--moved", default="0,0,0", help="DX,DY,DEG from the assumed start")
     args = ap.parse_args()
+    dx, dy, deg = (float(v) for v in args.moved.split(","))
     print(
         f"load average {os.getloadavg()[0]:.1f}; {args.dish}, {args.seconds:g} s rig time, "
-        f"wheel_slip {args.slip}, {args.width} px wide, planner {args.planner}"
+        f"wheel_slip {args.slip}, {args.width} px wide, planner {args.planner}, "
+        f"robot moved {dx:g}, {dy:g} mm, {deg:g} deg from where odometry starts"
     )
     for track in (True, False):
         with tempfile.TemporaryDirectory() as tmp:
             print(
-                one(Path(tmp), args.seconds, args.slip, args.width, args.dish, track, args.planner)
+                one(
+                    Path(tmp),
+                    args.seconds,
+                    args.slip,
+                    args.width,
+                    args.dish,
+                    track,
+                    args.planner,
+                    (dx, dy, deg),
+                )
             )
 
 

@@ -323,12 +323,13 @@ def test_a_sweep_that_starts_where_odometry_does_not_assume_re_anchors_on_the_ca
     assert len(errors) >= 30
     assert max(errors) < 5.0, max(errors)
     # coverage as the sweep counts it (its fused pose, rig inspect's figure) against
-    # the same count from the truth of each recorded frame
+    # the same count from the truth of each recorded frame, from the anchor on (the
+    # frames before it were counted where odometry believed the robot was)
     spec = spec_from_config(t.cfg, t.dish, t.robot.kind, True)
     by_t = {d["t"]: d for d in truth}
     fused = [(m.data["t"], m.data) for m in r.records([ch.FUSED])]
     sweep_est, truth_est = SweepEstimate(spec), SweepEstimate(spec)
-    for f in frames:
+    for f in (f for f in frames if f["t"] > tracks[first]["t"]):
         d = by_t[f["t"]]
         fz = max((x for x in fused if x[0] <= f["t"] + span), key=lambda x: x[0], default=fused[0])[
             1
