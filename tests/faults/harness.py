@@ -276,11 +276,15 @@ def skipped_in_span(stream: list[tuple[str, dict[str, Any]]], before_t: float) -
 
 def unaccounted(stream: list[tuple[str, dict[str, Any]]], before_t: float) -> int:
     """Frames missing from the seq span of those recorded before `before_t` that the
-    sweep's own events do not account for (0 when nothing was lost silently)."""
-    seqs = [d["seq"] for topic, d in stream if topic == ch.FRAME and d["t"] < before_t]
-    if not seqs:
+    sweep does not account for (0 when nothing was lost silently): neither outage
+    events' counts nor the frame records' own `dropped_before` (frames the camera
+    lost before that one, a loaded machine's replay falling behind) explain them."""
+    frames = [d for topic, d in stream if topic == ch.FRAME and d["t"] < before_t]
+    if not frames:
         return 0
-    return seqs[-1] - seqs[0] + 1 - len(seqs) - skipped_in_span(stream, before_t)
+    seqs = [d["seq"] for d in frames]
+    dropped = sum(int(d.get("dropped_before") or 0) for d in frames[1:])
+    return seqs[-1] - seqs[0] + 1 - len(seqs) - skipped_in_span(stream, before_t) - dropped
 
 
 def robot_moving(log: Path) -> bool:

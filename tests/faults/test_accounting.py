@@ -74,5 +74,8 @@ def test_a_frame_lost_silently_is_unaccounted(tmp_path):
     frames = [i for i, (topic, _) in enumerate(stream) if topic == ch.FRAME]
     end = stream[frames[-1]][1]["t"] + 1.0
     assert unaccounted(stream, end) == 0
+    after = stream[frames[11]][1]
     del stream[frames[10]]  # one frame the sweep never said it skipped
     assert unaccounted(stream, end) == 1
+    after["dropped_before"] = (after.get("dropped_before") or 0) + 1  # ...or the camera lost
+    assert unaccounted(stream, end) == 0
