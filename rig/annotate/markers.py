@@ -41,6 +41,11 @@ Z_SEED = 3.5  # at the coarse seed search
 # dish; the texture blobs that pass every other test (gravel or brass under a glare
 # spot's flank, where a curved grey ramp looks like added light) at z <= 3.5.
 Z_EVIDENCE = 3.75
+# ... or, for a marker thinner than the smoothing, its raw peak this many times the raw
+# spread: texture blobs on the real-photo crops that pass every other test stand at
+# <= 6.8 (benchmarks/bench_labels.py --crops, bare and taped crops, noise, glare, haze,
+# JPEG 60-95); the simulated bowl's edge-on rim markers at 7-20.
+K_RAW_THIN = 8.0
 K_RAW_MAP = 3.0
 K_RAW = 4.0  # raw peak over the surround's spread: a marker (the issue's criterion is 5)
 # The blob's colour step from its surround points this close to the ink's chroma (cos).
@@ -350,6 +355,14 @@ def _median0(a: np.ndarray) -> np.ndarray:
     return (p[h - 1] + p[h]) / 2
 
 
+def _own_evidence(z: float, raw: float) -> bool:
+    """Whether a blob's evidence suffices on its own: its smoothed peak at a disc's size
+    (z), or, for a marker narrower than the smoothing kernel (a rim marker seen edge-on on
+    a bowl's wall: a line 1-2 px wide, whose z the smoothing dilutes to 2.5-3.7), its raw
+    peak over the surround's spread."""
+    return z >= Z_EVIDENCE or raw >= K_RAW_THIN
+
+
 def _measure(
     img: np.ndarray,
     lm: LocalMaps,
@@ -363,7 +376,7 @@ def _measure(
     glow_ch: int = 1,
 ) -> Marker | None:
     """The blob at a peak of z: extent, hue check, centroid, moments."""
-    if zv < Z_EVIDENCE:
+    if zv < Z_FOUND:
         return None
     hh, ww = lm.s.shape
     # the surround: a band just outside the annulus' inner edge (mask pixels only), its level
@@ -395,6 +408,8 @@ def _measure(
     # and texture): texture blobs pass the smoothed test, not this one
     spread = max(SPREAD_FLOOR, float((ring_s - A @ coef).std()))
     if cp < K_RAW * spread:
+        return None
+    if not _own_evidence(zv, cp / spread):
         return None
     # extent: connected to the peak above a fraction of its own contrast (gain-invariant)
     t = 0.3 * cp
