@@ -161,11 +161,19 @@ def evaluate(path: Path) -> dict[str, Any]:
             if r.tight is not None and r.tight.box is not None and tw.get("box_px"):
                 ious.append(iou(r.tight.box, tw["box_px"]))
     dt = time.perf_counter() - t0
+    # clean UV frames (truth) that the recorded light label calls something else: the
+    # pairing stage never sees them (the light check's loss, not the detector's)
+    lost = sum(
+        1
+        for f in frames.values()
+        if (f.get("truth") or {}).get("light") == "uv" and f.get("meta", {}).get("light") != "uv"
+    )
     e = np.array(errs) if errs else np.array([np.nan])
     b = np.array(ious) if ious else np.array([np.nan])
     return {
         "pairs": len(js),
         "mixed_skipped": mixed,
+        "uv_lost": lost,
         "visible": visible,
         "recall": found / visible if visible else float("nan"),
         "median": float(np.median(e)),
@@ -195,6 +203,8 @@ def misses(r: dict[str, Any]) -> list[str]:
         out.append("hidden")
     if not r["iou_p1"] >= TARGETS["iou_p1"]:
         out.append("iou")
+    if r["uv_lost"]:
+        out.append("light check")
     return out
 
 
@@ -317,7 +327,8 @@ def row(name: str, r: dict[str, Any]) -> str:
     return (
         f"{name:38s} {r['visible']:>4d} {r['recall']:>6.3f} {r['median']:>6.3f} {r['p99']:>6.2f} "
         f"{r['max']:>7.2f} {r['hidden_labels']:>3d}/{r['hidden']:<3d} {r['iou_p1']:>6.3f} "
-        f"{r['iou_median']:>6.3f}  {'ok' if not miss else 'MISS ' + ','.join(miss)}{label}"
+        f"{r['iou_median']:>6.3f} {r['uv_lost']:>4d}  "
+        f"{'ok' if not miss else 'MISS ' + ','.join(miss)}{label}"
     )
 
 
@@ -442,8 +453,8 @@ def main() -> None:
         return
     print(
         f"{'row':38s} {'vis':>4s} {'recall':>6s} {'med':>6s} {'p99':>6s} {'max':>7s} "
-        f"{'hid':>7s} {'IoUp1':>6s} {'IoUmd':>6s}  targets: recall>=0.99 med<=0.3 p99<=1.5 "
-        "hidden 0 IoU p1>=0.9"
+        f"{'hid':>7s} {'IoUp1':>6s} {'IoUmd':>6s} {'lost':>4s}  targets: recall>=0.99 med<=0.3 "
+        "p99<=1.5 hidden 0 IoU p1>=0.9 (lost: clean UV frames recorded as another light)"
     )
     results: dict[str, Any] = {}
     n_rows = n_ok = 0
