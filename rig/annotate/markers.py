@@ -54,6 +54,7 @@ K_RAW = 4.0  # raw peak over the surround's spread: a marker (the issue's criter
 # own strongest channel (green ink over any surface: about 1x to 2x the chroma step).
 HUE_COS = 0.6
 GLOW_FRAC = 0.85
+GLOW_CORE = 0.6  # of the blob's raw peak: its core, where the hue and glow are judged
 CHROMA_FRAC = 0.4  # the chroma step is at least this fraction of the grey step (JPEG keeps
 # a small marker's luma and halves its chroma: a 3 px one is at about 0.6)
 # Noise floors in score units (grey levels along the ink's direction). 8-bit JPEG flattens
@@ -434,7 +435,10 @@ def _measure(
     if ring.sum() < 6:
         return None
     roi_ring = roi[ring]
-    raw = roi[own].mean(axis=0) - _median0(roi_ring)
+    # the colour step where the ink glows most (the blob's core): the blob's flanks lean
+    # onto whatever raises the score around it, on a textured dish its darker grains
+    core = own & (c >= GLOW_CORE * cp)
+    raw = roi[core].mean(axis=0) - _median0(roi_ring)
     step = raw - raw.mean()
     nstep = float(np.linalg.norm(step))
     # ink glows: it adds light in its own strongest channel; tape or a paler patch over a
