@@ -372,10 +372,14 @@ def crops(n: int) -> None:
     glare, haze, JPEG 60-95), and the centroid's shift under a gain of x0.75..x1.33 and
     an offset of +-10 where nothing clips (the issue's bound: 0.05 px)."""
     rng = np.random.default_rng(8)
-    print(f"{'surface':10s} {'rec 5x':>7s} {'rec 8x':>7s} {'false':>9s}")
+    print(
+        f"{'surface':10s} {'rec 5x':>7s} {'rec 8x':>7s} {'false':>9s} {'on 5x':>7s}"
+        "   (rec: within 1 px; on: within the marker's radius)"
+    )
     shifts: list[float] = []
     for surface in CROP_DISHES:
         hits = {5: [0, 0], 8: [0, 0]}
+        on5 = 0  # 5x markers found on the marker (centroid within its radius)
         for _ in range(n):
             for lo, hi, key in ((5.0, 6.0, 5), (8.0, 12.0, 8)):
                 c = Crop(
@@ -390,8 +394,11 @@ def crops(n: int) -> None:
                 )
                 img, _ = render(c)
                 lim = crop_limits(c.radius)
-                m = nearest(detect_markers(img, GREEN, lim), c.x, c.y)
+                found = detect_markers(img, GREEN, lim)
+                m = nearest(found, c.x, c.y)
                 hits[key][0] += m is not None
+                if key == 5:
+                    on5 += nearest(found, c.x, c.y, max(1.0, c.radius)) is not None
                 hits[key][1] += 1
                 if key != 8 or m is None:
                     continue
@@ -410,7 +417,7 @@ def crops(n: int) -> None:
             end=" ",
         )
         false = _false_markers(surface, n, rng)
-        print(f"{false:>4d}/{n:<4d}")
+        print(f"{false:>4d}/{n:<4d} {on5 / n:7.3f}")
     for bg in (s for s in SURFACES if s not in CROP_DISHES):
         false = _false_markers(bg, n, rng)
         print(f"{bg:10s} {'-':>7s} {'-':>7s} {false:>4d}/{n:<4d}")

@@ -27,8 +27,8 @@ from rig.annotate.markers import (
 )
 
 GREEN = ColourModel.from_catalog((90, 255, 120))
-# gravel (stoneware with stone-sized grain) is left out of the recall properties (see
-# docs/detection.md, Limits); it gives no marker where there is none
+# gravel (stoneware with stone-sized grain) is in the 5x recall property (found on the
+# marker), not in the 1 px ones (see docs/detection.md, Limits)
 DISH_SURFACES = ("cup", "red", "dark-red", "brass", "wood")
 BARE_SURFACES = SURFACES
 FAST = settings(
@@ -150,11 +150,35 @@ def test_outside_the_mask_changes_nothing_inside(c, other, pick):
     )
 )
 def test_a_marker_eight_times_the_local_noise_is_found_on_every_dish(c):
-    """The issue asks 5x; at 5x a few percent of markers on edges are missed (see
-    benchmarks/bench_labels.py --crops for the rate at 5x)."""
+    """... and within 1 px of its centre (the 5x accuracy is in benchmarks/bench_labels.py
+    --crops)."""
     img, contrast = render(c)
     assume(contrast > 0)
     m = near(detect_markers(img, GREEN, limits(c.radius)), c.x, c.y, tol=1.0)
+    assert m is not None, (c, contrast)
+
+
+@FAST
+@given(
+    c=st.builds(
+        Crop,
+        surface=st.sampled_from((*DISH_SURFACES, "gravel")),
+        pick=st.integers(0, 50),
+        x=st.floats(36, 44),
+        y=st.floats(36, 44),
+        radius=st.floats(2.0, 4.5),  # 4-9 px across
+        contrast=st.floats(5.0, 6.0),
+        halo=st.booleans(),
+        noise=st.sampled_from([0.0, 1.0, 2.0, 4.0]),
+    )
+)
+def test_a_marker_five_times_the_local_noise_is_found_on_every_dish(c):
+    """The issue's criterion, textured stoneware (gravel) included: found on the marker
+    (its centroid within the marker's radius; texture as strong as a fifth of the
+    marker's contrast pulls it by up to about half a radius)."""
+    img, contrast = render(c)
+    assume(contrast > 0)
+    m = near(detect_markers(img, GREEN, limits(c.radius)), c.x, c.y, tol=max(1.0, c.radius))
     assert m is not None, (c, contrast)
 
 
