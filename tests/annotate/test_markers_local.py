@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -172,6 +172,11 @@ def test_a_marker_eight_times_the_local_noise_is_found_on_every_dish(c):
         noise=st.sampled_from([0.0, 1.0, 2.0, 4.0]),
     )
 )
+# textured crops the whole-blob glow test missed (its flanks on darker grains)
+@example(Crop("gravel", pick=15, x=42.26, y=43.8, radius=3.54, contrast=5.26, halo=True, noise=1))
+@example(Crop("gravel", pick=36, x=37.99, y=43.99, radius=2.77, contrast=5.33, noise=2.0))
+@example(Crop("gravel", pick=3, x=42.27, y=42.37, radius=4.1, contrast=5.46, halo=True))
+@example(Crop("wood", pick=38, x=37.25, y=38.23, radius=3.93, contrast=5.54, halo=True))
 def test_a_marker_five_times_the_local_noise_is_found_on_every_dish(c):
     """The issue's criterion, textured stoneware (gravel) included: found on the marker
     (its centroid within the marker's radius; texture as strong as a fifth of the
