@@ -54,7 +54,7 @@ K_RAW = 4.0  # raw peak over the surround's spread: a marker (the issue's criter
 # own strongest channel (green ink over any surface: about 1x to 2x the chroma step).
 HUE_COS = 0.6
 GLOW_FRAC = 0.85
-GLOW_CORE = 0.6  # of the blob's raw peak: its core, where the hue and glow are judged
+GLOW_CORE = 0.6  # of the blob's own peak score: its core, where hue and glow are judged
 CHROMA_FRAC = 0.4  # the chroma step is at least this fraction of the grey step (JPEG keeps
 # a small marker's luma and halves its chroma: a 3 px one is at about 0.6)
 # Noise floors in score units (grey levels along the ink's direction). 8-bit JPEG flattens
@@ -437,7 +437,7 @@ def _measure(
     roi_ring = roi[ring]
     # the colour step where the ink glows most (the blob's core): the blob's flanks lean
     # onto whatever raises the score around it, on a textured dish its darker grains
-    core = own & (c >= GLOW_CORE * cp)
+    core = own & (c >= GLOW_CORE * float(c[own].max()))  # never empty: own's peak is in it
     raw = roi[core].mean(axis=0) - _median0(roi_ring)
     step = raw - raw.mean()
     nstep = float(np.linalg.norm(step))
