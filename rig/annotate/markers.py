@@ -44,7 +44,7 @@ Z_EVIDENCE = 3.75
 # ... or, for a marker thinner than the smoothing, its raw peak this many times the raw
 # spread: texture blobs on the real-photo crops that pass every other test stand at
 # <= 6.8 (benchmarks/bench_labels.py --crops, bare and taped crops, noise, glare, haze,
-# JPEG 60-95); the simulated bowl's edge-on rim markers at 7-20.
+# JPEG 60-95); the simulated bowl's edge-on rim markers at 6.7-20 (19 of 20 >= 8).
 K_RAW_THIN = 8.0
 K_RAW_MAP = 3.0
 K_RAW = 4.0  # raw peak over the surround's spread: a marker (the criterion is 5)
