@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -27,8 +27,8 @@ from rig.annotate.markers import (
 )
 
 GREEN = ColourModel.from_catalog((90, 255, 120))
-# gravel (stoneware with stone-sized grain) is left out of the recall properties (see
-# docs/detection.md, Limits); it gives no marker where there is none
+# gravel (stoneware with stone-sized grain) is in the 5x recall property (found on the
+# marker), not in the 1 px ones (see docs/detection.md, Limits)
 DISH_SURFACES = ("cup", "red", "dark-red", "brass", "wood")
 BARE_SURFACES = SURFACES
 FAST = settings(
@@ -150,11 +150,40 @@ def test_outside_the_mask_changes_nothing_inside(c, other, pick):
     )
 )
 def test_a_marker_eight_times_the_local_noise_is_found_on_every_dish(c):
-    """The issue asks 5x; at 5x a few percent of markers on edges are missed (see
-    benchmarks/bench_labels.py --crops for the rate at 5x)."""
+    """... and within 1 px of its centre (the 5x accuracy is in benchmarks/bench_labels.py
+    --crops)."""
     img, contrast = render(c)
     assume(contrast > 0)
     m = near(detect_markers(img, GREEN, limits(c.radius)), c.x, c.y, tol=1.0)
+    assert m is not None, (c, contrast)
+
+
+@FAST
+@given(
+    c=st.builds(
+        Crop,
+        surface=st.sampled_from((*DISH_SURFACES, "gravel")),
+        pick=st.integers(0, 50),
+        x=st.floats(36, 44),
+        y=st.floats(36, 44),
+        radius=st.floats(2.0, 4.5),  # 4-9 px across
+        contrast=st.floats(5.0, 6.0),
+        halo=st.booleans(),
+        noise=st.sampled_from([0.0, 1.0, 2.0, 4.0]),
+    )
+)
+# textured crops the whole-blob glow test missed (its flanks on darker grains)
+@example(Crop("gravel", pick=15, x=42.26, y=43.8, radius=3.54, contrast=5.26, halo=True, noise=1))
+@example(Crop("gravel", pick=36, x=37.99, y=43.99, radius=2.77, contrast=5.33, noise=2.0))
+@example(Crop("gravel", pick=3, x=42.27, y=42.37, radius=4.1, contrast=5.46, halo=True))
+@example(Crop("wood", pick=38, x=37.25, y=38.23, radius=3.93, contrast=5.54, halo=True))
+def test_a_marker_five_times_the_local_noise_is_found_on_every_dish(c):
+    """The issue's criterion, textured stoneware (gravel) included: found on the marker
+    (its centroid within the marker's radius; texture as strong as a fifth of the
+    marker's contrast pulls it by up to about half a radius)."""
+    img, contrast = render(c)
+    assume(contrast > 0)
+    m = near(detect_markers(img, GREEN, limits(c.radius)), c.x, c.y, tol=max(1.0, c.radius))
     assert m is not None, (c, contrast)
 
 
