@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from rig.annotate.outline import fit_outline
+from rig.annotate.outline import _bins, background_lut, fit_outline
 
 Box = tuple[float, float, float, float]  # x0, y0, x1, y1 in pixels, x1/y1 exclusive edges
 Ellipse = tuple[float, float, float, float, float]  # cx, cy, semi-axis w, semi-axis h, degrees
@@ -66,29 +66,6 @@ class TightResult:
     reason: str  # "" when box is set
     area_px: float = 0.0
     threshold: float = 0.0
-
-
-BIN = 8  # colour quantisation of the background model, grey levels per bin
-_NB = 256 // BIN
-
-
-def _bins(img: np.ndarray) -> np.ndarray:
-    q = (img >> 3).astype(np.int32)  # 256 / BIN = 32 bins per channel
-    return (q[..., 0] * _NB + q[..., 1]) * _NB + q[..., 2]
-
-
-def background_lut(samples_bgr: np.ndarray, spread: int = 1) -> np.ndarray:
-    """Boolean table over quantised colours: True for colours seen on the background
-    (the window's border), dilated by `spread` bins per channel for noise and JPEG."""
-    lut = np.zeros((_NB, _NB, _NB), bool)
-    q = (samples_bgr.reshape(-1, 3) >> 3).astype(np.int32)
-    lut[q[:, 0], q[:, 1], q[:, 2]] = True
-    for ax in range(3):
-        acc = lut.copy()
-        for d in range(1, spread + 1):
-            acc |= np.roll(lut, d, axis=ax) | np.roll(lut, -d, axis=ax)
-        lut = acc
-    return lut.ravel()
 
 
 def _tight_colours(

@@ -47,6 +47,29 @@ WORK_R = 40.0  # the fit runs where the dish's radius is WORK_R..2 WORK_R px
 PRIOR_SUPPORT = 0.8  # of the rays with steps: a prior explaining this many is not searched
 
 
+BIN = 8  # colour quantisation of the background model, grey levels per bin
+_NB = 256 // BIN
+
+
+def _bins(img: np.ndarray) -> np.ndarray:
+    q = (img >> 3).astype(np.int32)  # 256 / BIN = 32 bins per channel
+    return (q[..., 0] * _NB + q[..., 1]) * _NB + q[..., 2]
+
+
+def background_lut(samples_bgr: np.ndarray, spread: int = 1) -> np.ndarray:
+    """Boolean table over quantised colours: True for colours seen on the background
+    (the window's border), dilated by `spread` bins per channel for noise and JPEG."""
+    lut = np.zeros((_NB, _NB, _NB), bool)
+    q = (samples_bgr.reshape(-1, 3) >> 3).astype(np.int32)
+    lut[q[:, 0], q[:, 1], q[:, 2]] = True
+    for ax in range(3):
+        acc = lut.copy()
+        for d in range(1, spread + 1):
+            acc |= np.roll(lut, d, axis=ax) | np.roll(lut, -d, axis=ax)
+        lut = acc
+    return lut.ravel()
+
+
 @dataclass(frozen=True)
 class Outline:
     ellipse: Ellipse  # full-resolution pixels
@@ -64,6 +87,9 @@ class _Steps:
     ux: np.ndarray  # (rays,) ray directions
     uy: np.ndarray
     seen: np.ndarray  # (rays, n_rho) the sample lies inside the image
+    g: np.ndarray  # (rays, n_rho) colour step at each sample (0 where not seen)
+    bg: np.ndarray  # (rays, n_rho) the sample's colour is one seen on the window's border
+    grid: np.ndarray  # (n_rho,) the samples' radii
 
 
 def _ray_steps(work: np.ndarray, ox: float, oy: float, r: float) -> _Steps:
@@ -100,7 +126,15 @@ def _ray_steps(work: np.ndarray, ox: float, oy: float, r: float) -> _Steps:
     gw = np.where(np.abs(jj - j[..., None]) == np.abs(win), gw, 0.0)  # clipped: dropped
     rr = (gw * rho[jj]).sum(axis=2) / np.maximum(gw.sum(axis=2), 1e-6)
     rr = np.where(val > 0, rr, np.nan)
-    return _Steps(rr, val, ux, uy, seen)
+    return _Steps(rr, val, ux, uy, seen, g, _background(work, prof), rho)
+
+
+def _background(work: np.ndarray, prof: np.ndarray) -> np.ndarray:
+    """Which profile samples have a colour seen on the work window's border (quantised,
+    dilated by one bin per channel for noise and JPEG)."""
+    border = np.concatenate([work[0], work[-1], work[:, 0], work[:, -1]]).reshape(-1, 3)
+    lut = background_lut(border)
+    return np.asarray(lut[_bins(np.clip(prof, 0, 255).astype(np.uint8))])
 
 
 def _conics(px: np.ndarray, py: np.ndarray, unit: float) -> np.ndarray:
@@ -200,9 +234,73 @@ def fit_outline(
     has = ~np.isnan(st.rho[:, 0])
     if has.sum() < 0.4 * RAYS:
         return None
+    fit = _ellipse_fit(st, rw, prior, scale, f, (x0 + ox * f, y0 + oy * f))
+
+    def full_x(xw: float) -> float:
+        return (x0 + (ox + xw) * f + (f - 1) / 2) * scale + (scale - 1) / 2
+
+    def full_y(yw: float) -> float:
+        return (y0 + (oy + yw) * f + (f - 1) / 2) * scale + (scale - 1) / 2
+
+    k = f * scale
+    # the box: the extent of the traced outline (whatever its shape)
+    rr, on = _trace(st, rw)
+    tx, ty = st.ux * rr, st.uy * rr
+    # smoothed: an ellipse plus a low-order radial correction fitted robustly to each
+    # ray's step nearest the trace (one ray hopping to a neighbouring bar's edge does
+    # not move the extent)
+    cont = None
+    if on.sum() >= 8:
+        pts = np.stack([tx[on], ty[on]], axis=1).astype(np.float32)
+        con_t = _conic_of(cv2.fitEllipse(pts))
+        if np.isfinite(con_t).all():
+            cont = _contour(st, con_t, rw)
+    if cont is not None:
+        cxs, cys, _ = cont
+        box = (full_x(cxs.min()), full_y(cys.min()), full_x(cxs.max()), full_y(cys.max()))
+    else:
+        box = (full_x(tx.min()), full_y(ty.min()), full_x(tx.max()), full_y(ty.max()))
+    in_img = (ox + tx >= 0) & (oy + ty >= 0) & (ox + tx <= work.shape[1] - 1)
+    in_img &= oy + ty <= work.shape[0] - 1
+    trace_support = int((on & in_img).sum()) / max(RAYS // 2, int(in_img.sum()))
+    if fit is None:
+        # no plausible ellipse: the traced outline's own
+        pts = np.stack([tx, ty], axis=1).astype(np.float32)
+        (ecx, ecy), (ew, eh), ea = cv2.fitEllipse(pts)
+        if ew < eh:
+            ew, eh, ea = eh, ew, ea + 90.0
+        ell = (full_x(ecx), full_y(ecy), ew / 2 * k, eh / 2 * k, ea % 180.0)
+        res = np.hypot(tx - ecx, ty - ecy)
+        return Outline(ell, box, trace_support, float(np.std(res[on])) * k if on.any() else 0.0)
+    con, votes, rms = fit
+    # the rays whose point on the ellipse lies in the image are the ones that could vote
+    rad = _radial(con, st.ux, st.uy)[0]
+    vx, vy = ox + st.ux * rad, oy + st.uy * rad
+    seen = (vx >= 0) & (vy >= 0) & (vx <= work.shape[1] - 1) & (vy <= work.shape[0] - 1)
+    support = max(trace_support, votes / max(RAYS // 2, int(seen.sum())))
+    ex, ey, major, minor = (float(v[0]) for v in _shape(con)[:4])
+    if not math.isfinite(major):
+        return None
+    a_, b_, c_ = con[0, 0], con[0, 1], con[0, 2]
+    angle = 0.5 * math.degrees(math.atan2(b_, a_ - c_)) + 90.0  # the major axis' direction
+    return Outline((full_x(ex), full_y(ey), major * k, minor * k, angle), box, support, rms * k)
+
+
+def _ellipse_fit(
+    st: _Steps,
+    rw: float,
+    prior: Ellipse | None,
+    scale: float,
+    f: int,
+    origin: tuple[float, float],
+) -> tuple[np.ndarray, int, float] | None:
+    """The outline's ellipse: the prior refined, else (or if it explains fewer than
+    PRIOR_SUPPORT of the rays) the Hough vote's best circle refined; its outermost
+    concentric outline."""
+    has = ~np.isnan(st.rho[:, 0])
     fit = None
     if prior is not None:
-        pc = _conic_of(_work_ellipse(prior, scale, f, (x0 + ox * f, y0 + oy * f)))
+        pc = _conic_of(_work_ellipse(prior, scale, f, origin))
         if _plausible(pc, rw)[0]:
             fit = _refine(st, pc, rw)
     if fit is None or fit[1] < PRIOR_SUPPORT * has.sum():
@@ -212,34 +310,7 @@ def fit_outline(
             fit = alt
     if fit is None:
         return None
-    fit = _outermost(st, fit, rw)
-    con, votes, rms = fit
-    # the rays whose point on the ellipse lies in the image are the ones that could vote
-    rad = _radial(con, st.ux, st.uy)[0]
-    vx, vy = ox + st.ux * rad, oy + st.uy * rad
-    seen = (vx >= 0) & (vy >= 0) & (vx <= work.shape[1] - 1) & (vy <= work.shape[0] - 1)
-    support = votes / max(RAYS // 2, int(seen.sum()))
-    ex, ey, major, minor, hx, hy = (float(v[0]) for v in _shape(con))
-    if not math.isfinite(major):
-        return None
-    cont = _contour(st, con, rw)
-
-    def full_x(xw: float) -> float:
-        return (x0 + (ox + xw) * f + (f - 1) / 2) * scale + (scale - 1) / 2
-
-    def full_y(yw: float) -> float:
-        return (y0 + (oy + yw) * f + (f - 1) / 2) * scale + (scale - 1) / 2
-
-    k = f * scale
-    a_, b_, c_ = con[0, 0], con[0, 1], con[0, 2]
-    angle = 0.5 * math.degrees(math.atan2(b_, a_ - c_)) + 90.0  # the major axis' direction
-    if cont is None:
-        box = (full_x(ex - hx), full_y(ey - hy), full_x(ex + hx), full_y(ey + hy))
-    else:
-        cxs, cys, n_on = cont
-        box = (full_x(cxs.min()), full_y(cys.min()), full_x(cxs.max()), full_y(cys.max()))
-        support = max(support, n_on / max(RAYS // 2, int(seen.sum())))
-    return Outline((full_x(ex), full_y(ey), major * k, minor * k, angle), box, support, rms * k)
+    return _outermost(st, fit, rw)
 
 
 def _work_ellipse(
@@ -400,3 +471,97 @@ def _refine(
         con = new
         votes, rms = int(use.sum()), float(np.sqrt(np.mean(dj[use] ** 2)))
     return con, votes, rms
+
+
+INSIDE_FROM = 0.75  # of the catalog radius: steps enclosed from here on count against an outline
+INSIDE_WEIGHT = 3.0  # of an enclosed strong step, counted against the outline
+SEPARATE = 3.0  # work px
+EDGE_SAT = 0.2
+OUTWARD = 1.0
+STRONG = 0.4  # of the dish's typical edge step: a step that counts when enclosed
+TRACE_SLOPE = 0.5  # |d rho / d theta| / rho a closed convex outline may have around its origin
+
+
+def _trace(st: _Steps, rw: float) -> tuple[np.ndarray, np.ndarray]:
+    """The closed outline around the origin as one radius per ray (work pixels), by dynamic
+    programming over the polar map of colour steps: the path of greatest summed step
+    strength whose radius changes by at most TRACE_SLOPE of itself per radian between
+    neighbouring rays. A dish's edge is one continuous closed curve; rack bars, rails and
+    shading bands make strong steps too, but not along one closed path around the
+    origin. The image's border counts as an edge (a dish partly outside the frame).
+    Returns (radius per ray, whether a strong step lies there)."""
+    g = st.g.copy()
+    n_rays, n = g.shape
+    typical = float(np.median(g.max(axis=1)))
+    step = float(st.grid[1] - st.grid[0])
+    # A dish's face is smooth next to its edge (shading bands are faint): every strong
+    # step the outline would enclose beyond INSIDE_FROM of the radius (clear of the
+    # foot's rings) counts against it, so an outline taken beyond the dish's edge onto
+    # rack bars or rails pays for the dish's own edge it crosses.
+    peak = np.zeros_like(g)
+    loc = (g[:, 1:-1] >= g[:, :-2]) & (g[:, 1:-1] > g[:, 2:]) & (g[:, 1:-1] >= STRONG * typical)
+    peak[:, 1:-1] = np.where(loc, g[:, 1:-1], 0.0)
+    peak[:, st.grid < INSIDE_FROM * rw] = 0.0
+    # the strongest such step enclosed, at least SEPARATE px inside (the rising flank of
+    # the outline's own step, a shaded rim's ramp, is not a step it encloses), weighted
+    # by how much of the band between it and the outline has the background's colours:
+    # beyond a dish's edge lie rack bars and gaps, the colours of the window's border;
+    # beyond a cup's white rim lies its own red wall, which is not
+    sep = int(math.ceil(SEPARATE / step))
+    cum_bg = np.concatenate(
+        [np.zeros((n_rays, 1)), np.cumsum(st.bg & st.seen, axis=1, dtype=np.float64)], axis=1
+    )
+    inner = np.zeros_like(g)
+    best_v = np.zeros(n_rays, np.float32)
+    best_i = np.zeros(n_rays, np.int64)
+    rows = np.arange(n_rays)
+    for j in range(sep, n):
+        q = j - sep
+        up = peak[:, q] > best_v
+        best_v = np.where(up, peak[:, q], best_v)
+        best_i = np.where(up, q, best_i)
+        frac = (cum_bg[rows, j] - cum_bg[rows, best_i + 1]) / np.maximum(1, j - best_i - 1)
+        inner[:, j] = best_v * frac
+    # an edge counts as present (saturating at EDGE_SAT of the typical step, so a faint
+    # outer edge beside a strong inner one still counts), the outer the better: a dish's
+    # extent is its outermost closed outline, as long as it encloses no background
+    present = np.minimum(1.0, g / max(EDGE_SAT * typical, 1e-6))
+    g_score = present * (1.0 + OUTWARD * st.grid / rw) - INSIDE_WEIGHT * inner / max(
+        STRONG * typical, 1e-6
+    )
+    # the first sample off the image along each ray: the frame's edge bounds what is seen
+    off = ~st.seen
+    first_off = off & (np.cumsum(off, axis=1) == 1)
+    g[first_off] = np.maximum(g[first_off], typical)
+    m = max(2, int(math.ceil(TRACE_SLOPE * float(st.grid.mean()) * 2 * math.pi / n_rays / step)))
+    # the rays twice round: the middle turn's path is the closed curve's, whatever the start
+    gg = np.concatenate([g_score, g_score, g_score], axis=0)
+    score = gg[0].copy()
+    back = np.zeros(gg.shape, np.int16)
+    for i in range(1, gg.shape[0]):
+        best = np.full(n, -np.inf, np.float32)
+        arg = np.zeros(n, np.int16)
+        for k in range(-m, m + 1):
+            sh = np.full(n, -np.inf, np.float32)
+            if k >= 0:
+                sh[k:] = score[: n - k] if k else score
+            else:
+                sh[:k] = score[-k:]
+            better = sh > best
+            best = np.where(better, sh, best)
+            arg = np.where(better, np.arange(n) - k, arg)
+        score = best + gg[i]
+        back[i] = arg
+    j = np.zeros(gg.shape[0], np.int64)
+    j[-1] = int(np.argmax(score))
+    for i in range(gg.shape[0] - 1, 0, -1):
+        j[i - 1] = back[i, j[i]]
+    jm = j[n_rays : 2 * n_rays]
+    # sub-pixel: the centroid of the step over +-2 px around the chosen sample
+    win = np.arange(-4, 5)
+    jj = np.clip(jm[:, None] + win, 0, n - 1)
+    gw = np.take_along_axis(st.g, jj, axis=1)
+    gw = np.where(np.abs(jj - jm[:, None]) == np.abs(win), gw, 0.0)
+    tot = gw.sum(axis=1)
+    rr = np.where(tot > 0, (gw * st.grid[jj]).sum(axis=1) / np.maximum(tot, 1e-6), st.grid[jm])
+    return rr, st.g[np.arange(n_rays), jm] >= EDGE_SAT * typical
