@@ -252,7 +252,8 @@ def fit_outline(
     cont = None
     if on.sum() >= 8:
         pts = np.stack([tx[on], ty[on]], axis=1).astype(np.float32)
-        con_t = _conic_of(cv2.fitEllipse(pts))
+        (ecx, ecy), (ew, eh), ea = cv2.fitEllipse(pts)
+        con_t = _conic_of(((ecx, ecy), (ew, eh), ea))
         if np.isfinite(con_t).all():
             cont = _contour(st, con_t, rw)
     if cont is not None:
@@ -473,90 +474,29 @@ def _refine(
     return con, votes, rms
 
 
-INSIDE_FROM = 0.75  # of the catalog radius: steps enclosed from here on count against an outline
-INSIDE_WEIGHT = 3.0  # of an enclosed strong step, counted against the outline
-SEPARATE = 3.0  # work px
-EDGE_SAT = 0.2
-OUTWARD = 1.0
-STRONG = 0.4  # of the dish's typical edge step: a step that counts when enclosed
+# The traced outline (_trace_score): weights of its evidence
+EDGE_SAT = 0.2  # of the dish's typical step: an edge this strong counts as fully present
+OUTWARD = 1.0  # an edge's worth grows by this per catalog radius outward
+STRONG = 0.4  # of the typical step: an enclosed step this strong counts against an outline
+INSIDE_WEIGHT = 3.0  # what enclosing it (with background beyond it) costs, in edges
+INSIDE_FROM = 0.75  # of the catalog radius: enclosed steps count from here (the foot's
+# rings lie inside)
+SEPARATE = 3.0  # work px: a step closer inside than this is the outline's own flank
 TRACE_SLOPE = 0.5  # |d rho / d theta| / rho a closed convex outline may have around its origin
 
 
 def _trace(st: _Steps, rw: float) -> tuple[np.ndarray, np.ndarray]:
-    """The closed outline around the origin as one radius per ray (work pixels), by dynamic
-    programming over the polar map of colour steps: the path of greatest summed step
-    strength whose radius changes by at most TRACE_SLOPE of itself per radian between
-    neighbouring rays. A dish's edge is one continuous closed curve; rack bars, rails and
-    shading bands make strong steps too, but not along one closed path around the
-    origin. The image's border counts as an edge (a dish partly outside the frame).
-    Returns (radius per ray, whether a strong step lies there)."""
-    g = st.g.copy()
-    n_rays, n = g.shape
-    typical = float(np.median(g.max(axis=1)))
+    """The dish's closed outline around the origin as one radius per ray (work pixels):
+    the best path through the polar map of _trace_score whose radius changes by at most
+    TRACE_SLOPE of itself per radian between neighbouring rays. A dish's edge is one
+    continuous closed curve; rack bars, rails and shading bands make steps too, but
+    not along one closed path around the origin that encloses no background.
+    Returns (radius per ray, whether an edge is present there)."""
+    score, present = _trace_score(st, rw)
+    n_rays, n = score.shape
     step = float(st.grid[1] - st.grid[0])
-    # A dish's face is smooth next to its edge (shading bands are faint): every strong
-    # step the outline would enclose beyond INSIDE_FROM of the radius (clear of the
-    # foot's rings) counts against it, so an outline taken beyond the dish's edge onto
-    # rack bars or rails pays for the dish's own edge it crosses.
-    peak = np.zeros_like(g)
-    loc = (g[:, 1:-1] >= g[:, :-2]) & (g[:, 1:-1] > g[:, 2:]) & (g[:, 1:-1] >= STRONG * typical)
-    peak[:, 1:-1] = np.where(loc, g[:, 1:-1], 0.0)
-    peak[:, st.grid < INSIDE_FROM * rw] = 0.0
-    # the strongest such step enclosed, at least SEPARATE px inside (the rising flank of
-    # the outline's own step, a shaded rim's ramp, is not a step it encloses), weighted
-    # by how much of the band between it and the outline has the background's colours:
-    # beyond a dish's edge lie rack bars and gaps, the colours of the window's border;
-    # beyond a cup's white rim lies its own red wall, which is not
-    sep = int(math.ceil(SEPARATE / step))
-    cum_bg = np.concatenate(
-        [np.zeros((n_rays, 1)), np.cumsum(st.bg & st.seen, axis=1, dtype=np.float64)], axis=1
-    )
-    inner = np.zeros_like(g)
-    best_v = np.zeros(n_rays, np.float32)
-    best_i = np.zeros(n_rays, np.int64)
-    rows = np.arange(n_rays)
-    for j in range(sep, n):
-        q = j - sep
-        up = peak[:, q] > best_v
-        best_v = np.where(up, peak[:, q], best_v)
-        best_i = np.where(up, q, best_i)
-        frac = (cum_bg[rows, j] - cum_bg[rows, best_i + 1]) / np.maximum(1, j - best_i - 1)
-        inner[:, j] = best_v * frac
-    # an edge counts as present (saturating at EDGE_SAT of the typical step, so a faint
-    # outer edge beside a strong inner one still counts), the outer the better: a dish's
-    # extent is its outermost closed outline, as long as it encloses no background
-    present = np.minimum(1.0, g / max(EDGE_SAT * typical, 1e-6))
-    g_score = present * (1.0 + OUTWARD * st.grid / rw) - INSIDE_WEIGHT * inner / max(
-        STRONG * typical, 1e-6
-    )
-    # the first sample off the image along each ray: the frame's edge bounds what is seen
-    off = ~st.seen
-    first_off = off & (np.cumsum(off, axis=1) == 1)
-    g[first_off] = np.maximum(g[first_off], typical)
     m = max(2, int(math.ceil(TRACE_SLOPE * float(st.grid.mean()) * 2 * math.pi / n_rays / step)))
-    # the rays twice round: the middle turn's path is the closed curve's, whatever the start
-    gg = np.concatenate([g_score, g_score, g_score], axis=0)
-    score = gg[0].copy()
-    back = np.zeros(gg.shape, np.int16)
-    for i in range(1, gg.shape[0]):
-        best = np.full(n, -np.inf, np.float32)
-        arg = np.zeros(n, np.int16)
-        for k in range(-m, m + 1):
-            sh = np.full(n, -np.inf, np.float32)
-            if k >= 0:
-                sh[k:] = score[: n - k] if k else score
-            else:
-                sh[:k] = score[-k:]
-            better = sh > best
-            best = np.where(better, sh, best)
-            arg = np.where(better, np.arange(n) - k, arg)
-        score = best + gg[i]
-        back[i] = arg
-    j = np.zeros(gg.shape[0], np.int64)
-    j[-1] = int(np.argmax(score))
-    for i in range(gg.shape[0] - 1, 0, -1):
-        j[i - 1] = back[i, j[i]]
-    jm = j[n_rays : 2 * n_rays]
+    jm = _closed_path(score, m)
     # sub-pixel: the centroid of the step over +-2 px around the chosen sample
     win = np.arange(-4, 5)
     jj = np.clip(jm[:, None] + win, 0, n - 1)
@@ -564,4 +504,78 @@ def _trace(st: _Steps, rw: float) -> tuple[np.ndarray, np.ndarray]:
     gw = np.where(np.abs(jj - jm[:, None]) == np.abs(win), gw, 0.0)
     tot = gw.sum(axis=1)
     rr = np.where(tot > 0, (gw * st.grid[jj]).sum(axis=1) / np.maximum(tot, 1e-6), st.grid[jm])
-    return rr, st.g[np.arange(n_rays), jm] >= EDGE_SAT * typical
+    return rr, present[np.arange(n_rays), jm] >= 1.0
+
+
+def _trace_score(st: _Steps, rw: float) -> tuple[np.ndarray, np.ndarray]:
+    """What an outline gains by passing each sample: (score, edge presence 0..1).
+
+    An edge counts as present, saturating at EDGE_SAT of the dish's typical step (the
+    median ray's strongest), so that a faint outer edge (a dark wall on dark cloth)
+    beside a strong inner one (a white rim) still counts; the outer the better
+    (OUTWARD): a dish's extent is its outermost closed outline. But an outline pays
+    for the strongest step it encloses beyond INSIDE_FROM of the radius (clear of the
+    foot's rings) and at least SEPARATE px inside it (not its own rising flank),
+    weighted by the share of background colours (those of the window's border) in the
+    band between the two: beyond a dish's edge lie rack bars and gaps, while beyond a
+    cup's white rim lies its own red wall. The first sample off the image along a ray
+    is an edge: a dish partly outside the frame is bounded by it."""
+    g = st.g
+    n_rays, n = g.shape
+    typical = max(float(np.median(g.max(axis=1))), 1e-6)
+    step = float(st.grid[1] - st.grid[0])
+    peak = np.zeros_like(g)
+    loc = (g[:, 1:-1] >= g[:, :-2]) & (g[:, 1:-1] > g[:, 2:]) & (g[:, 1:-1] >= STRONG * typical)
+    peak[:, 1:-1] = np.where(loc, g[:, 1:-1], 0.0)
+    peak[:, st.grid < INSIDE_FROM * rw] = 0.0
+    sep = int(math.ceil(SEPARATE / step))
+    cum_bg = np.zeros((n_rays, n + 1))
+    cum_bg[:, 1:] = np.cumsum(st.bg & st.seen, axis=1)
+    inner = np.zeros_like(g)
+    best_v = np.zeros(n_rays, np.float32)
+    best_i = np.zeros(n_rays, np.int64)
+    rows = np.arange(n_rays)
+    for col in range(sep, n):
+        q = col - sep
+        up = peak[:, q] > best_v
+        best_v = np.where(up, peak[:, q], best_v)
+        best_i = np.where(up, q, best_i)
+        frac = (cum_bg[rows, col] - cum_bg[rows, best_i + 1]) / np.maximum(1, col - best_i - 1)
+        inner[:, col] = best_v * frac
+    present = np.minimum(1.0, g / (EDGE_SAT * typical))
+    off = ~st.seen
+    present[off & (np.cumsum(off, axis=1) == 1)] = 1.0
+    score = present * (1.0 + OUTWARD * st.grid / rw) - INSIDE_WEIGHT * inner / (STRONG * typical)
+    return score, present
+
+
+def _closed_path(score: np.ndarray, m: int) -> np.ndarray:
+    """One sample index per ray (row) maximising the summed score, moving at most m
+    samples between neighbouring rays, closed round: the rays are taken three times
+    round and the middle turn's path kept (the end effects die out within a turn)."""
+    n_rays, n = score.shape
+    ss = np.concatenate([score, score, score], axis=0).astype(np.float32)
+    acc = ss[0].copy()
+    back = np.zeros(ss.shape, np.int32)
+    idx = np.arange(n)
+    for i in range(1, ss.shape[0]):
+        best = np.full(n, -np.inf, np.float32)
+        arg = np.zeros(n, np.int32)
+        for k in range(-m, m + 1):
+            sh = np.full(n, -np.inf, np.float32)
+            if k > 0:
+                sh[k:] = acc[:-k]
+            elif k < 0:
+                sh[:k] = acc[-k:]
+            else:
+                sh[:] = acc
+            better = sh > best
+            best = np.where(better, sh, best)
+            arg = np.where(better, idx - k, arg)
+        acc = best + ss[i]
+        back[i] = arg
+    path = np.zeros(ss.shape[0], np.int64)
+    path[-1] = int(np.argmax(acc))
+    for i in range(ss.shape[0] - 1, 0, -1):
+        path[i - 1] = back[i, path[i]]
+    return path[n_rays : 2 * n_rays]
