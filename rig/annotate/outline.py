@@ -250,12 +250,9 @@ def fit_outline(
     # ray's step nearest the trace (one ray hopping to a neighbouring bar's edge does
     # not move the extent)
     cont = None
-    if on.sum() >= 8:
-        pts = np.stack([tx[on], ty[on]], axis=1).astype(np.float32)
-        (ecx, ecy), (ew, eh), ea = cv2.fitEllipse(pts)
-        con_t = _conic_of(((ecx, ecy), (ew, eh), ea))
-        if np.isfinite(con_t).all():
-            cont = _contour(st, con_t, rw)
+    con_t = _robust_ellipse(st, rr, on)
+    if con_t is not None:
+        cont = _contour(st, con_t, rw)
     if cont is not None:
         cxs, cys, _ = cont
         box = (full_x(cxs.min()), full_y(cys.min()), full_x(cxs.max()), full_y(cys.max()))
@@ -282,6 +279,15 @@ def fit_outline(
     ex, ey, major, minor = (float(v[0]) for v in _shape(con)[:4])
     if not math.isfinite(major):
         return None
+    # Where the ellipse fitted to every ray's steps (and its contour) agrees with the
+    # trace on every side, its extent is the finer one (fitted to all the rim's steps,
+    # not to one path); where they disagree, the ellipse took rack bars or a shading
+    # band for the rim and the trace's box stands.
+    ec = _contour(st, con, rw)
+    if ec is not None:
+        ebox = (full_x(ec[0].min()), full_y(ec[1].min()), full_x(ec[0].max()), full_y(ec[1].max()))
+        if max(abs(p - q) for p, q in zip(ebox, box, strict=True)) <= AGREE * rw * k:
+            box = ebox
     a_, b_, c_ = con[0, 0], con[0, 1], con[0, 2]
     angle = 0.5 * math.degrees(math.atan2(b_, a_ - c_)) + 90.0  # the major axis' direction
     return Outline((full_x(ex), full_y(ey), major * k, minor * k, angle), box, support, rms * k)
@@ -482,6 +488,7 @@ INSIDE_WEIGHT = 3.0  # what enclosing it (with background beyond it) costs, in e
 INSIDE_FROM = 0.75  # of the catalog radius: enclosed steps count from here (the foot's
 # rings lie inside)
 SEPARATE = 3.0  # work px: a step closer inside than this is the outline's own flank
+AGREE = 0.05  # of the radius: the ellipse's box and the trace's agree within this
 TRACE_SLOPE = 0.5  # |d rho / d theta| / rho a closed convex outline may have around its origin
 
 
@@ -579,3 +586,24 @@ def _closed_path(score: np.ndarray, m: int) -> np.ndarray:
     for i in range(ss.shape[0] - 1, 0, -1):
         path[i - 1] = back[i, path[i]]
     return path[n_rays : 2 * n_rays]
+
+
+def _robust_ellipse(st: _Steps, rr: np.ndarray, on: np.ndarray) -> np.ndarray | None:
+    """The conic of an ellipse fitted to the traced points with an edge, refitted without
+    those more than 3 robust sigmas off it: a few rays whose trace hopped to a rack
+    bar's edge where the rim meets the bar at its own colour do not pull it."""
+    use = on.copy()
+    con = None
+    for _ in range(3):
+        if use.sum() < 8:
+            return con
+        pts = np.stack([st.ux[use] * rr[use], st.uy[use] * rr[use]], axis=1).astype(np.float32)
+        (ecx, ecy), (ew, eh), ea = cv2.fitEllipse(pts)
+        new = _conic_of(((ecx, ecy), (ew, eh), ea))
+        if not np.isfinite(new).all():
+            return con
+        con = new
+        res = np.abs(rr - _radial(con, st.ux, st.uy)[0])
+        mad = float(np.median(res[use]))
+        use = on & (res <= max(0.75, 3.0 * 1.4826 * mad))
+    return con
