@@ -575,7 +575,15 @@ def track_silhouette(
     lo, hi = SILHOUETTE_RADIUS
     if not (lo * radius_px <= tr <= hi * radius_px):
         return None
-    o = fit_outline(img_bgr, scale, (tx, ty), radius_px, full_size, prior=(tx, ty, tr, tr, 0.0))
+    o = fit_outline(
+        img_bgr,
+        scale,
+        (tx, ty),
+        radius_px,
+        full_size,
+        prior=(tx, ty, tr, tr, 0.0),
+        traced_alone=False,
+    )
     if o is not None and o.support >= SILHOUETTE_SUPPORT:
         e = o.ellipse
         fit = (o.box, o.support, 0.0, e)

@@ -206,12 +206,15 @@ def fit_outline(
     full_size: tuple[int, int],
     *,
     prior: Ellipse | None = None,
+    traced_alone: bool = True,
 ) -> Outline | None:
     """The dish's outline near `centre` (full-resolution pixels, inside the dish) in the
     white frame decoded at 1/scale; radius_px: the catalog radius at the camera height
     (full-resolution pixels). prior: an outline already known roughly (the silhouette's,
     the track's prediction): refined first, and the Hough vote runs only when it explains fewer
-    than PRIOR_SUPPORT of the rays. None when no plausible ellipse explains enough rays."""
+    than PRIOR_SUPPORT of the rays. None when no plausible ellipse explains enough rays
+    and traced_alone is False (the centre is only a prediction and may lie off the dish:
+    a trace round it alone is no outline); otherwise the traced outline's."""
     H, W = img_bgr.shape[:2]
     r = radius_px / scale
     sx, sy = (centre[0] - (scale - 1) / 2) / scale, (centre[1] - (scale - 1) / 2) / scale
@@ -261,6 +264,8 @@ def fit_outline(
     in_img = (ox + tx >= 0) & (oy + ty >= 0) & (ox + tx <= work.shape[1] - 1)
     in_img &= oy + ty <= work.shape[0] - 1
     trace_support = int((on & in_img).sum()) / max(RAYS // 2, int(in_img.sum()))
+    if fit is None and not traced_alone:
+        return None
     if fit is None:
         # no plausible ellipse: the traced outline's own
         pts = np.stack([tx, ty], axis=1).astype(np.float32)
