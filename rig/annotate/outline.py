@@ -544,16 +544,20 @@ def _trace_score(st: _Steps, rw: float) -> tuple[np.ndarray, np.ndarray]:
     cum_bg = np.zeros((n_rays, n + 1))
     cum_bg[:, 1:] = np.cumsum(st.bg & st.seen, axis=1)
     inner = np.zeros_like(g)
-    best_v = np.zeros(n_rays, np.float32)
-    best_i = np.zeros(n_rays, np.int64)
-    rows = np.arange(n_rays)
-    for col in range(sep, n):
-        q = col - sep
-        up = peak[:, q] > best_v
-        best_v = np.where(up, peak[:, q], best_v)
-        best_i = np.where(up, q, best_i)
-        frac = (cum_bg[rows, col] - cum_bg[rows, best_i + 1]) / np.maximum(1, col - best_i - 1)
-        inner[:, col] = best_v * frac
+    nq = n - sep
+    if nq > 0:
+        # the strongest step up to each sample q (peaks are >= 0, so from 0) and where it
+        # first reached that height: a running max and the last index that raised it
+        pk = peak[:, :nq]
+        best_v = np.maximum.accumulate(pk, axis=1)
+        before = np.zeros_like(best_v)
+        before[:, 1:] = best_v[:, :-1]
+        best_i = np.maximum.accumulate(np.where(pk > before, np.arange(nq), 0), axis=1)
+        col = np.arange(sep, n)
+        frac = (cum_bg[:, sep:n] - np.take_along_axis(cum_bg, best_i + 1, axis=1)) / np.maximum(
+            1, col - best_i - 1
+        )
+        inner[:, sep:] = best_v * frac
     present = np.minimum(1.0, g / (EDGE_SAT * typical))
     off = ~st.seen
     present[off & (np.cumsum(off, axis=1) == 1)] = 1.0
@@ -569,23 +573,16 @@ def _closed_path(score: np.ndarray, m: int) -> np.ndarray:
     ss = np.concatenate([score, score, score], axis=0).astype(np.float32)
     acc = ss[0].copy()
     back = np.zeros(ss.shape, np.int32)
+    # each sample's best predecessor within +-m: a sliding window over the last ray's
+    # totals; ties go to the outermost predecessor (the last in the window)
+    padded = np.full(n + 2 * m, -np.inf, np.float32)
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * m + 1)
     idx = np.arange(n)
     for i in range(1, ss.shape[0]):
-        best = np.full(n, -np.inf, np.float32)
-        arg = np.zeros(n, np.int32)
-        for k in range(-m, m + 1):
-            sh = np.full(n, -np.inf, np.float32)
-            if k > 0:
-                sh[k:] = acc[:-k]
-            elif k < 0:
-                sh[:k] = acc[-k:]
-            else:
-                sh[:] = acc
-            better = sh > best
-            best = np.where(better, sh, best)
-            arg = np.where(better, idx - k, arg)
-        acc = best + ss[i]
-        back[i] = arg
+        padded[m : m + n] = acc
+        w = 2 * m - np.argmax(windows[:, ::-1], axis=1)
+        back[i] = idx + w - m
+        acc = windows[idx, w] + ss[i]
     path = np.zeros(ss.shape[0], np.int64)
     path[-1] = int(np.argmax(acc))
     for i in range(ss.shape[0] - 1, 0, -1):
