@@ -47,6 +47,29 @@ WORK_R = 40.0  # the fit runs where the dish's radius is WORK_R..2 WORK_R px
 PRIOR_SUPPORT = 0.8  # of the rays with steps: a prior explaining this many is not searched
 
 
+BIN = 8  # colour quantisation of the background model, grey levels per bin
+_NB = 256 // BIN
+
+
+def _bins(img: np.ndarray) -> np.ndarray:
+    q = (img >> 3).astype(np.int32)  # 256 / BIN = 32 bins per channel
+    return (q[..., 0] * _NB + q[..., 1]) * _NB + q[..., 2]
+
+
+def background_lut(samples_bgr: np.ndarray, spread: int = 1) -> np.ndarray:
+    """Boolean table over quantised colours: True for colours seen on the background
+    (the window's border), dilated by `spread` bins per channel for noise and JPEG."""
+    lut = np.zeros((_NB, _NB, _NB), bool)
+    q = (samples_bgr.reshape(-1, 3) >> 3).astype(np.int32)
+    lut[q[:, 0], q[:, 1], q[:, 2]] = True
+    for ax in range(3):
+        acc = lut.copy()
+        for d in range(1, spread + 1):
+            acc |= np.roll(lut, d, axis=ax) | np.roll(lut, -d, axis=ax)
+        lut = acc
+    return lut.ravel()
+
+
 @dataclass(frozen=True)
 class Outline:
     ellipse: Ellipse  # full-resolution pixels
@@ -64,6 +87,9 @@ class _Steps:
     ux: np.ndarray  # (rays,) ray directions
     uy: np.ndarray
     seen: np.ndarray  # (rays, n_rho) the sample lies inside the image
+    g: np.ndarray  # (rays, n_rho) colour step at each sample (0 where not seen)
+    bg: np.ndarray  # (rays, n_rho) the sample's colour is one seen on the window's border
+    grid: np.ndarray  # (n_rho,) the samples' radii
 
 
 def _ray_steps(work: np.ndarray, ox: float, oy: float, r: float) -> _Steps:
@@ -100,7 +126,15 @@ def _ray_steps(work: np.ndarray, ox: float, oy: float, r: float) -> _Steps:
     gw = np.where(np.abs(jj - j[..., None]) == np.abs(win), gw, 0.0)  # clipped: dropped
     rr = (gw * rho[jj]).sum(axis=2) / np.maximum(gw.sum(axis=2), 1e-6)
     rr = np.where(val > 0, rr, np.nan)
-    return _Steps(rr, val, ux, uy, seen)
+    return _Steps(rr, val, ux, uy, seen, g, _background(work, prof), rho)
+
+
+def _background(work: np.ndarray, prof: np.ndarray) -> np.ndarray:
+    """Which profile samples have a colour seen on the work window's border (quantised,
+    dilated by one bin per channel for noise and JPEG)."""
+    border = np.concatenate([work[0], work[-1], work[:, 0], work[:, -1]]).reshape(-1, 3)
+    lut = background_lut(border)
+    return np.asarray(lut[_bins(np.clip(prof, 0, 255).astype(np.uint8))])
 
 
 def _conics(px: np.ndarray, py: np.ndarray, unit: float) -> np.ndarray:
@@ -172,12 +206,15 @@ def fit_outline(
     full_size: tuple[int, int],
     *,
     prior: Ellipse | None = None,
+    traced_alone: bool = True,
 ) -> Outline | None:
     """The dish's outline near `centre` (full-resolution pixels, inside the dish) in the
     white frame decoded at 1/scale; radius_px: the catalog radius at the camera height
     (full-resolution pixels). prior: an outline already known roughly (the silhouette's,
     the track's prediction): refined first, and the Hough vote runs only when it explains fewer
-    than PRIOR_SUPPORT of the rays. None when no plausible ellipse explains enough rays."""
+    than PRIOR_SUPPORT of the rays. None when no plausible ellipse explains enough rays
+    and traced_alone is False (the centre is only a prediction and may lie off the dish:
+    a trace round it alone is no outline); otherwise the traced outline's."""
     H, W = img_bgr.shape[:2]
     r = radius_px / scale
     sx, sy = (centre[0] - (scale - 1) / 2) / scale, (centre[1] - (scale - 1) / 2) / scale
@@ -200,9 +237,82 @@ def fit_outline(
     has = ~np.isnan(st.rho[:, 0])
     if has.sum() < 0.4 * RAYS:
         return None
+    fit = _ellipse_fit(st, rw, prior, scale, f, (x0 + ox * f, y0 + oy * f))
+
+    def full_x(xw: float) -> float:
+        return (x0 + (ox + xw) * f + (f - 1) / 2) * scale + (scale - 1) / 2
+
+    def full_y(yw: float) -> float:
+        return (y0 + (oy + yw) * f + (f - 1) / 2) * scale + (scale - 1) / 2
+
+    k = f * scale
+    # the box: the extent of the traced outline (whatever its shape)
+    rr, on = _trace(st, rw)
+    tx, ty = st.ux * rr, st.uy * rr
+    # smoothed: an ellipse plus a low-order radial correction fitted robustly to each
+    # ray's step nearest the trace (one ray hopping to a neighbouring bar's edge does
+    # not move the extent)
+    cont = None
+    con_t = _robust_ellipse(st, rr, on)
+    if con_t is not None:
+        cont = _contour(st, con_t, rw)
+    if cont is not None:
+        cxs, cys, _ = cont
+        box = (full_x(cxs.min()), full_y(cys.min()), full_x(cxs.max()), full_y(cys.max()))
+    else:
+        box = (full_x(tx.min()), full_y(ty.min()), full_x(tx.max()), full_y(ty.max()))
+    in_img = (ox + tx >= 0) & (oy + ty >= 0) & (ox + tx <= work.shape[1] - 1)
+    in_img &= oy + ty <= work.shape[0] - 1
+    trace_support = int((on & in_img).sum()) / max(RAYS // 2, int(in_img.sum()))
+    if fit is None and not traced_alone:
+        return None
+    if fit is None:
+        # no plausible ellipse: the traced outline's own
+        pts = np.stack([tx, ty], axis=1).astype(np.float32)
+        (ecx, ecy), (ew, eh), ea = cv2.fitEllipse(pts)
+        if ew < eh:
+            ew, eh, ea = eh, ew, ea + 90.0
+        ell = (full_x(ecx), full_y(ecy), ew / 2 * k, eh / 2 * k, ea % 180.0)
+        res = np.hypot(tx - ecx, ty - ecy)
+        return Outline(ell, box, trace_support, float(np.std(res[on])) * k if on.any() else 0.0)
+    con, votes, rms = fit
+    # the rays whose point on the ellipse lies in the image are the ones that could vote
+    rad = _radial(con, st.ux, st.uy)[0]
+    vx, vy = ox + st.ux * rad, oy + st.uy * rad
+    seen = (vx >= 0) & (vy >= 0) & (vx <= work.shape[1] - 1) & (vy <= work.shape[0] - 1)
+    support = max(trace_support, votes / max(RAYS // 2, int(seen.sum())))
+    ex, ey, major, minor = (float(v[0]) for v in _shape(con)[:4])
+    if not math.isfinite(major):
+        return None
+    # Where the ellipse fitted to every ray's steps (and its contour) agrees with the
+    # trace on every side, its extent is the finer one (fitted to all the rim's steps,
+    # not to one path); where they disagree, the ellipse took rack bars or a shading
+    # band for the rim and the trace's box stands.
+    ec = _contour(st, con, rw)
+    if ec is not None:
+        ebox = (full_x(ec[0].min()), full_y(ec[1].min()), full_x(ec[0].max()), full_y(ec[1].max()))
+        if max(abs(p - q) for p, q in zip(ebox, box, strict=True)) <= AGREE * rw * k:
+            box = ebox
+    a_, b_, c_ = con[0, 0], con[0, 1], con[0, 2]
+    angle = 0.5 * math.degrees(math.atan2(b_, a_ - c_)) + 90.0  # the major axis' direction
+    return Outline((full_x(ex), full_y(ey), major * k, minor * k, angle), box, support, rms * k)
+
+
+def _ellipse_fit(
+    st: _Steps,
+    rw: float,
+    prior: Ellipse | None,
+    scale: float,
+    f: int,
+    origin: tuple[float, float],
+) -> tuple[np.ndarray, int, float] | None:
+    """The outline's ellipse: the prior refined, else (or if it explains fewer than
+    PRIOR_SUPPORT of the rays) the Hough vote's best circle refined; its outermost
+    concentric outline."""
+    has = ~np.isnan(st.rho[:, 0])
     fit = None
     if prior is not None:
-        pc = _conic_of(_work_ellipse(prior, scale, f, (x0 + ox * f, y0 + oy * f)))
+        pc = _conic_of(_work_ellipse(prior, scale, f, origin))
         if _plausible(pc, rw)[0]:
             fit = _refine(st, pc, rw)
     if fit is None or fit[1] < PRIOR_SUPPORT * has.sum():
@@ -212,34 +322,7 @@ def fit_outline(
             fit = alt
     if fit is None:
         return None
-    fit = _outermost(st, fit, rw)
-    con, votes, rms = fit
-    # the rays whose point on the ellipse lies in the image are the ones that could vote
-    rad = _radial(con, st.ux, st.uy)[0]
-    vx, vy = ox + st.ux * rad, oy + st.uy * rad
-    seen = (vx >= 0) & (vy >= 0) & (vx <= work.shape[1] - 1) & (vy <= work.shape[0] - 1)
-    support = votes / max(RAYS // 2, int(seen.sum()))
-    ex, ey, major, minor, hx, hy = (float(v[0]) for v in _shape(con))
-    if not math.isfinite(major):
-        return None
-    cont = _contour(st, con, rw)
-
-    def full_x(xw: float) -> float:
-        return (x0 + (ox + xw) * f + (f - 1) / 2) * scale + (scale - 1) / 2
-
-    def full_y(yw: float) -> float:
-        return (y0 + (oy + yw) * f + (f - 1) / 2) * scale + (scale - 1) / 2
-
-    k = f * scale
-    a_, b_, c_ = con[0, 0], con[0, 1], con[0, 2]
-    angle = 0.5 * math.degrees(math.atan2(b_, a_ - c_)) + 90.0  # the major axis' direction
-    if cont is None:
-        box = (full_x(ex - hx), full_y(ey - hy), full_x(ex + hx), full_y(ey + hy))
-    else:
-        cxs, cys, n_on = cont
-        box = (full_x(cxs.min()), full_y(cys.min()), full_x(cxs.max()), full_y(cys.max()))
-        support = max(support, n_on / max(RAYS // 2, int(seen.sum())))
-    return Outline((full_x(ex), full_y(ey), major * k, minor * k, angle), box, support, rms * k)
+    return _outermost(st, fit, rw)
 
 
 def _work_ellipse(
@@ -400,3 +483,129 @@ def _refine(
         con = new
         votes, rms = int(use.sum()), float(np.sqrt(np.mean(dj[use] ** 2)))
     return con, votes, rms
+
+
+# The traced outline (_trace_score): weights of its evidence
+EDGE_SAT = 0.2  # of the dish's typical step: an edge this strong counts as fully present
+OUTWARD = 1.0  # an edge's worth grows by this per catalog radius outward
+STRONG = 0.4  # of the typical step: an enclosed step this strong counts against an outline
+INSIDE_WEIGHT = 3.0  # what enclosing it (with background beyond it) costs, in edges
+INSIDE_FROM = 0.75  # of the catalog radius: enclosed steps count from here (the foot's
+# rings lie inside)
+SEPARATE = 3.0  # work px: a step closer inside than this is the outline's own flank
+AGREE = 0.05  # of the radius: the ellipse's box and the trace's agree within this
+TRACE_SLOPE = 0.5  # |d rho / d theta| / rho a closed convex outline may have around its origin
+
+
+def _trace(st: _Steps, rw: float) -> tuple[np.ndarray, np.ndarray]:
+    """The dish's closed outline around the origin as one radius per ray (work pixels):
+    the best path through the polar map of _trace_score whose radius changes by at most
+    TRACE_SLOPE of itself per radian between neighbouring rays. A dish's edge is one
+    continuous closed curve; rack bars, rails and shading bands make steps too, but
+    not along one closed path around the origin that encloses no background.
+    Returns (radius per ray, whether an edge is present there)."""
+    score, present = _trace_score(st, rw)
+    n_rays, n = score.shape
+    step = float(st.grid[1] - st.grid[0])
+    m = max(2, int(math.ceil(TRACE_SLOPE * float(st.grid.mean()) * 2 * math.pi / n_rays / step)))
+    jm = _closed_path(score, m)
+    # sub-pixel: the centroid of the step over +-2 px around the chosen sample
+    win = np.arange(-4, 5)
+    jj = np.clip(jm[:, None] + win, 0, n - 1)
+    gw = np.take_along_axis(st.g, jj, axis=1)
+    gw = np.where(np.abs(jj - jm[:, None]) == np.abs(win), gw, 0.0)
+    tot = gw.sum(axis=1)
+    rr = np.where(tot > 0, (gw * st.grid[jj]).sum(axis=1) / np.maximum(tot, 1e-6), st.grid[jm])
+    return rr, present[np.arange(n_rays), jm] >= 1.0
+
+
+def _trace_score(st: _Steps, rw: float) -> tuple[np.ndarray, np.ndarray]:
+    """What an outline gains by passing each sample: (score, edge presence 0..1).
+
+    An edge counts as present, saturating at EDGE_SAT of the dish's typical step (the
+    median ray's strongest), so that a faint outer edge (a dark wall on dark cloth)
+    beside a strong inner one (a white rim) still counts; the outer the better
+    (OUTWARD): a dish's extent is its outermost closed outline. But an outline pays
+    for the strongest step it encloses beyond INSIDE_FROM of the radius (clear of the
+    foot's rings) and at least SEPARATE px inside it (not its own rising flank),
+    weighted by the share of background colours (those of the window's border) in the
+    band between the two: beyond a dish's edge lie rack bars and gaps, while beyond a
+    cup's white rim lies its own red wall. The first sample off the image along a ray
+    is an edge: a dish partly outside the frame is bounded by it."""
+    g = st.g
+    n_rays, n = g.shape
+    typical = max(float(np.median(g.max(axis=1))), 1e-6)
+    step = float(st.grid[1] - st.grid[0])
+    peak = np.zeros_like(g)
+    loc = (g[:, 1:-1] >= g[:, :-2]) & (g[:, 1:-1] > g[:, 2:]) & (g[:, 1:-1] >= STRONG * typical)
+    peak[:, 1:-1] = np.where(loc, g[:, 1:-1], 0.0)
+    peak[:, st.grid < INSIDE_FROM * rw] = 0.0
+    sep = int(math.ceil(SEPARATE / step))
+    cum_bg = np.zeros((n_rays, n + 1))
+    cum_bg[:, 1:] = np.cumsum(st.bg & st.seen, axis=1)
+    inner = np.zeros_like(g)
+    nq = n - sep
+    if nq > 0:
+        # the strongest step up to each sample q (peaks are >= 0, so from 0) and where it
+        # first reached that height: a running max and the last index that raised it
+        pk = peak[:, :nq]
+        best_v = np.maximum.accumulate(pk, axis=1)
+        before = np.zeros_like(best_v)
+        before[:, 1:] = best_v[:, :-1]
+        best_i = np.maximum.accumulate(np.where(pk > before, np.arange(nq), 0), axis=1)
+        col = np.arange(sep, n)
+        frac = (cum_bg[:, sep:n] - np.take_along_axis(cum_bg, best_i + 1, axis=1)) / np.maximum(
+            1, col - best_i - 1
+        )
+        inner[:, sep:] = best_v * frac
+    present = np.minimum(1.0, g / (EDGE_SAT * typical))
+    off = ~st.seen
+    present[off & (np.cumsum(off, axis=1) == 1)] = 1.0
+    score = present * (1.0 + OUTWARD * st.grid / rw) - INSIDE_WEIGHT * inner / (STRONG * typical)
+    return score, present
+
+
+def _closed_path(score: np.ndarray, m: int) -> np.ndarray:
+    """One sample index per ray (row) maximising the summed score, moving at most m
+    samples between neighbouring rays, closed round: the rays are taken three times
+    round and the middle turn's path kept (the end effects die out within a turn)."""
+    n_rays, n = score.shape
+    ss = np.concatenate([score, score, score], axis=0).astype(np.float32)
+    acc = ss[0].copy()
+    back = np.zeros(ss.shape, np.int32)
+    # each sample's best predecessor within +-m: a sliding window over the last ray's
+    # totals; ties go to the outermost predecessor (the last in the window)
+    padded = np.full(n + 2 * m, -np.inf, np.float32)
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * m + 1)
+    idx = np.arange(n)
+    for i in range(1, ss.shape[0]):
+        padded[m : m + n] = acc
+        w = 2 * m - np.argmax(windows[:, ::-1], axis=1)
+        back[i] = idx + w - m
+        acc = windows[idx, w] + ss[i]
+    path = np.zeros(ss.shape[0], np.int64)
+    path[-1] = int(np.argmax(acc))
+    for i in range(ss.shape[0] - 1, 0, -1):
+        path[i - 1] = back[i, path[i]]
+    return path[n_rays : 2 * n_rays]
+
+
+def _robust_ellipse(st: _Steps, rr: np.ndarray, on: np.ndarray) -> np.ndarray | None:
+    """The conic of an ellipse fitted to the traced points with an edge, refitted without
+    those more than 3 robust sigmas off it: a few rays whose trace hopped to a rack
+    bar's edge where the rim meets the bar at its own colour do not pull it."""
+    use = on.copy()
+    con = None
+    for _ in range(3):
+        if use.sum() < 8:
+            return con
+        pts = np.stack([st.ux[use] * rr[use], st.uy[use] * rr[use]], axis=1).astype(np.float32)
+        (ecx, ecy), (ew, eh), ea = cv2.fitEllipse(pts)
+        new = _conic_of(((ecx, ecy), (ew, eh), ea))
+        if not np.isfinite(new).all():
+            return con
+        con = new
+        res = np.abs(rr - _radial(con, st.ux, st.uy)[0])
+        mad = float(np.median(res[use]))
+        use = on & (res <= max(0.75, 3.0 * 1.4826 * mad))
+    return con
