@@ -3,17 +3,18 @@
     .venv/bin/python benchmarks/bench_sweep_threads.py [--dish soup-bowl] [--frames 300]
 
 Prints, for one sweep at the example's 1280x720, the start-up (opening the simulated
-rig) and per thread the CPU per frame: the capture loop's own thread
-(rendering's first share, the light labels, the tracker in simulation), the render
-helper, the recorder (JPEG, JSON, zstd) and OpenCV's own workers. The bound two idle
-cores could give is max(loop thread, all threads / 2) per frame: on a loaded machine
-the wall clock says more about the neighbours than about the sweep.
+rig) and per thread the CPU per frame: the capture loop's own thread (rendering's
+first share, the light labels), the render helper, the recorder (JPEG, JSON, zstd),
+OpenCV's own workers and the dish tracker's process. The bound two idle cores could
+give is max(loop thread, all threads and processes / 2) per frame: on a loaded
+machine the wall clock says more about the neighbours than about the sweep.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import sys
 import tempfile
 import threading
@@ -73,6 +74,11 @@ class ThreadCpu:
         return out
 
 
+def _children_cpu() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--dish", default="soup-bowl")
@@ -86,10 +92,12 @@ def main() -> None:
         t0, c0 = time.perf_counter(), time.process_time()
         rig = open_sim_rig(cfg, dish, robot, use_tilt=True)
         t1, c1, l1 = time.perf_counter(), time.process_time(), time.thread_time()
+        k1 = _children_cpu()
         try:
             run_sweep(rig, cfg, dish, robot, Path(td) / "s.mcap", frames=a.frames, sim=True)
         finally:
             t2, c2, l2 = time.perf_counter(), time.process_time(), time.thread_time()
+            k2 = _children_cpu()  # the tracker's process ended with the sweep
             rig.close()
         time.sleep(0.1)  # a last sample after the sweep's threads finished
     n = a.frames
@@ -98,16 +106,18 @@ def main() -> None:
         f"start-up: opening the simulated rig {t1 - t0:.2f} s wall ({c1 - c0:.2f} s CPU; "
         "imports: python -X importtime -c 'import rig.cli.sweep')"
     )
+    total = c2 - c1 + k2 - k1
     print(
         f"sweep: {t2 - t1:.2f} s wall = {n / (t2 - t1) / cfg.camera.fps:.2f}x real time, "
-        f"{1e3 * (c2 - c1) / n:.1f} ms CPU per frame (all threads)"
+        f"{1e3 * total / n:.1f} ms CPU per frame (all threads and processes)"
     )
     threads = cpu.by_name()
     threads["MainThread"] = l2 - l1  # the capture loop: the sweep only, not the start-up
+    threads["dish tracker (process)"] = k2 - k1
     for name, c in sorted(threads.items(), key=lambda kv: -kv[1]):
         if name != "monitor":
             print(f"  {name:<24} {1e3 * c / n:6.2f} ms CPU per frame")
-    bound = n / max(l2 - l1, (c2 - c1) / 2) / cfg.camera.fps
+    bound = n / max(l2 - l1, total / 2) / cfg.camera.fps
     print(f"bound on two idle cores: {bound:.2f}x real time")
     load1 = os.getloadavg()[0]
     print(f"load {load0:.2f} before, {load1:.2f} after (1 min) on {os.cpu_count()} cores")

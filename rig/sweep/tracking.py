@@ -19,6 +19,7 @@ from rig.sweep.record import Sink
 from rig.sweep.steps import Snapshot
 from rig.track.dish import DishTracker
 from rig.track.fusion import FusedPose, PoseFilter
+from rig.track.process import ProcessRunner
 from rig.track.runner import InlineRunner, Runner, ThreadRunner, TrackJob, TrackResult
 from rig.track.silhouette import Camera, Silhouette
 
@@ -42,7 +43,7 @@ class Tracking:
         self.silhouette = Silhouette(dish, dish_base_z_mm(dish, robot.kind, tilt_platform))
         self.filter = PoseFilter(start, axle_mm)
         tracker = DishTracker()
-        self.runner: Runner = InlineRunner(tracker) if deterministic else ThreadRunner(tracker)
+        self.runner = _runner(tracker, deterministic)
         self.sink = sink
         self.last = self.filter.estimate()
 
@@ -128,6 +129,15 @@ class Tracking:
                 "used": used,
             },
         )
+
+
+def _runner(tracker: DishTracker, deterministic: bool) -> Runner:
+    """Real time: a thread, latest frame wins. Simulation: frame n's fix at frame n + 1
+    exactly, so the session is deterministic, tracked in a process of its own (where
+    the platform allows) while the capture thread renders the next frame."""
+    if not deterministic:
+        return ThreadRunner(tracker)
+    return ProcessRunner(tracker) if ProcessRunner.available() else InlineRunner(tracker)
 
 
 def _tilt_of(snap: Snapshot) -> tuple[float, float]:

@@ -13,6 +13,7 @@ writer also flushes on wall time), so messages are compared, not file bytes.
 from __future__ import annotations
 
 import os
+import resource
 import subprocess
 import sys
 import time
@@ -58,7 +59,7 @@ def use_reference_renderer(rig: Rig) -> None:
 class SweepRun:
     path: Path
     wall_s: float
-    cpu_s: float  # the whole process: every thread
+    cpu_s: float  # the whole process, every thread, and its child processes (the tracker)
     frames: int
     loop_cpu_s: float = 0.0  # the capture loop's own thread (rendering runs in it)
 
@@ -79,17 +80,23 @@ def record(config: Path, dish: str, frames: int, out: Path, reference: bool = Fa
     try:
         if reference:
             use_reference_renderer(rig)
-        t0, c0, l0 = time.perf_counter(), time.process_time(), time.thread_time()
+        t0, c0, l0 = time.perf_counter(), time.process_time() + children_cpu(), time.thread_time()
         run_sweep(rig, cfg, d, robot, out, frames=frames, sim=True)
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        wall, cpu = time.perf_counter() - t0, time.process_time() + children_cpu() - c0
         loop = time.thread_time() - l0
     finally:
         rig.close()
     return SweepRun(out, wall, cpu, frames, loop)
 
 
+def children_cpu() -> float:
+    """CPU seconds of the child processes that ended (the sweep's tracker process)."""
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 _RECORD_IN_TREE = """
-import sys, time
+import resource, sys, time
 from pathlib import Path
 from rig.config import load_config
 from rig.rig import open_sim_rig
@@ -100,9 +107,12 @@ cfg = load_config(config)
 d = cfg.catalog.get(dish)
 robot = choose_robot(d, cfg.robots)
 rig = open_sim_rig(cfg, d, robot, use_tilt=True)
-t0, c0, l0 = time.perf_counter(), time.process_time(), time.thread_time()
+def cpu():
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ru.ru_utime + ru.ru_stime
+t0, c0, l0 = time.perf_counter(), cpu(), time.thread_time()
 run_sweep(rig, cfg, d, robot, out, frames=frames, sim=True)
-print(time.perf_counter() - t0, time.process_time() - c0, time.thread_time() - l0)
+print(time.perf_counter() - t0, cpu() - c0, time.thread_time() - l0)
 rig.close()
 """
 
