@@ -156,6 +156,23 @@ def _fit_half_row(w: np.ndarray, valid: np.ndarray) -> tuple[float, int, float] 
     return float(r0 + (0.5 - w0) * (r1 - r0) / max(w1 - w0, 1e-6)), 2, 0.0
 
 
+def row_nanmedian(x: np.ndarray) -> np.ndarray:
+    """np.nanmedian(x, axis=1) bit for bit (NaN where a row is all NaN), for the few
+    columns of the strips: NumPy takes a masked-array path there that costs more than
+    the rest of the row check. The same steps: sort (NaN last), the middle one or
+    two of the row's non-NaN values, (low + high) / 2 in the array's precision."""
+    s = np.sort(x, axis=1)
+    k = np.count_nonzero(~np.isnan(x), axis=1)
+    h = k // 2
+    lo = np.where(k % 2 == 1, h, h - 1)
+    rows = np.arange(x.shape[0])
+    low, high = s[rows, np.maximum(lo, 0)], s[rows, np.minimum(h, x.shape[1] - 1)]
+    med = low + high
+    med /= 2
+    med[k == 0] = np.nan
+    return med
+
+
 def _band_from(flags: np.ndarray, top: bool) -> int:
     """Length of the run of True rows starting at the top (or bottom) edge."""
     f = flags if top else flags[::-1]
@@ -190,8 +207,7 @@ class RowCheck:
         ok = np.abs(d) >= MIN_CONTRAST
         ws = np.where(ok, (strips[1] - strips[0] - a) / np.where(ok, d, 1.0), np.nan)
         enough = ok.sum(axis=1) >= min(2, ok.shape[1])
-        with np.errstate(all="ignore"):
-            med = np.nanmedian(np.where(enough[:, None], ws, 0.0), axis=1)
+        med = row_nanmedian(np.where(enough[:, None], ws, 0.0))
         share = np.where(enough, med, 0.0).astype(np.float32)
         # one row's scene change (a dish edge moving) must not look like a ramp
         return cv2.medianBlur(share.reshape(-1, 1), 3).ravel(), enough

@@ -3,11 +3,13 @@ each of its strips: the light labels of every recorded session depend on these v
 
 from __future__ import annotations
 
+import warnings
+
 import cv2
 import numpy as np
 import pytest
 
-from rig.lighting.rows import row_means
+from rig.lighting.rows import row_means, row_nanmedian
 
 
 def _opencv_row_average(image: np.ndarray) -> np.ndarray:
@@ -52,3 +54,21 @@ def test_each_strip_is_its_own_opencv_average(width: int) -> None:
     for i in range(8):
         want = _opencv_row_average(img[:, edges[i] : edges[i + 1]])
         assert np.array_equal(got[:, :, i].view(np.uint32), want.view(np.uint32))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_row_nanmedian_is_numpys_bit_for_bit(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    x = rng.normal(0, 1, (400, 8)).astype(np.float32)
+    x[rng.random(x.shape) < 0.3] = np.nan  # any count of NaN per row, all-NaN rows too
+    x[:40] = np.round(x[:40] * 2) / 2  # ties
+    x[40:60, :4] = np.nan
+    x[60:80] = np.nan
+    x[80:100] = -0.0
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        want = np.nanmedian(x, axis=1)
+    got = row_nanmedian(x)
+    assert got.dtype == want.dtype
+    assert np.array_equal(got, want, equal_nan=True)
+    assert np.array_equal(np.isnan(got), np.isnan(want))
