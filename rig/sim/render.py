@@ -255,7 +255,7 @@ class SceneRenderer:
 
     def _colours(
         self, paint: DishPaint, px: shading.DishPixels, lights: list[Light]
-    ) -> dict[Light, np.ndarray]:
+    ) -> dict[Light, shading.Planes]:
         """Unpremultiplied colour of the pixels px (the crop or a band of it) per light."""
         need_xy = Light.WHITE in lights or Light.OFF in lights
         surf = shading.surface(px, paint.geo, self.model, need_xy)
@@ -263,7 +263,7 @@ class SceneRenderer:
         if self.photo is not None:
             albedo, reflect = self.photo.albedo(px, paint.geo, self.model.R)
             uv = reflect[..., None] * self._uv_dish
-        colours: dict[Light, np.ndarray] = {}
+        colours: dict[Light, shading.Planes] = {}
         if Light.WHITE in lights:
             colours[Light.WHITE] = shading.white_colour(surf, albedo)
         if Light.OFF in lights:
@@ -374,9 +374,13 @@ def _blend_rows(
 
 
 def _premultiplied(
-    col: np.ndarray, light: Light, glow: np.ndarray | None, ink_bgr: np.ndarray, alpha: np.ndarray
+    col: shading.Planes,
+    light: Light,
+    glow: np.ndarray | None,
+    ink_bgr: np.ndarray,
+    alpha: np.ndarray,
 ) -> np.ndarray:
-    layer: np.ndarray = col * alpha[..., None]
+    layer: np.ndarray = np.stack(col, axis=-1) * alpha[..., None]
     if light is Light.UV and glow is not None:
         g3 = glow[..., None]
         layer = layer * (1 - g3) + g3 * ink_bgr * alpha[..., None]
@@ -386,7 +390,7 @@ def _premultiplied(
 def _paste(
     crop: np.ndarray,
     px: shading.DishPixels,
-    col: np.ndarray,
+    col: shading.Planes,
     glow: np.ndarray | None,
     ink_bgr: np.ndarray,
 ) -> None:
@@ -397,29 +401,41 @@ def _paste(
     bit for bit, so those pixels take the shortcut."""
     edge = np.nonzero((px.alpha8 > 0) & (px.alpha8 < 255))
     a = px.alpha[edge][:, None]
-    layer = col[edge] * a
+    layer = np.stack([p[edge] for p in col], axis=1) * a
     if glow is not None:
         g = glow[edge][:, None]
         layer = layer * (1 - g) + g * ink_bgr * a
         col = _with_glow(col, glow, ink_bgr)
     edge_val = np.clip(crop[edge].astype(np.float32) * (1 - a) + layer, 0, 255)
-    # colours are never negative, so clipping them to 0..255 is a minimum (in place:
-    # each colour is pasted once)
-    out = np.minimum(col, 255, out=col).astype(np.uint8)
+    out = _to_uint8(col)
     out[edge] = edge_val.astype(np.uint8)
     cv2.copyTo(out, px.alpha8, crop)  # in place into the frame, where the dish covers it
 
 
-def _with_glow(col: np.ndarray, glow: np.ndarray, ink_bgr: np.ndarray) -> np.ndarray:
+def _to_uint8(col: shading.Planes) -> np.ndarray:
+    """The colour as a BGR uint8 image. Colours are never negative, so clipping them
+    to 0..255 is a minimum (in place: each colour is pasted once); a plane repeated
+    for a grey colour is converted once."""
+    done: dict[int, np.ndarray] = {}
+    for p in col:
+        if id(p) not in done:
+            done[id(p)] = np.minimum(p, 255, out=p).astype(np.uint8)
+    return cv2.merge([done[id(p)] for p in col])
+
+
+def _with_glow(col: shading.Planes, glow: np.ndarray, ink_bgr: np.ndarray) -> shading.Planes:
     """The ink's glow over a fully covered pixel: col·(1-g) + g·ink, inside the glow's box."""
     rows = np.flatnonzero(glow.any(1))
     cols = np.flatnonzero(glow.any(0))
     if not rows.size:
         return col
     ys, xs = slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1)
-    g3 = glow[ys, xs, None]
-    out = col.copy()
-    out[ys, xs] = col[ys, xs] * (1 - g3) + g3 * ink_bgr
+    g = glow[ys, xs]
+    out = []
+    for c, p in enumerate(col):
+        q = p.copy()
+        q[ys, xs] = p[ys, xs] * (1 - g) + g * ink_bgr[c]
+        out.append(q)
     return out
 
 

@@ -12,6 +12,7 @@ what the specification's NumPy promotion rules give.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -156,7 +157,20 @@ def _lambert(surf: Surface) -> np.ndarray:
     return lam
 
 
-def white_colour(surf: Surface, albedo_bgr: np.ndarray) -> np.ndarray:
+Planes = list[np.ndarray]  # a colour as its B, G and R planes, one 2-D array each
+
+
+def _by_channel(bgr: np.ndarray, plane: Callable[[np.ndarray], np.ndarray]) -> Planes:
+    """plane(c) for each channel c of a BGR triple or per-pixel map. Per plane, since
+    NumPy's broadcast against a last axis of 3 runs several times slower than the same
+    arithmetic on contiguous planes; a grey triple gives one plane three times."""
+    if bgr.ndim == 1 and bgr[0] == bgr[1] == bgr[2]:
+        p = plane(bgr[0])
+        return [p, p, p]
+    return [plane(bgr[..., c]) for c in range(3)]
+
+
+def white_colour(surf: Surface, albedo_bgr: np.ndarray) -> Planes:
     """Unpremultiplied BGR float64 under white light: Lambert times albedo (a BGR
     triple, or a per-pixel map for a textured dish) plus a Blinn-Phong highlight."""
     spec = _dot64(surf, HALF)
@@ -165,27 +179,35 @@ def white_colour(surf: Surface, albedo_bgr: np.ndarray) -> np.ndarray:
     spec *= SPECULAR
     shade = _lambert(surf)
     shade *= surf.px.mult
-    col = shade[..., None] * albedo_bgr
-    col += spec[..., None]
-    return col
+
+    def plane(albedo: np.ndarray) -> np.ndarray:
+        col = shade * albedo
+        col += spec
+        return col
+
+    return _by_channel(albedo_bgr, plane)
 
 
-def dark_colour(surf: Surface, albedo_bgr: np.ndarray) -> np.ndarray:
+def dark_colour(surf: Surface, albedo_bgr: np.ndarray) -> Planes:
     """Unpremultiplied BGR float64 with the lights off (only stray light)."""
-    col = _lambert(surf)[..., None] * albedo_bgr
-    col *= DARK_GAIN
-    return col
+    lam = _lambert(surf)
+
+    def plane(albedo: np.ndarray) -> np.ndarray:
+        col = lam * albedo
+        col *= DARK_GAIN
+        return col
+
+    return _by_channel(albedo_bgr, plane)
 
 
-def uv_colour(surf: Surface, uv_bgr: np.ndarray) -> np.ndarray:
+def uv_colour(surf: Surface, uv_bgr: np.ndarray) -> Planes:
     """Unpremultiplied BGR float32 under UV: the violet cast, brighter where the
     surface faces the lamp above. uv_bgr: a triple or a per-pixel map."""
     uvshade = np.clip(surf.wz, 0, 1)
     uvshade *= 0.4
     uvshade += 0.6
     uvshade *= surf.px.mult
-    out: np.ndarray = uvshade[..., None] * uv_bgr
-    return out
+    return _by_channel(uv_bgr, lambda cast: uvshade * cast)
 
 
 def ink_glow(
