@@ -36,6 +36,12 @@ from rig.track.dish import DishTracker
 from rig.track.runner import TrackJob, TrackResult, run_job
 
 _NO_IMAGE = np.empty((0, 0, 3), np.uint8)
+# the worker imports the rig package the sweep runs (a source tree put on sys.path by
+# a script, say), and finds an installed one where it is
+_BOOT = (
+    "import sys; root = sys.argv[1]; root in sys.path or sys.path.insert(0, root); "
+    "from rig.track.process import serve_fd; serve_fd(int(sys.argv[2]))"
+)
 _JOIN_S = 2.0
 
 
@@ -79,15 +85,12 @@ class ProcessRunner:
         # a plain child interpreter, not multiprocessing's spawn: that re-runs the
         # caller's main script, which a script calling run_sweep at top level breaks
         self._sock, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
-        env = dict(os.environ)
-        root = str(Path(rig.__file__).resolve().parents[1])  # the same rig package
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [root, env.get("PYTHONPATH")]))
+        root = str(Path(rig.__file__).resolve().parents[1])  # where this rig was found
         with theirs:
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "rig.track.process", str(theirs.fileno())],
+                [sys.executable, "-c", _BOOT, root, str(theirs.fileno())],
                 pass_fds=[theirs.fileno()],
                 stdin=subprocess.DEVNULL,
-                env=env,
             )
         self._conn = Connection(os.dup(self._sock.fileno()))
         self._slot: _Slot | None = None
@@ -190,5 +193,10 @@ def _serve(sock: socket.socket) -> None:
             return
 
 
+def serve_fd(fd: int) -> None:
+    """The worker's entry point: serve on the inherited socket `fd`."""
+    _serve(socket.socket(fileno=fd))
+
+
 if __name__ == "__main__":
-    _serve(socket.socket(fileno=int(sys.argv[1])))
+    serve_fd(int(sys.argv[1]))
