@@ -6,7 +6,8 @@ speed work changed no byte of what it records.
 
 For each dish of examples/dishes.toml (tilting where the robot can, the example's
 noise, 30 fps camera): frames/s and × real time (median of --runs sweeps), CPU per
-frame (all threads, and the capture loop's own thread), the × real time two idle
+frame (all threads and the tracker's process, and the capture loop's own thread),
+the cores it kept busy (CPU / wall), the × real time two idle
 cores could give at most from those CPU times (a bound, for a loaded machine where
 the wall clock says more about the neighbours), and the byte-identity check: the
 same sweep recorded with the specification renderer (tests/sim/reference_render.py,
@@ -45,6 +46,11 @@ def _median_fps(runs: list[SweepRun]) -> float:
     return statistics.median(r.frames / r.wall_s for r in runs)
 
 
+def _cores(runs: list[SweepRun]) -> float:
+    """CPU / wall: how many cores the sweep kept busy."""
+    return statistics.median(r.cpu_s / r.wall_s for r in runs)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--frames", type=int, default=300)
@@ -63,10 +69,13 @@ def main() -> None:
         fps_camera = load_config(config).camera.fps
         head = (
             f"{'dish':<13} {'frames/s':>8} {'x real':>6} {'cpu ms/fr':>9} {'loop ms':>7} "
-            f"{'bound x':>7} {'ref fr/s':>8} {'identical to reference':<28}"
+            f"{'cores':>5} {'bound x':>7} {'ref fr/s':>8} {'identical to reference':<28}"
         )
         if a.baseline:
-            head += f" {'base fr/s':>9} {'speed-up':>8} {'base bound x':>12} identical to baseline"
+            head += (
+                f" {'base fr/s':>9} {'speed-up':>8} {'base cpu':>8} {'base loop':>9}"
+                f" {'base cores':>10} {'base bound x':>12} identical to baseline"
+            )
         print(head)
         for dish in dishes:
             cur: list[SweepRun] = []
@@ -89,14 +98,19 @@ def main() -> None:
             )
             line = (
                 f"{dish:<13} {fps:8.1f} {fps / fps_camera:6.2f} {cpu_ms:9.1f} {loop_ms:7.1f} "
-                f"{bound:7.2f} {ref.frames / ref.wall_s:8.1f} {verdict:<28}"
+                f"{_cores(cur):5.2f} {bound:7.2f} {ref.frames / ref.wall_s:8.1f} {verdict:<28}"
             )
             if a.baseline:
                 bfps = _median_fps(base)
                 bsame = compare_sessions(cur[0].path, base[0].path)
                 bverdict = "yes" if bsame.identical else f"NO: {bsame.differences[0]}"
                 bbound = statistics.median(r.bound_fps for r in base) / fps_camera
-                line += f" {bfps:9.1f} {fps / bfps:7.2f}x {bbound:12.2f} {bverdict}"
+                bcpu = 1e3 * statistics.median(r.cpu_s / r.frames for r in base)
+                bloop = 1e3 * statistics.median(r.loop_cpu_s / r.frames for r in base)
+                line += (
+                    f" {bfps:9.1f} {fps / bfps:7.2f}x {bcpu:8.1f} {bloop:9.1f}"
+                    f" {_cores(base):10.2f} {bbound:12.2f} {bverdict}"
+                )
             print(line, flush=True)
             for r in cur + base + [ref]:
                 r.path.unlink()

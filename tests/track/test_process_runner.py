@@ -83,3 +83,14 @@ def test_a_worker_that_died_is_an_error_not_a_hang():
             runner.take()
     finally:
         runner.close()
+
+
+def test_simulated_sweeps_track_in_a_process_and_real_ones_in_a_thread():
+    sim = tracking._runner(DishTracker(), deterministic=True)
+    real = tracking._runner(DishTracker(), deterministic=False)
+    try:
+        assert isinstance(sim, ProcessRunner)
+        assert not isinstance(real, ProcessRunner | InlineRunner)
+    finally:
+        sim.close()
+        real.close()
