@@ -25,6 +25,8 @@ from dataclasses import asdict, dataclass, replace
 import cv2
 import numpy as np
 
+from rig.annotate.centroid import windowed_centroids
+
 DEFAULT_CAST_RGB = (70, 20, 110)  # what cheap 395 nm LEDs do to every surface
 DEFAULT_MARKER_RADIUS_MM = 3.0
 GLARE_OK = 40.0  # grey level under which surroundings count as unwashed (UV cast, fog)
@@ -326,14 +328,21 @@ def detect_markers(
     hh, ww = lm.s.shape
     d = model.direction_bgr()
     glow_ch = 2 - int(np.argmax(model.ink_rgb))  # BGR index of the ink's strongest channel
-    found: list[Marker] = []
+    blobs: list[Marker] = []
     claimed = np.zeros((hh, ww), bool)
     for px, py, zv in _peaks(lm.z, Z_FOUND)[: 4 * max_markers]:
         if claimed[py, px]:
             continue
         m = _measure(img_bgr, lm, px, py, zv, d, limits, mask, claimed, glow_ch)
         if m is not None:
-            found.append(replace(m, x=m.x + offset[0], y=m.y + offset[1]))
+            blobs.append(m)
+    # every blob's windowed centroid at once (none decides what is found; each starts
+    # from its blob's weighted centroid, which stays where the window fails)
+    wins = windowed_centroids(lm.s, mask, [m.xy() for m in blobs], lm.radius, lm.inner)
+    found = [
+        replace(m, x=(w or m.xy())[0] + offset[0], y=(w or m.xy())[1] + offset[1])
+        for m, w in zip(blobs, wins, strict=True)
+    ]
     found.sort(key=lambda mk: -mk.mass)
     return found[:max_markers]
 
@@ -450,8 +459,6 @@ def _measure(
     cx = float((wgt * xx).sum() / msum)
     cy = float((wgt * yy).sum() / msum)
     dx, dy = xx - cx, yy - cy
-    win = _windowed_centroid(lm.s, mask, cx, cy, lm.radius, lm.inner)
-    px_, py_ = win if win is not None else (cx, cy)
     wdx = wgt * dx
     cxx = float((wdx * dx).sum() / msum)
     cyy = float((wgt * dy * dy).sum() / msum)
@@ -466,9 +473,9 @@ def _measure(
             conf *= math.exp(-0.5 * math.log(ratio / 4) ** 2)
         elif ratio < 0.25:
             conf *= ratio / 0.25
-    return Marker(
-        x=px_,
-        y=py_,
+    return Marker(  # at the blob's weighted centroid: detect_markers refines it
+        x=cx,
+        y=cy,
         area=area,
         mass=msum,  # the centroid weights: size and brightness (index markers ~2x)
         peak=cp,
@@ -478,115 +485,6 @@ def _measure(
         glare=glare,
         z=round(zv, 2),
     )
-
-
-WINDOW_SIGMA = 0.85  # of the expected marker radius: about a blurred disc's own spread
-WINDOW_ITER = 40  # window steps per background fit (each about halves the distance left)
-WINDOW_REFITS = 4  # background fits: the plane hardly moves with a sub-pixel shift
-WINDOW_TOL = 2e-4  # px
-WINDOW_FLOOR = 0.15  # of the windowed peak: the score's part below it carries no weight
-RAMP_PX = 1.0  # the background annulus fades in and out over this many pixels
-
-
-def _ramp(d: np.ndarray, edge: float) -> np.ndarray:
-    """0 below edge - RAMP_PX/2, 1 above edge + RAMP_PX/2, linear between."""
-    v = (d - edge) / RAMP_PX + 0.5
-    return np.minimum(np.maximum(v, 0.0, out=v), 1.0, out=v)  # np.clip's values, less overhead
-
-
-def _windowed_centroid(
-    score: np.ndarray,
-    mask: np.ndarray | None,
-    x: float,
-    y: float,
-    radius_px: float,
-    inner: int,
-) -> tuple[float, float] | None:
-    """The marker's centroid: the score minus a plane fitted to a surrounding annulus,
-    weighted by a Gaussian window, both centred on the estimate and iterated to their
-    fixed point (SExtractor's XWIN centroid, with its own local background).
-
-    The window is a continuous function of the position alone, and the weighted quantity
-    is the score above a fraction of its own windowed peak (so that texture and noise in
-    the window's flanks do not pull it): a gain scales both, an offset leaves both (the
-    score's direction sums to zero), so in the continuous case the result is exactly
-    gain- and offset-equivariant, and no blob outline, integer peak or fixed threshold
-    enters.
-    8-bit rounding then moves it by about the rounding noise over the marker's contrast.
-    The annulus starts at the detection annulus' inner edge (an index marker and its blur
-    lie inside). None if the window's mass is not positive or it runs off its patch."""
-    hh, ww = score.shape
-    sg = max(0.7, WINDOW_SIGMA * radius_px)
-    r_in, r_out = float(inner), float(inner + max(3, inner // 2))
-    half = int(math.ceil(r_out + RAMP_PX + 2))
-    xi, yi = int(round(x)), int(round(y))
-    x0, y0 = max(0, xi - half), max(0, yi - half)
-    x1, y1 = min(ww, xi + half + 1), min(hh, yi + half + 1)
-    sw = score[y0:y1, x0:x1].astype(np.float64)
-    # without a mask every pixel is inside: multiplying by ones changes nothing, so skip it
-    inside = None if mask is None else (mask[y0:y1, x0:x1] > 0).astype(np.float64)
-    xs = np.arange(x0, x1, dtype=np.float64)
-    ys = np.arange(y0, y1, dtype=np.float64)
-    prod = np.empty(sw.shape)  # scratch for the window loop's per-pixel products
-    cw = np.empty(sw.shape)
-    for _ in range(WINDOW_REFITS):
-        # the background plane on the annulus around the current estimate
-        dx, dy = xs[None, :] - x, ys[:, None] - y
-        d = np.hypot(dx, dy)
-        wa = _ramp(d, r_in) * (1.0 - _ramp(d, r_out))
-        if inside is not None:
-            wa *= inside
-        n = float(wa.sum())
-        if n < 8:
-            return None
-        wdx, wdy, wsw = wa * dx, wa * dy, wa * sw
-        ex, ey = wdx.sum(), wdy.sum()
-        exy = (wdx * dy).sum()
-        normal = np.array(
-            [
-                [n, ex, ey],
-                [ex, (wdx * dx).sum(), exy],
-                [ey, exy, (wdy * dy).sum()],
-            ]
-        )
-        rhs = np.array([wsw.sum(), (wsw * dx).sum(), (wsw * dy).sum()])
-        try:
-            a, bx, by = np.linalg.solve(normal, rhs)
-        except np.linalg.LinAlgError:
-            return None
-        # the plane in absolute coordinates, so that the window can move under it
-        c = sw - (a - bx * x - by * y + bx * xs[None, :] + by * ys[:, None])
-        if inside is not None:
-            c *= inside
-        x_prev, y_prev = x, y
-        for _ in range(WINDOW_ITER):
-            gx = np.exp(-0.5 * ((xs - x) / sg) ** 2)
-            gy = np.exp(-0.5 * ((ys - y) / sg) ** 2)
-            if WINDOW_FLOOR > 0:
-                # texture and noise below a fraction of the windowed peak do not pull it
-                # (the windowed peak is continuous in the data and in the position)
-                np.multiply(c, gy[:, None], out=prod)
-                np.multiply(prod, gx[None, :], out=prod)
-                top = float(prod.max())
-                np.subtract(c, WINDOW_FLOOR * top, out=cw)
-                np.maximum(cw, 0.0, out=cw)
-            else:
-                cw[...] = c
-            cg = cw @ gx  # per row
-            m = float(gy @ cg)
-            if m <= 0:
-                return None
-            nx = float(gy @ (cw @ (gx * xs))) / m
-            ny = float((gy * ys) @ cg) / m
-            step = abs(nx - x) + abs(ny - y)
-            x, y = nx, ny
-            if abs(x - xi) > half - r_out or abs(y - yi) > half - r_out:
-                return None  # walked away from its patch: not this marker's centre
-            if step < WINDOW_TOL:
-                break
-        if abs(x - x_prev) + abs(y - y_prev) < WINDOW_TOL:
-            break
-    return x, y
 
 
 # --- calibration --------------------------------------------------------------------------

@@ -1,0 +1,179 @@
+"""Windowed centroids of many markers at once (SExtractor's XWIN, with a local plane).
+
+`windowed_centroids` is the iteration docs/detection.md describes for one marker,
+run for every marker of a crop together: the same patches, planes and window steps,
+each marker stopping where it alone would (its own convergence, its own failure), but
+with every NumPy call working on all of them. A crop holds up to a few tens of markers;
+one at a time, the per-call overhead of ~15 small array operations per window step was
+most of the detector's time.
+
+The window is a continuous function of the position alone, and the weighted quantity
+is the score above a fraction of its own windowed peak (so that texture and noise in
+the window's flanks do not pull it): a gain scales both, an offset leaves both (the
+score's direction sums to zero), so in the continuous case the result is exactly
+gain- and offset-equivariant, and no blob outline, integer peak or fixed threshold
+enters. 8-bit rounding then moves it by about the rounding noise over the marker's
+contrast. The annulus starts at the detection annulus' inner edge (an index marker
+and its blur lie inside).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+WINDOW_SIGMA = 0.85  # of the expected marker radius: about a blurred disc's own spread
+WINDOW_ITER = 40  # window steps per background fit (each about halves the distance left)
+WINDOW_REFITS = 4  # background fits: the plane hardly moves with a sub-pixel shift
+WINDOW_TOL = 2e-4  # px
+WINDOW_FLOOR = 0.15  # of the windowed peak: the score's part below it carries no weight
+RAMP_PX = 1.0  # the background annulus fades in and out over this many pixels
+
+
+def _ramp(d: np.ndarray, edge: float) -> np.ndarray:
+    """0 below edge - RAMP_PX/2, 1 above edge + RAMP_PX/2, linear between."""
+    v = (d - edge) / RAMP_PX + 0.5
+    return np.minimum(np.maximum(v, 0.0, out=v), 1.0, out=v)  # np.clip's values, less overhead
+
+
+def window_geometry(radius_px: float, inner: int) -> tuple[float, float, float, int]:
+    """(window sigma, annulus inner and outer radius, patch half-side) for a marker."""
+    sg = max(0.7, WINDOW_SIGMA * radius_px)
+    r_in, r_out = float(inner), float(inner + max(3, inner // 2))
+    half = int(math.ceil(r_out + RAMP_PX + 2))
+    return sg, r_in, r_out, half
+
+
+def _patches(
+    score: np.ndarray, mask: np.ndarray | None, xi: np.ndarray, yi: np.ndarray, half: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each marker's (2 half + 1)^2 patch of the score, float64, with where it counts
+    (inside the image and the mask: 1, else 0) and where it lies inside the image."""
+    hh, ww = score.shape
+    p = 2 * half + 1
+    n = xi.size
+    sw = np.zeros((n, p, p))
+    inside = np.zeros((n, p, p))
+    valid = np.zeros((n, p, p), bool)
+    for k in range(n):  # per marker, not per pixel: slicing is all there is to it
+        x0, y0 = int(xi[k]) - half, int(yi[k]) - half
+        cx0, cy0 = max(0, x0), max(0, y0)
+        cx1, cy1 = min(ww, x0 + p), min(hh, y0 + p)
+        sl = (k, slice(cy0 - y0, cy1 - y0), slice(cx0 - x0, cx1 - x0))
+        sw[sl] = score[cy0:cy1, cx0:cx1]
+        valid[sl] = True
+        inside[sl] = 1.0 if mask is None else mask[cy0:cy1, cx0:cx1] > 0
+    return sw, inside, valid
+
+
+def windowed_centroids(
+    score: np.ndarray,
+    mask: np.ndarray | None,
+    starts: Sequence[tuple[float, float]],
+    radius_px: float,
+    inner: int,
+) -> list[tuple[float, float] | None]:
+    """Each marker's centroid from its start (x, y) in `score`'s pixels: the score minus
+    a plane fitted to a surrounding annulus, weighted by a Gaussian window, both centred
+    on the estimate and iterated to their fixed point. None for a marker whose window's
+    mass is not positive, whose annulus is too small or degenerate, or that runs off its
+    patch."""
+    n = len(starts)
+    if n == 0:
+        return []
+    sg, r_in, r_out, half = window_geometry(radius_px, inner)
+    x = np.array([s[0] for s in starts], np.float64)
+    y = np.array([s[1] for s in starts], np.float64)
+    xi, yi = np.round(x).astype(np.int64), np.round(y).astype(np.int64)
+    sw, inside, valid = _patches(score, mask, xi, yi, half)
+    off = np.arange(-half, half + 1, dtype=np.float64)
+    xs = xi[:, None] + off[None, :]  # each patch's absolute pixel coordinates
+    ys = yi[:, None] + off[None, :]
+    # the max of the windowed score runs over the image's pixels only (a patch cut by the
+    # image's edge has no pixels there, not zeros)
+    neg = np.where(valid, 0.0, -np.inf)
+    fvalid = valid.astype(np.float64)
+    failed = np.zeros(n, bool)
+    done = np.zeros(n, bool)
+    prod = np.empty(sw.shape)
+    lim = half - r_out
+    for _ in range(WINDOW_REFITS):
+        fit = ~(done | failed)
+        if not fit.any():
+            break
+        # the background plane on the annulus around each current estimate
+        dx, dy = xs - x[:, None], ys - y[:, None]
+        d = np.hypot(dx[:, None, :], dy[:, :, None])
+        wa = _ramp(d, r_in) * (1.0 - _ramp(d, r_out))
+        wa *= inside
+        cnt = wa.sum(axis=(1, 2))
+        failed |= fit & (cnt < 8)
+        wdx = wa * dx[:, None, :]
+        wdy = wa * dy[:, :, None]
+        wsw = wa * sw
+        ex, ey = wdx.sum(axis=(1, 2)), wdy.sum(axis=(1, 2))
+        exy = (wdx * dy[:, :, None]).sum(axis=(1, 2))
+        normal = np.empty((n, 3, 3))
+        normal[:, 0, 0] = cnt
+        normal[:, 0, 1] = normal[:, 1, 0] = ex
+        normal[:, 0, 2] = normal[:, 2, 0] = ey
+        normal[:, 1, 1] = (wdx * dx[:, None, :]).sum(axis=(1, 2))
+        normal[:, 1, 2] = normal[:, 2, 1] = exy
+        normal[:, 2, 2] = (wdy * dy[:, :, None]).sum(axis=(1, 2))
+        rhs = np.stack(
+            [
+                wsw.sum(axis=(1, 2)),
+                (wsw * dx[:, None, :]).sum(axis=(1, 2)),
+                (wsw * dy[:, :, None]).sum(axis=(1, 2)),
+            ],
+            axis=1,
+        )
+        coef = np.zeros((n, 3))
+        use = fit & ~failed
+        if use.any():
+            try:
+                coef[use] = np.linalg.solve(normal[use], rhs[use][:, :, None])[:, :, 0]
+            except np.linalg.LinAlgError:  # one degenerate annulus: each alone
+                for k in np.flatnonzero(use):
+                    try:
+                        coef[k] = np.linalg.solve(normal[k], rhs[k])
+                    except np.linalg.LinAlgError:
+                        failed[k] = True
+        a, bx, by = coef[:, 0], coef[:, 1], coef[:, 2]
+        # the plane in absolute coordinates, so that the window can move under it
+        base = a - bx * x - by * y
+        px_, py_ = bx[:, None] * xs, by[:, None] * ys
+        plane = base[:, None, None] + px_[:, None, :] + py_[:, :, None]
+        c = (sw - plane) * inside
+        x_prev, y_prev = x.copy(), y.copy()
+        step_on = fit & ~failed
+        for _ in range(WINDOW_ITER):
+            if not step_on.any():
+                break
+            gx = np.exp(-0.5 * ((xs - x[:, None]) / sg) ** 2)
+            gy = np.exp(-0.5 * ((ys - y[:, None]) / sg) ** 2)
+            # texture and noise below a fraction of the windowed peak do not pull it
+            # (the windowed peak is continuous in the data and in the position)
+            np.multiply(c, gy[:, :, None], out=prod)
+            np.multiply(prod, gx[:, None, :], out=prod)
+            prod += neg
+            top = prod.max(axis=(1, 2))
+            cw = np.maximum(c - WINDOW_FLOOR * top[:, None, None], 0.0)
+            cw *= fvalid
+            cg = np.einsum("kij,kj->ki", cw, gx)  # per row
+            m = (gy * cg).sum(axis=1)
+            failed |= step_on & (m <= 0)
+            step_on &= ~failed
+            msafe = np.where(m > 0, m, 1.0)
+            nx = (gy * np.einsum("kij,kj->ki", cw, gx * xs)).sum(axis=1) / msafe
+            ny = ((gy * ys) * cg).sum(axis=1) / msafe
+            step = np.abs(nx - x) + np.abs(ny - y)
+            x = np.where(step_on, nx, x)
+            y = np.where(step_on, ny, y)
+            away = (np.abs(x - xi) > lim) | (np.abs(y - yi) > lim)
+            failed |= step_on & away  # walked away from its patch: not this marker's centre
+            step_on &= ~failed & (step >= WINDOW_TOL)
+        done |= fit & ~failed & (np.abs(x - x_prev) + np.abs(y - y_prev) < WINDOW_TOL)
+    return [None if failed[k] else (float(x[k]), float(y[k])) for k in range(n)]
