@@ -240,6 +240,10 @@ def _box(a: np.ndarray, r: int) -> np.ndarray:
     )
 
 
+def _annulus(a: np.ndarray, inner: int, outer: int) -> np.ndarray:
+    return _box(a, outer) - _box(a, inner)
+
+
 def local_maps(
     img_bgr: np.ndarray, model: ColourModel, radius_px: float, mask: np.ndarray | None = None
 ) -> LocalMaps:
@@ -268,21 +272,21 @@ def local_maps(
         clipped = cv2.dilate(clipped.astype(np.uint8), np.ones((11, 11), np.uint8)).astype(bool)
         m = np.where(clipped, 0.0, m).astype(np.float32)
         sm = s * m
-    # annulus sums of four planes at once: the mask, f, s and s^2 (mask pixels only)
-    planes = cv2.merge([m, f * m, sm, sm * s])
-    ann = _box(planes, outer) - _box(planes, inner)
-    n_ann = ann[..., 0]
+    # annulus sums of the mask, f, s and s^2 (mask pixels only), plane by plane: four
+    # contiguous single-channel filters cost less than one interleaved four-channel one
+    # and its merge, and leave every later product contiguous
+    n_ann = _annulus(m, inner, outer)
     inv = 1.0 / np.maximum(n_ann, 1.0)
-    bg = ann[..., 1] * inv
+    bg = _annulus(f * m, inner, outer) * inv
     # the spread of the smoothed score over the same annulus: mean absolute deviation, so
     # that a neighbouring marker in it (a ring of nine) raises it linearly, not squared
     dev = np.abs(f - bg) * m
-    noise = 1.25 * (_box(dev, outer) - _box(dev, inner)) * inv
+    noise = 1.25 * _annulus(dev, inner, outer) * inv
     noise = np.maximum(noise, NOISE_FLOOR)
     z = (f - bg) / noise
     # and the raw score's peak (3x3) over the raw spread on the annulus
-    bs = ann[..., 2] * inv
-    vs = ann[..., 3] * inv - bs * bs
+    bs = _annulus(sm, inner, outer) * inv
+    vs = _annulus(sm * s, inner, outer) * inv - bs * bs
     zr = (cv2.dilate(s, np.ones((3, 3), np.uint8)) - bs) / np.maximum(
         np.sqrt(np.maximum(vs, 0.0)), SPREAD_FLOOR
     )
@@ -359,6 +363,23 @@ def _median0(a: np.ndarray) -> np.ndarray:
     return (p[h - 1] + p[h]) / 2
 
 
+def _plane(x: np.ndarray, y: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares plane v ~ c0 + c1 x + c2 y and its residuals, from the 3x3 normal
+    equations (what lstsq's SVD gives, a tenth of its cost on a few hundred points)."""
+    x = x.astype(np.float64)
+    y = y.astype(np.float64)
+    sx, sy = float(x.sum()), float(y.sum())
+    sxy = float(x @ y)
+    normal = np.array([[v.size, sx, sy], [sx, float(x @ x), sxy], [sy, sxy, float(y @ y)]])
+    rhs = np.array([float(v.sum()), float(x @ v), float(y @ v)])
+    try:
+        coef = np.linalg.solve(normal, rhs)
+    except np.linalg.LinAlgError:  # collinear points (a sliver of mask): the minimum norm
+        a = np.stack([np.ones_like(x), x, y], axis=1)
+        coef = np.linalg.lstsq(a, v, rcond=None)[0]
+    return coef, v - (coef[0] + coef[1] * x + coef[2] * y)
+
+
 def _measure(
     img: np.ndarray,
     lm: LocalMaps,
@@ -392,17 +413,13 @@ def _measure(
     ring_s = sw[ann].astype(np.float64)
     if ring_s.size < 8:
         return None
-    A = np.empty((ring_s.size, 3))  # columns 1, x, y: what np.stack built, in place
-    A[:, 0] = 1.0
-    A[:, 1] = xx_[ann]
-    A[:, 2] = yy_[ann]
-    coef, *_ = np.linalg.lstsq(A, ring_s, rcond=None)
+    coef, resid = _plane(xx_[ann], yy_[ann], ring_s)
     c = (sw - (coef[0] + coef[1] * xx_ + coef[2] * yy_)).astype(np.float32)
     lx, ly = px - x0, py - y0
     cp = float(c[max(0, ly - 1) : ly + 2, max(0, lx - 1) : lx + 2].max())
     # the raw peak stands K_RAW times the surround's spread about that plane (pixel noise
     # and texture): texture blobs pass the smoothed test, not this one
-    spread = max(SPREAD_FLOOR, float((ring_s - A @ coef).std()))
+    spread = max(SPREAD_FLOOR, float(resid.std()))
     if cp < K_RAW * spread:
         return None
     # extent: connected to the peak above a fraction of its own contrast (gain-invariant)
