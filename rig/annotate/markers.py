@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 
 import cv2
 import numpy as np
 
-from rig.annotate.centroid import windowed_centroids
+from rig.annotate.centroid import window_geometry, windowed_centroids
 
 DEFAULT_CAST_RGB = (70, 20, 110)  # what cheap 395 nm LEDs do to every surface
 DEFAULT_MARKER_RADIUS_MM = 3.0
@@ -315,6 +315,31 @@ def seeds(
     return [(float(x), float(y), zv) for x, y, zv in _peaks(lm.z, Z_SEED)[:max_seeds]]
 
 
+@dataclass(frozen=True)
+class _Seen:
+    z: float  # the peak's statistic
+    mask: bytes  # the search mask around it (where the blob's measure looks)
+    marker: Marker | None  # what it gave, in the frame's pixels
+    own: np.ndarray | None  # the pixels it claimed, in that window
+
+
+@dataclass
+class BlobMemo:
+    """The blobs measured at each peak of one UV frame, for searching the same frame
+    again with another mask (the silhouettes of several seed groups around one dish
+    mostly overlap). A peak with the same statistic and the same mask around it measures
+    the same: the blob's measure and centroid read the frame and the mask in that window
+    alone, so it is reused instead of measured again."""
+
+    seen: dict[tuple[int, int], _Seen] = field(default_factory=dict)
+    reused: int = 0
+
+
+def _patch_half(inner: int) -> int:
+    """Half-side of the patch _measure looks at around a peak."""
+    return inner + max(2, inner // 3)
+
+
 def detect_markers(
     img_bgr: np.ndarray,
     model: ColourModel,
@@ -323,30 +348,65 @@ def detect_markers(
     mask: np.ndarray | None = None,
     max_markers: int = 24,
     offset: tuple[int, int] = (0, 0),
+    memo: BlobMemo | None = None,
 ) -> list[Marker]:
     """Every marker in a UV image (BGR uint8, or a crop of one at `offset`), biggest
     (mass) first, positions in the image's pixels. `mask`: where to search (the dish's
-    silhouette); None searches everywhere."""
+    silhouette); None searches everywhere. `memo`: blobs already measured in other
+    crops of the same frame (read and added to)."""
     r = limits.radius() if limits is not None else default_radius(img_bgr.shape[1])
     lm = local_maps(img_bgr, model, r, mask)
     hh, ww = lm.s.shape
     d = model.direction_bgr()
     glow_ch = 2 - int(np.argmax(model.ink_rgb))  # BGR index of the ink's strongest channel
-    blobs: list[Marker] = []
+    # where the measure and the centroid of a blob at a peak can look
+    w_ = _patch_half(lm.inner) + window_geometry(lm.radius, lm.inner)[3] + 1
+    blobs: list[Marker | None] = []  # per blob: None until its centroid is computed
+    done: list[Marker | None] = []
+    record: list[tuple[int, tuple[int, int], float, bytes, np.ndarray | None]] = []
     claimed = np.zeros((hh, ww), bool)
+    scratch = np.zeros((hh, ww), bool) if memo is not None else claimed
     for px, py, zv in _peaks(lm.z, Z_FOUND)[: 4 * max_markers]:
         if claimed[py, px]:
             continue
-        m = _measure(img_bgr, lm, px, py, zv, d, limits, mask, claimed, glow_ch)
+        key = (px + offset[0], py + offset[1])
+        win = (slice(max(0, py - w_), py + w_ + 1), slice(max(0, px - w_), px + w_ + 1))
+        mwin = b""
+        if memo is not None and w_ <= px < ww - w_ and w_ <= py < hh - w_:
+            mwin = b"all" if mask is None else (mask[win] > 0).tobytes()
+            e = memo.seen.get(key)
+            if e is not None and e.z == zv and e.mask == mwin:
+                memo.reused += 1
+                if e.own is not None:
+                    claimed[win] |= e.own
+                if e.marker is not None:
+                    blobs.append(None)
+                    done.append(e.marker)
+                continue
+        m = _measure(img_bgr, lm, px, py, zv, d, limits, mask, scratch, glow_ch)
+        own = None
+        if memo is not None:  # the pixels it claimed (all within its window), for a reuse
+            if mwin and scratch[win].any():
+                own = scratch[win].copy()
+            claimed[win] |= scratch[win]
+            scratch[win] = False
+        if mwin:
+            record.append((len(blobs) if m is not None else -1, key, zv, mwin, own))
         if m is not None:
             blobs.append(m)
-    # every blob's windowed centroid at once (none decides what is found; each starts
-    # from its blob's weighted centroid, which stays where the window fails)
-    wins = windowed_centroids(lm.s, mask, [m.xy() for m in blobs], lm.radius, lm.inner)
-    found = [
-        replace(m, x=(w or m.xy())[0] + offset[0], y=(w or m.xy())[1] + offset[1])
-        for m, w in zip(blobs, wins, strict=True)
-    ]
+            done.append(None)
+    # every new blob's windowed centroid at once (none decides what is found; each
+    # starts from its blob's weighted centroid, which stays where the window fails)
+    new = [m for m in blobs if m is not None]
+    wins = iter(windowed_centroids(lm.s, mask, [m.xy() for m in new], lm.radius, lm.inner))
+    for i, m in enumerate(blobs):
+        if m is not None:
+            w = next(wins) or m.xy()
+            done[i] = replace(m, x=w[0] + offset[0], y=w[1] + offset[1])
+    if memo is not None:
+        for i, key, zv, mwin, own in record:
+            memo.seen[key] = _Seen(zv, mwin, done[i] if i >= 0 else None, own)
+    found = [m for m in done if m is not None]
     found.sort(key=lambda mk: -mk.mass)
     return found[:max_markers]
 
@@ -400,7 +460,7 @@ def _measure(
     # fitted as a plane so that shading and a halo on a sloped surface do not pull the
     # centroid. The band starts where the detection annulus does: inside it, an index
     # marker (1.4x the radius) and its blur would be fitted as surround and lose mass
-    R = lm.inner + max(2, lm.inner // 3)
+    R = _patch_half(lm.inner)
     x0, y0, x1, y1 = max(0, px - R), max(0, py - R), min(ww, px + R + 1), min(hh, py + R + 1)
     shape = (y1 - y0, x1 - x0)
     yy_ = np.broadcast_to(np.arange(y0 - py, y1 - py)[:, None], shape)  # np.mgrid's values

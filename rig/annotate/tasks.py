@@ -26,6 +26,7 @@ from rig.annotate.fetch import ImageFetch
 from rig.annotate.frame_image import FrameImage
 from rig.annotate.keypoints import Keypoints, RingScale, assign, empty
 from rig.annotate.markers import (
+    BlobMemo,
     ColourModel,
     Marker,
     MarkerLimits,
@@ -164,9 +165,15 @@ SILHOUETTE_GROW = 0.1  # of the dish radius, plus 2 px: motion between the white
 
 
 def _markers_in(
-    uv: np.ndarray, fu: int, job: PairJob, sil: Silhouette, lim: MarkerLimits
+    uv: np.ndarray,
+    fu: int,
+    job: PairJob,
+    sil: Silhouette,
+    lim: MarkerLimits,
+    memo: BlobMemo | None = None,
 ) -> list[Marker]:
-    """Markers inside one silhouette (UV decoded at 1/fu), full-resolution pixels."""
+    """Markers inside one silhouette (UV decoded at 1/fu), full-resolution pixels.
+    `memo`: the blobs of this frame measured for other silhouettes."""
     grow = SILHOUETTE_GROW * job.dish_radius_px + 2.0
     pad = (grow + 4 * lim.radius() * fu) / fu
     h, w = uv.shape[:2]
@@ -177,7 +184,7 @@ def _markers_in(
     if x1 - x0 < 4 or y1 - y0 < 4:
         return []
     mask = sil.mask((y1 - y0, x1 - x0), fu, (x0, y0), grow)
-    found = detect_markers(uv[y0:y1, x0:x1], job.colour, lim, mask=mask, offset=(x0, y0))
+    found = detect_markers(uv[y0:y1, x0:x1], job.colour, lim, mask=mask, offset=(x0, y0), memo=memo)
     return [_rescale(m, fu) for m in found]
 
 
@@ -217,17 +224,18 @@ def process_pair(job: PairJob) -> PairOutput:
         for x, y, z in seeds(coarse, job.colour, max(0.7, job.limits.radius() / fc))
     ]
     best: tuple[float, Silhouette, list[Marker]] | None = None
+    memo = BlobMemo()  # the silhouettes of one dish's seed groups overlap: measure once
     for c in _clusters(pts, job.dish_radius_px, MAX_DISHES):
         sil = dish_silhouette(white, scale, c, job.dish_radius_px, full)
         if sil is None:
             continue
-        ms = _markers_in(uv, fu, job, sil, lim)
+        ms = _markers_in(uv, fu, job, sil, lim, memo)
         score = sum(m.z for m in ms)
         if ms and (best is None or score > best[0]):
             best = (score, sil, ms)
     if best is None and job.track is not None:
         sil = track_silhouette(white, scale, job.track, job.dish_radius_px, full)
-        ms = _markers_in(uv, fu, job, sil, lim) if sil is not None else []
+        ms = _markers_in(uv, fu, job, sil, lim, memo) if sil is not None else []
         if sil is not None and ms:
             best = (sum(m.z for m in ms), sil, ms)
     if best is not None:
