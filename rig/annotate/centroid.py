@@ -93,8 +93,11 @@ def windowed_centroids(
     ys = yi[:, None] + off[None, :]
     # the max of the windowed score runs over the image's pixels only (a patch cut by the
     # image's edge has no pixels there, not zeros)
+    edge = not valid.all()
     neg = np.where(valid, 0.0, -np.inf)
     fvalid = valid.astype(np.float64)
+    xys = np.stack([xs, ys], axis=1)  # (n, 2, p): both axes' coordinates, for one exp
+    kern = np.empty((n, sw.shape[1], 2))  # the window along x, and times x
     failed = np.zeros(n, bool)
     done = np.zeros(n, bool)
     prod = np.empty(sw.shape)
@@ -152,22 +155,27 @@ def windowed_centroids(
         for _ in range(WINDOW_ITER):
             if not step_on.any():
                 break
-            gx = np.exp(-0.5 * ((xs - x[:, None]) / sg) ** 2)
-            gy = np.exp(-0.5 * ((ys - y[:, None]) / sg) ** 2)
+            g = np.exp(-0.5 * ((xys - np.stack([x, y], axis=1)[:, :, None]) / sg) ** 2)
+            gx, gy = g[:, 0], g[:, 1]
             # texture and noise below a fraction of the windowed peak do not pull it
             # (the windowed peak is continuous in the data and in the position)
             np.multiply(c, gy[:, :, None], out=prod)
             np.multiply(prod, gx[:, None, :], out=prod)
-            prod += neg
+            if edge:
+                prod += neg
             top = prod.max(axis=(1, 2))
             cw = np.maximum(c - WINDOW_FLOOR * top[:, None, None], 0.0)
-            cw *= fvalid
-            cg = np.einsum("kij,kj->ki", cw, gx)  # per row
+            if edge:
+                cw *= fvalid
+            kern[:, :, 0] = gx
+            np.multiply(gx, xs, out=kern[:, :, 1])
+            rows = np.matmul(cw, kern)  # per row: the window's sum, and its x moment
+            cg = rows[:, :, 0]
             m = (gy * cg).sum(axis=1)
             failed |= step_on & (m <= 0)
             step_on &= ~failed
             msafe = np.where(m > 0, m, 1.0)
-            nx = (gy * np.einsum("kij,kj->ki", cw, gx * xs)).sum(axis=1) / msafe
+            nx = (gy * rows[:, :, 1]).sum(axis=1) / msafe
             ny = ((gy * ys) * cg).sum(axis=1) / msafe
             step = np.abs(nx - x) + np.abs(ny - y)
             x = np.where(step_on, nx, x)

@@ -440,6 +440,12 @@ def _plane(x: np.ndarray, y: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.
     return coef, v - (coef[0] + coef[1] * x + coef[2] * y)
 
 
+def _std(v: np.ndarray) -> float:
+    """np.std(v) of a 1-D float64 array, bit for bit, without its generic machinery."""
+    d = v - v.sum() / v.size
+    return math.sqrt(float((d * d).sum()) / v.size)
+
+
 def _measure(
     img: np.ndarray,
     lm: LocalMaps,
@@ -462,24 +468,24 @@ def _measure(
     # marker (1.4x the radius) and its blur would be fitted as surround and lose mass
     R = _patch_half(lm.inner)
     x0, y0, x1, y1 = max(0, px - R), max(0, py - R), min(ww, px + R + 1), min(hh, py + R + 1)
-    shape = (y1 - y0, x1 - x0)
-    yy_ = np.broadcast_to(np.arange(y0 - py, y1 - py)[:, None], shape)  # np.mgrid's values
-    xx_ = np.broadcast_to(np.arange(x0 - px, x1 - px)[None, :], shape)
+    yy_ = np.arange(y0 - py, y1 - py)[:, None]  # np.mgrid's values, broadcast
+    xx_ = np.arange(x0 - px, x1 - px)[None, :]
     ann = np.maximum(np.abs(yy_), np.abs(xx_)) >= lm.inner
     inside = None if mask is None else mask[y0:y1, x0:x1] > 0  # the patch's mask, once
     if inside is not None:
         ann &= inside
     sw = lm.s[y0:y1, x0:x1]
-    ring_s = sw[ann].astype(np.float64)
+    iy, ix = np.nonzero(ann)
+    ring_s = sw[iy, ix].astype(np.float64)
     if ring_s.size < 8:
         return None
-    coef, resid = _plane(xx_[ann], yy_[ann], ring_s)
+    coef, resid = _plane(xx_[0, ix], yy_[iy, 0], ring_s)
     c = (sw - (coef[0] + coef[1] * xx_ + coef[2] * yy_)).astype(np.float32)
     lx, ly = px - x0, py - y0
     cp = float(c[max(0, ly - 1) : ly + 2, max(0, lx - 1) : lx + 2].max())
     # the raw peak stands K_RAW times the surround's spread about that plane (pixel noise
     # and texture): texture blobs pass the smoothed test, not this one
-    spread = max(SPREAD_FLOOR, float(resid.std()))
+    spread = max(SPREAD_FLOOR, _std(resid))
     if cp < K_RAW * spread:
         return None
     # extent: connected to the peak above a fraction of its own contrast (gain-invariant)
@@ -507,7 +513,7 @@ def _measure(
     roi_ring = roi[ring]
     raw = roi[own].mean(axis=0) - _median0(roi_ring)
     step = raw - raw.mean()
-    nstep = float(np.linalg.norm(step))
+    nstep = float(np.sqrt(step.dot(step)))  # np.linalg.norm's value
     # ink glows: it adds light in its own strongest channel; tape or a paler patch over a
     # coloured dish changes the hue the same way without adding any
     if float(raw[glow_ch]) < GLOW_FRAC * nstep:

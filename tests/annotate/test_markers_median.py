@@ -1,11 +1,12 @@
-"""The blob measurement's median is np.median's, bit for bit: a speed-up must not move a label."""
+"""The blob measurement's median and spread are np.median's and np.std's, bit for bit: a
+speed-up must not move a label."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from rig.annotate.markers import _median0
+from rig.annotate.markers import _median0, _std
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 6, 7, 40, 41, 255, 256])
@@ -20,3 +21,12 @@ def test_median0_equals_numpy_median_bit_for_bit(n: int) -> None:
         assert got.tobytes() == want.tobytes()
         flat = a.min(axis=1)
         assert float(_median0(flat)) == float(np.median(flat))
+
+
+@pytest.mark.parametrize("n", [8, 9, 50, 201, 600])
+def test_std_equals_numpy_std_bit_for_bit(n: int) -> None:
+    rng = np.random.default_rng(n)
+    for _ in range(50):
+        # what it gets: residuals of the surround about its plane, float64
+        v = rng.normal(rng.uniform(-50, 50), rng.uniform(0.1, 20), n)
+        assert _std(v) == float(np.std(v))
