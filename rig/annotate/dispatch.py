@@ -22,6 +22,7 @@ import numpy as np
 
 from rig.annotate import fetch, tasks
 from rig.annotate.boxes import Box
+from rig.annotate.heap import keep_freed_memory
 from rig.annotate.keypoints import K_NINE, Keypoints, RingScale
 from rig.annotate.markers import ColourModel, MarkerLimits
 from rig.annotate.pairing import Pair
@@ -179,6 +180,8 @@ class _Inline(Executor):
 
 
 def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Executor:
+    if kind != "dask":  # the pair work runs here or in processes forked from here
+        keep_freed_memory()
     if kind == "dask":
         if not scheduler:
             raise AnnotateError("--executor dask needs --scheduler ADDRESS (tcp://HOST:8786)")

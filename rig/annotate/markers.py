@@ -311,8 +311,77 @@ def seeds(
 ) -> list[tuple[float, float, float]]:
     """Where markers may be in a whole (coarse) frame: (x, y, z) at Z_SEED, strongest
     first. Local like the detector, but without a silhouette to confine it."""
-    lm = local_maps(img_bgr, model, radius_px)
-    return [(float(x), float(y), zv) for x, y, zv in _peaks(lm.z, Z_SEED)[:max_seeds]]
+    z = _z_above(img_bgr, model, radius_px, Z_SEED)
+    return [(float(x), float(y), zv) for x, y, zv in _peaks(z, Z_SEED)[:max_seeds]]
+
+
+def _counts(n: int, r: int) -> np.ndarray:
+    """Pixels of [i - r, i + r] inside [0, n) for each i (a box filter of ones, 1-D)."""
+    i = np.arange(n)
+    return (np.minimum(i + r, n - 1) - np.maximum(i - r, 0) + 1).astype(np.float32)
+
+
+def _box_at(integ: np.ndarray, ys: np.ndarray, xs: np.ndarray, r: int) -> np.ndarray:
+    """Sums over the (2r+1)^2 squares around (ys, xs), cut by the image's edge, from its
+    integral image (what _box gives at those pixels, in float64)."""
+    h, w = integ.shape[0] - 1, integ.shape[1] - 1
+    y0, y1 = np.maximum(ys - r, 0), np.minimum(ys + r + 1, h)
+    x0, x1 = np.maximum(xs - r, 0), np.minimum(xs + r + 1, w)
+    out: np.ndarray = integ[y1, x1] - integ[y0, x1] - integ[y1, x0] + integ[y0, x0]
+    return out
+
+
+def _z_above(img_bgr: np.ndarray, model: ColourModel, radius_px: float, thr: float) -> np.ndarray:
+    """local_maps(img_bgr, model, radius_px).z (no mask) where it is at least `thr`, 0
+    elsewhere: the same peaks at `thr` with the same values.
+
+    z = (f - bg) / noise with noise >= NOISE_FLOOR, so z >= thr only where
+    f - bg >= thr * NOISE_FLOOR: a few percent of a frame. The background is needed
+    everywhere (the noise is the spread of every annulus pixel about its own), the noise
+    and the raw-peak test only there, from integral images. Zeroing values under `thr`
+    makes no peak at `thr` and unmakes none (each is at least `thr`)."""
+    s = score_image(img_bgr, model)
+    sg, inner, outer = _radii(radius_px)
+    h, w = s.shape
+    f = cv2.GaussianBlur(s, (0, 0), sg)
+    d = model.direction_bgr()
+    clipped = np.zeros(s.shape, bool)
+    for c in (c for c in range(3) if d[c] < 0):
+        clipped |= img_bgr[..., c] >= CLIP_LEVEL
+    if clipped.any():  # as local_maps: no evidence by a JPEG chroma block of a clipped spot
+        clipped = cv2.dilate(clipped.astype(np.uint8), np.ones((11, 11), np.uint8)).astype(bool)
+        m = np.where(clipped, 0.0, 1.0).astype(np.float32)
+        n_ann = _annulus(m, inner, outer)
+        bg = _annulus(f * m, inner, outer) * (1.0 / np.maximum(n_ann, 1.0))  # local_maps' bits
+        sm, on = s * m, m > 0
+    else:  # every pixel counts: the annulus' pixel count is its geometry's
+        cy, cx = _counts(h, outer), _counts(w, outer)
+        iy, ix = _counts(h, inner), _counts(w, inner)
+        n_ann = cy[:, None] * cx[None, :] - iy[:, None] * ix[None, :]
+        bg = _annulus(f, inner, outer) * (1.0 / np.maximum(n_ann, 1.0))
+        sm, on = s, None
+    full = float((2 * outer + 1) ** 2 - (2 * inner + 1) ** 2)
+    lift = f - bg
+    cand = (lift >= thr * NOISE_FLOOR) & (n_ann >= 0.5 * full)
+    if on is not None:
+        cand &= on
+    ys, xs = np.nonzero(cand)
+    z = np.zeros(s.shape, np.float32)
+    if ys.size == 0:
+        return z
+    dev = np.abs(lift) if on is None else np.abs(lift) * m
+    integ = cv2.integral(cv2.merge([dev, sm, sm * s]), sdepth=cv2.CV_64F)
+    ann = _box_at(integ, ys, xs, outer) - _box_at(integ, ys, xs, inner)
+    inv = 1.0 / np.maximum(n_ann[ys, xs].astype(np.float64), 1.0)
+    noise = np.maximum(1.25 * ann[:, 0] * inv, NOISE_FLOOR)
+    zc = lift[ys, xs] / noise
+    bs = ann[:, 1] * inv
+    vs = ann[:, 2] * inv - bs * bs
+    peak = cv2.dilate(s, np.ones((3, 3), np.uint8))[ys, xs]
+    zr = (peak - bs) / np.maximum(np.sqrt(np.maximum(vs, 0.0)), SPREAD_FLOOR)
+    zc[zr < K_RAW_MAP] = 0
+    z[ys, xs] = np.where(zc >= thr, zc, 0)
+    return z
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ from rig.annotate.boxes import (
 )
 from rig.annotate.fetch import ImageFetch
 from rig.annotate.frame_image import FrameImage
+from rig.annotate.heap import keep_freed_memory
 from rig.annotate.keypoints import Keypoints, RingScale, assign, empty
 from rig.annotate.markers import (
     BlobMemo,
@@ -41,8 +42,10 @@ THUMB_W = 96
 
 
 def init_worker() -> None:
-    """One OpenCV thread per worker: the pool is the parallelism."""
+    """One OpenCV thread per worker: the pool is the parallelism. Freed arrays stay in
+    the worker's heap for the next pair (rig.annotate.heap)."""
     cv2.setNumThreads(1)
+    keep_freed_memory()
 
 
 def decode(b64: bytes | str, flags: int = cv2.IMREAD_COLOR) -> np.ndarray | None:
