@@ -386,9 +386,8 @@ def _z_above(img_bgr: np.ndarray, model: ColourModel, radius_px: float, thr: flo
 
 @dataclass(frozen=True)
 class _Seen:
-    z: float  # the peak's statistic
-    mask: bytes  # the search mask around it (where the blob's measure looks)
-    marker: Marker | None  # what it gave, in the frame's pixels
+    mask: bytes  # the search mask around the peak (where the blob's measure looks)
+    marker: Marker | None  # the blob it gave, in the frame's pixels, its statistic aside
     own: np.ndarray | None  # the pixels it claimed, in that window
 
 
@@ -396,16 +395,17 @@ class _Seen:
 class BlobMemo:
     """The blobs measured at each peak of one UV frame, for searching the same frame
     again with another mask (the silhouettes of several seed groups around one dish
-    mostly overlap). A peak with the same statistic and the same mask around it measures
-    the same: the blob's measure and centroid read the frame and the mask in that window
-    alone, so it is reused instead of measured again."""
+    mostly overlap). A blob's measure and centroid read the frame and the mask within a
+    window around its peak alone: at a peak with the same mask around it, the blob is
+    reused instead of measured again, and only what the peak's statistic says (z and
+    the confidence, which the maps of the other mask change) is its own."""
 
     seen: dict[tuple[int, int], _Seen] = field(default_factory=dict)
     reused: int = 0
 
 
 def _patch_half(inner: int) -> int:
-    """Half-side of the patch _measure looks at around a peak."""
+    """Half-side of the patch _blob looks at around a peak."""
     return inner + max(2, inner // 3)
 
 
@@ -430,13 +430,16 @@ def detect_markers(
     glow_ch = 2 - int(np.argmax(model.ink_rgb))  # BGR index of the ink's strongest channel
     # where the measure and the centroid of a blob at a peak can look
     w_ = _patch_half(lm.inner) + window_geometry(lm.radius, lm.inner)[3] + 1
-    blobs: list[Marker | None] = []  # per blob: None until its centroid is computed
-    done: list[Marker | None] = []
-    record: list[tuple[int, tuple[int, int], float, bytes, np.ndarray | None]] = []
+    blobs: list[Marker | None] = []  # the blobs measured here (None: one reused)
+    done: list[Marker | None] = []  # each blob in the frame's pixels, centroid refined
+    zs: list[float] = []  # each blob's peak statistic
+    record: list[tuple[int, tuple[int, int], bytes, np.ndarray | None]] = []
     claimed = np.zeros((hh, ww), bool)
     scratch = np.zeros((hh, ww), bool) if memo is not None else claimed
     for px, py, zv in _peaks(lm.z, Z_FOUND)[: 4 * max_markers]:
         if claimed[py, px]:
+            continue
+        if zv < Z_EVIDENCE:  # too little evidence at the peak: no blob is measured
             continue
         key = (px + offset[0], py + offset[1])
         win = (slice(max(0, py - w_), py + w_ + 1), slice(max(0, px - w_), px + w_ + 1))
@@ -444,15 +447,16 @@ def detect_markers(
         if memo is not None and w_ <= px < ww - w_ and w_ <= py < hh - w_:
             mwin = b"all" if mask is None else (mask[win] > 0).tobytes()
             e = memo.seen.get(key)
-            if e is not None and e.z == zv and e.mask == mwin:
+            if e is not None and e.mask == mwin:
                 memo.reused += 1
                 if e.own is not None:
                     claimed[win] |= e.own
                 if e.marker is not None:
                     blobs.append(None)
                     done.append(e.marker)
+                    zs.append(zv)
                 continue
-        m = _measure(img_bgr, lm, px, py, zv, d, limits, mask, scratch, glow_ch)
+        m = _blob(img_bgr, lm, px, py, d, limits, mask, scratch, glow_ch)
         own = None
         if memo is not None:  # the pixels it claimed (all within its window), for a reuse
             if mwin and scratch[win].any():
@@ -460,10 +464,11 @@ def detect_markers(
             claimed[win] |= scratch[win]
             scratch[win] = False
         if mwin:
-            record.append((len(blobs) if m is not None else -1, key, zv, mwin, own))
+            record.append((len(blobs) if m is not None else -1, key, mwin, own))
         if m is not None:
             blobs.append(m)
             done.append(None)
+            zs.append(zv)
     # every new blob's windowed centroid at once (none decides what is found; each
     # starts from its blob's weighted centroid, which stays where the window fails)
     new = [m for m in blobs if m is not None]
@@ -473,9 +478,9 @@ def detect_markers(
             w = next(wins) or m.xy()
             done[i] = replace(m, x=w[0] + offset[0], y=w[1] + offset[1])
     if memo is not None:
-        for i, key, zv, mwin, own in record:
-            memo.seen[key] = _Seen(zv, mwin, done[i] if i >= 0 else None, own)
-    found = [m for m in done if m is not None]
+        for i, key, mwin, own in record:
+            memo.seen[key] = _Seen(mwin, done[i] if i >= 0 else None, own)
+    found = [_with_evidence(m, z, limits) for m, z in zip(done, zs, strict=True) if m]
     found.sort(key=lambda mk: -mk.mass)
     return found[:max_markers]
 
@@ -515,21 +520,32 @@ def _std(v: np.ndarray) -> float:
     return math.sqrt(float((d * d).sum()) / v.size)
 
 
-def _measure(
+def _with_evidence(m: Marker, zv: float, limits: MarkerLimits | None) -> Marker:
+    """The blob with what its peak's statistic says: z and the confidence."""
+    conf = zv / (zv + 2 * Z_FOUND)  # 1/3 at the threshold, towards 1 with the evidence
+    if limits is not None and limits.expected_area > 0:
+        ratio = m.area / limits.expected_area
+        if ratio > 4:
+            conf *= math.exp(-0.5 * math.log(ratio / 4) ** 2)
+        elif ratio < 0.25:
+            conf *= ratio / 0.25
+    return replace(m, confidence=round(conf, 4), z=round(zv, 2))
+
+
+def _blob(
     img: np.ndarray,
     lm: LocalMaps,
     px: int,
     py: int,
-    zv: float,
     d: np.ndarray,
     limits: MarkerLimits | None,
     mask: np.ndarray | None,
     claimed: np.ndarray,
-    glow_ch: int = 1,
+    glow_ch: int,
 ) -> Marker | None:
-    """The blob at a peak of z: extent, hue check, centroid, moments."""
-    if zv < Z_EVIDENCE:
-        return None
+    """What the pixels around a peak say, its statistic aside (that is
+    _with_evidence's): read from `img`, `lm.s` and `mask` within _patch_half(lm.inner)
+    of the peak alone."""
     hh, ww = lm.s.shape
     # the surround: a band just outside the annulus' inner edge (mask pixels only), its level
     # fitted as a plane so that shading and a halo on a sloped surface do not pull the
@@ -618,13 +634,6 @@ def _measure(
     tr, det = cxx + cyy, cxx * cyy - cxy * cxy
     disc = math.sqrt(max(0.0, tr * tr / 4 - det))
     l1, l2 = tr / 2 + disc, max(0.0, tr / 2 - disc)
-    conf = zv / (zv + 2 * Z_FOUND)  # 1/3 at the threshold, towards 1 with the evidence
-    if limits is not None and limits.expected_area > 0:
-        ratio = area / limits.expected_area
-        if ratio > 4:
-            conf *= math.exp(-0.5 * math.log(ratio / 4) ** 2)
-        elif ratio < 0.25:
-            conf *= ratio / 0.25
     return Marker(  # at the blob's weighted centroid: detect_markers refines it
         x=cx,
         y=cy,
@@ -633,9 +642,8 @@ def _measure(
         peak=cp,
         major_px=4.0 * math.sqrt(l1),
         minor_px=4.0 * math.sqrt(l2),
-        confidence=round(conf, 4),
+        confidence=0.0,
         glare=glare,
-        z=round(zv, 2),
     )
 
 
