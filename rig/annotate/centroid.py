@@ -111,25 +111,26 @@ def windowed_centroids(
         d = np.hypot(dx[:, None, :], dy[:, :, None])
         wa = _ramp(d, r_in) * (1.0 - _ramp(d, r_out))
         wa *= inside
-        cnt = wa.sum(axis=(1, 2))
+        # the normal equations' moments, summed along one axis first (the plane's
+        # terms are separable: one full-size product instead of six)
+        col, row = wa.sum(axis=1), wa.sum(axis=2)  # per column (x), per row (y)
+        cnt = col.sum(axis=1)
         failed |= fit & (cnt < 8)
-        wdx = wa * dx[:, None, :]
-        wdy = wa * dy[:, :, None]
         wsw = wa * sw
-        ex, ey = wdx.sum(axis=(1, 2)), wdy.sum(axis=(1, 2))
-        exy = (wdx * dy[:, :, None]).sum(axis=(1, 2))
         normal = np.empty((n, 3, 3))
         normal[:, 0, 0] = cnt
-        normal[:, 0, 1] = normal[:, 1, 0] = ex
-        normal[:, 0, 2] = normal[:, 2, 0] = ey
-        normal[:, 1, 1] = (wdx * dx[:, None, :]).sum(axis=(1, 2))
-        normal[:, 1, 2] = normal[:, 2, 1] = exy
-        normal[:, 2, 2] = (wdy * dy[:, :, None]).sum(axis=(1, 2))
+        normal[:, 0, 1] = normal[:, 1, 0] = (col * dx).sum(axis=1)
+        normal[:, 0, 2] = normal[:, 2, 0] = (row * dy).sum(axis=1)
+        normal[:, 1, 1] = (col * dx * dx).sum(axis=1)
+        normal[:, 1, 2] = normal[:, 2, 1] = (np.matmul(wa, dx[:, :, None])[:, :, 0] * dy).sum(
+            axis=1
+        )
+        normal[:, 2, 2] = (row * dy * dy).sum(axis=1)
         rhs = np.stack(
             [
                 wsw.sum(axis=(1, 2)),
-                (wsw * dx[:, None, :]).sum(axis=(1, 2)),
-                (wsw * dy[:, :, None]).sum(axis=(1, 2)),
+                np.matmul(wsw, dx[:, :, None])[:, :, 0].sum(axis=1),
+                (wsw.sum(axis=2) * dy).sum(axis=1),
             ],
             axis=1,
         )
