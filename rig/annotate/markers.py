@@ -20,10 +20,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, replace
 
 import cv2
 import numpy as np
+
+from rig.annotate.centroid import window_geometry, windowed_centroids
 
 DEFAULT_CAST_RGB = (70, 20, 110)  # what cheap 395 nm LEDs do to every surface
 DEFAULT_MARKER_RADIUS_MM = 3.0
@@ -244,6 +246,10 @@ def _box(a: np.ndarray, r: int) -> np.ndarray:
     )
 
 
+def _annulus(a: np.ndarray, inner: int, outer: int) -> np.ndarray:
+    return _box(a, outer) - _box(a, inner)
+
+
 def local_maps(
     img_bgr: np.ndarray, model: ColourModel, radius_px: float, mask: np.ndarray | None = None
 ) -> LocalMaps:
@@ -272,21 +278,21 @@ def local_maps(
         clipped = cv2.dilate(clipped.astype(np.uint8), np.ones((11, 11), np.uint8)).astype(bool)
         m = np.where(clipped, 0.0, m).astype(np.float32)
         sm = s * m
-    # annulus sums of four planes at once: the mask, f, s and s^2 (mask pixels only)
-    planes = cv2.merge([m, f * m, sm, sm * s])
-    ann = _box(planes, outer) - _box(planes, inner)
-    n_ann = ann[..., 0]
+    # annulus sums of the mask, f, s and s^2 (mask pixels only), plane by plane: four
+    # contiguous single-channel filters cost less than one interleaved four-channel one
+    # and its merge, and leave every later product contiguous
+    n_ann = _annulus(m, inner, outer)
     inv = 1.0 / np.maximum(n_ann, 1.0)
-    bg = ann[..., 1] * inv
+    bg = _annulus(f * m, inner, outer) * inv
     # the spread of the smoothed score over the same annulus: mean absolute deviation, so
     # that a neighbouring marker in it (a ring of nine) raises it linearly, not squared
     dev = np.abs(f - bg) * m
-    noise = 1.25 * (_box(dev, outer) - _box(dev, inner)) * inv
+    noise = 1.25 * _annulus(dev, inner, outer) * inv
     noise = np.maximum(noise, NOISE_FLOOR)
     z = (f - bg) / noise
     # and the raw score's peak (3x3) over the raw spread on the annulus
-    bs = ann[..., 2] * inv
-    vs = ann[..., 3] * inv - bs * bs
+    bs = _annulus(sm, inner, outer) * inv
+    vs = _annulus(sm * s, inner, outer) * inv - bs * bs
     zr = (cv2.dilate(s, np.ones((3, 3), np.uint8)) - bs) / np.maximum(
         np.sqrt(np.maximum(vs, 0.0)), SPREAD_FLOOR
     )
@@ -311,8 +317,104 @@ def seeds(
 ) -> list[tuple[float, float, float]]:
     """Where markers may be in a whole (coarse) frame: (x, y, z) at Z_SEED, strongest
     first. Local like the detector, but without a silhouette to confine it."""
-    lm = local_maps(img_bgr, model, radius_px)
-    return [(float(x), float(y), zv) for x, y, zv in _peaks(lm.z, Z_SEED)[:max_seeds]]
+    z = _z_above(img_bgr, model, radius_px, Z_SEED)
+    return [(float(x), float(y), zv) for x, y, zv in _peaks(z, Z_SEED)[:max_seeds]]
+
+
+def _counts(n: int, r: int) -> np.ndarray:
+    """Pixels of [i - r, i + r] inside [0, n) for each i (a box filter of ones, 1-D)."""
+    i = np.arange(n)
+    return (np.minimum(i + r, n - 1) - np.maximum(i - r, 0) + 1).astype(np.float32)
+
+
+def _box_at(integ: np.ndarray, ys: np.ndarray, xs: np.ndarray, r: int) -> np.ndarray:
+    """Sums over the (2r+1)^2 squares around (ys, xs), cut by the image's edge, from its
+    integral image (what _box gives at those pixels, in float64)."""
+    h, w = integ.shape[0] - 1, integ.shape[1] - 1
+    y0, y1 = np.maximum(ys - r, 0), np.minimum(ys + r + 1, h)
+    x0, x1 = np.maximum(xs - r, 0), np.minimum(xs + r + 1, w)
+    out: np.ndarray = integ[y1, x1] - integ[y0, x1] - integ[y1, x0] + integ[y0, x0]
+    return out
+
+
+def _z_above(img_bgr: np.ndarray, model: ColourModel, radius_px: float, thr: float) -> np.ndarray:
+    """local_maps(img_bgr, model, radius_px).z (no mask) where it is at least `thr`, 0
+    elsewhere: the same peaks at `thr` with the same values.
+
+    z = (f - bg) / noise with noise >= NOISE_FLOOR, so z >= thr only where
+    f - bg >= thr * NOISE_FLOOR: a few percent of a frame. The background is needed
+    everywhere (the noise is the spread of every annulus pixel about its own), the noise
+    and the raw-peak test only there, from integral images. Zeroing values under `thr`
+    makes no peak at `thr` and unmakes none (each is at least `thr`)."""
+    s = score_image(img_bgr, model)
+    sg, inner, outer = _radii(radius_px)
+    h, w = s.shape
+    f = cv2.GaussianBlur(s, (0, 0), sg)
+    d = model.direction_bgr()
+    clipped = np.zeros(s.shape, bool)
+    for c in (c for c in range(3) if d[c] < 0):
+        clipped |= img_bgr[..., c] >= CLIP_LEVEL
+    if clipped.any():  # as local_maps: no evidence by a JPEG chroma block of a clipped spot
+        clipped = cv2.dilate(clipped.astype(np.uint8), np.ones((11, 11), np.uint8)).astype(bool)
+        m = np.where(clipped, 0.0, 1.0).astype(np.float32)
+        n_ann = _annulus(m, inner, outer)
+        bg = _annulus(f * m, inner, outer) * (1.0 / np.maximum(n_ann, 1.0))  # local_maps' bits
+        sm, on = s * m, m > 0
+    else:  # every pixel counts: the annulus' pixel count is its geometry's
+        cy, cx = _counts(h, outer), _counts(w, outer)
+        iy, ix = _counts(h, inner), _counts(w, inner)
+        n_ann = cy[:, None] * cx[None, :] - iy[:, None] * ix[None, :]
+        bg = _annulus(f, inner, outer) * (1.0 / np.maximum(n_ann, 1.0))
+        sm, on = s, None
+    full = float((2 * outer + 1) ** 2 - (2 * inner + 1) ** 2)
+    lift = f - bg
+    cand = (lift >= thr * NOISE_FLOOR) & (n_ann >= 0.5 * full)
+    if on is not None:
+        cand &= on
+    ys, xs = np.nonzero(cand)
+    z = np.zeros(s.shape, np.float32)
+    if ys.size == 0:
+        return z
+    dev = np.abs(lift) if on is None else np.abs(lift) * m
+    integ = cv2.integral(cv2.merge([dev, sm, sm * s]), sdepth=cv2.CV_64F)
+    ann = _box_at(integ, ys, xs, outer) - _box_at(integ, ys, xs, inner)
+    inv = 1.0 / np.maximum(n_ann[ys, xs].astype(np.float64), 1.0)
+    noise = np.maximum(1.25 * ann[:, 0] * inv, NOISE_FLOOR)
+    zc = lift[ys, xs] / noise
+    bs = ann[:, 1] * inv
+    vs = ann[:, 2] * inv - bs * bs
+    peak = cv2.dilate(s, np.ones((3, 3), np.uint8))[ys, xs]
+    zr = (peak - bs) / np.maximum(np.sqrt(np.maximum(vs, 0.0)), SPREAD_FLOOR)
+    zc[zr < K_RAW_MAP] = 0
+    z[ys, xs] = np.where(zc >= thr, zc, 0)
+    return z
+
+
+@dataclass(frozen=True)
+class _Seen:
+    mask: bytes  # the search mask around the peak (where the blob's measure looks)
+    marker: Marker | None  # the blob it gave, in the frame's pixels, its statistic aside
+    own: np.ndarray | None  # the pixels it claimed, in that window
+
+
+@dataclass
+class BlobMemo:
+    """The blobs measured at each peak of one UV frame, for searching the same frame
+    again with another mask (the silhouettes of several seed groups around one dish
+    mostly overlap). A blob's measure and centroid read the frame and the mask within a
+    window around its peak alone: at a peak with the same mask around it, the blob is
+    reused instead of measured again, and only what the peak's statistic says (z and
+    the confidence, which the maps of the other mask change) is its own. The blob's
+    evidence test (_own_evidence) keeps the first search's z: with the same mask around
+    the peak, the searches' z differ in their last bits only."""
+
+    seen: dict[tuple[int, int], _Seen] = field(default_factory=dict)
+    reused: int = 0
+
+
+def _patch_half(inner: int) -> int:
+    """Half-side of the patch _blob looks at around a peak."""
+    return inner + max(2, inner // 3)
 
 
 def detect_markers(
@@ -323,23 +425,68 @@ def detect_markers(
     mask: np.ndarray | None = None,
     max_markers: int = 24,
     offset: tuple[int, int] = (0, 0),
+    memo: BlobMemo | None = None,
 ) -> list[Marker]:
     """Every marker in a UV image (BGR uint8, or a crop of one at `offset`), biggest
     (mass) first, positions in the image's pixels. `mask`: where to search (the dish's
-    silhouette); None searches everywhere."""
+    silhouette); None searches everywhere. `memo`: blobs already measured in other
+    crops of the same frame (read and added to)."""
     r = limits.radius() if limits is not None else default_radius(img_bgr.shape[1])
     lm = local_maps(img_bgr, model, r, mask)
     hh, ww = lm.s.shape
     d = model.direction_bgr()
     glow_ch = 2 - int(np.argmax(model.ink_rgb))  # BGR index of the ink's strongest channel
-    found: list[Marker] = []
+    # where the measure and the centroid of a blob at a peak can look
+    w_ = _patch_half(lm.inner) + window_geometry(lm.radius, lm.inner)[3] + 1
+    blobs: list[Marker | None] = []  # the blobs measured here (None: one reused)
+    done: list[Marker | None] = []  # each blob in the frame's pixels, centroid refined
+    zs: list[float] = []  # each blob's peak statistic
+    record: list[tuple[int, tuple[int, int], bytes, np.ndarray | None]] = []
     claimed = np.zeros((hh, ww), bool)
+    scratch = np.zeros((hh, ww), bool) if memo is not None else claimed
     for px, py, zv in _peaks(lm.z, Z_FOUND)[: 4 * max_markers]:
         if claimed[py, px]:
             continue
-        m = _measure(img_bgr, lm, px, py, zv, d, limits, mask, claimed, glow_ch)
+        key = (px + offset[0], py + offset[1])
+        win = (slice(max(0, py - w_), py + w_ + 1), slice(max(0, px - w_), px + w_ + 1))
+        mwin = b""
+        if memo is not None and w_ <= px < ww - w_ and w_ <= py < hh - w_:
+            mwin = b"all" if mask is None else (mask[win] > 0).tobytes()
+            e = memo.seen.get(key)
+            if e is not None and e.mask == mwin:
+                memo.reused += 1
+                if e.own is not None:
+                    claimed[win] |= e.own
+                if e.marker is not None:
+                    blobs.append(None)
+                    done.append(e.marker)
+                    zs.append(zv)
+                continue
+        m = _blob(img_bgr, lm, px, py, d, limits, mask, scratch, glow_ch, zv)
+        own = None
+        if memo is not None:  # the pixels it claimed (all within its window), for a reuse
+            if mwin and scratch[win].any():
+                own = scratch[win].copy()
+            claimed[win] |= scratch[win]
+            scratch[win] = False
+        if mwin:
+            record.append((len(blobs) if m is not None else -1, key, mwin, own))
         if m is not None:
-            found.append(replace(m, x=m.x + offset[0], y=m.y + offset[1]))
+            blobs.append(m)
+            done.append(None)
+            zs.append(zv)
+    # every new blob's windowed centroid at once (none decides what is found; each
+    # starts from its blob's weighted centroid, which stays where the window fails)
+    new = [m for m in blobs if m is not None]
+    wins = iter(windowed_centroids(lm.s, mask, [m.xy() for m in new], lm.radius, lm.inner))
+    for i, m in enumerate(blobs):
+        if m is not None:
+            w = next(wins) or m.xy()
+            done[i] = replace(m, x=w[0] + offset[0], y=w[1] + offset[1])
+    if memo is not None:
+        for i, key, mwin, own in record:
+            memo.seen[key] = _Seen(mwin, done[i] if i >= 0 else None, own)
+    found = [_with_evidence(m, z, limits) for m, z in zip(done, zs, strict=True) if m]
     found.sort(key=lambda mk: -mk.mass)
     return found[:max_markers]
 
@@ -364,50 +511,82 @@ def _own_evidence(z: float, raw: float) -> bool:
     return z >= Z_EVIDENCE or raw >= K_RAW_THIN
 
 
-def _measure(
+def _plane(x: np.ndarray, y: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least-squares plane v ~ c0 + c1 x + c2 y and its residuals, from the 3x3 normal
+    equations (what lstsq's SVD gives, a tenth of its cost on a few hundred points)."""
+    x = x.astype(np.float64)
+    y = y.astype(np.float64)
+    sx, sy = float(x.sum()), float(y.sum())
+    sxy = float(x @ y)
+    normal = np.array([[v.size, sx, sy], [sx, float(x @ x), sxy], [sy, sxy, float(y @ y)]])
+    rhs = np.array([float(v.sum()), float(x @ v), float(y @ v)])
+    try:
+        coef = np.linalg.solve(normal, rhs)
+    except np.linalg.LinAlgError:  # collinear points (a sliver of mask): the minimum norm
+        a = np.stack([np.ones_like(x), x, y], axis=1)
+        coef = np.linalg.lstsq(a, v, rcond=None)[0]
+    return coef, v - (coef[0] + coef[1] * x + coef[2] * y)
+
+
+def _std(v: np.ndarray) -> float:
+    """np.std(v) of a 1-D float64 array, bit for bit, without its generic machinery."""
+    d = v - v.sum() / v.size
+    return math.sqrt(float((d * d).sum()) / v.size)
+
+
+def _with_evidence(m: Marker, zv: float, limits: MarkerLimits | None) -> Marker:
+    """The blob with what its peak's statistic says: z and the confidence."""
+    conf = zv / (zv + 2 * Z_FOUND)  # 1/3 at the threshold, towards 1 with the evidence
+    if limits is not None and limits.expected_area > 0:
+        ratio = m.area / limits.expected_area
+        if ratio > 4:
+            conf *= math.exp(-0.5 * math.log(ratio / 4) ** 2)
+        elif ratio < 0.25:
+            conf *= ratio / 0.25
+    return replace(m, confidence=round(conf, 4), z=round(zv, 2))
+
+
+def _blob(
     img: np.ndarray,
     lm: LocalMaps,
     px: int,
     py: int,
-    zv: float,
     d: np.ndarray,
     limits: MarkerLimits | None,
     mask: np.ndarray | None,
     claimed: np.ndarray,
-    glow_ch: int = 1,
+    glow_ch: int,
+    zv: float,
 ) -> Marker | None:
-    """The blob at a peak of z: extent, hue check, centroid, moments."""
-    if zv < Z_FOUND:
-        return None
+    """What the pixels around a peak say, its statistic aside (that is
+    _with_evidence's; `zv` only decides, with the raw peak, whether the blob has evidence
+    of its own): read from `img`, `lm.s` and `mask` within _patch_half(lm.inner) of the
+    peak alone."""
     hh, ww = lm.s.shape
     # the surround: a band just outside the annulus' inner edge (mask pixels only), its level
     # fitted as a plane so that shading and a halo on a sloped surface do not pull the
     # centroid. The band starts where the detection annulus does: inside it, an index
     # marker (1.4x the radius) and its blur would be fitted as surround and lose mass
-    R = lm.inner + max(2, lm.inner // 3)
+    R = _patch_half(lm.inner)
     x0, y0, x1, y1 = max(0, px - R), max(0, py - R), min(ww, px + R + 1), min(hh, py + R + 1)
-    shape = (y1 - y0, x1 - x0)
-    yy_ = np.broadcast_to(np.arange(y0 - py, y1 - py)[:, None], shape)  # np.mgrid's values
-    xx_ = np.broadcast_to(np.arange(x0 - px, x1 - px)[None, :], shape)
+    yy_ = np.arange(y0 - py, y1 - py)[:, None]  # np.mgrid's values, broadcast
+    xx_ = np.arange(x0 - px, x1 - px)[None, :]
     ann = np.maximum(np.abs(yy_), np.abs(xx_)) >= lm.inner
     inside = None if mask is None else mask[y0:y1, x0:x1] > 0  # the patch's mask, once
     if inside is not None:
         ann &= inside
     sw = lm.s[y0:y1, x0:x1]
-    ring_s = sw[ann].astype(np.float64)
+    iy, ix = np.nonzero(ann)
+    ring_s = sw[iy, ix].astype(np.float64)
     if ring_s.size < 8:
         return None
-    A = np.empty((ring_s.size, 3))  # columns 1, x, y: what np.stack built, in place
-    A[:, 0] = 1.0
-    A[:, 1] = xx_[ann]
-    A[:, 2] = yy_[ann]
-    coef, *_ = np.linalg.lstsq(A, ring_s, rcond=None)
+    coef, resid = _plane(xx_[0, ix], yy_[iy, 0], ring_s)
     c = (sw - (coef[0] + coef[1] * xx_ + coef[2] * yy_)).astype(np.float32)
     lx, ly = px - x0, py - y0
     cp = float(c[max(0, ly - 1) : ly + 2, max(0, lx - 1) : lx + 2].max())
     # the raw peak stands K_RAW times the surround's spread about that plane (pixel noise
     # and texture): texture blobs pass the smoothed test, not this one
-    spread = max(SPREAD_FLOOR, float((ring_s - A @ coef).std()))
+    spread = max(SPREAD_FLOOR, _std(resid))
     if cp < K_RAW * spread:
         return None
     if not _own_evidence(zv, cp / spread):
@@ -440,7 +619,7 @@ def _measure(
     core = own & (c >= GLOW_CORE * float(c[own].max()))  # never empty: own's peak is in it
     raw = roi[core].mean(axis=0) - _median0(roi_ring)
     step = raw - raw.mean()
-    nstep = float(np.linalg.norm(step))
+    nstep = float(np.sqrt(step.dot(step)))  # np.linalg.norm's value
     # ink glows: it adds light in its own strongest channel; tape or a paler patch over a
     # coloured dish changes the hue the same way without adding any
     if float(raw[glow_ch]) < GLOW_FRAC * nstep:
@@ -469,8 +648,6 @@ def _measure(
     cx = float((wgt * xx).sum() / msum)
     cy = float((wgt * yy).sum() / msum)
     dx, dy = xx - cx, yy - cy
-    win = _windowed_centroid(lm.s, mask, cx, cy, lm.radius, lm.inner)
-    px_, py_ = win if win is not None else (cx, cy)
     wdx = wgt * dx
     cxx = float((wdx * dx).sum() / msum)
     cyy = float((wgt * dy * dy).sum() / msum)
@@ -478,134 +655,17 @@ def _measure(
     tr, det = cxx + cyy, cxx * cyy - cxy * cxy
     disc = math.sqrt(max(0.0, tr * tr / 4 - det))
     l1, l2 = tr / 2 + disc, max(0.0, tr / 2 - disc)
-    conf = zv / (zv + 2 * Z_FOUND)  # 1/3 at the threshold, towards 1 with the evidence
-    if limits is not None and limits.expected_area > 0:
-        ratio = area / limits.expected_area
-        if ratio > 4:
-            conf *= math.exp(-0.5 * math.log(ratio / 4) ** 2)
-        elif ratio < 0.25:
-            conf *= ratio / 0.25
-    return Marker(
-        x=px_,
-        y=py_,
+    return Marker(  # at the blob's weighted centroid: detect_markers refines it
+        x=cx,
+        y=cy,
         area=area,
         mass=msum,  # the centroid weights: size and brightness (index markers ~2x)
         peak=cp,
         major_px=4.0 * math.sqrt(l1),
         minor_px=4.0 * math.sqrt(l2),
-        confidence=round(conf, 4),
+        confidence=0.0,
         glare=glare,
-        z=round(zv, 2),
     )
-
-
-WINDOW_SIGMA = 0.85  # of the expected marker radius: about a blurred disc's own spread
-WINDOW_ITER = 40  # window steps per background fit (each about halves the distance left)
-WINDOW_REFITS = 4  # background fits: the plane hardly moves with a sub-pixel shift
-WINDOW_TOL = 2e-4  # px
-WINDOW_FLOOR = 0.15  # of the windowed peak: the score's part below it carries no weight
-RAMP_PX = 1.0  # the background annulus fades in and out over this many pixels
-
-
-def _ramp(d: np.ndarray, edge: float) -> np.ndarray:
-    """0 below edge - RAMP_PX/2, 1 above edge + RAMP_PX/2, linear between."""
-    v = (d - edge) / RAMP_PX + 0.5
-    return np.minimum(np.maximum(v, 0.0, out=v), 1.0, out=v)  # np.clip's values, less overhead
-
-
-def _windowed_centroid(
-    score: np.ndarray,
-    mask: np.ndarray | None,
-    x: float,
-    y: float,
-    radius_px: float,
-    inner: int,
-) -> tuple[float, float] | None:
-    """The marker's centroid: the score minus a plane fitted to a surrounding annulus,
-    weighted by a Gaussian window, both centred on the estimate and iterated to their
-    fixed point (SExtractor's XWIN centroid, with its own local background).
-
-    The window is a continuous function of the position alone, and the weighted quantity
-    is the score above a fraction of its own windowed peak (so that texture and noise in
-    the window's flanks do not pull it): a gain scales both, an offset leaves both (the
-    score's direction sums to zero), so in the continuous case the result is exactly
-    gain- and offset-equivariant, and no blob outline, integer peak or fixed threshold
-    enters.
-    8-bit rounding then moves it by about the rounding noise over the marker's contrast.
-    The annulus starts at the detection annulus' inner edge (an index marker and its blur
-    lie inside). None if the window's mass is not positive or it runs off its patch."""
-    hh, ww = score.shape
-    sg = max(0.7, WINDOW_SIGMA * radius_px)
-    r_in, r_out = float(inner), float(inner + max(3, inner // 2))
-    half = int(math.ceil(r_out + RAMP_PX + 2))
-    xi, yi = int(round(x)), int(round(y))
-    x0, y0 = max(0, xi - half), max(0, yi - half)
-    x1, y1 = min(ww, xi + half + 1), min(hh, yi + half + 1)
-    sw = score[y0:y1, x0:x1].astype(np.float64)
-    # without a mask every pixel is inside: multiplying by ones changes nothing, so skip it
-    inside = None if mask is None else (mask[y0:y1, x0:x1] > 0).astype(np.float64)
-    xs = np.arange(x0, x1, dtype=np.float64)
-    ys = np.arange(y0, y1, dtype=np.float64)
-    prod = np.empty(sw.shape)  # scratch for the window loop's per-pixel products
-    cw = np.empty(sw.shape)
-    for _ in range(WINDOW_REFITS):
-        # the background plane on the annulus around the current estimate
-        dx, dy = xs[None, :] - x, ys[:, None] - y
-        d = np.hypot(dx, dy)
-        wa = _ramp(d, r_in) * (1.0 - _ramp(d, r_out))
-        if inside is not None:
-            wa *= inside
-        n = float(wa.sum())
-        if n < 8:
-            return None
-        wdx, wdy, wsw = wa * dx, wa * dy, wa * sw
-        ex, ey = wdx.sum(), wdy.sum()
-        exy = (wdx * dy).sum()
-        normal = np.array(
-            [
-                [n, ex, ey],
-                [ex, (wdx * dx).sum(), exy],
-                [ey, exy, (wdy * dy).sum()],
-            ]
-        )
-        rhs = np.array([wsw.sum(), (wsw * dx).sum(), (wsw * dy).sum()])
-        try:
-            a, bx, by = np.linalg.solve(normal, rhs)
-        except np.linalg.LinAlgError:
-            return None
-        # the plane in absolute coordinates, so that the window can move under it
-        c = sw - (a - bx * x - by * y + bx * xs[None, :] + by * ys[:, None])
-        if inside is not None:
-            c *= inside
-        x_prev, y_prev = x, y
-        for _ in range(WINDOW_ITER):
-            gx = np.exp(-0.5 * ((xs - x) / sg) ** 2)
-            gy = np.exp(-0.5 * ((ys - y) / sg) ** 2)
-            if WINDOW_FLOOR > 0:
-                # texture and noise below a fraction of the windowed peak do not pull it
-                # (the windowed peak is continuous in the data and in the position)
-                np.multiply(c, gy[:, None], out=prod)
-                np.multiply(prod, gx[None, :], out=prod)
-                top = float(prod.max())
-                np.subtract(c, WINDOW_FLOOR * top, out=cw)
-                np.maximum(cw, 0.0, out=cw)
-            else:
-                cw[...] = c
-            cg = cw @ gx  # per row
-            m = float(gy @ cg)
-            if m <= 0:
-                return None
-            nx = float(gy @ (cw @ (gx * xs))) / m
-            ny = float((gy * ys) @ cg) / m
-            step = abs(nx - x) + abs(ny - y)
-            x, y = nx, ny
-            if abs(x - xi) > half - r_out or abs(y - yi) > half - r_out:
-                return None  # walked away from its patch: not this marker's centre
-            if step < WINDOW_TOL:
-                break
-        if abs(x - x_prev) + abs(y - y_prev) < WINDOW_TOL:
-            break
-    return x, y
 
 
 # --- calibration --------------------------------------------------------------------------
