@@ -18,6 +18,7 @@ A region implausibly small or large for the dish at this height returns None
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -25,6 +26,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from rig.annotate.medians import median1d
 from rig.annotate.outline import fit_outline
 
 Box = tuple[float, float, float, float]  # x0, y0, x1, y1 in pixels, x1/y1 exclusive edges
@@ -335,6 +337,28 @@ EDGE_SUPPORT = 0.45  # below: the circle is not used
 EDGE_MARGIN = 0.05  # the colour region's ellipse, this close to the circle's support, wins
 EDGE_SUPPORT_SURE = 0.6  # above: the circle is taken without computing the colour region
 _RAYS = 72
+# the rays' directions, made once (float32, as the fit has always used them)
+_ANG = np.linspace(0, 2 * np.pi, _RAYS, endpoint=False).astype(np.float32)
+_COS, _SIN = np.cos(_ANG), np.sin(_ANG)
+_RAY_ID = np.arange(_RAYS)
+_HYPOTHESES = 120  # RANSAC circles through three edge points
+
+
+@functools.lru_cache(maxsize=1024)
+def _triples(seed: int, n: int) -> np.ndarray:
+    """The RANSAC's point triples for n edge points: the draws of a fresh
+    default_rng(seed), made once per (seed, n) (making the generator costs more than
+    the fit's arithmetic). Read-only: shared between calls."""
+    tri = np.random.default_rng(seed).integers(0, n, (_HYPOTHESES, 3))
+    tri.flags.writeable = False
+    return tri
+
+
+def _mean_xy(pts: Sequence[tuple[float, float]]) -> tuple[float, float]:
+    """np.mean of the points' x and y (one point: itself, without numpy's overhead)."""
+    if len(pts) == 1:
+        return float(pts[0][0]), float(pts[0][1])
+    return float(np.mean([s[0] for s in pts])), float(np.mean([s[1] for s in pts]))
 
 
 def edge_circle_box(
@@ -358,11 +382,7 @@ def edge_circle_box(
     rel_edge: edges count from this fraction of the median ray's strongest step (0: from
     a fixed 18 grey levels)."""
     H, W = img_bgr.shape[:2]
-    if centre is None:
-        cx = float(np.mean([s[0] for s in seeds]))
-        cy = float(np.mean([s[1] for s in seeds]))
-    else:
-        cx, cy = centre
+    cx, cy = _mean_xy(seeds) if centre is None else centre
     r = radius_px / scale
     sx, sy = (cx - (scale - 1) / 2) / scale, (cy - (scale - 1) / 2) / scale
     half = 1.9 * r + 4
@@ -385,8 +405,7 @@ def edge_circle_box(
     cwx = ((sx - x0) - (f - 1) / 2) / f
     cwy = ((sy - y0) - (f - 1) / 2) / f
     rho = np.arange(0.45 * rw, 1.75 * rw, 0.5, dtype=np.float32)
-    ang = np.linspace(0, 2 * np.pi, _RAYS, endpoint=False).astype(np.float32)
-    ca, sa = np.cos(ang)[:, None], np.sin(ang)[:, None]
+    ca, sa = _COS[:, None], _SIN[:, None]
     mx = (cwx + ca * rho[None, :]).astype(np.float32)
     my = (cwy + sa * rho[None, :]).astype(np.float32)
     prof = cv2.remap(work, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
@@ -399,7 +418,7 @@ def edge_circle_box(
     # local maxima, the 3 strongest per ray
     # rel_edge: relative to this dish's own outline, the median ray's strongest step (haze
     # and a dim exposure scale every step alike)
-    g_min = max(4.0, rel_edge * float(np.median(g.max(axis=1)))) if rel_edge > 0 else 18.0
+    g_min = max(4.0, rel_edge * median1d(g.max(axis=1))) if rel_edge > 0 else 18.0
     loc = (g[:, 1:-1] >= g[:, :-2]) & (g[:, 1:-1] > g[:, 2:]) & (g[:, 1:-1] >= g_min)
     gl = np.where(loc, g[:, 1:-1], 0)
     k = 3
@@ -419,16 +438,14 @@ def edge_circle_box(
     rr = rho[0] + (j + 1 + off) * 0.5  # g[:, i] is the step at rho[i + 1]
     px = (cwx + ca * rr)[ok]
     py = (cwy + sa * rr)[ok]
-    ray = np.broadcast_to(np.arange(_RAYS)[:, None], ok.shape)[ok]
+    ray = np.broadcast_to(_RAY_ID[:, None], ok.shape)[ok]
     wgt = val[ok]
     n = px.size
     if n < 6:
         return None
-    rng = np.random.default_rng(seed_rng)
-    hyp = 120
     px = px.astype(np.float32)
     py = py.astype(np.float32)
-    tri = rng.integers(0, n, (hyp, 3))
+    tri = _triples(seed_rng, n)
     ax_, ay_ = px[tri[:, 0]], py[tri[:, 0]]
     bx_, by_ = px[tri[:, 1]], py[tri[:, 1]]
     qx_, qy_ = px[tri[:, 2]], py[tri[:, 2]]
@@ -454,16 +471,10 @@ def edge_circle_box(
     score = votes.sum(axis=1) + 1e-3 * (inl * wgt[None, :]).sum(axis=1) / max(1.0, wgt.sum())
     b = int(np.argmax(score))
     # refine: least squares ellipse on the inliers (one per ray: the nearest to the circle)
-    sel = res_[b] <= 2.0
-    best_per_ray: dict[int, int] = {}
-    for i in np.flatnonzero(sel):
-        rid = int(ray[i])
-        if rid not in best_per_ray or res_[b, i] < res_[b, best_per_ray[rid]]:
-            best_per_ray[rid] = int(i)
-    pick = np.array(sorted(best_per_ray.values()), int)
+    pick = _nearest_per_ray(res_[b], ray, 2.0)
     # rays whose point on the circle lies outside the image cannot support it
-    vx = ux[b] + ur[b] * np.cos(ang)
-    vy = uy[b] + ur[b] * np.sin(ang)
+    vx = ux[b] + ur[b] * _COS
+    vy = uy[b] + ur[b] * _SIN
     seen = (vx >= 0) & (vy >= 0) & (vx <= work.shape[1] - 1) & (vy <= work.shape[0] - 1)
     denom = max(_RAYS // 2, int(seen.sum()))
     support = pick.size / denom
@@ -503,6 +514,18 @@ def edge_circle_box(
     kf = f * scale
     ellipse = (to_full_x(ex), to_full_y(ey), ew / 2 * kf, eh / 2 * kf, float(ea))
     return bb, support, rival_support, ellipse
+
+
+def _nearest_per_ray(res: np.ndarray, ray: np.ndarray, tol: float) -> np.ndarray:
+    """Indices (ascending) of each ray's point nearest the circle (residual `res`, the
+    first such point on a tie), among the points within `tol` of it."""
+    sel = np.flatnonzero(res <= tol)
+    order = np.lexsort((sel, res[sel], ray[sel]))  # by ray, then residual, then index
+    s = sel[order]
+    r = ray[s]
+    first = np.ones(s.size, bool)
+    first[1:] = r[1:] != r[:-1]
+    return np.sort(s[first])
 
 
 # --- the dish's silhouette in the white frame: where markers may be -------------------------

@@ -20,3 +20,16 @@ def test_median0_equals_numpy_median_bit_for_bit(n: int) -> None:
         assert got.tobytes() == want.tobytes()
         flat = a.min(axis=1)
         assert float(_median0(flat)) == float(np.median(flat))
+
+
+def test_median1d_is_np_median_bit_for_bit() -> None:
+    from rig.annotate.medians import median1d
+
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 3, 8, 9, 71, 72, 73, 150):
+        for dt in (np.float32, np.float64):
+            for scale in (1.0, 1e3, 1e-3):
+                a = (rng.random(n) * scale).astype(dt)
+                assert median1d(a) == float(np.median(a))
+                t = np.round(a, 1)  # ties
+                assert median1d(t) == float(np.median(t))

@@ -1,0 +1,23 @@
+"""Medians of small 1-D arrays without np.median's generic machinery.
+
+np.median sorts nothing it need not, but its per-call overhead (axis handling, a NaN
+check, a mean of the middle pair) is most of its time on the 50-100 values the outline
+fits take it of, several times per frame. The values are np.median's bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def median1d(a: np.ndarray) -> float:
+    """np.median(a) of a 1-D array of finite values, bit for bit: the middle order
+    statistic, or the mean of the middle two in the array's own float type."""
+    n = a.size
+    if n == 0:
+        return float(np.median(a))  # NaN, with numpy's warning, as before
+    k = n // 2
+    if n % 2:
+        return float(np.partition(a, k)[k])
+    p = np.partition(a, (k - 1, k))
+    return float((p[k - 1] + p[k]) / 2)
