@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from rig.annotate.medians import median1d
+
 Box = tuple[float, float, float, float]
 Ellipse = tuple[float, float, float, float, float]  # cx, cy, semi-axis a, semi-axis b, degrees
 
@@ -67,8 +69,7 @@ class _Steps:
 
 
 def _ray_steps(work: np.ndarray, ox: float, oy: float, r: float) -> _Steps:
-    ang = np.linspace(0, 2 * np.pi, RAYS, endpoint=False)
-    ux, uy = np.cos(ang), np.sin(ang)
+    ux, uy = _UX, _UY
     rho = np.arange(SEARCH[0] * r, SEARCH[1] * r, 0.5, dtype=np.float32)
     mx = (ox + ux[:, None] * rho[None, :]).astype(np.float32)
     my = (oy + uy[:, None] * rho[None, :]).astype(np.float32)
@@ -85,7 +86,7 @@ def _ray_steps(work: np.ndarray, ox: float, oy: float, r: float) -> _Steps:
     g[:, 2:-2][~(seen[:, 4:] & seen[:, :-4])] = 0
     # relative to this dish's own outline (the median ray's strongest step): haze and a
     # dim exposure scale every step alike; the floor is above sensor noise and JPEG
-    g_min = max(6.0, 0.2 * float(np.median(g.max(axis=1))))
+    g_min = max(6.0, 0.2 * median1d(g.max(axis=1)))
     loc = (g[:, 1:-1] >= g[:, :-2]) & (g[:, 1:-1] > g[:, 2:]) & (g[:, 1:-1] >= g_min)
     gl = np.where(loc, g[:, 1:-1], 0.0)
     idx = np.argsort(-gl, axis=1)[:, :PER_RAY]
@@ -272,7 +273,7 @@ def _hough(st: _Steps, rw: float) -> np.ndarray | None:
     g = np.linspace(-0.4 * rw, 0.4 * rw, HOUGH_GRID, dtype=np.float32)
     cx, cy = (v.ravel() for v in np.meshgrid(g, g))
     ok = ~np.isnan(st.rho)
-    ray = np.broadcast_to(np.arange(RAYS)[:, None], st.rho.shape)[ok]
+    ray = np.broadcast_to(_ROWS[:, None], st.rho.shape)[ok]
     px = (st.rho * st.ux[:, None])[ok].astype(np.float32)
     py = (st.rho * st.uy[:, None])[ok].astype(np.float32)
     d = np.hypot(px[None, :] - cx[:, None], py[None, :] - cy[:, None])  # (centres, steps)
@@ -318,11 +319,10 @@ def _contour(st: _Steps, con: np.ndarray, rw: float) -> tuple[np.ndarray, np.nda
     saw no step (the image's edge) the correction fades to the ellipse (ridge). Also
     returns how many rays have their step on it (within the last band)."""
     rad = _radial(con, st.ux, st.uy)[0]
-    theta = np.arctan2(st.uy, st.ux)
-    a = _fourier(theta)
+    a = _RAY_FOURIER if st.ux is _UX and st.uy is _UY else _fourier(np.arctan2(st.uy, st.ux))
     ridge = CONTOUR_RIDGE * np.eye(a.shape[1])
     coef = np.zeros(a.shape[1])
-    rows = np.arange(RAYS)
+    rows = _ROWS
     for band in (0.25 * rw, 0.12 * rw, 0.06 * rw, max(1.5, 0.03 * rw)):
         cur = rad + a @ coef
         dist = np.abs(st.rho - cur[:, None])
@@ -336,13 +336,24 @@ def _contour(st: _Steps, con: np.ndarray, rw: float) -> tuple[np.ndarray, np.nda
             aw = a[use]
             coef = np.linalg.solve(aw.T @ aw + ridge, aw.T @ res[use])
             err = np.abs(res - a @ coef)
-            use &= err <= max(0.75, 3.0 * float(np.median(err[use])))
-    dense = np.linspace(-np.pi, np.pi, 360, endpoint=False)
-    ux, uy = np.cos(dense), np.sin(dense)
-    rr = _radial(con, ux, uy)[0] + _fourier(dense) @ coef
+            use &= err <= max(0.75, 3.0 * median1d(err[use]))
+    ux, uy = _DENSE_UX, _DENSE_UY
+    rr = _radial(con, ux, uy)[0] + _DENSE_FOURIER @ coef
     if not np.isfinite(rr).all():
         return None
     return ux * rr, uy * rr, int(use.sum())
+
+
+# made once: the rays' directions and their Fourier basis, the dense outline's
+_ANG = np.linspace(0, 2 * np.pi, RAYS, endpoint=False)
+_UX, _UY = np.cos(_ANG), np.sin(_ANG)
+_ROWS = np.arange(RAYS)
+_RAY_FOURIER = _fourier(np.arctan2(_UY, _UX))
+_DENSE = np.linspace(-np.pi, np.pi, 360, endpoint=False)
+_DENSE_UX, _DENSE_UY = np.cos(_DENSE), np.sin(_DENSE)
+_DENSE_FOURIER = _fourier(_DENSE)
+for _a in (_UX, _UY, _ROWS, _RAY_FOURIER, _DENSE_UX, _DENSE_UY, _DENSE_FOURIER):
+    _a.flags.writeable = False
 
 
 def _scaled(con: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -387,11 +398,11 @@ def _refine(
         dist = np.abs(st.rho - rad[:, None])
         dist = np.where(np.isnan(dist), np.inf, dist)
         j = np.argmin(dist, axis=1)
-        dj = dist[np.arange(RAYS), j]
+        dj = dist[_ROWS, j]
         use = dj <= tol
         if use.sum() < 8:
             return None
-        rr = st.rho[np.arange(RAYS), j][use]
+        rr = st.rho[_ROWS, j][use]
         pts = np.stack([rr * st.ux[use], rr * st.uy[use]], axis=1).astype(np.float32)
         (ecx, ecy), (ew, eh), ea = cv2.fitEllipse(pts)
         new = _conic_of(((ecx, ecy), (ew, eh), ea))
