@@ -56,16 +56,25 @@ class Reservoir:
                 self.items[j] = make()
 
 
-def _decode_small(b64: bytes | str, target_w: int) -> tuple[np.ndarray, float]:
+_REDUCED = ((8, cv2.IMREAD_REDUCED_COLOR_8), (4, cv2.IMREAD_REDUCED_COLOR_4))
+
+
+def _decode_small(
+    b64: bytes | str, target_w: int, full_w: int | None = None
+) -> tuple[np.ndarray, float]:
+    """The image as a tile target_w wide, and the tile's pixels per full-image pixel.
+    With the full width known, decoded DCT-scaled by the largest factor that keeps it
+    at least that wide (a 720p frame at 1/4 costs about a third of a full decode, and
+    the sheet holds a few dozen), then resized."""
     data = np.frombuffer(base64.b64decode(b64), np.uint8)
-    img = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    flag = next((f for k, f in _REDUCED if full_w and full_w // k >= target_w), cv2.IMREAD_COLOR)
+    img = cv2.imdecode(data, flag)
     if img is None:
         img = np.zeros((target_w * 9 // 16, target_w, 3), np.uint8)
         return img, 1.0
-    s = target_w / img.shape[1]
-    return cv2.resize(
-        img, (target_w, max(1, int(round(img.shape[0] * s)))), interpolation=cv2.INTER_AREA
-    ), s
+    s = target_w / (full_w or img.shape[1])
+    th = max(1, int(round(img.shape[0] * target_w / img.shape[1])))
+    return cv2.resize(img, (target_w, th), interpolation=cv2.INTER_AREA), s
 
 
 def draw_label(img: np.ndarray, lb: Label, s: float) -> None:
@@ -93,10 +102,10 @@ def contact_sheet(samples: list[Sample], path: Path, tile_w: int = 320, cols: in
         return False
     tiles = []
     for sm in sorted(samples, key=lambda x: (x.label.session, x.label.white_seq)):
-        w, s = _decode_small(sm.white_b64, tile_w)
+        w, s = _decode_small(sm.white_b64, tile_w, sm.label.width)
         draw_label(w, sm.label, s)
         if sm.uv_b64:
-            u, su = _decode_small(sm.uv_b64, tile_w)
+            u, su = _decode_small(sm.uv_b64, tile_w, sm.label.width)
             draw_label(u, sm.label, su)
             if u.shape != w.shape:
                 u = cv2.resize(u, (w.shape[1], w.shape[0]))
