@@ -81,7 +81,8 @@ def _ray_steps(work: np.ndarray, ox: float, oy: float, r: float) -> _Steps:
     # padded to rho's length
     d = prof[:, 4:] - prof[:, :-4]
     g = np.zeros(prof.shape[:2], np.float32)
-    g[:, 2:-2] = np.sqrt((d * d).sum(axis=2))
+    d *= d
+    g[:, 2:-2] = np.sqrt(d[..., 0] + d[..., 1] + d[..., 2])  # the channels' sum, in order
     g[~seen] = 0
     g[:, 2:-2][~(seen[:, 4:] & seen[:, :-4])] = 0
     # relative to this dish's own outline (the median ray's strongest step): haze and a
@@ -255,6 +256,8 @@ def _work_ellipse(
 
 
 def _plausible(con: np.ndarray, rw: float) -> np.ndarray:
+    if con.shape[0] == 1:
+        return np.array([_plausible1(con[0], rw)])
     x0, y0, major, minor, _, _ = _shape(con)
     with np.errstate(invalid="ignore"):
         return (
@@ -264,6 +267,37 @@ def _plausible(con: np.ndarray, rw: float) -> np.ndarray:
             & (minor >= MIN_AXIS_RATIO * major)
             & (np.hypot(x0, y0) <= 0.6 * rw)
         )
+
+
+def _plausible1(con: np.ndarray, rw: float) -> bool:
+    """_plausible of one conic in Python floats (the refinement asks it of one at a
+    time, where numpy's per-call overhead is most of the cost): the same arithmetic as
+    _shape's, operation for operation, so the same decisions."""
+    a, b, c, d, e = (float(v) for v in con)
+    if math.isnan(a + b + c + d + e):
+        return False
+    det = a * c - b * b / 4
+    if not (a > 0 and c > 0 and det > 0):
+        return False
+    x0 = (-d * c + e * b / 2) / (2 * det)
+    y0 = (-e * a + d * b / 2) / (2 * det)
+    k = 1 - (d * x0 + e * y0) / 2
+    if not k > 0:
+        return False
+    mid = (a + c) / 2
+    h, q = (a - c) / 2, b / 2
+    dif = math.sqrt(h * h + q * q)
+    if not mid - dif > 0:
+        return False  # an infinite major axis
+    major = math.sqrt(k / (mid - dif))
+    minor = math.sqrt(k / (mid + dif))
+    return bool(
+        minor >= SIZE[0] * MIN_AXIS_RATIO * rw
+        and major <= SIZE[1] * rw
+        and major >= SIZE[0] * rw
+        and minor >= MIN_AXIS_RATIO * major
+        and np.hypot(x0, y0) <= 0.6 * rw
+    )
 
 
 def _hough(st: _Steps, rw: float) -> np.ndarray | None:
@@ -282,11 +316,12 @@ def _hough(st: _Steps, rw: float) -> np.ndarray | None:
     nb = int(math.ceil((SIZE[1] - SIZE[0]) * rw / width)) + 1
     b = np.floor((d - lo) / width).astype(np.int32)
     inb = (b >= 0) & (b < nb)
-    ci, si = np.nonzero(inb)
-    votes = np.zeros((cx.size, nb + 1, RAYS), bool)
-    votes[ci, b[ci, si], ray[si]] = True
-    votes[ci, b[ci, si] + 1, ray[si]] = True  # bins overlap: a tilted rim spreads its radii
-    score = votes.sum(axis=2)
+    # one flat index per (centre, radius bin, ray): votes[c, b, ray] and votes[c, b + 1, ray]
+    lin = ((np.arange(cx.size, dtype=np.int32)[:, None] * (nb + 1) + b) * RAYS + ray)[inb]
+    votes = np.zeros(cx.size * (nb + 1) * RAYS, bool)
+    votes[lin] = True
+    votes[lin + RAYS] = True  # bins overlap: a tilted rim spreads its radii
+    score = votes.reshape(cx.size, nb + 1, RAYS).sum(axis=2)
     k = int(np.argmax(score))
     c, bb = divmod(k, nb + 1)
     if score[c, bb] < 8:
