@@ -109,6 +109,18 @@ def _small_for_rows(levels: list[np.ndarray], max_width: int = 160) -> np.ndarra
     return levels[-1]
 
 
+def _halved_to(img: np.ndarray, max_width: int, levels: int) -> np.ndarray:
+    """_small_for_rows(pyramid(img, levels), max_width) without the levels below it."""
+    for _ in range(levels):
+        if img.shape[1] <= max_width:
+            break
+        h, w = img.shape[:2]
+        if w < 2 or h < 2:
+            break
+        img = cv2.resize(img, (w // 2, h // 2), interpolation=cv2.INTER_LINEAR)
+    return img
+
+
 def white_scale(width: int, dish_radius_px: float) -> int:
     """JPEG decode reduction for the white frame: keep ~40+ px across the dish radius."""
     for f in (4, 2):
@@ -238,8 +250,7 @@ def process_pair(job: PairJob) -> PairOutput:
         if out.markers
         else empty(job.k, "no marker" if pts else "no ink seen")
     )
-    wl = pyramid(white, 3)
-    small = _small_for_rows(wl)
+    small = _halved_to(white, 160, 3)
     out.white_features = row_features(white, small=small)
     tw = THUMB_W
     th = max(1, int(round(white.shape[0] * tw / white.shape[1])))

@@ -222,3 +222,21 @@ def test_track_prediction_gives_the_silhouette_and_falls_back_to_its_circle():
     assert sil.box == pytest.approx((249.0, 111.0, 361.0, 223.0))
     # a track whose radius is not the dish's at this height is not used
     assert track_silhouette(img, 1.0, (305.0, 167.0, 20.0), 60.0, (W, H)) is None
+
+
+def test_one_conics_plausibility_is_the_batch_decision() -> None:
+    """_plausible of one conic (Python floats) decides as the vectorised _shape does."""
+    from rig.annotate import outline as o
+
+    rng = np.random.default_rng(3)
+    for rw in (20.0, 67.0):
+        cons = []
+        for _ in range(3000):
+            cx, cy = rng.normal(0, 0.4 * rw, 2)
+            a, b = rng.uniform(0.3, 1.6, 2) * rw
+            cons.append(o._conic_of(((cx, cy), (2 * a, 2 * b), rng.uniform(0, 180)))[0])
+        cons += list(rng.normal(0, 1e-3, (300, 5)))  # mostly no ellipse at all
+        batch = o._plausible(np.array(cons), rw)
+        one = [o._plausible(c[None, :], rw)[0] for c in cons]
+        assert list(batch) == one
+        assert 0 < batch.sum() < len(cons)
