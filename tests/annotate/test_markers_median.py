@@ -30,3 +30,16 @@ def test_std_equals_numpy_std_bit_for_bit(n: int) -> None:
         # what it gets: residuals of the surround about its plane, float64
         v = rng.normal(rng.uniform(-50, 50), rng.uniform(0.1, 20), n)
         assert _std(v) == float(np.std(v))
+
+
+def test_median1d_is_np_median_bit_for_bit() -> None:
+    from rig.annotate.medians import median1d
+
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 3, 8, 9, 71, 72, 73, 150):
+        for dt in (np.float32, np.float64):
+            for scale in (1.0, 1e3, 1e-3):
+                a = (rng.random(n) * scale).astype(dt)
+                assert median1d(a) == float(np.median(a))
+                t = np.round(a, 1)  # ties
+                assert median1d(t) == float(np.median(t))
