@@ -18,7 +18,7 @@ import numpy as np
 
 from rig.coverage import CoverageSpec, SweepEstimate
 from rig.robots.coverage import Rect, WaypointFollower
-from rig.robots.kinematics import Pose, integrate
+from rig.robots.kinematics import Pose
 
 ARRIVE_MM = 15.0  # the grasp point is well inside the goal cell within this
 GIVE_UP_S = 12.0  # a bin not filled in this long is put back, at a penalty
@@ -187,45 +187,115 @@ def drive(
 ) -> tuple[float, float]:
     """Wheel speeds toward (x, y) at the follower's speed, for its axle; stopped within
     STOP_MM (a single-goal drive would otherwise spin on the spot chasing a point under
-    its own centre).
+    its own centre). No wheel is ever sent faster than the follower's speed.
 
     Every pair should see the dish somewhere new, so the robot keeps moving: full
     speed until ARRIVE_MM from the goal (where the planner usually picks the next
-    bin, so it need not slow down for each), and a turn toward a goal off its
-    heading pivots on the inner wheel (the dish centre moves at half speed, at the
-    turn rate of a turn in place) when the whole arc stays inside `area`, the sweep
-    area; elsewhere, next to a rail, it turns in place, at the wheels' full speed
-    until the last TURN_FAST_DEG. It drives off within ALIGN_DEG of the goal's
-    bearing: a leg steered straight from a larger error bows out sideways, past the
-    sweep area when the leg runs along its edge."""
+    bin, so it need not slow down for each), and a turn keeps the dish centre moving
+    as fast as the sweep area allows, the outer wheel at full speed (`steer`): the
+    arc through the goal tangent to the heading (it arrives without stopping to
+    turn), else a turn of one axle's radius (the dish at 2/3 speed) or a pivot on the
+    inner wheel (1/2) until it faces the goal, each only where the whole arc is
+    inside `area`, the sweep area; elsewhere, next to a rail, it turns in place, at
+    the wheels' full speed until the last TURN_FAST_DEG. A robot nearly facing its
+    goal takes the arc through it too, a nearly straight one: steering a straight
+    leg by its heading error instead bows the path out by about the error times
+    speed over gain (2 mm past the sweep area at 128 mm/s from 3°, along its edge),
+    where the arc is checked before it is driven. Without `area` it drives off
+    within ALIGN_DEG of the goal's bearing with a small heading correction."""
     dist = math.hypot(x - pose.x_mm, y - pose.y_mm)
     if dist < STOP_MM:
         return 0.0, 0.0
     speed, axle = follower.speed, follower.axle
     bearing = math.atan2(-(y - pose.y_mm), x - pose.x_mm)  # visual-CCW, as the follower
     err = (bearing - pose.heading_rad + math.pi) % (2 * math.pi) - math.pi
-    if abs(err) <= math.radians(ALIGN_DEG):
-        v = speed if dist > ARRIVE_MM else min(speed, 2.0 * dist + 5.0)
+    v = speed if dist > ARRIVE_MM else min(speed, 2.0 * dist + 5.0)
+    if area is not None:
+        arc = steer(pose, x, y, err, dist, axle, area)
+        if arc is not None:
+            return arc_wheels(arc, v, axle)
+    if abs(err) <= math.radians(ALIGN_DEG) and area is None:
         dv = 3.0 * err * axle / 2
         v = min(v, speed - abs(dv))  # the outer wheel at most at the robot's speed
         return v - dv, v + dv
-    wheels = (0.0, speed) if err > 0 else (speed, 0.0)
-    if area is not None and dist > axle and _arc_inside(pose, err, wheels, axle, area):
-        return wheels
     w = math.copysign(speed if abs(err) > math.radians(TURN_FAST_DEG) else 0.5 * speed, err)
     return -w, w
 
 
-def _arc_inside(
-    pose: Pose, err: float, wheels: tuple[float, float], axle: float, area: Rect
-) -> bool:
-    """Does the pivot turn through `err` keep the robot centre inside `area`?"""
-    steps = max(2, math.ceil(abs(err) / math.radians(15)))
-    travel = abs(err) * axle / steps  # the outer wheel's travel per step
-    dl, dr = (travel if wheels[0] else 0.0), (travel if wheels[1] else 0.0)
-    p = pose
-    for _ in range(steps):
-        p = integrate(p, dl, dr, axle)
-        if not area.contains(p.x_mm, p.y_mm):
+def arc_wheels(curvature: float, speed: float, axle: float) -> tuple[float, float]:
+    """Wheel speeds (left, right) along an arc of signed curvature (1/mm, + turns
+    visually counter-clockwise), the outer wheel at `speed`."""
+    half = abs(curvature) * axle / 2
+    inner = speed * (1 - half) / (1 + half)
+    return (inner, speed) if curvature > 0 else (speed, inner)
+
+
+def steer(
+    pose: Pose, x: float, y: float, err: float, dist: float, axle: float, area: Rect
+) -> float | None:
+    """The curvature to turn toward (x, y) with, or None: turn in place. `err` is the
+    goal's bearing off the heading (visual-CCW), `dist` its distance."""
+    s = 1.0 if err > 0 else -1.0
+    k_goal = 2 * math.sin(err) / dist  # the arc through the goal, tangent to the heading
+    if abs(err) <= math.pi / 2:
+        if abs(k_goal) < 1e-9:  # dead ahead: a straight leg, inside between its ends
+            if area.contains(pose.x_mm, pose.y_mm) and area.contains(x, y):
+                return 0.0
+        elif _arc_inside(pose, k_goal, 2 * err, area):
+            return k_goal
+    for radius in (axle, axle / 2):
+        # a tighter turn than the arc through the goal, so the goal stays outside its
+        # circle and the robot comes to face it; then a straight leg, inside the
+        # (convex) area between two points of it
+        if 1 / radius <= abs(k_goal) + 1e-9:
+            continue
+        turn = _turn_to_face(pose, x, y, radius, s)
+        if turn is not None and _arc_inside(pose, s / radius, s * turn, area):
+            return s / radius
+    return None
+
+
+def _turn_to_face(pose: Pose, x: float, y: float, radius: float, s: float) -> float | None:
+    """How far (rad, >= 0) the heading turns along a circle of `radius` to side `s`
+    (+1 visual-CCW) before the robot faces (x, y); None if it never does (the goal
+    inside the circle)."""
+    dx, dy = x - pose.x_mm, y - pose.y_mm
+    c, n = math.cos(pose.heading_rad), math.sin(pose.heading_rad)
+    fwd = dx * c - dy * n
+    side = s * (-dx * n - dy * c)  # toward the turn, in the robot's frame
+    # on the circle (centre (0, R)) at turn phi, facing the goal: f sin phi + (R - side)
+    # cos phi = R
+    a, b = fwd, radius - side
+    rho = math.hypot(a, b)
+    if rho <= radius:
+        return None
+    beta = math.atan2(b, a)
+    base = math.asin(radius / rho)
+    best = None
+    for phi in (base - beta, math.pi - base - beta):
+        phi %= 2 * math.pi
+        px, py = radius * math.sin(phi), radius * (1 - math.cos(phi))
+        ahead = (fwd - px) * math.cos(phi) + (side - py) * math.sin(phi)
+        if ahead > 0 and (best is None or phi < best):
+            best = phi
+    return best
+
+
+def _arc_inside(pose: Pose, curvature: float, turn: float, area: Rect) -> bool:
+    """Does the arc of signed `curvature` from `pose`, through a heading change of
+    `turn` (same sign), keep the robot centre inside `area`? Exact: a circle's arc is
+    furthest out at its ends and where its heading is a multiple of 90°."""
+    psi0 = pose.heading_rad
+    ends = [0.0, turn]
+    lo, hi = sorted((psi0, psi0 + turn))
+    q = math.ceil(lo / (math.pi / 2))
+    while q * math.pi / 2 <= hi:
+        ends.append(q * math.pi / 2 - psi0)
+        q += 1
+    for d in ends:
+        # x(s) = x0 + (sin(psi0 + k s) - sin psi0) / k, y likewise with cos
+        px = pose.x_mm + (math.sin(psi0 + d) - math.sin(psi0)) / curvature
+        py = pose.y_mm + (math.cos(psi0 + d) - math.cos(psi0)) / curvature
+        if not area.contains(px, py):
             return False
     return True

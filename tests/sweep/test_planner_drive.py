@@ -15,7 +15,7 @@ from rig.sweep.planner import drive
 FPS = 30.0
 
 
-@pytest.mark.parametrize("kind, speed", [("epuck2", 60.0), ("khepera4", 80.0)])
+@pytest.mark.parametrize("kind, speed", [("epuck2", 60.0), ("epuck2", 128.0), ("khepera4", 80.0)])
 def test_random_goals_never_take_the_robot_out_of_the_sweep_area(kind, speed):
     """A property over random poses and goals in the arena of examples/sim.toml: the
     robot centre, integrated exactly from the commanded wheel speeds, stays in the
