@@ -25,6 +25,7 @@ GIVE_UP_S = 12.0  # a bin not filled in this long is put back, at a penalty
 STOP_MM = 3.0  # the robot stops this close to its goal
 TURN_FAST_DEG = 20.0  # turns in place beyond this heading error run at the wheels' full speed
 ALIGN_DEG = 3.0  # the robot drives off toward its goal within this of its bearing
+EDGE_GAIN_S = 2.0  # toward an edge of the sweep area at most this x the distance left, per s
 
 
 @dataclass(frozen=True)
@@ -211,15 +212,38 @@ def drive(
     err = (bearing - pose.heading_rad + math.pi) % (2 * math.pi) - math.pi
     v = speed if dist > ARRIVE_MM else min(speed, 2.0 * dist + 5.0)
     if area is not None:
+        # a pose the camera fix put outside the area may still take an arc that goes
+        # no further out than it is, or no arc would ever bring it back
+        x0, x1 = min(area.x0, pose.x_mm), max(area.x1, pose.x_mm)
+        y0, y1 = min(area.y0, pose.y_mm), max(area.y1, pose.y_mm)
+        area = Rect(x0, y0, x1, y1)
         arc = steer(pose, x, y, err, dist, axle, area)
         if arc is not None:
-            return arc_wheels(arc, v, axle)
+            return arc_wheels(arc, min(v, edge_speed(pose, area)), axle)
     if abs(err) <= math.radians(ALIGN_DEG) and area is None:
         dv = 3.0 * err * axle / 2
         v = min(v, speed - abs(dv))  # the outer wheel at most at the robot's speed
         return v - dv, v + dv
     w = math.copysign(speed if abs(err) > math.radians(TURN_FAST_DEG) else 0.5 * speed, err)
     return -w, w
+
+
+def edge_speed(pose: Pose, area: Rect) -> float:
+    """The fastest the robot may drive along its heading so that it closes on each
+    edge of `area` at most at EDGE_GAIN_S x the distance left (+ 5 mm/s), as it
+    closes on a goal: the pose it steers by lags the truth by about its speed times
+    the camera fix's delay, and slowing where the sweep area ends keeps that lag
+    inside the area's clearance to the rails."""
+    c, s = math.cos(pose.heading_rad), -math.sin(pose.heading_rad)  # platform x, y
+    v = math.inf
+    for comp, ahead, behind in (
+        (c, area.x1 - pose.x_mm, pose.x_mm - area.x0),
+        (s, area.y1 - pose.y_mm, pose.y_mm - area.y0),
+    ):
+        if abs(comp) > 1e-9:
+            left = max(0.0, ahead if comp > 0 else behind)
+            v = min(v, (EDGE_GAIN_S * left + 5.0) / abs(comp))
+    return v
 
 
 def arc_wheels(curvature: float, speed: float, axle: float) -> tuple[float, float]:
