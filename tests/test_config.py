@@ -40,7 +40,7 @@ def _edit(tmp_path: Path, old: str, new: str) -> Path:
         ("uv_port = 2", "uv_port = 1", "lights.uv_port", "must differ"),
         ('catalog = "dishes.toml"', 'catalog = "nope.toml"', "rig.catalog", "not found"),
         ("seed = 1", "seed = -1", "sim.seed", "expected an integer >= 0"),
-        ("speed_mm_s = 60", "speed_mm_s = 300", "robots.epuck.speed_mm_s", "epuck2 top speed"),
+        ("speed_mm_s = 128", "speed_mm_s = 300", "robots.epuck.speed_mm_s", "epuck2 top speed"),
         ("guard_mm = 10", "guard_mm = 150", "arena", "too small for robot"),
         ("width_mm = 500", "width_mm = 150", "arena", "guard_mm smaller"),
         ("hfov_deg = 90", "hfov_deg = 90\nfx = 600", "camera.fx", "either hfov_deg or"),
