@@ -1,7 +1,7 @@
 """Rig time to 95 % dataset coverage, closed loop against open loop, per catalog dish.
 
     .venv/bin/python benchmarks/bench_coverage.py [--width 320] [--cap 300] [--dish NAME]
-        [--open-cap SECONDS] [--agreement] [--speed epuck2=80]
+        [--open-cap SECONDS] [--agreement] [--speed epuck2=60]
 
 For each dish of examples/dishes.toml, two simulated sweeps on the same arena and
 bins (rig.coverage, docs/coverage.md): `[sweep] planner = "coverage"` (closed loop,
@@ -17,9 +17,10 @@ image, and so does the dedup threshold (`[coverage] dedup_px` for the sweep's
 estimate, `--dedup-px` for annotate): 8 px at 1280 wide, 2 px at 320, the same mm
 on the arena, so unique pairs per minute are those of the full-size rig.
 Targets: closed loop >= 2x faster to 95 %, >= 600 unique pairs per rig minute.
-`--speed KIND=MM_S` drives robots of that kind at another `speed_mm_s` (unique
-pairs per minute scale with it where the dish moves less than dedup's threshold
-between pairs).
+`--speed KIND=MM_S` drives robots of that kind at another `speed_mm_s` than
+examples/sim.toml (the E-puck2 at its top speed, 128 mm/s): unique pairs per minute
+scale with it where the dish moves less than dedup's threshold between pairs, as
+at 60 mm/s with the camera above about 415 mm (docs/coverage.md, "Figures").
 """
 
 from __future__ import annotations
@@ -94,7 +95,7 @@ def main() -> None:
     ap.add_argument("--open-cap", type=float, help="rig seconds for the open loop (default: --cap)")
     ap.add_argument("--dish", action="append", help="only these dishes")
     ap.add_argument("--agreement", action="store_true")
-    ap.add_argument("--speed", action="append", default=[], help="KIND=MM_S, e.g. epuck2=80")
+    ap.add_argument("--speed", action="append", default=[], help="KIND=MM_S, e.g. epuck2=60")
     a = ap.parse_args()
     base = load_config(ROOT / "examples" / "sim.toml")
     for kv in a.speed:
