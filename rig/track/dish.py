@@ -59,18 +59,35 @@ CANDIDATES_PER_RAY = 3
 @dataclass(frozen=True)
 class TrackerConfig:
     scale: int = 2  # work at 1/scale resolution
+    work_radius: float = 32.0
     # ... or up to 1/scale_large for a rim radius >= 3 large_radius: halves a dinner
     # plate's cost, but at 1/4 its rack bars alias (rack 100 -> 88 % within 2 px, one
     # run), so it is off by default
     scale_large: int = 2
     large_radius: float = 40.0
-    rays: int = 48
+    rays: int = 48  # the coarse search's; its sub-pixel refinement uses twice as many
     band: tuple[float, float] = (0.72, 1.5)  # searched radii, × the expected rim radius
     noise_floor: float = 6.0  # colour step (grey levels) below which nothing is an edge
     min_confidence: float = 0.5  # below this the fix is "not found"
     acquire_every: int = 3  # while lost (a glare spot over the dish), search the frame this often
     learn_confidence: float = 0.7  # fixes at least this sure teach the floor model
     floor_margin: float = 0.03  # the floor model skips the dish's outline + this × radius + 2 px
+
+
+@dataclass(frozen=True)
+class _Rays:
+    """Ray directions (counter-clockwise, y down) and the outline series' basis on them."""
+
+    cos: np.ndarray
+    sin: np.ndarray
+    basis: np.ndarray  # (rays, 2·ORDER+1)
+
+    @staticmethod
+    def around(n: int) -> _Rays:
+        theta = np.arange(n) * (2 * math.pi / n)
+        ang = theta[:, None] * np.arange(1, ORDER + 1)[None]
+        basis = np.hstack([np.ones((n, 1)), np.cos(ang), np.sin(ang)])
+        return _Rays(np.cos(theta), np.sin(theta), basis)
 
 
 @dataclass(frozen=True)
@@ -105,12 +122,10 @@ class DishTracker:
 
     def __init__(self, cfg: TrackerConfig | None = None) -> None:
         self.cfg = cfg or TrackerConfig()
-        n = self.cfg.rays
-        self._theta = np.arange(n) * (2 * math.pi / n)
-        self._cos, self._sin = np.cos(self._theta), np.sin(self._theta)
+        self._coarse = _Rays.around(self.cfg.rays)
+        self._fine = _Rays.around(2 * self.cfg.rays)
+        self._cos, self._sin = self._coarse.cos, self._coarse.sin
         k = np.arange(1, ORDER + 1)
-        ang = self._theta[:, None] * k[None]
-        self._basis = np.hstack([np.ones((n, 1)), np.cos(ang), np.sin(ang)])  # (n, 2·ORDER+1)
         dense = np.linspace(0, 2 * math.pi, 240, endpoint=False)
         dang = dense[:, None] * k[None]
         self._dense_basis = np.hstack([np.ones((dense.size, 1)), np.cos(dang), np.sin(dang)])
@@ -227,9 +242,7 @@ class DishTracker:
         # small dishes (small frames, high camera) keep at least ~20 work pixels of radius;
         # large ones (a dinner plate on a low camera) work coarser, keeping >= 40, so the
         # cost (the window and the floor model's part of it) stays bounded
-        s = max(1, min(cfg.scale, int(r_exp // 20)))
-        if r_exp >= 3 * cfg.large_radius:
-            s = max(s, min(cfg.scale_large, int(r_exp // cfg.large_radius)))
+        s = max(1, int(round(r_exp / cfg.work_radius)))
         h, w = image.shape[:2]
         if not (math.isfinite(centre[0]) and math.isfinite(centre[1])) or r_exp <= 2:
             return DishFix.none(), None
@@ -273,25 +286,32 @@ class DishTracker:
         step_mag[:, d:-d] = np.linalg.norm(prof[:, 2 * d :] - prof[:, : -2 * d], axis=2)
         step_mag[~inside] = 0
         win = Window(cx0, cy0, s, work.shape[1], work.shape[0])
-        step_mag *= self._outline_weight(prof, win, px, py, d + 1)
+        weight = self._outline_weight(prof, win, px, py, d + 1)
+        step_mag *= weight
         path = _ring_path(step_mag, prof, radii, cfg.noise_floor)
         path_r, path_s = _snap(step_mag, path, radii, cfg.noise_floor)
         fit = self._fit(path_r, path_s)
         if fit is None:
             return DishFix.none(), None
-        coef, agree, resid = fit
-        # outline in work pixels around pc → full-res
+        coef, agree, resid, good = fit
+        # outline in work pixels around pc
         rr = self._dense_basis @ coef
         ox = pc[0] + rr * self._dense_cs[0]
         oy = pc[1] - rr * self._dense_cs[1]
         bx0, bx1 = float(ox.min()), float(ox.max())
         by0, by1 = float(oy.min()), float(oy.max())
-        box = (
-            off[0] + s * bx0,
-            off[1] + s * by0,
-            off[0] + s * bx1,
-            off[1] + s * by1,
+        fine = (
+            self._refine(image, off + s * pc, s * coef, s, good, weight, s * radii)
+            if s > 1
+            else None
         )
+        if fine is not None:  # the same outline located on the full-resolution pixels
+            rr = self._dense_basis @ fine
+            fx = off[0] + s * pc[0] + rr * self._dense_cs[0]
+            fy = off[1] + s * pc[1] - rr * self._dense_cs[1]
+            box = (float(fx.min()), float(fy.min()), float(fx.max()), float(fy.max()))
+        else:
+            box = (off[0] + s * bx0, off[1] + s * by0, off[0] + s * bx1, off[1] + s * by1)
         valid_rays = int(np.count_nonzero(inside.any(axis=1)))
         frac = agree / max(1, valid_rays)
         conf = float(frac * math.exp(-((resid / max(0.5, 0.02 * coef[0])) ** 2) / 8))
@@ -330,29 +350,93 @@ class DishTracker:
         d, k = self.floor.distance(self._view, win, px, py, prof)
         return _floor_weight(d, k, off, self.floor.scale(2 * self.cfg.noise_floor), weight)
 
-    def _fit(self, path_r: np.ndarray, path_s: np.ndarray) -> tuple[np.ndarray, int, float] | None:
+    def _fit(
+        self,
+        path_r: np.ndarray,
+        path_s: np.ndarray,
+        basis: np.ndarray | None = None,
+        tols: tuple[float, ...] | None = None,
+    ) -> tuple[np.ndarray, int, float, np.ndarray] | None:
         """Polar Fourier outline through the ring path, by iteratively reweighted least
         squares: rays where the path jumped onto clutter get no weight."""
+        basis = self._coarse.basis if basis is None else basis
         ok = path_s > 0
         if np.count_nonzero(ok) < 2 * ORDER + 6:
             return None
         w = ok.astype(np.float64)
-        coef = np.zeros(self._basis.shape[1])
+        coef = np.zeros(basis.shape[1])
         res = np.zeros_like(path_r)
         tol = 0.0
-        for it in range(4):
-            bw = self._basis * w[:, None]
-            coef = np.linalg.solve(bw.T @ self._basis + 1e-9 * np.eye(bw.shape[1]), bw.T @ path_r)
-            res = np.abs(path_r - self._basis @ coef)
+        eye = 1e-9 * np.eye(basis.shape[1])
+        for it in range(4 if tols is None else len(tols)):
+            bw = basis * w[:, None]
+            coef = np.linalg.solve(bw.T @ basis + eye, bw.T @ path_r)
+            res = np.abs(path_r - basis @ coef)
             # the tolerance tightens from a fraction of the radius to ~1 work pixel
-            tol = max(1.0, coef[0] * (0.08, 0.04, 0.025, 0.02)[it])
+            tol = max(1.0, coef[0] * (0.08, 0.04, 0.025, 0.02)[it]) if tols is None else tols[it]
             w = np.where(ok & (res < tol), (1 - (res / tol) ** 2) ** 2, 0.0)
             if np.count_nonzero(w) < 2 * ORDER + 6:
                 return None
         good = w > 0
         agree = int(np.count_nonzero(good))
         resid = float(np.sqrt(np.mean(res[good] ** 2)))
-        return coef, agree, resid
+        return coef, agree, resid, good
+
+    def _refine(
+        self,
+        image: np.ndarray,
+        centre: np.ndarray,
+        coef: np.ndarray,
+        s: int,
+        good: np.ndarray,
+        weight: np.ndarray,
+        radii: np.ndarray,
+    ) -> np.ndarray | None:
+        """The coarse outline (full-res px around `centre`) moved onto the full-resolution
+        edge: per ray that agreed with the coarse fit, the peak of the colour step
+        (weighted as the coarse pass weighed it) within about a coarse pixel of the
+        coarse radius, then the series fitted again. The coarse pass chose which edge
+        is the outline; this only says where it is to a fraction of a full pixel."""
+        rays = self._fine
+        r_c = rays.basis @ coef
+        reach = s + 1.0
+        k = np.arange(-reach, reach + 0.25, 0.5)
+        rr = r_c[:, None] + k[None]
+        px = centre[0] + rr * rays.cos[:, None]
+        py = centre[1] - rr * rays.sin[:, None]
+        h, w = image.shape[:2]
+        # fine ray 2i is coarse ray i; 2i + 1 lies between coarse rays i and i + 1
+        ok = np.repeat(good, 2)
+        ok[1::2] &= np.roll(good, -1)
+        ok &= (px.min(axis=1) >= 0) & (py.min(axis=1) >= 0)
+        ok &= (px.max(axis=1) <= w - 1) & (py.max(axis=1) <= h - 1)
+        if np.count_nonzero(ok) < 2 * ORDER + 6:
+            return None
+        prof = cv2.remap(
+            image, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR
+        ).astype(np.float32)
+        d = 2  # ±1 full pixel
+        mag = np.zeros(px.shape, np.float32)
+        mag[:, d:-d] = np.linalg.norm(prof[:, 2 * d :] - prof[:, : -2 * d], axis=2)
+        # the coarse pass's outline weight (dish inside, floor outside) carried over, so
+        # the fine peak is the same edge, not a stronger bar or print edge beside it
+        wc = np.repeat(weight, 2, axis=0)
+        wc[1::2] = 0.5 * (weight + np.roll(weight, -1, axis=0))
+        fi = np.clip((rr - radii[0]) / (radii[1] - radii[0]), 0, radii.size - 1.001)
+        i0 = fi.astype(np.int64)
+        t = (fi - i0).astype(np.float32)
+        rows2 = np.arange(wc.shape[0])[:, None]
+        mag *= wc[rows2, i0] * (1 - t) + wc[rows2, i0 + 1] * t
+        prior = np.exp(-0.5 * (k / (0.5 * s)) ** 2).astype(np.float32)
+        j = np.clip(np.argmax(mag * prior[None], axis=1), d + 1, k.size - d - 2)
+        rows = np.arange(mag.shape[0])
+        lo, md, hi = mag[rows, j - 1], mag[rows, j], mag[rows, j + 1]
+        den = lo - 2 * md + hi
+        delta = np.where(den < -1e-6, 0.5 * (lo - hi) / np.where(den < -1e-6, den, -1.0), 0.0)
+        r = r_c + k[0] + (j + np.clip(delta, -0.5, 0.5)) * 0.5
+        ok &= md > 0.2 * self.cfg.noise_floor  # weighted: the floor's own edges weigh 0.1
+        fit = self._fit(r, ok.astype(np.float64), rays.basis, (max(2.0, s), max(1.5, s / 2), 1.5))
+        return None if fit is None else fit[0]
 
 
 def _silhouette_weight(prof: np.ndarray, off: int) -> np.ndarray:
