@@ -45,12 +45,14 @@ photograph of a cup, can win that vote when no pose prediction is given).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from rig.track.floor import FloorModel, View, Window
+from rig.track.motion import MotionHistory
 
 ORDER = 3  # Fourier order of the outline
 CANDIDATES_PER_RAY = 3
@@ -67,6 +69,13 @@ class TrackerConfig:
     large_radius: float = 40.0
     rays: int = 48  # the coarse search's; its sub-pixel refinement uses twice as many
     band: tuple[float, float] = (0.72, 1.5)  # searched radii, × the expected rim radius
+    # the outline's mean radius, × the expected rim radius: no smaller than the rim at
+    # the platform's 15° tilt limit (cos 15° foreshortens one axis) less the guide's
+    # height error; no larger than a bowl's wall seen beyond its rim off-axis
+    radius_range: tuple[float, float] = (0.96, 1.2)
+    static_frames: int = 8  # a fix this many white frames within 1 px is "static"
+    passes: int = 3  # at most, each from the last one's centre while it moves
+    guide_reach: float = 4.0  # work px searched either side of the last outline, when given
     noise_floor: float = 6.0  # colour step (grey levels) below which nothing is an edge
     min_confidence: float = 0.5  # below this the fix is "not found"
     acquire_every: int = 3  # while lost (a glare spot over the dish), search the frame this often
@@ -98,6 +107,7 @@ class _PassState:
     work: np.ndarray
     centre: tuple[float, float]  # outline's centre, work pixels
     r_max: float  # outline's largest radius, work pixels
+    outline: np.ndarray  # (2, points): the fitted outline, full-res px
 
 
 @dataclass(frozen=True)
@@ -136,6 +146,9 @@ class DishTracker:
         self.floor: FloorModel | None = None
         self._view: View | None = None  # the frame being tracked (None: no floor model)
         self._state: _PassState | None = None
+        self._shape: tuple[np.ndarray, float] | None = None  # last outline, its r_exp
+        self.motion = MotionHistory()
+        self._track_path: deque[tuple[float, float]] = deque(maxlen=self.cfg.static_frames)
 
     # --- the whole per-frame job ----------------------------------------------------------
 
@@ -155,6 +168,7 @@ class DishTracker:
         the tracker learns the floor around the dish (rig.track.floor) and tells
         the dish's outline from the floor's own edges with it."""
         self._use_view(image, camera_height_mm, principal_px)
+        self.motion.push(image)
         fix = DishFix.none()
         priors = [predicted_px] if predicted_px is not None else []
         if self.last is not None:
@@ -162,15 +176,33 @@ class DishTracker:
             if self._before is not None:
                 (x1, y1), (x0, y0) = self.last.centre_px, self._before.centre_px
                 priors.insert(0 if predicted_px is None else 1, (2 * x1 - x0, 2 * y1 - y0))
+        shape = self._shape if self.last is not None and self.cfg.guide_reach > 0 else None
         for prior in priors[:2]:
-            fix = self.track(image, prior, expected_radius_px)
+            # near the last outline first (cheap: a few work pixels either side of
+            # it), the whole radius band when that fails
+            if shape is not None:
+                fix = self._track(image, prior, expected_radius_px, shape)
+                if fix.found:
+                    break
+            fix = self._track(image, prior, expected_radius_px, None)
             if fix.found:
                 break
         if not fix.found and self.lost % self.cfg.acquire_every == 0:
             fix = self.acquire(image, expected_radius_px)
+        elif fix.found and predicted_px is None and self._static(fix):
+            # held still for a while with nothing telling where the dish should be:
+            # a static look-alike (a print of the dish) may hold the lock while the
+            # dish moves elsewhere; a moving candidate that fits takes over
+            fix = self._prefer_moving(image, expected_radius_px, fix)
         self.lost = 0 if fix.found else self.lost + 1
+        if fix.found:
+            self._track_path.append(fix.centre_px)
+        else:
+            self._track_path.clear()
         self._before = self.last if fix.found else None
         self.last = fix if fix.found else None
+        if fix.found and self._state is not None:
+            self._shape = (self._state.outline, expected_radius_px)
         if fix.found and fix.confidence >= self.cfg.learn_confidence:
             self._learn(image, expected_radius_px)
         self._view = None
@@ -205,14 +237,39 @@ class DishTracker:
         r = max(st.r_max, expected_radius_px / st.win.s)
         self.floor.update(view, st.win, st.work, st.centre, r * (1 + self.cfg.floor_margin) + 2)
 
+    def _static(self, fix: DishFix) -> bool:
+        path = self._track_path
+        if len(path) < self.cfg.static_frames - 1:
+            return False
+        return max(math.dist(fix.centre_px, p) for p in path) < 1.0
+
+    def _prefer_moving(self, image: np.ndarray, r_exp: float, fix: DishFix) -> DishFix:
+        self._track_path.clear()  # checked once per static stretch
+        if self.motion.moved(fix.centre_px, r_exp) is not False:
+            return fix
+        for c in hough_candidates(image, r_exp, 4):
+            if math.dist(c, fix.centre_px) < r_exp or not self.motion.moved(c, r_exp):
+                continue
+            state = self._state
+            other = self._track(image, c, r_exp, None)
+            if other.found and self.motion.moved(other.centre_px, r_exp):
+                return other
+            self._state = state
+        return fix
+
     def acquire(self, image: np.ndarray, expected_radius_px: float, tries: int = 3) -> DishFix:
-        """The whole frame: one pass from each Hough candidate, the best refined."""
+        """The whole frame: one pass from each Hough candidate, the best refined. A
+        candidate in a region that has not moved lately (a print of the dish on the
+        table) counts half: the dish moves with its robot."""
         best = DishFix.none()
         start = (math.nan, math.nan)
+        best_score = 0.0
         for c in hough_candidates(image, expected_radius_px, tries):
             fix, _ = self._pass(image, c, expected_radius_px)
-            if fix.confidence > best.confidence:
-                best, start = fix, c
+            still = self.motion.moved(c, expected_radius_px) is False
+            score = fix.confidence * (0.5 if still else 1.0)
+            if score > best_score:
+                best, start, best_score = fix, c, score
         if best.confidence > 0.2:
             best = self.track(image, start, expected_radius_px)
         return best
@@ -222,22 +279,49 @@ class DishTracker:
     ) -> DishFix:
         """The outline around `prior_px`, searched for radii in the band around
         `expected_radius_px` (the rim's radius at this camera height, full-res px)."""
-        fix, state = self._pass(image, prior_px, expected_radius_px)
-        moved = math.dist(fix.centre_px, prior_px) if fix.found else math.inf
-        if fix.confidence > 0.2 and not moved < 0.08 * expected_radius_px:
-            # a second pass from the first pass's centre: the rays then cross the
-            # outline nearly square, and the band is centred on it
-            again, st2 = self._pass(image, fix.centre_px, expected_radius_px)
-            if again.confidence >= fix.confidence * 0.9:
-                fix, state = again, st2
+        return self._track(image, prior_px, expected_radius_px, None)
+
+    def _track(
+        self,
+        image: np.ndarray,
+        prior_px: tuple[float, float],
+        r_exp: float,
+        shape: tuple[np.ndarray, float] | None,
+    ) -> DishFix:
+        """`track`, searching near `shape` (an earlier outline, full-res px, and the
+        expected radius then) moved to the prior, when given."""
+        n = self.cfg.rays
+        guide = None if shape is None else _guide(shape[0], r_exp / shape[1], n)
+        fix, state = self._pass(image, prior_px, r_exp, guide)
+        at = prior_px
+        for _ in range(self.cfg.passes - 1):
+            moved = math.dist(fix.centre_px, at) if math.isfinite(fix.centre_px[0]) else 0.0
+            if state is None or fix.confidence <= 0.2 or moved < 0.08 * r_exp:
+                break
+            # again from this pass's centre: the rays then cross the outline nearly
+            # square, and the band is centred on it
+            g2 = None if guide is None else _guide(state.outline, 1.0, n)
+            again, st2 = self._pass(image, fix.centre_px, r_exp, g2)
+            if again.confidence < fix.confidence * 0.9:
+                break
+            at = fix.centre_px
+            fix, state = again, st2
         self._state = state
         return fix
 
     # --- one pass ----------------------------------------------------------------------------
 
     def _pass(
-        self, image: np.ndarray, centre: tuple[float, float], r_exp: float
+        self,
+        image: np.ndarray,
+        centre: tuple[float, float],
+        r_exp: float,
+        guide: np.ndarray | None = None,
     ) -> tuple[DishFix, _PassState | None]:
+        """One search around `centre`: over the whole radius band (a closed ring by
+        dynamic programming), or, given `guide` (the outline expected per ray, full-res
+        px: the last fix's shape), only within a few work pixels of it (each ray's
+        strongest outline edge there; the robust fit rejects the rest)."""
         cfg = self.cfg
         # small dishes (small frames, high camera) keep at least ~20 work pixels of radius;
         # large ones (a dinner plate on a low camera) work coarser, keeping >= 40, so the
@@ -267,9 +351,14 @@ class DishTracker:
         pc = (np.asarray(centre, np.float64) - off) / s  # prior centre in work pixels
         r_e = r_exp / s
         step = 0.5
-        radii = np.arange(cfg.band[0] * r_e, cfg.band[1] * r_e + step, step)
-        px = pc[0] + radii[None, :] * self._cos[:, None]
-        py = pc[1] - radii[None, :] * self._sin[:, None]  # y down: angle counter-clockwise
+        if guide is None:
+            band = np.arange(cfg.band[0] * r_e, cfg.band[1] * r_e + step, step)
+            radii = np.broadcast_to(band[None, :], (cfg.rays, band.size))
+        else:
+            reach = np.arange(-cfg.guide_reach, cfg.guide_reach + step / 2, step)
+            radii = guide[:, None] / s + reach[None, :]
+        px = pc[0] + radii * self._cos[:, None]
+        py = pc[1] - radii * self._sin[:, None]  # y down: angle counter-clockwise
         prof = cv2.remap(
             work,
             px.astype(np.float32),
@@ -288,9 +377,20 @@ class DishTracker:
         win = Window(cx0, cy0, s, work.shape[1], work.shape[0])
         weight = self._outline_weight(prof, win, px, py, d + 1)
         step_mag *= weight
-        path = _ring_path(step_mag, prof, radii, cfg.noise_floor)
-        path_r, path_s = _snap(step_mag, path, radii, cfg.noise_floor)
+        if guide is None:
+            path = _ring_path(step_mag, prof, step, cfg.noise_floor)
+            path_r, path_s = _snap(step_mag, path, radii, step, cfg.noise_floor)
+        else:  # the same ring search, within a few work pixels of the guide only
+            path = _ring_path(step_mag, prof, step, cfg.noise_floor)
+            path_r, path_s = _snap(step_mag, path, radii, step, cfg.noise_floor)
         fit = self._fit(path_r, path_s)
+        if guide is None and fit is not None and fit[0][0] < cfg.radius_range[0] * r_e:
+            # a ring smaller than the dish can look (a cup's inner rim, a pattern on a
+            # plate): the outline lies outside it, so search again beyond it
+            ring = self._coarse.basis @ fit[0]
+            outer = np.where(radii > ring[:, None] + 1.0, step_mag, 0)
+            path = _ring_path(outer, prof, step, cfg.noise_floor)
+            fit = self._fit(*_snap(outer, path, radii, step, cfg.noise_floor))
         if fit is None:
             return DishFix.none(), None
         coef, agree, resid, good = fit
@@ -301,7 +401,7 @@ class DishTracker:
         bx0, bx1 = float(ox.min()), float(ox.max())
         by0, by1 = float(oy.min()), float(oy.max())
         fine = (
-            self._refine(image, off + s * pc, s * coef, s, good, weight, s * radii)
+            self._refine(image, off + s * pc, s * coef, s, good, weight, s * radii[:, 0], s * step)
             if s > 1
             else None
         )
@@ -317,6 +417,9 @@ class DishTracker:
         conf = float(frac * math.exp(-((resid / max(0.5, 0.02 * coef[0])) ** 2) / 8))
         if valid_rays < cfg.rays * 0.4:
             conf *= valid_rays / (cfg.rays * 0.4)
+        lo, hi = cfg.radius_range
+        if not lo * r_e <= coef[0] <= hi * r_e:
+            conf = min(conf, 0.5 * cfg.min_confidence)  # not the dish: another ring
         found = conf >= cfg.min_confidence
         fix = DishFix(
             found,
@@ -326,11 +429,15 @@ class DishTracker:
             conf,
             agree,
         )
+        outline = (
+            np.stack([fx, fy]) if fine is not None else np.stack([off[0] + s * ox, off[1] + s * oy])
+        )
         state = _PassState(
             win,
             work,
             ((bx0 + bx1) / 2, (by0 + by1) / 2),
             float(np.hypot(ox - pc[0], oy - pc[1]).max()),
+            outline,
         )
         return fix, state
 
@@ -390,7 +497,8 @@ class DishTracker:
         s: int,
         good: np.ndarray,
         weight: np.ndarray,
-        radii: np.ndarray,
+        start: np.ndarray,
+        step: float,
     ) -> np.ndarray | None:
         """The coarse outline (full-res px around `centre`) moved onto the full-resolution
         edge: per ray that agreed with the coarse fit, the peak of the colour step
@@ -420,9 +528,9 @@ class DishTracker:
         mag[:, d:-d] = np.linalg.norm(prof[:, 2 * d :] - prof[:, : -2 * d], axis=2)
         # the coarse pass's outline weight (dish inside, floor outside) carried over, so
         # the fine peak is the same edge, not a stronger bar or print edge beside it
-        wc = np.repeat(weight, 2, axis=0)
-        wc[1::2] = 0.5 * (weight + np.roll(weight, -1, axis=0))
-        fi = np.clip((rr - radii[0]) / (radii[1] - radii[0]), 0, radii.size - 1.001)
+        wc = np.repeat(weight, 2, axis=0)  # fine ray j weighed as coarse ray j // 2
+        fi = (rr - np.repeat(start, 2)[:, None]) / step
+        fi = np.clip(fi, 0, weight.shape[1] - 1.001)
         i0 = fi.astype(np.int64)
         t = (fi - i0).astype(np.float32)
         rows2 = np.arange(wc.shape[0])[:, None]
@@ -437,6 +545,19 @@ class DishTracker:
         ok &= md > 0.2 * self.cfg.noise_floor  # weighted: the floor's own edges weigh 0.1
         fit = self._fit(r, ok.astype(np.float64), rays.basis, (max(2.0, s), max(1.5, s / 2), 1.5))
         return None if fit is None else fit[0]
+
+
+def _guide(outline: np.ndarray, scale: float, n: int) -> np.ndarray:
+    """Per ray of `n` from a prior centre, the radius (full-res px) of an earlier
+    outline (full-res px) whose box centre is moved onto that centre and which is
+    scaled by `scale` about it (the camera's height changed)."""
+    ox, oy = outline
+    x = (ox - 0.5 * (ox.min() + ox.max())) * scale
+    y = (oy - 0.5 * (oy.min() + oy.max())) * scale
+    ang = np.arctan2(-y, x) % (2 * math.pi)
+    order = np.argsort(ang)
+    theta = np.arange(n) * (2 * math.pi / n)
+    return np.interp(theta, ang[order], np.hypot(x, y)[order], period=2 * math.pi)
 
 
 def _silhouette_weight(prof: np.ndarray, off: int) -> np.ndarray:
@@ -496,7 +617,7 @@ def _floor_weight(
 def _ring_path(
     mag: np.ndarray,
     prof: np.ndarray,
-    radii: np.ndarray,
+    step: float,
     floor: float,
     max_jump: int = 2,
     inside_px: float = 2.0,
@@ -511,7 +632,6 @@ def _ring_path(
     passes from dish to background inside. Returns per ray the sub-sample radius
     and strength (0: no edge there)."""
     n, m = mag.shape
-    step = radii[1] - radii[0]
     score = np.where(mag > floor, mag / (mag + 10 * floor), 0.0)
     back_off = int(round(inside_px / step))
     inside = np.empty_like(prof)
@@ -554,13 +674,17 @@ def _ring_path(
 
 
 def _snap(
-    mag: np.ndarray, path: np.ndarray, radii: np.ndarray, floor: float, reach: int = 2
+    mag: np.ndarray,
+    path: np.ndarray,
+    radii: np.ndarray,
+    step: float,
+    floor: float,
+    reach: int = 2,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per ray, the edge peak within `reach` samples of the path (the path may run
     beside a peak where it bends), refined to sub-sample by a parabola: radius and
-    strength (0: no edge there)."""
+    strength (0: no edge there). `radii`: each ray's sample radii, `step` apart."""
     n, m = mag.shape
-    step = radii[1] - radii[0]
     rows = np.arange(n)
     win = np.clip(path[:, None] + np.arange(-reach, reach + 1)[None], 0, m - 1)
     jm = np.clip(win[rows, np.argmax(mag[rows[:, None], win], axis=1)], 1, m - 2)
@@ -568,7 +692,7 @@ def _snap(
     den = lo - 2 * md + hi
     delta = np.where(den < -1e-6, 0.5 * (lo - hi) / np.where(den < -1e-6, den, -1.0), 0.0)
     delta = np.clip(delta, -0.5, 0.5)
-    r = radii[0] + (jm + delta) * step
+    r = radii[:, 0] + (jm + delta) * step
     s = np.where(md > floor, md, 0.0)
     return r, s
 

@@ -57,7 +57,9 @@ def test_sub_pixel_centre_and_radius_on_drawn_discs(bg):
         cx, cy = rng.uniform(r + 5, W - r - 5), rng.uniform(r + 5, H - r - 5)
         img = _scene(cx, cy, r, bg, seed=i)
         prior = (cx + rng.uniform(-8, 8), cy + rng.uniform(-8, 8))
-        fix = tr.track(img, prior, r * rng.uniform(0.9, 1.1))
+        # the rig knows the rim's radius to a few per cent (catalog diameter, guide
+        # height); the tracker rejects rings outside that (a cup's inner rim)
+        fix = tr.track(img, prior, r * rng.uniform(0.97, 1.03))
         assert fix.found, (i, fix)
         # on bars, a bar edge tangent to the disc's dark side can pull the outline by ~2 px
         bound = 0.8 if bg == "cloth" else 2.5
