@@ -80,6 +80,9 @@ class TrackerConfig:
     min_confidence: float = 0.5  # below this the fix is "not found"
     acquire_every: int = 3  # while lost (a glare spot over the dish), search the frame this often
     learn_confidence: float = 0.7  # fixes at least this sure teach the floor model
+    # ... every this many white frames (2 saves ~0.2 ms a frame; on the photo clutter
+    # rows it cost accuracy in one run, so each frame teaches by default)
+    learn_every: int = 1
     floor_margin: float = 0.03  # the floor model skips the dish's outline + this × radius + 2 px
 
 
@@ -148,6 +151,7 @@ class DishTracker:
         self._state: _PassState | None = None
         self._shape: tuple[np.ndarray, float] | None = None  # last outline, its r_exp
         self.motion = MotionHistory()
+        self._since_learned = 0
         self._track_path: deque[tuple[float, float]] = deque(maxlen=self.cfg.static_frames)
 
     # --- the whole per-frame job ----------------------------------------------------------
@@ -203,8 +207,14 @@ class DishTracker:
         self.last = fix if fix.found else None
         if fix.found and self._state is not None:
             self._shape = (self._state.outline, expected_radius_px)
-        if fix.found and fix.confidence >= self.cfg.learn_confidence:
+        self._since_learned += 1
+        if (
+            fix.found
+            and fix.confidence >= self.cfg.learn_confidence
+            and (self.floor is None or self._since_learned >= self.cfg.learn_every)
+        ):
             self._learn(image, expected_radius_px)
+            self._since_learned = 0
         self._view = None
         return fix
 
@@ -384,11 +394,15 @@ class DishTracker:
             path = _ring_path(step_mag, prof, step, cfg.noise_floor)
             path_r, path_s = _snap(step_mag, path, radii, step, cfg.noise_floor)
         fit = self._fit(path_r, path_s)
-        if guide is None and fit is not None and fit[0][0] < cfg.radius_range[0] * r_e:
+        outer = step_mag
+        for _ in range(3):
+            if guide is not None or fit is None or fit[0][0] >= cfg.radius_range[0] * r_e:
+                break
             # a ring smaller than the dish can look (a cup's inner rim, a pattern on a
-            # plate): the outline lies outside it, so search again beyond it
+            # plate, both edges of a painted band): the outline lies outside it, so
+            # search again beyond it
             ring = self._coarse.basis @ fit[0]
-            outer = np.where(radii > ring[:, None] + 1.0, step_mag, 0)
+            outer = np.where(radii > ring[:, None] + 1.0, outer, 0)
             path = _ring_path(outer, prof, step, cfg.noise_floor)
             fit = self._fit(*_snap(outer, path, radii, step, cfg.noise_floor))
         if fit is None:
@@ -551,7 +565,7 @@ def _guide(outline: np.ndarray, scale: float, n: int) -> np.ndarray:
     """Per ray of `n` from a prior centre, the radius (full-res px) of an earlier
     outline (full-res px) whose box centre is moved onto that centre and which is
     scaled by `scale` about it (the camera's height changed)."""
-    ox, oy = outline
+    ox, oy = outline[:, ::2]  # 120 points: plenty for 48 rays
     x = (ox - 0.5 * (ox.min() + ox.max())) * scale
     y = (oy - 0.5 * (oy.min() + oy.max())) * scale
     ang = np.arctan2(-y, x) % (2 * math.pi)

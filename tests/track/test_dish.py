@@ -261,3 +261,46 @@ def test_photo_dishes_centre_within_a_pixel_of_the_truth_box(dish, bg):
         c = ((b[0] + b[2]) / 2, (b[1] + b[3]) / 2)
         errs.append(math.dist(fix.centre_px, c) if fix.found else math.inf)
     assert np.mean(np.array(errs) < 1.0) >= 0.9, errs
+
+
+def _with_print(img: np.ndarray, x: float, y: float, r: float) -> np.ndarray:
+    """A static look-alike pasted in: the very disc `_scene` draws, at (x, y)."""
+    look = _scene(x, y, r, seed=99)
+    yy, xx = np.mgrid[0:H, 0:W]
+    m = np.hypot(xx - x, yy - y) <= r + 3
+    out = img.copy()
+    out[m] = look[m]
+    return out
+
+
+def test_a_static_look_alike_is_not_chosen_once_the_dish_has_moved():
+    """A print identical to the dish lies still on the table; the dish moves. With no
+    pose prediction, whichever the first frame locks onto, the tracker is on the
+    moving dish once it has moved, and stays there."""
+    tr = DishTracker()
+    errs = []
+    for i in range(24):
+        cx, cy = 420 - 4.0 * i, 200 + 1.5 * i
+        img = _with_print(_scene(cx, cy, 55, seed=i), 140, 150, 55)
+        fix = tr.follow(img, 55, None, 600.0)
+        errs.append(math.dist(fix.centre_px, (cx, cy)) if fix.found else math.inf)
+    assert max(errs[-8:]) < 1.0, errs
+    # and the property is the motion's, not the place's: the print where the dish
+    # starts and the dish moving away from it is the same test
+    tr = DishTracker()
+    for i in range(24):
+        cx, cy = 160 + 4.0 * i, 150 + 1.5 * i
+        img = _with_print(_scene(cx, cy, 55, seed=i), 160, 150, 55) if i > 14 else None
+        img = _scene(cx, cy, 55, seed=i) if img is None else img
+        fix = tr.follow(img, 55, None, 600.0)
+    assert fix.found and math.dist(fix.centre_px, (cx, cy)) < 1.0
+
+
+def test_a_ring_smaller_than_the_dish_can_look_is_not_the_outline():
+    """A bright inner ring (a cup's rim inside the dish) stronger than the dish's own
+    faint edge: the outline found is the dish's, the one the expected radius allows."""
+    img = _scene(300, 180, 70, "cloth", seed=2, dish=(70, 140, 60))  # faint against cloth
+    cv2.circle(img, (300, 180), 60, (250, 250, 250), 4)
+    fix = DishTracker().track(img, (303, 177), 70)
+    assert fix.found and abs(fix.radius_px - 70) < 2.0, fix
+    assert math.dist(fix.centre_px, (300, 180)) < 1.0
