@@ -26,6 +26,11 @@ constant-velocity prediction and whole-frame acquisition.
   processes on a loaded machine), median and 99th percentile over the frames.
 - `--dump DIR`: each miss (> 2 px) as a PNG crop around the dish, truth box in green,
   the tracker's box in red (none when not found), named dish_bg_seq_error.png.
+- `--baseline FILE`: another version's rig/track/dish.py (e.g. from `git show
+  REV:rig/track/dish.py`), replayed on the same decoded frames in the same run, frame by
+  frame alternating with this version (who goes first alternates too), with no pose
+  prediction for either: a second line per row, `base`, and a `this` line for this
+  version's offline replay, so before/after ratios share the machine's load.
 """
 
 from __future__ import annotations
@@ -39,6 +44,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -151,16 +157,41 @@ def white_frames(r: SessionReader) -> Iterator[WhiteFrame]:
 
 def replay(r: SessionReader) -> tuple[dict[int, DishFix], list[float]]:
     """The tracker run on the session's white frames in order: fixes and CPU ms each."""
-    tracker = DishTracker()
-    fixes: dict[int, DishFix] = {}
-    ms: list[float] = []
-    for f in white_frames(r):
-        c0 = time.thread_time()
-        fixes[f.seq] = tracker.follow(
-            f.image, f.expected_radius_px, None, f.camera_height_mm, f.principal_px
-        )
-        ms.append(1e3 * (time.thread_time() - c0))
+    ((fixes, ms),) = replay_all(r, [DishTracker()])
     return fixes, ms
+
+
+def replay_all(
+    r: SessionReader, trackers: list[Any]
+) -> list[tuple[dict[int, DishFix], list[float]]]:
+    """Several trackers on the same frames, interleaved (the first to run alternates)."""
+    out: list[tuple[dict[int, DishFix], list[float]]] = [({}, []) for _ in trackers]
+    for i, f in enumerate(white_frames(r)):
+        order = list(range(len(trackers)))
+        for k in order[i % len(order) :] + order[: i % len(order)]:
+            c0 = time.thread_time()
+            fix = trackers[k].follow(
+                f.image, f.expected_radius_px, None, f.camera_height_mm, f.principal_px
+            )
+            out[k][1].append(1e3 * (time.thread_time() - c0))
+            out[k][0][f.seq] = DishFix(
+                fix.found, fix.centre_px, fix.radius_px, fix.box_px, fix.confidence, fix.edges
+            )
+    return out
+
+
+def load_baseline(path: Path) -> Any:
+    """The DishTracker class of another version's dish.py (it imports this rig's other
+    modules, e.g. rig.track.floor)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("baseline_dish", path)
+    if spec is None or spec.loader is None or not path.is_file():
+        raise SystemExit(f"--baseline {path}: not a Python file")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # dataclasses look their module up there
+    spec.loader.exec_module(mod)
+    return mod.DishTracker
 
 
 def in_view(box: list[float] | None, w: int, h: int) -> bool:
@@ -169,12 +200,17 @@ def in_view(box: list[float] | None, w: int, h: int) -> bool:
     return box[0] > 0.5 and box[1] > 0.5 and box[2] < w - 1.5 and box[3] < h - 1.5
 
 
-def measure(path: Path, recorded: bool, dump: Path | None, tag: str) -> Row:
+def measure(
+    path: Path,
+    recorded: bool,
+    dump: Path | None,
+    tag: str,
+    replayed: tuple[dict[int, DishFix], list[float]] | None = None,
+) -> Row:
     r = SessionReader(path)
     meta = r.metadata()
     w, h = int(meta[ch.META_CAMERA]["width"]), int(meta[ch.META_CAMERA]["height"])
-    replayed, ms = replay(r)
-    fixes: dict[int, DishFix] = replayed
+    fixes, ms = replay(r) if replayed is None else replayed
     if recorded:  # what the sweep itself recorded, with its pose prediction
         fixes = {}
         for x in r.records([ch.TRACK]):
@@ -262,7 +298,20 @@ def main() -> None:
     ap.add_argument("--no-sim", action="store_true")
     ap.add_argument("--no-photo", action="store_true")
     ap.add_argument("--dump", type=Path, help="write each miss as a PNG here")
+    ap.add_argument("--baseline", type=Path, help="another version's rig/track/dish.py")
     args = ap.parse_args()
+    base = load_baseline(args.baseline) if args.baseline else None
+
+    def rows(path: Path, recorded: bool, tag: str) -> list[tuple[str, Row]]:
+        if base is None:
+            return [("", measure(path, recorded, args.dump, tag))]
+        this, before = replay_all(SessionReader(path), [DishTracker(), base()])
+        return [
+            ("", measure(path, recorded, args.dump, tag, this)),
+            ("this", measure(path, False, None, tag, this)),
+            ("base", measure(path, False, None, tag, before)),
+        ]
+
     cv2.setNumThreads(1)
     print(
         f"load average {os.getloadavg()[0]:.1f}; {args.width} px wide, {args.frames} frames "
@@ -286,9 +335,9 @@ def main() -> None:
                     for noisy in (False,) if args.no_noise else (False, True):
                         path = sim_session(tmp, dish, bg, noisy, args.frames, args.width)
                         noise = "noisy" if noisy else "clean"
-                        row = measure(path, True, args.dump, f"{dish}_{bg}_{noise}")
-                        print(line(dish, bg, noise, row), flush=True)
-                        _add(groups, "sim", row)
+                        for kind, row in rows(path, True, f"{dish}_{bg}_{noise}"):
+                            print(line(dish, bg, kind or noise, row), flush=True)
+                            _add(groups, f"sim {kind}".strip(), row)
                         path.unlink()
         if not args.no_photo:
             from tests.photorig import BACKGROUNDS, DISHES
@@ -298,9 +347,9 @@ def main() -> None:
                     if (keep_dish and dish not in keep_dish) or (keep_bg and bg not in keep_bg):
                         continue
                     path = photo_session(tmp, dish, bg, args.frames, args.width)
-                    row = measure(path, False, args.dump, f"photo-{dish}_{bg}")
-                    print(line(f"photo-{dish}", bg, "photo", row), flush=True)
-                    _add(groups, "photo", row)
+                    for kind, row in rows(path, False, f"photo-{dish}_{bg}")[::2]:
+                        print(line(f"photo-{dish}", bg, kind or "photo", row), flush=True)
+                        _add(groups, f"photo {kind}".strip(), row)
                     path.unlink()
     for kind, row in groups.items():
         print(line(f"all {kind}", "", "", row))

@@ -67,7 +67,8 @@ class TrackerConfig:
     # run), so it is off by default
     scale_large: int = 2
     large_radius: float = 40.0
-    rays: int = 48  # the coarse search's; its sub-pixel refinement uses twice as many
+    rays: int = 48  # the coarse search's
+    fine_rays: int = 2  # × rays, in the sub-pixel refinement
     band: tuple[float, float] = (0.72, 1.5)  # searched radii, × the expected rim radius
     # the outline's mean radius, × the expected rim radius: no smaller than the rim at
     # the platform's 15° tilt limit (cos 15° foreshortens one axis) less the guide's
@@ -136,7 +137,7 @@ class DishTracker:
     def __init__(self, cfg: TrackerConfig | None = None) -> None:
         self.cfg = cfg or TrackerConfig()
         self._coarse = _Rays.around(self.cfg.rays)
-        self._fine = _Rays.around(2 * self.cfg.rays)
+        self._fine = _Rays.around(self.cfg.fine_rays * self.cfg.rays)
         self._cos, self._sin = self._coarse.cos, self._coarse.sin
         k = np.arange(1, ORDER + 1)
         dense = np.linspace(0, 2 * math.pi, 240, endpoint=False)
@@ -527,9 +528,10 @@ class DishTracker:
         px = centre[0] + rr * rays.cos[:, None]
         py = centre[1] - rr * rays.sin[:, None]
         h, w = image.shape[:2]
-        # fine ray 2i is coarse ray i; 2i + 1 lies between coarse rays i and i + 1
-        ok = np.repeat(good, 2)
-        ok[1::2] &= np.roll(good, -1)
+        # fine ray j lies between coarse rays j // m and the next one
+        m = self.cfg.fine_rays
+        ok = np.repeat(good, m)
+        ok &= np.repeat(np.roll(good, -1), m) | (np.arange(ok.size) % m == 0)
         ok &= (px.min(axis=1) >= 0) & (py.min(axis=1) >= 0)
         ok &= (px.max(axis=1) <= w - 1) & (py.max(axis=1) <= h - 1)
         if np.count_nonzero(ok) < 2 * ORDER + 6:
@@ -542,8 +544,8 @@ class DishTracker:
         mag[:, d:-d] = np.linalg.norm(prof[:, 2 * d :] - prof[:, : -2 * d], axis=2)
         # the coarse pass's outline weight (dish inside, floor outside) carried over, so
         # the fine peak is the same edge, not a stronger bar or print edge beside it
-        wc = np.repeat(weight, 2, axis=0)  # fine ray j weighed as coarse ray j // 2
-        fi = (rr - np.repeat(start, 2)[:, None]) / step
+        wc = np.repeat(weight, m, axis=0)  # fine ray j weighed as coarse ray j // m
+        fi = (rr - np.repeat(start, m)[:, None]) / step
         fi = np.clip(fi, 0, weight.shape[1] - 1.001)
         i0 = fi.astype(np.int64)
         t = (fi - i0).astype(np.float32)
