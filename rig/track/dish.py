@@ -61,7 +61,10 @@ CANDIDATES_PER_RAY = 3
 @dataclass(frozen=True)
 class TrackerConfig:
     scale: int = 2  # work at 1/scale resolution
-    work_radius: float = 32.0
+    # the coarse outline's radius in work pixels, whatever the dish's size: 48 measured
+    # 99.4 % within 2 px on every simulated dish x background (bench_track, 1,701
+    # frames) against 32's losses on the dinner plate and the soup bowl on the rack
+    work_radius: float = 48.0
     # ... or up to 1/scale_large for a rim radius >= 3 large_radius: halves a dinner
     # plate's cost, but at 1/4 its rack bars alias (rack 100 -> 88 % within 2 px, one
     # run), so it is off by default

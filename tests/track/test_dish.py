@@ -197,10 +197,13 @@ def test_floor_model_ignores_changes_beyond_the_window():
 def test_bar_edges_near_the_dark_rim_weigh_less_once_the_floor_is_learned():
     """Bars brighter than the dish's shaded side pull a colour-edge outline toward
     them; with the floor learned from where the dish was before (camera height
-    given), the bar edges are the floor's and the outline stays on the dish."""
+    given), the bar edges are the floor's and the outline stays on the dish. At a
+    coarse work scale (32 px of radius), where the bars' pull shows: at the default
+    finer scale the colour edges alone already hold this disc within 0.2 px rms."""
+    from rig.track.dish import TrackerConfig
 
     def errors(camera_height_mm: float | None) -> np.ndarray:
-        tr = DishTracker()
+        tr = DishTracker(TrackerConfig(work_radius=32.0))
         errs = []
         for i in range(30):
             cx, cy = 150 + 7.3 * i, 120 + 3.1 * i
