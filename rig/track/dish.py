@@ -45,12 +45,14 @@ photograph of a cup, can win that vote when no pose prediction is given).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from rig.track.floor import FloorModel, View, Window
+from rig.track.motion import MotionHistory
 
 ORDER = 3  # Fourier order of the outline
 CANDIDATES_PER_RAY = 3
@@ -59,18 +61,49 @@ CANDIDATES_PER_RAY = 3
 @dataclass(frozen=True)
 class TrackerConfig:
     scale: int = 2  # work at 1/scale resolution
+    # the coarse outline's radius in work pixels, whatever the dish's size: 48 measured
+    # 99.4 % within 2 px on every simulated dish x background (bench_track, 1,701
+    # frames) against 32's losses on the dinner plate and the soup bowl on the rack
+    work_radius: float = 48.0
     # ... or up to 1/scale_large for a rim radius >= 3 large_radius: halves a dinner
     # plate's cost, but at 1/4 its rack bars alias (rack 100 -> 88 % within 2 px, one
     # run), so it is off by default
     scale_large: int = 2
     large_radius: float = 40.0
-    rays: int = 48
+    rays: int = 48  # the coarse search's
+    fine_rays: int = 2  # × rays, in the sub-pixel refinement
     band: tuple[float, float] = (0.72, 1.5)  # searched radii, × the expected rim radius
+    # the outline's mean radius, × the expected rim radius: no smaller than the rim at
+    # the platform's 15° tilt limit (cos 15° foreshortens one axis) less the guide's
+    # height error; no larger than a bowl's wall seen beyond its rim off-axis
+    radius_range: tuple[float, float] = (0.96, 1.2)
+    static_frames: int = 8  # a fix this many white frames within 1 px is "static"
+    passes: int = 3  # at most, each from the last one's centre while it moves
+    guide_reach: float = 4.0  # work px searched either side of the last outline, when given
     noise_floor: float = 6.0  # colour step (grey levels) below which nothing is an edge
     min_confidence: float = 0.5  # below this the fix is "not found"
     acquire_every: int = 3  # while lost (a glare spot over the dish), search the frame this often
     learn_confidence: float = 0.7  # fixes at least this sure teach the floor model
+    # ... every this many white frames (2 saves ~0.2 ms a frame; on the photo clutter
+    # rows it cost accuracy in one run, so each frame teaches by default)
+    learn_every: int = 1
     floor_margin: float = 0.03  # the floor model skips the dish's outline + this × radius + 2 px
+
+
+@dataclass(frozen=True)
+class _Rays:
+    """Ray directions (counter-clockwise, y down) and the outline series' basis on them."""
+
+    cos: np.ndarray
+    sin: np.ndarray
+    basis: np.ndarray  # (rays, 2·ORDER+1)
+
+    @staticmethod
+    def around(n: int) -> _Rays:
+        theta = np.arange(n) * (2 * math.pi / n)
+        ang = theta[:, None] * np.arange(1, ORDER + 1)[None]
+        basis = np.hstack([np.ones((n, 1)), np.cos(ang), np.sin(ang)])
+        return _Rays(np.cos(theta), np.sin(theta), basis)
 
 
 @dataclass(frozen=True)
@@ -81,6 +114,7 @@ class _PassState:
     work: np.ndarray
     centre: tuple[float, float]  # outline's centre, work pixels
     r_max: float  # outline's largest radius, work pixels
+    outline: np.ndarray  # (2, points): the fitted outline, full-res px
 
 
 @dataclass(frozen=True)
@@ -105,12 +139,10 @@ class DishTracker:
 
     def __init__(self, cfg: TrackerConfig | None = None) -> None:
         self.cfg = cfg or TrackerConfig()
-        n = self.cfg.rays
-        self._theta = np.arange(n) * (2 * math.pi / n)
-        self._cos, self._sin = np.cos(self._theta), np.sin(self._theta)
+        self._coarse = _Rays.around(self.cfg.rays)
+        self._fine = _Rays.around(self.cfg.fine_rays * self.cfg.rays)
+        self._cos, self._sin = self._coarse.cos, self._coarse.sin
         k = np.arange(1, ORDER + 1)
-        ang = self._theta[:, None] * k[None]
-        self._basis = np.hstack([np.ones((n, 1)), np.cos(ang), np.sin(ang)])  # (n, 2·ORDER+1)
         dense = np.linspace(0, 2 * math.pi, 240, endpoint=False)
         dang = dense[:, None] * k[None]
         self._dense_basis = np.hstack([np.ones((dense.size, 1)), np.cos(dang), np.sin(dang)])
@@ -121,6 +153,10 @@ class DishTracker:
         self.floor: FloorModel | None = None
         self._view: View | None = None  # the frame being tracked (None: no floor model)
         self._state: _PassState | None = None
+        self._shape: tuple[np.ndarray, float] | None = None  # last outline, its r_exp
+        self.motion = MotionHistory()
+        self._since_learned = 0
+        self._track_path: deque[tuple[float, float]] = deque(maxlen=self.cfg.static_frames)
 
     # --- the whole per-frame job ----------------------------------------------------------
 
@@ -140,6 +176,7 @@ class DishTracker:
         the tracker learns the floor around the dish (rig.track.floor) and tells
         the dish's outline from the floor's own edges with it."""
         self._use_view(image, camera_height_mm, principal_px)
+        self.motion.push(image)
         fix = DishFix.none()
         priors = [predicted_px] if predicted_px is not None else []
         if self.last is not None:
@@ -147,17 +184,41 @@ class DishTracker:
             if self._before is not None:
                 (x1, y1), (x0, y0) = self.last.centre_px, self._before.centre_px
                 priors.insert(0 if predicted_px is None else 1, (2 * x1 - x0, 2 * y1 - y0))
+        shape = self._shape if self.last is not None and self.cfg.guide_reach > 0 else None
         for prior in priors[:2]:
-            fix = self.track(image, prior, expected_radius_px)
+            # near the last outline first (cheap: a few work pixels either side of
+            # it), the whole radius band when that fails
+            if shape is not None:
+                fix = self._track(image, prior, expected_radius_px, shape)
+                if fix.found:
+                    break
+            fix = self._track(image, prior, expected_radius_px, None)
             if fix.found:
                 break
         if not fix.found and self.lost % self.cfg.acquire_every == 0:
             fix = self.acquire(image, expected_radius_px)
+        elif fix.found and predicted_px is None and self._static(fix):
+            # held still for a while with nothing telling where the dish should be:
+            # a static look-alike (a print of the dish) may hold the lock while the
+            # dish moves elsewhere; a moving candidate that fits takes over
+            fix = self._prefer_moving(image, expected_radius_px, fix)
         self.lost = 0 if fix.found else self.lost + 1
+        if fix.found:
+            self._track_path.append(fix.centre_px)
+        else:
+            self._track_path.clear()
         self._before = self.last if fix.found else None
         self.last = fix if fix.found else None
-        if fix.found and fix.confidence >= self.cfg.learn_confidence:
+        if fix.found and self._state is not None:
+            self._shape = (self._state.outline, expected_radius_px)
+        self._since_learned += 1
+        if (
+            fix.found
+            and fix.confidence >= self.cfg.learn_confidence
+            and (self.floor is None or self._since_learned >= self.cfg.learn_every)
+        ):
             self._learn(image, expected_radius_px)
+            self._since_learned = 0
         self._view = None
         return fix
 
@@ -190,14 +251,39 @@ class DishTracker:
         r = max(st.r_max, expected_radius_px / st.win.s)
         self.floor.update(view, st.win, st.work, st.centre, r * (1 + self.cfg.floor_margin) + 2)
 
+    def _static(self, fix: DishFix) -> bool:
+        path = self._track_path
+        if len(path) < self.cfg.static_frames - 1:
+            return False
+        return max(math.dist(fix.centre_px, p) for p in path) < 1.0
+
+    def _prefer_moving(self, image: np.ndarray, r_exp: float, fix: DishFix) -> DishFix:
+        self._track_path.clear()  # checked once per static stretch
+        if self.motion.moved(fix.centre_px, r_exp) is not False:
+            return fix
+        for c in hough_candidates(image, r_exp, 4):
+            if math.dist(c, fix.centre_px) < r_exp or not self.motion.moved(c, r_exp):
+                continue
+            state = self._state
+            other = self._track(image, c, r_exp, None)
+            if other.found and self.motion.moved(other.centre_px, r_exp):
+                return other
+            self._state = state
+        return fix
+
     def acquire(self, image: np.ndarray, expected_radius_px: float, tries: int = 3) -> DishFix:
-        """The whole frame: one pass from each Hough candidate, the best refined."""
+        """The whole frame: one pass from each Hough candidate, the best refined. A
+        candidate in a region that has not moved lately (a print of the dish on the
+        table) counts half: the dish moves with its robot."""
         best = DishFix.none()
         start = (math.nan, math.nan)
+        best_score = 0.0
         for c in hough_candidates(image, expected_radius_px, tries):
             fix, _ = self._pass(image, c, expected_radius_px)
-            if fix.confidence > best.confidence:
-                best, start = fix, c
+            still = self.motion.moved(c, expected_radius_px) is False
+            score = fix.confidence * (0.5 if still else 1.0)
+            if score > best_score:
+                best, start, best_score = fix, c, score
         if best.confidence > 0.2:
             best = self.track(image, start, expected_radius_px)
         return best
@@ -207,29 +293,54 @@ class DishTracker:
     ) -> DishFix:
         """The outline around `prior_px`, searched for radii in the band around
         `expected_radius_px` (the rim's radius at this camera height, full-res px)."""
-        fix, state = self._pass(image, prior_px, expected_radius_px)
-        moved = math.dist(fix.centre_px, prior_px) if fix.found else math.inf
-        if fix.confidence > 0.2 and not moved < 0.08 * expected_radius_px:
-            # a second pass from the first pass's centre: the rays then cross the
-            # outline nearly square, and the band is centred on it
-            again, st2 = self._pass(image, fix.centre_px, expected_radius_px)
-            if again.confidence >= fix.confidence * 0.9:
-                fix, state = again, st2
+        return self._track(image, prior_px, expected_radius_px, None)
+
+    def _track(
+        self,
+        image: np.ndarray,
+        prior_px: tuple[float, float],
+        r_exp: float,
+        shape: tuple[np.ndarray, float] | None,
+    ) -> DishFix:
+        """`track`, searching near `shape` (an earlier outline, full-res px, and the
+        expected radius then) moved to the prior, when given."""
+        n = self.cfg.rays
+        guide = None if shape is None else _guide(shape[0], r_exp / shape[1], n)
+        fix, state = self._pass(image, prior_px, r_exp, guide)
+        at = prior_px
+        for _ in range(self.cfg.passes - 1):
+            moved = math.dist(fix.centre_px, at) if math.isfinite(fix.centre_px[0]) else 0.0
+            if state is None or fix.confidence <= 0.2 or moved < 0.08 * r_exp:
+                break
+            # again from this pass's centre: the rays then cross the outline nearly
+            # square, and the band is centred on it
+            g2 = None if guide is None else _guide(state.outline, 1.0, n)
+            again, st2 = self._pass(image, fix.centre_px, r_exp, g2)
+            if again.confidence < fix.confidence * 0.9:
+                break
+            at = fix.centre_px
+            fix, state = again, st2
         self._state = state
         return fix
 
     # --- one pass ----------------------------------------------------------------------------
 
     def _pass(
-        self, image: np.ndarray, centre: tuple[float, float], r_exp: float
+        self,
+        image: np.ndarray,
+        centre: tuple[float, float],
+        r_exp: float,
+        guide: np.ndarray | None = None,
     ) -> tuple[DishFix, _PassState | None]:
+        """One search around `centre`: over the whole radius band (a closed ring by
+        dynamic programming), or, given `guide` (the outline expected per ray, full-res
+        px: the last fix's shape), only within a few work pixels of it (each ray's
+        strongest outline edge there; the robust fit rejects the rest)."""
         cfg = self.cfg
         # small dishes (small frames, high camera) keep at least ~20 work pixels of radius;
         # large ones (a dinner plate on a low camera) work coarser, keeping >= 40, so the
         # cost (the window and the floor model's part of it) stays bounded
-        s = max(1, min(cfg.scale, int(r_exp // 20)))
-        if r_exp >= 3 * cfg.large_radius:
-            s = max(s, min(cfg.scale_large, int(r_exp // cfg.large_radius)))
+        s = max(1, int(round(r_exp / cfg.work_radius)))
         h, w = image.shape[:2]
         if not (math.isfinite(centre[0]) and math.isfinite(centre[1])) or r_exp <= 2:
             return DishFix.none(), None
@@ -254,9 +365,14 @@ class DishTracker:
         pc = (np.asarray(centre, np.float64) - off) / s  # prior centre in work pixels
         r_e = r_exp / s
         step = 0.5
-        radii = np.arange(cfg.band[0] * r_e, cfg.band[1] * r_e + step, step)
-        px = pc[0] + radii[None, :] * self._cos[:, None]
-        py = pc[1] - radii[None, :] * self._sin[:, None]  # y down: angle counter-clockwise
+        if guide is None:
+            band = np.arange(cfg.band[0] * r_e, cfg.band[1] * r_e + step, step)
+            radii = np.broadcast_to(band[None, :], (cfg.rays, band.size))
+        else:
+            reach = np.arange(-cfg.guide_reach, cfg.guide_reach + step / 2, step)
+            radii = guide[:, None] / s + reach[None, :]
+        px = pc[0] + radii * self._cos[:, None]
+        py = pc[1] - radii * self._sin[:, None]  # y down: angle counter-clockwise
         prof = cv2.remap(
             work,
             px.astype(np.float32),
@@ -273,30 +389,55 @@ class DishTracker:
         step_mag[:, d:-d] = np.linalg.norm(prof[:, 2 * d :] - prof[:, : -2 * d], axis=2)
         step_mag[~inside] = 0
         win = Window(cx0, cy0, s, work.shape[1], work.shape[0])
-        step_mag *= self._outline_weight(prof, win, px, py, d + 1)
-        path = _ring_path(step_mag, prof, radii, cfg.noise_floor)
-        path_r, path_s = _snap(step_mag, path, radii, cfg.noise_floor)
+        weight = self._outline_weight(prof, win, px, py, d + 1)
+        step_mag *= weight
+        if guide is None:
+            path = _ring_path(step_mag, prof, step, cfg.noise_floor)
+            path_r, path_s = _snap(step_mag, path, radii, step, cfg.noise_floor)
+        else:  # the same ring search, within a few work pixels of the guide only
+            path = _ring_path(step_mag, prof, step, cfg.noise_floor)
+            path_r, path_s = _snap(step_mag, path, radii, step, cfg.noise_floor)
         fit = self._fit(path_r, path_s)
+        outer = step_mag
+        for _ in range(3):
+            if guide is not None or fit is None or fit[0][0] >= cfg.radius_range[0] * r_e:
+                break
+            # a ring smaller than the dish can look (a cup's inner rim, a pattern on a
+            # plate, both edges of a painted band): the outline lies outside it, so
+            # search again beyond it
+            ring = self._coarse.basis @ fit[0]
+            outer = np.where(radii > ring[:, None] + 1.0, outer, 0)
+            path = _ring_path(outer, prof, step, cfg.noise_floor)
+            fit = self._fit(*_snap(outer, path, radii, step, cfg.noise_floor))
         if fit is None:
             return DishFix.none(), None
-        coef, agree, resid = fit
-        # outline in work pixels around pc → full-res
+        coef, agree, resid, good = fit
+        # outline in work pixels around pc
         rr = self._dense_basis @ coef
         ox = pc[0] + rr * self._dense_cs[0]
         oy = pc[1] - rr * self._dense_cs[1]
         bx0, bx1 = float(ox.min()), float(ox.max())
         by0, by1 = float(oy.min()), float(oy.max())
-        box = (
-            off[0] + s * bx0,
-            off[1] + s * by0,
-            off[0] + s * bx1,
-            off[1] + s * by1,
+        fine = (
+            self._refine(image, off + s * pc, s * coef, s, good, weight, s * radii[:, 0], s * step)
+            if s > 1
+            else None
         )
+        if fine is not None:  # the same outline located on the full-resolution pixels
+            rr = self._dense_basis @ fine
+            fx = off[0] + s * pc[0] + rr * self._dense_cs[0]
+            fy = off[1] + s * pc[1] - rr * self._dense_cs[1]
+            box = (float(fx.min()), float(fy.min()), float(fx.max()), float(fy.max()))
+        else:
+            box = (off[0] + s * bx0, off[1] + s * by0, off[0] + s * bx1, off[1] + s * by1)
         valid_rays = int(np.count_nonzero(inside.any(axis=1)))
         frac = agree / max(1, valid_rays)
         conf = float(frac * math.exp(-((resid / max(0.5, 0.02 * coef[0])) ** 2) / 8))
         if valid_rays < cfg.rays * 0.4:
             conf *= valid_rays / (cfg.rays * 0.4)
+        lo, hi = cfg.radius_range
+        if not lo * r_e <= coef[0] <= hi * r_e:
+            conf = min(conf, 0.5 * cfg.min_confidence)  # not the dish: another ring
         found = conf >= cfg.min_confidence
         fix = DishFix(
             found,
@@ -306,11 +447,15 @@ class DishTracker:
             conf,
             agree,
         )
+        outline = (
+            np.stack([fx, fy]) if fine is not None else np.stack([off[0] + s * ox, off[1] + s * oy])
+        )
         state = _PassState(
             win,
             work,
             ((bx0 + bx1) / 2, (by0 + by1) / 2),
             float(np.hypot(ox - pc[0], oy - pc[1]).max()),
+            outline,
         )
         return fix, state
 
@@ -330,29 +475,108 @@ class DishTracker:
         d, k = self.floor.distance(self._view, win, px, py, prof)
         return _floor_weight(d, k, off, self.floor.scale(2 * self.cfg.noise_floor), weight)
 
-    def _fit(self, path_r: np.ndarray, path_s: np.ndarray) -> tuple[np.ndarray, int, float] | None:
+    def _fit(
+        self,
+        path_r: np.ndarray,
+        path_s: np.ndarray,
+        basis: np.ndarray | None = None,
+        tols: tuple[float, ...] | None = None,
+    ) -> tuple[np.ndarray, int, float, np.ndarray] | None:
         """Polar Fourier outline through the ring path, by iteratively reweighted least
         squares: rays where the path jumped onto clutter get no weight."""
+        basis = self._coarse.basis if basis is None else basis
         ok = path_s > 0
         if np.count_nonzero(ok) < 2 * ORDER + 6:
             return None
         w = ok.astype(np.float64)
-        coef = np.zeros(self._basis.shape[1])
+        coef = np.zeros(basis.shape[1])
         res = np.zeros_like(path_r)
         tol = 0.0
-        for it in range(4):
-            bw = self._basis * w[:, None]
-            coef = np.linalg.solve(bw.T @ self._basis + 1e-9 * np.eye(bw.shape[1]), bw.T @ path_r)
-            res = np.abs(path_r - self._basis @ coef)
+        eye = 1e-9 * np.eye(basis.shape[1])
+        for it in range(4 if tols is None else len(tols)):
+            bw = basis * w[:, None]
+            coef = np.linalg.solve(bw.T @ basis + eye, bw.T @ path_r)
+            res = np.abs(path_r - basis @ coef)
             # the tolerance tightens from a fraction of the radius to ~1 work pixel
-            tol = max(1.0, coef[0] * (0.08, 0.04, 0.025, 0.02)[it])
+            tol = max(1.0, coef[0] * (0.08, 0.04, 0.025, 0.02)[it]) if tols is None else tols[it]
             w = np.where(ok & (res < tol), (1 - (res / tol) ** 2) ** 2, 0.0)
             if np.count_nonzero(w) < 2 * ORDER + 6:
                 return None
         good = w > 0
         agree = int(np.count_nonzero(good))
         resid = float(np.sqrt(np.mean(res[good] ** 2)))
-        return coef, agree, resid
+        return coef, agree, resid, good
+
+    def _refine(
+        self,
+        image: np.ndarray,
+        centre: np.ndarray,
+        coef: np.ndarray,
+        s: int,
+        good: np.ndarray,
+        weight: np.ndarray,
+        start: np.ndarray,
+        step: float,
+    ) -> np.ndarray | None:
+        """The coarse outline (full-res px around `centre`) moved onto the full-resolution
+        edge: per ray that agreed with the coarse fit, the peak of the colour step
+        (weighted as the coarse pass weighed it) within about a coarse pixel of the
+        coarse radius, then the series fitted again. The coarse pass chose which edge
+        is the outline; this only says where it is to a fraction of a full pixel."""
+        rays = self._fine
+        r_c = rays.basis @ coef
+        reach = s + 1.0
+        k = np.arange(-reach, reach + 0.25, 0.5)
+        rr = r_c[:, None] + k[None]
+        px = centre[0] + rr * rays.cos[:, None]
+        py = centre[1] - rr * rays.sin[:, None]
+        h, w = image.shape[:2]
+        # fine ray j lies between coarse rays j // m and the next one
+        m = self.cfg.fine_rays
+        ok = np.repeat(good, m)
+        ok &= np.repeat(np.roll(good, -1), m) | (np.arange(ok.size) % m == 0)
+        ok &= (px.min(axis=1) >= 0) & (py.min(axis=1) >= 0)
+        ok &= (px.max(axis=1) <= w - 1) & (py.max(axis=1) <= h - 1)
+        if np.count_nonzero(ok) < 2 * ORDER + 6:
+            return None
+        prof = cv2.remap(
+            image, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR
+        ).astype(np.float32)
+        d = 2  # ±1 full pixel
+        mag = np.zeros(px.shape, np.float32)
+        mag[:, d:-d] = np.linalg.norm(prof[:, 2 * d :] - prof[:, : -2 * d], axis=2)
+        # the coarse pass's outline weight (dish inside, floor outside) carried over, so
+        # the fine peak is the same edge, not a stronger bar or print edge beside it
+        wc = np.repeat(weight, m, axis=0)  # fine ray j weighed as coarse ray j // m
+        fi = (rr - np.repeat(start, m)[:, None]) / step
+        fi = np.clip(fi, 0, weight.shape[1] - 1.001)
+        i0 = fi.astype(np.int64)
+        t = (fi - i0).astype(np.float32)
+        rows2 = np.arange(wc.shape[0])[:, None]
+        mag *= wc[rows2, i0] * (1 - t) + wc[rows2, i0 + 1] * t
+        prior = np.exp(-0.5 * (k / (0.5 * s)) ** 2).astype(np.float32)
+        j = np.clip(np.argmax(mag * prior[None], axis=1), d + 1, k.size - d - 2)
+        rows = np.arange(mag.shape[0])
+        lo, md, hi = mag[rows, j - 1], mag[rows, j], mag[rows, j + 1]
+        den = lo - 2 * md + hi
+        delta = np.where(den < -1e-6, 0.5 * (lo - hi) / np.where(den < -1e-6, den, -1.0), 0.0)
+        r = r_c + k[0] + (j + np.clip(delta, -0.5, 0.5)) * 0.5
+        ok &= md > 0.2 * self.cfg.noise_floor  # weighted: the floor's own edges weigh 0.1
+        fit = self._fit(r, ok.astype(np.float64), rays.basis, (max(2.0, s), max(1.5, s / 2), 1.5))
+        return None if fit is None else fit[0]
+
+
+def _guide(outline: np.ndarray, scale: float, n: int) -> np.ndarray:
+    """Per ray of `n` from a prior centre, the radius (full-res px) of an earlier
+    outline (full-res px) whose box centre is moved onto that centre and which is
+    scaled by `scale` about it (the camera's height changed)."""
+    ox, oy = outline[:, ::2]  # 120 points: plenty for 48 rays
+    x = (ox - 0.5 * (ox.min() + ox.max())) * scale
+    y = (oy - 0.5 * (oy.min() + oy.max())) * scale
+    ang = np.arctan2(-y, x) % (2 * math.pi)
+    order = np.argsort(ang)
+    theta = np.arange(n) * (2 * math.pi / n)
+    return np.interp(theta, ang[order], np.hypot(x, y)[order], period=2 * math.pi)
 
 
 def _silhouette_weight(prof: np.ndarray, off: int) -> np.ndarray:
@@ -412,7 +636,7 @@ def _floor_weight(
 def _ring_path(
     mag: np.ndarray,
     prof: np.ndarray,
-    radii: np.ndarray,
+    step: float,
     floor: float,
     max_jump: int = 2,
     inside_px: float = 2.0,
@@ -427,7 +651,6 @@ def _ring_path(
     passes from dish to background inside. Returns per ray the sub-sample radius
     and strength (0: no edge there)."""
     n, m = mag.shape
-    step = radii[1] - radii[0]
     score = np.where(mag > floor, mag / (mag + 10 * floor), 0.0)
     back_off = int(round(inside_px / step))
     inside = np.empty_like(prof)
@@ -470,13 +693,17 @@ def _ring_path(
 
 
 def _snap(
-    mag: np.ndarray, path: np.ndarray, radii: np.ndarray, floor: float, reach: int = 2
+    mag: np.ndarray,
+    path: np.ndarray,
+    radii: np.ndarray,
+    step: float,
+    floor: float,
+    reach: int = 2,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per ray, the edge peak within `reach` samples of the path (the path may run
     beside a peak where it bends), refined to sub-sample by a parabola: radius and
-    strength (0: no edge there)."""
+    strength (0: no edge there). `radii`: each ray's sample radii, `step` apart."""
     n, m = mag.shape
-    step = radii[1] - radii[0]
     rows = np.arange(n)
     win = np.clip(path[:, None] + np.arange(-reach, reach + 1)[None], 0, m - 1)
     jm = np.clip(win[rows, np.argmax(mag[rows[:, None], win], axis=1)], 1, m - 2)
@@ -484,7 +711,7 @@ def _snap(
     den = lo - 2 * md + hi
     delta = np.where(den < -1e-6, 0.5 * (lo - hi) / np.where(den < -1e-6, den, -1.0), 0.0)
     delta = np.clip(delta, -0.5, 0.5)
-    r = radii[0] + (jm + delta) * step
+    r = radii[:, 0] + (jm + delta) * step
     s = np.where(md > floor, md, 0.0)
     return r, s
 
