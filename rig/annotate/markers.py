@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 
 from rig.annotate.centroid import window_geometry, windowed_centroids
+from rig.annotate.medians import median0
 
 DEFAULT_CAST_RGB = (70, 20, 110)  # what cheap 395 nm LEDs do to every surface
 DEFAULT_MARKER_RADIUS_MM = 3.0
@@ -491,18 +492,6 @@ def detect_markers(
     return found[:max_markers]
 
 
-def _median0(a: np.ndarray) -> np.ndarray:
-    """np.median(a, axis=0) of finite values, bit for bit (the middle order statistics,
-    the two middle ones' float mean), without its generic machinery: it runs twice per
-    candidate blob."""
-    n = a.shape[0]
-    h = n // 2
-    if n % 2:
-        return np.partition(a, h, axis=0)[h]
-    p = np.partition(a, (h - 1, h), axis=0)
-    return (p[h - 1] + p[h]) / 2
-
-
 def _own_evidence(z: float, raw: float) -> bool:
     """Whether a blob's evidence suffices on its own: its smoothed peak at a disc's size
     (z), or, for a marker narrower than the smoothing kernel (a rim marker seen edge-on on
@@ -617,7 +606,7 @@ def _blob(
     # the colour step where the ink glows most (the blob's core): the blob's flanks lean
     # onto whatever raises the score around it, on a textured dish its darker grains
     core = own & (c >= GLOW_CORE * float(c[own].max()))  # never empty: own's peak is in it
-    raw = roi[core].mean(axis=0) - _median0(roi_ring)
+    raw = roi[core].mean(axis=0) - median0(roi_ring)
     step = raw - raw.mean()
     nstep = float(np.sqrt(step.dot(step)))  # np.linalg.norm's value
     # ink glows: it adds light in its own strongest channel; tape or a paler patch over a
@@ -631,7 +620,7 @@ def _blob(
         return None
     claimed[y0:y1, x0:x1] |= own
     # a washed-out blob is rejected before its (costly) centroid; it has claimed its pixels
-    glare = float(_median0(roi_ring.min(axis=1)))
+    glare = float(median0(roi_ring.min(axis=1)))
     if glare >= GLARE_BAD:  # washed out to near clipping: hues there are the sensor's, not ink's
         return None
     # centroid weights: a continuous function of the score (no threshold decides which

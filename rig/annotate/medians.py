@@ -10,14 +10,19 @@ from __future__ import annotations
 import numpy as np
 
 
-def median1d(a: np.ndarray) -> float:
-    """np.median(a) of a 1-D array of finite values, bit for bit: the middle order
-    statistic, or the mean of the middle two in the array's own float type."""
-    n = a.size
-    if n == 0:
-        return float(np.median(a))  # NaN, with numpy's warning, as before
-    k = n // 2
+def median0(a: np.ndarray) -> np.ndarray:
+    """np.median(a, axis=0) of finite values, bit for bit: the middle order statistics,
+    or the mean of the middle two in the array's own float type."""
+    n = a.shape[0]
+    h = n // 2
     if n % 2:
-        return float(np.partition(a, k)[k])
-    p = np.partition(a, (k - 1, k))
-    return float((p[k - 1] + p[k]) / 2)
+        return np.partition(a, h, axis=0)[h]
+    p = np.partition(a, (h - 1, h), axis=0)
+    return (p[h - 1] + p[h]) / 2
+
+
+def median1d(a: np.ndarray) -> float:
+    """np.median(a) of a 1-D array of finite values, bit for bit."""
+    if a.size == 0:
+        return float(np.median(a))  # NaN, with numpy's warning, as before
+    return float(median0(a))

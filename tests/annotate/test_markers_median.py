@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rig.annotate.markers import _median0, _std
+from rig.annotate.markers import _std
+from rig.annotate.medians import median0
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 6, 7, 40, 41, 255, 256])
@@ -16,11 +17,11 @@ def test_median0_equals_numpy_median_bit_for_bit(n: int) -> None:
         # what the detector feeds it: float32 pixel values (with ties), per channel and flat
         a = rng.integers(0, 256, (n, 3)).astype(np.float32)
         a[rng.random((n, 3)) < 0.5] += rng.random() * 0.5
-        got, want = _median0(a), np.median(a, axis=0)
+        got, want = median0(a), np.median(a, axis=0)
         assert got.dtype == want.dtype
         assert got.tobytes() == want.tobytes()
         flat = a.min(axis=1)
-        assert float(_median0(flat)) == float(np.median(flat))
+        assert float(median0(flat)) == float(np.median(flat))
 
 
 @pytest.mark.parametrize("n", [8, 9, 50, 201, 600])
