@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from rig.annotate.boxes import Box, square_box, square_side_px
+from rig.annotate.boxes import Box, contain_points, square_box, square_side_px
 
 Point = tuple[float, float, int]
 
@@ -58,15 +58,20 @@ def choose_box(
     fx: float,
     camera_height_mm: float | None,
     size: tuple[int, int],
+    points: list[Point] | tuple[Point, ...] = (),
 ) -> BoxChoice:
-    """The tight box when asked for and found, else the square box at the camera height."""
+    """The tight box when asked for and found, else the square box at the camera height;
+    grown to hold every visible point of `points` (the label's keypoints, at the white
+    frame's time) with its pixel, so that a box always contains its keypoints."""
     h = camera_height_mm
     side = square_side_px(box_mm, fx, h if h else 500.0)
     square = square_box(grasp, side, size[0], size[1])
+    seen = [(x, y) for x, y, v in points if v > 0]
     if want_tight and tight is not None:
-        return BoxChoice(tight, "tight", "", square)
+        return BoxChoice(contain_points(tight, seen, size[0], size[1]), "tight", "", square)
     note = f"tight box failed: {tight_reason}; square box" if want_tight else ""
-    return BoxChoice(square, "square", note, square)
+    box = contain_points(square, seen, size[0], size[1]) if square is not None else None
+    return BoxChoice(box, "square", note, square)
 
 
 def in_image(points: tuple[Point, ...] | list[Point], width: int, height: int) -> list[Point]:

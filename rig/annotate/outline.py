@@ -92,6 +92,7 @@ class _Steps:
     g: np.ndarray  # (rays, n_rho) colour step at each sample (0 where not seen)
     bg: np.ndarray  # (rays, n_rho) the sample's colour is one seen on the window's border
     grid: np.ndarray  # (n_rho,) the samples' radii
+    prof: np.ndarray  # (rays, n_rho, 3) the samples' colours (float32)
 
 
 def _ray_steps(work: np.ndarray, ox: float, oy: float, r: float) -> _Steps:
@@ -128,7 +129,7 @@ def _ray_steps(work: np.ndarray, ox: float, oy: float, r: float) -> _Steps:
     gw = np.where(np.abs(jj - j[..., None]) == np.abs(win), gw, 0.0)  # clipped: dropped
     rr = (gw * rho[jj]).sum(axis=2) / np.maximum(gw.sum(axis=2), 1e-6)
     rr = np.where(val > 0, rr, np.nan)
-    return _Steps(rr, val, ux, uy, seen, g, _background(work, prof), rho)
+    return _Steps(rr, val, ux, uy, seen, g, _background(work, prof), rho, prof)
 
 
 def _background(work: np.ndarray, prof: np.ndarray) -> np.ndarray:
@@ -289,11 +290,13 @@ def fit_outline(
     # Where the ellipse fitted to every ray's steps (and its contour) agrees with the
     # trace on every side, its extent is the finer one (fitted to all the rim's steps,
     # not to one path); where they disagree, the ellipse took rack bars or a shading
-    # band for the rim and the trace's box stands.
+    # band for the rim and the trace's box stands, unless the band between the two says
+    # otherwise (_ellipse_holds).
     ec = _contour(st, con, rw)
     if ec is not None:
         ebox = (full_x(ec[0].min()), full_y(ec[1].min()), full_x(ec[0].max()), full_y(ec[1].max()))
-        if max(abs(p - q) for p, q in zip(ebox, box, strict=True)) <= AGREE * rw * k:
+        agree = max(abs(p - q) for p, q in zip(ebox, box, strict=True)) <= AGREE * rw * k
+        if agree or _ellipse_holds(st, rr, rad, rw, votes):
             box = ebox
     a_, b_, c_ = con[0, 0], con[0, 1], con[0, 2]
     angle = 0.5 * math.degrees(math.atan2(b_, a_ - c_)) + 90.0  # the major axis' direction
@@ -541,6 +544,40 @@ INSIDE_FROM = 0.75  # of the catalog radius: enclosed steps count from here (the
 SEPARATE = 3.0  # work px: a step closer inside than this is the outline's own flank
 AGREE = 0.05  # of the radius: the ellipse's box and the trace's agree within this
 TRACE_SLOPE = 0.5  # |d rho / d theta| / rho a closed convex outline may have around its origin
+
+
+BAND_LIKE = 0.25  # share of a band's samples with a colour: below it, the band shows none
+
+
+def _ellipse_holds(st: _Steps, rr: np.ndarray, rad: np.ndarray, rw: float, votes: int) -> bool:
+    """Whether the ellipse, not the trace, is the outline where the two part: judged on
+    the band of samples between them, by what lies beyond. The trace is drawn inwards
+    by an enclosed step with background colours beyond it, and a dish's shaded wall
+    grades through every grey, so a grey rail or a dark floor anywhere on the window's
+    border makes a part of it look like background. Where the ellipse lies outside the
+    trace, the band is background only if it shows the colours just beyond the
+    ellipse (a gap between the rim and a rack bar is the floor beyond the bar); where
+    it lies inside, the band is background (a rail the trace ran onto) if most of it
+    has the border's colours. Only a well supported ellipse (PRIOR_SUPPORT of the rays
+    with steps) is weighed against the trace."""
+    has = int((~np.isnan(st.rho[:, 0])).sum())
+    if votes < PRIOR_SUPPORT * has:
+        return False
+    tol = AGREE * rw
+    grid = st.grid[None, :]
+    col = np.clip(st.prof, 0, 255).astype(np.uint8)
+    inside = (rad - rr > tol)[:, None]
+    band = inside & (grid > rr[:, None] + SEPARATE) & (grid < rad[:, None] - 1.5) & st.seen
+    beyond = inside & (grid > rad[:, None] + 1.5) & (grid < rad[:, None] + 4.5) & st.seen
+    if band.any():
+        if not beyond.any():
+            return False
+        lut = background_lut(col[beyond])
+        if float(np.mean(lut[_bins(col[band])])) > BAND_LIKE:
+            return False
+    outside = (rr - rad > tol)[:, None]
+    band = outside & (grid > rad[:, None] + 1.5) & (grid < rr[:, None] - SEPARATE) & st.seen
+    return not band.any() or float(np.mean(st.bg[band])) >= 1 - BAND_LIKE
 
 
 def _trace(st: _Steps, rw: float) -> tuple[np.ndarray, np.ndarray]:

@@ -374,7 +374,15 @@ class SessionRun:
         pts = in_image(moved.points, cam.width, cam.height)
         size = (cam.width, cam.height)
         bx = choose_box(
-            self.opts.want_tight, d.tight_box, d.tight_reason, grasp, dish.box_mm, cam.fx, h, size
+            self.opts.want_tight,
+            d.tight_box,
+            d.tight_reason,
+            grasp,
+            dish.box_mm,
+            cam.fx,
+            h,
+            size,
+            pts,
         )
         if bx.box is None:
             return Drop("no box", "the box lies outside the image")

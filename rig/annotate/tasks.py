@@ -17,7 +17,6 @@ import numpy as np
 from rig.annotate.boxes import (
     Silhouette,
     TightResult,
-    contain_points,
     dish_silhouette,
     tight_box,
     track_silhouette,
@@ -203,6 +202,14 @@ def _markers_in(
     return [_rescale(m, fu) for m in found]
 
 
+def _silhouette_score(sil: Silhouette, ms: list[Marker]) -> tuple[int, float, float]:
+    """Which seed group's silhouette is the dish: the one holding the most markers, then
+    the best supported outline. Not the markers' summed scores: a wrong outline that
+    cuts through a rim marker masks part of its surround, which can inflate that
+    marker's score above what the dish's true outline, holding every marker, sums to."""
+    return (len(ms), sil.support, sum(m.z for m in ms))
+
+
 def process_pair(job: PairJob) -> PairOutput:
     out = PairOutput()
     uv_b64, white_b64 = job.uv_b64, job.white_b64
@@ -238,21 +245,21 @@ def process_pair(job: PairJob) -> PairOutput:
         (fc * x + (fc - 1) / 2, fc * y + (fc - 1) / 2, z)
         for x, y, z in seeds(coarse, job.colour, max(0.7, job.limits.radius() / fc))
     ]
-    best: tuple[float, Silhouette, list[Marker]] | None = None
+    best: tuple[tuple[int, float, float], Silhouette, list[Marker]] | None = None
     memo = BlobMemo()  # the silhouettes of one dish's seed groups overlap: measure once
     for c in _clusters(pts, job.dish_radius_px, MAX_DISHES):
         sil = dish_silhouette(white, scale, c, job.dish_radius_px, full)
         if sil is None:
             continue
         ms = _markers_in(uv, fu, job, sil, lim, memo)
-        score = sum(m.z for m in ms)
+        score = _silhouette_score(sil, ms)
         if ms and (best is None or score > best[0]):
             best = (score, sil, ms)
     if best is None and job.track is not None:
         sil = track_silhouette(white, scale, job.track, job.dish_radius_px, full)
         ms = _markers_in(uv, fu, job, sil, lim, memo) if sil is not None else []
         if sil is not None and ms:
-            best = (sum(m.z for m in ms), sil, ms)
+            best = (_silhouette_score(sil, ms), sil, ms)
     if best is not None:
         out.silhouette = best[1]
         out.markers = best[2]
@@ -280,8 +287,8 @@ def process_pair(job: PairJob) -> PairOutput:
             core=core,
             first=out.silhouette.fit,
         )
-        if t.box is not None:
-            t = replace(t, box=contain_points(t.box, seeds_, job.width, job.height))
+        # the box is the dish's outline in the white frame alone: the label stage grows it
+        # to the keypoints carried to the white frame's time (labels.choose_box)
         out.tight = t
     return out
 
