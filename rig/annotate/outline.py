@@ -296,7 +296,7 @@ def fit_outline(
     if ec is not None:
         ebox = (full_x(ec[0].min()), full_y(ec[1].min()), full_x(ec[0].max()), full_y(ec[1].max()))
         agree = max(abs(p - q) for p, q in zip(ebox, box, strict=True)) <= AGREE * rw * k
-        if agree or _ellipse_holds(st, rr, rad, rw, votes):
+        if agree or _ellipse_holds(st, rr, rad, rw, ec[2]):
             box = ebox
     a_, b_, c_ = con[0, 0], con[0, 1], con[0, 2]
     angle = 0.5 * math.degrees(math.atan2(b_, a_ - c_)) + 90.0  # the major axis' direction
@@ -558,8 +558,9 @@ def _ellipse_holds(st: _Steps, rr: np.ndarray, rad: np.ndarray, rw: float, votes
     trace, the band is background only if it shows the colours just beyond the
     ellipse (a gap between the rim and a rack bar is the floor beyond the bar); where
     it lies inside, the band is background (a rail the trace ran onto) if most of it
-    has the border's colours. Only a well supported ellipse (PRIOR_SUPPORT of the rays
-    with steps) is weighed against the trace."""
+    has the border's colours. Only a well supported outline (its contour, the ellipse
+    with its smooth correction, on a step in PRIOR_SUPPORT of the rays with steps) is
+    weighed against the trace."""
     has = int((~np.isnan(st.rho[:, 0])).sum())
     if votes < PRIOR_SUPPORT * has:
         return False

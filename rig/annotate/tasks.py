@@ -15,6 +15,8 @@ import cv2
 import numpy as np
 
 from rig.annotate.boxes import (
+    SILHOUETTE_SUPPORT,
+    Box,
     Silhouette,
     TightResult,
     dish_silhouette,
@@ -202,6 +204,47 @@ def _markers_in(
     return [_rescale(m, fu) for m in found]
 
 
+TRACK_AGREE = 0.1  # of the track's radius: a box whose side is farther from its circle's
+# is checked against the outline fitted from the track (the rim's circle lies within 0.06
+# of the radius of every side of the silhouette's box on the simulated rig, tilt on)
+
+
+def _off_track(box: Box, track: tuple[float, float, float], full: tuple[int, int]) -> float:
+    """The largest distance of a side of `box` from the same side of the track circle's
+    box (clipped to the image), in track radii."""
+    tx, ty, tr = track
+    tb = (max(0.0, tx - tr), max(0.0, ty - tr), min(full[0], tx + tr), min(full[1], ty + tr))
+    return max(abs(a - b) for a, b in zip(box, tb, strict=True)) / max(tr, 1e-6)
+
+
+def _checked_by_track(
+    t: TightResult,
+    white: np.ndarray,
+    scale: float,
+    job: PairJob,
+    seeds_: list[tuple[float, float]],
+    core: list[tuple[float, float]],
+    full: tuple[int, int],
+) -> TightResult:
+    """The tight box checked against the sweep's track of this white frame (/track/dish,
+    found by rig.track in the same image, independently of the markers): where a side
+    lies more than TRACK_AGREE from the track's circle, the box is made again from the
+    outline fitted from the track's circle, and the one nearer the track is kept. A rim
+    meeting a rack bar of its own colour leads the markers' outline onto the bar; the
+    track, fitted to the rim's circle at the expected size, is not led there."""
+    assert job.track is not None and t.box is not None
+    off = _off_track(t.box, job.track, full)
+    if off <= TRACK_AGREE:
+        return t
+    sil = track_silhouette(white, scale, job.track, job.dish_radius_px, full)
+    if sil is None or sil.support < SILHOUETTE_SUPPORT:
+        return t
+    alt = tight_box(white, scale, seeds_, job.dish_radius_px, full, core=core, first=sil.fit)
+    if alt.box is not None and _off_track(alt.box, job.track, full) < off:
+        return alt
+    return t
+
+
 def _silhouette_score(sil: Silhouette, ms: list[Marker]) -> tuple[int, float, float]:
     """Which seed group's silhouette is the dish: the one holding the most markers, then
     the best supported outline. Not the markers' summed scores: a wrong outline that
@@ -287,6 +330,8 @@ def process_pair(job: PairJob) -> PairOutput:
             core=core,
             first=out.silhouette.fit,
         )
+        if job.track is not None and t.box is not None:
+            t = _checked_by_track(t, white, scale, job, seeds_, core, full)
         # the box is the dish's outline in the white frame alone: the label stage grows it
         # to the keypoints carried to the white frame's time (labels.choose_box)
         out.tight = t
