@@ -26,13 +26,9 @@ def tilted_disk(
     dish_bgr: tuple[int, int, int] = (225, 228, 232),
     noise: float = 2.0,
     seed: int = 0,
-    rim: float = 0.55,
-    bands: int = 0,
 ) -> tuple[np.ndarray, tuple[float, float, float, float]]:
     """A shaded elliptic disk (a tilted dish seen from above) and its exact box, pixel
-    centres at integers; `rim`: the shade at its edge (1 at its centre); `bands`: the
-    shading inside 0.85 of the radius in that many flat rings (a bowl's facets: steps
-    inside its outline), smooth beyond; 0: smooth throughout."""
+    centres at integers."""
     w, h = size
     cx, cy, a, b, deg = ellipse
     if isinstance(background, np.ndarray):
@@ -58,9 +54,7 @@ def tilted_disk(
     u = px * math.cos(t) + py * math.sin(t)
     v = -px * math.sin(t) + py * math.cos(t)
     d = np.clip(np.hypot(u / a, v / b), 0, 1)
-    if bands:
-        d = np.where(d < 0.85, np.ceil(d * bands) / bands, d)
-    shade = (rim + (1 - rim) * np.sqrt(np.clip(1 - d * d, 0, 1)))[..., None]
+    shade = (0.55 + 0.45 * np.sqrt(1 - d * d))[..., None]
     dish = (shade * np.array(dish_bgr, np.float32)).astype(np.uint8)
     big = np.where(mask[..., None] > 0, dish, big)
     img[y0:y1, x0:x1] = cv2.resize(big, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
