@@ -33,6 +33,7 @@ STAGES = (
     "_markers_in",
     "assign",
     "tight_box",
+    "_checked_by_track",  # the track's second look at a doubtful box (tight_box counted in both)
     "row_features",
     "pyramid",
     "process_pair",
@@ -61,7 +62,8 @@ def main() -> None:
     fi = frame_image.FrameImage
     fi.reduced = _timed(fi.reduced, "decode", acc)  # type: ignore[method-assign]
     for name in STAGES:
-        setattr(tasks, name, _timed(getattr(tasks, name), name, acc))
+        if hasattr(tasks, name):  # a stage an older tree does not have is left out
+            setattr(tasks, name, _timed(getattr(tasks, name), name, acc))
     out = Path(tempfile.mkdtemp(prefix="bench_stages_")) / "ds"
     t0 = time.process_time()
     s = annotate([a.session], Options(out=out, workers=0))
