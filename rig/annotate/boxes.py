@@ -286,6 +286,12 @@ def _outline_box(
     if prior is not None and _inside(prior, mx, my, 0.5):
         centre = (prior[0], prior[1])  # rays from the outline's centre meet it squarely
     o = fit_outline(img_bgr, scale, centre, radius_px, full_size, prior=prior)
+    if centre != (mx, my) and first is not None and first[1] < OUTLINE_SUPPORT:
+        # a weak silhouette's centre can lie far off the dish's (haze and glare on a
+        # textured cloth): the rays from the markers' centre are tried too
+        alt = fit_outline(img_bgr, scale, (mx, my), radius_px, full_size, prior=prior)
+        if alt is not None and (o is None or alt.support > o.support):
+            o = alt
     if o is None or o.support < OUTLINE_SUPPORT:
         return None
     b = clip_box(o.box, full_size[0], full_size[1])
