@@ -26,7 +26,6 @@ import cv2
 import numpy as np
 
 from rig.annotate.centroid import window_geometry, windowed_centroids
-from rig.annotate.medians import median0
 
 DEFAULT_CAST_RGB = (70, 20, 110)  # what cheap 395 nm LEDs do to every surface
 DEFAULT_MARKER_RADIUS_MM = 3.0
@@ -444,32 +443,46 @@ def detect_markers(
     zs: list[float] = []  # each blob's peak statistic
     record: list[tuple[int, tuple[int, int], bytes, np.ndarray | None]] = []
     claimed = np.zeros((hh, ww), bool)
-    scratch = np.zeros((hh, ww), bool) if memo is not None else claimed
+    # which peaks a memo answers depends on the memo and the mask alone; every other
+    # peak's blob is measured at once (a blob reads only the pixels around its peak, so
+    # measuring one that an earlier blob then claims changes nothing but the time)
+    plan = []
     for px, py, zv in _peaks(lm.z, Z_FOUND)[: 4 * max_markers]:
-        if claimed[py, px]:
-            continue
         key = (px + offset[0], py + offset[1])
         win = (slice(max(0, py - w_), py + w_ + 1), slice(max(0, px - w_), px + w_ + 1))
         mwin = b""
+        e = None
         if memo is not None and w_ <= px < ww - w_ and w_ <= py < hh - w_:
             mwin = b"all" if mask is None else (mask[win] > 0).tobytes()
             e = memo.seen.get(key)
-            if e is not None and e.mask == mwin:
-                memo.reused += 1
-                if e.own is not None:
-                    claimed[win] |= e.own
-                if e.marker is not None:
-                    blobs.append(None)
-                    done.append(e.marker)
-                    zs.append(zv)
-                continue
-        m = _blob(img_bgr, lm, px, py, d, limits, mask, scratch, glow_ch, zv)
+            if e is not None and e.mask != mwin:
+                e = None
+        plan.append((px, py, zv, key, win, mwin, e))
+    todo = [(px, py, zv) for px, py, zv, *_, e in plan if e is None]
+    measured = iter(_blobs(img_bgr, lm, todo, d, limits, mask, glow_ch))
+    for px, py, zv, key, win, mwin, e in plan:
+        got = next(measured) if e is None else None
+        if claimed[py, px]:
+            continue
+        if e is not None:
+            memo.reused += 1  # type: ignore[union-attr]
+            if e.own is not None:
+                claimed[win] |= e.own
+            if e.marker is not None:
+                blobs.append(None)
+                done.append(e.marker)
+                zs.append(zv)
+            continue
+        assert got is not None
+        m, claim, (y0, y1, x0, x1) = got
         own = None
-        if memo is not None:  # the pixels it claimed (all within its window), for a reuse
-            if mwin and scratch[win].any():
-                own = scratch[win].copy()
-            claimed[win] |= scratch[win]
-            scratch[win] = False
+        if claim is not None:  # the pixels it claimed (all within its window)
+            claimed[y0:y1, x0:x1] |= claim
+            if mwin:  # for a reuse: in its window's pixels
+                own = np.zeros((win[0].stop - win[0].start, win[1].stop - win[1].start), bool)
+                own[
+                    y0 - win[0].start : y1 - win[0].start, x0 - win[1].start : x1 - win[1].start
+                ] = claim
         if mwin:
             record.append((len(blobs) if m is not None else -1, key, mwin, own))
         if m is not None:
@@ -492,12 +505,13 @@ def detect_markers(
     return found[:max_markers]
 
 
-def _own_evidence(z: float, raw: float) -> bool:
+def _own_evidence(z: np.ndarray, raw: np.ndarray) -> np.ndarray:
     """Whether a blob's evidence suffices on its own: its smoothed peak at a disc's size
     (z), or, for a marker narrower than the smoothing kernel (a rim marker seen edge-on on
     a bowl's wall: a line 1-2 px wide, whose z the smoothing dilutes to 2.5-3.7), its raw
     peak over the surround's spread."""
-    return z >= Z_EVIDENCE or raw >= K_RAW_THIN
+    out: np.ndarray = (z >= Z_EVIDENCE) | (raw >= K_RAW_THIN)
+    return out
 
 
 def _plane(x: np.ndarray, y: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -535,126 +549,212 @@ def _with_evidence(m: Marker, zv: float, limits: MarkerLimits | None) -> Marker:
     return replace(m, confidence=round(conf, 4), z=round(zv, 2))
 
 
-def _blob(
+_Measure = tuple[Marker | None, np.ndarray | None, tuple[int, int, int, int]]
+
+
+def _sum2(a: np.ndarray) -> np.ndarray:
+    """Each patch's sum over its pixels: (n, h, w) -> (n,), as a.sum() of each patch alone
+    (NumPy reduces a contiguous patch's pixels in the same pairwise order)."""
+    out: np.ndarray = a.sum(axis=(1, 2))
+    return out
+
+
+def _medians(v: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """median0 of each row's n[i] finite values, the others +inf (rows of float32)."""
+    srt = np.sort(v, axis=1)
+    rows = np.arange(len(v))
+    lo, hi = srt[rows, (n - 1) // 2], srt[rows, n // 2]
+    odd = (n % 2 == 1)[:, None] if lo.ndim > 1 else n % 2 == 1
+    out: np.ndarray = np.where(odd, lo, (lo + hi) / 2)
+    return out
+
+
+def _blobs(
     img: np.ndarray,
     lm: LocalMaps,
-    px: int,
-    py: int,
+    peaks: Sequence[tuple[int, int, float]],
     d: np.ndarray,
     limits: MarkerLimits | None,
     mask: np.ndarray | None,
-    claimed: np.ndarray,
     glow_ch: int,
-    zv: float,
-) -> Marker | None:
-    """What the pixels around a peak say, its statistic aside (that is
-    _with_evidence's; `zv` only decides, with the raw peak, whether the blob has evidence
-    of its own): read from `img`, `lm.s` and `mask` within _patch_half(lm.inner) of the
-    peak alone."""
+) -> list[_Measure]:
+    """What the pixels around each peak say, its statistic aside (that is
+    _with_evidence's; a peak's z only decides, with the raw peak, whether the blob has
+    evidence of its own): for each peak (x, y, z), the blob at its weighted centroid or
+    None, the pixels it claims (or None) and the window (y0, y1, x0, x1) they lie in.
+    Each reads `img`, `lm.s` and `mask` within _patch_half(lm.inner) of its peak alone.
+
+    Every peak is measured at once, as a stack of patches: each step of the measure is a
+    NumPy or OpenCV call over all of them, with each patch's values computed as they
+    would be for the patch alone (the same operations in the same order and precision).
+    A patch cut by the image's edge is padded, its outside pixels in nothing."""
+    n = len(peaks)
     hh, ww = lm.s.shape
-    # the surround: a band just outside the annulus' inner edge (mask pixels only), its level
-    # fitted as a plane so that shading and a halo on a sloped surface do not pull the
-    # centroid. The band starts where the detection annulus does: inside it, an index
-    # marker (1.4x the radius) and its blur would be fitted as surround and lose mass
     R = _patch_half(lm.inner)
-    x0, y0, x1, y1 = max(0, px - R), max(0, py - R), min(ww, px + R + 1), min(hh, py + R + 1)
-    yy_ = np.arange(y0 - py, y1 - py)[:, None]  # np.mgrid's values, broadcast
-    xx_ = np.arange(x0 - px, x1 - px)[None, :]
-    ann = np.maximum(np.abs(yy_), np.abs(xx_)) >= lm.inner
-    inside = None if mask is None else mask[y0:y1, x0:x1] > 0  # the patch's mask, once
-    if inside is not None:
-        ann &= inside
-    sw = lm.s[y0:y1, x0:x1]
-    iy, ix = np.nonzero(ann)
-    ring_s = sw[iy, ix].astype(np.float64)
-    if ring_s.size < 8:
-        return None
-    coef, resid = _plane(xx_[0, ix], yy_[iy, 0], ring_s)
-    c = (sw - (coef[0] + coef[1] * xx_ + coef[2] * yy_)).astype(np.float32)
-    lx, ly = px - x0, py - y0
-    cp = float(c[max(0, ly - 1) : ly + 2, max(0, lx - 1) : lx + 2].max())
+    if n == 0:
+        return []
+    off = np.arange(-R, R + 1)
+    pk = np.array([(p[0], p[1]) for p in peaks], np.int64)
+    zv = np.array([p[2] for p in peaks], np.float64)
+    px, py = pk[:, 0], pk[:, 1]
+    ys, xs = py[:, None] + off[None, :], px[:, None] + off[None, :]
+    vy, vx = (ys >= 0) & (ys < hh), (xs >= 0) & (xs < ww)
+    yi = np.clip(ys, 0, hh - 1)[:, :, None]
+    xi = np.clip(xs, 0, ww - 1)[:, None, :]
+    inside = vy[:, :, None] & vx[:, None, :]  # in the image, and in the mask
+    if mask is not None:
+        inside &= mask[yi, xi] > 0
+    box = [
+        (max(0, int(y) - R), min(hh, int(y) + R + 1), max(0, int(x) - R), min(ww, int(x) + R + 1))
+        for x, y in pk
+    ]
+    out: list[_Measure] = [(None, None, b) for b in box]
+    # the surround: a band just outside the annulus' inner edge (mask pixels only), its
+    # level fitted as a plane so that shading and a halo on a sloped surface do not pull
+    # the centroid. The band starts where the detection annulus does: inside it, an index
+    # marker (1.4x the radius) and its blur would be fitted as surround and lose mass
+    yy_, xx_ = off[:, None], off[None, :]
+    ann = (np.maximum(np.abs(yy_), np.abs(xx_)) >= lm.inner) & inside
+    cnt = ann.sum(axis=(1, 2))
+    sw = lm.s[yi, xi].astype(np.float64)
+    fa = ann.astype(np.float64)
+    xf, yf = xx_.astype(np.float64), yy_.astype(np.float64)
+    fx, fy, v = fa * xf, fa * yf, fa * sw  # the normal equations' terms (_plane's)
+    sx, sy, sxy = _sum2(fx), _sum2(fy), _sum2(fx * yf)
+    normal = np.empty((n, 3, 3))
+    normal[:, 0, 0] = cnt
+    normal[:, 0, 1] = normal[:, 1, 0] = sx
+    normal[:, 0, 2] = normal[:, 2, 0] = sy
+    normal[:, 1, 1], normal[:, 2, 2] = _sum2(fx * xf), _sum2(fy * yf)
+    normal[:, 1, 2] = normal[:, 2, 1] = sxy
+    rhs = np.stack([_sum2(v), _sum2(v * xf), _sum2(v * yf)], axis=1)
+    ok = cnt >= 8
+    coef = np.zeros((n, 3))
+    try:
+        coef[ok] = np.linalg.solve(normal[ok], rhs[ok][:, :, None])[:, :, 0]
+    except np.linalg.LinAlgError:  # collinear points (a sliver of mask): each alone
+        for k in np.flatnonzero(ok):
+            iy, ix = np.nonzero(ann[k])
+            coef[k] = _plane(xx_[0, ix], yy_[iy, 0], sw[k][iy, ix])[0]
+    a0, a1, a2 = coef[:, 0, None, None], coef[:, 1, None, None], coef[:, 2, None, None]
+    diff = sw - (a0 + a1 * xx_ + a2 * yy_)
+    c = diff.astype(np.float32)
+    c[~(vy[:, :, None] & vx[:, None, :])] = -np.inf  # outside the image: no pixel
+    cp = c[:, R - 1 : R + 2, R - 1 : R + 2].max(axis=(1, 2)).astype(np.float64)
     # the raw peak stands K_RAW times the surround's spread about that plane (pixel noise
     # and texture): texture blobs pass the smoothed test, not this one
-    spread = max(SPREAD_FLOOR, _std(resid))
-    if cp < K_RAW * spread:
-        return None
-    if not _own_evidence(zv, cp / spread):
-        return None
-    # extent: connected to the peak above a fraction of its own contrast (gain-invariant)
+    cn = np.maximum(cnt, 1)
+    dev = (diff - (_sum2(diff * fa) / cn)[:, None, None]) * fa  # _std's, on the band
+    spread = np.maximum(SPREAD_FLOOR, np.sqrt(_sum2(dev * dev) / cn))
+    ok &= ~(cp < K_RAW * spread)
+    ok &= _own_evidence(zv, cp / spread)
+    # extent: connected to the peak above a fraction of its own contrast (gain-invariant),
+    # labelled in one image of the patches stacked with blank rows between them
     t = 0.3 * cp
-    grow = (c > t).astype(np.uint8)
-    if inside is not None:
-        grow &= inside.astype(np.uint8)
-    _, lab = cv2.connectedComponents(grow, connectivity=8)
-    sub = lab[max(0, ly - 1) : ly + 2, max(0, lx - 1) : lx + 2]
-    ids = sub[sub > 0]
-    if ids.size == 0:
-        return None
-    own = lab == int(np.bincount(ids).argmax())
-    area = int(own.sum())
-    if limits is not None and not (limits.min_area <= area <= limits.max_area):
-        return None
+    grow = ((c > t.astype(np.float32)[:, None, None]) & inside).astype(np.uint8)
+    P = 2 * R + 1
+    S = P + 3  # an even stride, and >= 2 blank rows for the dilation below
+    stack = np.zeros((n, S, P), np.uint8)
+    stack[:, :P] = grow
+    lab = cv2.connectedComponents(stack.reshape(n * S, P), connectivity=8)[1].reshape(n, S, P)
+    lab = lab[:, :P]
+    sub = lab[:, R - 1 : R + 2, R - 1 : R + 2].reshape(n, 9)
+    votes = (sub[:, :, None] == sub[:, None, :]).sum(axis=2) * (sub > 0)
+    top = votes.max(axis=1)
+    ok &= top > 0
+    pick = np.where(votes == top[:, None], sub, np.iinfo(np.int32).max).min(axis=1)
+    own = lab == pick[:, None, None]
+    for k in np.flatnonzero(
+        ok & (np.where(votes == top[:, None], sub, pick[:, None]) != pick[:, None]).any(axis=1)
+    ):
+        # two components tie in the peak's 3x3: the first in the patch's own labelling
+        y0, y1, x0, x1 = box[k]
+        gy, gx = y0 - int(py[k]) + R, x0 - int(px[k]) + R
+        g = grow[k, gy : gy + y1 - y0, gx : gx + x1 - x0]
+        lk = cv2.connectedComponents(g, connectivity=8)[1]
+        ly, lx = int(py[k]) - y0, int(px[k]) - x0
+        ids = lk[max(0, ly - 1) : ly + 2, max(0, lx - 1) : lx + 2]
+        ids = ids[ids > 0]
+        own[k] = False
+        own[k, gy : gy + y1 - y0, gx : gx + x1 - x0] = lk == int(np.bincount(ids).argmax())
+    area = own.sum(axis=(1, 2))
+    if limits is not None:
+        ok &= (limits.min_area <= area) & (area <= limits.max_area)
     # the colour step from the surround points along the ink: texture, shading and clipped
     # glare change the score too, but in other hues
-    roi = img[y0:y1, x0:x1].astype(np.float32)
-    ring = ~cv2.dilate(own.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-    if inside is not None:
-        ring &= inside
-    if ring.sum() < 6:
-        return None
-    roi_ring = roi[ring]
+    roi = img[yi, xi].astype(np.float32)
+    stack[:, :P] = own
+    grown = cv2.dilate(stack.reshape(n * S, P), np.ones((5, 5), np.uint8)).reshape(n, S, P)
+    ring = (grown[:, :P] == 0) & inside
+    nring = ring.sum(axis=(1, 2))
+    ok &= nring >= 6
     # the colour step where the ink glows most (the blob's core): the blob's flanks lean
     # onto whatever raises the score around it, on a textured dish its darker grains
-    core = own & (c >= GLOW_CORE * float(c[own].max()))  # never empty: own's peak is in it
-    raw = roi[core].mean(axis=0) - median0(roi_ring)
-    step = raw - raw.mean()
-    nstep = float(np.sqrt(step.dot(step)))  # np.linalg.norm's value
+    cmax = np.where(own, c, -np.inf).max(axis=(1, 2)).astype(np.float64)
+    core = own & (c >= (GLOW_CORE * cmax).astype(np.float32)[:, None, None])
+    ncore = np.maximum(core.sum(axis=(1, 2)), 1)
+    # roi[core].mean(axis=0): its sum (whole grey levels: exact) in float32, / in float64
+    csum = (roi * core[..., None]).sum(axis=(1, 2))
+    mean = (csum.astype(np.float64) / ncore[:, None]).astype(np.float32)
+    nr = np.maximum(nring, 1)
+    flat = np.where(ring[..., None], roi, np.inf).reshape(n, P * P, 3)
+    raw = np.where(ok[:, None], mean - _medians(flat, nr), 0)  # no ring: no inf - inf
+    rmean = (raw.sum(axis=1).astype(np.float64) / 3).astype(np.float32)  # raw.mean()
+    step = raw - rmean[:, None]
+    nstep = np.sqrt(np.matmul(step[:, None, :], step[:, :, None])[:, 0, 0]).astype(np.float64)
     # ink glows: it adds light in its own strongest channel; tape or a paler patch over a
     # coloured dish changes the hue the same way without adding any
-    if float(raw[glow_ch]) < GLOW_FRAC * nstep:
-        return None
+    ok &= ~(raw[:, glow_ch].astype(np.float64) < GLOW_FRAC * nstep)
     # and its step is mostly colour, not grey: glare adds grey, and clipping it gives a hue
-    if nstep < CHROMA_FRAC * abs(float(raw.mean())):
-        return None
-    if nstep <= 0 or float(step @ d) / nstep < HUE_COS:
-        return None
-    claimed[y0:y1, x0:x1] |= own
+    ok &= ~(nstep < CHROMA_FRAC * np.abs(rmean.astype(np.float64)))
+    along = np.matmul(step.astype(np.float64)[:, None, :], d[:, None])[:, 0, 0]
+    ok &= nstep > 0
+    ok &= ~(along / np.where(nstep > 0, nstep, 1.0) < HUE_COS)
     # a washed-out blob is rejected before its (costly) centroid; it has claimed its pixels
-    glare = float(median0(roi_ring.min(axis=1)))
-    if glare >= GLARE_BAD:  # washed out to near clipping: hues there are the sensor's, not ink's
-        return None
+    for k in np.flatnonzero(ok):
+        y0, y1, x0, x1 = box[k]
+        gy, gx = y0 - int(py[k]) + R, x0 - int(px[k]) + R
+        out[k] = (None, own[k, gy : gy + y1 - y0, gx : gx + x1 - x0].copy(), box[k])
+    glare = _medians(np.where(ring, roi.min(axis=3), np.inf).reshape(n, P * P), nr)
+    ok &= ~(glare >= GLARE_BAD)  # washed out to near clipping: the sensor's hues, not ink's
     # centroid weights: a continuous function of the score (no threshold decides which
     # pixel counts), over a disc the marker's size around the peak and the blob itself
-    yy, xx = yy_ + py, xx_ + px  # the patch's absolute pixel coordinates
     rad = lm.inner - 1
-    near = (xx_**2 + yy_**2 <= rad * rad) | own
-    if inside is not None:
-        near &= inside
-    wgt = np.where(near, np.maximum(c - 0.5 * t, 0), 0).astype(np.float64)
-    msum = float(wgt.sum())
-    if msum <= 0:
-        return None
-    cx = float((wgt * xx).sum() / msum)
-    cy = float((wgt * yy).sum() / msum)
-    dx, dy = xx - cx, yy - cy
+    near = ((xx_**2 + yy_**2 <= rad * rad) | own) & inside
+    half = (0.5 * t).astype(np.float32)[:, None, None]
+    wgt = np.where(near, np.maximum(c - half, 0), 0).astype(np.float64)
+    msum = _sum2(wgt)
+    ok &= msum > 0
+    ms = np.where(msum > 0, msum, 1.0)
+    xx, yy = xx_ + px[:, None, None], yy_ + py[:, None, None]  # absolute pixel coordinates
+    cx = _sum2(wgt * xx) / ms
+    cy = _sum2(wgt * yy) / ms
+    dx, dy = xx - cx[:, None, None], yy - cy[:, None, None]
     wdx = wgt * dx
-    cxx = float((wdx * dx).sum() / msum)
-    cyy = float((wgt * dy * dy).sum() / msum)
-    cxy = float((wdx * dy).sum() / msum)
+    cxx = _sum2(wdx * dx) / ms
+    cyy = _sum2(wgt * dy * dy) / ms
+    cxy = _sum2(wdx * dy) / ms
     tr, det = cxx + cyy, cxx * cyy - cxy * cxy
-    disc = math.sqrt(max(0.0, tr * tr / 4 - det))
-    l1, l2 = tr / 2 + disc, max(0.0, tr / 2 - disc)
-    return Marker(  # at the blob's weighted centroid: detect_markers refines it
-        x=cx,
-        y=cy,
-        area=area,
-        mass=msum,  # the centroid weights: size and brightness (index markers ~2x)
-        peak=cp,
-        major_px=4.0 * math.sqrt(l1),
-        minor_px=4.0 * math.sqrt(l2),
-        confidence=0.0,
-        glare=glare,
-    )
+    disc = np.sqrt(np.maximum(0.0, tr * tr / 4 - det))
+    l1, l2 = tr / 2 + disc, np.maximum(0.0, tr / 2 - disc)
+    major, minor = 4.0 * np.sqrt(l1), 4.0 * np.sqrt(l2)
+    for k in np.flatnonzero(ok):
+        out[k] = (
+            Marker(  # at the blob's weighted centroid: detect_markers refines it
+                x=float(cx[k]),
+                y=float(cy[k]),
+                area=int(area[k]),
+                mass=float(msum[k]),  # the centroid weights: size and brightness (index ~2x)
+                peak=float(cp[k]),
+                major_px=float(major[k]),
+                minor_px=float(minor[k]),
+                confidence=0.0,
+                glare=float(glare[k]),
+            ),
+            out[k][1],
+            box[k],
+        )
+    return out
 
 
 # --- calibration --------------------------------------------------------------------------
