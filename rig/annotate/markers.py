@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field, replace
+from functools import cached_property
 
 import cv2
 import numpy as np
@@ -93,6 +94,10 @@ class ColourModel:
         return cls(ink_rgb=c, cast_rgb=cast)  # type: ignore[arg-type]
 
     def direction_rgb(self) -> np.ndarray:
+        return self._direction.copy()
+
+    @cached_property  # asked for several times per frame; the model never changes
+    def _direction(self) -> np.ndarray:
         d = _chroma(self.ink_rgb)
         d /= np.linalg.norm(d)
         cast = _chroma(self.cast_rgb)
@@ -559,14 +564,20 @@ def _sum2(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def _medians(v: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """median0 of each row's n[i] finite values, the others +inf (rows of float32)."""
-    srt = np.sort(v, axis=1)
-    rows = np.arange(len(v))
-    lo, hi = srt[rows, (n - 1) // 2], srt[rows, n // 2]
-    odd = (n % 2 == 1)[:, None] if lo.ndim > 1 else n % 2 == 1
-    out: np.ndarray = np.where(odd, lo, (lo + hi) / 2)
-    return out
+def _medians(v: np.ndarray, sel: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """median0 of each patch's selected grey levels in float32, per channel: `v` (k, h, w)
+    or (k, h, w, c) uint8, `sel` (k, h, w), `n` its count per patch (>= 1). Grey levels
+    sort as 16-bit integers (a radix sort), the unselected after them."""
+    k = len(v)
+    multi = v.ndim == 4
+    w = np.where(sel[..., None] if multi else sel, v, np.uint16(256))
+    w = w.reshape(k, -1, v.shape[3]).transpose(0, 2, 1) if multi else w.reshape(k, 1, -1)
+    srt = np.sort(w, axis=2, kind="stable")
+    rows = np.arange(k)
+    lo = srt[rows, :, (n - 1) // 2].astype(np.float32)
+    hi = srt[rows, :, n // 2].astype(np.float32)
+    out: np.ndarray = np.where((n % 2 == 1)[:, None], lo, (lo + hi) / 2)
+    return out if multi else out[:, 0]
 
 
 def _blobs(
@@ -682,7 +693,8 @@ def _blobs(
         ok &= (limits.min_area <= area) & (area <= limits.max_area)
     # the colour step from the surround points along the ink: texture, shading and clipped
     # glare change the score too, but in other hues
-    roi = img[yi, xi].astype(np.float32)
+    pu = img[yi, xi]
+    roi = pu.astype(np.float32)
     stack[:, :P] = own
     grown = cv2.dilate(stack.reshape(n * S, P), np.ones((5, 5), np.uint8)).reshape(n, S, P)
     ring = (grown[:, :P] == 0) & inside
@@ -697,8 +709,7 @@ def _blobs(
     csum = (roi * core[..., None]).sum(axis=(1, 2))
     mean = (csum.astype(np.float64) / ncore[:, None]).astype(np.float32)
     nr = np.maximum(nring, 1)
-    flat = np.where(ring[..., None], roi, np.inf).reshape(n, P * P, 3)
-    raw = np.where(ok[:, None], mean - _medians(flat, nr), 0)  # no ring: no inf - inf
+    raw = mean - _medians(pu, ring, nr)
     rmean = (raw.sum(axis=1).astype(np.float64) / 3).astype(np.float32)  # raw.mean()
     step = raw - rmean[:, None]
     nstep = np.sqrt(np.matmul(step[:, None, :], step[:, :, None])[:, 0, 0]).astype(np.float64)
@@ -715,7 +726,7 @@ def _blobs(
         y0, y1, x0, x1 = box[k]
         gy, gx = y0 - int(py[k]) + R, x0 - int(px[k]) + R
         out[k] = (None, own[k, gy : gy + y1 - y0, gx : gx + x1 - x0].copy(), box[k])
-    glare = _medians(np.where(ring, roi.min(axis=3), np.inf).reshape(n, P * P), nr)
+    glare = _medians(pu.min(axis=3), ring, nr)
     ok &= ~(glare >= GLARE_BAD)  # washed out to near clipping: the sensor's hues, not ink's
     # centroid weights: a continuous function of the score (no threshold decides which
     # pixel counts), over a disc the marker's size around the peak and the blob itself
