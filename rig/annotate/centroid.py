@@ -101,7 +101,6 @@ def windowed_centroids(
     failed = np.zeros(n, bool)
     done = np.zeros(n, bool)
     prod = np.empty(sw.shape)
-    cw = np.empty(sw.shape)  # the weighted score, step by step
     lim = half - r_out
     for _ in range(WINDOW_REFITS):
         fit = ~(done | failed)
@@ -166,8 +165,7 @@ def windowed_centroids(
             if edge:
                 prod += neg
             top = prod.max(axis=(1, 2))
-            np.subtract(c, (WINDOW_FLOOR * top)[:, None, None], out=cw)
-            np.maximum(cw, 0.0, out=cw)
+            cw = np.maximum(c - WINDOW_FLOOR * top[:, None, None], 0.0)
             if edge:
                 cw *= fvalid
             kern[:, :, 0] = gx
