@@ -567,12 +567,13 @@ def _sum2(a: np.ndarray) -> np.ndarray:
 def _medians(v: np.ndarray, sel: np.ndarray, n: np.ndarray) -> np.ndarray:
     """median0 of each patch's selected grey levels in float32, per channel: `v` (k, h, w)
     or (k, h, w, c) uint8, `sel` (k, h, w), `n` its count per patch (>= 1). Grey levels
-    sort as 16-bit integers (a radix sort), the unselected after them."""
+    sort as 16-bit integers (equal levels are alike: any sort gives the same values), the
+    unselected after them."""
     k = len(v)
     multi = v.ndim == 4
     w = np.where(sel[..., None] if multi else sel, v, np.uint16(256))
     w = w.reshape(k, -1, v.shape[3]).transpose(0, 2, 1) if multi else w.reshape(k, 1, -1)
-    srt = np.sort(w, axis=2, kind="stable")
+    srt = np.sort(w, axis=2)
     rows = np.arange(k)
     lo = srt[rows, :, (n - 1) // 2].astype(np.float32)
     hi = srt[rows, :, n // 2].astype(np.float32)
@@ -610,8 +611,8 @@ def _blobs(
     px, py = pk[:, 0], pk[:, 1]
     ys, xs = py[:, None] + off[None, :], px[:, None] + off[None, :]
     vy, vx = (ys >= 0) & (ys < hh), (xs >= 0) & (xs < ww)
-    yi = np.clip(ys, 0, hh - 1)[:, :, None]
-    xi = np.clip(xs, 0, ww - 1)[:, None, :]
+    yi = np.minimum(np.maximum(ys, 0), hh - 1)[:, :, None]  # np.clip's, less overhead
+    xi = np.minimum(np.maximum(xs, 0), ww - 1)[:, None, :]
     inside = vy[:, :, None] & vx[:, None, :]  # in the image, and in the mask
     if mask is not None:
         inside &= mask[yi, xi] > 0
