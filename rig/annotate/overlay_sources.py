@@ -5,10 +5,10 @@
   row's byte offset in its file, in numpy arrays); a row is read back from disk when
   its image is drawn.
 - `SessionImages`: the session's images in the order the overlays stamp them
-  (image timestamp, then seq), each with its `/sim/truth` record. A first pass over
-  the session keeps (timestamp, seq) of every image and where each seq's truth is,
-  as numpy arrays (16 bytes an image); a second pass reads only the truth records,
-  each held until its image is drawn.
+  (image timestamp, then seq), each with its `/sim/truth` record. One pass over the
+  session (`ImageIndex`: annotation's own pass, or one of its own) keeps (timestamp,
+  seq) of every image as numpy arrays (16 bytes an image) and spools each truth row
+  to a temporary file, read back by offset when its image is drawn.
 
 Both give exactly what `rig.annotate.tables.read_dataset` and `rig.session.read`
 give the same rows (the pandas tables a notebook loads), without holding them.
@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
+import tempfile
 from array import array
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -221,43 +223,80 @@ class ImageRow:
     truth: dict[str, Any] | None
 
 
-class SessionImages:
-    """One session's images in overlay order, with their truth (see the module's doc)."""
+class ImageIndex:
+    """What the overlays need of a session's images, gathered record by record from a
+    pass over the session in file order (`add`): (timestamp, seq) of every image, the
+    size of every /camera/frame record, and every /sim/truth record's row, spooled to
+    an anonymous temporary file (the truth of an hour is tens of MB). `rig annotate`
+    feeds it from its own pass, so the overlays never read the session again."""
 
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        reader = SessionReader(path)
+    TOPICS = (channels.IMAGE, channels.FRAME, channels.TRUTH)
+
+    def __init__(self) -> None:
         # packed 8-byte entries while reading, not Python ints (~36 bytes each)
-        img_seq, img_ns, frame_seq, truth_seq = array("q"), array("q"), array("q"), array("q")
-        frame_w, frame_h = array("d"), array("d")
-        for rec in reader.records(
-            (channels.IMAGE, channels.FRAME, channels.TRUTH), raw_image_data=True
-        ):
-            d = rec.data
-            if rec.topic == channels.IMAGE:
-                s = as_int(d.get("seq"))
-                if s is None:
-                    continue
-                ts = d.get("timestamp") or {}
-                img_seq.append(s)
-                img_ns.append(int(ts.get("sec", 0)) * 1_000_000_000 + int(ts.get("nsec", 0)))
-            elif rec.topic == channels.FRAME:
-                s = as_int(d.get("seq"))
-                if s is not None:
-                    frame_seq.append(s)
-                    frame_w.append(as_float(d.get("width")) or math.nan)
-                    frame_h.append(as_float(d.get("height")) or math.nan)
-            else:  # every truth record counts in the ordinals, a seq-less one as -1
-                s = as_int(d.get("seq"))
-                truth_seq.append(-1 if s is None else s)
-        self.metadata = reader.metadata()
+        self.img_seq, self.img_ns = array("q"), array("q")
+        self.frame_seq, self.frame_w, self.frame_h = array("q"), array("d"), array("d")
+        self.truth_seq = array("q")  # every truth record, a seq-less one as -1
+        self.truth_at = array("q")  # where its row starts in the spool (-1: none)
+        self._spool: IO[bytes] | None = None
+        self.metadata: dict[str, dict[str, str]] = {}
+
+    def add(self, topic: str, d: dict[str, Any]) -> None:
+        if topic == channels.IMAGE:
+            s = as_int(d.get("seq"))
+            if s is None:
+                return
+            ts = d.get("timestamp") or {}
+            self.img_seq.append(s)
+            self.img_ns.append(int(ts.get("sec", 0)) * 1_000_000_000 + int(ts.get("nsec", 0)))
+        elif topic == channels.FRAME:
+            s = as_int(d.get("seq"))
+            if s is not None:
+                self.frame_seq.append(s)
+                self.frame_w.append(as_float(d.get("width")) or math.nan)
+                self.frame_h.append(as_float(d.get("height")) or math.nan)
+        elif topic == channels.TRUTH:  # every truth record counts in the ordinals
+            s = as_int(d.get("seq"))
+            self.truth_seq.append(-1 if s is None else s)
+            if s is None:
+                self.truth_at.append(-1)
+                return
+            if self._spool is None:
+                self._spool = tempfile.TemporaryFile()  # noqa: SIM115 (closed by close())
+            self.truth_at.append(self._spool.tell())
+            self._spool.write(json.dumps(truth_row(d)).encode() + b"\n")
+
+    def take_spool(self) -> IO[bytes] | None:
+        spool, self._spool = self._spool, None
+        return spool
+
+    def close(self) -> None:
+        if self._spool is not None:
+            self._spool.close()
+            self._spool = None
+
+
+class SessionImages:
+    """One session's images in overlay order, with their truth (see the module's doc):
+    read from the session file, or from the ImageIndex a pass over it gathered."""
+
+    def __init__(self, path: Path, index: ImageIndex | None = None) -> None:
+        self.path = path
+        if index is None:
+            reader = SessionReader(path)
+            index = ImageIndex()
+            for rec in reader.records(ImageIndex.TOPICS, raw_image_data=True):
+                index.add(rec.topic, rec.data)
+            index.metadata = reader.metadata()
+        self.metadata = index.metadata
+        self._spool = index.take_spool()
         # one image per seq (the first), one row per /camera/frame record of its seq (an
         # image without one still has its row), in (timestamp, seq) order
-        iseq = np.asarray(img_seq, _I64)
-        ins = np.asarray(img_ns, _I64)
+        iseq = np.asarray(index.img_seq, _I64)
+        ins = np.asarray(index.img_ns, _I64)
         iseq, first = np.unique(iseq, return_index=True)
         ins = ins[first]
-        fseq = np.asarray(frame_seq, _I64)
+        fseq = np.asarray(index.frame_seq, _I64)
         fu, fcount = np.unique(fseq, return_counts=True)
         reps = np.ones(iseq.size, _I64)
         if fu.size:
@@ -267,10 +306,10 @@ class SessionImages:
         self.seqs = np.repeat(iseq[order], reps[order])
         self.stamps = np.repeat(ins[order], reps[order])
         with_image = np.isin(fseq, iseq)
-        self.width = _max(np.asarray(frame_w)[with_image])
-        self.height = _max(np.asarray(frame_h)[with_image])
+        self.width = _max(np.asarray(index.frame_w)[with_image])
+        self.height = _max(np.asarray(index.frame_h)[with_image])
         # truth: the last record of each seq (as the truth table keyed by seq keeps it)
-        tseq = np.asarray(truth_seq, _I64)
+        tseq = np.asarray(index.truth_seq, _I64)
         self.has_truth = bool((tseq >= 0).any())
         ords = np.arange(tseq.size)
         valid = tseq >= 0
@@ -279,48 +318,38 @@ class SessionImages:
         firsts = np.ones(ts_sorted.size, bool)
         firsts[1:] = ts_sorted[1:] != ts_sorted[:-1]
         self._truth_seqs = ts_sorted[firsts]
-        self._truth_last = ords[valid][last][firsts]
+        self._truth_at = np.asarray(index.truth_at, _I64)[ords[valid][last][firsts]]
 
     @property
     def images(self) -> int:
         """Distinct image timestamps."""
         return int(np.unique(self.stamps).size)
 
-    def _truth_ord(self, seq: int) -> int | None:
+    def _truth(self, seq: int) -> dict[str, Any] | None:
         i = int(np.searchsorted(self._truth_seqs, seq))
-        if i < self._truth_seqs.size and int(self._truth_seqs[i]) == seq:
-            return int(self._truth_last[i])
-        return None
+        if self._spool is None or i >= self._truth_seqs.size or int(self._truth_seqs[i]) != seq:
+            return None
+        self._spool.seek(int(self._truth_at[i]))
+        row: dict[str, Any] = json.loads(self._spool.readline())
+        return row
 
     def __iter__(self) -> Iterator[ImageRow]:
-        truths = self._truths() if self.has_truth else iter(())
-        held: dict[int, dict[str, Any]] = {}  # read ahead of their image
-        read_to = -1
         cur: tuple[int, dict[str, Any] | None] | None = None
         for seq, ns in zip(self.seqs.tolist(), self.stamps.tolist(), strict=True):
             if cur is None or cur[0] != seq:
-                want = self._truth_ord(seq)
-                t = None
-                if want is not None:
-                    while read_to < want:
-                        got = next(truths, None)
-                        if got is None:
-                            break
-                        read_to, s, d = got
-                        if self._truth_ord(s) == read_to:  # the last of its seq: keep it
-                            held[s] = d
-                    t = held.pop(seq, None)
-                cur = (seq, t)
+                cur = (seq, self._truth(seq))
             yield ImageRow(seq, ns, cur[1])
 
-    def _truths(self) -> Iterator[tuple[int, int, dict[str, Any]]]:
-        """(ordinal among truth records, seq, row) in file order."""
-        i = -1
-        for rec in SessionReader(self.path).records((channels.TRUTH,)):
-            i += 1
-            s = as_int(rec.data.get("seq"))
-            if s is not None:
-                yield i, s, truth_row(rec.data)
+    def close(self) -> None:
+        if self._spool is not None:
+            self._spool.close()
+            self._spool = None
+
+    def __enter__(self) -> SessionImages:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def _max(a: np.ndarray) -> float | None:
@@ -328,4 +357,4 @@ def _max(a: np.ndarray) -> float | None:
     return float(a.max()) if a.size else None
 
 
-__all__ = ["ImageRow", "PairRows", "SessionImages", "as_float", "as_int", "truth_row"]
+__all__ = ["ImageIndex", "ImageRow", "PairRows", "SessionImages", "as_float", "as_int", "truth_row"]

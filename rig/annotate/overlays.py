@@ -25,7 +25,7 @@ its top-left corner, so every point is shifted by half a pixel.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,7 +33,7 @@ from typing import Any
 from mcap.writer import CompressionType, Writer
 
 from rig.annotate.keypoints import KEYPOINT_NAMES
-from rig.annotate.overlay_sources import PairRows, SessionImages, as_float, as_int
+from rig.annotate.overlay_sources import ImageIndex, PairRows, SessionImages, as_float, as_int
 from rig.annotate.tables import DatasetError
 
 WHITE = "/labels/white"
@@ -450,13 +450,15 @@ def write_overlays(
     dataset: str | Path,
     sessions: Sequence[str | Path] | None = None,
     out_dir: str | Path | None = None,
+    indexes: Mapping[str, ImageIndex] | None = None,
 ) -> list[OverlayResult]:
     """Write the overlays of `dataset` for each of its sessions (from summary.json unless
     given) into out_dir (default DATASET/report): overlays.mcap for one session,
     overlays_NAME.mcap each for several.
 
-    Streaming: memory does not grow with the session (rig.annotate.overlay_sources); the
-    session is read twice when it has truth (image times, then the truth records)."""
+    Streaming: memory does not grow with the session (rig.annotate.overlay_sources). Each
+    session is read once, unless `indexes` holds what a pass over it already gathered
+    (keyed by str(path) as given: `rig annotate`'s own pass), then not at all."""
     root = Path(dataset)
     summary = _summary(root)
     for name in ("manifest.csv", "dropped.csv"):
@@ -471,7 +473,8 @@ def write_overlays(
     for p in paths:
         name = _session_name(summary, p)
         dst = out / ("overlays.mcap" if len(paths) == 1 else f"overlays_{name}.mcap")
-        results.append(write_session_overlays(root, p, name, dst))
+        index = indexes.get(str(p)) if indexes is not None else None
+        results.append(write_session_overlays(root, p, name, dst, index))
     return results
 
 
@@ -512,11 +515,16 @@ def _messages(
             yield topic, im.stamp_ns, dw.message()
 
 
-def write_session_overlays(root: Path, session: Path, name: str, dst: Path) -> OverlayResult:
+def write_session_overlays(
+    root: Path, session: Path, name: str, dst: Path, index: ImageIndex | None = None
+) -> OverlayResult:
     schema = json.dumps(IMAGE_ANNOTATIONS_SCHEMA).encode()
     n = 0
-    images = SessionImages(session)
-    with PairRows(root, name) as rows, dst.open("wb") as fh:
+    with (
+        SessionImages(session, index) as images,
+        PairRows(root, name) as rows,
+        dst.open("wb") as fh,
+    ):
         w = Writer(fh, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
         w.start(profile="", library="rig-overlays")
         sid = w.register_schema(name=SCHEMA_NAME, encoding="jsonschema", data=schema)

@@ -44,6 +44,7 @@ from rig.annotate.labels import Label, choose_box, in_image, tilt_angles
 from rig.annotate.markers import ColourModel
 from rig.annotate.motion import Carried, PairTimes, RigState, StateModel, compensate
 from rig.annotate.options import Options
+from rig.annotate.overlay_sources import ImageIndex
 from rig.annotate.pairing import LightChecker, LightModel, Pair, Pairer, Unpaired
 from rig.annotate.report import write_json
 from rig.annotate.source import (
@@ -88,8 +89,10 @@ class SessionRun:
         balancer: Balancer,
         pose: bool,
         accuracy: Accuracy | None,
+        images: ImageIndex | None = None,
     ) -> None:
         self.opts, self.info, self.reader, self.ex = opts, info, reader, ex
+        self.images = images
         self.payloads = payloads
         self.out, self.accuracy = out, accuracy
         self.st = SessionStats(info.path, info.name, warnings=list(info.warnings))
@@ -113,7 +116,7 @@ class SessionRun:
         self.st.models["light"] = light.to_dict()
         self.checker = LightChecker(light)
         self.dedup = Deduper(opts.dedup)
-        self.stream = FrameStream(reader)
+        self.stream = FrameStream(reader, images.add if images is not None else None)
         self.lights = FrameLights(ex, self.checker, payloads, info.path)
         self.window = PairWindow(light)
         self.period = 1.0 / (self.cam.fps if self.cam else 30.0)
@@ -156,6 +159,8 @@ class SessionRun:
             self._finalise_ready(final=True)
         st.truncated = self.reader.status.truncated
         st.problem = self.reader.status.problem
+        if self.images is not None:
+            self.images.metadata = self.reader.status.metadata
         if st.truncated:
             st.warnings.append(
                 f"session is truncated ({st.problem}); annotated the {st.frames} frames before "
@@ -433,12 +438,18 @@ class SessionRun:
 
 
 class Annotator:
-    """One run over one or more sessions into one dataset folder."""
+    """One run over one or more sessions into one dataset folder. With `index_images`,
+    the pass over each session also gathers what its overlays draw from (`images`, by
+    str(path) as given), so that writing them reads no session again."""
 
-    def __init__(self, opts: Options, progress: Progress | None = None) -> None:
+    def __init__(
+        self, opts: Options, progress: Progress | None = None, index_images: bool = False
+    ) -> None:
         self.opts = opts
         self.progress = progress
         self.sessions: list[SessionStats] = []
+        self.index_images = index_images
+        self.images: dict[str, ImageIndex] = {}
 
     def run(self, paths: Sequence[str | Path]) -> dict[str, Any]:
         opts = self.opts
@@ -485,8 +496,11 @@ class Annotator:
                 if info.sim and accuracy is None:
                     accuracy = Accuracy(opts.dedup.px)
                 out.session(info.metadata)
+                index = None
+                if self.index_images:
+                    index = self.images[info.path] = ImageIndex()
                 run = SessionRun(
-                    opts, info, reader, ex, payloads, out, splitter, balancer, pose, accuracy
+                    opts, info, reader, ex, payloads, out, splitter, balancer, pose, accuracy, index
                 )
                 self.sessions.append(run.st)
                 run.run(self.progress)

@@ -12,7 +12,7 @@ import bisect
 import json
 import math
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,6 +29,9 @@ TOPICS = (
     channels.ROBOT,
     channels.TRACK,
 )
+
+
+_TAPPED = frozenset((channels.IMAGE, channels.FRAME, channels.TRUTH))
 
 
 class AnnotateError(RuntimeError):
@@ -211,8 +214,12 @@ class FrameStream:
     """Iterates frames in sequence order, with guide/tilt/robot tracks filled up to the
     frames read so far (read a couple of frames ahead before asking about frame t)."""
 
-    def __init__(self, reader: SessionReader) -> None:
+    def __init__(
+        self, reader: SessionReader, tap: Callable[[str, dict[str, Any]], None] | None = None
+    ) -> None:
         self.reader = reader
+        # sees every image, frame and truth record as read (the overlays' ImageIndex)
+        self.tap = tap
         self.guide = Track()
         self.tilt = Track()
         self.robot = Track()  # x_mm, y_mm, heading_deg unwrapped (continuous), or nan
@@ -263,10 +270,13 @@ class FrameStream:
                     p.get("track"),
                 )
 
+        tap = self.tap
         try:
             for rec in self.reader.records(TOPICS, raw_image_data=True):
                 d = rec.data
                 topic = rec.topic
+                if tap is not None and topic in _TAPPED:
+                    tap(topic, d)
                 if topic == channels.GUIDE:
                     h = d.get("camera_height_mm")
                     if isinstance(h, int | float):

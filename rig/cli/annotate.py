@@ -350,8 +350,7 @@ def _annotate_staged(
     import dataclasses
 
     from rig.annotate.export_yolo import MANAGED, MARKER
-    from rig.annotate.pipeline import AnnotateError
-    from rig.annotate.pipeline import annotate as run
+    from rig.annotate.pipeline import AnnotateError, Annotator
     from rig.annotate.report import write_json
     from rig.config import ConfigError
     from rig.outdir import OutputDirError, StagedDir, os_problem
@@ -359,9 +358,14 @@ def _annotate_staged(
 
     out: Path = opts.out
     kept = f"; {out} is unchanged" if out.exists() else ""
+    images: dict[str, Any] = {}  # what the overlays draw from, gathered by the pass
     try:
         with StagedDir(out, MANAGED, MARKER) as stage:
-            summary = run(sessions, dataclasses.replace(opts, out=stage.path), progress)
+            annotator = Annotator(
+                dataclasses.replace(opts, out=stage.path), progress, index_images=True
+            )
+            images = annotator.images
+            summary = annotator.run(sessions)
             summary["dataset"] = str(out)
             summary["removed_from_previous_export"] = stage.replaced
             for ses in summary.get("sessions", []):
@@ -384,7 +388,11 @@ def _annotate_staged(
         problems += f"; the previous dataset in {out} is unchanged"
     # A post-pass over the dataset in place, whose failure is only a warning (it names
     # the dataset's own path inside the overlays, so it runs after the swap).
-    overlays = [] if problems else _overlays(out, sessions)
+    try:
+        overlays = [] if problems else _overlays(out, sessions, images)
+    finally:
+        for index in images.values():
+            index.close()
     return summary, problems, overlays
 
 
@@ -414,14 +422,15 @@ def _problems(summary: dict[str, Any], out: Path) -> str:
     return "; ".join(problems)
 
 
-def _overlays(out: Path, sessions: list[Path]) -> list[str]:
-    """The post-pass: labels as Foxglove image annotations (rig.annotate.overlays)."""
+def _overlays(out: Path, sessions: list[Path], indexes: dict[str, Any]) -> list[str]:
+    """The post-pass: labels as Foxglove image annotations (rig.annotate.overlays), from
+    the dataset and what the annotation's pass gathered of each session's images."""
     from rig.annotate.overlays import write_overlays
     from rig.annotate.tables import DatasetError
     from rig.session import SessionError
 
     try:
-        results = write_overlays(out, list(sessions))
+        results = write_overlays(out, list(sessions), indexes=indexes)
     except (DatasetError, SessionError, OSError) as e:
         click.echo(f"warning: no overlays written: {e}", err=True)
         return []

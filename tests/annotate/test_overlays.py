@@ -211,3 +211,30 @@ def test_annotate_cli_writes_the_overlays(grasp_session, tmp_path):
     ds = read_dataset(out)
     drawn = sum(1 for m in by_topic[WHITE].values() if _drawn(m))
     assert drawn == len(ds.manifest) + ds.dropped["white_seq"].notna().sum() > 0
+
+
+def test_overlays_from_the_annotation_pass_are_those_read_from_the_session(nine_session, tmp_path):
+    """`rig annotate` gathers the overlays' sources in its own pass over the session
+    (ImageIndex) instead of reading it again: the same messages, byte for byte."""
+    from rig.annotate.pipeline import Annotator, Options
+
+    ds = tmp_path / "ds"
+    ann = Annotator(Options(out=ds, workers=0), index_images=True)
+    ann.run([nine_session])
+    assert set(ann.images) == {str(nine_session)}
+    (folded,) = write_overlays(ds, [nine_session], tmp_path / "a", indexes=ann.images)
+    (read,) = write_overlays(ds, [nine_session], tmp_path / "b")
+    for index in ann.images.values():
+        index.close()
+
+    def messages(p: Path) -> list[tuple[str, int, int, bytes]]:
+        with p.open("rb") as f:
+            return [
+                (c.topic, m.log_time, m.sequence, m.data)
+                for _, c, m in make_reader(f).iter_messages()
+            ]
+
+    assert folded.images == read.images and folded.pairs == read.pairs
+    got = messages(folded.path)
+    assert got == messages(read.path)
+    assert {t for t, *_ in got} == {WHITE, UV, TRUTH}
