@@ -267,7 +267,7 @@ class InFlight:
     pair: Pair
     white: Frame
     uv: Frame
-    fut: Future[tasks.PairOutput]
+    fut: Future[Detection]
     camera_height_mm: float | None
     radius_px: float  # expected dish radius at this camera height
     from_image: bool  # the UV frame's light was already checked from its image
@@ -278,9 +278,16 @@ class InFlight:
 
     def detection(self) -> Detection:
         try:
-            return Detection.from_output(self.fut.result())
+            return self.fut.result()
         except fetch.ImageFetchError as e:
             raise AnnotateError(str(e)) from None
+
+
+def detect(job: tasks.PairJob) -> Detection:
+    """tasks.process_pair where it runs (a worker), narrowed there to what the later
+    stages read: the marker list and the silhouette, the slowest part of the output to
+    unpickle, never travel back to the main process."""
+    return Detection.from_output(tasks.process_pair(job))
 
 
 @dataclass(frozen=True)
@@ -356,5 +363,5 @@ def submit(
     how, slot = payloads.pair(session, uv, white)
     if how is not None:
         job = replace(job, uv_b64=b"", white_b64=b"", fetch=how)
-    fut = ex.submit(tasks.process_pair, job)
+    fut = ex.submit(detect, job)
     return InFlight(pair, white, uv, fut, h, job.dish_radius_px, from_image, slot)

@@ -11,7 +11,6 @@ from __future__ import annotations
 import bisect
 import json
 import math
-from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -159,37 +158,47 @@ def frame_count(path: str | Path) -> int | None:
 
 
 class Track:
-    """Timestamped scalar samples: interpolated at any time, pruned behind a window."""
+    """Timestamped scalar samples: interpolated at any time, pruned behind a window.
+
+    Held in plain lists from `_lo` on (pruning moves `_lo`, and compacts the lists now
+    and then), so that `at` bisects in place instead of copying the window per call."""
 
     def __init__(self, keep_s: float = 30.0) -> None:
-        self.t: deque[float] = deque()
-        self.v: deque[tuple[float, ...]] = deque()
+        self._t: list[float] = []
+        self._v: list[tuple[float, ...]] = []
+        self._lo = 0
         self.keep_s = keep_s
 
     def add(self, t: float, *v: float) -> None:
-        if self.t and t < self.t[-1]:
+        ts = self._t
+        if len(ts) > self._lo and t < ts[-1]:
             return  # out of order: ignore
-        self.t.append(t)
-        self.v.append(v)
-        while self.t and self.t[0] < t - self.keep_s:
-            self.t.popleft()
-            self.v.popleft()
+        ts.append(t)
+        self._v.append(v)
+        lo, cut = self._lo, t - self.keep_s
+        while lo < len(ts) and ts[lo] < cut:
+            lo += 1
+        if lo > 1024 and lo > len(ts) // 2:
+            del ts[:lo], self._v[:lo]
+            lo = 0
+        self._lo = lo
 
     def __bool__(self) -> bool:
-        return bool(self.t)
+        return len(self._t) > self._lo
 
     def at(self, t: float) -> tuple[float, ...] | None:
-        if not self.t:
+        ts, vs, lo = self._t, self._v, self._lo
+        n = len(ts)
+        if n <= lo:
             return None
-        ts = list(self.t)
-        i = bisect.bisect_left(ts, t)
-        if i == 0:
-            return self.v[0]
-        if i >= len(ts):
-            return self.v[-1]
+        i = bisect.bisect_left(ts, t, lo)
+        if i == lo:
+            return vs[lo]
+        if i >= n:
+            return vs[-1]
         t0, t1 = ts[i - 1], ts[i]
         a = 0.0 if t1 <= t0 else (t - t0) / (t1 - t0)
-        return tuple(x0 + a * (x1 - x0) for x0, x1 in zip(self.v[i - 1], self.v[i], strict=True))
+        return tuple(x0 + a * (x1 - x0) for x0, x1 in zip(vs[i - 1], vs[i], strict=True))
 
 
 @dataclass
