@@ -10,6 +10,7 @@ in the session file goes, and each worker reads them itself (rig.annotate.fetch)
 
 from __future__ import annotations
 
+import mmap
 import os
 from collections.abc import Callable
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, ThreadPoolExecutor
@@ -34,24 +35,36 @@ DEFAULT_HEIGHT_MM = 500.0  # camera height assumed when the session records none
 class PayloadRing:
     """Shared-memory slots for the image payloads sent to worker processes: writing
     two ~150 KB payloads into a pipe per pair costs the main process about 0.8 ms
-    (a fifth of its time); a copy into shared memory costs ~0.05 ms."""
+    (a fifth of its time); a copy into shared memory costs ~0.05 ms.
 
-    def __init__(self, slots: int, slot_bytes: int = 2 << 20) -> None:
-        from multiprocessing import shared_memory
+    Forked workers get an anonymous shared map made before they fork (`inherited`);
+    others a named segment, which multiprocessing's resource tracker (a process of its
+    own) unlinks should this process die."""
 
+    def __init__(self, slots: int, slot_bytes: int = 2 << 20, inherited: bool = False) -> None:
         self.slot_bytes = slot_bytes
-        self.seg = shared_memory.SharedMemory(create=True, size=slots * slot_bytes)
         self.free = list(range(slots))
+        self.seg: Any = None
+        self.map: mmap.mmap | None = None
+        if inherited:
+            self.map = mmap.mmap(-1, slots * slot_bytes)  # MAP_SHARED | MAP_ANONYMOUS
+            fetch.inherit_map(id(self), self.map)
+        else:
+            from multiprocessing import shared_memory
 
-    def put(self, a: bytes, b: bytes) -> tuple[fetch.SharedImages, int] | None:
+            self.seg = shared_memory.SharedMemory(create=True, size=slots * slot_bytes)
+
+    def put(self, a: bytes, b: bytes) -> tuple[fetch.ImageFetch, int] | None:
         if not self.free or len(a) + len(b) > self.slot_bytes:
             return None
         slot = self.free.pop()
         off = slot * self.slot_bytes
-        buf = self.seg.buf
+        buf = self.map if self.map is not None else self.seg.buf
         assert buf is not None
         buf[off : off + len(a)] = a
         buf[off + len(a) : off + len(a) + len(b)] = b
+        if self.map is not None:
+            return fetch.InheritedImages(id(self), off, (len(a), len(b))), slot
         return fetch.SharedImages(self.seg.name, off, (len(a), len(b))), slot
 
     def pair(
@@ -72,6 +85,10 @@ class PayloadRing:
             self.free.append(slot)
 
     def close(self) -> None:
+        if self.map is not None:
+            fetch.forget_map(id(self))
+            self.map.close()
+            return
         try:
             self.seg.close()
         finally:
@@ -180,7 +197,10 @@ class _Inline(Executor):
 
 
 def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Executor:
-    if kind != "dask":  # the pair work runs here or in processes forked from here
+    if kind in ("inline", "thread") or (kind != "dask" and workers <= 0):
+        # the pair work runs in this process. Worker processes set it for themselves
+        # (tasks.init_worker): the main process, which only reads, pairs and writes,
+        # would keep up to the trim threshold of freed session chunks resident
         keep_freed_memory()
     if kind == "dask":
         if not scheduler:
@@ -206,7 +226,26 @@ def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Exec
         ctx = mp.get_context("spawn")
     if ctx.get_start_method() == "fork":
         cv2.setNumThreads(1)
-    return ProcessPoolExecutor(max_workers=workers, initializer=tasks.init_worker, mp_context=ctx)
+        # what numpy imports lazily on a worker's first pair (default_rng for the box
+        # stage's triples, np.median's NaN check), imported before forking: the workers
+        # share these pages with the main process instead of each holding a copy
+        import numpy.ma
+        import numpy.random  # noqa: F401
+    return _ProcessPool(workers, ctx)
+
+
+class _ProcessPool(ProcessPoolExecutor):
+    """The worker processes, knowing whether they fork and whether they have yet (what
+    an anonymous shared map made in this process reaches: PayloadRing)."""
+
+    def __init__(self, workers: int, ctx: Any) -> None:
+        super().__init__(max_workers=workers, initializer=tasks.init_worker, mp_context=ctx)
+        self.forks = ctx.get_start_method() == "fork"
+        self.started = False
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        self.started = True  # with fork, the first submit starts every worker
+        return super().submit(fn, *args, **kwargs)
 
 
 def make_payloads(ex: Executor, workers: int) -> Payloads:
@@ -215,7 +254,8 @@ def make_payloads(ex: Executor, workers: int) -> Payloads:
     if isinstance(ex, DaskExecutor):
         return FromSession()
     if isinstance(ex, ProcessPoolExecutor) and os.environ.get("RIG_ANNOTATE_SHM", "1") == "1":
-        return PayloadRing(8 * max(1, workers) + 8)
+        inherited = isinstance(ex, _ProcessPool) and ex.forks and not ex.started
+        return PayloadRing(8 * max(1, workers) + 8, inherited=inherited)
     return InJob()
 
 

@@ -1,7 +1,9 @@
 """How a worker gets the images of its job: a small picklable callable the job carries.
 
 On one machine the parent already holds every image (it reads the session once, in
-order) and hands the payloads over in shared memory (`SharedImages`). Workers on
+order) and hands the payloads over in shared memory: a map its forked workers
+inherited (`InheritedImages`), or a named segment for workers started otherwise
+(`SharedImages`). Workers on
 other machines cannot see that memory: they get where the image messages lie in
 the session file (`SessionImages`: path, chunk offset, offset and length in the
 chunk) and read them themselves, which needs the session at the same path on
@@ -62,6 +64,36 @@ def shm_bytes(name: str, offset: int, length: int) -> bytes:
                 pass
         _SEGMENTS[name] = seg
     return bytes(seg.buf[offset : offset + length])  # type: ignore[index]
+
+
+_INHERITED: dict[int, Any] = {}  # anonymous shared maps made before the workers forked
+
+
+def inherit_map(key: int, buf: Any) -> None:
+    """Make `buf` (an anonymous MAP_SHARED mmap) what `InheritedImages(key, ...)` reads:
+    set in the main process before the pool forks, the workers see the same pages."""
+    _INHERITED[key] = buf
+
+
+def forget_map(key: int) -> None:
+    _INHERITED.pop(key, None)
+
+
+@dataclass(frozen=True)
+class InheritedImages:
+    """Payloads laid end to end from `offset` in a map the worker inherited by fork
+    (no name in /dev/shm, so no resource tracker process and nothing to leak)."""
+
+    key: int
+    offset: int
+    lengths: tuple[int, ...]
+
+    def __call__(self) -> tuple[Payload, ...]:
+        buf, out, at = _INHERITED[self.key], [], self.offset
+        for n in self.lengths:
+            out.append(bytes(buf[at : at + n]))
+            at += n
+        return tuple(out)
 
 
 @dataclass(frozen=True)

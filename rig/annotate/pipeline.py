@@ -24,7 +24,6 @@ from typing import Any
 
 from rig.annotate import tasks
 from rig.annotate.accuracy import Accuracy
-from rig.annotate.calibration import calibrate_session
 from rig.annotate.dedup import Deduper, DedupInput
 from rig.annotate.dispatch import (
     Detection,
@@ -103,6 +102,8 @@ class SessionRun:
             info.dish, colour, pose, opts.want_tight, opts.marker_radius_mm
         )
         if opts.calibrate:
+            from rig.annotate.calibration import calibrate_session
+
             # calibration searches at the marker size detection uses (catalog mm, height)
             cam, maker = self.cam, self.maker
             sizes = (lambda h: maker.limits(cam, h)) if cam is not None else None

@@ -324,12 +324,9 @@ def annotate(
         dish=dish,
         keep_uncompensated=keep_uncompensated,
     )
-    total = sum(n for n in (frame_count(p) for p in sessions) if n) or None
-    progress = (
-        None
-        if quiet or (not sys.stderr.isatty() and not _force_progress())
-        else _progress_printer(total)
-    )
+    progress = None
+    if not quiet and (sys.stderr.isatty() or _force_progress()):
+        progress = _progress_printer(sum(n for n in map(frame_count, sessions) if n) or None)
     summary, problems, overlays = _annotate_staged(list(sessions), opts, progress)
     lines = _summary_lines(summary)
     for line in lines[:-1] + overlays:
@@ -352,7 +349,6 @@ def _annotate_staged(
     from rig.annotate.export_yolo import MANAGED, MARKER
     from rig.annotate.pipeline import AnnotateError, Annotator
     from rig.annotate.report import write_json
-    from rig.config import ConfigError
     from rig.outdir import OutputDirError, StagedDir, os_problem
     from rig.session.reader import SessionError
 
@@ -378,7 +374,7 @@ def _annotate_staged(
             problems = _problems(summary, out)
             if not problems:
                 stage.commit()
-    except (AnnotateError, SessionError, ConfigError) as e:
+    except (AnnotateError, SessionError) as e:  # a catalog's ConfigError is an AnnotateError
         raise click.ClickException(f"{e}{kept}") from None
     except OutputDirError as e:
         raise click.ClickException(str(e)) from None
