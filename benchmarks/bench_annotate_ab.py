@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_annotate_ab.py --base main          # 6 runs each
     .venv/bin/python benchmarks/bench_annotate_ab.py --base HEAD~3 --frames 600 --runs 4
+    .venv/bin/python benchmarks/bench_annotate_ab.py --base main --cli --session s.mcap --runs 3
 
 Records bench_annotate.py's main session (1280x720, soup bowl, noise, blur,
 hidden ink), exports REV with `git archive` to a temporary folder, then annotates
@@ -24,6 +25,7 @@ import subprocess
 import sys
 import tarfile
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -70,6 +72,44 @@ def export(rev: str, dest: Path) -> Path:
     with tarfile.open(tar) as t:
         t.extractall(tree, filter="data")
     return tree
+
+
+CLI_RUN = """
+import json, runpy, sys
+from pathlib import Path
+import rig
+out = Path(sys.argv[2])
+sys.argv = ["rig", "annotate", sys.argv[1], "--out", str(out), "--quiet"]
+try:
+    runpy.run_module("rig.cli", run_name="__main__")
+except SystemExit as e:
+    if e.code:
+        raise
+s = json.loads((out / "summary.json").read_text())
+print(json.dumps({"pairs": s["pairs_seen"], "rig": rig.__file__}))
+"""
+
+
+def one_cli(tree: Path, session: Path, out: Path) -> tuple[float, float, float]:
+    """`rig annotate SESSION --out OUT` as the README runs it (start-up, the overlays and
+    the report included): (pairs/s over its wall time, wall s, CPU s with its workers)."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t = time.perf_counter()
+    p = subprocess.run(
+        [sys.executable, "-c", CLI_RUN, str(session), str(out)],
+        cwd=tree,
+        capture_output=True,
+        text=True,
+    )
+    wall = time.perf_counter() - t  # the interpreter's start-up too, as a user waits
+    if p.returncode != 0:
+        raise SystemExit(f"rig annotate failed in {tree}: {p.stderr}")
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    d = json.loads(p.stdout.strip().splitlines()[-1])
+    if not str(d["rig"]).startswith(str(tree)):
+        raise SystemExit(f"{tree}: imported rig from {d['rig']}")
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    return d["pairs"] / wall, wall, cpu
 
 
 def one(tree: Path, session: Path, out: Path) -> tuple[float, float, dict[str, Any]]:
@@ -122,6 +162,27 @@ def accuracy(trees: dict[str, Path], work: Path, frames: int) -> None:
             print(f"    {key:15s} base {vb:9.4f}  this {vt:9.4f}  delta {vt - vb:+.4f}")
 
 
+def cli(trees: dict[str, Path], session: Path, work: Path, runs: int) -> None:
+    got: dict[str, list[tuple[float, float, float]]] = {"base": [], "this": []}
+    print(f"`rig annotate {session.name} --out DIR` (2 process workers), alternating trees")
+    for i in range(runs):
+        for name in ("base", "this") if i % 2 == 0 else ("this", "base"):
+            load = os.getloadavg()[0]
+            r = one_cli(trees[name], session, work / f"cli_{name}" / "ds")
+            got[name].append(r)
+            print(
+                f"  {name:4s} {r[0]:6.1f} pairs/s, wall {r[1]:6.2f} s, CPU {r[2]:6.2f} s"
+                f"   (load average {load:.2f})"
+            )
+    med = {k: [statistics.median(x[j] for x in v) for j in range(3)] for k, v in got.items()}
+    for name, (pps, wall, c) in med.items():
+        print(f"{name:4s}: median {pps:.1f} pairs/s, wall {wall:.2f} s, CPU {c:.2f} s")
+    print(
+        f"this / base: wall {med['this'][1] / med['base'][1]:.3f}, CPU "
+        f"{med['this'][2] / med['base'][2]:.3f}"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -132,6 +193,12 @@ def main() -> None:
     ap.add_argument(
         "--accuracy-frames", type=int, default=900, help="frames of each accuracy session (0: none)"
     )
+    ap.add_argument("--session", type=Path, default=None, help="annotate this session instead")
+    ap.add_argument(
+        "--cli",
+        action="store_true",
+        help="time the `rig annotate` command itself (start-up, report and overlays included)",
+    )
     a = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench_annotate_ab_"))
     cfg = bench.config(
@@ -140,8 +207,14 @@ def main() -> None:
         720,
         {"noise_sigma": 2.0, "motion_blur": True, "hide_ink_fraction": 0.2, "seed": 7},
     )
-    session, _ = bench.sweep(cfg, "soup-bowl", a.frames, work / "main" / "session.mcap")
+    if a.session is not None:
+        session = a.session.resolve()
+    else:
+        session, _ = bench.sweep(cfg, "soup-bowl", a.frames, work / "main" / "session.mcap")
     trees = {"base": export(a.base, work), "this": ROOT}
+    if a.cli:
+        cli(trees, session, work, a.runs)
+        return
     speed: dict[str, list[float]] = {"base": [], "this": []}
     cpu: dict[str, list[float]] = {"base": [], "this": []}
     print(f"{a.frames} frames at 1280x720; base = {a.base}")
