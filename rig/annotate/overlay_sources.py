@@ -266,9 +266,12 @@ class ImageIndex:
             self.truth_at.append(self._spool.tell())
             self._spool.write(json.dumps(truth_row(d)).encode() + b"\n")
 
-    def take_spool(self) -> IO[bytes] | None:
-        spool, self._spool = self._spool, None
-        return spool
+    def row_at(self, offset: int) -> dict[str, Any]:
+        """The truth row spooled at `offset`."""
+        assert self._spool is not None
+        self._spool.seek(offset)
+        row: dict[str, Any] = json.loads(self._spool.readline())
+        return row
 
     def close(self) -> None:
         if self._spool is not None:
@@ -282,14 +285,15 @@ class SessionImages:
 
     def __init__(self, path: Path, index: ImageIndex | None = None) -> None:
         self.path = path
+        self._own = index is None  # read here: closed here
         if index is None:
             reader = SessionReader(path)
             index = ImageIndex()
             for rec in reader.records(ImageIndex.TOPICS, raw_image_data=True):
                 index.add(rec.topic, rec.data)
             index.metadata = reader.metadata()
+        self.index = index
         self.metadata = index.metadata
-        self._spool = index.take_spool()
         # one image per seq (the first), one row per /camera/frame record of its seq (an
         # image without one still has its row), in (timestamp, seq) order
         iseq = np.asarray(index.img_seq, _I64)
@@ -327,11 +331,9 @@ class SessionImages:
 
     def _truth(self, seq: int) -> dict[str, Any] | None:
         i = int(np.searchsorted(self._truth_seqs, seq))
-        if self._spool is None or i >= self._truth_seqs.size or int(self._truth_seqs[i]) != seq:
+        if i >= self._truth_seqs.size or int(self._truth_seqs[i]) != seq:
             return None
-        self._spool.seek(int(self._truth_at[i]))
-        row: dict[str, Any] = json.loads(self._spool.readline())
-        return row
+        return self.index.row_at(int(self._truth_at[i]))
 
     def __iter__(self) -> Iterator[ImageRow]:
         cur: tuple[int, dict[str, Any] | None] | None = None
@@ -341,9 +343,8 @@ class SessionImages:
             yield ImageRow(seq, ns, cur[1])
 
     def close(self) -> None:
-        if self._spool is not None:
-            self._spool.close()
-            self._spool = None
+        if self._own:
+            self.index.close()
 
     def __enter__(self) -> SessionImages:
         return self

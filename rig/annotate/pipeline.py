@@ -498,7 +498,7 @@ class Annotator:
                     accuracy = Accuracy(opts.dedup.px)
                 out.session(info.metadata)
                 index = None
-                if self.index_images:
+                if self.index_images and info.path not in self.images:  # once a file
                     index = self.images[info.path] = ImageIndex()
                 run = SessionRun(
                     opts, info, reader, ex, payloads, out, splitter, balancer, pose, accuracy, index
