@@ -21,8 +21,7 @@ from rig.coverage import Figures
 from rig.devices import Frame, Light
 from rig.lighting.rows import RowCheck
 from rig.rig import Rig
-from rig.session.recorder import Recorder
-from rig.session.writer import SessionWriter
+from rig.session.process import open_recorder
 from rig.sweep.health import HealthCheck, Limits
 from rig.sweep.lights import LightControl, choose_light_control
 from rig.sweep.metadata import session_metadata
@@ -147,14 +146,20 @@ def run_sweep(
     from the error. `stop_reason` says why `stop` was set (e.g. which signal)."""
     if frames is None and seconds is None and until_coverage is None:
         raise ValueError("give frames, seconds or until_coverage")
-    writer = SessionWriter(out, flush_every_s=cfg.sweep.flush_every_s, profile="rig")
+    # simulated: recorded in a process of its own, beside the renderer (rig.session.process)
+    recorder = open_recorder(
+        out,
+        cfg.camera.jpeg_quality,
+        flush_every_s=cfg.sweep.flush_every_s,
+        profile="rig",
+        in_process=sim,
+    )
     seed = cfg.sim.seed if sim else None
     for name, values in session_metadata(cfg, dish, robot, sim, seed, rig.tilt is not None).items():
-        writer.metadata(name, values)
-    recorder = Recorder(writer, cfg.camera.jpeg_quality)
+        recorder.metadata(name, values)
     motion = MotionProgram(cfg, dish, robot, rig, rig.robot.axle_mm)
     # a live view gets what the recorder gets, offered without blocking (rig.sweep.live)
-    sink: Sink = recorder if live is None else live.tee(recorder, writer.epoch_ns, motion.grid)
+    sink: Sink = recorder if live is None else live.tee(recorder, recorder.epoch_ns, motion.grid)
     log = SessionLog(
         sink,
         rig.clock,

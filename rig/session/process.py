@@ -1,0 +1,375 @@
+"""The recorder in a process of its own: JPEG encoding, JSON, MCAP and zstd beside
+the capture process, so recording takes neither its cores' time slices nor its GIL.
+
+`RecorderProcess` has the thread recorder's contract (rig.session.recorder): every
+message and image is written, in the order given, by the same SessionWriter code
+with the same JPEG encoder and quality, so the session holds the same messages
+byte for byte. The capture loop only queues (rig.session.recorder.Handoff); a
+forwarding thread copies each frame into a ring of image slots in memory both
+processes map (an anonymous file handed over the socket; NumPy's copy releases the
+GIL) and sends it with the messages queued before it in one batch. When every slot
+still waits to be encoded, the forwarder waits, the queue fills and the capture loop
+waits, as it does for the thread recorder.
+
+The worker ignores Ctrl-C (the sweep's own handler finishes the session through
+`close`) and, when the capture process ends without closing, finishes the file
+with what it was given: a linear reader recovers all of it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import mmap
+import os
+import resource
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import traceback
+from collections.abc import Mapping
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import rig
+from rig.session.recorder import Handoff, Recorder, RecorderError, encode_jpeg
+from rig.session.writer import SessionWriter
+
+_BOOT = (
+    "import sys; root = sys.argv[1]; root in sys.path or sys.path.insert(0, root); "
+    "from rig.session.process import serve_fd; serve_fd(int(sys.argv[2]))"
+)
+_STOP = object()
+SLOTS = 8  # frames the worker may be behind before the capture loop waits
+
+
+class RecorderProcess:
+    @staticmethod
+    def available() -> bool:
+        """Whether this platform can pass the image ring to a worker (Unix)."""
+        return hasattr(socket, "send_fds") and hasattr(socket, "AF_UNIX")
+
+    def __init__(
+        self,
+        path: str | Path,
+        jpeg_quality: int = 92,
+        *,
+        flush_every_s: float = 1.0,
+        profile: str = "",
+        depth: int = 32,
+        linger_s: float = 0.05,
+        slots: int = SLOTS,
+    ) -> None:
+        self.path = Path(path)
+        self.images = 0
+        self.bytes_images = 0
+        self.worker_cpu_s = 0.0  # the worker's own CPU time, known after close
+        self._slots = slots
+        self._sock, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+        root = str(Path(rig.__file__).resolve().parents[1])  # the rig this one is
+        with theirs:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-c", _BOOT, root, str(theirs.fileno())],
+                pass_fds=[theirs.fileno()],
+                stdin=subprocess.DEVNULL,
+            )
+        self._conn = Connection(os.dup(self._sock.fileno()))
+        self._ring: _Ring | None = None
+        self._free: list[int] = []
+        self._queue = Handoff(depth, linger_s)
+        self._epoch = 0
+        self._error: str | None = None
+        self._closed = False
+        self._send(("open", str(self.path), flush_every_s, profile, jpeg_quality))
+        while self._pump(block=True) != "opened":
+            pass
+        if self._error is not None:  # as SessionWriter would have raised it here
+            problem, self._closed = self._error, True
+            self._send(("close",))
+            self._end()
+            raise OSError(f"cannot record to {self.path}: {problem}")
+        self._thread = threading.Thread(target=self._forward, name="rig-recorder", daemon=True)
+        self._thread.start()
+
+    # --- the writer's part: metadata before the first message ---------------------------
+
+    def metadata(self, name: str, values: Mapping[str, Any]) -> None:
+        """A metadata record, written at once: before the first message (the forwarding
+        thread does not use the connection until then)."""
+        self._send(("meta", name, {str(k): str(v) for k, v in values.items()}))
+        while self._pump(block=True) != "epoch":
+            pass
+
+    @property
+    def epoch_ns(self) -> int:
+        return self._epoch
+
+    # --- the recorder's part: queued for the forwarding thread -----------------------------
+
+    def message(self, topic: str, t: float, data: Mapping[str, Any]) -> None:
+        self._check()
+        self._queue.put(("msg", topic, t, dict(data)), wake=False)
+
+    def image(self, seq: int, t: float, image: np.ndarray) -> None:
+        self._check()
+        self._queue.put(("img", seq, t, image), wake=True)
+
+    def close(self) -> None:
+        """Send everything, let the worker finish the file, then report its error."""
+        if self._closed:
+            return
+        self._closed = True
+        self._queue.put(_STOP, wake=True)
+        self._thread.join()
+        try:
+            self._send(("close",))
+            while self._pump(block=True) != "closed":
+                pass
+        except RecorderError:
+            pass  # the worker ended early: its error is reported below
+        finally:
+            self._end()
+        self._check()
+
+    def _forward(self) -> None:
+        """The forwarding thread: each batch queued, its frames copied into free slots
+        of the ring (the copy releases the GIL), sent to the worker in one message."""
+        while True:
+            wire: list[tuple[Any, ...]] = []
+            stop = False
+            for item in self._queue.take():
+                if item is _STOP:
+                    stop = True
+                    break
+                if self._error is not None:
+                    continue  # drain so the capture loop never waits forever
+                try:
+                    wire.append(item if item[0] == "msg" else self._frame(item, wire))
+                except BaseException as e:
+                    self._error = self._error or f"{type(e).__name__}: {e}"
+            try:
+                if wire and self._error is None:
+                    self._send(("batch", wire))
+                while self._conn.poll():  # acknowledgements: read, so the worker never waits
+                    self._pump(block=False)
+            except BaseException as e:
+                self._error = self._error or f"{type(e).__name__}: {e}"
+            if stop:
+                return
+
+    def _frame(self, item: tuple[Any, ...], wire: list[tuple[Any, ...]]) -> tuple[Any, ...]:
+        _, seq, t, image = item
+        ring = self._ring
+        if ring is None and image.dtype == np.uint8 and image.ndim == 3:
+            ring = self._open_ring(image)
+        if ring is None or not ring.fits(image):
+            # a frame of another size than the ring's: sent whole (never in a sweep)
+            return ("raw", seq, t, np.ascontiguousarray(image))
+        if not self._free and wire:
+            self._send(("batch", wire[:]))  # the slots it holds are freed once it is sent
+            wire.clear()
+        while not self._free:
+            self._pump(block=True)
+            self._check()
+        slot = self._free.pop()
+        np.copyto(ring.arrays[slot], image)
+        return ("img", seq, t, slot)
+
+    def _end(self) -> None:
+        try:
+            self._proc.wait(30.0)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
+        self._conn.close()
+        self._sock.close()
+        if self._ring is not None:
+            self._ring.close()
+
+    # --- plumbing -------------------------------------------------------------------------
+
+    def _open_ring(self, image: np.ndarray) -> _Ring:
+        ring = self._ring = _Ring(image.shape, self._slots)
+        self._send(("ring", image.shape, self._slots))
+        fd = ring.fd
+        self._guard(lambda: socket.send_fds(self._sock, [b"r"], [fd]))
+        self._free = list(range(self._slots - 1, -1, -1))
+        return ring
+
+    def _pump(self, block: bool) -> str | None:
+        """Handle one reply of the worker (waiting for it when `block`)."""
+        if not block and not self._conn.poll():
+            return None
+        try:
+            msg = self._conn.recv()
+        except (EOFError, OSError) as e:
+            self._error = self._error or f"the recorder's process ended (exit code {self._exit()})"
+            raise RecorderError(f"recording to {self.path} failed: {self._error}") from e
+        kind = msg[0]
+        if kind == "free":
+            self._free.append(msg[1])
+        elif kind == "epoch":
+            self._epoch = msg[1]
+        elif kind == "error":
+            self._error = self._error or msg[1]
+        elif kind == "closed":
+            _, self.images, self.bytes_images, self.worker_cpu_s = msg
+        return str(kind)
+
+    def _exit(self) -> int | None:
+        try:
+            return self._proc.wait(1.0)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def _check(self) -> None:
+        if self._error is not None:
+            raise RecorderError(f"recording to {self.path} failed: {self._error}")
+
+    def _send(self, msg: tuple[Any, ...]) -> None:
+        self._guard(lambda: self._conn.send(msg))
+
+    def _guard(self, fn: Any) -> None:
+        try:
+            fn()
+        except (OSError, ValueError) as e:
+            raise RecorderError(
+                f"recording to {self.path} failed: the recorder's process has ended "
+                f"(exit code {self._proc.poll()}): {e}"
+            ) from e
+
+
+class _Ring:
+    """`slots` uint8 frames of one shape in one anonymous file both processes map."""
+
+    def __init__(self, shape: tuple[int, ...], slots: int, fd: int | None = None) -> None:
+        self.shape = shape
+        self.frame = int(np.prod(shape))
+        size = max(1, self.frame * slots)
+        if fd is None:
+            fd = os.memfd_create("rig-recorder-frames") if hasattr(os, "memfd_create") else -1
+            if fd < 0:
+                import tempfile
+
+                fd, name = tempfile.mkstemp(prefix="rig-recorder-frames")
+                os.unlink(name)
+            os.ftruncate(fd, size)
+        self.fd = fd
+        self.map = mmap.mmap(fd, size)
+        self.arrays = [
+            np.ndarray(shape, np.uint8, buffer=self.map, offset=i * self.frame)
+            for i in range(slots)
+        ]
+
+    def fits(self, image: np.ndarray) -> bool:
+        return image.shape == self.shape and image.dtype == np.uint8
+
+    def close(self) -> None:
+        self.arrays.clear()  # the map cannot close while a view of it lives
+        self.map.close()
+        os.close(self.fd)
+
+
+def _serve(sock: socket.socket) -> None:
+    """The worker: a SessionWriter fed by batches, until told to close or the
+    connection ends (then the file is finished with what came)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    conn = Connection(os.dup(sock.fileno()))
+    writer: SessionWriter | None = None
+    ring: _Ring | None = None
+    quality = 92
+    images = bytes_images = 0
+    failed = False
+
+    def fail() -> None:
+        nonlocal failed
+        if not failed:
+            failed = True
+            conn.send(("error", traceback.format_exc(limit=1).strip().splitlines()[-1]))
+
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            msg = ("close",)
+        kind = msg[0]
+        if kind == "open":
+            _, path, flush_every_s, profile, quality = msg
+            try:
+                writer = SessionWriter(path, flush_every_s=flush_every_s, profile=profile)
+            except Exception:
+                fail()
+            conn.send(("opened",))
+        elif kind == "meta":
+            if writer is not None and not failed:
+                try:
+                    writer.metadata(msg[1], msg[2])
+                except Exception:
+                    fail()
+            conn.send(("epoch", writer.epoch_ns if writer is not None else 0))
+        elif kind == "ring":
+            _, fds, _, _ = socket.recv_fds(sock, 1, 1)
+            ring = _Ring(tuple(msg[1]), msg[2], fds[0])
+        elif kind == "batch":
+            for item in msg[1]:
+                image: np.ndarray | None = None
+                if item[0] == "img":
+                    assert ring is not None
+                    image = ring.arrays[item[3]]
+                elif item[0] == "raw":
+                    image = item[3]
+                try:
+                    if failed or writer is None:
+                        continue  # drain so the capture loop never waits forever
+                    if image is None:
+                        writer.write(item[1], item[2], item[3])
+                        continue
+                    data = encode_jpeg(image, item[1], quality)
+                    if item[0] == "img":
+                        conn.send(("free", item[3]))
+                        image = None
+                    writer.write_image(item[2], item[1], data)
+                    images += 1
+                    bytes_images += len(data)
+                except Exception:
+                    fail()
+                finally:
+                    if image is not None and item[0] == "img":
+                        conn.send(("free", item[3]))
+        else:  # close, or the capture process went away
+            if writer is not None:
+                try:
+                    writer.close()
+                except Exception:
+                    fail()
+            ru = resource.getrusage(resource.RUSAGE_SELF)
+            with contextlib.suppress(OSError):  # the capture process went away
+                conn.send(("closed", images, bytes_images, ru.ru_utime + ru.ru_stime))
+            if ring is not None:
+                ring.close()
+            return
+
+
+def serve_fd(fd: int) -> None:
+    """The worker's entry point: serve on the inherited socket `fd`."""
+    _serve(socket.socket(fileno=fd))
+
+
+def open_recorder(
+    path: str | Path,
+    jpeg_quality: int,
+    *,
+    flush_every_s: float,
+    profile: str,
+    in_process: bool,
+) -> RecorderProcess | Recorder:
+    """The session's recorder: its own process where asked and the platform allows,
+    else a thread of this one (both take metadata before the first message)."""
+    if in_process and RecorderProcess.available():
+        return RecorderProcess(path, jpeg_quality, flush_every_s=flush_every_s, profile=profile)
+    writer = SessionWriter(path, flush_every_s=flush_every_s, profile=profile)
+    return Recorder(writer, jpeg_quality)

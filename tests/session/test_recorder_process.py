@@ -1,0 +1,125 @@
+"""The recorder's own process writes what the thread recorder writes, byte for byte
+(checked with the mcap library alone), waits rather than drops when the worker is
+behind, finishes the file when the capture process dies, and reports a worker that
+ended as one clear error instead of hanging the capture loop."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from rig.session import channels
+from rig.session.process import RecorderProcess
+from rig.session.recorder import Recorder, RecorderError
+from rig.session.writer import SessionWriter
+
+pytestmark = pytest.mark.skipif(not RecorderProcess.available(), reason="needs fd passing")
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _frames(n: int, shape: tuple[int, int, int] = (48, 64, 3)) -> list[np.ndarray]:
+    rng = np.random.default_rng(5)
+    return [rng.integers(0, 256, shape, np.uint8) for _ in range(n)]
+
+
+def _feed(rec: Recorder | RecorderProcess, frames: list[np.ndarray]) -> None:
+    rec.metadata("rig.session", {"sim": "true", "seed": "3"})
+    for seq, img in enumerate(frames):
+        t = seq / 30
+        rec.message(channels.EVENT, t, {"t": t, "kind": "k", "message": f"frame {seq}"})
+        rec.message(channels.FRAME, t, {"seq": seq, "t": t, "light": "white"})
+        rec.image(seq, t, img)
+    rec.close()
+
+
+def _messages(path: Path) -> list[tuple[str, int, int, bytes]]:
+    with path.open("rb") as f:
+        return [
+            (ch.topic, m.log_time, m.sequence, m.data)
+            for _, ch, m in make_reader(f).iter_messages(log_time_order=False)
+        ]
+
+
+def test_the_process_records_the_thread_recorders_bytes(tmp_path: Path) -> None:
+    frames = _frames(40)
+    frames[7] = np.zeros((30, 20, 3), np.uint8)  # a frame of another size: sent whole
+    thread = tmp_path / "thread.mcap"
+    _feed(Recorder(SessionWriter(thread, profile="rig"), 90), frames)
+    proc = tmp_path / "proc.mcap"
+    rec = RecorderProcess(proc, 90, profile="rig", slots=3)  # fewer slots than frames
+    _feed(rec, frames)
+    assert rec.images == 40 and rec.bytes_images > 0
+    a, b = _messages(thread), _messages(proc)
+    assert len(a) == 3 * 40
+    assert a == b
+
+
+def test_epoch_comes_from_the_session_record(tmp_path: Path) -> None:
+    rec = RecorderProcess(tmp_path / "s.mcap")
+    try:
+        rec.metadata("rig.session", {"sim": "true", "seed": "3"})
+        w = SessionWriter(tmp_path / "t.mcap")
+        w.metadata("rig.session", {"sim": "true", "seed": "3"})
+        assert rec.epoch_ns == w.epoch_ns != 0
+        w.close()
+    finally:
+        rec.close()
+
+
+def test_an_unwritable_path_fails_at_once(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(OSError, match="cannot record to"):
+        RecorderProcess(blocker / "s.mcap")
+
+
+def test_a_worker_that_ended_is_one_clear_error(tmp_path: Path) -> None:
+    rec = RecorderProcess(tmp_path / "s.mcap", slots=2)
+    rec.metadata("rig.session", {})
+    os.kill(rec._proc.pid, signal.SIGKILL)
+    rec._proc.wait()
+    with pytest.raises(RecorderError, match=r"recording to .* failed"):
+        for seq, img in enumerate(_frames(200)):
+            rec.image(seq, seq / 30, img)
+        rec.close()
+
+
+_DIES = """
+import os, sys
+import numpy as np
+from rig.session.channels import EVENT
+from rig.session.process import RecorderProcess
+rec = RecorderProcess(sys.argv[1])
+rec.metadata("rig.session", {})
+for seq in range(10):
+    rec.message(EVENT, seq / 30, {"t": seq / 30, "kind": "k", "message": str(seq)})
+    rec.image(seq, seq / 30, np.full((32, 32, 3), seq, np.uint8))
+rec._queue.put(("msg", EVENT, 1.0, {"t": 1.0, "kind": "k", "message": "last"}), True)
+rec._thread.join(0.5)  # forwarded, not closed
+os._exit(3)
+"""
+
+
+def test_the_file_is_finished_when_the_capture_process_dies(tmp_path: Path) -> None:
+    out = tmp_path / "s.mcap"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    res = subprocess.run([sys.executable, "-c", _DIES, str(out)], env=env, timeout=60)
+    assert res.returncode == 3
+    for _ in range(100):  # the worker finishes the file after its parent went away
+        with out.open("rb") as f:
+            summary = make_reader(f).get_summary()
+        if summary is not None:
+            break
+        time.sleep(0.1)
+    msgs = _messages(out)
+    assert sum(1 for m in msgs if m[0] == channels.IMAGE) == 10
+    assert msgs[-1][3].endswith(b'"message":"last"}')
