@@ -2,23 +2,29 @@
 
 from __future__ import annotations
 
+import importlib
 from typing import TYPE_CHECKING, Any
-
-from rig.session.reader import SessionError, SessionReader
-from rig.session.writer import SessionWriter
 
 if TYPE_CHECKING:
     from rig.session.frames import read
+    from rig.session.reader import SessionError, SessionReader
+    from rig.session.writer import SessionWriter
+
+# each name is imported on first use: recording a session (its own process, too) never
+# loads the reader, and rig.session.read (the DataFrame reader) alone loads pandas
+_LAZY = {
+    "read": "rig.session.frames",
+    "SessionError": "rig.session.reader",
+    "SessionReader": "rig.session.reader",
+    "SessionWriter": "rig.session.writer",
+}
 
 
 def __getattr__(name: str) -> Any:
-    # rig.session.read (the DataFrame reader) loads pandas on first use only, so
-    # recording a session never imports it
-    if name == "read":
-        from rig.session.frames import read
-
-        return read
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)
 
 
 __all__ = ["SessionError", "SessionReader", "SessionWriter", "read"]
