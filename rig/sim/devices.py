@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 from rig.clock import SimClock
@@ -157,6 +158,11 @@ class SimCamera:
         self.t_first = world.clock.now() + 1.0 / self.fps
         self.truths: dict[int, tuple[str, Truth, dict[str, float]]] = {}
         self.keep_truth = 4
+        # the renderer shares its rows between two threads of its own (rig.sim.parallel);
+        # OpenCV's pool on top of them only adds threads that wait (and spin) for one of
+        # the two cores. Results do not depend on it; restored when the camera closes.
+        self._cv_threads = cv2.getNumThreads()
+        cv2.setNumThreads(1)
 
     def read(self) -> Frame:
         w = self.world
@@ -224,3 +230,4 @@ class SimCamera:
 
     def close(self) -> None:
         self.world.renderer.close()
+        cv2.setNumThreads(self._cv_threads)
