@@ -4,7 +4,7 @@
 
 `advance` updates the motion programs (latest-wins commands) and tells the light
 control that a frame was read, so it can request the next switch. Nothing in the
-loop waits on a robot; recording happens on the recorder's thread.
+loop waits on a robot; recording happens on the recorder's thread (or process).
 """
 
 from __future__ import annotations

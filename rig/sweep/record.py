@@ -1,7 +1,7 @@
 """The record step: what a sweep writes to its session, channel by channel.
 
-Everything goes through the recorder thread, so writing never waits on the disk
-(docs/session-format.md documents each channel)."""
+Everything goes through the recorder (a thread, or a process of its own), so writing
+never waits on the disk (docs/session-format.md documents each channel)."""
 
 from __future__ import annotations
 
