@@ -4,10 +4,11 @@
 
 Prints, for one sweep at the example's 1280x720, the start-up (opening the simulated
 rig) and per thread the CPU per frame: the capture loop's own thread (rendering's
-first share, the light labels), the render helper, the recorder (JPEG, JSON, zstd),
-OpenCV's own workers and the dish tracker's process. The bound two idle cores could
-give is max(loop thread, all threads and processes / 2) per frame: on a loaded
-machine the wall clock says more about the neighbours than about the sweep.
+first share, the light labels), the render helper, the recorder's forwarding thread,
+OpenCV's own workers, and the child processes: the dish tracker and the recorder
+(JPEG, JSON, zstd; benchmarks/bench_sweep_stages.py splits them). The bound two
+idle cores could give is max(loop thread, all threads and processes / 2) per frame:
+on a loaded machine the wall clock says more about the neighbours than the sweep.
 """
 
 from __future__ import annotations
@@ -97,7 +98,7 @@ def main() -> None:
             run_sweep(rig, cfg, dish, robot, Path(td) / "s.mcap", frames=a.frames, sim=True)
         finally:
             t2, c2, l2 = time.perf_counter(), time.process_time(), time.thread_time()
-            k2 = _children_cpu()  # the tracker's process ended with the sweep
+            k2 = _children_cpu()  # the tracker's and recorder's processes ended with it
             rig.close()
         time.sleep(0.1)  # a last sample after the sweep's threads finished
     n = a.frames
@@ -113,7 +114,7 @@ def main() -> None:
     )
     threads = cpu.by_name()
     threads["MainThread"] = l2 - l1  # the capture loop: the sweep only, not the start-up
-    threads["dish tracker (process)"] = k2 - k1
+    threads["tracker + recorder processes"] = k2 - k1
     for name, c in sorted(threads.items(), key=lambda kv: -kv[1]):
         if name != "monitor":
             print(f"  {name:<24} {1e3 * c / n:6.2f} ms CPU per frame")
