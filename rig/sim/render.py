@@ -399,7 +399,7 @@ def _paste(
     The alpha blend crop·(1-a) + colour·a is computed only on the anti-aliased edge;
     where a is exactly 1 it reduces to the colour and where a is 0 to the background,
     bit for bit, so those pixels take the shortcut."""
-    edge = np.nonzero((px.alpha8 > 0) & (px.alpha8 < 255))
+    edge = _edge(px.alpha8)
     a = px.alpha[edge][:, None]
     layer = np.stack([p[edge] for p in col], axis=1) * a
     if glow is not None:
@@ -410,6 +410,18 @@ def _paste(
     out = _to_uint8(col)
     out[edge] = edge_val.astype(np.uint8)
     cv2.copyTo(out, px.alpha8, crop)  # in place into the frame, where the dish covers it
+
+
+def _edge(alpha8: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column indices of the partly covered pixels (0 < alpha8 < 255), in
+    np.nonzero's row-major order; OpenCV's scan is several times faster than NumPy's
+    on the mostly empty mask."""
+    pts = cv2.findNonZero(cv2.inRange(alpha8, 1, 254))
+    if pts is None:
+        none = np.empty(0, np.intp)
+        return none, none
+    p = pts.reshape(-1, 2)
+    return p[:, 1], p[:, 0]
 
 
 def _to_uint8(col: shading.Planes) -> np.ndarray:

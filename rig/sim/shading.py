@@ -104,7 +104,8 @@ def rasterise(geo: CropGeometry) -> DishPixels:
         cv2.fillPoly(idx, [rings[k]], k + 1, cv2.LINE_8, SHIFT)
     alpha8 = np.zeros((ch, cw), np.uint8)
     cv2.fillConvexPoly(alpha8, to_fixed(geo.hull_px, off), 255, cv2.LINE_AA, SHIFT)
-    idx[(idx == 0) & (alpha8 > 0)] = 1
+    # a covered pixel no ring reached reads ring 1: max(idx, alpha8 > 0), without masks
+    cv2.max(idx, cv2.min(alpha8, 1), dst=idx)
     mult = np.ones((ch, cw), np.float32)
     foot = to_fixed(geo.foot_px, off)
     thick = max(1, int(round(1.2 * geo.fx / geo.cam_h)))
