@@ -11,9 +11,9 @@ GIL) and sends it with the messages queued before it in one batch. When every sl
 still waits to be encoded, the forwarder waits, the queue fills and the capture loop
 waits, as it does for the thread recorder.
 
-The worker ignores Ctrl-C (the sweep's own handler finishes the session through
-`close`) and, when the capture process ends without closing, finishes the file
-with what it was given: a linear reader recovers all of it.
+The worker ignores Ctrl-C, SIGHUP and SIGTERM (the sweep's own handlers finish the
+session through `close`) and, when the capture process ends without closing,
+finishes the file with what it was given: a linear reader recovers all of it.
 """
 
 from __future__ import annotations
@@ -277,7 +277,10 @@ class _Ring:
 def _serve(sock: socket.socket) -> None:
     """The worker: a SessionWriter fed by batches, until told to close or the
     connection ends (then the file is finished with what came)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Ctrl-C, a hang-up or SIGTERM to the process group reach the sweep too, which
+    # then closes the recording; a worker killed by them would leave the file unfinished
+    for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
     conn = Connection(os.dup(sock.fileno()))
     writer: SessionWriter | None = None
     ring: _Ring | None = None

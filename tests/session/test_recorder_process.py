@@ -123,3 +123,17 @@ def test_the_file_is_finished_when_the_capture_process_dies(tmp_path: Path) -> N
     msgs = _messages(out)
     assert sum(1 for m in msgs if m[0] == channels.IMAGE) == 10
     assert msgs[-1][3].endswith(b'"message":"last"}')
+
+
+def test_signals_to_the_process_group_leave_the_worker_to_finish(tmp_path: Path) -> None:
+    out = tmp_path / "s.mcap"
+    rec = RecorderProcess(out)
+    rec.metadata("rig.session", {"sim": "true", "seed": "3"})
+    # (the worker sets its handlers before it answers the open, so they are in place)
+    for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGTERM):
+        os.kill(rec._proc.pid, sig)
+    for seq, img in enumerate(_frames(5)):
+        rec.image(seq, seq / 30, img)
+    rec.close()
+    assert rec._proc.returncode == 0 and rec.images == 5
+    assert len(_messages(out)) == 5
