@@ -24,6 +24,12 @@ whole width (slowly, as a dish moves) is only compared with the same rows a
 frame or two earlier. Without references yet, the rows' colour class (violet = UV) still shows a
 frame with both lights in it, only less precisely.
 
+A lamp's reflection (glare: grey added over a local spot, saturating at its core)
+pulls the strips it covers towards neutral, which the row colour would read as
+white; a light switch changes every strip of a row. So a row's colour counts only
+where its strips agree (all but one in eight), and the edge's ramp is read from
+each row's median over the strips, as the leak is.
+
 The row class follows rig.annotate.pairing's chroma test (log((G+8)/(B+8))
 below −0.45 is UV: cheap 395 nm LEDs give every surface a violet cast), applied
 to row means.
@@ -96,13 +102,29 @@ def _whole_rows(means: np.ndarray) -> np.ndarray:
     return means.mean(axis=2) if means.ndim == 3 else means
 
 
-def row_classes(means: np.ndarray) -> np.ndarray:
-    """Per row 0 white, 1 UV, 2 dark."""
-    means = _whole_rows(means)
+def _classes(means: np.ndarray) -> np.ndarray:
+    """Per row (and strip, for strip means) 0 white, 1 UV, 2 dark."""
     b, g = means[0], means[1]
     chroma = np.log((g + 8.0) / (b + 8.0))
     value = means.max(axis=0)
     return np.where(value < DARK_BELOW, 2, np.where(chroma < UV_BELOW, 1, 0))
+
+
+def row_classes(means: np.ndarray) -> np.ndarray:
+    """Per row 0 white, 1 UV, 2 dark, 3 split (strip means only).
+
+    An LED lights every column of a row; a glare spot (a lamp's reflection, added
+    grey that pulls a violet strip towards neutral), a blue print or a glowing label
+    covers only some. So a row is white or UV only when its lit strips agree, all but
+    one in eight; where they disagree something local covers part of the row and
+    the row says nothing about the light (split). A row whose strips are all dark
+    is dark. A (3, rows) profile is classed as one strip."""
+    if means.ndim == 2 or means.shape[2] == 1:
+        return _classes(_whole_rows(means))
+    cls = _classes(means)
+    white, uv = (cls == 0).sum(axis=1), (cls == 1).sum(axis=1)
+    allow = (white + uv) // 8
+    return np.where(white + uv == 0, 2, np.where(uv <= allow, 0, np.where(white <= allow, 1, 3)))
 
 
 @dataclass(frozen=True)
@@ -180,6 +202,21 @@ def _band_from(flags: np.ndarray, top: bool) -> int:
     return int(off[0]) if off.size else int(f.size)
 
 
+def _most(cls: np.ndarray) -> int:
+    """The commonest class of some rows, split rows left out."""
+    return int(np.bincount(cls[cls != 3], minlength=3).argmax())
+
+
+def _other_band(cls: np.ndarray, major: int, min_rows: int, top: bool) -> int:
+    """Rows from the top (or bottom) edge up to the last one of another class than
+    `major` in the run of rows not of it, when that run holds at least `min_rows`
+    rows of another class (split rows in it are no evidence either way); else 0."""
+    c = cls if top else cls[::-1]
+    run = c[: _band_from(c != major, top=True)]
+    other = np.flatnonzero(run != 3)
+    return int(other[-1]) + 1 if other.size >= min_rows else 0
+
+
 class RowCheck:
     """Checks frames against the last clean white and UV row profiles."""
 
@@ -231,16 +268,19 @@ class RowCheck:
     def check(self, means: np.ndarray) -> RowVerdict:
         n = means.shape[1]
         cls = row_classes(means)
-        counts = np.bincount(cls, minlength=3)
+        counts = np.bincount(cls, minlength=4)[:3]
+        if not counts.any():  # every row split: the whole rows' colour is all there is
+            cls = _classes(_whole_rows(means))
+            counts = np.bincount(cls, minlength=3)
         major = int(np.argmax(counts))
         min_rows = max(2, int(math.ceil(0.01 * n)))
-        top = _band_from(cls != major, top=True)
-        bottom = _band_from(cls != major, top=False)
-        if top >= min_rows or bottom >= min_rows:
+        top = _other_band(cls, major, min_rows, top=True)
+        bottom = _other_band(cls, major, min_rows, top=False)
+        if top or bottom:
             if top >= bottom:
-                before, after = _CLASS[int(np.bincount(cls[:top]).argmax())], _CLASS[major]
+                before, after = _CLASS[_most(cls[:top])], _CLASS[major]
             else:
-                before, after = _CLASS[major], _CLASS[int(np.bincount(cls[n - bottom :]).argmax())]
+                before, after = _CLASS[major], _CLASS[_most(cls[n - bottom :])]
             edge = self._edge(means, before, after, float(top if top >= bottom else n - bottom))
             return RowVerdict(
                 "mixed",
@@ -281,7 +321,7 @@ class RowCheck:
     def _edge(self, means: np.ndarray, before: Light, after: Light, coarse: float | None) -> Edge:
         lit = (Light.WHITE, Light.UV)
         if before in lit and after in lit and before != after and self._has_refs(means.shape):
-            w, valid = self._weights(means, before, after)
+            w, valid = self._leak(means, before, after)
             fit = _fit_half_row(w, valid)
             if fit is not None:
                 return Edge(before, after, fit[0], True, fit[1], fit[2])
