@@ -4,7 +4,7 @@ IoU p1/median, each against the targets of issue 8.
 
     .venv/bin/python benchmarks/bench_labels.py            # the whole grid, ~10 minutes
     .venv/bin/python benchmarks/bench_labels.py --quick    # fewer frames per row
-    .venv/bin/python benchmarks/bench_labels.py --only dark-red
+    .venv/bin/python benchmarks/bench_labels.py --only dark-red --only "sim rice"
     .venv/bin/python benchmarks/bench_labels.py --crops    # properties 1 and 3 on crops
     .venv/bin/python benchmarks/bench_labels.py --boxes --compare --sim-frames 500
                                    # tight boxes: every catalog dish x green/black/rack
@@ -256,7 +256,7 @@ def sim_session(work: Path, dish: str, bg: str, sim: dict[str, Any], frames: int
 BOX_BACKGROUNDS = ("green", "black", "rack")
 
 
-def box_rows(work: Path, frames: int, only: str, compare: bool) -> None:
+def box_rows(work: Path, frames: int, only: list[str], compare: bool) -> None:
     """Tight-box figures per catalog dish x background on the simulated rig, tilt on
     (examples/sim.toml tilts the platform), against /sim/truth: n, IoU p1, median, how
     many below 0.9 and 0.8, and the box stage's own time per pair (tight_box alone).
@@ -290,7 +290,7 @@ def box_rows(work: Path, frames: int, only: str, compare: bool) -> None:
         for dish in dishes:
             for bg in BOX_BACKGROUNDS:
                 name = f"sim {dish}/{bg}/tilt"
-                if only and only not in name:
+                if only and not any(o in name for o in only):
                     continue
                 path = sim_session(work, dish, bg, {"noise_sigma": 2.0}, frames)
                 meta, fr = read(path)
@@ -319,15 +319,25 @@ def box_rows(work: Path, frames: int, only: str, compare: bool) -> None:
         tasks.tight_box = inner  # type: ignore[assignment]
 
 
+def _mark(ok: bool) -> str:
+    return " " if ok else "x"
+
+
 def row(name: str, r: dict[str, Any]) -> str:
+    """One row of the grid; after each figure with a target, x when it misses it."""
     miss = misses(r)
     label = ""
     if r.get("label_median") is not None:
-        label = f"  label med {r['label_median']:.3f} p99 {r['label_p99']:.2f}"
+        label = (
+            f"  label med {r['label_median']:.3f}{_mark('label median' not in miss)}"
+            f" p99 {r['label_p99']:.2f}{_mark('label p99' not in miss)}"
+        )
     return (
-        f"{name:38s} {r['visible']:>4d} {r['recall']:>6.3f} {r['median']:>6.3f} {r['p99']:>6.2f} "
-        f"{r['max']:>7.2f} {r['hidden_labels']:>3d}/{r['hidden']:<3d} {r['iou_p1']:>6.3f} "
-        f"{r['iou_median']:>6.3f} {r['uv_lost']:>4d}  "
+        f"{name:38s} {r['visible']:>4d} {r['recall']:>6.3f}{_mark('recall' not in miss)}"
+        f"{r['median']:>6.3f}{_mark('median' not in miss)}{r['p99']:>6.2f}"
+        f"{_mark('p99' not in miss)}{r['max']:>7.2f} {r['hidden_labels']:>3d}/{r['hidden']:<3d}"
+        f"{_mark('hidden' not in miss)}{r['iou_p1']:>6.3f}{_mark('iou' not in miss)}"
+        f"{r['iou_median']:>6.3f} {r['uv_lost']:>4d}{_mark('light check' not in miss)} "
         f"{'ok' if not miss else 'MISS ' + ','.join(miss)}{label}"
     )
 
@@ -436,7 +446,12 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=160, help="frames per photo session")
     ap.add_argument("--sim-frames", type=int, default=240, help="frames per sim session")
     ap.add_argument("--quick", action="store_true", help="60 photo / 120 sim frames")
-    ap.add_argument("--only", default="", help="rows whose name contains this")
+    ap.add_argument(
+        "--only",
+        action="append",
+        default=[],
+        help="rows whose name contains this (repeat for several)",
+    )
     ap.add_argument("--no-sim", action="store_true")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument(
@@ -460,15 +475,16 @@ def main() -> None:
         return
     print(
         f"{'row':38s} {'vis':>4s} {'recall':>6s} {'med':>6s} {'p99':>6s} {'max':>7s} "
-        f"{'hid':>7s} {'IoUp1':>6s} {'IoUmd':>6s} {'lost':>4s}  targets: recall>=0.99 med<=0.3 "
-        "p99<=1.5 hidden 0 IoU p1>=0.9 (lost: clean UV frames recorded as another light)"
+        f"{'hid':>8s} {'IoUp1':>6s} {'IoUmd':>6s} {'lost':>5s}  targets: recall>=0.99 med<=0.3 "
+        "p99<=1.5 hidden 0 IoU p1>=0.9 lost 0; x: misses its target (lost: clean UV "
+        "frames recorded as another light)"
     )
     results: dict[str, Any] = {}
     n_rows = n_ok = 0
     for dish, bg in PHOTO_GRID:
         for nname, nui in NUISANCES.items():
             name = f"photo {dish}/{bg}/{nname}"
-            if a.only and a.only not in name:
+            if a.only and not any(o in name for o in a.only):
                 continue
             scene = Scene(dish=dish, background=bg, hidden_fraction=0.2, seed=5, **nui)
             p = write_session(work / f"{dish}_{bg}_{len(results)}.mcap", scene, a.frames)
@@ -481,7 +497,7 @@ def main() -> None:
     if not a.no_sim:
         for dish, bg, sim in SIM_GRID:
             name = f"sim {dish}/{bg}/{','.join(f'{k}={v}' for k, v in sim.items()) or 'clean'}"
-            if a.only and a.only not in name:
+            if a.only and not any(o in name for o in a.only):
                 continue
             sess = sim_session(work, dish, bg, sim, a.sim_frames)
             r = evaluate(sess)
