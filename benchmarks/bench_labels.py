@@ -2,7 +2,7 @@
 simulated rig: recall, grasp error median/p99/max, labels on hidden ink, tight-box
 IoU p1/median, each against the targets of issue 8.
 
-    .venv/bin/python benchmarks/bench_labels.py            # the whole grid, ~10 minutes
+    .venv/bin/python benchmarks/bench_labels.py            # the whole grid (60 rows)
     .venv/bin/python benchmarks/bench_labels.py --quick    # fewer frames per row
     .venv/bin/python benchmarks/bench_labels.py --only dark-red --only "sim rice"
     .venv/bin/python benchmarks/bench_labels.py --crops    # properties 1 and 3 on crops
@@ -13,11 +13,14 @@ Photo rows: sessions from tests/photorig (scikit-image's bundled photographs,
 written with the mcap library from docs/session-format.md), read back here with
 the mcap library. Sim rows: `rig sweep --sim`. Every UV frame is paired with the
 white frame before it and goes through rig.annotate.tasks.process_pair, the
-detection stage of `rig annotate`: the UV frame's grasp point against the UV
-frame's truth. Frames whose truth says `mixed` are left out (the pairing stage
-drops them). Sim rows are also annotated whole by `rig annotate`'s pipeline, and
-`label med/p99` is its label (carried to the white frame's time by motion
-compensation) against the white frame's truth: what a dataset gets.
+detection stage of `rig annotate`, with the white frame's /track/dish fix where the
+session has one (sim sessions; photo sessions have none), as the pipeline passes it:
+the UV frame's grasp point against the UV frame's truth. Frames whose truth says
+`mixed` are left out (the pairing stage drops them). Sim rows are also annotated
+whole by `rig annotate`'s pipeline, and `label med/p99` is its label (carried to the
+white frame's time by motion compensation) against the white frame's truth: what a
+dataset gets. The whole grid is 60 rows, about an hour on a loaded machine: --only
+picks rows.
 """
 
 from __future__ import annotations
@@ -50,6 +53,7 @@ from rig.annotate.markers import (  # noqa: E402
     MarkerLimits,
     detect_markers,
 )
+from rig.annotate.source import _track_fix  # noqa: E402  (the pipeline's own reading)
 from tests.photorig import Scene, write_session  # noqa: E402
 from tests.photorig.crops import SURFACES, Crop, render, render_float  # noqa: E402
 from tests.simrig import sim_config  # noqa: E402
@@ -65,7 +69,7 @@ def read(path: Path) -> tuple[dict[str, dict[str, str]], dict[int, dict[str, Any
         for m in r.iter_metadata():
             meta[m.name] = dict(m.metadata)
         for _, ch, msg in r.iter_messages(
-            topics=["/camera/image", "/camera/frame", "/sim/truth", "/guide/state"]
+            topics=["/camera/image", "/camera/frame", "/sim/truth", "/guide/state", "/track/dish"]
         ):
             d = json.loads(msg.data)
             seq = d.get("seq")
@@ -74,7 +78,9 @@ def read(path: Path) -> tuple[dict[str, dict[str, str]], dict[int, dict[str, Any
                 frames[-1].setdefault("first", d.get("camera_height_mm"))
                 continue
             f = frames.setdefault(int(seq), {})
-            if ch.topic == "/camera/image":
+            if ch.topic == "/track/dish":  # the sweep's own fix of the dish in a white frame
+                f["track"] = _track_fix(d)
+            elif ch.topic == "/camera/image":
                 f["jpeg"] = base64.b64decode(d["data"])
             elif ch.topic == "/camera/frame":
                 f["meta"] = d
@@ -130,6 +136,7 @@ def jobs(
             tight=True,
             dish_radius_px=d_mm / 2 * fx / h,
             ring_scale=ring,
+            track=w.get("track"),  # as `rig annotate` passes it: where no seed finds the dish
         )
         out.append((seq - 1, seq, job))
     return out
