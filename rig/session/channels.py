@@ -214,7 +214,20 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
                 "sd_heading_deg": _num,
                 "fixes": _int,
                 "rejected": _int,
+                "reanchored": _int,
             },
+            # sessions written before `reanchored` was recorded lack it
+            required=[
+                "t",
+                "x_mm",
+                "y_mm",
+                "heading_deg",
+                "sd_x_mm",
+                "sd_y_mm",
+                "sd_heading_deg",
+                "fixes",
+                "rejected",
+            ],
         ),
     ),
 }

@@ -69,6 +69,7 @@ class Tracking:
                 "sd_heading_deg": est.sd_heading_deg,
                 "fixes": est.fixes,
                 "rejected": est.rejected,
+                "reanchored": est.reanchored,
             },
         )
         if light == "white":

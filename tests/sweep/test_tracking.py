@@ -111,6 +111,33 @@ def test_channels_match_their_schemas(tmp_path):
     assert all(t["found"] for t in tracks)
 
 
+def test_a_robot_left_elsewhere_is_re_anchored_and_the_session_says_so(tmp_path):
+    """The simulated robot is put 80 mm and 10° away from where the sweep's odometry
+    starts (from outside the sweep, as a hand would): the filter re-anchors on the
+    camera and `/robot/fused` records that it did, from 0, never decreasing."""
+    cfg = load_config(sim_config(tmp_path / "moved", sections={"sweep": {"planner": "coverage"}}))
+    d = cfg.catalog.get("soup-bowl")
+    robot = choose_robot(d, cfg.robots)
+    rig = open_sim_rig(cfg, d, robot, use_tilt=True)
+    w = rig.sim
+    assert w is not None
+    w.pose = dataclasses.replace(
+        w.pose,
+        x_mm=w.pose.x_mm - np.sign(w.pose.x_mm) * 80,  # toward the middle
+        heading_rad=w.pose.heading_rad + np.radians(10),
+    )
+    out = tmp_path / "moved.mcap"
+    try:
+        run_sweep(rig, cfg, d, robot, out, seconds=2.0, sim=True)
+    finally:
+        rig.close()
+    counts = [x.data["reanchored"] for x in SessionReader(out).records([ch.FUSED])]
+    assert counts[0] == 0 and counts[-1] >= 1
+    assert counts == sorted(counts)
+    _, fused, _, _ = _errors(out)
+    assert fused[-1] < 5.0  # and it is where the truth is
+
+
 def _digest(path) -> str:
     h = hashlib.sha256()
     for rec in SessionReader(path).records():
