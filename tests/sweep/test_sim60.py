@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
+import threading
 
 from rig.config import load_config
 from rig.emulate import EmulatedRig, rewrite_urls
@@ -12,6 +14,7 @@ from rig.robots.select import choose_robot
 from rig.session import SessionReader
 from rig.session import channels as ch
 from rig.sweep import run_sweep, timing_warnings
+from rig.sweep.steps import Progress
 from tests.simrig import ROOT
 
 
@@ -48,8 +51,20 @@ def test_sim60_in_simulation(tmp_path):
 
 
 def test_sim60_against_the_emulators(tmp_path):
+    """At 60 fps through the real drivers against the emulators: the frames come on
+    the camera's 60 fps clock, each frame is labelled with the light the emulated
+    LEDs really lit it with (the twin world's truth, frame by frame), both lights
+    alternate, and the sweep's pairs are the pairs those lights made.
+
+    A loaded machine costs frames (the emulated sensor misses frame times: gaps in
+    seq; the sweep pauses while the camera's state is older than its limit) and
+    lands some switches inside exposures (truly mixed frames); so the sweep runs
+    until it has recorded 120 frames, not for 2 s, and the labels and pairs are
+    checked against the truth of the same frames rather than against counts that
+    only an idle machine reaches (2 s of it under load gave 27 frames, 4 pairs)."""
     cfg = _sim60(tmp_path)
-    with EmulatedRig(cfg, tmp_path, replay_frames=60) as em:
+    truth_file = tmp_path / "truth.jsonl"
+    with EmulatedRig(cfg, tmp_path, truth=truth_file) as em:
         path = tmp_path / "emulated60.toml"
         path.write_text(rewrite_urls(cfg.raw_toml, em.urls, catalog=cfg.catalog.path))
         ecfg = load_config(path)
@@ -57,13 +72,37 @@ def test_sim60_against_the_emulators(tmp_path):
         robot = choose_robot(d, ecfg.robots)
         rig = open_real_rig(ecfg, robot, use_tilt=False)
         out = tmp_path / "e.mcap"
+        enough = threading.Event()  # 120 frames recorded (outages record none)
+
+        def recorded(p: Progress) -> None:
+            if p.frames >= 120:
+                enough.set()
+
         try:
-            res = run_sweep(rig, ecfg, d, robot, out, seconds=2.0)
+            res = run_sweep(rig, ecfg, d, robot, out, seconds=120.0, stop=enough, progress=recorded)
         finally:
             problems = rig.close()
-    assert problems == [] and res.stopped_by == "limit"
-    labels = _labels(out)
-    assert len(labels) >= 60  # a 60 fps camera for 2 s, on a shared machine
-    # the emulated LEDs follow the real driver's switching: both lights, few mixed
-    assert labels.count("white") >= len(labels) // 4 and labels.count("uv") >= len(labels) // 4
-    assert res.progress.pairs >= len(labels) // 5
+    assert problems == [] and res.stopped_by == "interrupt"  # by `enough`, not the cap
+    frames = [m.data for m in SessionReader(out).records([ch.FRAME])]
+    assert len(frames) == 120
+    # the camera's own clock runs at 60 fps: every stamp on its grid, in order
+    ticks = [(f["t"] - frames[0]["t"]) * 60 for f in frames]
+    assert all(abs(k - round(k)) < 0.01 for k in ticks)
+    steps = [round(k) for k in ticks]
+    assert steps == sorted(set(steps))
+    truth = {}
+    for line in truth_file.read_text().splitlines():
+        row = json.loads(line)
+        truth[row["t"]] = row["light"]
+    lit = [truth[f["t"]] for f in frames]
+    labels = [f["light"] for f in frames]
+    # the emulated LEDs follow the real driver's switching, and the sweep knows how
+    assert sum(a == b for a, b in zip(labels, lit, strict=True)) >= 0.95 * len(frames)
+    pure = [x for x in lit if x in ("white", "uv")]
+    assert pure.count("white") >= len(pure) // 4 and pure.count("uv") >= len(pure) // 4
+    # pairs as the true lights make them (a white frame next to a UV one, never across
+    # a frame the camera dropped)
+    made = Progress()
+    for f, x in zip(frames, lit, strict=True):
+        made.count(x, f["dropped_before"])
+    assert made.pairs > 0 and abs(res.progress.pairs - made.pairs) <= 0.05 * made.pairs + 1
