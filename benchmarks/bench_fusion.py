@@ -9,7 +9,10 @@ pose (the default), and the same sweep steering by odometry alone, both driven b
 open-loop lanes). For each: the
 raw odometry pose's distance to the truth (its drift), the fused pose's distance
 to the truth at the same rig time (max and 99th percentile), the fraction of white
-frames tracked and of fixes the filter used, and the robot's smallest distance to
+frames tracked and of fixes the filter used, the camera fixes' own distance to the
+truth (max, 99th percentile) and how many of their axes came from one side of the
+dish's box or none (rig.track.sides: a rail or the image border near), and the
+robot's smallest distance to
 where its body touches a guard rail (0 = it was against a rail), all from the
 recorded session (`/robot/state`, `/robot/fused`, `/track/dish`, `/sim/truth`).
 
@@ -94,6 +97,13 @@ def one(
     )
     margin = float(np.min([tx - a.x0, a.x1 - tx, ty - a.y0, a.y1 - ty]))
     tracks = [x.data for x in r.records([ch.TRACK])]
+    at = {x.data["seq"]: x.data["dish_xy_mm"] for x in r.records([ch.TRUTH])}
+    fix_err = np.array(
+        [math.dist(t["fix_mm"], at[t["seq"]]) for t in tracks if t["found"] and t["seq"] in at]
+    )
+    # axes the fix took from one side of the box, or none (a rail or the border near)
+    sided = [t["sides"] for t in tracks if t.get("sides")]
+    one_sided = np.mean([not (s[0] and s[2]) for s in sided] + [not (s[1] and s[3]) for s in sided])
     line = (
         f"{'fused' if track else 'odometry':9s} odometry drift max {odo.max():6.1f} mm, "
         f"final {odo[-1]:6.1f} mm"
@@ -103,7 +113,10 @@ def one(
             f" | fused error max {fused.max():5.2f} mm, p99 {np.percentile(fused, 99):5.2f} mm"
             f" | tracked {100 * np.mean([t['found'] for t in tracks]):5.1f}%,"
             f" fixes used {100 * np.mean([t['used'] for t in tracks]):5.1f}%"
+            f" | fix error max {fix_err.max():5.2f} mm, p99 {np.percentile(fix_err, 99):5.2f} mm"
         )
+        if sided:
+            line += f", axes not from both sides {100 * one_sided:4.1f}%"
         if any(moved):
             used = [t for t in tracks if t["used"]]
             if used:

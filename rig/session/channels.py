@@ -196,8 +196,23 @@ SCHEMAS: dict[str, tuple[str, dict[str, Any]]] = {
                 "confidence": _num,
                 "edges": _int,
                 "fix_mm": _opt_nums,
+                "sides": {"type": ["array", "null"], "items": _bool},
                 "used": _bool,
             },
+            # sessions written before `sides` was recorded lack it
+            required=[
+                "t",
+                "seq",
+                "frame_t",
+                "found",
+                "centre_px",
+                "radius_px",
+                "box_px",
+                "confidence",
+                "edges",
+                "fix_mm",
+                "used",
+            ],
         ),
     ),
     FUSED: (

@@ -21,7 +21,17 @@ from rig.track.dish import DishTracker
 from rig.track.fusion import FusedPose, PoseFilter
 from rig.track.process import ProcessRunner
 from rig.track.runner import InlineRunner, Runner, ThreadRunner, TrackJob, TrackResult
+from rig.track.sides import REACH_WORK_PX, Box, Rails, extent_ratio, locate, trusted_sides
 from rig.track.silhouette import Camera, Silhouette
+
+# × the fix's 1σ on an axis with one trusted side: a side's own error, not the mean of
+# two, plus the predicted extent's
+ONE_SIDE_SD = 2.0
+# ... and with none (a dinner plate's image spans from one rail to the other): the box
+# centre, between two sides each within reach of a rail. Measured off by up to 2.3 px
+# (rice bowl, one side near a rail), mostly far less; left out instead, that axis ran
+# on odometry for seconds (the dinner plate: 7.5 mm off after 2.5 s)
+NO_SIDE_SD = 4.0
 
 
 class Tracking:
@@ -42,7 +52,13 @@ class Tracking:
         self.height_at_zero_mm = cfg.guide.height_at_zero_mm
         self.silhouette = Silhouette(dish, dish_base_z_mm(dish, robot.kind, tilt_platform))
         self.filter = PoseFilter(start, axle_mm)
+        a = cfg.arena
+        self.rails = Rails(a.width_mm, a.depth_mm, a.guard_mm)
+        self.image_size = (cfg.camera.width, cfg.camera.height)
+        self.extent_scale = 1.0  # the tracker's box extents over the model's (rig.track.sides)
+        self._predicted: dict[int, Box] = {}  # by frame seq: the box the pose predicted
         tracker = DishTracker()
+        self.work_radius = tracker.cfg.work_radius
         self.runner = _runner(tracker, deterministic)
         self.sink = sink
         self.last = self.filter.estimate()
@@ -83,15 +99,15 @@ class Tracking:
         cam_h = self.height_at_zero_mm + snap.guide.z_mm
         tilt, direction = _tilt_of(snap)
         world_dir = (direction + pose.heading_deg) % 360  # the platform turns with the robot
-        predicted = self.silhouette.box_centre_px(
-            pose.x_mm, pose.y_mm, cam_h, self.cam, tilt, world_dir
-        )
+        box = self.silhouette.box_px(pose.x_mm, pose.y_mm, cam_h, self.cam, tilt, world_dir)
+        self._predicted = {s: b for s, b in self._predicted.items() if s > frame.seq - 8}
+        self._predicted[frame.seq] = box
         return TrackJob(
             frame.seq,
             frame.t + (frame.exposure_s + frame.readout_s) / 2,
             frame.image,
             self.silhouette.rim_radius_px(cam_h, self.cam),
-            predicted,
+            ((box[0] + box[2]) / 2, (box[1] + box[3]) / 2),
             cam_h,
             tilt,
             direction,
@@ -101,18 +117,11 @@ class Tracking:
     def _fix(self, t: float, r: TrackResult) -> None:
         fix = r.fix
         fix_mm: list[float] | None = None
+        sides: list[bool] | None = None
         used = False
         if fix.found:
             heading = math.degrees(self.filter.pose.heading_rad)
-            x, y = self.silhouette.locate(
-                fix.centre_px,
-                r.camera_height_mm,
-                self.cam,
-                r.tilt_deg,
-                (r.tilt_direction_deg + heading) % 360,
-            )
-            fix_mm = [x, y]
-            used = self.filter.update(r.t_mid, x, y, fix.confidence)
+            used, fix_mm, sides = self._use(r, (r.tilt_direction_deg + heading) % 360)
         self.sink.message(
             ch.TRACK,
             t,
@@ -127,9 +136,40 @@ class Tracking:
                 "confidence": fix.confidence,
                 "edges": fix.edges,
                 "fix_mm": fix_mm,
+                "sides": sides,
                 "used": used,
             },
         )
+
+    def _use(self, r: TrackResult, direction: float) -> tuple[bool, list[float], list[bool]]:
+        """The fix from the sides of the box that can be trusted (rig.track.sides),
+        given to the filter: whether it used it, the fix, the sides."""
+        fix, cam_h, sil, cam = r.fix, r.camera_height_mm, self.silhouette, self.cam
+        x, y = sil.locate(fix.centre_px, cam_h, cam, r.tilt_deg, direction)
+        boxes = [fix.box_px]
+        if r.seq in self._predicted:
+            boxes.append(self._predicted[r.seq])
+        work_px = max(1, round(sil.rim_radius_px(cam_h, cam) / self.work_radius))
+        sides = trusted_sides(
+            boxes, self.rails, cam_h, cam, self.image_size, REACH_WORK_PX * work_px
+        )
+        ratio = extent_ratio(sil, fix.box_px, sides, (x, y), cam_h, cam, r.tilt_deg, direction)
+        if ratio is not None:
+            self.extent_scale += 0.1 * (ratio - self.extent_scale)
+        fx, fy = locate(
+            sil, fix.box_px, sides, cam_h, cam, r.tilt_deg, direction, self.extent_scale, (x, y)
+        )
+        scale = [
+            1.0
+            if sides[a] and sides[a + 2]
+            else ONE_SIDE_SD
+            if sides[a] or sides[a + 2]
+            else NO_SIDE_SD
+            for a in (0, 1)
+        ]
+        fx, fy = (x if fx is None else fx), (y if fy is None else fy)
+        used = self.filter.update(r.t_mid, fx, fy, fix.confidence, (scale[0], scale[1]))
+        return used, [fx, fy], list(sides)
 
 
 def _runner(tracker: DishTracker, deterministic: bool) -> Runner:

@@ -68,6 +68,23 @@ class Silhouette:
         self.rim_z_mm = rim_z_mm
         self.radius_mm = big_r
 
+    def box_px(
+        self,
+        x_mm: float,
+        y_mm: float,
+        camera_height_mm: float,
+        cam: Camera,
+        tilt_deg: float = 0.0,
+        tilt_direction_deg: float = 0.0,
+    ) -> tuple[float, float, float, float]:
+        """x0, y0, x1, y1 of the outline's box in the image."""
+        pts = self.points @ _tilt_matrix(tilt_deg, tilt_direction_deg).T
+        pts = pts + np.array([x_mm, y_mm, self.rim_z_mm])
+        depth = camera_height_mm - pts[:, 2]
+        u = cam.cx + cam.fx * pts[:, 0] / depth
+        v = cam.cy + cam.fy * pts[:, 1] / depth
+        return float(u.min()), float(v.min()), float(u.max()), float(v.max())
+
     def box_centre_px(
         self,
         x_mm: float,
@@ -77,12 +94,8 @@ class Silhouette:
         tilt_deg: float = 0.0,
         tilt_direction_deg: float = 0.0,
     ) -> tuple[float, float]:
-        pts = self.points @ _tilt_matrix(tilt_deg, tilt_direction_deg).T
-        pts = pts + np.array([x_mm, y_mm, self.rim_z_mm])
-        depth = camera_height_mm - pts[:, 2]
-        u = cam.cx + cam.fx * pts[:, 0] / depth
-        v = cam.cy + cam.fy * pts[:, 1] / depth
-        return (float(u.min() + u.max()) / 2, float(v.min() + v.max()) / 2)
+        b = self.box_px(x_mm, y_mm, camera_height_mm, cam, tilt_deg, tilt_direction_deg)
+        return ((b[0] + b[2]) / 2, (b[1] + b[3]) / 2)
 
     def rim_radius_px(self, camera_height_mm: float, cam: Camera) -> float:
         return self.radius_mm * cam.fx / (camera_height_mm - self.rim_z_mm)
