@@ -34,7 +34,22 @@ def _fused(path: Path) -> Any:
     from rig.session import SessionReader, channels
 
     rows = [x.data for x in SessionReader(path).records([channels.FUSED])]
-    return pd.DataFrame(rows, columns=["t", "x_mm", "y_mm", "heading_deg"]).set_index("t")
+    return pd.DataFrame(rows, columns=["t", "x_mm", "y_mm", "heading_deg", "fixes"]).set_index("t")
+
+
+def _first_fixed(fused: Any, frame_t: np.ndarray) -> int:
+    """How many frames at the start the sweep left out of its coverage estimate: those
+    before the camera's first fix (rig.sweep.tracking.counts_coverage). The sweep
+    records one `/robot/fused` per frame, in order; a session where the counts differ
+    (frames without images) falls back to the frames before the first fixed pose's time."""
+    if not len(fused):
+        return 0
+    fixed = np.flatnonzero(fused["fixes"].fillna(0).to_numpy() > 0)
+    if not fixed.size:
+        return len(frame_t)
+    if len(fused) == len(frame_t):
+        return int(fixed[0])
+    return int(np.searchsorted(frame_t, fused.index.to_numpy()[fixed[0]]))
 
 
 def _coverage(meta: Any, tables: Any, fdf: Any, labels: list[str], cam: Any, path: Path) -> Any:
@@ -50,6 +65,7 @@ def _coverage(meta: Any, tables: Any, fdf: Any, labels: list[str], cam: Any, pat
     t = fdf.index.to_numpy()
     fused = _fused(path)
     poses = fused if len(fused) else tables.robot
+    placed = _first_fixed(fused, t)
     xs, ys = _track(poses, "x_mm", t, 0.0), _track(poses, "y_mm", t, 0.0)
     hd = np.radians(_track(poses, "heading_deg", t, 0.0))
     hs = _track(tables.guide, "camera_height_mm", t, spec.height_edges_mm[0])
@@ -62,7 +78,8 @@ def _coverage(meta: Any, tables: Any, fdf: Any, labels: list[str], cam: Any, pat
     ring_mm = float(dish.get("diameter_mm", 0)) / 2 if dish.get("keypoints") == "nine" else 0.0
     est = SweepEstimate(spec, ring_mm)
     for i, lab in enumerate(labels):
-        est.frame(lab, PoseSample(xs[i], ys[i], hd[i], hs[i], tau[i], phi[i]))
+        if i >= placed:
+            est.frame(lab, PoseSample(xs[i], ys[i], hd[i], hs[i], tau[i], phi[i]))
     out = est.count.figures().as_dict()
     out["unique_pairs"] = est.unique
     out["bins_definition"] = spec.describe()

@@ -30,7 +30,7 @@ from rig.sweep.motion import MotionProgram
 from rig.sweep.outage import CameraWatchdog, OutageControl, Reopener
 from rig.sweep.record import SessionLog, Sink
 from rig.sweep.steps import FrameLabeller, Progress, Snapshot, take_snapshot
-from rig.sweep.tracking import Tracking
+from rig.sweep.tracking import Tracking, counts_coverage
 
 if TYPE_CHECKING:
     from rig.sweep.live import LiveView
@@ -85,10 +85,12 @@ class Capture:
             return  # paused: nothing recorded beside a stale state, no motion
         self.log.frame(frame, light, snap)
         pose = snap.pose
+        placed = True  # where the pose says (rig.sweep.tracking.counts_coverage)
         if self.tracking is not None:
-            pose = self.tracking.step(frame, light.label, snap).pose
+            est = self.tracking.step(frame, light.label, snap)
+            pose, placed = est.pose, counts_coverage(est)
         self.progress.count(light.label, light.dropped_before)
-        if self.motion.observe(light.label, pose, snap.guide.z_mm, snap.tilt):
+        if placed and self.motion.observe(light.label, pose, snap.guide.z_mm, snap.tilt):
             self.progress.unique = self.motion.estimate.unique
             self.progress.figures = self.motion.estimate.count.figures()
         self.motion.update(clock.now(), pose, snap.guide.z_mm)

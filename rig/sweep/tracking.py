@@ -172,6 +172,15 @@ class Tracking:
         return used, [fx, fy], list(sides)
 
 
+def counts_coverage(est: FusedPose) -> bool:
+    """Whether a frame at this fused pose counts into the coverage estimate: not
+    before the camera's first fix, while the pose is only where the robot was assumed
+    to be put down (a robot left elsewhere is re-anchored after a few fixes; its
+    frames until then would count where it was not). `rig inspect` leaves out the
+    same frames by `/robot/fused` `fixes` (docs/coverage.md)."""
+    return est.fixes > 0
+
+
 def _runner(tracker: DishTracker, deterministic: bool) -> Runner:
     """Real time: a thread, latest frame wins. Simulation: frame n's fix at frame n + 1
     exactly, so the session is deterministic, tracked in a process of its own (where

@@ -7,10 +7,14 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 
 import jsonschema
 import numpy as np
+import pytest
+from click.testing import CliRunner
 
+from rig.cli import main
 from rig.config import load_config
 from rig.devices import DeviceError
 from rig.rig import open_sim_rig
@@ -20,6 +24,7 @@ from rig.robots.select import choose_robot
 from rig.session import SessionReader
 from rig.session import channels as ch
 from rig.sweep import run_sweep
+from rig.sweep.motion import MotionProgram
 from tests.simrig import sim_config, small_config
 
 
@@ -111,10 +116,15 @@ def test_channels_match_their_schemas(tmp_path):
     assert all(t["found"] for t in tracks)
 
 
-def test_a_robot_left_elsewhere_is_re_anchored_and_the_session_says_so(tmp_path):
+def test_a_robot_left_elsewhere_is_re_anchored_and_counts_coverage_only_where_it_is(
+    tmp_path, monkeypatch
+):
     """The simulated robot is put 80 mm and 10° away from where the sweep's odometry
     starts (from outside the sweep, as a hand would): the filter re-anchors on the
-    camera and `/robot/fused` records that it did, from 0, never decreasing."""
+    camera, `/robot/fused` records that it did (from 0, never decreasing), every frame
+    the coverage estimate counts is counted within millimetres of where the dish
+    truly was (none at the odometry's wrong place before the first fix), and
+    `rig inspect` leaves out the same frames, so it prints the sweep's own figures."""
     cfg = load_config(sim_config(tmp_path / "moved", sections={"sweep": {"planner": "coverage"}}))
     d = cfg.catalog.get("soup-bowl")
     robot = choose_robot(d, cfg.robots)
@@ -126,16 +136,32 @@ def test_a_robot_left_elsewhere_is_re_anchored_and_the_session_says_so(tmp_path)
         x_mm=w.pose.x_mm - np.sign(w.pose.x_mm) * 80,  # toward the middle
         heading_rad=w.pose.heading_rad + np.radians(10),
     )
+    counted: list[tuple[float, float]] = []
+    observe = MotionProgram.observe
+
+    def spy(self, label, pose, z_mm, tilt):
+        truth = w.dish_pose()
+        counted.append(math.hypot(pose.x_mm - truth.x_mm, pose.y_mm - truth.y_mm))
+        return observe(self, label, pose, z_mm, tilt)
+
+    monkeypatch.setattr(MotionProgram, "observe", spy)
     out = tmp_path / "moved.mcap"
     try:
-        run_sweep(rig, cfg, d, robot, out, seconds=2.0, sim=True)
+        res = run_sweep(rig, cfg, d, robot, out, seconds=2.0, sim=True)
     finally:
         rig.close()
-    counts = [x.data["reanchored"] for x in SessionReader(out).records([ch.FUSED])]
-    assert counts[0] == 0 and counts[-1] >= 1
-    assert counts == sorted(counts)
-    _, fused, _, _ = _errors(out)
-    assert fused[-1] < 5.0  # and it is where the truth is
+    fused = [x.data for x in SessionReader(out).records([ch.FUSED])]
+    counts = [f["reanchored"] for f in fused]
+    assert counts[0] == 0 and counts[-1] >= 1 and counts == sorted(counts)
+    # counted where the dish was: the fused pose's error plus a frame's motion
+    assert 0 < len(counted) < len(fused) and max(counted) < 10.0, max(counted)
+    ri = CliRunner().invoke(main, ["inspect", str(out), "--json"])
+    assert ri.exit_code == 0, ri.output
+    cov = json.loads(ri.output)["coverage"]
+    assert res.figures is not None
+    assert cov["dataset_coverage"] == pytest.approx(res.figures.dataset, abs=1e-4)
+    assert cov["path_coverage"] == pytest.approx(res.figures.path, abs=1e-4)
+    assert cov["pairs_counted"] == res.figures.pairs
 
 
 def _digest(path) -> str:
