@@ -159,17 +159,17 @@ class Tracking:
         fx, fy = locate(
             sil, fix.box_px, sides, cam_h, cam, r.tilt_deg, direction, self.extent_scale, (x, y)
         )
-        scale = [
-            1.0
-            if sides[a] and sides[a + 2]
-            else ONE_SIDE_SD
-            if sides[a] or sides[a + 2]
-            else NO_SIDE_SD
-            for a in (0, 1)
-        ]
+        scale = (_sd_scale(sides[0], sides[2]), _sd_scale(sides[1], sides[3]))
         fx, fy = (x if fx is None else fx), (y if fy is None else fy)
-        used = self.filter.update(r.t_mid, fx, fy, fix.confidence, (scale[0], scale[1]))
+        used = self.filter.update(r.t_mid, fx, fy, fix.confidence, scale)
         return used, [fx, fy], list(sides)
+
+
+def _sd_scale(low: bool, high: bool) -> float:
+    """The fix's uncertainty on an axis, × its 1σ, by which of its two sides are trusted."""
+    if low and high:
+        return 1.0
+    return ONE_SIDE_SD if low or high else NO_SIDE_SD
 
 
 def counts_coverage(est: FusedPose) -> bool:
