@@ -103,7 +103,6 @@ def one(
     )
     # axes the fix took from one side of the box, or none (a rail or the border near)
     sided = [t["sides"] for t in tracks if t.get("sides")]
-    one_sided = np.mean([not (s[0] and s[2]) for s in sided] + [not (s[1] and s[3]) for s in sided])
     line = (
         f"{'fused' if track else 'odometry':9s} odometry drift max {odo.max():6.1f} mm, "
         f"final {odo[-1]:6.1f} mm"
@@ -116,7 +115,10 @@ def one(
             f" | fix error max {fix_err.max():5.2f} mm, p99 {np.percentile(fix_err, 99):5.2f} mm"
         )
         if sided:
-            line += f", axes not from both sides {100 * one_sided:4.1f}%"
+            one = np.mean(
+                [not (s[0] and s[2]) for s in sided] + [not (s[1] and s[3]) for s in sided]
+            )
+            line += f", axes not from both sides {100 * one:4.1f}%"
         if any(moved):
             used = [t for t in tracks if t["used"]]
             if used:

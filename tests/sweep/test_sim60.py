@@ -15,11 +15,15 @@ from rig.session import SessionReader
 from rig.session import channels as ch
 from rig.sweep import run_sweep, timing_warnings
 from rig.sweep.steps import Progress
+from rig.twin import camera as twin_camera
 from tests.simrig import ROOT
 
 
-def _sim60(tmp_path):
+def _sim60(tmp_path, patient: bool = False):
     text = (ROOT / "examples" / "sim60.toml").read_text()
+    if patient:  # see test_sim60_against_the_emulators
+        text = text.replace("[sweep]\n", "[sweep]\nreconnect_s = 600\n")
+        text += "\n[health]\nrobot_s = 5\nguide_s = 5\ntilt_s = 5\ncamera_periods = 300\n"
     text = re.sub(r"(?m)^width = \d+", "width = 320", text)
     text = re.sub(r"(?m)^height = \d+", "height = 180", text)
     shutil.copy(ROOT / "examples" / "dishes.toml", tmp_path / "dishes.toml")
@@ -50,7 +54,7 @@ def test_sim60_in_simulation(tmp_path):
     assert res.progress.pairs >= 100
 
 
-def test_sim60_against_the_emulators(tmp_path):
+def test_sim60_against_the_emulators(tmp_path, monkeypatch):
     """At 60 fps through the real drivers against the emulators: the frames come on
     the camera's 60 fps clock, each frame is labelled with the light the emulated
     LEDs really lit it with (the twin world's truth, frame by frame), both lights
@@ -61,8 +65,17 @@ def test_sim60_against_the_emulators(tmp_path):
     lands some switches inside exposures (truly mixed frames); so the sweep runs
     until it has recorded 120 frames, not for 2 s, and the labels and pairs are
     checked against the truth of the same frames rather than against counts that
-    only an idle machine reaches (2 s of it under load gave 27 frames, 4 pairs)."""
-    cfg = _sim60(tmp_path)
+    only an idle machine reaches (2 s of it under load gave 27 frames, 4 pairs).
+    Under a load of 40 the emulated sensor, starved of CPU, sent no frame for over
+    2 s (the twin camera driver's read timeout), the sweep paused on most frames (a
+    frame read later than 3 periods after its exposure is not recorded, `[health]`)
+    and then gave up (an outage past `[sweep] reconnect_s`). A camera that slow
+    would be broken on a rig; an emulator sharing a loaded machine is not, and how
+    the sweep copes with a late or dead camera is what the outage tests prove, not
+    this one: here all of them are patient."""
+    monkeypatch.setattr(twin_camera, "READ_TIMEOUT_S", 60.0)
+    cfg = _sim60(tmp_path, patient=True)
+    assert cfg.sweep.reconnect_s == 600 and cfg.health.camera_periods == 300
     truth_file = tmp_path / "truth.jsonl"
     with EmulatedRig(cfg, tmp_path, truth=truth_file) as em:
         path = tmp_path / "emulated60.toml"
@@ -79,7 +92,7 @@ def test_sim60_against_the_emulators(tmp_path):
                 enough.set()
 
         try:
-            res = run_sweep(rig, ecfg, d, robot, out, seconds=120.0, stop=enough, progress=recorded)
+            res = run_sweep(rig, ecfg, d, robot, out, seconds=600.0, stop=enough, progress=recorded)
         finally:
             problems = rig.close()
     assert problems == [] and res.stopped_by == "interrupt"  # by `enough`, not the cap
