@@ -5,13 +5,14 @@ the outline runs along a guard rail, the rail's own straight edges, a few pixels
 off, can take the outline's place: the bowl's shaded wall against a brushed
 aluminium rail has almost no contrast, while the cloth-to-rail and rail-to-bench
 edges are strong. Measured on the simulated rig (`benchmarks/bench_fusion.py`,
-320 px, soup bowl, rice bowl, sauce dish, 13,500 fixes each): a box side within 3
+320 px, soup bowl, rice bowl, sauce dish, 4,500 fixes each): a box side within 3
 pixels of a rail's image was off by up to 3.8 px (the tracker's outline stopped at
 the rail's inner edge or ran on to its outer one), every side farther away within
 1 px of the truth; the box centre, halfway between two sides, then moved up to
 2.3 px (8 mm at the rice bowl's camera height), toward the arena's middle or
 away from it, for as long as the robot drove along the rail, and the fused pose
-followed it. The image border cuts an outline the same way.
+followed it. The image border would cut an outline likewise (not seen there: the
+dish stayed at least 31 px inside it).
 
 So a side is trusted only where it is more than `reach` from a rail's image (the
 rail's strip at the platform, `[arena]` guard_mm wide at the arena's edge, the
