@@ -25,8 +25,9 @@ from rig.track.sides import REACH_WORK_PX, Box, Rails, extent_ratio, locate, tru
 from rig.track.silhouette import Camera, Silhouette
 
 # × the fix's 1σ on an axis with one trusted side: a side's own error, not the mean of
-# two, plus the predicted extent's
-ONE_SIDE_SD = 2.0
+# two (measured 2-3× the two-sided error, but the 1 mm 1σ is 4-7× that already); 2 made
+# the filter lag a turn along a rail by 2.6 mm (sauce dish, bench_fusion), √2 did not
+ONE_SIDE_SD = 1.41
 # ... and with none (a dinner plate's image spans from one rail to the other): the box
 # centre, between two sides each within reach of a rail. Measured off by up to 2.3 px
 # (rice bowl, one side near a rail), mostly far less; left out instead, that axis ran
