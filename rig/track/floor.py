@@ -78,13 +78,21 @@ class FloorModel:
         (..., 3): the colour distance to the floor model (grey levels) and whether
         the model knows the floor there (1.0 / 0.0), both float32 of px's shape."""
         a, bx, by = self._affine(view, win)
-        m = np.array([[a, 0, bx], [0, a, by]], np.float64)
-        size = (win.width, win.height)
+        # only the part of the window the points lie in (and the 3x3 neighbourhood's
+        # margin): a guided pass's rays cover a ring, not the whole window
+        i0 = max(0, int(math.floor(float(px.min()))) - 2)
+        j0 = max(0, int(math.floor(float(py.min()))) - 2)
+        i1 = min(win.width, int(math.ceil(float(px.max()))) + 3)
+        j1 = min(win.height, int(math.ceil(float(py.max()))) + 3)
+        if i1 - i0 < 2 or j1 - j0 < 2:
+            i0, j0, i1, j1 = 0, 0, win.width, win.height
+        m = np.array([[a, 0, bx + a * i0], [0, a, by + a * j0]], np.float64)
+        size = (i1 - i0, j1 - j0)
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
         model = cv2.warpAffine(self.mean, m, size, flags=flags, borderMode=cv2.BORDER_REPLICATE)
         known = cv2.warpAffine(self.known, m, size, flags=flags, borderValue=0.0)
         k = np.ones((3, 3), np.uint8)
-        mx, my = px.astype(np.float32), py.astype(np.float32)
+        mx, my = (px - i0).astype(np.float32), (py - j0).astype(np.float32)
         hi = cv2.remap(
             cv2.dilate(model, k), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
         )
