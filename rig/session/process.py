@@ -18,7 +18,6 @@ finishes the file with what it was given: a linear reader recovers all of it.
 
 from __future__ import annotations
 
-import contextlib
 import mmap
 import os
 import resource
@@ -288,73 +287,90 @@ def _serve(sock: socket.socket) -> None:
     images = bytes_images = 0
     failed = False
 
+    parent = True  # the capture process still listens
+
+    def send(m: tuple[object, ...]) -> None:
+        # the capture process may be gone mid-batch: the file is still finished
+        nonlocal parent
+        if parent:
+            try:
+                conn.send(m)
+            except OSError:
+                parent = False
+
     def fail() -> None:
         nonlocal failed
         if not failed:
             failed = True
-            conn.send(("error", traceback.format_exc(limit=1).strip().splitlines()[-1]))
+            send(("error", traceback.format_exc(limit=1).strip().splitlines()[-1]))
 
-    while True:
-        try:
-            msg = conn.recv()
-        except (EOFError, OSError):
-            msg = ("close",)
-        kind = msg[0]
-        if kind == "open":
-            _, path, flush_every_s, profile, quality = msg
+    try:
+        while True:
             try:
-                writer = SessionWriter(path, flush_every_s=flush_every_s, profile=profile)
-            except Exception:
-                fail()
-            conn.send(("opened",))
-        elif kind == "meta":
-            if writer is not None and not failed:
+                msg = conn.recv()
+            except (EOFError, OSError):
+                msg = ("close",)
+            kind = msg[0]
+            if kind == "open":
+                _, path, flush_every_s, profile, quality = msg
                 try:
-                    writer.metadata(msg[1], msg[2])
+                    writer = SessionWriter(path, flush_every_s=flush_every_s, profile=profile)
                 except Exception:
                     fail()
-            conn.send(("epoch", writer.epoch_ns if writer is not None else 0))
-        elif kind == "ring":
-            _, fds, _, _ = socket.recv_fds(sock, 1, 1)
-            ring = _Ring(tuple(msg[1]), msg[2], fds[0])
-        elif kind == "batch":
-            for item in msg[1]:
-                image: np.ndarray | None = None
-                if item[0] == "img":
-                    assert ring is not None
-                    image = ring.arrays[item[3]]
-                elif item[0] == "raw":
-                    image = item[3]
-                try:
-                    if failed or writer is None:
-                        continue  # drain so the capture loop never waits forever
-                    if image is None:
-                        writer.write(item[1], item[2], item[3])
-                        continue
-                    data = encode_jpeg(image, item[1], quality)
+                send(("opened",))
+            elif kind == "meta":
+                if writer is not None and not failed:
+                    try:
+                        writer.metadata(msg[1], msg[2])
+                    except Exception:
+                        fail()
+                send(("epoch", writer.epoch_ns if writer is not None else 0))
+            elif kind == "ring":
+                _, fds, _, _ = socket.recv_fds(sock, 1, 1)
+                ring = _Ring(tuple(msg[1]), msg[2], fds[0])
+            elif kind == "batch":
+                for item in msg[1]:
+                    image: np.ndarray | None = None
                     if item[0] == "img":
-                        conn.send(("free", item[3]))
-                        image = None
-                    writer.write_image(item[2], item[1], data)
-                    images += 1
-                    bytes_images += len(data)
-                except Exception:
-                    fail()
-                finally:
-                    if image is not None and item[0] == "img":
-                        conn.send(("free", item[3]))
-        else:  # close, or the capture process went away
-            if writer is not None:
-                try:
-                    writer.close()
-                except Exception:
-                    fail()
-            ru = resource.getrusage(resource.RUSAGE_SELF)
-            with contextlib.suppress(OSError):  # the capture process went away
-                conn.send(("closed", images, bytes_images, ru.ru_utime + ru.ru_stime))
-            if ring is not None:
-                ring.close()
-            return
+                        assert ring is not None
+                        image = ring.arrays[item[3]]
+                    elif item[0] == "raw":
+                        image = item[3]
+                    try:
+                        if failed or writer is None:
+                            continue  # drain so the capture loop never waits forever
+                        if image is None:
+                            writer.write(item[1], item[2], item[3])
+                            continue
+                        data = encode_jpeg(image, item[1], quality)
+                        if item[0] == "img":
+                            send(("free", item[3]))
+                            image = None
+                        writer.write_image(item[2], item[1], data)
+                        images += 1
+                        bytes_images += len(data)
+                    except Exception:
+                        fail()
+                    finally:
+                        if image is not None and item[0] == "img":
+                            send(("free", item[3]))
+                        image = None  # the ring's map cannot close while a view of it lives
+            else:  # close, or the capture process went away
+                if writer is not None:
+                    w: SessionWriter = writer
+                    writer = None  # closed once, whatever close() does
+                    try:
+                        w.close()
+                    except Exception:
+                        fail()
+                ru = resource.getrusage(resource.RUSAGE_SELF)
+                send(("closed", images, bytes_images, ru.ru_utime + ru.ru_stime))
+                if ring is not None:
+                    ring.close()
+                return
+    finally:
+        if writer is not None:  # the loop broke on something unforeseen: finish the file
+            writer.close()
 
 
 def serve_fd(fd: int) -> None:

@@ -156,27 +156,38 @@ def run_sweep(
         profile="rig",
         in_process=sim,
     )
-    seed = cfg.sim.seed if sim else None
-    for name, values in session_metadata(cfg, dish, robot, sim, seed, rig.tilt is not None).items():
-        recorder.metadata(name, values)
-    motion = MotionProgram(cfg, dish, robot, rig, rig.robot.axle_mm)
-    # a live view gets what the recorder gets, offered without blocking (rig.sweep.live)
-    sink: Sink = recorder if live is None else live.tee(recorder, recorder.epoch_ns, motion.grid)
-    log = SessionLog(
-        sink,
-        rig.clock,
-        robot.name,
-        robot.kind,
-        cfg.guide.height_at_zero_mm,
-        truth=getattr(rig.camera, "truth_message", None),
-    )
-    lights = choose_light_control(cfg, rig, log, realtime=not sim)
-    capture = Capture(
-        rig, lights, motion, log, Progress(), FrameLabeller(lights.switches, RowCheck())
-    )
-    tracking = _tracking(cfg, dish, robot, rig, motion, sink, sim) if track else None
-    capture.tracking = tracking
-    outage, watchdog = _health(cfg, robot, rig, capture, sim)
+    tracking: Tracking | None = None
+    try:  # a set-up that fails must not leave the recorder (a process) running
+        seed = cfg.sim.seed if sim else None
+        for name, values in session_metadata(
+            cfg, dish, robot, sim, seed, rig.tilt is not None
+        ).items():
+            recorder.metadata(name, values)
+        motion = MotionProgram(cfg, dish, robot, rig, rig.robot.axle_mm)
+        # a live view gets what the recorder gets, offered without blocking (rig.sweep.live)
+        sink: Sink = (
+            recorder if live is None else live.tee(recorder, recorder.epoch_ns, motion.grid)
+        )
+        log = SessionLog(
+            sink,
+            rig.clock,
+            robot.name,
+            robot.kind,
+            cfg.guide.height_at_zero_mm,
+            truth=getattr(rig.camera, "truth_message", None),
+        )
+        lights = choose_light_control(cfg, rig, log, realtime=not sim)
+        capture = Capture(
+            rig, lights, motion, log, Progress(), FrameLabeller(lights.switches, RowCheck())
+        )
+        tracking = _tracking(cfg, dish, robot, rig, motion, sink, sim) if track else None
+        capture.tracking = tracking
+        outage, watchdog = _health(cfg, robot, rig, capture, sim)
+    except BaseException:
+        if tracking is not None:
+            tracking.close()
+        recorder.close()
+        raise
     stopped_by = "limit"
     error: BaseException | None = None
     try:

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from ann_sim import rewrite
+from ann_sim import record, rewrite, write_config
 from click.testing import CliRunner
 
 from rig.cli import main
@@ -114,16 +114,14 @@ def test_session_without_uv_frames_fails_clearly(grasp_session, tmp_path):
     assert "no UV frames" in r.output
 
 
-def test_no_markers_anywhere_fails_clearly(grasp_session, tmp_path):
-    cat = tmp_path / "cat.toml"
-    cat.write_text(
-        '[[dish]]\nname = "sauce-dish"\nclass_id = 0\ndiameter_mm = 90\nheight_mm = 28\n'
-        "weight_g = 70\n"
-        "ink_rgb = [255, 40, 40]\nbox_mm = 96\n"  # red ink: the session's ink is green
-    )
+def test_no_markers_anywhere_fails_clearly(tmp_path):
+    # every frame's ink hidden (a cap on it throughout): the catalog's ink is right, and
+    # there is nothing to find. A wrong catalog ink is no stand-in: the true ink's JPEG
+    # chroma ringing can read as a faint blob of another hue (see docs/detection.md)
+    cfg = write_config(tmp_path, sim={"noise_sigma": 2.0, "seed": 2, "hide_ink_fraction": 1.0})
+    s = record(cfg, "sauce-dish", 60, tmp_path / "hidden.mcap")
     r = invoke(
-        "annotate", str(grasp_session), "--out", str(tmp_path / "ds"), "--workers", "0", "--quiet",
-        "--catalog", str(cat), "--dish", "sauce-dish",
+        "annotate", str(s), "--out", str(tmp_path / "ds"), "--workers", "0", "--quiet",
     )  # fmt: skip
     assert r.exit_code == 1
     assert "no markers found" in r.output and "--calibrate" in r.output

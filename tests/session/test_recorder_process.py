@@ -5,6 +5,7 @@ ended as one clear error instead of hanging the capture loop."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -114,15 +115,47 @@ def test_the_file_is_finished_when_the_capture_process_dies(tmp_path: Path) -> N
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     res = subprocess.run([sys.executable, "-c", _DIES, str(out)], env=env, timeout=60)
     assert res.returncode == 3
+    summary = None
     for _ in range(100):  # the worker finishes the file after its parent went away
-        with out.open("rb") as f:
+        with out.open("rb") as f, contextlib.suppress(Exception):  # still being written
             summary = make_reader(f).get_summary()
         if summary is not None:
             break
         time.sleep(0.1)
+    assert summary is not None, "the worker left the file without its footer"
     msgs = _messages(out)
     assert sum(1 for m in msgs if m[0] == channels.IMAGE) == 10
     assert msgs[-1][3].endswith(b'"message":"last"}')
+
+
+_DIES_MID_BATCH = """
+import os, sys, time
+import numpy as np
+from rig.session.process import RecorderProcess
+rec = RecorderProcess(sys.argv[1], slots=2)
+rec.metadata("rig.session", {})
+noise = np.random.default_rng(0).integers(0, 255, (720, 1280, 3), np.uint8)
+for seq in range(40):
+    rec.image(seq, seq / 30, noise)  # slow to encode: the worker stays busy
+time.sleep(0.3)  # some frames forwarded, the worker mid-batch
+os._exit(3)
+"""
+
+
+def test_the_file_is_finished_when_the_capture_process_dies_mid_batch(tmp_path: Path) -> None:
+    out = tmp_path / "s.mcap"
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    res = subprocess.run([sys.executable, "-c", _DIES_MID_BATCH, str(out)], env=env, timeout=60)
+    assert res.returncode == 3
+    summary = None
+    for _ in range(300):  # the worker's replies now go nowhere; it must still finish
+        with out.open("rb") as f, contextlib.suppress(Exception):  # still being written
+            summary = make_reader(f).get_summary()
+        if summary is not None:
+            break
+        time.sleep(0.1)
+    assert summary is not None, "the worker left the file without its footer"
+    assert 1 <= sum(1 for m in _messages(out) if m[0] == channels.IMAGE) <= 40
 
 
 def test_signals_to_the_process_group_leave_the_worker_to_finish(tmp_path: Path) -> None:
