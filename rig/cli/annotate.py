@@ -5,6 +5,7 @@ The dataset is built beside --out and swapped in only when the run succeeds
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 import time
@@ -343,7 +344,20 @@ def _annotate_staged(
     """Run the pipeline into a folder beside --out and swap it in only on success, so a
     failing run (bad session, full disk, Ctrl-C, nothing kept) leaves the previous
     dataset as it was. Returns the summary, the problem that makes the run fail, and
-    the lines about the overlays."""
+    the lines about the overlays. The image indexes the pass gathers for the overlays
+    are closed however the run ends (their truth spools are open temporary files)."""
+    with contextlib.ExitStack() as closing:
+        return _annotate_into(sessions, opts, progress, closing)
+
+
+def _close_indexes(indexes: dict[str, Any]) -> None:
+    for index in indexes.values():
+        index.close()
+
+
+def _annotate_into(
+    sessions: list[Path], opts: Any, progress: Any, closing: contextlib.ExitStack
+) -> tuple[dict[str, Any], str, list[str]]:
     import dataclasses
 
     from rig.annotate.export_yolo import MANAGED, MARKER
@@ -360,7 +374,8 @@ def _annotate_staged(
             annotator = Annotator(
                 dataclasses.replace(opts, out=stage.path), progress, index_images=True
             )
-            images = annotator.images
+            images = annotator.images  # filled as the pass reads each session
+            closing.callback(_close_indexes, images)
             summary = annotator.run(sessions)
             summary["dataset"] = str(out)
             summary["removed_from_previous_export"] = stage.replaced
@@ -384,11 +399,7 @@ def _annotate_staged(
         problems += f"; the previous dataset in {out} is unchanged"
     # A post-pass over the dataset in place, whose failure is only a warning (it names
     # the dataset's own path inside the overlays, so it runs after the swap).
-    try:
-        overlays = [] if problems else _overlays(out, sessions, images)
-    finally:
-        for index in images.values():
-            index.close()
+    overlays = [] if problems else _overlays(out, sessions, images)
     return summary, problems, overlays
 
 

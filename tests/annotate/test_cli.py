@@ -182,3 +182,27 @@ def test_a_split_far_from_the_request_is_warned_about(grasp_session, tmp_path):
         for k, want in zip(("train", "val", "test"), (0.49, 0.49, 0.02), strict=True)
     )
     assert (off > 0.05) == ("warning: split achieved" in r.output)
+
+
+def test_a_run_that_fails_midway_closes_the_overlay_indexes(grasp_session, tmp_path, monkeypatch):
+    """The truth spools the pass gathers for the overlays are open temporary files: an
+    error after the pass (here a made-up one) must close them too, not only success."""
+    from rig.annotate import overlay_sources, pipeline
+
+    made: list[overlay_sources.ImageIndex] = []
+    real_init, real_run = overlay_sources.ImageIndex.__init__, pipeline.Annotator.run
+
+    def init(self):
+        real_init(self)
+        made.append(self)
+
+    def run(self, sessions):
+        real_run(self, sessions)
+        assert any(ix._spool is not None for ix in made)  # there was something to close
+        raise pipeline.AnnotateError("the disk went away")
+
+    monkeypatch.setattr(overlay_sources.ImageIndex, "__init__", init)
+    monkeypatch.setattr(pipeline.Annotator, "run", run)
+    r = invoke("annotate", str(grasp_session), "--out", str(tmp_path / "ds"), "--workers", "0")
+    assert r.exit_code == 1 and "the disk went away" in r.output
+    assert made and all(ix._spool is None for ix in made)
