@@ -31,6 +31,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -110,9 +111,7 @@ def one(
     if fused.size:
         line += (
             f" | fused error max {fused.max():5.2f} mm, p99 {np.percentile(fused, 99):5.2f} mm"
-            f" | tracked {100 * np.mean([t['found'] for t in tracks]):5.1f}%,"
-            f" fixes used {100 * np.mean([t['used'] for t in tracks]):5.1f}%"
-            f" | fix error max {fix_err.max():5.2f} mm, p99 {np.percentile(fix_err, 99):5.2f} mm"
+            + camera_line(tracks, fix_err)
         )
         if sided:
             one = np.mean(
@@ -132,6 +131,23 @@ def one(
                 line += " | never anchored on the camera"
     line += f" | min clearance to a rail {margin:5.2f} mm | wall {wall:.0f} s"
     return line
+
+
+def camera_line(tracks: list[dict[str, Any]], fix_err: np.ndarray) -> str:
+    """The tracker's part of a line: how many frames it found the dish in, how many of
+    its fixes the filter used, and their error; said plainly when there were none (a
+    dish never found, a sweep too short for a white frame's result)."""
+    if not tracks:
+        return " | no /track/dish records: the tracker gave no result"
+    line = (
+        f" | tracked {100 * np.mean([t['found'] for t in tracks]):5.1f}%,"
+        f" fixes used {100 * np.mean([t['used'] for t in tracks]):5.1f}%"
+    )
+    if not fix_err.size:
+        return line + f" | no camera fixes: the dish was not found in {len(tracks)} results"
+    return line + (
+        f" | fix error max {fix_err.max():5.2f} mm, p99 {np.percentile(fix_err, 99):5.2f} mm"
+    )
 
 
 def main() -> None:
