@@ -155,14 +155,19 @@ class Tracking:
             boxes, self.rails, cam_h, cam, self.image_size, REACH_WORK_PX * work_px
         )
         ratio = extent_ratio(sil, fix.box_px, sides, (x, y), cam_h, cam, r.tilt_deg, direction)
-        if ratio is not None:
-            self.extent_scale += 0.1 * (ratio - self.extent_scale)
-        fx, fy = locate(
-            sil, fix.box_px, sides, cam_h, cam, r.tilt_deg, direction, self.extent_scale, (x, y)
+        # learned only from a fix the filter accepts: a gated-out box (clutter, a
+        # neighbour) would teach the scale its own wrong size
+        extent = (
+            self.extent_scale
+            if ratio is None
+            else self.extent_scale + 0.1 * (ratio - self.extent_scale)
         )
+        fx, fy = locate(sil, fix.box_px, sides, cam_h, cam, r.tilt_deg, direction, extent, (x, y))
         scale = (_sd_scale(sides[0], sides[2]), _sd_scale(sides[1], sides[3]))
         fx, fy = (x if fx is None else fx), (y if fy is None else fy)
         used = self.filter.update(r.t_mid, fx, fy, fix.confidence, scale)
+        if used:
+            self.extent_scale = extent
         return used, [fx, fy], list(sides)
 
 

@@ -284,3 +284,51 @@ def test_after_a_robot_reconnect_the_fused_pose_stays_on_the_truth(tmp_path, mon
     odo, fused, _, _ = _errors(out)
     assert fused.max() < 5.0, fused.max()
     assert odo.max() < 60.0  # the odometry rebased too (drifting by slip alone)
+
+
+class _Sink:
+    def __init__(self):
+        self.messages = []
+
+    def message(self, topic, t, data):
+        self.messages.append((topic, data))
+
+
+def test_the_extent_scale_learns_from_accepted_fixes_only(tmp_path):
+    """A tracker box 3 % larger than the model's, both axes' sides trusted: the scale
+    moves toward 1.03 on a fix the filter accepts, and not on one it gates out (a box
+    80 mm from where the pose is: the tracker on clutter, whose size says nothing)."""
+    from rig.robots.kinematics import Pose
+    from rig.sweep.tracking import Tracking
+    from rig.track.dish import DishFix
+    from rig.track.runner import TrackResult
+
+    cfg = load_config(small_config(tmp_path))
+    d = cfg.catalog.get("soup-bowl")
+    robot = choose_robot(d, cfg.robots)
+    sink = _Sink()
+    tr = Tracking(cfg, d, robot, 53.0, True, Pose(0.0, 0.0, 0.0), sink, deterministic=False)
+    try:
+        cam_h = 560.0
+
+        def result(seq, x_mm, y_mm):
+            b = tr.silhouette.box_px(x_mm, y_mm, cam_h, tr.cam, 0.0, 0.0)
+            cx, cy, k = (b[0] + b[2]) / 2, (b[1] + b[3]) / 2, 1.03
+            big = (
+                cx - k * (cx - b[0]),
+                cy - k * (cy - b[1]),
+                cx + k * (b[2] - cx),
+                cy + k * (b[3] - cy),
+            )
+            fix = DishFix(True, (cx, cy), k * (b[2] - b[0]) / 2, big, 1.0, 100)
+            return TrackResult(seq, 0.0, fix, cam_h, 0.0, 0.0, 0.0)
+
+        tr._fix(0.0, result(1, 80.0, 0.0))
+        assert sink.messages[-1][1]["used"] is False and tr.filter.rejected == 1
+        assert sink.messages[-1][1]["sides"] == [True] * 4
+        assert tr.extent_scale == 1.0
+        tr._fix(0.0, result(2, 0.0, 0.0))
+        assert sink.messages[-1][1]["used"] is True
+        assert tr.extent_scale == pytest.approx(1.0 + 0.1 * 0.03, abs=1e-4)
+    finally:
+        tr.close()
