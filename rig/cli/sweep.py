@@ -13,6 +13,14 @@ import click
 from rig.cli.params import PositiveFinite
 from rig.config import ConfigError, load_config
 
+# --until-coverage with neither --seconds nor --frames: the cap, in rig seconds (virtual
+# with --sim). A dish the camera never finds, or bins the rig cannot reach, never raise
+# the coverage: without a cap such a sweep would drive until someone stops it. 30 min
+# is several times what the closed loop takes to 95 % on the example dishes.
+COVERAGE_CAP_S = 1800.0
+# the sweep stopped at its cap short of --until-coverage (1: failed or unsafe stop)
+EXIT_COVERAGE_SHORT = 3
+
 
 class _ProgressLine:
     """One status line, redrawn at most 5 times a second on a terminal,
@@ -68,20 +76,21 @@ class _ProgressLine:
                 click.echo("", err=True)
 
 
-def _coverage_lines(res: Any, until: float | None) -> None:
+def _coverage_lines(res: Any, until: float | None) -> bool:
     """The sweep's estimate of the coverage figures, and what is missing when a cap
-    ended a sweep that was to reach a dataset coverage."""
+    ended a sweep that was to reach a dataset coverage: True then."""
     from rig.coverage import summary_line
 
     f = res.figures
     click.echo(f"estimated at sweep time: {summary_line(f)}")
-    if res.stopped_by == "coverage" and until is not None:
+    if until is None:
+        return False
+    if res.stopped_by == "coverage":
         click.echo(f"reached dataset coverage {100 * f.dataset:.1f} % (asked {100 * until:.0f} %)")
-    elif until is not None and f.missing:
-        click.echo(
-            f"dataset coverage {100 * f.dataset:.1f} % is short of {100 * until:.0f} %; "
-            "still missing: " + "; ".join(f.missing)
-        )
+        return False
+    missing = "; still missing: " + "; ".join(f.missing) if f.missing else ""
+    click.echo(f"dataset coverage {100 * f.dataset:.1f} % is short of {100 * until:.0f} %{missing}")
+    return res.stopped_by == "limit"
 
 
 def _start_live(host: str, port: int, every_n_frames: int) -> Any:
@@ -122,7 +131,9 @@ def _close_live(viewer: Any) -> None:
     "--until-coverage",
     type=click.FloatRange(min=0.0, max=1.0, min_open=True),
     help="Stop when the dataset coverage (docs/coverage.md), as the sweep estimates it, "
-    "reaches this fraction (e.g. 0.95); --seconds/--frames then cap the sweep.",
+    "reaches this fraction (e.g. 0.95); --seconds/--frames then cap the sweep, "
+    f"{COVERAGE_CAP_S:g} s of rig time when neither is given. Stopped by the cap short of "
+    f"it: prints what is missing and exits {EXIT_COVERAGE_SHORT}.",
 )
 @click.option(
     "--sim", is_flag=True, help="Use the simulated twin rig instead of the devices' URLs."
@@ -187,7 +198,8 @@ def sweep(
     what it did to OUT.guardian.jsonl (`rig recover` imports it). A device whose
     state grows older than its [health] limit pauses the sweep until it is
     reconnected (up to [sweep] reconnect_s). Exit 1 when the sweep failed or any
-    safe-stop step could not be confirmed. See docs/safety.md.
+    safe-stop step could not be confirmed, 3 when its cap stopped a sweep
+    --until-coverage short of the coverage asked. See docs/safety.md.
 
     \b
     Example:
@@ -223,8 +235,16 @@ def sweep(
         check_geometry(cfg, d, robot, use_tilt)
     except (ConfigError, NoRobotForDish) as e:
         raise click.ClickException(str(e)) from None
-    if frames is None and seconds is None and until_coverage is None:
-        frames = 600
+    if frames is None and seconds is None:
+        if until_coverage is None:
+            frames = 600
+        else:
+            seconds = COVERAGE_CAP_S
+            click.echo(
+                f"--until-coverage without --seconds or --frames: capped at {seconds:g} s "
+                "of rig time",
+                err=True,
+            )
     outp = Path(out)
     if outp.exists() and not force:
         raise click.ClickException(f"{out} exists; pass --force to overwrite it")
@@ -306,6 +326,7 @@ def _run(
     )
     bar = _ProgressLine(frames, seconds, until_coverage)
     failure: str | None = None
+    short = False  # stopped at the cap short of --until-coverage
     res = None
     try:
         res = run_sweep(
@@ -344,7 +365,7 @@ def _run(
             f"in {p.t_elapsed:.1f} s of rig time, {p.dropped} frames dropped by the camera",
             err=False,
         )
-        _coverage_lines(res, until_coverage)
+        short = _coverage_lines(res, until_coverage)
         for warning in res.light_warnings:
             _say(f"warning: lights: {warning}")
     for prob in problems:
@@ -365,6 +386,8 @@ def _run(
         sys.exit(sig.exit_status)
     if failure is not None or problems:
         sys.exit(1)
+    if short:
+        sys.exit(EXIT_COVERAGE_SHORT)
 
 
 def _say(text: str, err: bool = True) -> None:

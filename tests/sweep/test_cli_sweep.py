@@ -136,3 +136,31 @@ def test_sweep_as_a_real_process_stops_safely_on_sigint(tmp_path):
     n = r.topics_present()[ch.IMAGE]
     assert n > 0 and not r.status.truncated
     assert [e.data["kind"] for e in r.records([ch.EVENT])][-1] == "stop"
+
+
+def _until(tmp_path, *cap):
+    out = tmp_path / "s.mcap"
+    args = ["sweep", "--sim", "--config", str(small_config(tmp_path)), "--dish", "sauce-dish"]
+    return CliRunner().invoke(main, [*args, "--until-coverage", "0.99", *cap, "--out", str(out)])
+
+
+def test_until_coverage_without_a_cap_stops_at_the_default_one(tmp_path, monkeypatch):
+    """Without --seconds or --frames a sweep whose coverage never reaches the target
+    (0.99 in a few seconds: never) stops at the documented default cap, says so, says
+    what is missing and exits non-zero, instead of driving until someone stops it."""
+    import rig.cli.sweep as cli_sweep
+
+    helps = " ".join(CliRunner().invoke(cli_sweep.sweep, ["--help"]).output.split())
+    assert f"{cli_sweep.COVERAGE_CAP_S:g} s of rig time when neither is given" in helps
+    monkeypatch.setattr(cli_sweep, "COVERAGE_CAP_S", 2.0)
+    r = _until(tmp_path)
+    assert r.exit_code == cli_sweep.EXIT_COVERAGE_SHORT == 3, r.output
+    assert "capped at 2 s of rig time" in r.output
+    assert "is short of 99 %; still missing: " in r.output
+    assert "in 2.0 s of rig time" in r.output
+
+
+def test_until_coverage_short_at_a_given_cap_exits_non_zero(tmp_path):
+    r = _until(tmp_path, "--seconds", "2")
+    assert r.exit_code == 3, r.output
+    assert "is short of 99 %" in r.output and "capped at" not in r.output
