@@ -336,9 +336,12 @@ class FrameStream:
 
 
 def _track_fix(d: dict[str, Any]) -> tuple[float, float, float] | None:
-    """A /track/dish record's centre and radius, or None when it did not find the dish."""
+    """A /track/dish record's centre and radius, or None when it did not find the dish
+    or the sweep's pose filter rejected the fix (`used` false: too far from the pose
+    for the dish, the tracker most likely on clutter or a neighbour; a prior there
+    would draw the box stage's outline to it). Records without `used` count as used."""
     c, r = d.get("centre_px"), d.get("radius_px")
-    if not d.get("found") or not isinstance(c, list) or len(c) != 2:
+    if not d.get("found") or d.get("used") is False or not isinstance(c, list) or len(c) != 2:
         return None
     x, y = c
     if not (isinstance(x, int | float) and isinstance(y, int | float)):

@@ -44,3 +44,21 @@ def test_a_session_without_tracking_reads_the_same_frames(
     stream = FrameStream(open_session(nine_session))
     list(stream)
     assert stream.meta_without_image == 0
+
+
+def test_a_fix_the_pose_filter_rejected_is_no_prior(nine_session: Path, tmp_path: Path) -> None:
+    """`used` false on a found fix: the sweep's filter gated it out, too far from the
+    pose (the tracker on clutter or a neighbour). It is not handed to the box stage,
+    which would otherwise take an outline near it over the markers' own."""
+
+    def reject_some(topic: str, d: dict) -> dict:
+        if topic == channels.TRACK and d.get("found") and d["seq"] % 4 == 0:
+            return {**d, "used": False}
+        return d
+
+    marked = rewrite(nine_session, tmp_path / "rejected.mcap", reject_some)
+    before = {f.seq: f.track for f in _frames(nine_session) if f.track is not None}
+    after = {f.seq: f.track for f in _frames(marked)}
+    rejected = [s for s in before if s % 4 == 0]
+    assert rejected and all(after[s] is None for s in rejected)
+    assert all(after[s] == t for s, t in before.items() if s % 4 != 0)
