@@ -53,18 +53,29 @@ def test_recorded_pair_gets_a_tight_box(p: dict[str, Any]) -> None:
         assert out.silhouette.contains(m.x, m.y, 0.1 * p["dish_radius_px"] + 2.0)
 
 
+# the recorded track, and tracks off the dish as a tracker's can be (its centre shifted
+# by 15 % of its radius, its radius 15 % too large): with these the box the check makes
+# again is, on some pairs, farther from the track than the one it checks
+TRACKS = [(0.0, 0.0, 1.0), (0.15, 0.0, 1.0), (-0.15, 0.0, 1.0), (0.0, -0.15, 1.0), (0.0, 0.0, 1.15)]
+
+
 @pytest.mark.parametrize("p", PAIRS, ids=[p["name"] for p in PAIRS])
 def test_the_track_check_never_moves_a_box_away_from_the_track(p: dict[str, Any]) -> None:
     job = _job(p)
-    with_track = tasks.process_pair(job).tight
     without = tasks.process_pair(replace(job, track=None)).tight
-    assert with_track is not None and with_track.box is not None
     assert without is not None and without.box is not None
     full = (job.width, job.height)
     assert job.track is not None
-    assert tasks._off_track(with_track.box, job.track, full) <= tasks._off_track(
-        without.box, job.track, full
-    )
+    x, y, r = job.track
+    checked = 0  # tracks the box disagrees with: the check makes it again (the test's case)
+    for dx, dy, k in TRACKS:
+        track = (x + dx * r, y + dy * r, k * r)
+        with_track = tasks.process_pair(replace(job, track=track)).tight
+        assert with_track is not None and with_track.box is not None
+        off, off_without = (tasks._off_track(b, track, full) for b in (with_track.box, without.box))
+        assert off <= off_without, (track, off, off_without)
+        checked += off_without > tasks.TRACK_AGREE
+    assert checked >= 3
 
 
 def test_a_rim_meeting_a_rack_bar_is_held_by_the_track() -> None:
