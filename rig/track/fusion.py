@@ -54,10 +54,6 @@ import numpy as np
 from rig.robots.kinematics import Pose, integrate
 from rig.track.anchor import Anchor, Disagreement
 
-# the gate on one measured axis, as a fraction of the two-axis one: the same tail
-# probability, P(chi2(2) > 25) = P(chi2(1) > 21.4) = 3.7e-6
-GATE_ONE_AXIS = 21.4 / 25.0
-
 
 @dataclass(frozen=True)
 class FilterConfig:
@@ -166,34 +162,26 @@ class PoseFilter:
     def update(
         self,
         t_fix: float,
-        x_mm: float | None,
-        y_mm: float | None,
+        x_mm: float,
+        y_mm: float,
         confidence: float,
         sd_scale: tuple[float, float] = (1.0, 1.0),
     ) -> bool:
         """Correct with a camera fix of the frame at `t_fix`; False if gated out.
-        An axis given as None was not measured (rig.track.sides: no side of the box
-        on it could be trusted), and `sd_scale` widens each axis' 1σ (one trusted
-        side instead of two)."""
+        `sd_scale` widens each axis' 1σ: an axis with one trusted side of the box, or
+        none (its box centre), is less sure (rig.sweep.tracking). Both axes are always
+        measured: an axis left out ran on odometry for seconds (rig.sweep.tracking's
+        NO_SIDE_SD), so the gate is one, on two degrees of freedom."""
         then = self._position_at(t_fix)
-        axes = [a for a, v in enumerate((x_mm, y_mm)) if v is not None]
-        if not axes:
-            return False
-        meas = (x_mm, y_mm)
-        innov = np.array([float(meas[a]) - then[a] for a in axes])  # type: ignore[arg-type]
-        h = np.zeros((len(axes), 5))
-        for row, a in enumerate(axes):
-            h[row, a] = 1.0
+        innov = np.array([x_mm - then[0], y_mm - then[1]])
+        h = np.zeros((2, 5))
+        h[0, 0] = h[1, 1] = 1.0
         sd = self.cfg.fix_sd_mm / max(0.1, confidence)
-        r = np.diag([(sd * sd_scale[a]) ** 2 for a in axes])
+        r = np.diag([(sd * sd_scale[0]) ** 2, (sd * sd_scale[1]) ** 2])
         s = h @ self.P @ h.T + r
         d2 = float(innov @ np.linalg.solve(s, innov))
-        if d2 > (self.cfg.gate if len(axes) == 2 else self.cfg.gate * GATE_ONE_AXIS):
-            if (
-                x_mm is not None
-                and y_mm is not None
-                and self._disagree(t_fix, then, (x_mm, y_mm), confidence)
-            ):
+        if d2 > self.cfg.gate:
+            if self._disagree(t_fix, then, (x_mm, y_mm), confidence):
                 return True
             self.rejected += 1
             return False

@@ -1,5 +1,5 @@
 """The camera fix from the trusted sides of the dish's box (rig.track.sides), and the
-filter's update on one axis."""
+filter's gate on it."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from rig.config import load_config
 from rig.robots.kinematics import Pose
 from rig.robots.select import choose_robot, dish_base_z_mm
-from rig.track.fusion import PoseFilter
+from rig.track.fusion import FilterConfig, PoseFilter
 from rig.track.sides import Rails, extent_ratio, locate, trusted_sides
 from rig.track.silhouette import Camera, Silhouette
 from tests.simrig import small_config
@@ -110,15 +110,20 @@ def test_the_extent_scale_carries_a_size_error_to_the_one_sided_axis(tmp_path):
     assert y1 is not None and abs(y1 - pos[1]) > 0.5
 
 
-def test_a_fix_on_one_axis_corrects_that_axis_only():
-    filt = PoseFilter(Pose(0.0, 0.0, 0.0), 53.0)
-    filt.predict(0.0, 0.0, 0.0)
-    before = filt.estimate()
-    assert filt.update(0.0, 6.0, None, 1.0)
-    after = filt.estimate()
-    assert after.pose.x_mm > 5.0 and after.pose.y_mm == pytest.approx(0.0, abs=1e-9)
-    assert after.sd_x_mm < before.sd_x_mm / 3
-    assert after.sd_y_mm == pytest.approx(before.sd_y_mm)
-    # gated on that axis alone: far off is rejected, counted
-    assert not filt.update(0.0, 80.0, None, 1.0) and filt.estimate().rejected == 1
-    assert not filt.update(0.0, None, None, 1.0)  # nothing measured: nothing done
+@pytest.mark.parametrize("gate", [25.0, 9.0])
+def test_the_gate_rejects_a_fix_past_its_mahalanobis_distance(gate):
+    """A first fix against the start's 10 mm 1σ and its own 1 mm: d² = e² / 101 for an
+    error e on one axis, (ex² + ey²) / 101 on both. Just inside the gate it is taken,
+    just past it rejected and counted: the gate is the configured one, whatever its
+    value, on both axes together (a fix is never of one axis alone)."""
+    for k, (ex, ey) in enumerate([(1.0, 0.0), (0.0, 1.0), (0.6, 0.8)]):
+        for d2, taken in ((0.97 * gate, True), (1.03 * gate, False)):
+            e = math.sqrt(d2 * 101.0)
+            filt = PoseFilter(Pose(0.0, 0.0, 0.0), 53.0, FilterConfig(gate=gate))
+            filt.predict(0.0, 0.0, 0.0)
+            assert filt.update(0.0, e * ex, e * ey, 1.0) is taken, (k, d2)
+            after = filt.estimate()
+            assert (after.fixes, after.rejected) == ((1, 0) if taken else (0, 1))
+            if taken:  # pulled toward the fix by the ratio of the variances, 100 / 101
+                assert after.pose.x_mm == pytest.approx(e * ex * 100 / 101)
+                assert after.pose.y_mm == pytest.approx(e * ey * 100 / 101)
