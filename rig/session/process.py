@@ -37,10 +37,16 @@ import numpy as np
 import rig
 from rig.session.recorder import Handoff, Recorder, RecorderError, encode_jpeg
 from rig.session.writer import SessionWriter
+from rig.spawn import boot, spawn
 
-_BOOT = (
+# Ctrl-C, a hang-up or SIGTERM to the process group reach the sweep too, which then
+# closes the recording; a worker killed by them would leave the file unfinished. Ignored
+# from the worker's start (rig.spawn: blocked across its spawn, not only once imported)
+_IGNORED = (signal.SIGINT, signal.SIGHUP, signal.SIGTERM)
+_BOOT = boot(
     "import sys; root = sys.argv[1]; root in sys.path or sys.path.insert(0, root); "
-    "from rig.session.process import serve_fd; serve_fd(int(sys.argv[2]))"
+    "from rig.session.process import serve_fd; serve_fd(int(sys.argv[2]))",
+    _IGNORED,
 )
 _STOP = object()
 SLOTS = 8  # frames the worker may be behind before the capture loop waits
@@ -71,8 +77,9 @@ class RecorderProcess:
         self._sock, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         root = str(Path(rig.__file__).resolve().parents[1])  # the rig this one is
         with theirs:
-            self._proc = subprocess.Popen(
+            self._proc = spawn(
                 [sys.executable, "-c", _BOOT, root, str(theirs.fileno())],
+                _IGNORED,
                 pass_fds=[theirs.fileno()],
                 stdin=subprocess.DEVNULL,
             )
@@ -276,10 +283,6 @@ class _Ring:
 def _serve(sock: socket.socket) -> None:
     """The worker: a SessionWriter fed by batches, until told to close or the
     connection ends (then the file is finished with what came)."""
-    # Ctrl-C, a hang-up or SIGTERM to the process group reach the sweep too, which
-    # then closes the recording; a worker killed by them would leave the file unfinished
-    for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGTERM):
-        signal.signal(sig, signal.SIG_IGN)
     conn = Connection(os.dup(sock.fileno()))
     writer: SessionWriter | None = None
     ring: _Ring | None = None

@@ -32,15 +32,18 @@ from typing import Any
 import numpy as np
 
 import rig
+from rig.spawn import boot, spawn
 from rig.track.dish import DishTracker
 from rig.track.runner import TrackJob, TrackResult, run_job
 
 _NO_IMAGE = np.empty((0, 0, 3), np.uint8)
 # the worker imports the rig package the sweep runs (a source tree put on sys.path by
 # a script, say), and finds an installed one where it is
-_BOOT = (
+# a Ctrl-C while it starts too (rig.spawn)
+_BOOT = boot(
     "import sys; root = sys.argv[1]; root in sys.path or sys.path.insert(0, root); "
-    "from rig.track.process import serve_fd; serve_fd(int(sys.argv[2]))"
+    "from rig.track.process import serve_fd; serve_fd(int(sys.argv[2]))",
+    (signal.SIGINT,),
 )
 _JOIN_S = 2.0
 
@@ -87,8 +90,9 @@ class ProcessRunner:
         self._sock, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
         root = str(Path(rig.__file__).resolve().parents[1])  # where this rig was found
         with theirs:
-            self._proc = subprocess.Popen(
+            self._proc = spawn(
                 [sys.executable, "-c", _BOOT, root, str(theirs.fileno())],
+                (signal.SIGINT,),
                 pass_fds=[theirs.fileno()],
                 stdin=subprocess.DEVNULL,
             )

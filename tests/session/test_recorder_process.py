@@ -170,3 +170,28 @@ def test_signals_to_the_process_group_leave_the_worker_to_finish(tmp_path: Path)
     rec.close()
     assert rec._proc.returncode == 0 and rec.images == 5
     assert len(_messages(out)) == 5
+
+
+def test_signals_while_the_worker_starts_do_not_kill_it(tmp_path: Path, monkeypatch) -> None:
+    """Ctrl-C, a hang-up or SIGTERM to the process group can come before the worker's
+    interpreter has set its handlers (it takes a few hundred ms to import): sent the
+    moment the worker is spawned, they must not end it (they are blocked until it
+    ignores them)."""
+    import rig.session.process as proc_mod
+
+    real = proc_mod.subprocess.Popen
+
+    class Signalled(real):  # type: ignore[misc, valid-type]
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            for sig in (signal.SIGINT, signal.SIGHUP, signal.SIGTERM):
+                os.kill(self.pid, sig)
+
+    monkeypatch.setattr(proc_mod.subprocess, "Popen", Signalled)
+    out = tmp_path / "s.mcap"
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    rec = RecorderProcess(out)
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, []) == mask  # ours as it was
+    _feed(rec, _frames(3))
+    assert rec._proc.returncode == 0 and rec.images == 3
+    assert len(_messages(out)) == 3 * 3

@@ -94,3 +94,27 @@ def test_simulated_sweeps_track_in_a_process_and_real_ones_in_a_thread():
     finally:
         sim.close()
         real.close()
+
+
+def test_a_ctrl_c_while_the_worker_starts_does_not_kill_it(monkeypatch):
+    """Sent the moment the worker is spawned, before its interpreter could set a
+    handler: blocked until it ignores it (rig.spawn), so the tracker still answers."""
+    import os
+    import signal
+    import subprocess
+
+    real = subprocess.Popen
+
+    class Signalled(real):  # type: ignore[misc, valid-type]
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            os.kill(self.pid, signal.SIGINT)
+
+    monkeypatch.setattr(subprocess, "Popen", Signalled)
+    runner = ProcessRunner(DishTracker())
+    try:
+        runner.submit(_job(1))
+        result = runner.take()
+        assert result is not None and result.seq == 1
+    finally:
+        runner.close()
