@@ -280,105 +280,120 @@ class _Ring:
         os.close(self.fd)
 
 
-def _serve(sock: socket.socket) -> None:
-    """The worker: a SessionWriter fed by batches, until told to close or the
-    connection ends (then the file is finished with what came)."""
-    conn = Connection(os.dup(sock.fileno()))
-    writer: SessionWriter | None = None
-    ring: _Ring | None = None
-    quality = 92
-    images = bytes_images = 0
-    failed = False
+class _Worker:
+    """The worker's side: a SessionWriter fed by batches, until told to close or the
+    connection ends (then the file is finished with what came). One method a request."""
 
-    parent = True  # the capture process still listens
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.conn = Connection(os.dup(sock.fileno()))
+        self.writer: SessionWriter | None = None
+        self.ring: _Ring | None = None
+        self.quality = 92
+        self.images = self.bytes_images = 0
+        self.failed = False
+        self.parent = True  # the capture process still listens
 
-    def send(m: tuple[object, ...]) -> None:
-        # the capture process may be gone mid-batch: the file is still finished
-        nonlocal parent
-        if parent:
-            try:
-                conn.send(m)
-            except OSError:
-                parent = False
-
-    def fail() -> None:
-        nonlocal failed
-        if not failed:
-            failed = True
-            send(("error", traceback.format_exc(limit=1).strip().splitlines()[-1]))
-
-    try:
-        while True:
-            try:
-                msg = conn.recv()
-            except (EOFError, OSError):
-                msg = ("close",)
-            kind = msg[0]
-            if kind == "open":
-                _, path, flush_every_s, profile, quality = msg
+    def serve(self) -> None:
+        try:
+            while True:
                 try:
-                    writer = SessionWriter(path, flush_every_s=flush_every_s, profile=profile)
-                except Exception:
-                    fail()
-                send(("opened",))
-            elif kind == "meta":
-                if writer is not None and not failed:
-                    try:
-                        writer.metadata(msg[1], msg[2])
-                    except Exception:
-                        fail()
-                send(("epoch", writer.epoch_ns if writer is not None else 0))
-            elif kind == "ring":
-                _, fds, _, _ = socket.recv_fds(sock, 1, 1)
-                ring = _Ring(tuple(msg[1]), msg[2], fds[0])
-            elif kind == "batch":
-                for item in msg[1]:
-                    image: np.ndarray | None = None
-                    if item[0] == "img":
-                        assert ring is not None
-                        image = ring.arrays[item[3]]
-                    elif item[0] == "raw":
-                        image = item[3]
-                    try:
-                        if failed or writer is None:
-                            continue  # drain so the capture loop never waits forever
-                        if image is None:
-                            writer.write(item[1], item[2], item[3])
-                            continue
-                        data = encode_jpeg(image, item[1], quality)
-                        if item[0] == "img":
-                            send(("free", item[3]))
-                            image = None
-                        writer.write_image(item[2], item[1], data)
-                        images += 1
-                        bytes_images += len(data)
-                    except Exception:
-                        fail()
-                    finally:
-                        if image is not None and item[0] == "img":
-                            send(("free", item[3]))
-                        image = None  # the ring's map cannot close while a view of it lives
-            else:  # close, or the capture process went away
-                if writer is not None:
-                    w: SessionWriter = writer
-                    writer = None  # closed once, whatever close() does
-                    try:
-                        w.close()
-                    except Exception:
-                        fail()
-                ru = resource.getrusage(resource.RUSAGE_SELF)
-                send(("closed", images, bytes_images, ru.ru_utime + ru.ru_stime))
-                if ring is not None:
-                    ring.close()
+                    msg = self.conn.recv()
+                except (EOFError, OSError):
+                    msg = ("close",)
+                kind = msg[0]
+                if kind == "open":
+                    self.open(*msg[1:])
+                elif kind == "meta":
+                    self.meta(msg[1], msg[2])
+                elif kind == "ring":
+                    _, fds, _, _ = socket.recv_fds(self.sock, 1, 1)
+                    self.ring = _Ring(tuple(msg[1]), msg[2], fds[0])
+                elif kind == "batch":
+                    for item in msg[1]:
+                        self.write(item)
+                else:  # close, or the capture process went away
+                    self.close()
+                    return
+        finally:
+            if self.writer is not None:  # the loop broke on something unforeseen
+                self.writer.close()  # finish the file
+
+    def send(self, m: tuple[object, ...]) -> None:
+        # the capture process may be gone mid-batch: the file is still finished
+        if self.parent:
+            try:
+                self.conn.send(m)
+            except OSError:
+                self.parent = False
+
+    def fail(self) -> None:
+        if not self.failed:
+            self.failed = True
+            self.send(("error", traceback.format_exc(limit=1).strip().splitlines()[-1]))
+
+    def open(self, path: str, flush_every_s: float, profile: str, quality: int) -> None:
+        self.quality = quality
+        try:
+            self.writer = SessionWriter(path, flush_every_s=flush_every_s, profile=profile)
+        except Exception:
+            self.fail()
+        self.send(("opened",))
+
+    def meta(self, name: str, values: dict[str, str]) -> None:
+        if self.writer is not None and not self.failed:
+            try:
+                self.writer.metadata(name, values)
+            except Exception:
+                self.fail()
+        self.send(("epoch", self.writer.epoch_ns if self.writer is not None else 0))
+
+    def write(self, item: tuple[Any, ...]) -> None:
+        """One item of a batch: a message, or an image (in a ring slot, freed as soon as
+        it is encoded, or sent whole)."""
+        image: np.ndarray | None = None
+        if item[0] == "img":
+            assert self.ring is not None
+            image = self.ring.arrays[item[3]]
+        elif item[0] == "raw":
+            image = item[3]
+        try:
+            if self.failed or self.writer is None:
+                return  # drain so the capture loop never waits forever
+            if image is None:
+                self.writer.write(item[1], item[2], item[3])
                 return
-    finally:
-        if writer is not None:  # the loop broke on something unforeseen: finish the file
-            writer.close()
+            data = encode_jpeg(image, item[1], self.quality)
+            if item[0] == "img":
+                self.send(("free", item[3]))
+                image = None
+            self.writer.write_image(item[2], item[1], data)
+            self.images += 1
+            self.bytes_images += len(data)
+        except Exception:
+            self.fail()
+        finally:
+            if image is not None and item[0] == "img":
+                self.send(("free", item[3]))
+            image = None  # the ring's map cannot close while a view of it lives
+
+    def close(self) -> None:
+        if self.writer is not None:
+            w: SessionWriter = self.writer
+            self.writer = None  # closed once, whatever close() does
+            try:
+                w.close()
+            except Exception:
+                self.fail()
+        ru = resource.getrusage(resource.RUSAGE_SELF)
+        self.send(("closed", self.images, self.bytes_images, ru.ru_utime + ru.ru_stime))
+        if self.ring is not None:
+            self.ring.close()
 
 
 def serve_fd(fd: int) -> None:
     """The worker's entry point: serve on the inherited socket `fd`."""
-    _serve(socket.socket(fileno=fd))
+    _Worker(socket.socket(fileno=fd)).serve()
 
 
 def open_recorder(
