@@ -83,7 +83,8 @@ def windowed_centroids(
     n = len(starts)
     if n == 0:
         return []
-    sg, r_in, r_out, half = window_geometry(radius_px, inner)
+    geom = window_geometry(radius_px, inner)
+    half = geom[3]
     x = np.array([s[0] for s in starts], np.float64)
     y = np.array([s[1] for s in starts], np.float64)
     xi, yi = np.round(x).astype(np.int64), np.round(y).astype(np.int64)
@@ -91,98 +92,146 @@ def windowed_centroids(
     off = np.arange(-half, half + 1, dtype=np.float64)
     xs = xi[:, None] + off[None, :]  # each patch's absolute pixel coordinates
     ys = yi[:, None] + off[None, :]
-    # the max of the windowed score runs over the image's pixels only (a patch cut by the
-    # image's edge has no pixels there, not zeros)
-    edge = not valid.all()
-    neg = np.where(valid, 0.0, -np.inf)
-    fvalid = valid.astype(np.float64)
-    xys = np.stack([xs, ys], axis=1)  # (n, 2, p): both axes' coordinates, for one exp
-    kern = np.empty((n, sw.shape[1], 2))  # the window along x, and times x
     failed = np.zeros(n, bool)
     done = np.zeros(n, bool)
-    prod = np.empty(sw.shape)
-    lim = half - r_out
     for _ in range(WINDOW_REFITS):
-        fit = ~(done | failed)
-        if not fit.any():
+        fit = np.flatnonzero(~(done | failed))
+        if fit.size == 0:
             break
-        # the background plane on the annulus around each current estimate
-        dx, dy = xs - x[:, None], ys - y[:, None]
-        d = np.hypot(dx[:, None, :], dy[:, :, None])
-        wa = _ramp(d, r_in) * (1.0 - _ramp(d, r_out))
-        wa *= inside
-        # the normal equations' moments, summed along one axis first (the plane's
-        # terms are separable: one full-size product instead of six)
-        col, row = wa.sum(axis=1), wa.sum(axis=2)  # per column (x), per row (y)
-        cnt = col.sum(axis=1)
-        failed |= fit & (cnt < 8)
-        wsw = wa * sw
-        normal = np.empty((n, 3, 3))
-        normal[:, 0, 0] = cnt
-        normal[:, 0, 1] = normal[:, 1, 0] = (col * dx).sum(axis=1)
-        normal[:, 0, 2] = normal[:, 2, 0] = (row * dy).sum(axis=1)
-        normal[:, 1, 1] = (col * dx * dx).sum(axis=1)
-        normal[:, 1, 2] = normal[:, 2, 1] = (np.matmul(wa, dx[:, :, None])[:, :, 0] * dy).sum(
-            axis=1
+        # only the markers still moving: each marker's arithmetic is its own (every
+        # NumPy call here works patch by patch), so leaving the others out changes no bit
+        k = slice(None) if fit.size == n else fit
+        x0, y0 = x[fit], y[fit]
+        nx, ny, bad = _refit(
+            sw[k], inside[k], valid[k], xs[k], ys[k], xi[k], yi[k], x0.copy(), y0.copy(), geom
         )
-        normal[:, 2, 2] = (row * dy * dy).sum(axis=1)
-        rhs = np.stack(
-            [
-                wsw.sum(axis=(1, 2)),
-                np.matmul(wsw, dx[:, :, None])[:, :, 0].sum(axis=1),
-                (wsw.sum(axis=2) * dy).sum(axis=1),
-            ],
-            axis=1,
-        )
-        coef = np.zeros((n, 3))
-        use = fit & ~failed
-        if use.any():
-            try:
-                coef[use] = np.linalg.solve(normal[use], rhs[use][:, :, None])[:, :, 0]
-            except np.linalg.LinAlgError:  # one degenerate annulus: each alone
-                for k in np.flatnonzero(use):
-                    try:
-                        coef[k] = np.linalg.solve(normal[k], rhs[k])
-                    except np.linalg.LinAlgError:
-                        failed[k] = True
-        a, bx, by = coef[:, 0], coef[:, 1], coef[:, 2]
-        # the plane in absolute coordinates, so that the window can move under it
-        base = a - bx * x - by * y
-        px_, py_ = bx[:, None] * xs, by[:, None] * ys
-        plane = base[:, None, None] + px_[:, None, :] + py_[:, :, None]
-        c = (sw - plane) * inside
-        x_prev, y_prev = x.copy(), y.copy()
-        step_on = fit & ~failed
-        for _ in range(WINDOW_ITER):
-            if not step_on.any():
-                break
-            g = np.exp(-0.5 * ((xys - np.stack([x, y], axis=1)[:, :, None]) / sg) ** 2)
-            gx, gy = g[:, 0], g[:, 1]
-            # texture and noise below a fraction of the windowed peak do not pull it
-            # (the windowed peak is continuous in the data and in the position)
-            np.multiply(c, gy[:, :, None], out=prod)
-            np.multiply(prod, gx[:, None, :], out=prod)
-            if edge:
-                prod += neg
-            top = prod.max(axis=(1, 2))
-            cw = np.maximum(c - WINDOW_FLOOR * top[:, None, None], 0.0)
-            if edge:
-                cw *= fvalid
-            kern[:, :, 0] = gx
-            np.multiply(gx, xs, out=kern[:, :, 1])
-            rows = np.matmul(cw, kern)  # per row: the window's sum, and its x moment
-            cg = rows[:, :, 0]
-            m = (gy * cg).sum(axis=1)
-            failed |= step_on & (m <= 0)
-            step_on &= ~failed
-            msafe = np.where(m > 0, m, 1.0)
-            nx = (gy * rows[:, :, 1]).sum(axis=1) / msafe
-            ny = ((gy * ys) * cg).sum(axis=1) / msafe
-            step = np.abs(nx - x) + np.abs(ny - y)
-            x = np.where(step_on, nx, x)
-            y = np.where(step_on, ny, y)
-            away = (np.abs(x - xi) > lim) | (np.abs(y - yi) > lim)
-            failed |= step_on & away  # walked away from its patch: not this marker's centre
-            step_on &= ~failed & (step >= WINDOW_TOL)
-        done |= fit & ~failed & (np.abs(x - x_prev) + np.abs(y - y_prev) < WINDOW_TOL)
+        x[fit], y[fit] = nx, ny
+        failed[fit] |= bad
+        done[fit] |= ~bad & (np.abs(nx - x0) + np.abs(ny - y0) < WINDOW_TOL)
     return [None if failed[k] else (float(x[k]), float(y[k])) for k in range(n)]
+
+
+def _refit(
+    sw: np.ndarray,
+    inside: np.ndarray,
+    valid: np.ndarray,
+    xs: np.ndarray,
+    ys: np.ndarray,
+    xi: np.ndarray,
+    yi: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    geom: tuple[float, float, float, int],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One background fit of windowed_centroids around each marker's estimate (x, y),
+    then the window's steps under it to convergence: (x, y, failed) after them."""
+    n = x.size
+    sg, r_in, r_out, half = geom
+    failed = np.zeros(n, bool)
+    # the background plane on the annulus around each current estimate
+    dx, dy = xs - x[:, None], ys - y[:, None]
+    d = np.hypot(dx[:, None, :], dy[:, :, None])
+    wa = _ramp(d, r_in) * (1.0 - _ramp(d, r_out))
+    wa *= inside
+    # the normal equations' moments, summed along one axis first (the plane's
+    # terms are separable: one full-size product instead of six)
+    col, row = wa.sum(axis=1), wa.sum(axis=2)  # per column (x), per row (y)
+    cnt = col.sum(axis=1)
+    failed |= cnt < 8
+    wsw = wa * sw
+    normal = np.empty((n, 3, 3))
+    normal[:, 0, 0] = cnt
+    normal[:, 0, 1] = normal[:, 1, 0] = (col * dx).sum(axis=1)
+    normal[:, 0, 2] = normal[:, 2, 0] = (row * dy).sum(axis=1)
+    normal[:, 1, 1] = (col * dx * dx).sum(axis=1)
+    normal[:, 1, 2] = normal[:, 2, 1] = (np.matmul(wa, dx[:, :, None])[:, :, 0] * dy).sum(axis=1)
+    normal[:, 2, 2] = (row * dy * dy).sum(axis=1)
+    rhs = np.stack(
+        [
+            wsw.sum(axis=(1, 2)),
+            np.matmul(wsw, dx[:, :, None])[:, :, 0].sum(axis=1),
+            (wsw.sum(axis=2) * dy).sum(axis=1),
+        ],
+        axis=1,
+    )
+    coef = np.zeros((n, 3))
+    use = ~failed
+    if use.any():
+        try:
+            coef[use] = np.linalg.solve(normal[use], rhs[use][:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:  # one degenerate annulus: each alone
+            for k in np.flatnonzero(use):
+                try:
+                    coef[k] = np.linalg.solve(normal[k], rhs[k])
+                except np.linalg.LinAlgError:
+                    failed[k] = True
+    a, bx, by = coef[:, 0], coef[:, 1], coef[:, 2]
+    # the plane in absolute coordinates, so that the window can move under it
+    base = a - bx * x - by * y
+    px_, py_ = bx[:, None] * xs, by[:, None] * ys
+    plane = base[:, None, None] + px_[:, None, :] + py_[:, :, None]
+    c = (sw - plane) * inside
+    lim = half - r_out
+    # the window's steps, on the markers still stepping (`on`: their indices)
+    on = np.flatnonzero(~failed)
+    xys = np.stack([xs, ys], axis=1)  # (n, 2, p): both axes' coordinates, for one exp
+    if on.size < n:
+        c, valid, xys, xi, yi = c[on], valid[on], xys[on], xi[on], yi[on]
+    xa, ya = x[on], y[on]
+    # the max of the windowed score runs over the image's pixels only (a patch cut by the
+    # image's edge has no pixels there, not zeros)
+    neg = None if valid.all() else np.where(valid, 0.0, -np.inf)
+    for _ in range(WINDOW_ITER):
+        if on.size == 0:
+            break
+        xa, ya, bad, moving = _steps(c, neg, xys, xi, yi, xa, ya, sg, lim)
+        # a failed marker's position is never read again: only its failure counts
+        x[on], y[on] = xa, ya
+        failed[on] |= bad
+        keep = ~bad & moving
+        if not keep.all():
+            on, xa, ya = on[keep], xa[keep], ya[keep]
+            c, xys, xi, yi = c[keep], xys[keep], xi[keep], yi[keep]
+            neg = None if neg is None else neg[keep]
+    return x, y, failed
+
+
+def _steps(
+    c: np.ndarray,
+    neg: np.ndarray | None,
+    xys: np.ndarray,
+    xi: np.ndarray,
+    yi: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    sg: float,
+    lim: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One window step of every marker given (`neg`: -inf off the image, None when every
+    patch lies inside it): (x, y after it, failed, still moving)."""
+    g = np.exp(-0.5 * ((xys - np.stack([x, y], axis=1)[:, :, None]) / sg) ** 2)
+    gx, gy = g[:, 0], g[:, 1]
+    # texture and noise below a fraction of the windowed peak do not pull it
+    # (the windowed peak is continuous in the data and in the position)
+    prod = c * gy[:, :, None]
+    prod *= gx[:, None, :]
+    if neg is not None:
+        prod += neg
+    top = prod.max(axis=(1, 2))
+    cw = np.maximum(c - WINDOW_FLOOR * top[:, None, None], 0.0)
+    if neg is not None:
+        cw *= neg == 0
+    xs, ys = xys[:, 0], xys[:, 1]
+    kern = np.empty((x.size, c.shape[1], 2))  # the window along x, and times x
+    kern[:, :, 0] = gx
+    np.multiply(gx, xs, out=kern[:, :, 1])
+    rows = np.matmul(cw, kern)  # per row: the window's sum, and its x moment
+    cg = rows[:, :, 0]
+    m = (gy * cg).sum(axis=1)
+    bad = m <= 0
+    msafe = np.where(m > 0, m, 1.0)
+    nx = (gy * rows[:, :, 1]).sum(axis=1) / msafe
+    ny = ((gy * ys) * cg).sum(axis=1) / msafe
+    step = np.abs(nx - x) + np.abs(ny - y)
+    bad |= (np.abs(nx - xi) > lim) | (np.abs(ny - yi) > lim)  # walked away from its patch
+    return nx, ny, bad, step >= WINDOW_TOL

@@ -655,23 +655,39 @@ def _closed_path(score: np.ndarray, m: int) -> np.ndarray:
     round and the middle turn's path kept (the end effects die out within a turn)."""
     n_rays, n = score.shape
     ss = np.concatenate([score, score, score], axis=0).astype(np.float32)
-    acc = ss[0].copy()
-    back = np.zeros(ss.shape, np.int32)
-    # each sample's best predecessor within +-m: a sliding window over the last ray's
-    # totals; ties go to the outermost predecessor (the last in the window)
+    rays = ss.shape[0]
+    # the forward pass keeps each ray's totals and finds the predecessors only along the
+    # chosen path: a window's maximum is exact (no arithmetic), so the max of two
+    # overlapping power-of-two spans that cover the window is the window's max, a few
+    # whole-row np.maximum calls per ray instead of an argmax over a strided window view
+    acc = np.empty((rays, n), np.float32)
+    acc[0] = ss[0]
     padded = np.full(n + 2 * m, -np.inf, np.float32)
-    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * m + 1)
-    idx = np.arange(n)
-    for i in range(1, ss.shape[0]):
-        padded[m : m + n] = acc
-        w = 2 * m - np.argmax(windows[:, ::-1], axis=1)
-        back[i] = idx + w - m
-        acc = windows[idx, w] + ss[i]
-    path = np.zeros(ss.shape[0], np.int64)
-    path[-1] = int(np.argmax(acc))
-    for i in range(ss.shape[0] - 1, 0, -1):
-        path[i - 1] = back[i, path[i]]
-    return path[n_rays : 2 * n_rays]
+    spans, w = [], 1
+    while 2 * w <= 2 * m + 1:
+        spans.append(w)
+        w *= 2
+    bufs = [np.empty(n + 2 * m - 2 * s + 1, np.float32) for s in spans]
+    rest = 2 * m + 1 - w
+    for i in range(1, rays):
+        padded[m : m + n] = acc[i - 1]
+        cur = padded
+        for s, b in zip(spans, bufs, strict=True):
+            np.maximum(cur[:-s], cur[s:], out=b)
+            cur = b  # cur[j]: the max of padded[j : j + 2 s]
+        np.maximum(cur[:n], cur[rest : rest + n], out=acc[i])
+        acc[i] += ss[i]
+    # back along the path: each sample's best predecessor within +-m; ties go to the
+    # outermost predecessor (the last in the window)
+    rows = acc.tolist()
+    path = [0] * rays
+    path[-1] = int(np.argmax(acc[-1]))
+    for i in range(rays - 1, 0, -1):
+        j = path[i]
+        lo = max(0, j - m)
+        win = rows[i - 1][lo : j + m + 1]
+        path[i - 1] = lo + len(win) - 1 - win[::-1].index(max(win))
+    return np.array(path[n_rays : 2 * n_rays], np.int64)
 
 
 def _robust_ellipse(st: _Steps, rr: np.ndarray, on: np.ndarray) -> np.ndarray | None:
