@@ -659,10 +659,11 @@ def _closed_path(score: np.ndarray, m: int) -> np.ndarray:
     # the forward pass keeps each ray's totals and finds the predecessors only along the
     # chosen path: a window's maximum is exact (no arithmetic), so the max of two
     # overlapping power-of-two spans that cover the window is the window's max, a few
-    # whole-row np.maximum calls per ray instead of an argmax over a strided window view
-    acc = np.empty((rays, n), np.float32)
+    # whole-row np.maximum calls per ray instead of an argmax over a strided window view.
+    # Each ray's totals lie between m samples of -inf on either side (no predecessor there)
+    accp = np.full((rays, n + 2 * m), -np.inf, np.float32)
+    acc = accp[:, m : m + n]
     acc[0] = ss[0]
-    padded = np.full(n + 2 * m, -np.inf, np.float32)
     spans, w = [], 1
     while 2 * w <= 2 * m + 1:
         spans.append(w)
@@ -670,22 +671,20 @@ def _closed_path(score: np.ndarray, m: int) -> np.ndarray:
     bufs = [np.empty(n + 2 * m - 2 * s + 1, np.float32) for s in spans]
     rest = 2 * m + 1 - w
     for i in range(1, rays):
-        padded[m : m + n] = acc[i - 1]
-        cur = padded
+        cur = accp[i - 1]
         for s, b in zip(spans, bufs, strict=True):
             np.maximum(cur[:-s], cur[s:], out=b)
-            cur = b  # cur[j]: the max of padded[j : j + 2 s]
+            cur = b  # cur[j]: the max of the padded totals [j : j + 2 s]
         np.maximum(cur[:n], cur[rest : rest + n], out=acc[i])
         acc[i] += ss[i]
     # back along the path: each sample's best predecessor within +-m; ties go to the
     # outermost predecessor (the last in the window)
-    rows = acc.tolist()
     path = [0] * rays
     path[-1] = int(np.argmax(acc[-1]))
     for i in range(rays - 1, 0, -1):
         j = path[i]
         lo = max(0, j - m)
-        win = rows[i - 1][lo : j + m + 1]
+        win = acc[i - 1, lo : j + m + 1].tolist()
         path[i - 1] = lo + len(win) - 1 - win[::-1].index(max(win))
     return np.array(path[n_rays : 2 * n_rays], np.int64)
 

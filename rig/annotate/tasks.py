@@ -26,7 +26,7 @@ from rig.annotate.boxes import (
 from rig.annotate.fetch import ImageFetch
 from rig.annotate.frame_image import FrameImage
 from rig.annotate.heap import keep_freed_memory
-from rig.annotate.keypoints import Keypoints, RingScale, assign, empty
+from rig.annotate.keypoints import K_NINE, Keypoints, RingScale, assign, empty
 from rig.annotate.markers import (
     BlobMemo,
     ColourModel,
@@ -290,9 +290,14 @@ def process_pair(job: PairJob) -> PairOutput:
     ]
     best: tuple[tuple[int, float, float], Silhouette, list[Marker]] | None = None
     memo = BlobMemo()  # the silhouettes of one dish's seed groups overlap: measure once
+    full_set = K_NINE if job.layout == "nine" else math.inf
     for c in _clusters(pts, job.dish_radius_px, MAX_DISHES):
         sil = dish_silhouette(white, scale, c, job.dish_radius_px, full)
         if sil is None:
+            continue
+        if best is not None and len(best[2]) >= full_set and sil.support < best[0][1]:
+            # less supported than the best so far, it could win only by holding more
+            # markers than the dish has: not searched (its markers would be a false one)
             continue
         ms = _markers_in(uv, fu, job, sil, lim, memo)
         score = _silhouette_score(sil, ms)
