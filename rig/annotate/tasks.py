@@ -292,10 +292,16 @@ def process_pair(job: PairJob) -> PairOutput:
     memo = BlobMemo()  # the silhouettes of one dish's seed groups overlap: measure once
     full_set = K_NINE if job.layout == "nine" else math.inf
     for c in _clusters(pts, job.dish_radius_px, MAX_DISHES):
+        complete = best is not None and len(best[2]) >= full_set
+        if complete and best is not None and best[1].contains(c[0], c[1]):
+            # a group of seeds inside the outline that holds all of a nine-marker dish's
+            # markers is that dish's (one dish's seeds make two or three groups when its
+            # strongest is on the rim): its own outline would be the same dish's again
+            continue
         sil = dish_silhouette(white, scale, c, job.dish_radius_px, full)
         if sil is None:
             continue
-        if best is not None and len(best[2]) >= full_set and sil.support < best[0][1]:
+        if complete and best is not None and sil.support < best[0][1]:
             # less supported than the best so far, it could win only by holding more
             # markers than the dish has: not searched (its markers would be a false one)
             continue

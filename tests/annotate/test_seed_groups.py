@@ -73,3 +73,26 @@ def test_a_weaker_silhouette_is_searched_only_when_it_could_win(
     assert calls == searched
     assert out.silhouette is not None
     assert np.isfinite(out.silhouette.cx)
+
+
+def test_a_seed_group_inside_a_complete_dish_is_not_outlined_again(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    outlined: list[float] = []
+
+    def silhouette(w, s, c, r, f):  # type: ignore[no-untyped-def]
+        outlined.append(c[0])
+        return _sil(c[0], 0.8)
+
+    def markers_in(uv, fu, job, sil, lim, memo=None):  # type: ignore[no-untyped-def]
+        return [Marker(sil.cx + i, 90.0, 20, 10.0, 5.0, 4.0, 4.0, 0.9, z=5.0) for i in range(9)]
+
+    groups = [(100.0, 90.0), (120.0, 95.0), (200.0, 90.0)]  # the second inside the first's
+    monkeypatch.setattr(tasks, "_clusters", lambda pts, r, k: groups)
+    monkeypatch.setattr(tasks, "dish_silhouette", silhouette)
+    monkeypatch.setattr(tasks, "_markers_in", markers_in)
+    tasks.process_pair(_job("nine"))
+    assert outlined == [100.0, 200.0]
+    outlined.clear()
+    tasks.process_pair(_job("grasp"))  # no complete set: every group is outlined
+    assert outlined == [100.0, 120.0, 200.0]
