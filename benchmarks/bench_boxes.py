@@ -10,7 +10,11 @@ box (target: none). Every label is scored, kept or dropped as a duplicate.
 
 Sessions are DISH:BACKGROUND:SEED, recorded by `rig sweep --sim` from examples/sim.toml
 with that background and seed (reused when WORK already holds them). The README's job
-is soup-bowl:green:1 at 900 frames.
+is soup-bowl:green:1 at 900 frames. DISH:BACKGROUND:SEED:khepera puts the dish on the
+tilting Khepera whatever its size: the sweep refuses a dish that does not hide the
+Khepera (the sauce dish, the rice bowl ride the E-puck, untilted), but the simulator draws
+no robot body, so this is how those dishes are seen tilted (--tilted adds a :khepera
+session per small dish to the default set).
 """
 
 from __future__ import annotations
@@ -39,6 +43,10 @@ DEFAULT = (
     "rice-bowl:black:5,rice-bowl:green:8,rice-bowl:rack:11,"
     "sauce-dish:rack:4,sauce-dish:green:9,sauce-dish:black:12"
 )
+TILTED = (
+    "rice-bowl:green:14:khepera,rice-bowl:black:15:khepera,rice-bowl:rack:16:khepera,"
+    "sauce-dish:green:17:khepera,sauce-dish:black:18:khepera,sauce-dish:rack:19:khepera"
+)
 
 
 def config(work: Path, background: str) -> Path:
@@ -53,14 +61,35 @@ def config(work: Path, background: str) -> Path:
     return path
 
 
-def session(work: Path, dish: str, background: str, seed: int, frames: int) -> Path:
-    path = work / f"v_{dish}_{background}_{seed}.mcap"
+def session(
+    work: Path, dish: str, background: str, seed: int, frames: int, robot: str = ""
+) -> Path:
+    path = work / f"v_{dish}_{background}_{seed}{'_' + robot if robot else ''}.mcap"
+    if robot and not path.exists():
+        forced_sweep(config(work, background), dish, robot, seed, frames, path)
     if not path.exists():
         cmd = [sys.executable, "-m", "rig.cli", "sweep", "--sim", "--config"]
         cmd += [str(config(work, background)), "--dish", dish, "--seed", str(seed)]
         cmd += ["--frames", str(frames), "--out", str(path), "--force"]
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     return path
+
+
+def forced_sweep(cfg_path: Path, dish: str, robot: str, seed: int, frames: int, out: Path) -> None:
+    """What `rig sweep --sim --robot ROBOT --tilt` records, without its refusal of a dish
+    too small to hide the robot (the simulator draws no body: the dish is seen as it
+    would be on the tilt platform)."""
+    import dataclasses
+
+    from rig.config import load_config
+    from rig.rig import open_sim_rig
+    from rig.sweep import run_sweep
+
+    cfg = load_config(cfg_path)
+    cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, seed=seed))
+    d, r = cfg.catalog.get(dish), cfg.robot(robot)
+    rig = open_sim_rig(cfg, d, r, r.has_tilt)
+    run_sweep(rig, cfg, d, r, out, frames=frames, sim=True)
 
 
 def scored(path: Path) -> list[dict[str, Any]]:
@@ -103,7 +132,12 @@ def main() -> None:
     ap.add_argument("--sessions", default=DEFAULT, help="DISH:BACKGROUND:SEED,...")
     ap.add_argument("--frames", type=int, default=600, help="frames per new session")
     ap.add_argument("--worst", type=int, default=0, help="also list this many worst pairs")
+    ap.add_argument(
+        "--tilted", action="store_true", help="also the small dishes tilted on the Khepera"
+    )
     a = ap.parse_args()
+    if a.tilted:
+        a.sessions += "," + TILTED
     a.work.mkdir(parents=True, exist_ok=True)
     print(
         f"{'session':28s} {'pairs':>5s} {'IoUp1':>6s} {'IoUmd':>6s} {'min':>6s} {'<0.9':>5s} "
@@ -111,9 +145,9 @@ def main() -> None:
     )
     total = [0, 0, 0, 0]
     for spec in a.sessions.split(","):
-        dish, bg, seed = spec.split(":")
+        dish, bg, seed, *robot = spec.split(":")
         frames = 900 if spec == "soup-bowl:green:1" else a.frames
-        rows = scored(session(a.work, dish, bg, int(seed), frames))
+        rows = scored(session(a.work, dish, bg, int(seed), frames, *robot))
         v = np.array([r["iou"] for r in rows]) if rows else np.array([math.nan])
         below9, below8 = int((v < 0.9).sum()), int((v < 0.8).sum())
         kp = sum(1 for r in rows if r["kp_out"] > 1e-6)

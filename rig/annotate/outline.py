@@ -287,17 +287,22 @@ def fit_outline(
     ex, ey, major, minor = (float(v[0]) for v in _shape(con)[:4])
     if not math.isfinite(major):
         return None
-    # Where the ellipse fitted to every ray's steps (and its contour) agrees with the
-    # trace on every side, its extent is the finer one (fitted to all the rim's steps,
-    # not to one path); where they disagree, the ellipse took rack bars or a shading
-    # band for the rim and the trace's box stands, unless the band between the two says
-    # otherwise (_ellipse_holds).
+    # Side by side: where the ellipse fitted to every ray's steps (and its contour)
+    # agrees with the trace, its extent is the finer one (fitted to all the rim's steps,
+    # not to one path); where they part, the ellipse took rack bars or a shading band
+    # for the rim and the trace's side stands, unless the band between the two on that
+    # side says otherwise (_sides_held). Each side on its own evidence: the trace can
+    # stop short on one side (a white rim on a dark wall) and be right on another where
+    # the contour hopped onto the rim.
     ec = _contour(st, con, rw)
     if ec is not None:
         ebox = (full_x(ec[0].min()), full_y(ec[1].min()), full_x(ec[0].max()), full_y(ec[1].max()))
-        agree = max(abs(p - q) for p, q in zip(ebox, box, strict=True)) <= AGREE * rw * k
-        if agree or _ellipse_holds(st, rr, rad, rw, ec[2]):
-            box = ebox
+        traced = cont[2] if cont is not None else 0
+        held = _sides_held(st, rr, rad, rw, ec[2], traced)
+        box = tuple(  # type: ignore[assignment]
+            e if abs(e - b) <= AGREE * rw * k or h else b
+            for e, b, h in zip(ebox, box, held, strict=True)
+        )
     a_, b_, c_ = con[0, 0], con[0, 1], con[0, 2]
     angle = 0.5 * math.degrees(math.atan2(b_, a_ - c_)) + 90.0  # the major axis' direction
     return Outline((full_x(ex), full_y(ey), major * k, minor * k, angle), box, support, rms * k)
@@ -473,7 +478,11 @@ _RAY_FOURIER = _fourier(np.arctan2(_UY, _UX))
 _DENSE = np.linspace(-np.pi, np.pi, 360, endpoint=False)
 _DENSE_UX, _DENSE_UY = np.cos(_DENSE), np.sin(_DENSE)
 _DENSE_FOURIER = _fourier(_DENSE)
-for _a in (_UX, _UY, _ROWS, _RAY_FOURIER, _DENSE_UX, _DENSE_UY, _DENSE_FOURIER):
+# the rays facing each side of the box (x0, y0, x1, y1; image y points down)
+_SIDES = tuple(
+    np.abs((np.degrees(_ANG) - c + 180.0) % 360.0 - 180.0) <= 45.0 for c in (180, 270, 0, 90)
+)
+for _a in (_UX, _UY, _ROWS, _RAY_FOURIER, _DENSE_UX, _DENSE_UY, _DENSE_FOURIER, *_SIDES):
     _a.flags.writeable = False
 
 
@@ -549,36 +558,75 @@ TRACE_SLOPE = 0.5  # |d rho / d theta| / rho a closed convex outline may have ar
 BAND_LIKE = 0.25  # share of a band's samples with a colour: below it, the band shows none
 
 
-def _ellipse_holds(st: _Steps, rr: np.ndarray, rad: np.ndarray, rw: float, votes: int) -> bool:
-    """Whether the ellipse, not the trace, is the outline where the two part: judged on
-    the band of samples between them, by what lies beyond. The trace is drawn inwards
-    by an enclosed step with background colours beyond it, and a dish's shaded wall
-    grades through every grey, so a grey rail or a dark floor anywhere on the window's
-    border makes a part of it look like background. Where the ellipse lies outside the
-    trace, the band is background only if it shows the colours just beyond the
-    ellipse (a gap between the rim and a rack bar is the floor beyond the bar); where
-    it lies inside, the band is background (a rail the trace ran onto) if most of it
-    has the border's colours. Only a well supported outline (its contour, the ellipse
-    with its smooth correction, on a step in PRIOR_SUPPORT of the rays with steps) is
-    weighed against the trace."""
+def _sides_held(
+    st: _Steps, rr: np.ndarray, rad: np.ndarray, rw: float, votes: int, traced: int
+) -> tuple[bool, bool, bool, bool]:
+    """Per side of the box (x0, y0, x1, y1: the rays within 45 deg of its normal), whether
+    the ellipse, not the trace, is the outline where the two part: judged on the band of
+    samples between them, by what lies beyond. The trace is drawn inwards by an
+    enclosed step with background colours beyond it, and a dish's shaded wall grades
+    through every grey, so a grey rail or a dark floor anywhere on the window's border
+    makes a part of it look like background. Where the ellipse lies outside the trace,
+    the band is background only if it shows the colours just beyond the ellipse on the
+    same side (a gap between the rim and a rack bar is the floor beyond the bar there; a
+    white card beyond another side says nothing of a white rim here); where it lies
+    inside, the band is background (a rail the trace ran onto) if most of it has the
+    border's colours. Only a well supported outline is weighed against the trace: its
+    contour (the ellipse with its smooth correction) on a step in PRIOR_SUPPORT of the
+    rays with steps, or in as many rays as the trace's own contour (`traced`: a faint
+    rim against a textured floor leaves both without steps there)."""
     has = int((~np.isnan(st.rho[:, 0])).sum())
-    if votes < PRIOR_SUPPORT * has:
-        return False
+    if votes < PRIOR_SUPPORT * has and votes < traced:
+        return (False, False, False, False)
     tol = AGREE * rw
     grid = st.grid[None, :]
     col = np.clip(st.prof, 0, 255).astype(np.uint8)
     inside = (rad - rr > tol)[:, None]
-    band = inside & (grid > rr[:, None] + SEPARATE) & (grid < rad[:, None] - 1.5) & st.seen
-    beyond = inside & (grid > rad[:, None] + 1.5) & (grid < rad[:, None] + 4.5) & st.seen
-    if band.any():
-        if not beyond.any():
-            return False
-        lut = background_lut(col[beyond])
-        if float(np.mean(lut[_bins(col[band])])) > BAND_LIKE:
-            return False
+    band_in = inside & (grid > rr[:, None] + SEPARATE) & (grid < rad[:, None] - 1.5) & st.seen
+    beyond = (grid > rad[:, None] + 1.5) & (grid < rad[:, None] + 4.5) & st.seen
+    like = _like_beyond(col, band_in, beyond) if band_in.any() else band_in
     outside = (rr - rad > tol)[:, None]
-    band = outside & (grid > rad[:, None] + 1.5) & (grid < rr[:, None] - SEPARATE) & st.seen
-    return not band.any() or float(np.mean(st.bg[band])) >= 1 - BAND_LIKE
+    band_out = outside & (grid > rad[:, None] + 1.5) & (grid < rr[:, None] - SEPARATE) & st.seen
+    held = []
+    for side in _SIDES:
+        b_in, b_out = band_in[side], band_out[side]
+        ok = not b_in.any() or float(np.mean(like[side][b_in])) <= BAND_LIKE
+        ok &= not b_out.any() or float(np.mean(st.bg[side][b_out])) >= 1 - BAND_LIKE
+        held.append(ok)
+    return (held[0], held[1], held[2], held[3])
+
+
+BEYOND_RAYS = 2  # rays either side whose samples beyond the ellipse are its side's colours
+
+
+def _like_beyond(col: np.ndarray, band: np.ndarray, beyond: np.ndarray) -> np.ndarray:
+    """(rays, samples) whether each sample's colour (quantised, within one bin per
+    channel) is one seen beyond the ellipse on its own side: on its ray or within
+    BEYOND_RAYS of it. Local, not pooled round the dish: a white card beyond one side
+    says nothing of a white rim on another. A ray with no such sample near it counts
+    every sample as alike (nothing says the band is not background)."""
+    n_rays = col.shape[0]
+    q = (col >> 3).astype(np.int16)
+    nb = max(1, int(beyond.sum(axis=1).max()))
+    # each ray's beyond samples, padded to nb (the padding never matches)
+    order = np.argsort(~beyond, axis=1, kind="stable")[:, :nb]
+    ok = np.take_along_axis(beyond, order, axis=1)
+    qb = np.take_along_axis(q, order[..., None], axis=1)
+    qb = np.where(ok[..., None], qb, np.int16(-100))
+    near = np.concatenate([np.roll(qb, d, axis=0) for d in range(-BEYOND_RAYS, BEYOND_RAYS + 1)], 1)
+    seen = np.zeros(n_rays, bool)
+    for d in range(-BEYOND_RAYS, BEYOND_RAYS + 1):
+        seen |= np.roll(ok.any(axis=1), d)
+    like = np.zeros(band.shape, bool)
+    rows = np.flatnonzero(band.any(axis=1))
+    for i in rows:  # the band's rays only; a few dozen samples against a few dozen
+        k = np.flatnonzero(band[i])
+        if not seen[i]:
+            like[i, k] = True
+            continue
+        diff = np.abs(q[i, k][:, None, :] - near[i][None, :, :]).max(axis=2)
+        like[i, k] = (diff <= 1).any(axis=1)
+    return like
 
 
 def _trace(st: _Steps, rw: float) -> tuple[np.ndarray, np.ndarray]:
