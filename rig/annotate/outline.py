@@ -573,10 +573,11 @@ def _sides_held(
     inside, the band is background (a rail the trace ran onto) if most of it has the
     border's colours. Only a well supported outline is weighed against the trace: its
     contour (the ellipse with its smooth correction) on a step in PRIOR_SUPPORT of the
-    rays with steps, or in as many rays as the trace's own contour (`traced`: a faint
-    rim against a textured floor leaves both without steps there)."""
+    rays with steps, or, as for any outer outline (_outermost), in OUTER_MIN of the rays
+    the trace's own contour is on (`traced`: a dish's outer wall can match the floor
+    over part of its outline, where a white rim inside it is complete)."""
     has = int((~np.isnan(st.rho[:, 0])).sum())
-    if votes < PRIOR_SUPPORT * has and votes < traced:
+    if votes < PRIOR_SUPPORT * has and votes < OUTER_MIN * traced:
         return (False, False, False, False)
     tol = AGREE * rw
     grid = st.grid[None, :]
