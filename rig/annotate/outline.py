@@ -568,8 +568,10 @@ def _sides_held(
     through every grey, so a grey rail or a dark floor anywhere on the window's border
     makes a part of it look like background. Where the ellipse lies outside the trace,
     the band is background only if it shows the colours just beyond the ellipse on the
-    same side (a gap between the rim and a rack bar is the floor beyond the bar there; a
-    white card beyond another side says nothing of a white rim here); where it lies
+    same side and not those just inside the trace there (a gap between the rim and a
+    rack bar is the floor beyond the bar; a white card beyond another side says nothing
+    of a white rim here; grey stoneware beside a grey photo print is its own grey
+    inside too); where it lies
     inside, the band is background (a rail the trace ran onto) if most of it has the
     border's colours. Only a well supported outline is weighed against the trace: its
     contour (the ellipse with its smooth correction) on a step in PRIOR_SUPPORT of the
@@ -585,7 +587,12 @@ def _sides_held(
     inside = (rad - rr > tol)[:, None]
     band_in = inside & (grid > rr[:, None] + SEPARATE) & (grid < rad[:, None] - 1.5) & st.seen
     beyond = (grid > rad[:, None] + 1.5) & (grid < rad[:, None] + 4.5) & st.seen
-    like = _like_beyond(col, band_in, beyond) if band_in.any() else band_in
+    within = (grid > rr[:, None] - SEPARATE - 3.0) & (grid < rr[:, None] - SEPARATE) & st.seen
+    like = band_in
+    if band_in.any():
+        # background: the colours beyond, and not those of the dish just inside the trace
+        # (a textured dish on a floor of its own greys)
+        like = _like_beyond(col, band_in, beyond) & ~_like_beyond(col, band_in, within, False)
     outside = (rr - rad > tol)[:, None]
     band_out = outside & (grid > rad[:, None] + 1.5) & (grid < rr[:, None] - SEPARATE) & st.seen
     held = []
@@ -600,18 +607,20 @@ def _sides_held(
 BEYOND_RAYS = 2  # rays either side whose samples beyond the ellipse are its side's colours
 
 
-def _like_beyond(col: np.ndarray, band: np.ndarray, beyond: np.ndarray) -> np.ndarray:
-    """(rays, samples) whether each sample's colour (quantised, within one bin per
-    channel) is one seen beyond the ellipse on its own side: on its ray or within
+def _like_beyond(
+    col: np.ndarray, band: np.ndarray, ref: np.ndarray, missing: bool = True
+) -> np.ndarray:
+    """(rays, samples) whether each band sample's colour (quantised, within one bin per
+    channel) is one of the `ref` samples on its own side: on its ray or within
     BEYOND_RAYS of it. Local, not pooled round the dish: a white card beyond one side
-    says nothing of a white rim on another. A ray with no such sample near it counts
-    every sample as alike (nothing says the band is not background)."""
+    says nothing of a white rim on another. A ray with no ref sample near it gives
+    `missing` for all its samples."""
     n_rays = col.shape[0]
     q = (col >> 3).astype(np.int16)
-    nb = max(1, int(beyond.sum(axis=1).max()))
-    # each ray's beyond samples, padded to nb (the padding never matches)
-    order = np.argsort(~beyond, axis=1, kind="stable")[:, :nb]
-    ok = np.take_along_axis(beyond, order, axis=1)
+    nb = max(1, int(ref.sum(axis=1).max()))
+    # each ray's ref samples, padded to nb (the padding never matches)
+    order = np.argsort(~ref, axis=1, kind="stable")[:, :nb]
+    ok = np.take_along_axis(ref, order, axis=1)
     qb = np.take_along_axis(q, order[..., None], axis=1)
     qb = np.where(ok[..., None], qb, np.int16(-100))
     near = np.concatenate([np.roll(qb, d, axis=0) for d in range(-BEYOND_RAYS, BEYOND_RAYS + 1)], 1)
@@ -623,7 +632,7 @@ def _like_beyond(col: np.ndarray, band: np.ndarray, beyond: np.ndarray) -> np.nd
     for i in rows:  # the band's rays only; a few dozen samples against a few dozen
         k = np.flatnonzero(band[i])
         if not seen[i]:
-            like[i, k] = True
+            like[i, k] = missing
             continue
         diff = np.abs(q[i, k][:, None, :] - near[i][None, :, :]).max(axis=2)
         like[i, k] = (diff <= 1).any(axis=1)
