@@ -298,7 +298,11 @@ def fit_outline(
     if ec is not None:
         ebox = (full_x(ec[0].min()), full_y(ec[1].min()), full_x(ec[0].max()), full_y(ec[1].max()))
         traced = cont[2] if cont is not None else 0
-        held = _sides_held(st, rr, rad, rw, ec[2], traced)
+        # the two outlines whose sides are chosen between: the contours, ray by ray (the
+        # raw trace can hop onto a rail the trace's contour leaves out)
+        t_rad = np.hypot(cont[0], cont[1])[_RAY_IN_DENSE] if cont is not None else rr
+        e_rad = np.hypot(ec[0], ec[1])[_RAY_IN_DENSE]
+        held = _sides_held(st, t_rad, e_rad, rw, ec[2], traced)
         box = tuple(  # type: ignore[assignment]
             e if abs(e - b) <= AGREE * rw * k or h else b
             for e, b, h in zip(ebox, box, held, strict=True)
@@ -478,11 +482,14 @@ _RAY_FOURIER = _fourier(np.arctan2(_UY, _UX))
 _DENSE = np.linspace(-np.pi, np.pi, 360, endpoint=False)
 _DENSE_UX, _DENSE_UY = np.cos(_DENSE), np.sin(_DENSE)
 _DENSE_FOURIER = _fourier(_DENSE)
+# each ray's direction among the dense outline's (whole degrees from -180)
+_RAY_IN_DENSE = (np.round(np.degrees(_ANG)).astype(np.int64) + 180) % 360
 # the rays facing each side of the box (x0, y0, x1, y1; image y points down)
 _SIDES = tuple(
     np.abs((np.degrees(_ANG) - c + 180.0) % 360.0 - 180.0) <= 45.0 for c in (180, 270, 0, 90)
 )
-for _a in (_UX, _UY, _ROWS, _RAY_FOURIER, _DENSE_UX, _DENSE_UY, _DENSE_FOURIER, *_SIDES):
+_FROZEN = (_UX, _UY, _ROWS, _RAY_FOURIER, _DENSE_UX, _DENSE_UY, _DENSE_FOURIER, _RAY_IN_DENSE)
+for _a in (*_FROZEN, *_SIDES):
     _a.flags.writeable = False
 
 
