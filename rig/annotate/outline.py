@@ -302,10 +302,10 @@ def fit_outline(
         # raw trace can hop onto a rail the trace's contour leaves out)
         t_rad = np.hypot(cont[0], cont[1])[_RAY_IN_DENSE] if cont is not None else rr
         e_rad = np.hypot(ec[0], ec[1])[_RAY_IN_DENSE]
-        held = _sides_held(st, t_rad, e_rad, rw, ec[2], traced)
+        agree = [abs(e - b) <= AGREE * rw * k for e, b in zip(ebox, box, strict=True)]
+        held = agree if all(agree) else _sides_held(st, t_rad, e_rad, rw, ec[2], traced)
         box = tuple(  # type: ignore[assignment]
-            e if abs(e - b) <= AGREE * rw * k or h else b
-            for e, b, h in zip(ebox, box, held, strict=True)
+            e if a or h else b for e, b, a, h in zip(ebox, box, agree, held, strict=True)
         )
     a_, b_, c_ = con[0, 0], con[0, 1], con[0, 2]
     angle = 0.5 * math.degrees(math.atan2(b_, a_ - c_)) + 90.0  # the major axis' direction
@@ -636,14 +636,19 @@ def _like_beyond(
         seen |= np.roll(ok.any(axis=1), d)
     like = np.zeros(band.shape, bool)
     rows = np.flatnonzero(band.any(axis=1))
-    for i in rows:  # the band's rays only; a few dozen samples against a few dozen
-        k = np.flatnonzero(band[i])
-        if not seen[i]:
-            like[i, k] = missing
-            continue
-        diff = np.abs(q[i, k][:, None, :] - near[i][None, :, :]).max(axis=2)
-        like[i, k] = (diff <= 1).any(axis=1)
-    return like
+    if rows.size == 0:
+        return like
+    # the band's own samples only, padded per ray: a few dozen against a few dozen
+    nk = int(band[rows].sum(axis=1).max())
+    at = np.argsort(~band[rows], axis=1, kind="stable")[:, :nk]
+    qs = np.take_along_axis(q[rows], at[..., None], axis=1)
+    diff = np.abs(qs[:, :, None, :] - near[rows][:, None, :, :]).max(axis=3)
+    hit = (diff <= 1).any(axis=2)
+    hit[~seen[rows]] = missing
+    sub = np.zeros((rows.size, band.shape[1]), bool)
+    np.put_along_axis(sub, at, hit, axis=1)
+    like[rows] = sub
+    return like & band
 
 
 def _trace(st: _Steps, rw: float) -> tuple[np.ndarray, np.ndarray]:
