@@ -13,8 +13,8 @@ with that background and seed (reused when WORK already holds them). The README'
 is soup-bowl:green:1 at 900 frames. DISH:BACKGROUND:SEED:khepera puts the dish on the
 tilting Khepera whatever its size: the sweep refuses a dish that does not hide the
 Khepera (the sauce dish, the rice bowl ride the E-puck, untilted), but the simulator draws
-no robot body, so this is how those dishes are seen tilted (--tilted adds a :khepera
-session per small dish to the default set).
+no robot body, so this is how those dishes are seen tilted (--tilted adds both on the
+Khepera on green, black and rack to the sessions).
 """
 
 from __future__ import annotations
