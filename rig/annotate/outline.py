@@ -584,9 +584,11 @@ def _sides_held(
     contour (the ellipse with its smooth correction) on a step in PRIOR_SUPPORT of the
     rays with steps, or, as for any outer outline (_outermost), in OUTER_MIN of the rays
     the trace's own contour is on (`traced`: a dish's outer wall can match the floor
-    over part of its outline, where a white rim inside it is complete)."""
+    over part of its outline, where a white rim inside it is complete), and then only
+    on a side with a band to judge by."""
     has = int((~np.isnan(st.rho[:, 0])).sum())
-    if votes < PRIOR_SUPPORT * has and votes < OUTER_MIN * traced:
+    strong = votes >= PRIOR_SUPPORT * has
+    if not strong and votes < OUTER_MIN * traced:
         return (False, False, False, False)
     tol = AGREE * rw
     grid = st.grid[None, :]
@@ -605,6 +607,11 @@ def _sides_held(
     held = []
     for side in _SIDES:
         b_in, b_out = band_in[side], band_out[side]
+        if not (b_in.any() or b_out.any()):
+            # the two part by less than the flanks of their edges: no band to judge by,
+            # and a side of an outline weaker than PRIOR_SUPPORT is not taken on none
+            held.append(strong)
+            continue
         ok = not b_in.any() or float(np.mean(like[side][b_in])) <= BAND_LIKE
         ok &= not b_out.any() or float(np.mean(st.bg[side][b_out])) >= 1 - BAND_LIKE
         held.append(ok)
