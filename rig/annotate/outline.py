@@ -585,7 +585,7 @@ def _sides_held(
     rays with steps, or, as for any outer outline (_outermost), in OUTER_MIN of the rays
     the trace's own contour is on (`traced`: a dish's outer wall can match the floor
     over part of its outline, where a white rim inside it is complete), and then only
-    on a side with a band to judge by."""
+    on a side where it lies outside the trace, with a band to judge by."""
     has = int((~np.isnan(st.rho[:, 0])).sum())
     strong = votes >= PRIOR_SUPPORT * has
     if not strong and votes < OUTER_MIN * traced:
@@ -613,7 +613,9 @@ def _sides_held(
             held.append(strong)
             continue
         ok = not b_in.any() or float(np.mean(like[side][b_in])) <= BAND_LIKE
-        ok &= not b_out.any() or float(np.mean(st.bg[side][b_out])) >= 1 - BAND_LIKE
+        # inside the trace, only a strong ellipse: the weaker one is weighed as an outer
+        # outline, and a shaded wall inside the rim has the border's greys
+        ok &= not b_out.any() or (strong and float(np.mean(st.bg[side][b_out])) >= 1 - BAND_LIKE)
         held.append(ok)
     return (held[0], held[1], held[2], held[3])
 
