@@ -29,11 +29,10 @@ def _box(img: np.ndarray, seed: tuple[float, float], radius: float) -> tuple[flo
     return res.box
 
 
-@pytest.fixture(scope="module")
-def rigs() -> tuple[PhotoRig, PhotoRig]:
-    """The cup on the cluttered table, and the same cup on the same table bare (the
+def _rigs(dish: str) -> tuple[PhotoRig, PhotoRig]:
+    """The dish on the cluttered table, and the same dish on the same table bare (the
     prints taken away, the rails kept)."""
-    scene = Scene(dish="cup", background="clutter", seed=5, noise_sigma=0.0)
+    scene = Scene(dish=dish, background="clutter", seed=5, noise_sigma=0.0)
     cluttered = PhotoRig(scene)
     bare = PhotoRig(scene)
     w, h = scene.width, scene.height
@@ -45,8 +44,13 @@ def rigs() -> tuple[PhotoRig, PhotoRig]:
     return cluttered, bare
 
 
+@pytest.fixture(scope="module")
+def rigs() -> tuple[PhotoRig, PhotoRig]:
+    return _rigs("cup")
+
+
 @pytest.mark.parametrize("seq", FRAMES)
-def test_prints_beside_the_cup_do_not_move_its_box(rigs, seq):
+def test_the_cup_among_prints_and_on_the_bare_table_keeps_its_box(rigs, seq):
     """On the bare table and among the prints alike, the box is the cup's (IoU >= 0.9
     against the truth). Not the same box: where a print lies beyond the cup's rim of
     table-coloured wood, that rim shows, and on the bare table it does not."""
@@ -58,3 +62,15 @@ def test_prints_beside_the_cup_do_not_move_its_box(rigs, seq):
         seed = tuple(f.truth["keypoints_px"][0][:2])
         b = _box(f.image, seed, radius)
         assert iou(b, f.truth["box_px"]) >= 0.9, (rig is cluttered, b, f.truth["box_px"])
+
+
+@pytest.mark.parametrize("seq", (10, 14, 16))
+def test_grey_stoneware_beside_a_grey_print_keeps_its_box(seq):
+    """The gravel-textured dish (grey pebbles) where it overlaps the grey of a print
+    beyond it: its own greys inside are not the print's background (IoU 0.67-0.73 when
+    the band's pebbles were matched to the print)."""
+    cluttered, _ = _rigs("gravel")
+    f = cluttered.frame(seq)
+    seed = tuple(f.truth["keypoints_px"][0][:2])
+    b = _box(f.image, seed, cluttered.s.dish_radius_px)
+    assert iou(b, f.truth["box_px"]) >= 0.95, (b, f.truth["box_px"])
