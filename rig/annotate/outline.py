@@ -287,17 +287,26 @@ def fit_outline(
     ex, ey, major, minor = (float(v[0]) for v in _shape(con)[:4])
     if not math.isfinite(major):
         return None
-    # Where the ellipse fitted to every ray's steps (and its contour) agrees with the
-    # trace on every side, its extent is the finer one (fitted to all the rim's steps,
-    # not to one path); where they disagree, the ellipse took rack bars or a shading
-    # band for the rim and the trace's box stands, unless the band between the two says
-    # otherwise (_ellipse_holds).
+    # Side by side: where the ellipse fitted to every ray's steps (and its contour)
+    # agrees with the trace, its extent is the finer one (fitted to all the rim's steps,
+    # not to one path); where they part, the ellipse took rack bars or a shading band
+    # for the rim and the trace's side stands, unless the band between the two on that
+    # side says otherwise (_sides_held). Each side on its own evidence: the trace can
+    # stop short on one side (a white rim on a dark wall) and be right on another where
+    # the contour hopped onto the rim.
     ec = _contour(st, con, rw)
     if ec is not None:
         ebox = (full_x(ec[0].min()), full_y(ec[1].min()), full_x(ec[0].max()), full_y(ec[1].max()))
-        agree = max(abs(p - q) for p, q in zip(ebox, box, strict=True)) <= AGREE * rw * k
-        if agree or _ellipse_holds(st, rr, rad, rw, ec[2]):
-            box = ebox
+        traced = cont[2] if cont is not None else 0
+        # the two outlines whose sides are chosen between: the contours, ray by ray (the
+        # raw trace can hop onto a rail the trace's contour leaves out)
+        t_rad = np.hypot(cont[0], cont[1])[_RAY_IN_DENSE] if cont is not None else rr
+        e_rad = np.hypot(ec[0], ec[1])[_RAY_IN_DENSE]
+        agree = [abs(e - b) <= AGREE * rw * k for e, b in zip(ebox, box, strict=True)]
+        held = agree if all(agree) else _sides_held(st, t_rad, e_rad, rw, ec[2], traced)
+        box = tuple(  # type: ignore[assignment]
+            e if a or h else b for e, b, a, h in zip(ebox, box, agree, held, strict=True)
+        )
     a_, b_, c_ = con[0, 0], con[0, 1], con[0, 2]
     angle = 0.5 * math.degrees(math.atan2(b_, a_ - c_)) + 90.0  # the major axis' direction
     return Outline((full_x(ex), full_y(ey), major * k, minor * k, angle), box, support, rms * k)
@@ -473,7 +482,14 @@ _RAY_FOURIER = _fourier(np.arctan2(_UY, _UX))
 _DENSE = np.linspace(-np.pi, np.pi, 360, endpoint=False)
 _DENSE_UX, _DENSE_UY = np.cos(_DENSE), np.sin(_DENSE)
 _DENSE_FOURIER = _fourier(_DENSE)
-for _a in (_UX, _UY, _ROWS, _RAY_FOURIER, _DENSE_UX, _DENSE_UY, _DENSE_FOURIER):
+# each ray's direction among the dense outline's (whole degrees from -180)
+_RAY_IN_DENSE = (np.round(np.degrees(_ANG)).astype(np.int64) + 180) % 360
+# the rays facing each side of the box (x0, y0, x1, y1; image y points down)
+_SIDES = tuple(
+    np.abs((np.degrees(_ANG) - c + 180.0) % 360.0 - 180.0) <= 45.0 for c in (180, 270, 0, 90)
+)
+_FROZEN = (_UX, _UY, _ROWS, _RAY_FOURIER, _DENSE_UX, _DENSE_UY, _DENSE_FOURIER, _RAY_IN_DENSE)
+for _a in (*_FROZEN, *_SIDES):
     _a.flags.writeable = False
 
 
@@ -549,36 +565,99 @@ TRACE_SLOPE = 0.5  # |d rho / d theta| / rho a closed convex outline may have ar
 BAND_LIKE = 0.25  # share of a band's samples with a colour: below it, the band shows none
 
 
-def _ellipse_holds(st: _Steps, rr: np.ndarray, rad: np.ndarray, rw: float, votes: int) -> bool:
-    """Whether the ellipse, not the trace, is the outline where the two part: judged on
-    the band of samples between them, by what lies beyond. The trace is drawn inwards
-    by an enclosed step with background colours beyond it, and a dish's shaded wall
-    grades through every grey, so a grey rail or a dark floor anywhere on the window's
-    border makes a part of it look like background. Where the ellipse lies outside the
-    trace, the band is background only if it shows the colours just beyond the
-    ellipse (a gap between the rim and a rack bar is the floor beyond the bar); where
-    it lies inside, the band is background (a rail the trace ran onto) if most of it
-    has the border's colours. Only a well supported outline (its contour, the ellipse
-    with its smooth correction, on a step in PRIOR_SUPPORT of the rays with steps) is
-    weighed against the trace."""
+def _sides_held(
+    st: _Steps, rr: np.ndarray, rad: np.ndarray, rw: float, votes: int, traced: int
+) -> tuple[bool, bool, bool, bool]:
+    """Per side of the box (x0, y0, x1, y1: the rays within 45 deg of its normal), whether
+    the ellipse, not the trace, is the outline where the two part: judged on the band of
+    samples between them, by what lies beyond. The trace is drawn inwards by an
+    enclosed step with background colours beyond it, and a dish's shaded wall grades
+    through every grey, so a grey rail or a dark floor anywhere on the window's border
+    makes a part of it look like background. Where the ellipse lies outside the trace,
+    the band is background only if it shows the colours just beyond the ellipse on the
+    same side and not those just inside the trace there (a gap between the rim and a
+    rack bar is the floor beyond the bar; a white card beyond another side says nothing
+    of a white rim here; grey stoneware beside a grey photo print is its own grey
+    inside too); where it lies
+    inside, the band is background (a rail the trace ran onto) if most of it has the
+    border's colours. Only a well supported outline is weighed against the trace: its
+    contour (the ellipse with its smooth correction) on a step in PRIOR_SUPPORT of the
+    rays with steps, or, as for any outer outline (_outermost), in OUTER_MIN of the rays
+    the trace's own contour is on (`traced`: a dish's outer wall can match the floor
+    over part of its outline, where a white rim inside it is complete), and then only
+    on a side where it lies outside the trace, with a band to judge by."""
     has = int((~np.isnan(st.rho[:, 0])).sum())
-    if votes < PRIOR_SUPPORT * has:
-        return False
+    strong = votes >= PRIOR_SUPPORT * has
+    if not strong and votes < OUTER_MIN * traced:
+        return (False, False, False, False)
     tol = AGREE * rw
     grid = st.grid[None, :]
     col = np.clip(st.prof, 0, 255).astype(np.uint8)
     inside = (rad - rr > tol)[:, None]
-    band = inside & (grid > rr[:, None] + SEPARATE) & (grid < rad[:, None] - 1.5) & st.seen
-    beyond = inside & (grid > rad[:, None] + 1.5) & (grid < rad[:, None] + 4.5) & st.seen
-    if band.any():
-        if not beyond.any():
-            return False
-        lut = background_lut(col[beyond])
-        if float(np.mean(lut[_bins(col[band])])) > BAND_LIKE:
-            return False
+    band_in = inside & (grid > rr[:, None] + SEPARATE) & (grid < rad[:, None] - 1.5) & st.seen
+    beyond = (grid > rad[:, None] + 1.5) & (grid < rad[:, None] + 4.5) & st.seen
+    within = (grid > rr[:, None] - SEPARATE - 3.0) & (grid < rr[:, None] - SEPARATE) & st.seen
+    like = band_in
+    if band_in.any():
+        # background: the colours beyond, and not those of the dish just inside the trace
+        # (a textured dish on a floor of its own greys)
+        like = _like_beyond(col, band_in, beyond) & ~_like_beyond(col, band_in, within, False)
     outside = (rr - rad > tol)[:, None]
-    band = outside & (grid > rad[:, None] + 1.5) & (grid < rr[:, None] - SEPARATE) & st.seen
-    return not band.any() or float(np.mean(st.bg[band])) >= 1 - BAND_LIKE
+    band_out = outside & (grid > rad[:, None] + 1.5) & (grid < rr[:, None] - SEPARATE) & st.seen
+    held = []
+    for side in _SIDES:
+        b_in, b_out = band_in[side], band_out[side]
+        if not (b_in.any() or b_out.any()):
+            # the two part by less than the flanks of their edges: no band to judge by,
+            # and a side of an outline weaker than PRIOR_SUPPORT is not taken on none
+            held.append(strong)
+            continue
+        ok = not b_in.any() or float(np.mean(like[side][b_in])) <= BAND_LIKE
+        # inside the trace, only a strong ellipse: the weaker one is weighed as an outer
+        # outline, and a shaded wall inside the rim has the border's greys
+        ok &= not b_out.any() or (strong and float(np.mean(st.bg[side][b_out])) >= 1 - BAND_LIKE)
+        held.append(ok)
+    return (held[0], held[1], held[2], held[3])
+
+
+BEYOND_RAYS = 2  # rays either side whose samples beyond the ellipse are its side's colours
+
+
+def _like_beyond(
+    col: np.ndarray, band: np.ndarray, ref: np.ndarray, missing: bool = True
+) -> np.ndarray:
+    """(rays, samples) whether each band sample's colour (quantised, within one bin per
+    channel) is one of the `ref` samples on its own side: on its ray or within
+    BEYOND_RAYS of it. Local, not pooled round the dish: a white card beyond one side
+    says nothing of a white rim on another. A ray with no ref sample near it gives
+    `missing` for all its samples."""
+    n_rays = col.shape[0]
+    q = (col >> 3).astype(np.int16)
+    nb = max(1, int(ref.sum(axis=1).max()))
+    # each ray's ref samples, padded to nb (the padding never matches)
+    order = np.argsort(~ref, axis=1, kind="stable")[:, :nb]
+    ok = np.take_along_axis(ref, order, axis=1)
+    qb = np.take_along_axis(q, order[..., None], axis=1)
+    qb = np.where(ok[..., None], qb, np.int16(-100))
+    near = np.concatenate([np.roll(qb, d, axis=0) for d in range(-BEYOND_RAYS, BEYOND_RAYS + 1)], 1)
+    seen = np.zeros(n_rays, bool)
+    for d in range(-BEYOND_RAYS, BEYOND_RAYS + 1):
+        seen |= np.roll(ok.any(axis=1), d)
+    like = np.zeros(band.shape, bool)
+    rows = np.flatnonzero(band.any(axis=1))
+    if rows.size == 0:
+        return like
+    # the band's own samples only, padded per ray: a few dozen against a few dozen
+    nk = int(band[rows].sum(axis=1).max())
+    at = np.argsort(~band[rows], axis=1, kind="stable")[:, :nk]
+    qs = np.take_along_axis(q[rows], at[..., None], axis=1)
+    diff = np.abs(qs[:, :, None, :] - near[rows][:, None, :, :]).max(axis=3)
+    hit = (diff <= 1).any(axis=2)
+    hit[~seen[rows]] = missing
+    sub = np.zeros((rows.size, band.shape[1]), bool)
+    np.put_along_axis(sub, at, hit, axis=1)
+    like[rows] = sub
+    return like & band
 
 
 def _trace(st: _Steps, rw: float) -> tuple[np.ndarray, np.ndarray]:
