@@ -23,7 +23,8 @@ constant-velocity prediction and whole-frame acquisition.
 - cost: the tracker re-run on the session's decoded white frames, in order, on this
   thread with OpenCV's own threads off (`cv2.setNumThreads(1)`): CPU ms per frame of
   the calling thread (`time.thread_time`: what one core spends, not inflated by other
-  processes on a loaded machine), median and 99th percentile over the frames.
+  processes on a loaded machine), median, 99th percentile and largest over the
+  frames, and how many frames took more than the 3 ms budget (of how many).
 - `--dump DIR`: each miss (> 2 px) as a PNG crop around the dish, truth box in green,
   the tracker's box in red (none when not found), named dish_bg_seq_error.png.
 - `--baseline FILE`: another version's rig/track/dish.py (e.g. from `git show
@@ -63,6 +64,7 @@ from tests.simrig import sim_config
 
 NOISY = {"fog": 0.5, "glare_spots": 3, "motion_blur": True}
 SIM_BACKGROUNDS = ("green", "black", "rack")
+BUDGET_MS = 3.0  # issue 13: the tracker's CPU time per white frame on one core
 
 
 @dataclass
@@ -282,9 +284,11 @@ def line(name: str, bg: str, noise: str, row: Row) -> str:
     p99 = float(np.percentile(a, 99)) if n else math.nan
     m50 = float(np.median(ms)) if ms.size else math.nan
     m99 = float(np.percentile(ms, 99)) if ms.size else math.nan
+    mmax = float(ms.max()) if ms.size else math.nan
+    over = int(np.count_nonzero(ms > BUDGET_MS))
     return (
         f"{name:16s} {bg:8s} {noise:6s} {n:6d} {within:6.1f}% {p50:7.2f} {p99:7.2f} "
-        f"{row.max_tilt:6.1f} {m50:7.2f} {m99:7.2f}"
+        f"{row.max_tilt:6.1f} {m50:7.2f} {m99:7.2f} {mmax:7.2f} {over:4d}/{ms.size:<4d}"
     )
 
 
@@ -319,7 +323,8 @@ def main() -> None:
     )
     print(
         f"{'dish':16s} {'bg':8s} {'noise':6s} {'frames':>6s} {'<=2px':>7s} "
-        f"{'p50 px':>7s} {'p99 px':>7s} {'tilt°':>6s} {'ms p50':>7s} {'ms p99':>7s}"
+        f"{'p50 px':>7s} {'p99 px':>7s} {'tilt°':>6s} {'ms p50':>7s} {'ms p99':>7s} "
+        f"{'ms max':>7s} {'>3 ms':>9s}"
     )
     keep_dish = set(args.dish or [])
     keep_bg = set(args.background or [])

@@ -82,12 +82,48 @@ class TrackerConfig:
     guide_reach: float = 4.0  # work px searched either side of the last outline, when given
     noise_floor: float = 6.0  # colour step (grey levels) below which nothing is an edge
     min_confidence: float = 0.5  # below this the fix is "not found"
-    acquire_every: int = 3  # while lost (a glare spot over the dish), search the frame this often
+    # work units (a ray pass, or the whole-frame vote) per white frame at most: what does
+    # not fit is carried on at the next frame (bench_track prints the CPU time per frame)
+    pass_budget: int = 2
+    search_candidates: int = 3  # the whole-frame vote's peaks tracked from, in order
     learn_confidence: float = 0.7  # fixes at least this sure teach the floor model
     # ... every this many white frames (2 saves ~0.2 ms a frame; on the photo clutter
     # rows it cost accuracy in one run, so each frame teaches by default)
     learn_every: int = 1
     floor_margin: float = 0.03  # the floor model skips the dish's outline + this × radius + 2 px
+
+
+class _Budget:
+    """Work units left for this frame."""
+
+    def __init__(self, units: int) -> None:
+        self.units = units
+        self.spent = 0
+
+    @property
+    def left(self) -> bool:
+        return self.spent < self.units
+
+    def take(self) -> None:
+        self.spent += 1
+
+
+@dataclass
+class _Search:
+    """A whole-frame search carried over frames: the vote's candidates not tracked
+    from yet (None: no vote yet) and the best weak fit among those that were."""
+
+    candidates: list[tuple[float, float]] | None = None
+    best: tuple[float, float] | None = None
+    best_score: float = 0.0
+    due: bool = False  # tracking failed with no budget left: search at the next frame
+
+    @property
+    def active(self) -> bool:
+        return self.candidates is not None or self.due
+
+    def clear(self) -> None:
+        self.candidates, self.best, self.best_score, self.due = None, None, 0.0, False
 
 
 @dataclass(frozen=True)
@@ -157,6 +193,9 @@ class DishTracker:
         self.motion = MotionHistory()
         self._since_learned = 0
         self._track_path: deque[tuple[float, float]] = deque(maxlen=self.cfg.static_frames)
+        self._search = _Search()
+        self._moving: list[tuple[float, float]] | None = None  # look-alike check pending
+        self.spent = 0  # budget units the last `follow` used
 
     # --- the whole per-frame job ----------------------------------------------------------
 
@@ -172,11 +211,18 @@ class DishTracker:
         fixes (extrapolated at constant velocity); search the whole frame when
         that fails. A prior within a few pixels needs one pass, not two.
 
+        The work is bounded: at most `cfg.pass_budget` units per call (a ray pass, or
+        the whole-frame vote), whatever the scene. A search that does not fit is
+        carried on at the next white frame, which answers "not found" with
+        confidence 0 meanwhile (`searching` is true).
+
         With the camera height (and the principal point, else the image centre),
         the tracker learns the floor around the dish (rig.track.floor) and tells
         the dish's outline from the floor's own edges with it."""
         self._use_view(image, camera_height_mm, principal_px)
         self.motion.push(image)
+        budget = _Budget(self.cfg.pass_budget)
+        r_exp = expected_radius_px
         fix = DishFix.none()
         priors = [predicted_px] if predicted_px is not None else []
         if self.last is not None:
@@ -185,23 +231,25 @@ class DishTracker:
                 (x1, y1), (x0, y0) = self.last.centre_px, self._before.centre_px
                 priors.insert(0 if predicted_px is None else 1, (2 * x1 - x0, 2 * y1 - y0))
         shape = self._shape if self.last is not None and self.cfg.guide_reach > 0 else None
-        for prior in priors[:2]:
-            # near the last outline first (cheap: a few work pixels either side of
-            # it), the whole radius band when that fails
-            if shape is not None:
-                fix = self._track(image, prior, expected_radius_px, shape)
-                if fix.found:
+        if not self._search.active:
+            for prior in priors[:2]:
+                # near the last outline first (cheap: a few work pixels either side of
+                # it), the whole radius band when that fails
+                if shape is not None:
+                    fix = self._track(image, prior, r_exp, shape, budget)
+                    if fix.found or not budget.left:
+                        break
+                fix = self._track(image, prior, r_exp, None, budget)
+                if fix.found or not budget.left:
                     break
-            fix = self._track(image, prior, expected_radius_px, None)
-            if fix.found:
-                break
-        if not fix.found and self.lost % self.cfg.acquire_every == 0:
-            fix = self.acquire(image, expected_radius_px)
-        elif fix.found and predicted_px is None and self._static(fix):
-            # held still for a while with nothing telling where the dish should be:
-            # a static look-alike (a print of the dish) may hold the lock while the
-            # dish moves elsewhere; a moving candidate that fits takes over
-            fix = self._prefer_moving(image, expected_radius_px, fix)
+        if not fix.found:
+            before = budget.spent
+            fix = self._search_step(image, r_exp, budget)
+            # a search the budget did not reach starts at the next frame, ahead of the
+            # priors that failed here (one that ran and failed: the priors come first)
+            self._search.due = budget.spent == before and not fix.found
+        elif predicted_px is None:
+            fix = self._check_moving(image, r_exp, fix, budget)
         self.lost = 0 if fix.found else self.lost + 1
         if fix.found:
             self._track_path.append(fix.centre_px)
@@ -210,16 +258,95 @@ class DishTracker:
         self._before = self.last if fix.found else None
         self.last = fix if fix.found else None
         if fix.found and self._state is not None:
-            self._shape = (self._state.outline, expected_radius_px)
+            self._shape = (self._state.outline, r_exp)
         self._since_learned += 1
         if (
             fix.found
             and fix.confidence >= self.cfg.learn_confidence
             and (self.floor is None or self._since_learned >= self.cfg.learn_every)
+            # a frame that spent its whole budget (a search, a fallback) leaves the
+            # floor to the next one: learning costs about a third of a pass
+            and budget.left
         ):
-            self._learn(image, expected_radius_px)
+            self._learn(image, r_exp)
             self._since_learned = 0
         self._view = None
+        self.spent = budget.spent
+        return fix
+
+    @property
+    def searching(self) -> bool:
+        """Whether a whole-frame search is under way (carried on at the next frame)."""
+        return self._search.active
+
+    def _search_step(self, image: np.ndarray, r_exp: float, budget: _Budget) -> DishFix:
+        """The whole-frame search, as far as the budget goes: a Hough vote for
+        dish-sized circles, then one ray track from each candidate in the vote's
+        order. The first that is found and not in a region that stood still (a print
+        of the dish on the table: the dish moves with its robot) is the answer; when
+        none is, the one the ray fit trusted most (a still one counting half) is
+        tracked from once more, and the search starts again after that."""
+        sr = self._search
+        sr.due = False
+        while budget.left:
+            if sr.candidates is None:
+                budget.take()
+                sr.candidates = hough_candidates(image, r_exp, self.cfg.search_candidates)
+                sr.best, sr.best_score = None, 0.0
+                continue
+            if sr.candidates:
+                c = sr.candidates.pop(0)
+                still = self.motion.moved(c, r_exp) is False
+                fix = self._track(image, c, r_exp, None, budget)
+                if fix.found and not still:
+                    sr.clear()
+                    return fix
+                score = fix.confidence * (0.5 if still else 1.0)
+                if score > max(0.2, sr.best_score):
+                    start = fix.centre_px if math.isfinite(fix.centre_px[0]) else c
+                    sr.best, sr.best_score = start, score
+                continue
+            best = sr.best
+            sr.clear()  # whatever this gives, the next search votes again
+            if best is not None:
+                fix = self._track(image, best, r_exp, None, budget)
+                if fix.found:
+                    return fix
+            break
+        return DishFix.none()
+
+    def _check_moving(
+        self, image: np.ndarray, r_exp: float, fix: DishFix, budget: _Budget
+    ) -> DishFix:
+        """Held still for a while with nothing telling where the dish should be: a
+        static look-alike (a print of the dish) may hold the lock while the dish moves
+        elsewhere; a moving candidate that fits takes over. Spread over frames: the
+        vote once the fix has been still `static_frames` frames, then one candidate
+        per frame from the budget left."""
+        pending = self._moving
+        if pending is None:
+            if not (budget.left and self._static(fix)):
+                return fix
+            self._track_path.clear()  # checked once per static stretch
+            if self.motion.moved(fix.centre_px, r_exp) is not False:
+                return fix
+            budget.take()
+            self._moving = [
+                c
+                for c in hough_candidates(image, r_exp, 4)
+                if math.dist(c, fix.centre_px) >= r_exp and self.motion.moved(c, r_exp)
+            ]
+            return fix
+        while pending and budget.left:
+            c = pending.pop(0)
+            state = self._state
+            other = self._track(image, c, r_exp, None, budget)
+            if other.found and self.motion.moved(other.centre_px, r_exp):
+                self._moving = None
+                return other
+            self._state = state
+        if not pending:
+            self._moving = None
         return fix
 
     def _use_view(
@@ -257,43 +384,19 @@ class DishTracker:
             return False
         return max(math.dist(fix.centre_px, p) for p in path) < 1.0
 
-    def _prefer_moving(self, image: np.ndarray, r_exp: float, fix: DishFix) -> DishFix:
-        self._track_path.clear()  # checked once per static stretch
-        if self.motion.moved(fix.centre_px, r_exp) is not False:
-            return fix
-        for c in hough_candidates(image, r_exp, 4):
-            if math.dist(c, fix.centre_px) < r_exp or not self.motion.moved(c, r_exp):
-                continue
-            state = self._state
-            other = self._track(image, c, r_exp, None)
-            if other.found and self.motion.moved(other.centre_px, r_exp):
-                return other
-            self._state = state
-        return fix
-
-    def acquire(self, image: np.ndarray, expected_radius_px: float, tries: int = 3) -> DishFix:
-        """The whole frame: one pass from each Hough candidate, the best refined. A
-        candidate in a region that has not moved lately (a print of the dish on the
-        table) counts half: the dish moves with its robot."""
-        best = DishFix.none()
-        start = (math.nan, math.nan)
-        best_score = 0.0
-        for c in hough_candidates(image, expected_radius_px, tries):
-            fix, _ = self._pass(image, c, expected_radius_px)
-            still = self.motion.moved(c, expected_radius_px) is False
-            score = fix.confidence * (0.5 if still else 1.0)
-            if score > best_score:
-                best, start, best_score = fix, c, score
-        if best.confidence > 0.2:
-            best = self.track(image, start, expected_radius_px)
-        return best
+    def acquire(self, image: np.ndarray, expected_radius_px: float) -> DishFix:
+        """The whole frame searched at once, unbounded (the budgeted search of `follow`
+        run to its end on one image)."""
+        self._search.clear()
+        budget = _Budget(1 << 30)
+        return self._search_step(image, expected_radius_px, budget)
 
     def track(
         self, image: np.ndarray, prior_px: tuple[float, float], expected_radius_px: float
     ) -> DishFix:
         """The outline around `prior_px`, searched for radii in the band around
         `expected_radius_px` (the rim's radius at this camera height, full-res px)."""
-        return self._track(image, prior_px, expected_radius_px, None)
+        return self._track(image, prior_px, expected_radius_px, None, _Budget(self.cfg.passes))
 
     def _track(
         self,
@@ -301,17 +404,25 @@ class DishTracker:
         prior_px: tuple[float, float],
         r_exp: float,
         shape: tuple[np.ndarray, float] | None,
+        budget: _Budget,
     ) -> DishFix:
         """`track`, searching near `shape` (an earlier outline, full-res px, and the
-        expected radius then) moved to the prior, when given."""
+        expected radius then) moved to the prior, when given; one pass from the
+        budget, and again from its centre while it moves and the budget lasts."""
+        if not budget.left:
+            return DishFix.none()
         n = self.cfg.rays
         guide = None if shape is None else _guide(shape[0], r_exp / shape[1], n)
+        budget.take()
         fix, state = self._pass(image, prior_px, r_exp, guide)
         at = prior_px
         for _ in range(self.cfg.passes - 1):
             moved = math.dist(fix.centre_px, at) if math.isfinite(fix.centre_px[0]) else 0.0
             if state is None or fix.confidence <= 0.2 or moved < 0.08 * r_exp:
                 break
+            if not budget.left:
+                break
+            budget.take()
             # again from this pass's centre: the rays then cross the outline nearly
             # square, and the band is centred on it
             g2 = None if guide is None else _guide(state.outline, 1.0, n)

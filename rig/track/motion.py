@@ -29,7 +29,7 @@ class MotionHistory:
         self._level = math.nan
 
     def push(self, image: np.ndarray) -> None:
-        thumb = image[::STEP, ::STEP].astype(np.int16).sum(axis=2) // 3
+        thumb = image[::STEP, ::STEP].sum(axis=2, dtype=np.int16) // 3
         if self._thumbs and self._thumbs[-1].shape != thumb.shape:
             self._thumbs.clear()  # another camera
         self._thumbs.append(thumb)

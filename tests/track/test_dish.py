@@ -307,3 +307,41 @@ def test_a_ring_smaller_than_the_dish_can_look_is_not_the_outline():
     fix = DishTracker().track(img, (303, 177), 70)
     assert fix.found and abs(fix.radius_px - 70) < 2.0, fix
     assert math.dist(fix.centre_px, (300, 180)) < 1.0
+
+
+def test_work_per_frame_is_bounded_whatever_happens(monkeypatch):
+    """Tracking, losing the dish, a look-alike, searching the whole frame and finding
+    the dish again: no white frame does more than the budget's passes and votes (a
+    search that does not fit is carried on at the next frame, reporting not found
+    with confidence 0), and the dish is found again within a few frames."""
+    import rig.track.dish as dish_mod
+
+    tr = DishTracker()
+    work = {"units": 0}
+    real_pass, real_vote = tr._pass, dish_mod.hough_candidates
+
+    def counted_pass(*a, **k):
+        work["units"] += 1
+        return real_pass(*a, **k)
+
+    def counted_vote(*a, **k):
+        work["units"] += 1
+        return real_vote(*a, **k)
+
+    monkeypatch.setattr(tr, "_pass", counted_pass)
+    monkeypatch.setattr(dish_mod, "hough_candidates", counted_vote)
+    frames = [_scene(200 + 5 * i, 180, 55, seed=i) for i in range(6)]
+    frames += [_scene(-500, -500, 10, seed=20 + i) for i in range(4)]  # gone
+    frames += [_with_print(_scene(430 - 3 * i, 150, 55, seed=40 + i), 140, 250, 55)
+               for i in range(16)]  # fmt: skip
+    found = []
+    for img in frames:
+        work["units"] = 0
+        fix = tr.follow(img, 55, None, 600.0)
+        assert work["units"] == tr.spent <= tr.cfg.pass_budget
+        if not fix.found:
+            assert fix.confidence == 0.0
+        found.append(fix.found)
+    assert all(found[:6]) and not any(found[6:10])
+    assert all(found[13:]), found  # searching takes at most three frames
+    assert math.dist(fix.centre_px, (430 - 3 * 15, 150)) < 1.0
