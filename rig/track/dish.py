@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -85,7 +85,12 @@ class TrackerConfig:
     # work units (a ray pass, or the whole-frame vote) per white frame at most: what does
     # not fit is carried on at the next frame (bench_track prints the CPU time per frame)
     pass_budget: int = 2
-    search_candidates: int = 3  # the whole-frame vote's peaks tracked from, in order
+    search_candidates: int = 3  # the whole-frame vote's peaks probed
+    # the probe of a vote's candidate: the same ray fit at ~1/3 the work resolution,
+    # colour edges only, no sub-pixel refinement (it ranks candidates; the tracker
+    # then tracks from the best): the vote and its probes together cost about two passes
+    probe_radius: float = 16.0
+    probe_rays: int = 24
     learn_confidence: float = 0.7  # fixes at least this sure teach the floor model
     # ... every this many white frames (2 saves ~0.2 ms a frame; on the photo clutter
     # rows it cost accuracy in one run, so each frame teaches by default)
@@ -110,20 +115,19 @@ class _Budget:
 
 @dataclass
 class _Search:
-    """A whole-frame search carried over frames: the vote's candidates not tracked
-    from yet (None: no vote yet) and the best weak fit among those that were."""
+    """A whole-frame search carried over frames: where to track from next (the best
+    probe of the last vote, or the last weak fit from it), and how often it was."""
 
-    candidates: list[tuple[float, float]] | None = None
-    best: tuple[float, float] | None = None
-    best_score: float = 0.0
+    start: tuple[float, float] | None = None  # the best probe's centre, to track from
+    tries: int = 0  # tracks from it so far
     due: bool = False  # tracking failed with no budget left: search at the next frame
 
     @property
     def active(self) -> bool:
-        return self.candidates is not None or self.due
+        return self.start is not None or self.due
 
     def clear(self) -> None:
-        self.candidates, self.best, self.best_score, self.due = None, None, 0.0, False
+        self.start, self.tries, self.due = None, 0, False
 
 
 @dataclass(frozen=True)
@@ -173,8 +177,17 @@ class DishTracker:
     """Stateless per call: `track(image, prior, expected_radius_px)`; `follow` keeps
     the last good fix as the next prior and re-acquires when it is lost."""
 
-    def __init__(self, cfg: TrackerConfig | None = None) -> None:
+    def __init__(self, cfg: TrackerConfig | None = None, probe: bool = False) -> None:
         self.cfg = cfg or TrackerConfig()
+        self._is_probe = probe
+        self._prober = (
+            None
+            if probe
+            else DishTracker(
+                replace(self.cfg, work_radius=self.cfg.probe_radius, rays=self.cfg.probe_rays),
+                probe=True,
+            )
+        )
         self._coarse = _Rays.around(self.cfg.rays)
         self._fine = _Rays.around(self.cfg.fine_rays * self.cfg.rays)
         self._cos, self._sin = self._coarse.cos, self._coarse.sin
@@ -230,7 +243,11 @@ class DishTracker:
             if self._before is not None:
                 (x1, y1), (x0, y0) = self.last.centre_px, self._before.centre_px
                 priors.insert(0 if predicted_px is None else 1, (2 * x1 - x0, 2 * y1 - y0))
-        shape = self._shape if self.last is not None and self.cfg.guide_reach > 0 else None
+        # near the last outline only when the prior is good to a few pixels: a pose
+        # prediction, or a velocity (the first frame after a search has neither)
+        moving_known = predicted_px is not None or self._before is not None
+        shape = self._shape if self.last is not None and moving_known else None
+        shape = shape if self.cfg.guide_reach > 0 else None
         if not self._search.active:
             for prior in priors[:2]:
                 # near the last outline first (cheap: a few work pixels either side of
@@ -264,9 +281,6 @@ class DishTracker:
             fix.found
             and fix.confidence >= self.cfg.learn_confidence
             and (self.floor is None or self._since_learned >= self.cfg.learn_every)
-            # a frame that spent its whole budget (a search, a fallback) leaves the
-            # floor to the next one: learning costs about a third of a pass
-            and budget.left
         ):
             self._learn(image, r_exp)
             self._since_learned = 0
@@ -280,39 +294,43 @@ class DishTracker:
         return self._search.active
 
     def _search_step(self, image: np.ndarray, r_exp: float, budget: _Budget) -> DishFix:
-        """The whole-frame search, as far as the budget goes: a Hough vote for
-        dish-sized circles, then one ray track from each candidate in the vote's
-        order. The first that is found and not in a region that stood still (a print
-        of the dish on the table: the dish moves with its robot) is the answer; when
-        none is, the one the ray fit trusted most (a still one counting half) is
-        tracked from once more, and the search starts again after that."""
+        """The whole-frame search, spread over frames: a Hough vote for dish-sized
+        circles and a probe from each of its candidates (one unit each, in the same
+        frame: a candidate is stale a frame later), then the tracker from the best
+        probe (a candidate in a region that has not moved lately, a print of the dish
+        on the table, counts half: the dish moves with its robot), up to `passes`
+        times while it gets surer; then a vote again."""
         sr = self._search
         sr.due = False
+        prober = self._prober
+        assert prober is not None
         while budget.left:
-            if sr.candidates is None:
+            if sr.start is None:
+                if budget.units - budget.spent < 2:
+                    break  # the vote and its probes: the next frame
                 budget.take()
-                sr.candidates = hough_candidates(image, r_exp, self.cfg.search_candidates)
-                sr.best, sr.best_score = None, 0.0
+                best_score = 0.0
+                for c in hough_candidates(image, r_exp, self.cfg.search_candidates):
+                    fix, _ = prober._pass(image, c, r_exp)
+                    still = self.motion.moved(c, r_exp) is False
+                    score = fix.confidence * (0.5 if still else 1.0)
+                    if score > max(0.2, best_score):
+                        ok = math.isfinite(fix.centre_px[0])
+                        sr.start, best_score = (fix.centre_px if ok else c), score
+                budget.take()
+                sr.tries = 0
+                if sr.start is None:
+                    break  # nothing dish-like: vote again at the next frame
                 continue
-            if sr.candidates:
-                c = sr.candidates.pop(0)
-                still = self.motion.moved(c, r_exp) is False
-                fix = self._track(image, c, r_exp, None, budget)
-                if fix.found and not still:
-                    sr.clear()
-                    return fix
-                score = fix.confidence * (0.5 if still else 1.0)
-                if score > max(0.2, sr.best_score):
-                    start = fix.centre_px if math.isfinite(fix.centre_px[0]) else c
-                    sr.best, sr.best_score = start, score
-                continue
-            best = sr.best
-            sr.clear()  # whatever this gives, the next search votes again
-            if best is not None:
-                fix = self._track(image, best, r_exp, None, budget)
-                if fix.found:
-                    return fix
-            break
+            fix = self._track(image, sr.start, r_exp, None, budget)
+            sr.tries += 1
+            if fix.found:
+                sr.clear()
+                return fix
+            if fix.confidence <= 0.2 or sr.tries >= self.cfg.passes:
+                sr.clear()
+                break
+            sr.start = fix.centre_px  # surer: on from there at the next frame
         return DishFix.none()
 
     def _check_moving(
@@ -531,7 +549,7 @@ class DishTracker:
         by0, by1 = float(oy.min()), float(oy.max())
         fine = (
             self._refine(image, off + s * pc, s * coef, s, good, weight, s * radii[:, 0], s * step)
-            if s > 1
+            if s > 1 and not self._is_probe
             else None
         )
         if fine is not None:  # the same outline located on the full-resolution pixels

@@ -98,7 +98,13 @@ def test_no_dish_is_not_found_and_acquisition_finds_one_without_a_prior():
     assert not tr.track(empty, (320, 180), 60).found
     assert not tr.follow(empty, 60).found
     img = _scene(470, 120, 55, seed=4)
-    fix = DishTracker().follow(img, 55 * rng.uniform(0.95, 1.05))
+    r = 55 * rng.uniform(0.95, 1.05)
+    fix = DishTracker().acquire(img, r)  # the whole search at once
+    assert fix.found and math.dist(fix.centre_px, (470, 120)) < 1.0
+    # spread over frames by `follow`: the vote and its probes, then the track
+    tr = DishTracker()
+    first, fix = tr.follow(img, r), tr.follow(img, r)
+    assert not first.found and first.confidence == 0.0
     assert fix.found and math.dist(fix.centre_px, (470, 120)) < 1.0
 
 
@@ -165,9 +171,9 @@ def test_out_of_view_is_low_confidence_not_a_guess():
     """Dish gone (left the frame, or covered): no fix, low confidence, and the
     tracker finds the dish again when it comes back."""
     tr = DishTracker()
-    path = [(200 + 6 * i, 180) for i in range(5)]
-    for img in _moving("cloth", path, 55):
-        assert tr.follow(img, 55, None, 600.0).found
+    path = [(200 + 6 * i, 180) for i in range(6)]
+    for i, img in enumerate(_moving("cloth", path, 55)):
+        assert tr.follow(img, 55, None, 600.0).found or i == 0  # the first: searching
     empty = _scene(-500, -500, 10, seed=9)
     for _ in range(4):
         fix = tr.follow(empty, 55, None, 600.0)
@@ -317,31 +323,36 @@ def test_work_per_frame_is_bounded_whatever_happens(monkeypatch):
     import rig.track.dish as dish_mod
 
     tr = DishTracker()
-    work = {"units": 0}
+    work = {"passes": 0, "votes": 0, "probes": 0}
     real_pass, real_vote = tr._pass, dish_mod.hough_candidates
+    assert tr._prober is not None
+    real_probe = tr._prober._pass
 
-    def counted_pass(*a, **k):
-        work["units"] += 1
-        return real_pass(*a, **k)
+    def counted(key, fn):
+        def run(*a, **k):
+            work[key] += 1
+            return fn(*a, **k)
 
-    def counted_vote(*a, **k):
-        work["units"] += 1
-        return real_vote(*a, **k)
+        return run
 
-    monkeypatch.setattr(tr, "_pass", counted_pass)
-    monkeypatch.setattr(dish_mod, "hough_candidates", counted_vote)
+    monkeypatch.setattr(tr, "_pass", counted("passes", real_pass))
+    monkeypatch.setattr(tr._prober, "_pass", counted("probes", real_probe))
+    monkeypatch.setattr(dish_mod, "hough_candidates", counted("votes", real_vote))
     frames = [_scene(200 + 5 * i, 180, 55, seed=i) for i in range(6)]
     frames += [_scene(-500, -500, 10, seed=20 + i) for i in range(4)]  # gone
     frames += [_with_print(_scene(430 - 3 * i, 150, 55, seed=40 + i), 140, 250, 55)
                for i in range(16)]  # fmt: skip
     found = []
     for img in frames:
-        work["units"] = 0
+        work.update(passes=0, votes=0, probes=0)
         fix = tr.follow(img, 55, None, 600.0)
-        assert work["units"] == tr.spent <= tr.cfg.pass_budget
+        # a vote and its probes (a third of a pass each) count two units
+        assert work["passes"] + 2 * work["votes"] == tr.spent <= tr.cfg.pass_budget
+        assert work["probes"] <= tr.cfg.search_candidates * work["votes"]
         if not fix.found:
             assert fix.confidence == 0.0
         found.append(fix.found)
-    assert all(found[:6]) and not any(found[6:10])
-    assert all(found[13:]), found  # searching takes at most three frames
+    assert not found[0]  # the first frame votes and probes: found at the second
+    assert all(found[1:6]) and not any(found[6:10])
+    assert all(found[13:]), found  # searching again takes at most three frames
     assert math.dist(fix.centre_px, (430 - 3 * 15, 150)) < 1.0
