@@ -36,10 +36,16 @@ can change an answer):
 
 The confidence is the fraction of rays whose edge agrees with the fit, times a
 factor falling with the fit's residual: a geometric measure, independent of the
-image's gain. Lost (confidence low, or no prior): `acquire` finds candidate
-centres with a gradient Hough vote for dish-sized circles on a 1/8-scale image
-and keeps the candidate the ray fit trusts most (a static dish-sized circle, a
-photograph of a cup, can win that vote when no pose prediction is given).
+image's gain.
+
+The work per white frame is bounded: at most `pass_budget` units, a unit being one
+ray pass (each bounded by its window) or the whole-frame vote. Lost (confidence low,
+or no prior): a gradient Hough vote for dish-sized circles on a 1/8-scale image, each
+candidate probed at once by a coarse ray fit (one unit for all: a candidate is stale
+a frame later), then the tracker from the best probe over the next frames (a static
+dish-sized circle, a photograph of a cup, can win the vote when no pose prediction is
+given; a candidate in a region that has not moved lately counts half). Frames spent
+searching are not found, with confidence 0.
 """
 
 from __future__ import annotations
