@@ -86,6 +86,7 @@ class TrackerConfig:
     static_frames: int = 8  # a fix this many white frames within 1 px is "static"
     passes: int = 3  # at most, each from the last one's centre while it moves
     guide_reach: float = 4.0  # work px searched either side of the last outline, when given
+    reband_every: int = 8  # guided fixes in a row, then a pass over the whole band
     noise_floor: float = 6.0  # colour step (grey levels) below which nothing is an edge
     min_confidence: float = 0.5  # below this the fix is "not found"
     # work units (a ray pass, or the whole-frame vote) per white frame at most: what does
@@ -215,6 +216,7 @@ class DishTracker:
         self._search = _Search()
         self._moving: list[tuple[float, float]] | None = None  # look-alike check pending
         self.spent = 0  # budget units the last `follow` used
+        self._guided = 0  # fixes in a row from guided passes
 
     # --- the whole per-frame job ----------------------------------------------------------
 
@@ -254,6 +256,12 @@ class DishTracker:
         moving_known = predicted_px is not None or self._before is not None
         shape = self._shape if self.last is not None and moving_known else None
         shape = shape if self.cfg.guide_reach > 0 else None
+        if self._guided >= self.cfg.reband_every:
+            # which edge is the outline is decided again over the whole band now and
+            # then: the guide follows the edge it was given, and the first was chosen
+            # before the floor model knew the floor (by colour alone, which takes a
+            # multicoloured dish's inner rim for its outline)
+            shape = None
         if not self._search.active:
             for prior in priors[:2]:
                 # near the last outline first (cheap: a few work pixels either side of
@@ -282,6 +290,7 @@ class DishTracker:
         self.last = fix if fix.found else None
         if fix.found and self._state is not None:
             self._shape = (self._state.outline, r_exp)
+        self._guided = self._guided + 1 if fix.found and shape is not None else 0
         self._since_learned += 1
         if (
             fix.found
@@ -316,6 +325,8 @@ class DishTracker:
                     break  # the vote and its probes: the next frame
                 budget.take()
                 best_score = 0.0
+                # the probe weighs edges by the floor model too, where it is known
+                prober.floor, prober._view = self.floor, self._view
                 for c in hough_candidates(image, r_exp, self.cfg.search_candidates):
                     fix, _ = prober._pass(image, c, r_exp)
                     still = self.motion.moved(c, r_exp) is False
