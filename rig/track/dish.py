@@ -245,6 +245,7 @@ class DishTracker:
         budget = _Budget(self.cfg.pass_budget)
         r_exp = expected_radius_px
         fix = DishFix.none()
+        jumped = False
         priors = [predicted_px] if predicted_px is not None else []
         if self.last is not None:
             priors.append(self.last.centre_px)
@@ -280,13 +281,18 @@ class DishTracker:
             # priors that failed here (one that ran and failed: the priors come first)
             self._search.due = budget.spent == before and not fix.found
         elif predicted_px is None:
+            tracked = fix
             fix = self._check_moving(image, r_exp, fix, budget)
+            # a moving candidate took over from a static look-alike: the two fixes are
+            # not one dish's path, so no velocity from them (the constant-velocity
+            # prior would land as far beyond the dish as the look-alike is from it)
+            jumped = fix is not tracked
         self.lost = 0 if fix.found else self.lost + 1
         if fix.found:
             self._track_path.append(fix.centre_px)
         else:
             self._track_path.clear()
-        self._before = self.last if fix.found else None
+        self._before = self.last if fix.found and not jumped else None
         self.last = fix if fix.found else None
         if fix.found and self._state is not None:
             self._shape = (self._state.outline, r_exp)

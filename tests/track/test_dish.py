@@ -356,3 +356,24 @@ def test_work_per_frame_is_bounded_whatever_happens(monkeypatch):
     assert all(found[1:6]) and not any(found[6:10])
     assert all(found[13:]), found  # searching again takes at most three frames
     assert math.dist(fix.centre_px, (430 - 3 * 15, 150)) < 1.0
+
+
+def test_the_dish_taking_over_from_a_look_alike_is_followed_from_the_next_frame():
+    """Locked onto a static print (the dish was not in view yet), the tracker hands over
+    to the moving dish once the print has held still; from then on every frame is a
+    fix on the dish. The hand-over is a jump, not motion: a velocity from the print to
+    the dish would send the next frame's search as far beyond the dish as the print
+    is from it, and spend the frame's budget there."""
+    tr = DishTracker()
+    on_dish = []
+    for i in range(30):
+        cx, cy = (470 - 3.0 * i, 220 + 1.0 * i) if i >= 3 else (-500, -500)
+        img = _with_print(_scene(cx, cy, 55, seed=i), 140, 130, 55)
+        fix = tr.follow(img, 55, None, 600.0)
+        if i < 3:  # the first frame searches; the print is found at the next
+            assert i == 0 or (fix.found and math.dist(fix.centre_px, (140, 130)) < 1.0)
+            continue
+        on_dish.append(fix.found and math.dist(fix.centre_px, (cx, cy)) < 1.0)
+    first = on_dish.index(True)  # the hand-over
+    assert first < 16, on_dish
+    assert all(on_dish[first:]), on_dish
