@@ -3,6 +3,7 @@ and cost per frame on one core.
 
     .venv/bin/python benchmarks/bench_track.py [--frames N] [--width W] [--dish NAME ...]
         [--background BG ...] [--no-noise] [--no-photo] [--no-sim] [--dump DIR]
+        [--baseline FILE] [--repeat N]
 
 Simulated sessions: for every catalog dish, on green, black and rack backgrounds,
 clean and with fog, glare and motion blur, one sweep (tilting where the dish's robot
@@ -32,6 +33,11 @@ constant-velocity prediction and whole-frame acquisition.
   frame alternating with this version (who goes first alternates too), with no pose
   prediction for either: a second line per row, `base`, and a `this` line for this
   version's offline replay, so before/after ratios share the machine's load.
+- `--repeat N`: the replays done N times (new trackers each time; they do the same
+  work on the same frames), each frame's CPU time the least of the N: on a loaded
+  machine one frame's time can be inflated many-fold by other processes (caches,
+  preemption), which the max and the frames over budget would report as the
+  tracker's. The sweep's recorded fixes are unchanged; only the times are.
 """
 
 from __future__ import annotations
@@ -157,28 +163,39 @@ def white_frames(r: SessionReader) -> Iterator[WhiteFrame]:
         yield WhiteFrame(seq, img, r_exp, cam_h, pp, truth.get(seq, {}))
 
 
-def replay(r: SessionReader) -> tuple[dict[int, DishFix], list[float]]:
+def replay(r: SessionReader, repeat: int = 1) -> tuple[dict[int, DishFix], list[float]]:
     """The tracker run on the session's white frames in order: fixes and CPU ms each."""
-    ((fixes, ms),) = replay_all(r, [DishTracker()])
+    ((fixes, ms),) = replay_all(r, [DishTracker], repeat)
     return fixes, ms
 
 
 def replay_all(
-    r: SessionReader, trackers: list[Any]
+    r: SessionReader, makers: list[Any], repeat: int = 1
 ) -> list[tuple[dict[int, DishFix], list[float]]]:
-    """Several trackers on the same frames, interleaved (the first to run alternates)."""
-    out: list[tuple[dict[int, DishFix], list[float]]] = [({}, []) for _ in trackers]
-    for i, f in enumerate(white_frames(r)):
-        order = list(range(len(trackers)))
-        for k in order[i % len(order) :] + order[: i % len(order)]:
-            c0 = time.thread_time()
-            fix = trackers[k].follow(
-                f.image, f.expected_radius_px, None, f.camera_height_mm, f.principal_px
-            )
-            out[k][1].append(1e3 * (time.thread_time() - c0))
-            out[k][0][f.seq] = DishFix(
-                fix.found, fix.centre_px, fix.radius_px, fix.box_px, fix.confidence, fix.edges
-            )
+    """Several trackers (made by `makers`) on the same frames, interleaved (the first
+    to run alternates); `repeat` times with new trackers, keeping per frame the least
+    CPU time (a tracker does the same work on the same frames: the least is the cost
+    with the least interference from the machine's other processes)."""
+    frames: Any = list(white_frames(r)) if repeat > 1 else white_frames(r)  # kept: 2.8 MB each
+    out: list[tuple[dict[int, DishFix], list[float]]] = [({}, []) for _ in makers]
+    for rep in range(max(1, repeat)):
+        trackers = [m() for m in makers]
+        for i, f in enumerate(frames):
+            order = list(range(len(trackers)))
+            for k in order[i % len(order) :] + order[: i % len(order)]:
+                c0 = time.thread_time()
+                fix = trackers[k].follow(
+                    f.image, f.expected_radius_px, None, f.camera_height_mm, f.principal_px
+                )
+                ms = 1e3 * (time.thread_time() - c0)
+                fixes, times = out[k]
+                if rep:
+                    times[i] = min(times[i], ms)
+                    continue
+                times.append(ms)
+                fixes[f.seq] = DishFix(
+                    fix.found, fix.centre_px, fix.radius_px, fix.box_px, fix.confidence, fix.edges
+                )
     return out
 
 
@@ -208,11 +225,12 @@ def measure(
     dump: Path | None,
     tag: str,
     replayed: tuple[dict[int, DishFix], list[float]] | None = None,
+    repeat: int = 1,
 ) -> Row:
     r = SessionReader(path)
     meta = r.metadata()
     w, h = int(meta[ch.META_CAMERA]["width"]), int(meta[ch.META_CAMERA]["height"])
-    fixes, ms = replay(r) if replayed is None else replayed
+    fixes, ms = replay(r, repeat) if replayed is None else replayed
     if recorded:  # what the sweep itself recorded, with its pose prediction
         fixes = {}
         for x in r.records([ch.TRACK]):
@@ -303,13 +321,16 @@ def main() -> None:
     ap.add_argument("--no-photo", action="store_true")
     ap.add_argument("--dump", type=Path, help="write each miss as a PNG here")
     ap.add_argument("--baseline", type=Path, help="another version's rig/track/dish.py")
+    ap.add_argument(
+        "--repeat", type=int, default=1, help="replay N times, the least CPU time per frame"
+    )
     args = ap.parse_args()
     base = load_baseline(args.baseline) if args.baseline else None
 
     def rows(path: Path, recorded: bool, tag: str) -> list[tuple[str, Row]]:
         if base is None:
-            return [("", measure(path, recorded, args.dump, tag))]
-        this, before = replay_all(SessionReader(path), [DishTracker(), base()])
+            return [("", measure(path, recorded, args.dump, tag, repeat=args.repeat))]
+        this, before = replay_all(SessionReader(path), [DishTracker, base], args.repeat)
         return [
             ("", measure(path, recorded, args.dump, tag, this)),
             ("this", measure(path, False, None, tag, this)),
