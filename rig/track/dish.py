@@ -41,11 +41,18 @@ image's gain.
 The work per white frame is bounded: at most `pass_budget` units, a unit being one
 ray pass (each bounded by its window) or the whole-frame vote. Lost (confidence low,
 or no prior): a gradient Hough vote for dish-sized circles on a 1/8-scale image, each
-candidate probed at once by a coarse ray fit (one unit for all: a candidate is stale
-a frame later), then the tracker from the best probe over the next frames (a static
-dish-sized circle, a photograph of a cup, can win the vote when no pose prediction is
-given; a candidate in a region that has not moved lately counts half). Frames spent
-searching are not found, with confidence 0.
+candidate probed at once by a coarse ray fit (the vote and its probes two units: a
+candidate is stale a frame later), then the tracker from the best probe over the next
+frames; a start that the full ray fit does not confirm (confidence below the
+threshold) is followed from the fit's centre while it is dish-like (up to `passes`
+times), else dropped and the frame voted again (a static dish-sized circle, a
+photograph of a cup, can win the vote when no pose prediction is given; a candidate
+in a region that has not moved lately counts half). Frames spent searching are not
+found, with confidence 0. A fix that has held still for a while, with no pose
+prediction, is checked against the moving candidates of a vote, one per frame from
+the budget left; one that moves and fits takes over, and the hand-over is a jump,
+not motion (no velocity from it). Every `reband_every` guided fixes the whole radius
+band is searched too and the surer fix kept.
 """
 
 from __future__ import annotations
@@ -257,23 +264,12 @@ class DishTracker:
         moving_known = predicted_px is not None or self._before is not None
         shape = self._shape if self.last is not None and moving_known else None
         shape = shape if self.cfg.guide_reach > 0 else None
-        if self._guided >= self.cfg.reband_every:
-            # which edge is the outline is decided again over the whole band now and
-            # then: the guide follows the edge it was given, and the first was chosen
-            # before the floor model knew the floor (by colour alone, which takes a
-            # multicoloured dish's inner rim for its outline)
-            shape = None
+        guided = False
         if not self._search.active:
-            for prior in priors[:2]:
-                # near the last outline first (cheap: a few work pixels either side of
-                # it), the whole radius band when that fails
-                if shape is not None:
-                    fix = self._track(image, prior, r_exp, shape, budget)
-                    if fix.found or not budget.left:
-                        break
-                fix = self._track(image, prior, r_exp, None, budget)
-                if fix.found or not budget.left:
-                    break
+            fix, guided = self._track_priors(image, priors[:2], r_exp, shape, budget)
+        if guided and self._guided >= self.cfg.reband_every and budget.left:
+            fix = self._reband(image, r_exp, fix, budget)
+            guided = False
         if not fix.found:
             before = budget.spent
             fix = self._search_step(image, r_exp, budget)
@@ -292,11 +288,12 @@ class DishTracker:
             self._track_path.append(fix.centre_px)
         else:
             self._track_path.clear()
+            self._moving = None  # a look-alike check's candidates are stale by the next fix
         self._before = self.last if fix.found and not jumped else None
         self.last = fix if fix.found else None
         if fix.found and self._state is not None:
             self._shape = (self._state.outline, r_exp)
-        self._guided = self._guided + 1 if fix.found and shape is not None else 0
+        self._guided = self._guided + 1 if fix.found and guided else 0
         self._since_learned += 1
         if (
             fix.found
@@ -307,6 +304,50 @@ class DishTracker:
             self._since_learned = 0
         self._view = None
         self.spent = budget.spent
+        return fix
+
+    def _track_priors(
+        self,
+        image: np.ndarray,
+        priors: list[tuple[float, float]],
+        r_exp: float,
+        shape: tuple[np.ndarray, float] | None,
+        budget: _Budget,
+    ) -> tuple[DishFix, bool]:
+        """From each prior in turn while the budget lasts: near the last outline first
+        (cheap: a few work pixels either side of it), the whole radius band when that
+        fails. The fix, and whether it came from the guided search."""
+        fix = DishFix.none()
+        for prior in priors:
+            if shape is not None:
+                fix = self._track(image, prior, r_exp, shape, budget)
+                if fix.found:
+                    return fix, True
+                if not budget.left:
+                    break
+            fix = self._track(image, prior, r_exp, None, budget)
+            if fix.found or not budget.left:
+                break
+        return fix, False
+
+    def _reband(self, image: np.ndarray, r_exp: float, fix: DishFix, budget: _Budget) -> DishFix:
+        """After `reband_every` guided fixes in a row, the whole band searched too,
+        around the guided fix, and the surer of the two kept: the guide follows the edge it
+        was given, and the first was chosen before the floor model knew the floor (by
+        colour alone, which takes a multicoloured dish's inner rim for its outline).
+        Not the band's fix whatever it is: on a noisy rack (fog, glare, blur) the
+        band's strongest ring can be an inner edge that the guided outline rightly
+        passed over. A ring outside the guided one (by more than 1 %: not the same
+        edge) is kept when nearly as sure: the outline is the dish's outermost edge,
+        and an inner ring (a rim, a foot, a band of colour) is what the guide may
+        have been given."""
+        state = self._state
+        other = self._track(image, fix.centre_px, r_exp, None, budget)
+        outer = other.radius_px > 1.01 * fix.radius_px
+        surer = other.confidence > fix.confidence
+        if other.found and (surer or (outer and other.confidence >= 0.9 * fix.confidence)):
+            return other
+        self._state = state
         return fix
 
     @property

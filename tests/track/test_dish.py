@@ -377,3 +377,33 @@ def test_the_dish_taking_over_from_a_look_alike_is_followed_from_the_next_frame(
     first = on_dish.index(True)  # the hand-over
     assert first < 16, on_dish
     assert all(on_dish[first:]), on_dish
+
+
+def test_the_periodic_whole_band_search_keeps_the_surer_or_the_outer_ring():
+    """Every `reband_every` guided fixes the whole band is searched too. Its ring
+    replaces the guided one when surer, or when outside it and nearly as sure (the
+    outline is the dish's outermost edge; the guide may have been given an inner
+    rim); an inner ring that is less sure (a noisy rack's inner edge) does not."""
+    from rig.track.dish import DishFix
+
+    def fix(r, conf):
+        return DishFix(True, (300.0, 180.0), r, (300 - r, 180 - r, 300 + r, 180 + r), conf, 40)
+
+    img = _scene(300, 180, 55)
+    for guided, band, kept in [
+        (fix(55, 0.88), fix(52, 0.80), "guided"),  # inner, less sure
+        (fix(55, 0.80), fix(52, 0.85), "band"),  # surer
+        (fix(55, 0.88), fix(57, 0.81), "band"),  # outer, nearly as sure
+        (fix(55, 0.88), fix(57, 0.70), "guided"),  # outer, far less sure
+        (fix(55, 0.88), fix(55.2, 0.85), "guided"),  # the same edge, less sure
+    ]:
+        tr = DishTracker()
+        tr._track = lambda *a, b=band, **k: b  # type: ignore[method-assign]
+        got = tr._reband(img, 55, guided, _budget(tr))
+        assert got is (guided if kept == "guided" else band), (guided, band, kept)
+
+
+def _budget(tr):
+    from rig.track.dish import _Budget
+
+    return _Budget(tr.cfg.pass_budget)
