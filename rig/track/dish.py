@@ -268,7 +268,11 @@ class DishTracker:
         if not self._search.active:
             fix, guided = self._track_priors(image, priors[:2], r_exp, shape, budget)
         if guided and self._guided >= self.cfg.reband_every and budget.left:
+            tracked = fix
             fix = self._reband(image, r_exp, fix, budget)
+            # the band's ring instead of the guided one: a correction, not motion (as
+            # velocity it would put the next prior as far off as the correction was)
+            jumped = fix is not tracked
             guided = False
         if not fix.found:
             before = budget.spent
@@ -282,7 +286,7 @@ class DishTracker:
             # a moving candidate took over from a static look-alike: the two fixes are
             # not one dish's path, so no velocity from them (the constant-velocity
             # prior would land as far beyond the dish as the look-alike is from it)
-            jumped = fix is not tracked
+            jumped |= fix is not tracked
         self.lost = 0 if fix.found else self.lost + 1
         if fix.found:
             self._track_path.append(fix.centre_px)
