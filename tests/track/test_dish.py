@@ -407,3 +407,37 @@ def _budget(tr):
     from rig.track.dish import _Budget
 
     return _Budget(tr.cfg.pass_budget)
+
+
+def test_a_re_band_that_corrects_the_ring_gives_no_velocity():
+    """When the periodic whole-band search replaces the guided ring, the step between
+    the two fixes is a correction, not the dish's motion: the next frame's prior is
+    the corrected fix, not an extrapolation through the correction."""
+    from dataclasses import replace
+
+    tr = DishTracker()
+    real = tr._reband
+    corrected = []
+
+    def reband(image, r_exp, fix, budget):
+        real(image, r_exp, fix, budget)
+        moved = (fix.centre_px[0] + 5.0, fix.centre_px[1])
+        corrected.append(moved)
+        return replace(fix, centre_px=moved)
+
+    seen = []
+    spy = tr._track_priors
+
+    def track_priors(image, priors, *a):
+        seen.append(list(priors))
+        return spy(image, priors, *a)
+
+    tr._reband = reband  # type: ignore[method-assign]
+    tr._track_priors = track_priors  # type: ignore[method-assign]
+    for i in range(16):
+        tr.follow(_scene(200 + 4 * i, 180, 55, seed=i), 55, None, 600.0)
+        if corrected:
+            break
+    assert corrected, "no re-band within 16 frames"
+    tr.follow(_scene(200 + 4 * (i + 1), 180, 55, seed=i + 1), 55, None, 600.0)
+    assert seen[-1] == [corrected[0]], seen[-1]
