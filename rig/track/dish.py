@@ -224,6 +224,7 @@ class DishTracker:
         self._moving: list[tuple[float, float]] | None = None  # look-alike check pending
         self.spent = 0  # budget units the last `follow` used
         self._guided = 0  # fixes in a row from guided passes
+        self._retried = False  # the last frame's priors are tried once more
 
     # --- the whole per-frame job ----------------------------------------------------------
 
@@ -294,7 +295,14 @@ class DishTracker:
             self._track_path.clear()
             self._moving = None  # a look-alike check's candidates are stale by the next fix
         self._before = self.last if fix.found and not jumped else None
-        self.last = fix if fix.found else None
+        # the budget ran out on the priors (a low-contrast dish near the threshold
+        # needs more passes than a frame has): once more from the last fix, with no
+        # velocity, at the next frame before the search, which would lose several
+        retry = self._search.due and self.last is not None and not self._retried
+        self._retried = retry
+        if retry:
+            self._search.due = False
+        self.last = fix if fix.found else self.last if retry else None
         if fix.found and self._state is not None:
             self._shape = (self._state.outline, r_exp)
         self._guided = self._guided + 1 if fix.found and guided else 0
