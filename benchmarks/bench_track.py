@@ -3,6 +3,7 @@ and cost per frame on one core.
 
     .venv/bin/python benchmarks/bench_track.py [--frames N] [--width W] [--dish NAME ...]
         [--background BG ...] [--no-noise] [--no-photo] [--no-sim] [--dump DIR]
+        [--baseline FILE] [--repeat N]
 
 Simulated sessions: for every catalog dish, on green, black and rack backgrounds,
 clean and with fog, glare and motion blur, one sweep (tilting where the dish's robot
@@ -23,7 +24,8 @@ constant-velocity prediction and whole-frame acquisition.
 - cost: the tracker re-run on the session's decoded white frames, in order, on this
   thread with OpenCV's own threads off (`cv2.setNumThreads(1)`): CPU ms per frame of
   the calling thread (`time.thread_time`: what one core spends, not inflated by other
-  processes on a loaded machine), median and 99th percentile over the frames.
+  processes on a loaded machine), median, 99th percentile and largest over the
+  frames, and how many frames took more than the 3 ms budget (of how many).
 - `--dump DIR`: each miss (> 2 px) as a PNG crop around the dish, truth box in green,
   the tracker's box in red (none when not found), named dish_bg_seq_error.png.
 - `--baseline FILE`: another version's rig/track/dish.py (e.g. from `git show
@@ -31,6 +33,11 @@ constant-velocity prediction and whole-frame acquisition.
   frame alternating with this version (who goes first alternates too), with no pose
   prediction for either: a second line per row, `base`, and a `this` line for this
   version's offline replay, so before/after ratios share the machine's load.
+- `--repeat N`: the replays done N times (new trackers each time; they do the same
+  work on the same frames), each frame's CPU time the least of the N: on a loaded
+  machine one frame's time can be inflated many-fold by other processes (caches,
+  preemption), which the max and the frames over budget would report as the
+  tracker's. The sweep's recorded fixes are unchanged; only the times are.
 """
 
 from __future__ import annotations
@@ -63,6 +70,7 @@ from tests.simrig import sim_config
 
 NOISY = {"fog": 0.5, "glare_spots": 3, "motion_blur": True}
 SIM_BACKGROUNDS = ("green", "black", "rack")
+BUDGET_MS = 3.0  # issue 13: the tracker's CPU time per white frame on one core
 
 
 @dataclass
@@ -155,28 +163,39 @@ def white_frames(r: SessionReader) -> Iterator[WhiteFrame]:
         yield WhiteFrame(seq, img, r_exp, cam_h, pp, truth.get(seq, {}))
 
 
-def replay(r: SessionReader) -> tuple[dict[int, DishFix], list[float]]:
+def replay(r: SessionReader, repeat: int = 1) -> tuple[dict[int, DishFix], list[float]]:
     """The tracker run on the session's white frames in order: fixes and CPU ms each."""
-    ((fixes, ms),) = replay_all(r, [DishTracker()])
+    ((fixes, ms),) = replay_all(r, [DishTracker], repeat)
     return fixes, ms
 
 
 def replay_all(
-    r: SessionReader, trackers: list[Any]
+    r: SessionReader, makers: list[Any], repeat: int = 1
 ) -> list[tuple[dict[int, DishFix], list[float]]]:
-    """Several trackers on the same frames, interleaved (the first to run alternates)."""
-    out: list[tuple[dict[int, DishFix], list[float]]] = [({}, []) for _ in trackers]
-    for i, f in enumerate(white_frames(r)):
-        order = list(range(len(trackers)))
-        for k in order[i % len(order) :] + order[: i % len(order)]:
-            c0 = time.thread_time()
-            fix = trackers[k].follow(
-                f.image, f.expected_radius_px, None, f.camera_height_mm, f.principal_px
-            )
-            out[k][1].append(1e3 * (time.thread_time() - c0))
-            out[k][0][f.seq] = DishFix(
-                fix.found, fix.centre_px, fix.radius_px, fix.box_px, fix.confidence, fix.edges
-            )
+    """Several trackers (made by `makers`) on the same frames, interleaved (the first
+    to run alternates); `repeat` times with new trackers, keeping per frame the least
+    CPU time (a tracker does the same work on the same frames: the least is the cost
+    with the least interference from the machine's other processes)."""
+    frames: Any = list(white_frames(r)) if repeat > 1 else white_frames(r)  # kept: 2.8 MB each
+    out: list[tuple[dict[int, DishFix], list[float]]] = [({}, []) for _ in makers]
+    for rep in range(max(1, repeat)):
+        trackers = [m() for m in makers]
+        for i, f in enumerate(frames):
+            order = list(range(len(trackers)))
+            for k in order[i % len(order) :] + order[: i % len(order)]:
+                c0 = time.thread_time()
+                fix = trackers[k].follow(
+                    f.image, f.expected_radius_px, None, f.camera_height_mm, f.principal_px
+                )
+                ms = 1e3 * (time.thread_time() - c0)
+                fixes, times = out[k]
+                if rep:
+                    times[i] = min(times[i], ms)
+                    continue
+                times.append(ms)
+                fixes[f.seq] = DishFix(
+                    fix.found, fix.centre_px, fix.radius_px, fix.box_px, fix.confidence, fix.edges
+                )
     return out
 
 
@@ -206,11 +225,12 @@ def measure(
     dump: Path | None,
     tag: str,
     replayed: tuple[dict[int, DishFix], list[float]] | None = None,
+    repeat: int = 1,
 ) -> Row:
     r = SessionReader(path)
     meta = r.metadata()
     w, h = int(meta[ch.META_CAMERA]["width"]), int(meta[ch.META_CAMERA]["height"])
-    fixes, ms = replay(r) if replayed is None else replayed
+    fixes, ms = replay(r, repeat) if replayed is None else replayed
     if recorded:  # what the sweep itself recorded, with its pose prediction
         fixes = {}
         for x in r.records([ch.TRACK]):
@@ -282,9 +302,11 @@ def line(name: str, bg: str, noise: str, row: Row) -> str:
     p99 = float(np.percentile(a, 99)) if n else math.nan
     m50 = float(np.median(ms)) if ms.size else math.nan
     m99 = float(np.percentile(ms, 99)) if ms.size else math.nan
+    mmax = float(ms.max()) if ms.size else math.nan
+    over = int(np.count_nonzero(ms > BUDGET_MS))
     return (
         f"{name:16s} {bg:8s} {noise:6s} {n:6d} {within:6.1f}% {p50:7.2f} {p99:7.2f} "
-        f"{row.max_tilt:6.1f} {m50:7.2f} {m99:7.2f}"
+        f"{row.max_tilt:6.1f} {m50:7.2f} {m99:7.2f} {mmax:7.2f} {over:4d}/{ms.size:<4d}"
     )
 
 
@@ -299,13 +321,16 @@ def main() -> None:
     ap.add_argument("--no-photo", action="store_true")
     ap.add_argument("--dump", type=Path, help="write each miss as a PNG here")
     ap.add_argument("--baseline", type=Path, help="another version's rig/track/dish.py")
+    ap.add_argument(
+        "--repeat", type=int, default=1, help="replay N times, the least CPU time per frame"
+    )
     args = ap.parse_args()
     base = load_baseline(args.baseline) if args.baseline else None
 
     def rows(path: Path, recorded: bool, tag: str) -> list[tuple[str, Row]]:
         if base is None:
-            return [("", measure(path, recorded, args.dump, tag))]
-        this, before = replay_all(SessionReader(path), [DishTracker(), base()])
+            return [("", measure(path, recorded, args.dump, tag, repeat=args.repeat))]
+        this, before = replay_all(SessionReader(path), [DishTracker, base], args.repeat)
         return [
             ("", measure(path, recorded, args.dump, tag, this)),
             ("this", measure(path, False, None, tag, this)),
@@ -319,7 +344,8 @@ def main() -> None:
     )
     print(
         f"{'dish':16s} {'bg':8s} {'noise':6s} {'frames':>6s} {'<=2px':>7s} "
-        f"{'p50 px':>7s} {'p99 px':>7s} {'tilt°':>6s} {'ms p50':>7s} {'ms p99':>7s}"
+        f"{'p50 px':>7s} {'p99 px':>7s} {'tilt°':>6s} {'ms p50':>7s} {'ms p99':>7s} "
+        f"{'ms max':>7s} {'>3 ms':>9s}"
     )
     keep_dish = set(args.dish or [])
     keep_bg = set(args.background or [])

@@ -36,17 +36,30 @@ can change an answer):
 
 The confidence is the fraction of rays whose edge agrees with the fit, times a
 factor falling with the fit's residual: a geometric measure, independent of the
-image's gain. Lost (confidence low, or no prior): `acquire` finds candidate
-centres with a gradient Hough vote for dish-sized circles on a 1/8-scale image
-and keeps the candidate the ray fit trusts most (a static dish-sized circle, a
-photograph of a cup, can win that vote when no pose prediction is given).
+image's gain.
+
+The work per white frame is bounded: at most `pass_budget` units, a unit being one
+ray pass (each bounded by its window) or the whole-frame vote. Lost (confidence low,
+or no prior): a gradient Hough vote for dish-sized circles on a 1/8-scale image, each
+candidate probed at once by a coarse ray fit (the vote and its probes two units: a
+candidate is stale a frame later), then the tracker from the best probe over the next
+frames; a start that the full ray fit does not confirm (confidence below the
+threshold) is followed from the fit's centre while it is dish-like (up to `passes`
+times), else dropped and the frame voted again (a static dish-sized circle, a
+photograph of a cup, can win the vote when no pose prediction is given; a candidate
+in a region that has not moved lately counts half). Frames spent searching are not
+found, with confidence 0. A fix that has held still for a while, with no pose
+prediction, is checked against the moving candidates of a vote, one per frame from
+the budget left; one that moves and fits takes over, and the hand-over is a jump,
+not motion (no velocity from it). Every `reband_every` guided fixes the whole radius
+band is searched too and the surer fix kept.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -80,14 +93,55 @@ class TrackerConfig:
     static_frames: int = 8  # a fix this many white frames within 1 px is "static"
     passes: int = 3  # at most, each from the last one's centre while it moves
     guide_reach: float = 4.0  # work px searched either side of the last outline, when given
+    reband_every: int = 8  # guided fixes in a row, then a pass over the whole band
     noise_floor: float = 6.0  # colour step (grey levels) below which nothing is an edge
     min_confidence: float = 0.5  # below this the fix is "not found"
-    acquire_every: int = 3  # while lost (a glare spot over the dish), search the frame this often
+    # work units (a ray pass, or the whole-frame vote) per white frame at most: what does
+    # not fit is carried on at the next frame (bench_track prints the CPU time per frame)
+    pass_budget: int = 2
+    search_candidates: int = 3  # the whole-frame vote's peaks probed
+    # the probe of a vote's candidate: the same ray fit at ~1/3 the work resolution,
+    # colour edges only, no sub-pixel refinement (it ranks candidates; the tracker
+    # then tracks from the best): the vote and its probes together cost about two passes
+    probe_radius: float = 16.0
+    probe_rays: int = 24
     learn_confidence: float = 0.7  # fixes at least this sure teach the floor model
     # ... every this many white frames (2 saves ~0.2 ms a frame; on the photo clutter
     # rows it cost accuracy in one run, so each frame teaches by default)
     learn_every: int = 1
     floor_margin: float = 0.03  # the floor model skips the dish's outline + this × radius + 2 px
+
+
+class _Budget:
+    """Work units left for this frame."""
+
+    def __init__(self, units: int) -> None:
+        self.units = units
+        self.spent = 0
+
+    @property
+    def left(self) -> bool:
+        return self.spent < self.units
+
+    def take(self) -> None:
+        self.spent += 1
+
+
+@dataclass
+class _Search:
+    """A whole-frame search carried over frames: where to track from next (the best
+    probe of the last vote, or the last weak fit from it), and how often it was."""
+
+    start: tuple[float, float] | None = None  # the best probe's centre, to track from
+    tries: int = 0  # tracks from it so far
+    due: bool = False  # tracking failed with no budget left: search at the next frame
+
+    @property
+    def active(self) -> bool:
+        return self.start is not None or self.due
+
+    def clear(self) -> None:
+        self.start, self.tries, self.due = None, 0, False
 
 
 @dataclass(frozen=True)
@@ -137,8 +191,17 @@ class DishTracker:
     """Stateless per call: `track(image, prior, expected_radius_px)`; `follow` keeps
     the last good fix as the next prior and re-acquires when it is lost."""
 
-    def __init__(self, cfg: TrackerConfig | None = None) -> None:
+    def __init__(self, cfg: TrackerConfig | None = None, probe: bool = False) -> None:
         self.cfg = cfg or TrackerConfig()
+        self._is_probe = probe
+        self._prober = (
+            None
+            if probe
+            else DishTracker(
+                replace(self.cfg, work_radius=self.cfg.probe_radius, rays=self.cfg.probe_rays),
+                probe=True,
+            )
+        )
         self._coarse = _Rays.around(self.cfg.rays)
         self._fine = _Rays.around(self.cfg.fine_rays * self.cfg.rays)
         self._cos, self._sin = self._coarse.cos, self._coarse.sin
@@ -157,6 +220,11 @@ class DishTracker:
         self.motion = MotionHistory()
         self._since_learned = 0
         self._track_path: deque[tuple[float, float]] = deque(maxlen=self.cfg.static_frames)
+        self._search = _Search()
+        self._moving: list[tuple[float, float]] | None = None  # look-alike check pending
+        self.spent = 0  # budget units the last `follow` used
+        self._guided = 0  # fixes in a row from guided passes
+        self._retried = False  # the last frame's priors are tried once more
 
     # --- the whole per-frame job ----------------------------------------------------------
 
@@ -172,54 +240,207 @@ class DishTracker:
         fixes (extrapolated at constant velocity); search the whole frame when
         that fails. A prior within a few pixels needs one pass, not two.
 
+        The work is bounded: at most `cfg.pass_budget` units per call (a ray pass, or
+        the whole-frame vote), whatever the scene. A search that does not fit is
+        carried on at the next white frame, which answers "not found" with
+        confidence 0 meanwhile (`searching` is true).
+
         With the camera height (and the principal point, else the image centre),
         the tracker learns the floor around the dish (rig.track.floor) and tells
         the dish's outline from the floor's own edges with it."""
         self._use_view(image, camera_height_mm, principal_px)
         self.motion.push(image)
+        budget = _Budget(self.cfg.pass_budget)
+        r_exp = expected_radius_px
         fix = DishFix.none()
+        jumped = False
         priors = [predicted_px] if predicted_px is not None else []
         if self.last is not None:
             priors.append(self.last.centre_px)
             if self._before is not None:
                 (x1, y1), (x0, y0) = self.last.centre_px, self._before.centre_px
                 priors.insert(0 if predicted_px is None else 1, (2 * x1 - x0, 2 * y1 - y0))
-        shape = self._shape if self.last is not None and self.cfg.guide_reach > 0 else None
-        for prior in priors[:2]:
-            # near the last outline first (cheap: a few work pixels either side of
-            # it), the whole radius band when that fails
-            if shape is not None:
-                fix = self._track(image, prior, expected_radius_px, shape)
-                if fix.found:
-                    break
-            fix = self._track(image, prior, expected_radius_px, None)
-            if fix.found:
-                break
-        if not fix.found and self.lost % self.cfg.acquire_every == 0:
-            fix = self.acquire(image, expected_radius_px)
-        elif fix.found and predicted_px is None and self._static(fix):
-            # held still for a while with nothing telling where the dish should be:
-            # a static look-alike (a print of the dish) may hold the lock while the
-            # dish moves elsewhere; a moving candidate that fits takes over
-            fix = self._prefer_moving(image, expected_radius_px, fix)
+        # near the last outline only when the prior is good to a few pixels: a pose
+        # prediction, or a velocity (the first frame after a search has neither)
+        moving_known = predicted_px is not None or self._before is not None
+        shape = self._shape if self.last is not None and moving_known else None
+        shape = shape if self.cfg.guide_reach > 0 else None
+        guided = False
+        if not self._search.active:
+            fix, guided = self._track_priors(image, priors[:2], r_exp, shape, budget)
+        if guided and self._guided >= self.cfg.reband_every and budget.left:
+            tracked = fix
+            fix = self._reband(image, r_exp, fix, budget)
+            # the band's ring instead of the guided one: a correction, not motion (as
+            # velocity it would put the next prior as far off as the correction was)
+            jumped = fix is not tracked
+            guided = False
+        if not fix.found:
+            before = budget.spent
+            fix = self._search_step(image, r_exp, budget)
+            # a search the budget did not reach starts at the next frame, ahead of the
+            # priors that failed here (one that ran and failed: the priors come first)
+            self._search.due = budget.spent == before and not fix.found
+        elif predicted_px is None:
+            tracked = fix
+            fix = self._check_moving(image, r_exp, fix, budget)
+            # a moving candidate took over from a static look-alike: the two fixes are
+            # not one dish's path, so no velocity from them (the constant-velocity
+            # prior would land as far beyond the dish as the look-alike is from it)
+            jumped |= fix is not tracked
         self.lost = 0 if fix.found else self.lost + 1
         if fix.found:
             self._track_path.append(fix.centre_px)
         else:
             self._track_path.clear()
-        self._before = self.last if fix.found else None
-        self.last = fix if fix.found else None
+            self._moving = None  # a look-alike check's candidates are stale by the next fix
+        self._before = self.last if fix.found and not jumped else None
+        # the budget ran out on the priors (a low-contrast dish near the threshold
+        # needs more passes than a frame has): once more from the last fix, with no
+        # velocity, at the next frame before the search, which would lose several
+        retry = self._search.due and self.last is not None and not self._retried
+        self._retried = retry
+        if retry:
+            self._search.due = False
+        self.last = fix if fix.found else self.last if retry else None
         if fix.found and self._state is not None:
-            self._shape = (self._state.outline, expected_radius_px)
+            self._shape = (self._state.outline, r_exp)
+        self._guided = self._guided + 1 if fix.found and guided else 0
         self._since_learned += 1
         if (
             fix.found
             and fix.confidence >= self.cfg.learn_confidence
             and (self.floor is None or self._since_learned >= self.cfg.learn_every)
         ):
-            self._learn(image, expected_radius_px)
+            self._learn(image, r_exp)
             self._since_learned = 0
         self._view = None
+        self.spent = budget.spent
+        return fix
+
+    def _track_priors(
+        self,
+        image: np.ndarray,
+        priors: list[tuple[float, float]],
+        r_exp: float,
+        shape: tuple[np.ndarray, float] | None,
+        budget: _Budget,
+    ) -> tuple[DishFix, bool]:
+        """From each prior in turn while the budget lasts: near the last outline first
+        (cheap: a few work pixels either side of it), the whole radius band when that
+        fails. The fix, and whether it came from the guided search."""
+        fix = DishFix.none()
+        for prior in priors:
+            if shape is not None:
+                fix = self._track(image, prior, r_exp, shape, budget)
+                if fix.found:
+                    return fix, True
+                if not budget.left:
+                    break
+            fix = self._track(image, prior, r_exp, None, budget)
+            if fix.found or not budget.left:
+                break
+        return fix, False
+
+    def _reband(self, image: np.ndarray, r_exp: float, fix: DishFix, budget: _Budget) -> DishFix:
+        """After `reband_every` guided fixes in a row, the whole band searched too,
+        around the guided fix, and the surer of the two kept: the guide follows the edge it
+        was given, and the first was chosen before the floor model knew the floor (by
+        colour alone, which takes a multicoloured dish's inner rim for its outline).
+        Not the band's fix whatever it is: on a noisy rack (fog, glare, blur) the
+        band's strongest ring can be an inner edge that the guided outline rightly
+        passed over. A ring outside the guided one (by more than 1 %: not the same
+        edge) is kept when nearly as sure: the outline is the dish's outermost edge,
+        and an inner ring (a rim, a foot, a band of colour) is what the guide may
+        have been given."""
+        state = self._state
+        other = self._track(image, fix.centre_px, r_exp, None, budget)
+        outer = other.radius_px > 1.01 * fix.radius_px
+        surer = other.confidence > fix.confidence
+        if other.found and (surer or (outer and other.confidence >= 0.9 * fix.confidence)):
+            return other
+        self._state = state
+        return fix
+
+    @property
+    def searching(self) -> bool:
+        """Whether a whole-frame search is under way (carried on at the next frame)."""
+        return self._search.active
+
+    def _search_step(self, image: np.ndarray, r_exp: float, budget: _Budget) -> DishFix:
+        """The whole-frame search, spread over frames: a Hough vote for dish-sized
+        circles and a probe from each of its candidates (one unit each, in the same
+        frame: a candidate is stale a frame later), then the tracker from the best
+        probe (a candidate in a region that has not moved lately, a print of the dish
+        on the table, counts half: the dish moves with its robot), up to `passes`
+        times while it gets surer; then a vote again."""
+        sr = self._search
+        sr.due = False
+        prober = self._prober
+        assert prober is not None
+        while budget.left:
+            if sr.start is None:
+                if budget.units - budget.spent < 2:
+                    break  # the vote and its probes: the next frame
+                budget.take()
+                best_score = 0.0
+                # the probe weighs edges by the floor model too, where it is known
+                prober.floor, prober._view = self.floor, self._view
+                for c in hough_candidates(image, r_exp, self.cfg.search_candidates):
+                    fix, _ = prober._pass(image, c, r_exp)
+                    still = self.motion.moved(c, r_exp) is False
+                    score = fix.confidence * (0.5 if still else 1.0)
+                    if score > max(0.2, best_score):
+                        ok = math.isfinite(fix.centre_px[0])
+                        sr.start, best_score = (fix.centre_px if ok else c), score
+                budget.take()
+                sr.tries = 0
+                if sr.start is None:
+                    break  # nothing dish-like: vote again at the next frame
+                continue
+            fix = self._track(image, sr.start, r_exp, None, budget)
+            sr.tries += 1
+            if fix.found:
+                sr.clear()
+                return fix
+            if fix.confidence <= 0.2 or sr.tries >= self.cfg.passes:
+                sr.clear()
+                break
+            sr.start = fix.centre_px  # surer: on from there at the next frame
+        return DishFix.none()
+
+    def _check_moving(
+        self, image: np.ndarray, r_exp: float, fix: DishFix, budget: _Budget
+    ) -> DishFix:
+        """Held still for a while with nothing telling where the dish should be: a
+        static look-alike (a print of the dish) may hold the lock while the dish moves
+        elsewhere; a moving candidate that fits takes over. Spread over frames: the
+        vote once the fix has been still `static_frames` frames, then one candidate
+        per frame from the budget left."""
+        pending = self._moving
+        if pending is None:
+            if not (budget.left and self._static(fix)):
+                return fix
+            self._track_path.clear()  # checked once per static stretch
+            if self.motion.moved(fix.centre_px, r_exp) is not False:
+                return fix
+            budget.take()
+            self._moving = [
+                c
+                for c in hough_candidates(image, r_exp, 4)
+                if math.dist(c, fix.centre_px) >= r_exp and self.motion.moved(c, r_exp)
+            ]
+            return fix
+        while pending and budget.left:
+            c = pending.pop(0)
+            state = self._state
+            other = self._track(image, c, r_exp, None, budget)
+            if other.found and self.motion.moved(other.centre_px, r_exp):
+                self._moving = None
+                return other
+            self._state = state
+        if not pending:
+            self._moving = None
         return fix
 
     def _use_view(
@@ -257,43 +478,19 @@ class DishTracker:
             return False
         return max(math.dist(fix.centre_px, p) for p in path) < 1.0
 
-    def _prefer_moving(self, image: np.ndarray, r_exp: float, fix: DishFix) -> DishFix:
-        self._track_path.clear()  # checked once per static stretch
-        if self.motion.moved(fix.centre_px, r_exp) is not False:
-            return fix
-        for c in hough_candidates(image, r_exp, 4):
-            if math.dist(c, fix.centre_px) < r_exp or not self.motion.moved(c, r_exp):
-                continue
-            state = self._state
-            other = self._track(image, c, r_exp, None)
-            if other.found and self.motion.moved(other.centre_px, r_exp):
-                return other
-            self._state = state
-        return fix
-
-    def acquire(self, image: np.ndarray, expected_radius_px: float, tries: int = 3) -> DishFix:
-        """The whole frame: one pass from each Hough candidate, the best refined. A
-        candidate in a region that has not moved lately (a print of the dish on the
-        table) counts half: the dish moves with its robot."""
-        best = DishFix.none()
-        start = (math.nan, math.nan)
-        best_score = 0.0
-        for c in hough_candidates(image, expected_radius_px, tries):
-            fix, _ = self._pass(image, c, expected_radius_px)
-            still = self.motion.moved(c, expected_radius_px) is False
-            score = fix.confidence * (0.5 if still else 1.0)
-            if score > best_score:
-                best, start, best_score = fix, c, score
-        if best.confidence > 0.2:
-            best = self.track(image, start, expected_radius_px)
-        return best
+    def acquire(self, image: np.ndarray, expected_radius_px: float) -> DishFix:
+        """The whole frame searched at once, unbounded (the budgeted search of `follow`
+        run to its end on one image)."""
+        self._search.clear()
+        budget = _Budget(1 << 30)
+        return self._search_step(image, expected_radius_px, budget)
 
     def track(
         self, image: np.ndarray, prior_px: tuple[float, float], expected_radius_px: float
     ) -> DishFix:
         """The outline around `prior_px`, searched for radii in the band around
         `expected_radius_px` (the rim's radius at this camera height, full-res px)."""
-        return self._track(image, prior_px, expected_radius_px, None)
+        return self._track(image, prior_px, expected_radius_px, None, _Budget(self.cfg.passes))
 
     def _track(
         self,
@@ -301,17 +498,25 @@ class DishTracker:
         prior_px: tuple[float, float],
         r_exp: float,
         shape: tuple[np.ndarray, float] | None,
+        budget: _Budget,
     ) -> DishFix:
         """`track`, searching near `shape` (an earlier outline, full-res px, and the
-        expected radius then) moved to the prior, when given."""
+        expected radius then) moved to the prior, when given; one pass from the
+        budget, and again from its centre while it moves and the budget lasts."""
+        if not budget.left:
+            return DishFix.none()
         n = self.cfg.rays
         guide = None if shape is None else _guide(shape[0], r_exp / shape[1], n)
+        budget.take()
         fix, state = self._pass(image, prior_px, r_exp, guide)
         at = prior_px
         for _ in range(self.cfg.passes - 1):
             moved = math.dist(fix.centre_px, at) if math.isfinite(fix.centre_px[0]) else 0.0
             if state is None or fix.confidence <= 0.2 or moved < 0.08 * r_exp:
                 break
+            if not budget.left:
+                break
+            budget.take()
             # again from this pass's centre: the rays then cross the outline nearly
             # square, and the band is centred on it
             g2 = None if guide is None else _guide(state.outline, 1.0, n)
@@ -420,7 +625,7 @@ class DishTracker:
         by0, by1 = float(oy.min()), float(oy.max())
         fine = (
             self._refine(image, off + s * pc, s * coef, s, good, weight, s * radii[:, 0], s * step)
-            if s > 1
+            if s > 1 and not self._is_probe
             else None
         )
         if fine is not None:  # the same outline located on the full-resolution pixels

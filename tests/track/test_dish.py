@@ -98,7 +98,13 @@ def test_no_dish_is_not_found_and_acquisition_finds_one_without_a_prior():
     assert not tr.track(empty, (320, 180), 60).found
     assert not tr.follow(empty, 60).found
     img = _scene(470, 120, 55, seed=4)
-    fix = DishTracker().follow(img, 55 * rng.uniform(0.95, 1.05))
+    r = 55 * rng.uniform(0.95, 1.05)
+    fix = DishTracker().acquire(img, r)  # the whole search at once
+    assert fix.found and math.dist(fix.centre_px, (470, 120)) < 1.0
+    # spread over frames by `follow`: the vote and its probes, then the track
+    tr = DishTracker()
+    first, fix = tr.follow(img, r), tr.follow(img, r)
+    assert not first.found and first.confidence == 0.0
     assert fix.found and math.dist(fix.centre_px, (470, 120)) < 1.0
 
 
@@ -165,9 +171,9 @@ def test_out_of_view_is_low_confidence_not_a_guess():
     """Dish gone (left the frame, or covered): no fix, low confidence, and the
     tracker finds the dish again when it comes back."""
     tr = DishTracker()
-    path = [(200 + 6 * i, 180) for i in range(5)]
-    for img in _moving("cloth", path, 55):
-        assert tr.follow(img, 55, None, 600.0).found
+    path = [(200 + 6 * i, 180) for i in range(6)]
+    for i, img in enumerate(_moving("cloth", path, 55)):
+        assert tr.follow(img, 55, None, 600.0).found or i == 0  # the first: searching
     empty = _scene(-500, -500, 10, seed=9)
     for _ in range(4):
         fix = tr.follow(empty, 55, None, 600.0)
@@ -307,3 +313,131 @@ def test_a_ring_smaller_than_the_dish_can_look_is_not_the_outline():
     fix = DishTracker().track(img, (303, 177), 70)
     assert fix.found and abs(fix.radius_px - 70) < 2.0, fix
     assert math.dist(fix.centre_px, (300, 180)) < 1.0
+
+
+def test_work_per_frame_is_bounded_whatever_happens(monkeypatch):
+    """Tracking, losing the dish, a look-alike, searching the whole frame and finding
+    the dish again: no white frame does more than the budget's passes and votes (a
+    search that does not fit is carried on at the next frame, reporting not found
+    with confidence 0), and the dish is found again within a few frames."""
+    import rig.track.dish as dish_mod
+
+    tr = DishTracker()
+    work = {"passes": 0, "votes": 0, "probes": 0}
+    real_pass, real_vote = tr._pass, dish_mod.hough_candidates
+    assert tr._prober is not None
+    real_probe = tr._prober._pass
+
+    def counted(key, fn):
+        def run(*a, **k):
+            work[key] += 1
+            return fn(*a, **k)
+
+        return run
+
+    monkeypatch.setattr(tr, "_pass", counted("passes", real_pass))
+    monkeypatch.setattr(tr._prober, "_pass", counted("probes", real_probe))
+    monkeypatch.setattr(dish_mod, "hough_candidates", counted("votes", real_vote))
+    frames = [_scene(200 + 5 * i, 180, 55, seed=i) for i in range(6)]
+    frames += [_scene(-500, -500, 10, seed=20 + i) for i in range(4)]  # gone
+    frames += [_with_print(_scene(430 - 3 * i, 150, 55, seed=40 + i), 140, 250, 55)
+               for i in range(16)]  # fmt: skip
+    found = []
+    for img in frames:
+        work.update(passes=0, votes=0, probes=0)
+        fix = tr.follow(img, 55, None, 600.0)
+        # a vote and its probes (a third of a pass each) count two units
+        assert work["passes"] + 2 * work["votes"] == tr.spent <= tr.cfg.pass_budget
+        assert work["probes"] <= tr.cfg.search_candidates * work["votes"]
+        if not fix.found:
+            assert fix.confidence == 0.0
+        found.append(fix.found)
+    assert not found[0]  # the first frame votes and probes: found at the second
+    assert all(found[1:6]) and not any(found[6:10])
+    assert all(found[13:]), found  # searching again takes at most three frames
+    assert math.dist(fix.centre_px, (430 - 3 * 15, 150)) < 1.0
+
+
+def test_the_dish_taking_over_from_a_look_alike_is_followed_from_the_next_frame():
+    """Locked onto a static print (the dish was not in view yet), the tracker hands over
+    to the moving dish once the print has held still; from then on every frame is a
+    fix on the dish. The hand-over is a jump, not motion: a velocity from the print to
+    the dish would send the next frame's search as far beyond the dish as the print
+    is from it, and spend the frame's budget there."""
+    tr = DishTracker()
+    on_dish = []
+    for i in range(30):
+        cx, cy = (470 - 3.0 * i, 220 + 1.0 * i) if i >= 3 else (-500, -500)
+        img = _with_print(_scene(cx, cy, 55, seed=i), 140, 130, 55)
+        fix = tr.follow(img, 55, None, 600.0)
+        if i < 3:  # the first frame searches; the print is found at the next
+            assert i == 0 or (fix.found and math.dist(fix.centre_px, (140, 130)) < 1.0)
+            continue
+        on_dish.append(fix.found and math.dist(fix.centre_px, (cx, cy)) < 1.0)
+    first = on_dish.index(True)  # the hand-over
+    assert first < 16, on_dish
+    assert all(on_dish[first:]), on_dish
+
+
+def test_the_periodic_whole_band_search_keeps_the_surer_or_the_outer_ring():
+    """Every `reband_every` guided fixes the whole band is searched too. Its ring
+    replaces the guided one when surer, or when outside it and nearly as sure (the
+    outline is the dish's outermost edge; the guide may have been given an inner
+    rim); an inner ring that is less sure (a noisy rack's inner edge) does not."""
+    from rig.track.dish import DishFix
+
+    def fix(r, conf):
+        return DishFix(True, (300.0, 180.0), r, (300 - r, 180 - r, 300 + r, 180 + r), conf, 40)
+
+    img = _scene(300, 180, 55)
+    for guided, band, kept in [
+        (fix(55, 0.88), fix(52, 0.80), "guided"),  # inner, less sure
+        (fix(55, 0.80), fix(52, 0.85), "band"),  # surer
+        (fix(55, 0.88), fix(57, 0.81), "band"),  # outer, nearly as sure
+        (fix(55, 0.88), fix(57, 0.70), "guided"),  # outer, far less sure
+        (fix(55, 0.88), fix(55.2, 0.85), "guided"),  # the same edge, less sure
+    ]:
+        tr = DishTracker()
+        tr._track = lambda *a, b=band, **k: b  # type: ignore[method-assign]
+        got = tr._reband(img, 55, guided, _budget(tr))
+        assert got is (guided if kept == "guided" else band), (guided, band, kept)
+
+
+def _budget(tr):
+    from rig.track.dish import _Budget
+
+    return _Budget(tr.cfg.pass_budget)
+
+
+def test_a_re_band_that_corrects_the_ring_gives_no_velocity():
+    """When the periodic whole-band search replaces the guided ring, the step between
+    the two fixes is a correction, not the dish's motion: the next frame's prior is
+    the corrected fix, not an extrapolation through the correction."""
+    from dataclasses import replace
+
+    tr = DishTracker()
+    real = tr._reband
+    corrected = []
+
+    def reband(image, r_exp, fix, budget):
+        real(image, r_exp, fix, budget)
+        moved = (fix.centre_px[0] + 5.0, fix.centre_px[1])
+        corrected.append(moved)
+        return replace(fix, centre_px=moved)
+
+    seen = []
+    spy = tr._track_priors
+
+    def track_priors(image, priors, *a):
+        seen.append(list(priors))
+        return spy(image, priors, *a)
+
+    tr._reband = reband  # type: ignore[method-assign]
+    tr._track_priors = track_priors  # type: ignore[method-assign]
+    for i in range(16):
+        tr.follow(_scene(200 + 4 * i, 180, 55, seed=i), 55, None, 600.0)
+        if corrected:
+            break
+    assert corrected, "no re-band within 16 frames"
+    tr.follow(_scene(200 + 4 * (i + 1), 180, 55, seed=i + 1), 55, None, 600.0)
+    assert seen[-1] == [corrected[0]], seen[-1]
