@@ -318,12 +318,50 @@ def _peaks(z: np.ndarray, thr: float) -> list[tuple[int, int, float]]:
 
 
 def seeds(
-    img_bgr: np.ndarray, model: ColourModel, radius_px: float, *, max_seeds: int = 64
+    img_bgr: np.ndarray,
+    model: ColourModel,
+    radius_px: float,
+    *,
+    max_seeds: int = 64,
+    finer: np.ndarray | None = None,
 ) -> list[tuple[float, float, float]]:
     """Where markers may be in a whole (coarse) frame: (x, y, z) at Z_SEED, strongest
-    first. Local like the detector, but without a silhouette to confine it."""
-    z = _z_above(img_bgr, model, radius_px, Z_SEED)
-    return [(float(x), float(y), zv) for x, y, zv in _peaks(z, Z_SEED)[:max_seeds]]
+    first. Local like the detector, but without a silhouette to confine it.
+
+    finer: the same frame at twice the resolution (the pyramid level above this one).
+    A 2x2 mean passes a textured dish's grain, several pixels across, almost whole but
+    spreads a marker under ~2 px across at this level: on the red photo dish a marker at
+    z 7 on the finer level stands at z 3.1-3.5 here, under Z_SEED. So the peaks between
+    Z_FOUND (the detector's own) and Z_SEED are measured again on the finer level, around
+    the peak alone, and are seeds when they reach Z_SEED there (after the stronger ones,
+    which are seeds as before)."""
+    thr = Z_SEED if finer is None else Z_FOUND
+    peaks = _peaks(_z_above(img_bgr, model, radius_px, thr), thr)
+    # a peak at Z_SEED of the map cut at Z_FOUND is one of the map cut at Z_SEED: the
+    # values in between are under it
+    out = [(float(x), float(y), zv) for x, y, zv in peaks if zv >= Z_SEED][:max_seeds]
+    if finer is not None:
+        weak = [p for p in peaks if p[2] < Z_SEED][: max(0, max_seeds - len(out))]
+        out += [
+            (float(x), float(y), zv)
+            for x, y, zv in weak
+            if _finer_z(finer, model, 2.0 * radius_px, 2 * x, 2 * y) >= Z_SEED
+        ]
+    return out
+
+
+def _finer_z(img_bgr: np.ndarray, model: ColourModel, radius_px: float, x: int, y: int) -> float:
+    """The detection statistic's highest value over the finer-level pixels of a coarse
+    pixel, whose first is (x, y), and their neighbours: from a crop around them that
+    holds every pixel that can change it (influence_radius): the whole frame's value."""
+    h, w = img_bgr.shape[:2]
+    r = influence_radius(radius_px) + 2
+    x0, y0 = max(0, x - r), max(0, y - r)
+    crop = img_bgr[y0 : min(h, y + r + 2), x0 : min(w, x + r + 2)]
+    z = local_maps(crop, model, radius_px).z
+    cx, cy = x - x0, y - y0
+    win = z[max(0, cy - 1) : cy + 3, max(0, cx - 1) : cx + 3]
+    return float(win.max()) if win.size else 0.0
 
 
 def _counts(n: int, r: int) -> np.ndarray:

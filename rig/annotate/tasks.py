@@ -286,7 +286,12 @@ def process_pair(job: PairJob) -> PairOutput:
     # the white frame around each group of seeds, 3. markers inside that outline only
     pts = [
         (fc * x + (fc - 1) / 2, fc * y + (fc - 1) / 2, z)
-        for x, y, z in seeds(coarse, job.colour, max(0.7, job.limits.radius() / fc))
+        for x, y, z in seeds(
+            coarse,
+            job.colour,
+            max(0.7, job.limits.radius() / fc),
+            finer=levels[lvl - 1] if lvl > 0 else None,
+        )
     ]
     best: tuple[tuple[int, float, float], Silhouette, list[Marker]] | None = None
     memo = BlobMemo()  # the silhouettes of one dish's seed groups overlap: measure once
