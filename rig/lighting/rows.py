@@ -118,13 +118,18 @@ def row_classes(means: np.ndarray) -> np.ndarray:
     covers only some. So a row is white or UV only when its lit strips agree, all but
     one in eight; where they disagree something local covers part of the row and
     the row says nothing about the light (split). A row whose strips are all dark
-    is dark. A (3, rows) profile is classed as one strip."""
+    is dark; one whose strips are mostly dark is split too: light in a few strips of
+    an unlit row is local (a lamp's reflection with the LEDs off), and a switch lights
+    every strip of a row that any light shows. A (3, rows) profile is classed as one
+    strip."""
     if means.ndim == 2 or means.shape[2] == 1:
         return _classes(_whole_rows(means))
     cls = _classes(means)
     white, uv = (cls == 0).sum(axis=1), (cls == 1).sum(axis=1)
-    allow = (white + uv) // 8
-    return np.where(white + uv == 0, 2, np.where(uv <= allow, 0, np.where(white <= allow, 1, 3)))
+    lit = white + uv
+    allow = lit // 8
+    agree = np.where(uv <= allow, 0, np.where(white <= allow, 1, 3))
+    return np.where(lit == 0, 2, np.where(2 * lit < cls.shape[1], 3, agree))
 
 
 @dataclass(frozen=True)

@@ -126,3 +126,16 @@ def test_a_switch_inside_the_frame_is_still_mixed_with_glare(
         v = RowCheck().check(frame)
         assert v.light == "mixed" and v.edge is not None, (t, glare, v.reason)
         assert (v.edge.before, v.edge.after) == want
+
+
+@FAST
+@given(glare=spots, seed=st.integers(0, 3))
+def test_glare_anywhere_leaves_a_dark_frame_dark(glare: list[Spot], seed: int) -> None:
+    """Lights off, a lamp's reflection still in view: a spot lights the rows it covers in
+    one strip of eight at most, which no LED does (an LED lights every column of a row),
+    so a spot at the top or bottom edge is no band of rows lit by another light."""
+    white, uv = _scenes(seed)
+    frame = row_means(_u8(_glare(white * 0.02, glare), seed + 100))
+    for rc in (RowCheck(), _checker(white, uv)):
+        v = rc.check(frame)
+        assert v.light == "dark", (glare, v.reason)
