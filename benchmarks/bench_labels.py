@@ -5,6 +5,8 @@ IoU p1/median, each against the targets of issue 8.
     .venv/bin/python benchmarks/bench_labels.py            # the whole grid (60 rows)
     .venv/bin/python benchmarks/bench_labels.py --quick    # fewer frames per row
     .venv/bin/python benchmarks/bench_labels.py --only dark-red --only "sim rice"
+    .venv/bin/python benchmarks/bench_labels.py --only "sim rice" --dump /tmp/missed
+                                   # each missed marker's frames as PNGs, by stage
     .venv/bin/python benchmarks/bench_labels.py --crops    # properties 1 and 3 on crops
     .venv/bin/python benchmarks/bench_labels.py --boxes --compare --sim-frames 500
                                    # tight boxes: every catalog dish x green/black/rack
@@ -35,6 +37,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 from mcap.reader import make_reader
 
@@ -46,12 +49,16 @@ from bench_annotate import run, sweep  # noqa: E402  (the benchmarks' sim sweep 
 
 from rig.annotate import tasks  # noqa: E402
 from rig.annotate.boxes import iou  # noqa: E402
+from rig.annotate.frame_image import FrameImage  # noqa: E402
 from rig.annotate.keypoints import K_NINE, RingScale  # noqa: E402
 from rig.annotate.markers import (  # noqa: E402
     DEFAULT_MARKER_RADIUS_MM,
     ColourModel,
     MarkerLimits,
+    coarse_factor,
     detect_markers,
+    pyramid,
+    seeds,
 )
 from rig.annotate.source import _track_fix  # noqa: E402  (the pipeline's own reading)
 from tests.photorig import Scene, write_session  # noqa: E402
@@ -142,8 +149,52 @@ def jobs(
     return out
 
 
-def evaluate(path: Path) -> dict[str, Any]:
+def stage_missed(job: tasks.PairJob, r: tasks.PairOutput, grasp: list[float]) -> str:
+    """Which stage lost a visible marker: no seed near it (the coarse search), no dish
+    silhouette around it (the white frame's outline), or no marker in the silhouette."""
+    fu = tasks.uv_scale(job.width)
+    uv = FrameImage(job.uv_b64, job.width, job.height).reduced(fu)
+    if uv is None:
+        return "undecodable"
+    f = coarse_factor(job.width) // fu or 1
+    levels = pyramid(uv, 3)
+    lvl = min(len(levels) - 1, {1: 0, 2: 1, 4: 2, 8: 3}[f])
+    fc = fu * (1 << lvl)
+    near = [
+        z
+        for x, y, z in seeds(
+            levels[lvl],
+            job.colour,
+            max(0.7, job.limits.radius() / fc),
+            finer=levels[lvl - 1] if lvl > 0 else None,
+        )
+        if math.hypot(fc * x - grasp[0], fc * y - grasp[1]) <= 3 * fc
+    ]
+    if not near:
+        return "no seed"
+    if r.silhouette is None or not r.silhouette.contains(grasp[0], grasp[1]):
+        return "no silhouette"
+    return "no marker"
+
+
+def dump_miss(out: Path, seq: int, job: tasks.PairJob, grasp: list[float], why: str) -> None:
+    """The UV and white frames around a missed marker (4x, nearest) as PNGs."""
+    out.mkdir(parents=True, exist_ok=True)
+    x, y, k = int(round(grasp[0])), int(round(grasp[1])), 48
+    for name, b64 in (("uv", job.uv_b64), ("white", job.white_b64)):
+        img = FrameImage(b64, job.width, job.height).reduced(1)
+        if img is None:
+            continue
+        crop = img[max(0, y - k) : y + k + 1, max(0, x - k) : x + k + 1]
+        big = cv2.resize(crop, None, fx=4, fy=4, interpolation=cv2.INTER_NEAREST)
+        cv2.imwrite(str(out / f"{seq:06d}_{why.replace(' ', '-')}_{name}.png"), big)
+
+
+def evaluate(path: Path, dump: Path | None = None) -> dict[str, Any]:
+    """The row's figures; `dump`: write each missed marker's frames there, and count
+    the misses by the stage that lost them."""
     meta, frames = read(path)
+    lost_at: dict[str, int] = {}
     errs: list[float] = []
     ious: list[float] = []
     visible = found = hidden = hidden_labels = mixed = 0
@@ -162,6 +213,10 @@ def evaluate(path: Path) -> dict[str, Any]:
             hidden_labels += g is not None
             continue
         visible += 1
+        if g is None and dump is not None:
+            why = stage_missed(job, r, tg)
+            lost_at[why] = lost_at.get(why, 0) + 1
+            dump_miss(dump, us, job, tg, why)
         if g is not None:
             found += 1
             errs.append(math.hypot(g[0] - tg[0], g[1] - tg[1]))
@@ -191,6 +246,7 @@ def evaluate(path: Path) -> dict[str, Any]:
         "iou_p1": float(np.percentile(b, 1)),
         "iou_median": float(np.median(b)),
         "ms_per_pair": 1000 * dt / max(1, len(js)),
+        "missed_at": lost_at,
     }
 
 
@@ -446,6 +502,18 @@ def crops(n: int) -> None:
     )
 
 
+def _dump_dir(root: Path | None, name: str) -> Path | None:
+    if root is None:
+        return None
+    return root / "".join(c if c.isalnum() or c in "-." else "_" for c in name)
+
+
+def _missed(r: dict[str, Any], dump: Path | None) -> str:
+    if dump is None or not r["missed_at"]:
+        return ""
+    return "  missed at: " + ", ".join(f"{k} {v}" for k, v in sorted(r["missed_at"].items()))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -461,6 +529,13 @@ def main() -> None:
     )
     ap.add_argument("--no-sim", action="store_true")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument(
+        "--dump",
+        type=Path,
+        default=None,
+        help="write each missed marker's UV and white frames (PNG, 4x) under DIR/<row>, "
+        "and print the misses by the stage that lost them",
+    )
     ap.add_argument(
         "--crops", type=int, nargs="?", const=100, default=0, help="crop figures (N per cell)"
     )
@@ -495,25 +570,25 @@ def main() -> None:
                 continue
             scene = Scene(dish=dish, background=bg, hidden_fraction=0.2, seed=5, **nui)
             p = write_session(work / f"{dish}_{bg}_{len(results)}.mcap", scene, a.frames)
-            r = evaluate(p)
+            r = evaluate(p, _dump_dir(a.dump, name))
             p.unlink()
             results[name] = r
             n_rows += 1
             n_ok += not misses(r)
-            print(row(name, r), flush=True)
+            print(row(name, r) + _missed(r, a.dump), flush=True)
     if not a.no_sim:
         for dish, bg, sim in SIM_GRID:
             name = f"sim {dish}/{bg}/{','.join(f'{k}={v}' for k, v in sim.items()) or 'clean'}"
             if a.only and not any(o in name for o in a.only):
                 continue
             sess = sim_session(work, dish, bg, sim, a.sim_frames)
-            r = evaluate(sess)
+            r = evaluate(sess, _dump_dir(a.dump, name))
             lab = run(sess, sess.parent / "dataset")["accuracy"]["grasp_error_px"]
             r["label_median"], r["label_p99"] = lab.get("median"), lab.get("p99")
             results[name] = r
             n_rows += 1
             n_ok += not misses(r)
-            print(row(name, r), flush=True)
+            print(row(name, r) + _missed(r, a.dump), flush=True)
     print(f"\n{n_ok} of {n_rows} rows meet every target")
     if a.json:
         a.json.write_text(json.dumps(results, indent=2))
