@@ -333,8 +333,8 @@ def seeds(
     spreads a marker under ~2 px across at this level: on the red photo dish a marker at
     z 7 on the finer level stands at z 3.1-3.5 here, under Z_SEED. So the peaks between
     Z_FOUND (the detector's own) and Z_SEED are measured again on the finer level, around
-    the peak alone, and are seeds when they reach Z_SEED there (after the stronger ones,
-    which are seeds as before)."""
+    the peak alone, and are seeds when they reach Z_SEED there: after the stronger ones
+    (seeds as before), with their coarse z, so the strongest-first order still holds."""
     thr = Z_SEED if finer is None else Z_FOUND
     peaks = _peaks(_z_above(img_bgr, model, radius_px, thr), thr)
     # a peak at Z_SEED of the map cut at Z_FOUND is one of the map cut at Z_SEED: the
