@@ -351,14 +351,15 @@ def seeds(
 
 
 def _finer_z(img_bgr: np.ndarray, model: ColourModel, radius_px: float, x: int, y: int) -> float:
-    """The detection statistic's highest value over the finer-level pixels of a coarse
-    pixel, whose first is (x, y), and their neighbours: from a crop around them that
-    holds every pixel that can change it (influence_radius): the whole frame's value."""
+    """The detection statistic's highest value (0 if under Z_SEED) over the finer-level
+    pixels of a coarse pixel, whose first is (x, y), and their neighbours: from a crop
+    around them that holds every pixel that can change it (influence_radius), so the
+    whole frame's value."""
     h, w = img_bgr.shape[:2]
     r = influence_radius(radius_px) + 2
     x0, y0 = max(0, x - r), max(0, y - r)
     crop = img_bgr[y0 : min(h, y + r + 2), x0 : min(w, x + r + 2)]
-    z = local_maps(crop, model, radius_px).z
+    z = _z_above(crop, model, radius_px, Z_SEED)  # local_maps' z where it reaches Z_SEED
     cx, cy = x - x0, y - y0
     win = z[max(0, cy - 1) : cy + 3, max(0, cx - 1) : cx + 3]
     return float(win.max()) if win.size else 0.0
