@@ -58,6 +58,7 @@ from rig.annotate.markers import (  # noqa: E402
     coarse_factor,
     detect_markers,
     pyramid,
+    second_look,
     seeds,
 )
 from rig.annotate.source import _track_fix  # noqa: E402  (the pipeline's own reading)
@@ -160,16 +161,11 @@ def stage_missed(job: tasks.PairJob, r: tasks.PairOutput, grasp: list[float]) ->
     levels = pyramid(uv, 3)
     lvl = min(len(levels) - 1, {1: 0, 2: 1, 4: 2, 8: 3}[f])
     fc = fu * (1 << lvl)
-    near = [
-        z
-        for x, y, z in seeds(
-            levels[lvl],
-            job.colour,
-            max(0.7, job.limits.radius() / fc),
-            finer=levels[lvl - 1] if lvl > 0 else None,
-        )
-        if math.hypot(fc * x - grasp[0], fc * y - grasp[1]) <= 3 * fc
-    ]
+    r_seed = max(0.7, job.limits.radius() / fc)
+    found = seeds(levels[lvl], job.colour, r_seed)
+    if lvl > 0:  # the pipeline's second look where the coarse seeds find no dish
+        found += second_look(levels[lvl], job.colour, r_seed, levels[lvl - 1])
+    near = [z for x, y, z in found if math.hypot(fc * x - grasp[0], fc * y - grasp[1]) <= 3 * fc]
     if not near:
         return "no seed"
     if r.silhouette is None or not r.silhouette.contains(grasp[0], grasp[1]):

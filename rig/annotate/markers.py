@@ -318,36 +318,39 @@ def _peaks(z: np.ndarray, thr: float) -> list[tuple[int, int, float]]:
 
 
 def seeds(
+    img_bgr: np.ndarray, model: ColourModel, radius_px: float, *, max_seeds: int = 64
+) -> list[tuple[float, float, float]]:
+    """Where markers may be in a whole (coarse) frame: (x, y, z) at Z_SEED, strongest
+    first. Local like the detector, but without a silhouette to confine it."""
+    z = _z_above(img_bgr, model, radius_px, Z_SEED)
+    return [(float(x), float(y), zv) for x, y, zv in _peaks(z, Z_SEED)[:max_seeds]]
+
+
+def second_look(
     img_bgr: np.ndarray,
     model: ColourModel,
     radius_px: float,
+    finer: np.ndarray,
     *,
     max_seeds: int = 64,
-    finer: np.ndarray | None = None,
 ) -> list[tuple[float, float, float]]:
-    """Where markers may be in a whole (coarse) frame: (x, y, z) at Z_SEED, strongest
-    first. Local like the detector, but without a silhouette to confine it.
+    """The seeds `seeds` leaves out that the finer level (`finer`: the same frame at
+    twice the resolution, the pyramid level above) still shows: coarse peaks between
+    Z_FOUND (the detector's own threshold) and Z_SEED whose statistic, measured again
+    on the finer level around the peak alone, reaches Z_SEED there. (x, y, z) in the
+    coarse level's pixels with the coarse z, strongest first.
 
-    finer: the same frame at twice the resolution (the pyramid level above this one).
     A 2x2 mean passes a textured dish's grain, several pixels across, almost whole but
     spreads a marker under ~2 px across at this level: on the red photo dish a marker at
-    z 7 on the finer level stands at z 3.1-3.5 here, under Z_SEED. So the peaks between
-    Z_FOUND (the detector's own) and Z_SEED are measured again on the finer level, around
-    the peak alone, and are seeds when they reach Z_SEED there: after the stronger ones
-    (seeds as before), with their coarse z, so the strongest-first order still holds."""
-    thr = Z_SEED if finer is None else Z_FOUND
-    peaks = _peaks(_z_above(img_bgr, model, radius_px, thr), thr)
-    # a peak at Z_SEED of the map cut at Z_FOUND is one of the map cut at Z_SEED: the
-    # values in between are under it
-    out = [(float(x), float(y), zv) for x, y, zv in peaks if zv >= Z_SEED][:max_seeds]
-    if finer is not None:
-        weak = [p for p in peaks if p[2] < Z_SEED][: max(0, max_seeds - len(out))]
-        out += [
-            (float(x), float(y), zv)
-            for x, y, zv in weak
-            if _finer_z(finer, model, 2.0 * radius_px, 2 * x, 2 * y) >= Z_SEED
-        ]
-    return out
+    z 7 on the finer level stands at z 3.1-3.5 here, and without a seed its dish is never
+    searched, though the detector finds it."""
+    peaks = _peaks(_z_above(img_bgr, model, radius_px, Z_FOUND), Z_FOUND)
+    weak = [p for p in peaks if p[2] < Z_SEED][:max_seeds]
+    return [
+        (float(x), float(y), zv)
+        for x, y, zv in weak
+        if _finer_z(finer, model, 2.0 * radius_px, 2 * x, 2 * y) >= Z_SEED
+    ]
 
 
 def _finer_z(img_bgr: np.ndarray, model: ColourModel, radius_px: float, x: int, y: int) -> float:

@@ -35,6 +35,7 @@ from rig.annotate.markers import (
     coarse_factor,
     detect_markers,
     pyramid,
+    second_look,
     seeds,
 )
 from rig.annotate.pairing import row_features
@@ -253,6 +254,34 @@ def _silhouette_score(sil: Silhouette, ms: list[Marker]) -> tuple[int, float, fl
     return (len(ms), sil.support, sum(m.z for m in ms))
 
 
+_Dish = tuple[tuple[int, float, float], Silhouette, list[Marker]]
+
+
+def _best_dish(
+    pts: list[tuple[float, float, float]],
+    uv: np.ndarray,
+    fu: int,
+    job: PairJob,
+    white: np.ndarray,
+    scale: float,
+    lim: MarkerLimits,
+    memo: BlobMemo,
+) -> _Dish | None:
+    """The best-scoring silhouette with markers in it among the seed groups of `pts`
+    (full-resolution seeds, strongest first), with its markers."""
+    best: _Dish | None = None
+    full = (job.width, job.height)
+    for c in _clusters(pts, job.dish_radius_px, MAX_DISHES):
+        sil = dish_silhouette(white, scale, c, job.dish_radius_px, full)
+        if sil is None:
+            continue
+        ms = _markers_in(uv, fu, job, sil, lim, memo)
+        score = _silhouette_score(sil, ms)
+        if ms and (best is None or score > best[0]):
+            best = (score, sil, ms)
+    return best
+
+
 def process_pair(job: PairJob) -> PairOutput:
     out = PairOutput()
     uv_b64, white_b64 = job.uv_b64, job.white_b64
@@ -284,30 +313,25 @@ def process_pair(job: PairJob) -> PairOutput:
     full = (job.width, job.height)
     # 1. where ink may be (local seeds over the whole UV frame), 2. the dish's outline in
     # the white frame around each group of seeds, 3. markers inside that outline only
-    pts = [
-        (fc * x + (fc - 1) / 2, fc * y + (fc - 1) / 2, z)
-        for x, y, z in seeds(
-            coarse,
-            job.colour,
-            max(0.7, job.limits.radius() / fc),
-            finer=levels[lvl - 1] if lvl > 0 else None,
-        )
-    ]
-    best: tuple[tuple[int, float, float], Silhouette, list[Marker]] | None = None
+    r_seed = max(0.7, job.limits.radius() / fc)
+
+    def full_res(ps: list[tuple[float, float, float]]) -> list[tuple[float, float, float]]:
+        return [(fc * x + (fc - 1) / 2, fc * y + (fc - 1) / 2, z) for x, y, z in ps]
+
+    pts = full_res(seeds(coarse, job.colour, r_seed))
     memo = BlobMemo()  # the silhouettes of one dish's seed groups overlap: measure once
-    for c in _clusters(pts, job.dish_radius_px, MAX_DISHES):
-        sil = dish_silhouette(white, scale, c, job.dish_radius_px, full)
-        if sil is None:
-            continue
-        ms = _markers_in(uv, fu, job, sil, lim, memo)
-        score = _silhouette_score(sil, ms)
-        if ms and (best is None or score > best[0]):
-            best = (score, sil, ms)
+    best = _best_dish(pts, uv, fu, job, white, scale, lim, memo)
     if best is None and job.track is not None:
         sil = track_silhouette(white, scale, job.track, job.dish_radius_px, full)
         ms = _markers_in(uv, fu, job, sil, lim, memo) if sil is not None else []
         if sil is not None and ms:
             best = (_silhouette_score(sil, ms), sil, ms)
+    if best is None and lvl > 0:
+        # no dish found: the coarse level may have spread a faint marker the detector
+        # would find (markers.second_look); where a dish was found nothing changes
+        weak = full_res(second_look(coarse, job.colour, r_seed, levels[lvl - 1]))
+        best = _best_dish(weak, uv, fu, job, white, scale, lim, memo)
+        pts += weak
     if best is not None:
         out.silhouette = best[1]
         out.markers = best[2]

@@ -1,8 +1,9 @@
-"""The seed search (markers.seeds: where annotation looks for a dish, on a coarse level
-of the UV frame) against the detector, on small crops of real photographs
-(tests/photorig): whatever the detector finds at the issue's 5x criterion is seeded,
-and a gain or an offset changes no seed. The crop stands for the finer level (the
-half-size UV decode), its 2x2 mean for the coarse one, as rig.annotate.tasks uses them.
+"""The seed search (markers.seeds, then markers.second_look where those find no dish:
+where annotation looks for a dish, on a coarse level of the UV frame) against the
+detector, on small crops of real photographs (tests/photorig): whatever the detector
+finds at the issue's 5x criterion is seeded, and a gain or an offset changes no seed.
+The crop stands for the finer level (the half-size UV decode), its 2x2 mean for the
+coarse one, as rig.annotate.tasks uses them.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from rig.annotate.markers import (
     MarkerLimits,
     detect_markers,
     pyramid,
+    second_look,
     seeds,
 )
 
@@ -44,10 +46,11 @@ def limits(radius: float) -> MarkerLimits:
 
 
 def frame_seeds(img, radius):
-    """The seeds of a crop as the pipeline searches a frame: on the 2x2 mean, with the
-    crop itself as the finer level; positions in the crop's pixels."""
+    """The seeds of a crop as the pipeline searches a frame: on the 2x2 mean, then (where
+    those find no dish) the second look with the crop itself as the finer level;
+    positions in the crop's pixels."""
     coarse = pyramid(img, 1)[1]
-    found = seeds(coarse, GREEN, radius / 2, finer=img)
+    found = seeds(coarse, GREEN, radius / 2) + second_look(coarse, GREEN, radius / 2, img)
     return [(2 * x + 0.5, 2 * y + 0.5, z) for x, y, z in found]
 
 
