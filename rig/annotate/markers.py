@@ -326,6 +326,48 @@ def seeds(
     return [(float(x), float(y), zv) for x, y, zv in _peaks(z, Z_SEED)[:max_seeds]]
 
 
+def second_look(
+    img_bgr: np.ndarray,
+    model: ColourModel,
+    radius_px: float,
+    finer: np.ndarray,
+    *,
+    max_seeds: int = 64,
+) -> list[tuple[float, float, float]]:
+    """The seeds `seeds` leaves out that the finer level (`finer`: the same frame at
+    twice the resolution, the pyramid level above) still shows: coarse peaks between
+    Z_FOUND (the detector's own threshold) and Z_SEED whose statistic, measured again
+    on the finer level around the peak alone, reaches Z_SEED there. (x, y, z) in the
+    coarse level's pixels with the coarse z, strongest first.
+
+    A 2x2 mean passes a textured dish's grain, several pixels across, almost whole but
+    spreads a marker under ~2 px across at this level: on the red photo dish a marker at
+    z 7 on the finer level stands at z 3.1-3.5 here, and without a seed its dish is never
+    searched, though the detector finds it."""
+    peaks = _peaks(_z_above(img_bgr, model, radius_px, Z_FOUND), Z_FOUND)
+    weak = [p for p in peaks if p[2] < Z_SEED][:max_seeds]
+    return [
+        (float(x), float(y), zv)
+        for x, y, zv in weak
+        if _finer_z(finer, model, 2.0 * radius_px, 2 * x, 2 * y) >= Z_SEED
+    ]
+
+
+def _finer_z(img_bgr: np.ndarray, model: ColourModel, radius_px: float, x: int, y: int) -> float:
+    """The detection statistic's highest value (0 if under Z_SEED) over the finer-level
+    pixels of a coarse pixel, whose first is (x, y), and their neighbours: from a crop
+    around them that holds every pixel that can change it (influence_radius), so the
+    whole frame's value."""
+    h, w = img_bgr.shape[:2]
+    r = influence_radius(radius_px) + 2
+    x0, y0 = max(0, x - r), max(0, y - r)
+    crop = img_bgr[y0 : min(h, y + r + 2), x0 : min(w, x + r + 2)]
+    z = _z_above(crop, model, radius_px, Z_SEED)  # local_maps' z where it reaches Z_SEED
+    cx, cy = x - x0, y - y0
+    win = z[max(0, cy - 1) : cy + 3, max(0, cx - 1) : cx + 3]
+    return float(win.max()) if win.size else 0.0
+
+
 def _counts(n: int, r: int) -> np.ndarray:
     """Pixels of [i - r, i + r] inside [0, n) for each i (a box filter of ones, 1-D)."""
     i = np.arange(n)
