@@ -15,9 +15,10 @@ run gives the same dataset as an inline one. The session files are only read.
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Executor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -500,6 +501,7 @@ class Annotator:
         if opts.executor == "dask":  # the cluster's size, for the summary
             opts = replace(opts, workers=slots(ex, opts.workers))
         payloads = make_payloads(ex, opts.workers)
+        _start_workers(ex)
         try:
             for info, reader in infos:
                 if info.sim and accuracy is None:
@@ -531,6 +533,15 @@ class Annotator:
         summary = build_summary(opts, self.sessions, result, time.perf_counter() - t0)
         write_json(opts.out / "summary.json", summary)
         return summary
+
+
+def _start_workers(ex: Executor) -> None:
+    """Start a process pool's workers now, before any session is read. A forked worker
+    keeps a copy of every page the main process held when it forked, and the pages the
+    main process then frees or reuses become the worker's own: forked at the first pair,
+    each worker carried the first chunk of frames (a dozen MB) to its end."""
+    if isinstance(ex, ProcessPoolExecutor):
+        ex.submit(os.getpid)  # with fork, the first submit forks every worker
 
 
 def annotate(

@@ -130,8 +130,10 @@ def _parse(cls: Any, body: bytes | memoryview) -> tuple[Any, bool]:
     return rec, stream.count == len(body)
 
 
-def _chunk_at(mm: mmap.mmap | bytes, pos: int, length: int) -> tuple[Chunk, bool]:
-    """The chunk record at `pos`, parsed from the map with one copy of its data."""
+def _chunk_at(mm: mmap.mmap | bytes, pos: int, length: int) -> tuple[Chunk, int, int, bool]:
+    """The chunk record at `pos`, its fields parsed from the map: the Chunk without its
+    data (`data` is b"": the compressed bytes stay in the map), where that data starts
+    and its length, and whether the fields use exactly the record's length."""
     body = pos + 9
     if length < _CHUNK_FIXED.size + 8:
         raise _Bad("chunk record shorter than its fixed fields")
@@ -149,84 +151,102 @@ def _chunk_at(mm: mmap.mmap | bytes, pos: int, length: int) -> tuple[Chunk, bool
         raise _Bad("chunk data runs past the record")
     chunk = Chunk(
         compression=compression,
-        data=mm[data_at : data_at + dlen],
+        data=b"",
         message_end_time=end,
         message_start_time=start,
         uncompressed_crc=crc,
         uncompressed_size=usize,
     )
-    return chunk, data_at + dlen == body + length
+    return chunk, data_at, dlen, data_at + dlen == body + length
 
 
-def _chunk_data(chunk: Chunk) -> bytes | memoryview:
-    """A chunk's records, decompressed (not yet checked against its CRC); raises _Bad."""
+def _chunk_data(
+    mm: mmap.mmap | bytes, pos: int, length: int, check_crc: bool = True
+) -> tuple[bytes, bool]:
+    """The records of the chunk record at `pos`, decompressed straight from the map (a
+    copy of the compressed bytes would cost as much memory again, per chunk) and
+    checked against the chunk's CRC; and whether its fields use exactly the record's
+    length. Raises _Bad."""
+    chunk, data_at, dlen, exact = _chunk_at(mm, pos, length)
     if chunk.uncompressed_size > _MAX_CHUNK_BYTES:
         raise _Bad(f"implausible uncompressed size {chunk.uncompressed_size}")
+    # the views are released before returning: an exported buffer keeps a map open
+    with memoryview(mm) as whole, whole[data_at : data_at + dlen] as src:
+        data = _decompress(chunk, src)
+    if len(data) != chunk.uncompressed_size:
+        raise _Bad(f"decompresses to {len(data)} bytes, its header says {chunk.uncompressed_size}")
+    if check_crc and chunk.uncompressed_crc != 0:
+        crc = zlib.crc32(data)
+        if crc != chunk.uncompressed_crc:
+            raise _Bad(
+                f"CRC mismatch (stored {chunk.uncompressed_crc:#010x}, computed {crc:#010x})"
+            )
+    return data, exact
+
+
+def _decompress(chunk: Chunk, src: memoryview) -> bytes:
     try:
         if chunk.compression == "zstd":
             import zstandard
 
-            data = zstandard.ZstdDecompressor().decompress(
-                chunk.data, max_output_size=chunk.uncompressed_size
+            data: bytes = zstandard.ZstdDecompressor().decompress(
+                src, max_output_size=chunk.uncompressed_size
             )
         elif chunk.compression == "lz4":
             import lz4.frame  # type: ignore[import-untyped]
 
-            data = lz4.frame.decompress(chunk.data)
+            data = lz4.frame.decompress(src)
         elif chunk.compression == "":
-            data = chunk.data
+            data = bytes(src)
         else:
             raise _Bad(f"unknown compression {chunk.compression!r}")
     except _Bad:
         raise
     except Exception as e:  # zstd/lz4 raise their own error types on garbage
         raise _Bad(f"does not decompress ({type(e).__name__}: {e})") from None
-    if len(data) != chunk.uncompressed_size:
-        raise _Bad(f"decompresses to {len(data)} bytes, its header says {chunk.uncompressed_size}")
     return data
 
 
-def _chunk_records(chunk: Chunk, offsets: list[int] | None = None) -> list[McapRecord]:
-    """The records inside a chunk, after checking its CRC; raises _Bad. `offsets`, when
-    given, receives where each message's data starts in the decompressed chunk."""
-    data = _chunk_data(chunk)
-    if chunk.uncompressed_crc != 0:
-        crc = zlib.crc32(data)
-        if crc != chunk.uncompressed_crc:
-            raise _Bad(
-                f"CRC mismatch (stored {chunk.uncompressed_crc:#010x}, computed {crc:#010x})"
-            )
-    out: list[McapRecord] = []
+# A chunk's records, framed: a message as (where its record starts, its length), the
+# rest (schemas, channels) parsed.
+_Item = tuple[int, int] | McapRecord
+
+
+def _frame_chunk(data: bytes) -> list[_Item]:
+    """Every record of a decompressed chunk framed, before any is yielded (a chunk is
+    read whole or not at all); raises _Bad. Messages are only located here: each is
+    copied out as it is yielded, so that a chunk's messages are not all held at once
+    beside the chunk."""
+    out: list[_Item] = []
     view = memoryview(data)
     pos = 0
     while pos < len(data):
         if pos + 9 > len(data):
             raise _Bad("a record inside the chunk is cut off")
         opcode, length = _HEAD.unpack_from(view, pos)
-        body = view[pos + 9 : pos + 9 + length]
-        if len(body) != length:
+        if pos + 9 + length > len(data):
             raise _Bad("a record inside the chunk runs past its end")
         if opcode == Opcode.MESSAGE:
             if length < _MESSAGE_FIXED.size:
                 raise _Bad("a message inside the chunk is shorter than its fixed fields")
-            # Unpacked here rather than by Message.read: one copy of the payload, not three.
-            channel, seq, log_time, publish_time = _MESSAGE_FIXED.unpack_from(view, pos + 9)
-            data_at = pos + 9 + _MESSAGE_FIXED.size
-            if offsets is not None:
-                offsets.append(data_at)
-            out.append(
-                Message(
-                    channel_id=channel,
-                    sequence=seq,
-                    log_time=log_time,
-                    publish_time=publish_time,
-                    data=bytes(view[data_at : pos + 9 + length]),
-                )
-            )
+            out.append((pos, length))
         elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL):
-            out.append(_parse(_READERS[opcode], body)[0])
+            out.append(_parse(_READERS[opcode], view[pos + 9 : pos + 9 + length])[0])
         pos += 9 + length
     return out
+
+
+def _message_at(data: bytes, pos: int, length: int) -> Message:
+    """The message record at `pos` of a framed chunk, its payload copied once (unpacked
+    here rather than by Message.read, which copies it three times)."""
+    channel, seq, log_time, publish_time = _MESSAGE_FIXED.unpack_from(data, pos + 9)
+    return Message(
+        channel_id=channel,
+        sequence=seq,
+        log_time=log_time,
+        publish_time=publish_time,
+        data=data[pos + 9 + _MESSAGE_FIXED.size : pos + 9 + length],
+    )
 
 
 class Scanner:
@@ -314,16 +334,25 @@ class Scanner:
             try:
                 if opcode == Opcode.CHUNK:
                     rep.chunks += 1
-                    chunk, exact = _chunk_at(mm, pos, length)
-                    offsets: list[int] = []
-                    inner = _chunk_records(chunk, offsets)
+                    data, exact = _chunk_data(mm, pos, length)
+                    items = _frame_chunk(data)
                     rep.chunks_ok += 1
                     yielded.add(pos)
-                    it = iter(offsets)
-                    for r in inner:
-                        if isinstance(r, Message):
-                            self.position = MessagePos(pos, next(it), len(r.data))
-                        yield r
+                    if exact:
+                        # the chunk is in memory: its pages in the map can go now
+                        anchor = end
+                        released = _release(mm, released, end)
+                    for r in items:
+                        if isinstance(r, tuple):
+                            at, n = r
+                            msg = _message_at(data, at, n)
+                            self.position = MessagePos(
+                                pos, at + 9 + _MESSAGE_FIXED.size, len(msg.data)
+                            )
+                            yield msg
+                        else:
+                            yield r
+                    del data, items
                 elif opcode == Opcode.MESSAGE:  # an unchunked file
                     try:
                         msg = Message.read(ReadDataStream(BytesIO(body)), length)
@@ -414,7 +443,7 @@ class Scanner:
         if length != _CHUNK_FIXED.size + clen + 8 + _data_len(mm, pos, clen):
             return False
         try:
-            _chunk_records(_chunk_at(mm, pos, length)[0])
+            _frame_chunk(_chunk_data(mm, pos, length)[0])
         except _Bad:
             return False
         return True
@@ -435,7 +464,8 @@ def read_chunk(path: str | Path, chunk: int) -> bytes | memoryview:
     if len(body) != length:
         raise ValueError(f"the chunk at offset {chunk} is cut off")
     try:
-        return _chunk_data(_chunk_at(head + body, 0, length)[0])
+        # as before: the scan that found the message checked the CRC
+        return _chunk_data(head + body, 0, length, check_crc=False)[0]
     except _Bad as e:
         raise ValueError(f"the chunk at offset {chunk} is damaged: {e}") from None
 
@@ -449,7 +479,10 @@ def read_message_data(path: str | Path, pos: MessagePos) -> bytes:
     return bytes(read_chunk(path, pos.chunk)[pos.offset : pos.offset + pos.length])
 
 
-_RELEASE_BYTES = 16 << 20
+# Pages of the map behind the read position are released once this many bytes have
+# gone by outside chunks (a chunk's own pages are released as soon as it is
+# decompressed): records outside chunks are small, so this bounds what a pass holds.
+_RELEASE_BYTES = 1 << 20
 _PAGE = mmap.PAGESIZE
 
 
