@@ -10,6 +10,13 @@ is a few tens of MB, so the resident size stays what the peak already was.
 
 `keep_freed_memory()` sets this for the calling process (and the processes it forks);
 a no-op where the C library is not glibc.
+
+The main process of a pool wants the opposite (`return_freed_memory()`): it decodes a
+4 MB session chunk at a time, and glibc's own adaptive threshold, raised to 4 MB by the
+first chunk freed, then serves every later chunk from the heap, where the image
+payloads cut out of it (~100 KB each, held until their pair is done) keep the heap
+from shrinking: measured, its resident size crept up by ~2 MB per 1000 frames. A
+fixed threshold maps each chunk and unmaps it when done.
 """
 
 from __future__ import annotations
@@ -21,10 +28,22 @@ M_TRIM_THRESHOLD = -1  # glibc malloc.h
 M_MMAP_THRESHOLD = -3
 MMAP_THRESHOLD = 16 << 20  # blocks under this come from the heap
 TRIM_THRESHOLD = 64 << 20  # free memory at the heap's top kept up to this
+# the main process: a chunk (4 MB) is mapped, an image payload (~100 KB) is not
+MAIN_MMAP_THRESHOLD = 1 << 20
+MAIN_TRIM_THRESHOLD = 1 << 20
 
 
 def keep_freed_memory() -> bool:
     """True if the C library took the settings."""
+    return _set(MMAP_THRESHOLD, TRIM_THRESHOLD)
+
+
+def return_freed_memory() -> bool:
+    """Fixed, low thresholds (see the module's doc); True if the C library took them."""
+    return _set(MAIN_MMAP_THRESHOLD, MAIN_TRIM_THRESHOLD)
+
+
+def _set(mmap_threshold: int, trim_threshold: int) -> bool:
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
         mallopt = libc.mallopt
@@ -32,5 +51,5 @@ def keep_freed_memory() -> bool:
         return False
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
     mallopt.restype = ctypes.c_int
-    ok = mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD) == 1
-    return mallopt(M_TRIM_THRESHOLD, TRIM_THRESHOLD) == 1 and ok
+    ok = mallopt(M_MMAP_THRESHOLD, mmap_threshold) == 1
+    return mallopt(M_TRIM_THRESHOLD, trim_threshold) == 1 and ok

@@ -27,6 +27,7 @@ from rig.annotate import tasks
 from rig.annotate.accuracy import Accuracy
 from rig.annotate.dedup import Deduper, DedupInput
 from rig.annotate.dispatch import (
+    DaskExecutor,
     Detection,
     InFlight,
     JobMaker,
@@ -39,6 +40,7 @@ from rig.annotate.dispatch import (
 from rig.annotate.export import Exporter
 from rig.annotate.export_coco import oks_sigmas
 from rig.annotate.frame_light import IMAGE_FORMATS, FrameLights, LitFrame, frame_label
+from rig.annotate.heap import return_freed_memory
 from rig.annotate.keypoints import Keypoints
 from rig.annotate.labels import Label, choose_box, in_image, tilt_angles
 from rig.annotate.markers import ColourModel
@@ -498,6 +500,8 @@ class Annotator:
         accuracy: Accuracy | None = None
         balancer = Balancer(splitter)
         ex = make_executor(opts.executor, opts.workers, opts.scheduler)
+        if isinstance(ex, ProcessPoolExecutor | DaskExecutor):
+            return_freed_memory()  # this process only reads, pairs and writes (heap.py)
         if opts.executor == "dask":  # the cluster's size, for the summary
             opts = replace(opts, workers=slots(ex, opts.workers))
         payloads = make_payloads(ex, opts.workers)
