@@ -350,6 +350,7 @@ class Scanner:
                                 pos, at + 9 + _MESSAGE_FIXED.size, len(msg.data)
                             )
                             yield msg
+                            del msg  # held by nothing here once the reader is done with it
                         else:
                             yield r
                     del data, items
