@@ -40,9 +40,7 @@ def test_a_yielded_message_is_not_held_by_the_scan(session):
     assert alive == 0
 
 
-def test_each_chunk_is_released_from_the_map_before_its_messages_are_read(
-    session, monkeypatch
-):
+def test_each_chunk_is_released_from_the_map_before_its_messages_are_read(session, monkeypatch):
     """The pages of a chunk are handed back once it is decompressed: when its first
     message is yielded, the map has been released up to the chunk's end."""
     released: list[int] = []
