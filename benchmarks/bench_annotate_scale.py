@@ -15,7 +15,8 @@ overlays pass included), one command per size, so each peak is its own.
 Seconds are the command's wall time (start-up included: the fit's intercept). Memory,
 sampled every 50 ms over the command and its worker processes (psutil):
 - "PSS MB": the proportional set size summed over the tree, the memory the run holds
-  (a page the forked workers share with the parent counts once in all);
+  (a page the forked workers share with the parent counts once in all); "main" and
+  "workers" split it at that peak, the main process and its workers together;
 - "RSS sum": the resident set sizes summed, shared pages (the libraries OpenCV and
   numpy map in every process) counted once per process: an upper bound;
 - "maxrss": ru_maxrss from wait4, the largest single process of the tree.
@@ -115,12 +116,14 @@ def repeat_session(src: Path, dst: Path, frames: int) -> Path:
 
 
 class TreeSampler:
-    """Peak PSS and RSS summed over a process and its descendants, every `every` s."""
+    """Peak PSS and RSS summed over a process and its descendants, every `every` s; at
+    the PSS peak, the process's own share (`main`) and its descendants' (`rest`)."""
 
     def __init__(self, pid: int, every: float = 0.05) -> None:
         self.pid, self.every = pid, every
         self.pss = 0.0
         self.rss = 0.0
+        self.main = self.rest = 0.0
         self.ok = False
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
@@ -143,7 +146,7 @@ class TreeSampler:
         except psutil.Error:
             return
         while not self._stop.is_set():
-            pss = rss = 0
+            pss = rss = main = 0
             try:
                 tree = [proc, *proc.children(recursive=True)]
             except psutil.Error:
@@ -153,6 +156,10 @@ class TreeSampler:
                     full = q.memory_full_info()
                     pss += int(getattr(full, "pss", full.rss))
                     rss += int(full.rss)
+                    if q.pid == self.pid:
+                        main = int(getattr(full, "pss", full.rss))
+            if pss / 2**20 > self.pss:
+                self.main, self.rest = main / 2**20, (pss - main) / 2**20
             self.pss = max(self.pss, pss / 2**20)
             self.rss = max(self.rss, rss / 2**20)
             self.ok = True
@@ -179,6 +186,8 @@ def measure(sessions: list[Path], out: Path, workers: int) -> dict[str, Any]:
         "pipeline_s": s["timing"]["seconds"],
         "cpu_s": ru.ru_utime + ru.ru_stime,
         "pss_mb": mem.pss if mem.ok else float("nan"),
+        "main_mb": mem.main if mem.ok else float("nan"),
+        "workers_mb": mem.rest if mem.ok else float("nan"),
         "rss_sum_mb": mem.rss if mem.ok else float("nan"),
         "maxrss_mb": ru.ru_maxrss / 1024,
     }
@@ -202,7 +211,7 @@ def sizes_table(
     """Annotate the base session repeated to each size; the rows and the printed lines."""
     lines = []
     rows = []
-    head = "frames  pairs   kept  seconds  ms/pair   PSS MB  RSS sum  maxrss"
+    head = "frames  pairs   kept  seconds  ms/pair   PSS MB (main workers)  RSS sum  maxrss"
     lines.append(head)
     print(head, flush=True)
     for n in sizes:
@@ -212,6 +221,7 @@ def sizes_table(
         line = (
             f"{n:6d} {r['pairs']:6d} {r['kept']:6d} {r['seconds']:8.1f} "
             f"{1000 * r['seconds'] / r['pairs']:8.2f} {r['pss_mb']:8.1f} "
+            f"({r['main_mb']:5.1f} {r['workers_mb']:6.1f}) "
             f"{r['rss_sum_mb']:8.1f} {r['maxrss_mb']:7.1f}"
         )
         lines.append(line)

@@ -15,8 +15,8 @@ The main process of a pool wants the opposite (`return_freed_memory()`): it deco
 4 MB session chunk at a time, and glibc's own adaptive threshold, raised to 4 MB by the
 first chunk freed, then serves every later chunk from the heap, where the image
 payloads cut out of it (~100 KB each, held until their pair is done) keep the heap
-from shrinking: measured, its resident size crept up by ~2 MB per 1000 frames. A
-fixed threshold maps each chunk and unmaps it when done.
+from shrinking (measured over 2700 frames of 720p, its anonymous memory rose by 5 MB,
+by 2.5 MB with this). A fixed threshold maps each chunk and unmaps it when done.
 """
 
 from __future__ import annotations

@@ -543,7 +543,8 @@ def _start_workers(ex: Executor) -> None:
     """Start a process pool's workers now, before any session is read. A forked worker
     keeps a copy of every page the main process held when it forked, and the pages the
     main process then frees or reuses become the worker's own: forked at the first pair,
-    each worker carried the first chunk of frames (a dozen MB) to its end."""
+    each worker kept the frames read so far and the session's pages in the map (the
+    release is the main process's) to its end, several MB each."""
     if isinstance(ex, ProcessPoolExecutor):
         ex.submit(os.getpid)  # with fork, the first submit forks every worker
 
