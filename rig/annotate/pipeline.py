@@ -15,9 +15,10 @@ run gives the same dataset as an inline one. The session files are only read.
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Executor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ from rig.annotate import tasks
 from rig.annotate.accuracy import Accuracy
 from rig.annotate.dedup import Deduper, DedupInput
 from rig.annotate.dispatch import (
+    DaskExecutor,
     Detection,
     InFlight,
     JobMaker,
@@ -38,6 +40,7 @@ from rig.annotate.dispatch import (
 from rig.annotate.export import Exporter
 from rig.annotate.export_coco import oks_sigmas
 from rig.annotate.frame_light import IMAGE_FORMATS, FrameLights, LitFrame, frame_label
+from rig.annotate.heap import return_freed_memory
 from rig.annotate.keypoints import Keypoints
 from rig.annotate.labels import Label, choose_box, in_image, tilt_angles
 from rig.annotate.markers import ColourModel
@@ -497,9 +500,12 @@ class Annotator:
         accuracy: Accuracy | None = None
         balancer = Balancer(splitter)
         ex = make_executor(opts.executor, opts.workers, opts.scheduler)
+        if isinstance(ex, ProcessPoolExecutor | DaskExecutor):
+            return_freed_memory()  # this process only reads, pairs and writes (heap.py)
         if opts.executor == "dask":  # the cluster's size, for the summary
             opts = replace(opts, workers=slots(ex, opts.workers))
         payloads = make_payloads(ex, opts.workers)
+        _start_workers(ex)
         try:
             for info, reader in infos:
                 if info.sim and accuracy is None:
@@ -531,6 +537,16 @@ class Annotator:
         summary = build_summary(opts, self.sessions, result, time.perf_counter() - t0)
         write_json(opts.out / "summary.json", summary)
         return summary
+
+
+def _start_workers(ex: Executor) -> None:
+    """Start a process pool's workers now, before any session is read. A forked worker
+    keeps a copy of every page the main process held when it forked, and the pages the
+    main process then frees or reuses become the worker's own: forked at the first pair,
+    each worker kept the frames read so far and the session's pages in the map (the
+    release is the main process's) to its end, several MB each."""
+    if isinstance(ex, ProcessPoolExecutor):
+        ex.submit(os.getpid)  # with fork, the first submit forks every worker
 
 
 def annotate(
