@@ -35,6 +35,16 @@ def spawn(
     start (its program must be `boot`'s, which unblocks them once ignored)."""
     old = signal.pthread_sigmask(signal.SIG_BLOCK, ignored)
     try:
-        return subprocess.Popen(list(args), **popen)
-    finally:
+        proc = subprocess.Popen(list(args), **popen)
+    except BaseException:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        raise
+    try:
+        # unblocking runs a pending handler here: one that raises (Python's default
+        # KeyboardInterrupt) must not orphan a worker that ignores the signal
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+    except BaseException:
+        proc.kill()
+        proc.wait()
+        raise
+    return proc

@@ -504,9 +504,12 @@ class Annotator:
             return_freed_memory()  # this process only reads, pairs and writes (heap.py)
         if opts.executor == "dask":  # the cluster's size, for the summary
             opts = replace(opts, workers=slots(ex, opts.workers))
-        payloads = make_payloads(ex, opts.workers)
-        _start_workers(ex)
+        payloads = None
         try:
+            # the ring before the fork (the workers inherit it), both inside the try: a
+            # fork that fails still shuts the pool and closes the exporter
+            payloads = make_payloads(ex, opts.workers)
+            _start_workers(ex)
             for info, reader in infos:
                 if info.sim and accuracy is None:
                     accuracy = Accuracy(opts.dedup.px)
@@ -521,7 +524,8 @@ class Annotator:
                 run.run(self.progress)
         finally:
             ex.shutdown(wait=True, cancel_futures=True)
-            payloads.close()
+            if payloads is not None:
+                payloads.close()
             out.close()
         files = out.finish()
         warn = achieved(out.yolo.counts, opts.split)

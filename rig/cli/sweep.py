@@ -85,7 +85,7 @@ def _coverage_lines(res: Any, until: float | None) -> bool:
     click.echo(f"estimated at sweep time: {summary_line(f)}")
     if until is None:
         return False
-    if res.stopped_by == "coverage":
+    if res.stopped_by == "coverage" or f.dataset >= until:
         click.echo(f"reached dataset coverage {100 * f.dataset:.1f} % (asked {100 * until:.0f} %)")
         return False
     missing = "; still missing: " + "; ".join(f.missing) if f.missing else ""

@@ -111,14 +111,16 @@ class Capture:
         self.t_start = clock.now()
         i = 0
         while True:
+            # the target before the caps: a step that reaches it and uses up the cap
+            # reached it (the CLI exits 3 only when a cap stopped it short)
+            if until_coverage is not None and self.motion.estimate.count.dataset >= until_coverage:
+                return "coverage"
             if frames is not None and i >= frames:
                 return "limit"
             if seconds is not None and clock.now() - self.t_start >= seconds:
                 return "limit"
             if stop is not None and stop.is_set():
                 return "interrupt"
-            if until_coverage is not None and self.motion.estimate.count.dataset >= until_coverage:
-                return "coverage"
             self.step(i)
             i += 1
             if progress is not None:
