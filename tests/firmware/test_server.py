@@ -145,8 +145,11 @@ def test_second_client_is_refused_control_but_may_read(emulator: TiltEmulator, r
 def test_watchdog_levels_after_a_silent_client(emulator: TiltEmulator, raw: Raw) -> None:
     observer = Raw(emulator.url)
     try:
-        raw.ok("set_tilt", tilt_deg=10, direction_deg=135, rate_dps=60)
+        # the server's last valid message lies between the send and its reply: timed
+        # from the send, the trip can only come late, never early (timed from the reply
+        # it once measured 0.2992 s against a 0.3 s watchdog)
         last_valid = time.monotonic()
+        raw.ok("set_tilt", tilt_deg=10, direction_deg=135, rate_dps=60)
         time.sleep(0.25)  # reaches 10° in 0.17 s; then the controller goes quiet
         assert observer.ok("get_state")["commanded"]["tilt_deg"] == pytest.approx(10.0)
         tripped = None
