@@ -4,6 +4,8 @@ fit of each against pairs, and what they extrapolate to for a 1-hour session (30
 
     .venv/bin/python benchmarks/bench_annotate_scale.py                 # 900, 3600, 9000 frames
     .venv/bin/python benchmarks/bench_annotate_scale.py --sizes 300,900,2700 --keep /tmp/sc
+    .venv/bin/python benchmarks/bench_annotate_scale.py --sizes 900,9000,108000 --sessions ""
+                                  # an hour itself (~9 GB of disk): the fit overstates it
 
 One session of `--base` frames is recorded with `rig sweep --sim`; the longer ones are
 that session repeated through rig's SessionWriter (`repeat_session`: each copy's times
