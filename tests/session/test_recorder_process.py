@@ -110,19 +110,22 @@ os._exit(3)
 """
 
 
+def _wait_for_footer(out: Path, tries: int) -> None:
+    """Poll (0.1 s apart) until the worker has written the file's summary and footer."""
+    for _ in range(tries):
+        with out.open("rb") as f, contextlib.suppress(Exception):  # still being written
+            if make_reader(f).get_summary() is not None:
+                return
+        time.sleep(0.1)
+    raise AssertionError("the worker left the file without its footer")
+
+
 def test_the_file_is_finished_when_the_capture_process_dies(tmp_path: Path) -> None:
     out = tmp_path / "s.mcap"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     res = subprocess.run([sys.executable, "-c", _DIES, str(out)], env=env, timeout=60)
     assert res.returncode == 3
-    summary = None
-    for _ in range(100):  # the worker finishes the file after its parent went away
-        with out.open("rb") as f, contextlib.suppress(Exception):  # still being written
-            summary = make_reader(f).get_summary()
-        if summary is not None:
-            break
-        time.sleep(0.1)
-    assert summary is not None, "the worker left the file without its footer"
+    _wait_for_footer(out, 100)  # the worker finishes the file after its parent went away
     msgs = _messages(out)
     assert sum(1 for m in msgs if m[0] == channels.IMAGE) == 10
     assert msgs[-1][3].endswith(b'"message":"last"}')
@@ -147,14 +150,7 @@ def test_the_file_is_finished_when_the_capture_process_dies_mid_batch(tmp_path: 
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     res = subprocess.run([sys.executable, "-c", _DIES_MID_BATCH, str(out)], env=env, timeout=60)
     assert res.returncode == 3
-    summary = None
-    for _ in range(300):  # the worker's replies now go nowhere; it must still finish
-        with out.open("rb") as f, contextlib.suppress(Exception):  # still being written
-            summary = make_reader(f).get_summary()
-        if summary is not None:
-            break
-        time.sleep(0.1)
-    assert summary is not None, "the worker left the file without its footer"
+    _wait_for_footer(out, 300)  # the worker's replies now go nowhere; it must still finish
     assert 1 <= sum(1 for m in _messages(out) if m[0] == channels.IMAGE) <= 40
 
 
