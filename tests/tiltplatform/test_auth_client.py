@@ -129,10 +129,16 @@ class FakeFirmware:
                     line, buf = buf.split(b"\n", 1)
                     req = json.loads(line)
                     if req["cmd"] == "hello":
-                        reply = {"id": req["id"], "ok": True, "result": self.hello}
-                        conn.sendall(json.dumps(reply).encode() + b"\n")
+                        reply = json.dumps({"id": req["id"], "ok": True, "result": self.hello})
+                        out = reply.encode() + b"\n"
                     elif not self.only or req["cmd"] == self.only:
-                        conn.sendall(self.after.replace(b"ID", str(req["id"]).encode()))
+                        out = self.after.replace(b"ID", str(req["id"]).encode())
+                    else:
+                        continue
+                    try:
+                        conn.sendall(out)
+                    except OSError:  # the client dropped the link mid-reply: the fake's
+                        return  # own broken pipe, not a crash of the client's threads
 
     def close(self) -> None:
         self.sock.close()
