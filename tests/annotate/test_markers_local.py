@@ -9,39 +9,26 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from hypothesis import HealthCheck, assume, example, given, settings
+from hypothesis import assume, example, given
 from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from ann_markers import FAST, GREEN, limits
 from photorig.crops import SURFACES, Crop, render, render_float
 
 from rig.annotate.markers import (
     K_RAW,
     SPREAD_FLOOR,
     Z_FOUND,
-    ColourModel,
-    MarkerLimits,
     detect_markers,
     influence_radius,
 )
 
-GREEN = ColourModel.from_catalog((90, 255, 120))
 # gravel (stoneware with stone-sized grain) is in the 5x recall property (found on the
 # marker), not in the 1 px ones (see docs/detection.md, Limits)
 DISH_SURFACES = ("cup", "red", "dark-red", "brass", "wood")
 BARE_SURFACES = SURFACES
-FAST = settings(
-    max_examples=40,
-    derandomize=True,
-    deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
-)
-
-
-def limits(radius: float) -> MarkerLimits:
-    a = math.pi * radius * radius
-    return MarkerLimits(0.08 * a, 12 * a + 8 * radius, a)
 
 
 def near(found, x, y, tol=1.0):

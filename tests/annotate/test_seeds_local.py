@@ -12,37 +12,23 @@ import math
 import sys
 from pathlib import Path
 
-from hypothesis import HealthCheck, assume, example, given, settings
+from hypothesis import assume, example, given
 from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from ann_markers import FAST, GREEN, limits
 from photorig.crops import Crop, render, render_float
 
 from rig.annotate.markers import (
     K_RAW,
     SPREAD_FLOOR,
     Z_SEED,
-    ColourModel,
-    MarkerLimits,
     detect_markers,
     pyramid,
     second_look,
     seeds,
 )
-
-GREEN = ColourModel.from_catalog((90, 255, 120))
-FAST = settings(
-    max_examples=40,
-    derandomize=True,
-    deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
-)
-
-
-def limits(radius: float) -> MarkerLimits:
-    a = math.pi * radius * radius
-    return MarkerLimits(0.08 * a, 12 * a + 8 * radius, a)
 
 
 def frame_seeds(img, radius):
