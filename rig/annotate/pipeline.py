@@ -509,7 +509,7 @@ class Annotator:
             # the ring before the fork (the workers inherit it), both inside the try: a
             # fork that fails still shuts the pool and closes the exporter
             payloads = make_payloads(ex, opts.workers)
-            _start_workers(ex)
+            _start_workers(ex, opts.workers)
             for info, reader in infos:
                 if info.sim and accuracy is None:
                     accuracy = Accuracy(opts.dedup.px)
@@ -543,14 +543,29 @@ class Annotator:
         return summary
 
 
-def _start_workers(ex: Executor) -> None:
+def _start_workers(ex: Executor, workers: int) -> None:
     """Start a process pool's workers now, before any session is read. A forked worker
     keeps a copy of every page the main process held when it forked, and the pages the
     main process then frees or reuses become the worker's own: forked at the first pair,
     each worker kept the frames read so far and the session's pages in the map (the
     release is the main process's) to its end, several MB each."""
-    if isinstance(ex, ProcessPoolExecutor):
+    if not isinstance(ex, ProcessPoolExecutor):
+        return
+    try:
         ex.submit(os.getpid)  # with fork, the first submit forks every worker
+    except BaseException as e:
+        # the pool's thread that ends its workers at shutdown starts only once every
+        # fork succeeded: those forked before the failure would outlive the pool and
+        # hold this process's exit (multiprocessing joins its children then)
+        for p in list(ex._processes.values()):
+            p.terminate()
+            p.join()
+        if isinstance(e, OSError):  # fork's EAGAIN (the process limit) or ENOMEM
+            raise AnnotateError(
+                f"could not start the {workers} worker processes: {e.strerror or e} "
+                "(fewer --workers, or --workers 0 to work in this process)"
+            ) from None
+        raise
 
 
 def annotate(
