@@ -164,3 +164,35 @@ def test_until_coverage_short_at_a_given_cap_exits_non_zero(tmp_path):
     r = _until(tmp_path, "--seconds", "2")
     assert r.exit_code == 3, r.output
     assert "is short of 99 %" in r.output and "capped at" not in r.output
+
+
+def test_until_coverage_short_as_a_real_process_exits_3(tmp_path):
+    """The status a script sees (sys.exit through click's standalone main, not only
+    CliRunner's exit_code), after the line of what is missing, with a valid session."""
+    out = tmp_path / "s.mcap"
+    cfg = small_config(tmp_path)
+    args = ["sweep", "--sim", "--config", str(cfg), "--dish", "sauce-dish", "--out", str(out)]
+    p = subprocess.run(
+        [sys.executable, "-m", "rig.cli", *args, "--until-coverage", "0.99", "--seconds", "2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert p.returncode == 3, p.stdout + p.stderr
+    assert "is short of 99 %" in p.stdout
+    assert "Traceback" not in p.stderr
+    r = SessionReader(out)
+    assert r.topics_present()[ch.IMAGE] > 0 and not r.status.truncated
+
+
+def test_the_exit_status_of_a_short_sweep_is_in_its_help_and_docs():
+    from pathlib import Path
+
+    import rig.cli.sweep as cli_sweep
+
+    code = cli_sweep.EXIT_COVERAGE_SHORT
+    helps = " ".join(CliRunner().invoke(main, ["sweep", "--help"]).output.split())
+    assert f"{code} when its cap stopped a sweep --until-coverage short" in helps
+    assert f"prints what is missing and exits {code}." in helps
+    doc = Path(__file__).resolve().parents[2] / "docs" / "coverage.md"
+    assert f"short of the coverage asked exits {code}," in " ".join(doc.read_text().split())
