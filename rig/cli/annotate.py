@@ -105,10 +105,11 @@ def _summary_lines(s: dict[str, Any]) -> list[str]:
                 f"{kpa['within_tolerance']}, recall {kpa['recall']}"
             )
         hi = acc["hidden_ink"]
-        lines.append(
-            "vs truth: markers on hidden-ink frames "
-            f"{hi['markers_found_on_those']}/{hi['frames_with_all_ink_hidden']}"
-        )
+        if hi["frames_with_all_ink_hidden"]:  # a session without hidden ink has no test
+            lines.append(
+                f"vs truth: markers found on {hi['markers_found_on_those']} of "
+                f"{hi['frames_with_all_ink_hidden']} UV frames with all ink hidden"
+            )
     for w in s.get("warnings", []):
         lines.append(f"warning: {w}")
     for ses in s["sessions"]:

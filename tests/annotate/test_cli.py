@@ -33,6 +33,7 @@ def test_annotate_prints_and_writes_the_summary(grasp_session, tmp_path):
     assert "vs truth: grasp error median" in r.output
     assert "vs truth: tight box IoU p1 " in r.output and " below 0.9" in r.output
     assert "motion compensation: {" in r.output
+    assert "hidden" not in r.output  # no ink hidden in this session: nothing to check there
     s = json.loads((out / "summary.json").read_text())
     assert s["pairs_seen"] == 150 and s["task"] == "detect"
     assert (out / "annotations" / "train.json").exists()
@@ -55,6 +56,19 @@ def test_annotate_prints_and_writes_the_summary(grasp_session, tmp_path):
     assert (
         "labels/" in json.loads((out / "summary.json").read_text())["removed_from_previous_export"]
     )
+
+
+def test_the_hidden_ink_line_says_what_it_counted(nine_run):
+    """Frames found with markers against the frames with every marker hidden: with ink
+    hidden, none should be found on those."""
+    from rig.cli.annotate import _summary_lines
+
+    summary, _ = nine_run
+    hidden = summary["accuracy"]["hidden_ink"]["frames_with_all_ink_hidden"]
+    assert hidden > 0
+    found = summary["accuracy"]["hidden_ink"]["markers_found_on_those"]
+    line = f"vs truth: markers found on {found} of {hidden} UV frames with all ink hidden"
+    assert line in _summary_lines(summary)
 
 
 def test_annotate_as_a_real_subprocess(grasp_session, tmp_path):
