@@ -146,6 +146,7 @@ for _name, _help in (
             "--seconds",
             type=click.FloatRange(min=0, max=3600),
             help="switch off again after this long",
+            hidden=name == "off",  # accepted, but nothing to switch off again
         )
         def cmd(
             url: str | None,

@@ -180,7 +180,7 @@ def set_tilt(
 
 @tilt.command("level")
 @url_option
-@click.option("--rate", "rate_dps", type=float, help="slew rate, °/s")
+@click.option("--rate", "rate_dps", type=float, help="slew rate, °/s (firmware default 30)")
 @stopping_on_signals
 def level(url: str, timeout_s: float, rate_dps: float | None) -> None:
     """Ramp to level and wait until there."""
@@ -206,7 +206,12 @@ def calibrate(url: str, timeout_s: float) -> None:
 @tilt.command("deploy")
 @click.argument("target", metavar="USER@HOST")
 @click.option("--port", type=int, default=22, show_default=True, help="SSH port")
-@click.option("--key", "key_file", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.option(
+    "--key",
+    "key_file",
+    type=click.Path(exists=True, dir_okay=False, path_type=Path),
+    help="SSH private key (default: the SSH agent's and ~/.ssh's keys)",
+)
 @click.option(
     "--known-hosts",
     type=click.Path(dir_okay=False, path_type=Path),
@@ -220,7 +225,13 @@ def calibrate(url: str, timeout_s: float) -> None:
 @click.option(
     "--install-dir", default="tiltfw", show_default=True, help="on the Pi; relative to home"
 )
-@click.option("--firmware-port", type=int, default=8765, show_default=True)
+@click.option(
+    "--firmware-port",
+    type=int,
+    default=8765,
+    show_default=True,
+    help="TCP port the firmware listens on (the port of rig.toml's [tilt] url)",
+)
 @click.option("--python", default="/usr/bin/python3", show_default=True, help="the Pi's Python")
 @click.option(
     "--config",
@@ -235,7 +246,13 @@ def calibrate(url: str, timeout_s: float) -> None:
     "systemctl restart); placeholders {install_dir} {bundle} {unit} {config} "
     "{calibration} {python} {port}",
 )
-@click.option("--hello-timeout", type=float, default=20.0, show_default=True)
+@click.option(
+    "--hello-timeout",
+    type=float,
+    default=20.0,
+    show_default=True,
+    help="seconds to wait for the restarted firmware to answer",
+)
 @click.option(
     "--secret-file",
     type=click.Path(dir_okay=False, path_type=Path),
