@@ -22,7 +22,6 @@ by 2.5 MB with this). A fixed threshold maps each chunk and unmaps it when done.
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 
 M_TRIM_THRESHOLD = -1  # glibc malloc.h
 M_MMAP_THRESHOLD = -3
@@ -45,8 +44,9 @@ def return_freed_memory() -> bool:
 
 def _set(mmap_threshold: int, trim_threshold: int) -> bool:
     try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
-        mallopt = libc.mallopt
+        # the process's own symbols, which hold the C library's: find_library("c")
+        # would run `ldconfig -p` in a subprocess in every worker as it starts
+        mallopt = ctypes.CDLL(None).mallopt
     except (OSError, AttributeError):
         return False
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]

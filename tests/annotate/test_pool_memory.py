@@ -70,3 +70,15 @@ def test_the_heap_settings_take_on_glibc():
         pytest.skip("mallopt is glibc's")
     assert heap.return_freed_memory()
     assert heap.keep_freed_memory()  # as the workers (and an inline run) set it back
+
+
+def test_the_heap_settings_start_no_process(monkeypatch):
+    # every worker sets them as it starts: a subprocess there (ctypes.util.find_library
+    # runs ldconfig) is a fork per worker, and a child orphaned if the worker is ended
+    import subprocess
+
+    def refuse(*a: object, **k: object) -> None:
+        raise AssertionError("a subprocess was started")
+
+    monkeypatch.setattr(subprocess, "Popen", refuse)
+    assert heap.keep_freed_memory()
