@@ -64,6 +64,14 @@ def row_means(image: np.ndarray, strips: int = STRIPS) -> np.ndarray:
     float32(1/width) as done here."""
     h, w = image.shape[:2]
     strips = max(1, min(strips, w))
+    if w % strips == 0 and image.flags.c_contiguous and image.ndim == 3:
+        # equal strips of a whole frame: row r's strip s is one run of memory, so the
+        # frame is seen as rows·strips rows of one strip each and summed in one go
+        # (the same exact integer sums, scaled as below, with one call per fold, not 8)
+        sums = _row_sums(image.reshape(h * strips, w // strips, 3))
+        out = sums.reshape(h, strips, 3).transpose(2, 0, 1).astype(np.float32, order="C")
+        out *= np.float32(1.0 / (w // strips))
+        return out
     edges = np.linspace(0, w, strips + 1).round().astype(int)
     out = np.empty((3, h, strips), np.float32)
     for i in range(strips):
