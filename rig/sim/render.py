@@ -143,15 +143,15 @@ class SceneRenderer:
         )
         cast = np.array(sim.uv_cast_rgb[::-1], np.float32)  # BGR
         self.platform = Platform(albedo, cast, self.tex_ppm, cam)
-        w, h = cam.width, cam.height
-        # drawn from rng in this order: the same seed gives the same scene
-        self.noise = SensorNoise(rng, sim.noise_sigma, w, h) if sim.noise_sigma > 0 else None
-        self.fog = Fog(rng, sim.fog, sim.uv_cast_rgb, w, h) if sim.fog > 0 else None
-        self.glare = Glare(rng, sim.glare_spots, w, h) if sim.glare_spots else None
         self._uv_dish = cast * 0.8
         self._dish_bgr = np.array(dish.colour_rgb[::-1], np.float32)
         self._ink_bgr = np.array(dish.ink_rgb[::-1], np.float32)
         self.split = RowSplit()
+        # the effects' fields (a fifth of a second of random draws at 720p) are drawn on
+        # the helper thread while the sweep sets up; rng is used by nothing else now
+        self._draw_effects = lambda: _Effects.draw(rng, sim, cam.width, cam.height)
+        self._effects_job: Future[_Effects] | None = self.split.submit(self._draw_effects)
+        self._effects_ready: _Effects | None = None
         self.photo = DishPhoto.load(dish.texture) if dish.texture else None
         self._frame = _DishFrame.of(self.model)
         self._prepared: _Prepared | None = None  # platform views started by prepare()
@@ -341,17 +341,43 @@ class SceneRenderer:
             images = self.split.result_or_run(warped, views)
         if paint is not None:
             self._composite(paint, images, blur_px)
-        if self.fog is not None:
-            images = {light: self.fog.apply(img, light, t) for light, img in images.items()}
+        fx = self.effects()
+        if fx.fog is not None:
+            images = {light: fx.fog.apply(img, light, t) for light, img in images.items()}
         out = images[pure] if pure is not None else _blend_rows(images, row_weights)
-        if self.glare is not None:
-            out = self.glare.apply(out, t)
-        if self.noise is not None:
-            out = self.noise.apply(out, self.rng_seed, frame_index, self.split)
+        if fx.glare is not None:
+            out = fx.glare.apply(out, t)
+        if fx.noise is not None:
+            out = fx.noise.apply(out, self.rng_seed, frame_index, self.split)
         return out, (paint.vis if paint is not None else None)
+
+    def effects(self) -> _Effects:
+        """The scene's fog, glare and sensor noise (drawn here if the helper has not
+        begun them, else awaited)."""
+        if self._effects_ready is None:
+            assert self._effects_job is not None
+            self._effects_ready = self.split.result_or_run(self._effects_job, self._draw_effects)
+            self._effects_job = None
+        return self._effects_ready
 
     def close(self) -> None:
         self.split.close()
+
+
+@dataclass(frozen=True)
+class _Effects:
+    noise: SensorNoise | None
+    fog: Fog | None
+    glare: Glare | None
+
+    @staticmethod
+    def draw(rng: np.random.Generator, sim: SimConfig, w: int, h: int) -> _Effects:
+        # drawn from rng in this order, after the platform: the same seed, the same scene
+        return _Effects(
+            SensorNoise(rng, sim.noise_sigma, w, h) if sim.noise_sigma > 0 else None,
+            Fog(rng, sim.fog, sim.uv_cast_rgb, w, h) if sim.fog > 0 else None,
+            Glare(rng, sim.glare_spots, w, h) if sim.glare_spots else None,
+        )
 
 
 def _frame_lights(row_weights: dict[Light, np.ndarray]) -> tuple[list[Light], Light | None]:
