@@ -20,11 +20,20 @@ from typing import Any
 
 
 def boot(code: str, ignored: Sequence[signal.Signals]) -> str:
-    """The worker's `-c` program: ignore and unblock `ignored`, then run `code`."""
+    """The worker's `-c` program: ignore and unblock `ignored`, then run `code`.
+
+    When `code` returns, the worker has finished its work (the recorder's file is
+    closed and synced) and the sweep waits for it to exit: it flushes its standard
+    streams and exits at once, without the interpreter's teardown of NumPy, OpenCV and
+    the rest, which took 50 ms a worker on an idle machine and several times that on a
+    busy one, paid at the end of every sweep. An exception in `code` still ends it
+    the usual way (traceback, exit status 1)."""
     nums = ", ".join(str(int(s)) for s in ignored)
     return (
         f"import signal as _s; _i = ({nums},); "
-        "[_s.signal(n, _s.SIG_IGN) for n in _i]; _s.pthread_sigmask(_s.SIG_UNBLOCK, _i); " + code
+        "[_s.signal(n, _s.SIG_IGN) for n in _i]; _s.pthread_sigmask(_s.SIG_UNBLOCK, _i); "
+        + code
+        + "; import os as _o, sys as _y; _y.stdout.flush(); _y.stderr.flush(); _o._exit(0)"
     )
 
 

@@ -211,11 +211,15 @@ def run_sweep(
         if watchdog is not None:
             watchdog.close()
         outage.give_up()
-        if tracking is not None:
-            tracking.close()
-        problems = rig.safe_stop()
-        _end_session(log, lights, stopped_by, problems)
-        recorder.close()
+        # the tracker's process ends while the rig stops and the recorder finishes
+        tracker_closed = _close_aside(tracking.close) if tracking is not None else None
+        try:
+            problems = rig.safe_stop()
+            _end_session(log, lights, stopped_by, problems)
+            recorder.close()
+        finally:
+            if tracker_closed is not None:
+                tracker_closed()
     if progress is not None:
         progress(capture.progress)
     result = SweepResult(
@@ -273,6 +277,28 @@ def _health(
     capture.admit = outage.admit
     # real time only: a simulated camera cannot stall, and its clock is virtual
     return outage, None if sim else CameraWatchdog(outage)
+
+
+def _close_aside(close: Callable[[], None]) -> Callable[[], None]:
+    """close() begun on a thread of its own; the function returned waits for it and
+    raises what it raised."""
+    failed: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            close()
+        except BaseException as e:
+            failed.append(e)
+
+    thread = threading.Thread(target=run, name="rig-close", daemon=True)
+    thread.start()
+
+    def join() -> None:
+        thread.join()
+        if failed:
+            raise failed[0]
+
+    return join
 
 
 def _stop_light_control(lights: LightControl) -> None:
