@@ -29,7 +29,7 @@ from rig.sweep.motion import MotionProgram
 from rig.sweep.outage import CameraWatchdog, OutageControl, Reopener
 from rig.sweep.record import SessionLog, Sink
 from rig.sweep.steps import FrameLabeller, Progress, Snapshot, take_snapshot
-from rig.sweep.tracking import Tracking, counts_coverage
+from rig.sweep.tracking import StartedTracker, Tracking, counts_coverage, start_tracker
 
 if TYPE_CHECKING:
     from rig.sweep.live import LiveView
@@ -150,16 +150,23 @@ def run_sweep(
     from the error. `stop_reason` says why `stop` was set (e.g. which signal)."""
     if frames is None and seconds is None and until_coverage is None:
         raise ValueError("give frames, seconds or until_coverage")
-    # simulated: recorded in a process of its own, beside the renderer (rig.session.process)
-    recorder = open_recorder(
-        out,
-        cfg.camera.jpeg_quality,
-        flush_every_s=cfg.sweep.flush_every_s,
-        profile="rig",
-        in_process=sim,
-    )
+    # the tracker first: its process (simulated) boots while the recorder's does
+    started = start_tracker(deterministic=sim) if track else None
     tracking: Tracking | None = None
-    try:  # a set-up that fails must not leave the recorder (a process) running
+    try:
+        # simulated: recorded in a process of its own, beside the renderer (rig.session.process)
+        recorder = open_recorder(
+            out,
+            cfg.camera.jpeg_quality,
+            flush_every_s=cfg.sweep.flush_every_s,
+            profile="rig",
+            in_process=sim,
+        )
+    except BaseException:
+        if started is not None:
+            started.runner.close()
+        raise
+    try:  # a set-up that fails must not leave the recorder or the tracker (processes) running
         seed = cfg.sim.seed if sim else None
         for name, values in session_metadata(
             cfg, dish, robot, sim, seed, rig.tilt is not None
@@ -182,12 +189,15 @@ def run_sweep(
         capture = Capture(
             rig, lights, motion, log, Progress(), FrameLabeller(lights.switches, RowCheck())
         )
-        tracking = _tracking(cfg, dish, robot, rig, motion, sink, sim) if track else None
+        if started is not None:
+            tracking = _tracking(cfg, dish, robot, rig, motion, sink, sim, started)
         capture.tracking = tracking
         outage, watchdog = _health(cfg, robot, rig, capture, sim)
     except BaseException:
         if tracking is not None:
             tracking.close()
+        elif started is not None:
+            started.runner.close()
         recorder.close()
         raise
     stopped_by = "limit"
@@ -244,6 +254,7 @@ def _tracking(
     motion: MotionProgram,
     sink: Sink,
     sim: bool,
+    started: StartedTracker,
 ) -> Tracking:
     """The dish tracker and the fused pose beside the loop (rig.sweep.tracking); its
     filter rebases with the sweep's odometry when the robot reconnects."""
@@ -256,6 +267,7 @@ def _tracking(
         motion.odometry.pose,
         sink,
         deterministic=sim,
+        started=started,
     )
     motion.odometry.on_rebase.append(tracking.filter.rebase)
     return tracking

@@ -9,6 +9,7 @@ tracker runs beside the loop and why simulated sessions stay deterministic)."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 from rig.config import Dish, RigConfig, RobotConfig
 from rig.devices import Frame
@@ -35,6 +36,20 @@ ONE_SIDE_SD = 1.41
 NO_SIDE_SD = 4.0
 
 
+@dataclass(frozen=True)
+class StartedTracker:
+    """The dish tracker's runner, started before the rest of the sweep is set up (its
+    process boots meanwhile), and the tracker's work radius."""
+
+    runner: Runner
+    work_radius: float
+
+
+def start_tracker(deterministic: bool) -> StartedTracker:
+    tracker = DishTracker()
+    return StartedTracker(_runner(tracker, deterministic), tracker.cfg.work_radius)
+
+
 class Tracking:
     def __init__(
         self,
@@ -47,6 +62,7 @@ class Tracking:
         sink: Sink,
         *,
         deterministic: bool,
+        started: StartedTracker | None = None,
     ) -> None:
         i = cfg.camera.intrinsics()
         self.cam = Camera(i.fx, i.fy, i.cx, i.cy)
@@ -58,9 +74,9 @@ class Tracking:
         self.image_size = (cfg.camera.width, cfg.camera.height)
         self.extent_scale = 1.0  # the tracker's box extents over the model's (rig.track.sides)
         self._predicted: dict[int, Box] = {}  # by frame seq: the box the pose predicted
-        tracker = DishTracker()
-        self.work_radius = tracker.cfg.work_radius
-        self.runner = _runner(tracker, deterministic)
+        started = started or start_tracker(deterministic)
+        self.work_radius = started.work_radius
+        self.runner = started.runner
         self.sink = sink
         self.last = self.filter.estimate()
 
