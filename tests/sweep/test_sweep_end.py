@@ -1,0 +1,48 @@
+"""The end of a sweep: the tracker's process is closed beside the safe stop and the
+recorder's finish, and a tracker that fails to close still leaves the rig stopped
+and the session whole before its error is raised."""
+
+from __future__ import annotations
+
+import pytest
+from mcap.reader import make_reader
+
+from rig.config import load_config
+from rig.devices import Light
+from rig.rig import open_sim_rig
+from rig.robots.select import choose_robot
+from rig.session import SessionReader
+from rig.session import channels as ch
+from rig.sweep import run_sweep
+from rig.sweep.tracking import Tracking
+from tests.simrig import small_config
+
+
+def test_a_tracker_failing_to_close_leaves_the_rig_stopped_and_the_session_whole(
+    tmp_path, monkeypatch
+):
+    real_close = Tracking.close
+
+    def broken_close(self: Tracking) -> None:
+        real_close(self)  # the process ends, then the error
+        raise RuntimeError("tracker close failed")
+
+    monkeypatch.setattr(Tracking, "close", broken_close)
+    cfg = load_config(small_config(tmp_path))
+    d = cfg.catalog.get("soup-bowl")
+    robot = choose_robot(d, cfg.robots)
+    rig = open_sim_rig(cfg, d, robot, use_tilt=True)
+    out = tmp_path / "s.mcap"
+    try:
+        with pytest.raises(RuntimeError, match="tracker close failed"):
+            run_sweep(rig, cfg, d, robot, out, frames=12, sim=True)
+    finally:
+        rig.close()
+    w = rig.sim
+    assert w.wheel_cmd == (0.0, 0.0)
+    assert w.requested_light == Light.OFF
+    with out.open("rb") as f:
+        assert make_reader(f).get_summary() is not None  # finished, summary and all
+    events = [e.data for e in SessionReader(out).records([ch.EVENT])]
+    assert events[-1]["kind"] == "stop"
+    assert SessionReader(out).topics_present()[ch.IMAGE] == 12
