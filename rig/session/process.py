@@ -74,44 +74,52 @@ class RecorderProcess:
         self.bytes_images = 0
         self.worker_cpu_s = 0.0  # the worker's own CPU time, known after close
         self._slots = slots
-        self._sock, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
-        root = str(Path(rig.__file__).resolve().parents[1])  # the rig this one is
-        with theirs:
-            self._proc = spawn(
-                [sys.executable, "-c", _BOOT, root, str(theirs.fileno())],
-                _IGNORED,
-                pass_fds=[theirs.fileno()],
-                stdin=subprocess.DEVNULL,
-            )
-        self._conn = Connection(os.dup(self._sock.fileno()))
-        self._ring: _Ring | None = None
-        self._free: list[int] = []
-        self._queue = Handoff(depth, linger_s)
-        self._epoch = 0
-        self._error: str | None = None
-        self._closed = False
-        self._send(("open", str(self.path), flush_every_s, profile, jpeg_quality))
-        while self._pump(block=True) != "opened":
-            pass
-        if self._error is not None:  # as SessionWriter would have raised it here
-            problem, self._closed = self._error, True
-            self._send(("close",))
-            self._end()
-            raise OSError(f"cannot record to {self.path}: {problem}")
+        try:  # opened here: a path that cannot be written fails at once, with no worker
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            out = self.path.open("wb")
+        except OSError as e:
+            raise OSError(f"cannot record to {self.path}: {type(e).__name__}: {e}") from None
+        with out:  # the worker gets its own descriptor of the file
+            self._sock, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
+            root = str(Path(rig.__file__).resolve().parents[1])  # the rig this one is
+            with theirs:
+                self._proc = spawn(
+                    [sys.executable, "-c", _BOOT, root, str(theirs.fileno())],
+                    _IGNORED,
+                    pass_fds=[theirs.fileno()],
+                    stdin=subprocess.DEVNULL,
+                )
+            self._conn = Connection(os.dup(self._sock.fileno()))
+            self._ring: _Ring | None = None
+            self._free: list[int] = []
+            self._queue = Handoff(depth, linger_s)
+            self._epoch = 0
+            self._epochs_due = 0  # metadata records whose reply (the epoch) is still to come
+            self._error: str | None = None
+            self._closed = False
+            self._send(("open", str(self.path), flush_every_s, profile, jpeg_quality))
+            fd = out.fileno()
+            self._guard(lambda: socket.send_fds(self._sock, [b"o"], [fd]))
+        # nothing waits for the worker's interpreter to start (a quarter of a second of
+        # imports): what is sent meanwhile waits in the socket, and its first frames in
+        # the ring, while the sweep sets up and renders
         self._thread = threading.Thread(target=self._forward, name="rig-recorder", daemon=True)
         self._thread.start()
 
     # --- the writer's part: metadata before the first message ---------------------------
 
     def metadata(self, name: str, values: Mapping[str, Any]) -> None:
-        """A metadata record, written at once: before the first message (the forwarding
-        thread does not use the connection until then)."""
+        """A metadata record, before the first message (written first by the worker)."""
         self._send(("meta", name, {str(k): str(v) for k, v in values.items()}))
-        while self._pump(block=True) != "epoch":
-            pass
+        self._epochs_due += 1
 
     @property
     def epoch_ns(self) -> int:
+        """The session's epoch (rig.session.writer), once the worker has written the
+        metadata sent so far. Asked before the first message, as the sweep does: the
+        forwarding thread does not use the connection until then."""
+        while self._epochs_due:
+            self._pump(block=True)
         return self._epoch
 
     # --- the recorder's part: queued for the forwarding thread -----------------------------
@@ -220,6 +228,7 @@ class RecorderProcess:
             self._free.append(msg[1])
         elif kind == "epoch":
             self._epoch = msg[1]
+            self._epochs_due -= 1
         elif kind == "error":
             self._error = self._error or msg[1]
         elif kind == "closed":
@@ -303,7 +312,9 @@ class _Worker:
                     msg = ("close",)
                 kind = msg[0]
                 if kind == "open":
-                    self.open(*msg[1:])
+                    _, fds, _, _ = socket.recv_fds(self.sock, 1, 1)
+                    _, path, flush_every_s, profile, quality = msg
+                    self.open(path, flush_every_s, profile, quality, fds[0])
                 elif kind == "meta":
                     self.meta(msg[1], msg[2])
                 elif kind == "ring":
@@ -332,13 +343,22 @@ class _Worker:
             self.failed = True
             self.send(("error", traceback.format_exc(limit=1).strip().splitlines()[-1]))
 
-    def open(self, path: str, flush_every_s: float, profile: str, quality: int) -> None:
+    def open(self, path: str, flush_every_s: float, profile: str, quality: int, fd: int) -> None:
+        """The session at `path`, opened by the capture process (its descriptor `fd`)."""
         self.quality = quality
         try:
-            self.writer = SessionWriter(path, flush_every_s=flush_every_s, profile=profile)
+            out = os.fdopen(fd, "wb")
         except Exception:
+            os.close(fd)
             self.fail()
-        self.send(("opened",))
+            return
+        try:
+            self.writer = SessionWriter(
+                path, flush_every_s=flush_every_s, profile=profile, file=out
+            )
+        except Exception:
+            out.close()
+            self.fail()
 
     def meta(self, name: str, values: dict[str, str]) -> None:
         if self.writer is not None and not self.failed:

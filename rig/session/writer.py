@@ -32,14 +32,17 @@ class SessionWriter:
         compression: CompressionType = CompressionType.ZSTD,
         profile: str = "",
         epoch_ns: int | None = None,
+        file: IO[bytes] | None = None,
     ) -> None:
         """epoch_ns: UTC ns at rig time 0, added to every log time. None: taken from the
         rig.session record when it comes before any message (clock.session_epoch_ns), else 0.
         A rig.session record that already states an epoch (a copied session) is kept as is
-        and its messages' times are taken as log times already on it."""
+        and its messages' times are taken as log times already on it.
+        file: `path` opened for writing already (by the process that handed it over)."""
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f: IO[bytes] = self.path.open("wb")
+        if file is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f: IO[bytes] = self.path.open("wb") if file is None else file
         self._w = Writer(self._f, chunk_size=chunk_size, compression=compression)
         self._w.start(profile=profile, library=f"rig-session/{channels.FORMAT_VERSION}")
         self._channels: dict[str, int] = {}

@@ -191,3 +191,44 @@ def test_signals_while_the_worker_starts_do_not_kill_it(tmp_path: Path, monkeypa
     _feed(rec, _frames(3))
     assert rec._proc.returncode == 0 and rec.images == 3
     assert len(_messages(out)) == 3 * 3
+
+
+def test_the_capture_process_does_not_wait_for_the_worker_to_start(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Its interpreter takes a quarter of a second to start: opening the recorder,
+    sending the metadata and the first frames return meanwhile (the sweep sets up and
+    renders), and everything sent before the worker ran is written."""
+    import threading
+
+    import rig.session.process as rp
+
+    gate = tmp_path / "gate"
+    # the worker's interpreter held before its program until the gate opens
+    wait = f"iter(lambda: os.path.exists({str(gate)!r}), True)"
+    hold = f"import os, time; [time.sleep(0.01) for _ in {wait}]; "
+    boot = rp._BOOT.replace("import sys; root", hold + "import sys; root")
+    monkeypatch.setattr(rp, "_BOOT", boot)
+    out = tmp_path / "s.mcap"
+    made: list[RecorderProcess] = []
+
+    def start() -> None:
+        rec = RecorderProcess(out, slots=2)
+        rec.metadata("rig.session", {"sim": "true", "seed": "3"})
+        for seq, img in enumerate(_frames(2)):
+            rec.message(channels.FRAME, seq / 30, {"seq": seq})
+            rec.image(seq, seq / 30, img)
+        made.append(rec)
+
+    t = threading.Thread(target=start, daemon=True)
+    t.start()
+    t.join(30.0)  # a bound, not a speed: before, this waited until the gate opened
+    returned = not t.is_alive()
+    gate.write_text("open")
+    t.join()
+    assert returned, "the recorder waited for its worker's interpreter"
+    rec = made[0]
+    assert rec.epoch_ns != 0
+    rec.close()
+    assert rec.images == 2
+    assert [m[0] for m in _messages(out)] == [channels.FRAME, channels.IMAGE] * 2
