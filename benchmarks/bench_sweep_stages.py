@@ -13,6 +13,10 @@ thread are counted for the stage that started them, in whichever thread runs the
 Work in child processes (the dish tracker; the recorder, where it runs in one) is
 counted from the child's own CPU time when it ends. "bound" is the × real time two
 idle cores could give from these CPU times: max(capture thread, all CPU / 2).
+The scene's random fields (sensor noise, fog, glare: ~0.2 s at 720p) are drawn on the
+renderer's helper thread from the rig's opening on, overlapping the sweep's set-up, so
+in a tree that does so they count in "untimed" (0.7 ms a frame of a 300-frame run),
+where an older tree drew them before the timed sweep began.
 --baseline TREE: `git worktree add /tmp/rig-main main`, say. Runs alternate.
 """
 
