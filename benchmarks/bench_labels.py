@@ -48,7 +48,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from bench_annotate import run, sweep  # noqa: E402  (the benchmarks' sim sweep and annotate)
 
 from rig.annotate import tasks  # noqa: E402
-from rig.annotate.boxes import iou  # noqa: E402
+from rig.annotate.boxes import iou, rim_radius_range  # noqa: E402
+from rig.annotate.dispatch import DISH_SPAN_MM  # noqa: E402
 from rig.annotate.frame_image import FrameImage  # noqa: E402
 from rig.annotate.keypoints import K_NINE, RingScale  # noqa: E402
 from rig.annotate.markers import (  # noqa: E402
@@ -112,6 +113,7 @@ def jobs(
     colour = ColourModel.from_catalog(ink)
     layout = dish.get("keypoints", "grasp")
     d_mm = float(dish["diameter_mm"])
+    d_h_mm = float(dish.get("height_mm") or 0.0)
     out = []
     for seq in sorted(frames):
         f = frames[seq]
@@ -121,7 +123,7 @@ def jobs(
         if w.get("meta", {}).get("light") != "white":
             continue
         h = float(w.get("h") or 500.0)
-        near, far = fx / max(50.0, h - 150.0), fx / max(50.0, h)
+        near, far = fx / max(50.0, h - DISH_SPAN_MM), fx / max(50.0, h)
         lo = MarkerLimits.for_scale(far, DEFAULT_MARKER_RADIUS_MM)
         hi = MarkerLimits.for_scale(near, DEFAULT_MARKER_RADIUS_MM)
         lim = MarkerLimits(
@@ -145,6 +147,7 @@ def jobs(
             dish_radius_px=d_mm / 2 * fx / h,
             ring_scale=ring,
             track=w.get("track"),  # as `rig annotate` passes it: where no seed finds the dish
+            rim_radius_px=rim_radius_range(d_mm, fx, h, max(0.0, DISH_SPAN_MM - d_h_mm)),
         )
         out.append((seq - 1, seq, job))
     return out

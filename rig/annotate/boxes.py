@@ -356,6 +356,7 @@ def edge_circle_box(
     rival: Box | None = None,
     work_r: float = 48.0,
     rel_edge: float = 0.0,
+    size: tuple[float, float] = (0.8, 1.35),
 ) -> tuple[Box, float, float, Ellipse] | None:
     """The box of an ellipse fitted (RANSAC circle, then least squares) to the strongest
     colour edges along rays from the markers' centre, at radii plausible for the dish.
@@ -363,12 +364,15 @@ def edge_circle_box(
     fraction for the ellipse inscribed in `rival`, 0 without one, the ellipse) or None.
     work_r: the fit runs at a reduction where the dish's radius is work_r..2 work_r px.
     rel_edge: edges count from this fraction of the median ray's strongest step (0: from
-    a fixed 18 grey levels)."""
+    a fixed 18 grey levels). size: the circle's radius range, of radius_px (the rays
+    are sampled 0.4 radii beyond its top, and the ellipse refined from it may exceed it
+    by 0.05 either way)."""
     H, W = img_bgr.shape[:2]
     cx, cy = _mean_xy(seeds) if centre is None else centre
     r = radius_px / scale
     sx, sy = (cx - (scale - 1) / 2) / scale, (cy - (scale - 1) / 2) / scale
-    half = 1.9 * r + 4
+    reach = max(1.75, size[1] + 0.4)  # rays run to this many radii
+    half = (reach + 0.15) * r + 4
     x0, y0 = int(max(0, math.floor(sx - half))), int(max(0, math.floor(sy - half)))
     x1, y1 = int(min(W, math.ceil(sx + half))), int(min(H, math.ceil(sy + half)))
     if x1 - x0 < 16 or y1 - y0 < 16:
@@ -387,7 +391,7 @@ def edge_circle_box(
     # centre in work pixel coordinates (pixel centres at integers)
     cwx = ((sx - x0) - (f - 1) / 2) / f
     cwy = ((sy - y0) - (f - 1) / 2) / f
-    rho = np.arange(0.45 * rw, 1.75 * rw, 0.5, dtype=np.float32)
+    rho = np.arange(0.45 * rw, reach * rw, 0.5, dtype=np.float32)
     ca, sa = _COS[:, None], _SIN[:, None]
     mx = (cwx + ca * rho[None, :]).astype(np.float32)
     my = (cwy + sa * rho[None, :]).astype(np.float32)
@@ -439,7 +443,7 @@ def edge_circle_box(
     ux = (a2 * (by_ - qy_) + b2 * (qy_ - ay_) + q2 * (ay_ - by_)) / dd
     uy = (a2 * (qx_ - bx_) + b2 * (ax_ - qx_) + q2 * (bx_ - ax_)) / dd
     ur = np.hypot(ax_ - ux, ay_ - uy)
-    good &= (ur >= 0.8 * rw) & (ur <= 1.35 * rw)
+    good &= (ur >= size[0] * rw) & (ur <= size[1] * rw)
     good &= np.hypot(ux - cwx, uy - cwy) <= 0.6 * rw
     if not good.any():
         return None
@@ -478,7 +482,7 @@ def edge_circle_box(
         return None
     pts = np.stack([px[pick], py[pick]], axis=1).astype(np.float32)
     (ex, ey), (ew, eh), ea = cv2.fitEllipse(pts)
-    if not (0.75 * rw <= min(ew, eh) / 2 and max(ew, eh) / 2 <= 1.4 * rw):
+    if not ((size[0] - 0.05) * rw <= min(ew, eh) / 2 and max(ew, eh) / 2 <= (size[1] + 0.05) * rw):
         ex, ey, ew, eh, ea = float(ux[b]), float(uy[b]), 2 * float(ur[b]), 2 * float(ur[b]), 0.0
     t = math.radians(ea)
     hx = math.hypot(ew / 2 * math.cos(t), eh / 2 * math.sin(t))
@@ -513,7 +517,14 @@ def _nearest_per_ray(res: np.ndarray, ray: np.ndarray, tol: float) -> np.ndarray
 
 # --- the dish's silhouette in the white frame: where markers may be -------------------------
 
-SILHOUETTE_RADIUS = (0.8, 1.35)  # of the catalog radius at the camera height: the tolerance
+# The silhouette's size tolerance: its semi-major axis at least SILHOUETTE_FIT[0] of the
+# rim's radius were the rim on the floor, its semi-minor axis at most SILHOUETTE_FIT[1]
+# of the rim's radius at the highest the rim can stand (rim_radius_range; the 10 % is
+# the fit's own error and the wall that perspective shows beside the rim off the axis).
+# Without heights (a job made by hand): SILHOUETTE_RADIUS of the catalog radius at the
+# camera height, as if the rim could stand up to 0.26 of the camera height.
+SILHOUETTE_FIT = (0.8, 1.1)
+SILHOUETTE_RADIUS = (0.8, 1.35)
 SILHOUETTE_SUPPORT = 0.35  # fraction of rays whose edge lies on the fitted outline
 SILHOUETTE_WORK_R = 20.0  # the outline is fitted where the dish's radius is 20-40 px
 
@@ -565,25 +576,53 @@ class Silhouette:
         return m
 
 
+def rim_radius_range(
+    diameter_mm: float, fx: float, camera_height_mm: float, rim_max_mm: float
+) -> tuple[float, float]:
+    """The rim's radius in pixels at the lowest and the highest it can stand: on the floor,
+    and `rim_max_mm` above it (never nearer the camera than 50 mm)."""
+    r = diameter_mm / 2 * fx
+    return r / camera_height_mm, r / max(50.0, camera_height_mm - rim_max_mm)
+
+
+def silhouette_bounds(
+    radius_px: float, rim_range: tuple[float, float] | None
+) -> tuple[float, float]:
+    """(least semi-major axis, largest semi-minor axis) of a dish's silhouette, full-
+    resolution pixels: SILHOUETTE_FIT of the rim's radius range, or without one
+    SILHOUETTE_RADIUS of radius_px."""
+    if rim_range is None:
+        return SILHOUETTE_RADIUS[0] * radius_px, SILHOUETTE_RADIUS[1] * radius_px
+    return SILHOUETTE_FIT[0] * rim_range[0], SILHOUETTE_FIT[1] * rim_range[1]
+
+
 def dish_silhouette(
     img_bgr: np.ndarray,
     scale: float,
     centre: tuple[float, float],
     radius_px: float,
     full_size: tuple[int, int],
+    rim_range: tuple[float, float] | None = None,
 ) -> Silhouette | None:
     """The dish's outline near `centre` (full-resolution pixels) in the white frame decoded
-    at 1/scale, of a radius within SILHOUETTE_RADIUS of `radius_px`, supported by at least
-    SILHOUETTE_SUPPORT of the rays; None when there is no such outline."""
+    at 1/scale, of a size within silhouette_bounds(radius_px, rim_range), supported by at
+    least SILHOUETTE_SUPPORT of the rays; None when there is no such outline."""
+    lo, hi = silhouette_bounds(radius_px, rim_range)
     # coarser than the box's fit: fine texture and JPEG blocks make no edges there
     fit = edge_circle_box(
-        img_bgr, scale, [centre], radius_px, full_size, work_r=SILHOUETTE_WORK_R, rel_edge=0.3
+        img_bgr,
+        scale,
+        [centre],
+        radius_px,
+        full_size,
+        work_r=SILHOUETTE_WORK_R,
+        rel_edge=0.3,
+        size=(lo / radius_px, hi / radius_px),
     )
     if fit is None or fit[1] < SILHOUETTE_SUPPORT:
         return None
     ex, ey, a, b, ang = fit[3]
-    lo, hi = SILHOUETTE_RADIUS
-    if not (lo * radius_px <= max(a, b) and min(a, b) <= hi * radius_px):
+    if not (lo <= max(a, b) and min(a, b) <= hi):
         return None
     return Silhouette(ex, ey, a, b, ang, fit[1], fit[0], fit)
 
@@ -594,15 +633,16 @@ def track_silhouette(
     track: tuple[float, float, float],
     radius_px: float,
     full_size: tuple[int, int],
+    rim_range: tuple[float, float] | None = None,
 ) -> Silhouette | None:
     """The silhouette predicted from the dish's track (/track/dish: centre and mean radius
     in full-resolution pixels) where the white frame's own search found none: the
     outline fitted from the track's circle when one explains SILHOUETTE_SUPPORT of the
     rays, else the track's circle itself. None when the track's radius is not within
-    SILHOUETTE_RADIUS of the catalog's at this height (it tracks something else)."""
+    silhouette_bounds(radius_px, rim_range) (it tracks something else)."""
     tx, ty, tr = track
-    lo, hi = SILHOUETTE_RADIUS
-    if not (lo * radius_px <= tr <= hi * radius_px):
+    lo, hi = silhouette_bounds(radius_px, rim_range)
+    if not (lo <= tr <= hi):
         return None
     o = fit_outline(
         img_bgr,

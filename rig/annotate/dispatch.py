@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from rig.annotate import fetch, tasks
-from rig.annotate.boxes import Box
+from rig.annotate.boxes import Box, rim_radius_range
 from rig.annotate.heap import keep_freed_memory
 from rig.annotate.keypoints import K_NINE, Keypoints, RingScale
 from rig.annotate.markers import ColourModel, MarkerLimits
@@ -30,6 +30,10 @@ from rig.annotate.pairing import Pair
 from rig.annotate.source import AnnotateError, CameraInfo, DishInfo, Frame
 
 DEFAULT_HEIGHT_MM = 500.0  # camera height assumed when the session records none
+# the dish and its markers stand between the platform and this far above it (a plate on
+# the tilt platform of a Khepera: its rim ~103 mm up, its top ~127 mm): the marker sizes
+# and the silhouette's size range both allow the whole span
+DISH_SPAN_MM = 150.0
 
 
 class PayloadRing:
@@ -352,7 +356,7 @@ class JobMaker:
 
     def limits(self, cam: CameraInfo, h: float | None) -> MarkerLimits:
         # the markers sit between the platform and the dish top: allow both ends
-        near = cam.fx / max(50.0, (h or DEFAULT_HEIGHT_MM) - 150.0)
+        near = cam.fx / max(50.0, (h or DEFAULT_HEIGHT_MM) - DISH_SPAN_MM)
         far = cam.fx / max(50.0, (h or DEFAULT_HEIGHT_MM))
         lo = MarkerLimits.for_scale(far, self.marker_radius_mm)
         hi = MarkerLimits.for_scale(near, self.marker_radius_mm)
@@ -370,6 +374,12 @@ class JobMaker:
     def radius_px(self, cam: CameraInfo, h: float | None) -> float:
         return self.dish.diameter_mm / 2 * cam.fx / (h if h else DEFAULT_HEIGHT_MM)
 
+    def rim_radius_px(self, cam: CameraInfo, h: float | None) -> tuple[float, float]:
+        """The rim's radius on the floor and at the highest it can stand: its top (the
+        catalog's height over the rim) at most DISH_SPAN_MM over the floor."""
+        rim_max = max(0.0, DISH_SPAN_MM - self.dish.height_mm)
+        return rim_radius_range(self.dish.diameter_mm, cam.fx, h or DEFAULT_HEIGHT_MM, rim_max)
+
     def job(self, cam: CameraInfo, h: float | None, uv: Frame, white: Frame) -> tasks.PairJob:
         return tasks.PairJob(
             uv_b64=uv.image_b64 or "",
@@ -384,6 +394,7 @@ class JobMaker:
             dish_radius_px=self.radius_px(cam, h),
             ring_scale=self.ring_scale(cam, h),
             track=white.track,
+            rim_radius_px=self.rim_radius_px(cam, h),
         )
 
 

@@ -71,7 +71,7 @@ class PairJob:
     layout: str  # grasp | nine
     k: int  # keypoints per label
     tight: bool
-    dish_radius_px: float  # expected, at this frame's camera height
+    dish_radius_px: float  # expected, at this frame's camera height (the rim on the floor)
     ring_scale: RingScale | None = None  # plausible nine-marker ring sizes at this frame
     # when set, the payloads are not in the job: fetch() returns (uv, white) (shared
     # memory, or the session file for workers on other machines: rig.annotate.fetch)
@@ -79,6 +79,10 @@ class PairJob:
     # the dish predicted from its track (/track/dish centre x, y and radius, full-resolution
     # pixels), where the session has one: the silhouette when the white frame gives none
     track: tuple[float, float, float] | None = None
+    # the rim's radius (full-resolution pixels) at the lowest and the highest it can stand
+    # at this camera height (boxes.rim_radius_range): the silhouette's size tolerance
+    # (boxes.silhouette_bounds); None: a fixed tolerance around dish_radius_px
+    rim_radius_px: tuple[float, float] | None = None
 
 
 @dataclass
@@ -237,7 +241,7 @@ def _checked_by_track(
     off = _off_track(t.box, job.track, full)
     if off <= TRACK_AGREE:
         return t
-    sil = track_silhouette(white, scale, job.track, job.dish_radius_px, full)
+    sil = track_silhouette(white, scale, job.track, job.dish_radius_px, full, job.rim_radius_px)
     if sil is None or sil.support < SILHOUETTE_SUPPORT:
         return t
     alt = tight_box(white, scale, seeds_, job.dish_radius_px, full, core=core, first=sil.fit)
@@ -279,7 +283,7 @@ def _best_dish(
             # markers is that dish's (one dish's seeds make two or three groups when its
             # strongest is on the rim): its own outline would be the same dish's again
             continue
-        sil = dish_silhouette(white, scale, c, job.dish_radius_px, full)
+        sil = dish_silhouette(white, scale, c, job.dish_radius_px, full, job.rim_radius_px)
         if sil is None:
             continue
         if complete and best is not None and sil.support < best[0][1]:
@@ -333,7 +337,7 @@ def process_pair(job: PairJob) -> PairOutput:
     memo = BlobMemo()  # the silhouettes of one dish's seed groups overlap: measure once
     best = _best_dish(pts, uv, fu, job, white, scale, lim, memo)
     if best is None and job.track is not None:
-        sil = track_silhouette(white, scale, job.track, job.dish_radius_px, full)
+        sil = track_silhouette(white, scale, job.track, job.dish_radius_px, full, job.rim_radius_px)
         ms = _markers_in(uv, fu, job, sil, lim, memo) if sil is not None else []
         if sil is not None and ms:
             best = (_silhouette_score(sil, ms), sil, ms)

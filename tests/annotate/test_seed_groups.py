@@ -67,7 +67,7 @@ def test_a_weaker_silhouette_is_searched_only_when_it_could_win(
         return [Marker(sil.cx + i, 90.0, 20, 10.0, 5.0, 4.0, 4.0, 0.9, z=5.0) for i in range(n)]
 
     monkeypatch.setattr(tasks, "_clusters", lambda pts, r, k: [(100.0, 90.0), (200.0, 90.0)])
-    monkeypatch.setattr(tasks, "dish_silhouette", lambda w, s, c, r, f: sils[c[0]])
+    monkeypatch.setattr(tasks, "dish_silhouette", lambda w, s, c, r, f, rim=None: sils[c[0]])
     monkeypatch.setattr(tasks, "_markers_in", markers_in)
     out = tasks.process_pair(_job(layout))
     assert calls == searched
@@ -80,7 +80,7 @@ def test_a_seed_group_inside_a_complete_dish_is_not_outlined_again(
 ) -> None:
     outlined: list[float] = []
 
-    def silhouette(w, s, c, r, f):  # type: ignore[no-untyped-def]
+    def silhouette(w, s, c, r, f, rim=None):  # type: ignore[no-untyped-def]
         outlined.append(c[0])
         return _sil(c[0], 0.8)
 

@@ -1,0 +1,97 @@
+"""The silhouette's size tolerance comes from the heights the dish can stand at: its rim
+between the floor and DISH_SPAN_MM less the catalog's height above it (the span the
+marker sizes allow), at the frame's camera height. A dish anywhere in that span keeps
+its silhouette (and so its markers); an outline no rim in the span can make is refused.
+"""
+
+from __future__ import annotations
+
+import base64
+
+import pytest
+from ann_synth import jpeg_bytes, uv_frame, white_frame
+
+from rig.annotate import tasks
+from rig.annotate.boxes import SILHOUETTE_FIT, dish_silhouette, silhouette_bounds
+from rig.annotate.dispatch import DISH_SPAN_MM, JobMaker
+from rig.annotate.markers import DEFAULT_MARKER_RADIUS_MM, ColourModel
+from rig.annotate.source import CameraInfo, DishInfo, Frame
+
+W, H = 640, 360
+CAM = CameraInfo(W, H, 30.0, 320.0, 320.0, 319.5, 179.5)
+# the catalog's dinner plate (green ink: the synthetic UV frames' own)
+PLATE = DishInfo("dinner-plate", 2, 220.0, 24.0, 228.0, (90, 255, 120), "grasp", "plate")
+
+
+def _maker() -> JobMaker:
+    colour = ColourModel.from_catalog(PLATE.ink_rgb)
+    return JobMaker.for_session(PLATE, colour, False, True, DEFAULT_MARKER_RADIUS_MM)
+
+
+def _pair(h: float, rim_mm: float) -> tuple[tasks.PairJob, float]:
+    """A job of the plate seen from `h` with its rim `rim_mm` over the floor (the grasp
+    marker on its top, height_mm higher), and the rim's radius in pixels."""
+    r = PLATE.diameter_mm / 2 * CAM.fx / (h - rim_mm)
+    m = DEFAULT_MARKER_RADIUS_MM * CAM.fx / (h - rim_mm - PLATE.height_mm)
+    c = (320.0, 180.0)
+    white = base64.b64encode(jpeg_bytes(white_frame((W, H), (*c, r))))
+    uv = base64.b64encode(jpeg_bytes(uv_frame((W, H), [(*c, m)], dish=(*c, r))))
+    fr_w = Frame(0, 0.0, None, white, "jpeg", None)
+    fr_u = Frame(1, 1 / 30, None, uv, "jpeg", None)
+    return _maker().job(CAM, h, fr_u, fr_w), r
+
+
+@pytest.mark.parametrize("rim_mm", [0.0, 103.0, DISH_SPAN_MM - PLATE.height_mm])
+def test_a_dish_anywhere_in_the_height_span_keeps_its_silhouette_and_marker(
+    rim_mm: float,
+) -> None:
+    # the start of a sweep (camera 380 mm over the floor): the plate on the tilt
+    # platform of a Khepera (rim 103 mm up) looks 1.37x its radius on the floor, which
+    # the fixed 1.35 tolerance refused, and its marker was lost with its silhouette
+    job, r = _pair(380.0, rim_mm)
+    out = tasks.process_pair(job)
+    assert out.silhouette is not None
+    assert max(out.silhouette.a, out.silhouette.b) == pytest.approx(r, rel=0.03)
+    assert out.keypoints is not None and out.keypoints.grasp is not None
+    assert abs(out.keypoints.grasp[0] - 320.0) < 0.5 and abs(out.keypoints.grasp[1] - 180.0) < 0.5
+
+
+def test_the_size_range_follows_the_camera_height_and_the_catalog_height() -> None:
+    m = _maker()
+    for h in (380.0, 500.0, 680.0):
+        lo, hi = m.rim_radius_px(CAM, h)
+        assert lo == pytest.approx(PLATE.diameter_mm / 2 * CAM.fx / h)
+        assert hi == pytest.approx(
+            PLATE.diameter_mm / 2 * CAM.fx / (h - (DISH_SPAN_MM - PLATE.height_mm))
+        )
+        b_lo, b_hi = silhouette_bounds(m.radius_px(CAM, h), (lo, hi))
+        assert (b_lo, b_hi) == pytest.approx((SILHOUETTE_FIT[0] * lo, SILHOUETTE_FIT[1] * hi))
+    # a dish taller than the span stands on the floor: its range is the floor's alone
+    tall = JobMaker.for_session(
+        DishInfo("vase", 9, 100.0, 200.0, 110.0, (90, 255, 120), "grasp"),
+        m.colour,
+        False,
+        True,
+        3.0,
+    )
+    lo, hi = tall.rim_radius_px(CAM, 500.0)
+    assert lo == pytest.approx(hi)
+
+
+@pytest.mark.parametrize("factor", [0.7, 1.25])
+def test_an_outline_no_rim_in_the_span_makes_is_refused(factor: float) -> None:
+    # from 600 mm the plate's rim is 58.7 px on the floor, 74.3 px at the span's top: a
+    # disc 0.7x the floor's or 1.25x the top's is something else, not this dish
+    h = 600.0
+    m = _maker()
+    far, near = m.rim_radius_px(CAM, h)
+    r = factor * (far if factor < 1 else near)
+    img = white_frame((W, H), (320.0, 180.0, r))
+    full = (W, H)
+    got = dish_silhouette(img, 1.0, (320.0, 180.0), m.radius_px(CAM, h), full, (far, near))
+    assert got is None
+    # the same disc at the range's own ends is kept
+    for r_ok in (far, near):
+        img = white_frame((W, H), (320.0, 180.0, r_ok))
+        ok = dish_silhouette(img, 1.0, (320.0, 180.0), m.radius_px(CAM, h), full, (far, near))
+        assert ok is not None and max(ok.a, ok.b) == pytest.approx(r_ok, rel=0.03)
