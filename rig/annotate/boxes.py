@@ -518,12 +518,16 @@ def _nearest_per_ray(res: np.ndarray, ray: np.ndarray, tol: float) -> np.ndarray
 # --- the dish's silhouette in the white frame: where markers may be -------------------------
 
 # The silhouette's size tolerance: its semi-major axis at least SILHOUETTE_FIT[0] of the
-# rim's radius were the rim on the floor, its semi-minor axis at most SILHOUETTE_FIT[1]
-# of the rim's radius at the highest the rim can stand (rim_radius_range; the 10 % is
-# the fit's own error and the wall that perspective shows beside the rim off the axis).
+# rim's radius were the rim on the floor (a rim never looks smaller: tilt foreshortens
+# the minor axis only), its semi-minor axis at most SILHOUETTE_FIT[1] of the rim's radius
+# at the highest the rim can stand (rim_radius_range). The 10 % either way is the fit's
+# own error and the wall perspective shows beside the rim off the axis: measured, right
+# silhouettes' major axes lie 0.96-1.01 of the floor's radius on photo sessions (flat
+# dishes on the floor), 1.07-1.39 on the simulated rig's raised ones; a circle fitted
+# inside a textured dish (pebbles) came out 0.85.
 # Without heights (a job made by hand): SILHOUETTE_RADIUS of the catalog radius at the
 # camera height, as if the rim could stand up to 0.26 of the camera height.
-SILHOUETTE_FIT = (0.8, 1.1)
+SILHOUETTE_FIT = (0.9, 1.1)
 SILHOUETTE_RADIUS = (0.8, 1.35)
 SILHOUETTE_SUPPORT = 0.35  # fraction of rays whose edge lies on the fitted outline
 SILHOUETTE_WORK_R = 20.0  # the outline is fitted where the dish's radius is 20-40 px

@@ -12,10 +12,17 @@ import pytest
 from ann_synth import jpeg_bytes, uv_frame, white_frame
 
 from rig.annotate import tasks
-from rig.annotate.boxes import SILHOUETTE_FIT, dish_silhouette, silhouette_bounds
+from rig.annotate.boxes import (
+    SILHOUETTE_FIT,
+    dish_silhouette,
+    iou,
+    rim_radius_range,
+    silhouette_bounds,
+)
 from rig.annotate.dispatch import DISH_SPAN_MM, JobMaker
-from rig.annotate.markers import DEFAULT_MARKER_RADIUS_MM, ColourModel
+from rig.annotate.markers import DEFAULT_MARKER_RADIUS_MM, ColourModel, MarkerLimits
 from rig.annotate.source import CameraInfo, DishInfo, Frame
+from tests.photorig import PhotoRig, Scene
 
 W, H = 640, 360
 CAM = CameraInfo(W, H, 30.0, 320.0, 320.0, 319.5, 179.5)
@@ -95,3 +102,44 @@ def test_an_outline_no_rim_in_the_span_makes_is_refused(factor: float) -> None:
         img = white_frame((W, H), (320.0, 180.0, r_ok))
         ok = dish_silhouette(img, 1.0, (320.0, 180.0), m.radius_px(CAM, h), full, (far, near))
         assert ok is not None and max(ok.a, ok.b) == pytest.approx(r_ok, rel=0.03)
+
+
+def test_the_silhouette_does_not_shrink_into_a_pebbled_dish() -> None:
+    # a real photo of gravel as the dish, on a cluttered table, glare, haze and JPEG 60
+    # (the bench's photo gravel/clutter/glare haze q60 row, its white frame 6): the fixed
+    # 0.8 floor let the circle fit inside the pebbles' texture at 0.87 of the dish's
+    # radius, and the tight box made from it had IoU 0.74. The dish lies on the floor,
+    # where a rim looks its smallest: nothing smaller than 0.9 of that is its outline.
+    scene = Scene(
+        dish="gravel",
+        background="clutter",
+        hidden_fraction=0.2,
+        seed=5,
+        glare_spots=4,
+        haze=0.35,
+        jpeg_quality=60,
+    )
+    rig = PhotoRig(scene)
+    frames = [rig.frame(s) for s in range(8)]  # in order: the nuisances' draws are sequential
+    white, uv = frames[6], frames[7]
+    fx, h, r = scene.fx_px, scene.camera_height_mm, scene.dish_radius_px
+    lo = MarkerLimits.for_scale(fx / h, DEFAULT_MARKER_RADIUS_MM)
+    hi = MarkerLimits.for_scale(fx / (h - DISH_SPAN_MM), DEFAULT_MARKER_RADIUS_MM)
+    job = tasks.PairJob(
+        base64.b64encode(rig.encode(uv.image)),
+        base64.b64encode(rig.encode(white.image)),
+        scene.width,
+        scene.height,
+        ColourModel.from_catalog(scene.ink_rgb),
+        MarkerLimits(lo.min_area * 0.5, hi.max_area, (lo.expected_area + hi.expected_area) / 2),
+        "grasp",
+        1,
+        True,
+        r,
+        rim_radius_px=rim_radius_range(scene.dish_diameter_mm, fx, h, DISH_SPAN_MM - 20.0),
+    )
+    out = tasks.process_pair(job)
+    assert out.silhouette is not None
+    assert max(out.silhouette.a, out.silhouette.b) >= SILHOUETTE_FIT[0] * r
+    assert out.tight is not None and out.tight.box is not None
+    assert iou(out.tight.box, white.truth["box_px"]) >= 0.9
