@@ -364,14 +364,16 @@ def edge_circle_box(
     fraction for the ellipse inscribed in `rival`, 0 without one, the ellipse) or None.
     work_r: the fit runs at a reduction where the dish's radius is work_r..2 work_r px.
     rel_edge: edges count from this fraction of the median ray's strongest step (0: from
-    a fixed 18 grey levels). size: the circle's radius range, of radius_px (the rays
-    are sampled 0.4 radii beyond its top, and the ellipse refined from it may exceed it
-    by 0.05 either way)."""
+    a fixed 18 grey levels). size: the circle's radius range, of radius_px (the ellipse
+    refined from it may exceed it by 0.05 either way; the rays run to 1.75 radii, or
+    0.1 beyond its top)."""
     H, W = img_bgr.shape[:2]
     cx, cy = _mean_xy(seeds) if centre is None else centre
     r = radius_px / scale
     sx, sy = (cx - (scale - 1) / 2) / scale, (cy - (scale - 1) / 2) / scale
-    reach = max(1.75, size[1] + 0.4)  # rays run to this many radii
+    # rays run to this many radii: the same rays (and so the same relative edge threshold)
+    # for every range up to 1.65 radii, a step's 1 px beyond it for any larger
+    reach = max(1.75, size[1] + 0.1)
     half = (reach + 0.15) * r + 4
     x0, y0 = int(max(0, math.floor(sx - half))), int(max(0, math.floor(sy - half)))
     x1, y1 = int(min(W, math.ceil(sx + half))), int(min(H, math.ceil(sy + half)))
