@@ -129,14 +129,33 @@ def _ray_steps(work: np.ndarray, ox: float, oy: float, r: float) -> _Steps:
     gw = np.where(np.abs(jj - j[..., None]) == np.abs(win), gw, 0.0)  # clipped: dropped
     rr = (gw * rho[jj]).sum(axis=2) / np.maximum(gw.sum(axis=2), 1e-6)
     rr = np.where(val > 0, rr, np.nan)
-    return _Steps(rr, val, ux, uy, seen, g, _background(work, prof), rho, prof)
+    return _Steps(rr, val, ux, uy, seen, g, _background(work, prof, (ox, oy, r)), rho, prof)
 
 
-def _background(work: np.ndarray, prof: np.ndarray) -> np.ndarray:
+# of the catalog radius: the disc round the rays' origin (the silhouette's or the markers'
+# centre, well inside any outline of plausible size) whose colours are the dish's own
+OWN = 0.25
+
+
+def _background(
+    work: np.ndarray, prof: np.ndarray, own: tuple[float, float, float] | None = None
+) -> np.ndarray:
     """Which profile samples have a colour seen on the work window's border (quantised,
-    dilated by one bin per channel for noise and JPEG)."""
+    dilated by one bin per channel for noise and JPEG) and not in `own` (x, y, radius
+    in work pixels: a disc round the rays' origin, inside the dish, whose colours are
+    the dish's own: a pebbled dish's greys are not background because a print beyond
+    it has greys too)."""
     border = np.concatenate([work[0], work[-1], work[:, 0], work[:, -1]]).reshape(-1, 3)
     lut = background_lut(border)
+    if own is not None:
+        x, y, r = own
+        k = max(1, int(round(OWN * r)))
+        xi, yi = int(round(x)), int(round(y))
+        patch = work[max(0, yi - k) : yi + k + 1, max(0, xi - k) : xi + k + 1]
+        if patch.size:
+            yy, xx = np.mgrid[: patch.shape[0], : patch.shape[1]]
+            inside = np.hypot(xx + max(0, xi - k) - x, yy + max(0, yi - k) - y) <= k
+            lut[_bins(patch[inside][None])] = False
     return np.asarray(lut[_bins(np.clip(prof, 0, 255).astype(np.uint8))])
 
 
