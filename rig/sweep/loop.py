@@ -193,12 +193,16 @@ def run_sweep(
             tracking = _tracking(cfg, dish, robot, rig, motion, sink, sim, started)
         capture.tracking = tracking
         outage, watchdog = _health(cfg, robot, rig, capture, sim)
-    except BaseException:
-        if tracking is not None:
-            tracking.close()
-        elif started is not None:
-            started.runner.close()
-        recorder.close()
+    except BaseException as e:
+        # each is closed whatever the other does, and the set-up's error stays the one raised
+        tracker_close = tracking.close if tracking is not None else None
+        if tracker_close is None and started is not None:
+            tracker_close = started.runner.close
+        for close in (tracker_close, recorder.close):
+            if close is not None:
+                late = _close_aside(close)()
+                if late is not None:
+                    e.add_note(f"closing after the failed set-up also failed: {late!r}")
         raise
     stopped_by = "limit"
     error: BaseException | None = None
@@ -222,14 +226,19 @@ def run_sweep(
             watchdog.close()
         outage.give_up()
         # the tracker's process ends while the rig stops and the recorder finishes
-        tracker_closed = _close_aside(tracking.close) if tracking is not None else None
+        tracker_closed = _close_aside(tracking.close if tracking is not None else _nothing)
         try:
             problems = rig.safe_stop()
             _end_session(log, lights, stopped_by, problems)
             recorder.close()
-        finally:
-            if tracker_closed is not None:
-                tracker_closed()
+        except BaseException as e:  # the recorder's error (a damaged session) stays first
+            late = tracker_closed()
+            if late is not None:
+                e.add_note(f"the tracker's close also failed: {late!r}")
+            raise
+        late = tracker_closed()
+        if late is not None and error is None:
+            error = late  # raised as SweepFailed below, with the whole sweep's result
     if progress is not None:
         progress(capture.progress)
     result = SweepResult(
@@ -291,9 +300,14 @@ def _health(
     return outage, None if sim else CameraWatchdog(outage)
 
 
-def _close_aside(close: Callable[[], None]) -> Callable[[], None]:
+def _nothing() -> None:
+    pass
+
+
+def _close_aside(close: Callable[[], None]) -> Callable[[], BaseException | None]:
     """close() begun on a thread of its own; the function returned waits for it and
-    raises what it raised."""
+    returns what it raised (None if nothing). Never raises itself: it runs on the
+    way to the safe stop."""
     failed: list[BaseException] = []
 
     def run() -> None:
@@ -303,12 +317,19 @@ def _close_aside(close: Callable[[], None]) -> Callable[[], None]:
             failed.append(e)
 
     thread = threading.Thread(target=run, name="rig-close", daemon=True)
-    thread.start()
+    try:
+        thread.start()
+    except RuntimeError:  # no thread to be had: closed in place when waited for
 
-    def join() -> None:
+        def in_place() -> BaseException | None:
+            run()
+            return failed[0] if failed else None
+
+        return in_place
+
+    def join() -> BaseException | None:
         thread.join()
-        if failed:
-            raise failed[0]
+        return failed[0] if failed else None
 
     return join
 

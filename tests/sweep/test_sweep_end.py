@@ -13,7 +13,7 @@ from rig.rig import open_sim_rig
 from rig.robots.select import choose_robot
 from rig.session import SessionReader
 from rig.session import channels as ch
-from rig.sweep import run_sweep
+from rig.sweep import SweepFailed, run_sweep
 from rig.sweep.tracking import Tracking
 from tests.simrig import small_config
 
@@ -34,8 +34,9 @@ def test_a_tracker_failing_to_close_leaves_the_rig_stopped_and_the_session_whole
     rig = open_sim_rig(cfg, d, robot, use_tilt=True)
     out = tmp_path / "s.mcap"
     try:
-        with pytest.raises(RuntimeError, match="tracker close failed"):
+        with pytest.raises(SweepFailed, match="tracker close failed") as failed:
             run_sweep(rig, cfg, d, robot, out, frames=12, sim=True)
+        assert failed.value.result.progress.frames == 12  # what was recorded is said
     finally:
         rig.close()
     w = rig.sim
@@ -46,3 +47,39 @@ def test_a_tracker_failing_to_close_leaves_the_rig_stopped_and_the_session_whole
     events = [e.data for e in SessionReader(out).records([ch.EVENT])]
     assert events[-1]["kind"] == "stop"
     assert SessionReader(out).topics_present()[ch.IMAGE] == 12
+
+
+def test_a_failed_set_up_whose_tracker_close_fails_still_closes_the_recorder(tmp_path, monkeypatch):
+    from rig.session import process
+    from rig.sweep import loop
+
+    closed: list[str] = []
+    real_close = process.RecorderProcess.close
+
+    def counted_close(self: process.RecorderProcess) -> None:
+        closed.append("recorder")
+        real_close(self)
+
+    def broken_close(self: Tracking) -> None:
+        raise RuntimeError("tracker close failed")
+
+    def broken_health(*a: object) -> None:
+        raise OSError("the set-up failed")
+
+    monkeypatch.setattr(process.RecorderProcess, "close", counted_close)
+    monkeypatch.setattr(Tracking, "close", broken_close)
+    monkeypatch.setattr(loop, "_health", broken_health)
+    cfg = load_config(small_config(tmp_path))
+    d = cfg.catalog.get("soup-bowl")
+    robot = choose_robot(d, cfg.robots)
+    rig = open_sim_rig(cfg, d, robot, use_tilt=True)
+    out = tmp_path / "s.mcap"
+    try:
+        with pytest.raises(OSError, match="the set-up failed") as failed:
+            run_sweep(rig, cfg, d, robot, out, frames=12, sim=True)
+    finally:
+        rig.close()
+    assert closed == ["recorder"]
+    assert any("tracker close failed" in n for n in failed.value.__notes__)
+    with out.open("rb") as f:
+        assert make_reader(f).get_summary() is not None
