@@ -33,7 +33,8 @@ def boot(code: str, ignored: Sequence[signal.Signals]) -> str:
         f"import signal as _s; _i = ({nums},); "
         "[_s.signal(n, _s.SIG_IGN) for n in _i]; _s.pthread_sigmask(_s.SIG_UNBLOCK, _i); "
         + code
-        + "; import os as _o, sys as _y; _y.stdout.flush(); _y.stderr.flush(); _o._exit(0)"
+        + "; import os as _o, sys as _y; "
+        + "[f.flush() for f in (_y.stdout, _y.stderr) if f]; _o._exit(0)"
     )
 
 

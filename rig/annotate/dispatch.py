@@ -374,11 +374,15 @@ class JobMaker:
     def radius_px(self, cam: CameraInfo, h: float | None) -> float:
         return self.dish.diameter_mm / 2 * cam.fx / (h if h else DEFAULT_HEIGHT_MM)
 
-    def rim_radius_px(self, cam: CameraInfo, h: float | None) -> tuple[float, float]:
+    def rim_radius_px(self, cam: CameraInfo, h: float | None) -> tuple[float, float] | None:
         """The rim's radius on the floor and at the highest it can stand: its top (the
-        catalog's height over the rim) at most DISH_SPAN_MM over the floor."""
+        catalog's height over the rim) at most DISH_SPAN_MM over the floor. None with
+        no camera height recorded: the range would be a guess's, and the silhouette
+        keeps the fixed tolerance instead."""
+        if not h:
+            return None
         rim_max = max(0.0, DISH_SPAN_MM - self.dish.height_mm)
-        return rim_radius_range(self.dish.diameter_mm, cam.fx, h or DEFAULT_HEIGHT_MM, rim_max)
+        return rim_radius_range(self.dish.diameter_mm, cam.fx, h, rim_max)
 
     def job(self, cam: CameraInfo, h: float | None, uv: Frame, white: Frame) -> tasks.PairJob:
         return tasks.PairJob(

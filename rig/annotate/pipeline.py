@@ -15,6 +15,7 @@ run gives the same dataset as an inline one. The session files are only read.
 from __future__ import annotations
 
 import math
+import multiprocessing
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -557,7 +558,8 @@ def _start_workers(ex: Executor, workers: int) -> None:
         # the pool's thread that ends its workers at shutdown starts only once every
         # fork succeeded: those forked before the failure would outlive the pool and
         # hold this process's exit (multiprocessing joins its children then)
-        for p in list(ex._processes.values()):
+        # and a child started but not yet entered in the pool's table (a Ctrl-C there)
+        for p in {*ex._processes.values(), *multiprocessing.active_children()}:
             p.terminate()
             p.join()
         if isinstance(e, OSError):  # fork's EAGAIN (the process limit) or ENOMEM

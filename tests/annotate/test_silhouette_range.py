@@ -66,7 +66,9 @@ def test_a_dish_anywhere_in_the_height_span_keeps_its_silhouette_and_marker(
 def test_the_size_range_follows_the_camera_height_and_the_catalog_height() -> None:
     m = _maker()
     for h in (380.0, 500.0, 680.0):
-        lo, hi = m.rim_radius_px(CAM, h)
+        rim = m.rim_radius_px(CAM, h)
+        assert rim is not None
+        lo, hi = rim
         assert lo == pytest.approx(PLATE.diameter_mm / 2 * CAM.fx / h)
         assert hi == pytest.approx(
             PLATE.diameter_mm / 2 * CAM.fx / (h - (DISH_SPAN_MM - PLATE.height_mm))
@@ -81,8 +83,10 @@ def test_the_size_range_follows_the_camera_height_and_the_catalog_height() -> No
         True,
         3.0,
     )
-    lo, hi = tall.rim_radius_px(CAM, 500.0)
-    assert lo == pytest.approx(hi)
+    r = tall.rim_radius_px(CAM, 500.0)
+    assert r is not None and r[0] == pytest.approx(r[1])
+    # no camera height recorded: no range from a guessed one (the fixed tolerance holds)
+    assert m.rim_radius_px(CAM, None) is None
 
 
 @pytest.mark.parametrize("factor", [0.7, 1.25])
@@ -91,7 +95,9 @@ def test_an_outline_no_rim_in_the_span_makes_is_refused(factor: float) -> None:
     # disc 0.7x the floor's or 1.25x the top's is something else, not this dish
     h = 600.0
     m = _maker()
-    far, near = m.rim_radius_px(CAM, h)
+    rim = m.rim_radius_px(CAM, h)
+    assert rim is not None
+    far, near = rim
     r = factor * (far if factor < 1 else near)
     img = white_frame((W, H), (320.0, 180.0, r))
     full = (W, H)
