@@ -83,12 +83,20 @@ class RecorderProcess:
             self._sock, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_STREAM)
             root = str(Path(rig.__file__).resolve().parents[1])  # the rig this one is
             with theirs:
-                self._proc = spawn(
-                    [sys.executable, "-c", _BOOT, root, str(theirs.fileno())],
-                    _IGNORED,
-                    pass_fds=[theirs.fileno()],
-                    stdin=subprocess.DEVNULL,
-                )
+                try:
+                    self._proc = spawn(
+                        [sys.executable, "-c", _BOOT, root, str(theirs.fileno())],
+                        _IGNORED,
+                        pass_fds=[theirs.fileno()],
+                        stdin=subprocess.DEVNULL,
+                    )
+                except OSError as e:  # fork's EAGAIN or ENOMEM: the empty file goes too
+                    self._sock.close()
+                    self.path.unlink(missing_ok=True)
+                    raise OSError(
+                        f"cannot record to {self.path}: could not start the recorder's "
+                        f"process: {e.strerror or e}"
+                    ) from None
             self._conn = Connection(os.dup(self._sock.fileno()))
             self._ring: _Ring | None = None
             self._free: list[int] = []
@@ -125,12 +133,19 @@ class RecorderProcess:
     # --- the recorder's part: queued for the forwarding thread -----------------------------
 
     def message(self, topic: str, t: float, data: Mapping[str, Any]) -> None:
-        self._check()
+        self._check_alive()
         self._queue.put(("msg", topic, t, dict(data)), wake=False)
 
     def image(self, seq: int, t: float, image: np.ndarray) -> None:
-        self._check()
+        self._check_alive()
         self._queue.put(("img", seq, t, image), wake=True)
+
+    def _check_alive(self) -> None:
+        # a worker that died (at its start, say) is said at the next record, not at the
+        # first batch the forwarding thread fails to send
+        if self._error is None and (code := self._proc.poll()) is not None:
+            self._error = f"the recorder's process ended (exit code {code}; its stderr says why)"
+        self._check()
 
     def close(self) -> None:
         """Send everything, let the worker finish the file, then report its error."""
@@ -163,6 +178,8 @@ class RecorderProcess:
                     continue  # drain so the capture loop never waits forever
                 try:
                     wire.append(item if item[0] == "msg" else self._frame(item, wire))
+                except RecorderError:
+                    pass  # its reason is self._error already
                 except BaseException as e:
                     self._error = self._error or f"{type(e).__name__}: {e}"
             try:
@@ -170,6 +187,8 @@ class RecorderProcess:
                     self._send(("batch", wire))
                 while self._conn.poll():  # acknowledgements: read, so the worker never waits
                     self._pump(block=False)
+            except RecorderError:
+                pass
             except BaseException as e:
                 self._error = self._error or f"{type(e).__name__}: {e}"
             if stop:
@@ -195,10 +214,15 @@ class RecorderProcess:
 
     def _end(self) -> None:
         try:
-            self._proc.wait(30.0)
+            code = self._proc.wait(30.0)
         except subprocess.TimeoutExpired:
             self._proc.kill()
-            self._proc.wait()
+            code = self._proc.wait()
+        if code != 0 and self.path.exists() and self.path.stat().st_size == 0:
+            # the worker never wrote the header: an empty file is no session, and
+            # nothing recorded is lost with it
+            self.path.unlink()
+            self._error = (self._error or f"exit code {code}") + "; the empty file was removed"
         self._conn.close()
         self._sock.close()
         if self._ring is not None:
@@ -252,10 +276,10 @@ class RecorderProcess:
         try:
             fn()
         except (OSError, ValueError) as e:
-            raise RecorderError(
-                f"recording to {self.path} failed: the recorder's process has ended "
-                f"(exit code {self._proc.poll()}): {e}"
-            ) from e
+            self._error = self._error or (
+                f"the recorder's process has ended (exit code {self._proc.poll()}): {e}"
+            )
+            raise RecorderError(f"recording to {self.path} failed: {self._error}") from e
 
 
 class _Ring:

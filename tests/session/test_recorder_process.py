@@ -94,6 +94,36 @@ def test_a_worker_that_ended_is_one_clear_error(tmp_path: Path) -> None:
         rec.close()
 
 
+def test_a_worker_that_dies_at_its_start_is_said_at_the_next_record(
+    tmp_path: Path, monkeypatch
+) -> None:
+    from rig.session import process
+
+    # the worker's interpreter fails before it opens the session (a broken install)
+    monkeypatch.setattr(process, "_BOOT", "import sys; sys.exit(3)")
+    rec = RecorderProcess(tmp_path / "s.mcap", slots=2)
+    rec._proc.wait()
+    with pytest.raises(RecorderError) as e:
+        rec.message(channels.EVENT, 0.0, {"kind": "start"})
+    assert "exit code 3" in str(e.value)
+    assert str(e.value).count("failed") == 1  # one reason, not one wrapped in another
+    with pytest.raises(RecorderError, match="the empty file was removed"):
+        rec.close()
+    assert not (tmp_path / "s.mcap").exists()  # no 0-byte file posing as a session
+
+
+def test_a_recorder_whose_process_cannot_start_leaves_no_file(tmp_path: Path, monkeypatch) -> None:
+    from rig.session import process
+
+    def no_fork(*a: object, **k: object) -> None:
+        raise BlockingIOError(11, "Resource temporarily unavailable")
+
+    monkeypatch.setattr(process, "spawn", no_fork)
+    with pytest.raises(OSError, match=r"cannot record to .*could not start the recorder"):
+        RecorderProcess(tmp_path / "s.mcap")
+    assert not (tmp_path / "s.mcap").exists()
+
+
 _DIES = """
 import os, sys
 import numpy as np
