@@ -268,12 +268,14 @@ class DishTracker:
         guided = False
         if not self._search.active:
             fix, guided = self._track_priors(image, priors[:2], r_exp, shape, budget)
+        corrected: DishFix | None = None  # the guided fix a re-band replaced
         if guided and self._guided >= self.cfg.reband_every and budget.left:
             tracked = fix
             fix = self._reband(image, r_exp, fix, budget)
-            # the band's ring instead of the guided one: a correction, not motion (as
-            # velocity it would put the next prior as far off as the correction was)
-            jumped = fix is not tracked
+            # the band's ring instead of the guided one: a correction of the position,
+            # not motion (as velocity it would put the next prior as far off as the
+            # correction was); the motion is the guided fix's, on the edge it followed
+            corrected = tracked if fix is not tracked else None
             guided = False
         if not fix.found:
             before = budget.spent
@@ -295,6 +297,15 @@ class DishTracker:
             self._track_path.clear()
             self._moving = None  # a look-alike check's candidates are stale by the next fix
         self._before = self.last if fix.found and not jumped else None
+        if self._before is not None and corrected is not None and self.last is not None:
+            # the velocity kept through the correction: without it the next prior is the
+            # last fix, a frame's motion off, and the whole-band pass from a prior more
+            # than ~1/7 of the radius off loses the ring (its radius may change by at
+            # most a work pixel from ray to ray); sim sauce dish on black lost 26 frames
+            vx = corrected.centre_px[0] - self.last.centre_px[0]
+            vy = corrected.centre_px[1] - self.last.centre_px[1]
+            cx, cy = fix.centre_px
+            self._before = replace(self.last, centre_px=(cx - vx, cy - vy))
         # the budget ran out on the priors (a low-contrast dish near the threshold
         # needs more passes than a frame has): once more from the last fix, with no
         # velocity, at the next frame before the search, which would lose several

@@ -409,10 +409,13 @@ def _budget(tr):
     return _Budget(tr.cfg.pass_budget)
 
 
-def test_a_re_band_that_corrects_the_ring_gives_no_velocity():
+def test_a_re_band_correction_moves_the_position_not_the_velocity():
     """When the periodic whole-band search replaces the guided ring, the step between
     the two fixes is a correction, not the dish's motion: the next frame's prior is
-    the corrected fix, not an extrapolation through the correction."""
+    the corrected fix moved on by the guided fixes' motion (the dish's, on the edge
+    they followed), neither the corrected fix alone (a frame's motion behind: the
+    whole-band pass from there loses a fast dish) nor an extrapolation through the
+    correction (as far beyond the dish as the correction was)."""
     from dataclasses import replace
 
     tr = DishTracker()
@@ -422,7 +425,7 @@ def test_a_re_band_that_corrects_the_ring_gives_no_velocity():
     def reband(image, r_exp, fix, budget):
         real(image, r_exp, fix, budget)
         moved = (fix.centre_px[0] + 5.0, fix.centre_px[1])
-        corrected.append(moved)
+        corrected.append((fix.centre_px, moved))
         return replace(fix, centre_px=moved)
 
     seen = []
@@ -435,9 +438,14 @@ def test_a_re_band_that_corrects_the_ring_gives_no_velocity():
     tr._reband = reband  # type: ignore[method-assign]
     tr._track_priors = track_priors  # type: ignore[method-assign]
     for i in range(16):
+        last = tr.last
         tr.follow(_scene(200 + 4 * i, 180, 55, seed=i), 55, None, 600.0)
         if corrected:
             break
-    assert corrected, "no re-band within 16 frames"
+    assert corrected and last is not None, "no re-band within 16 frames"
+    (gx, gy), (mx, my) = corrected[0]
+    vx, vy = gx - last.centre_px[0], gy - last.centre_px[1]
+    assert 3.0 < vx < 5.0 and abs(vy) < 1.0  # the guided fixes follow the dish: 4 px a frame
     tr.follow(_scene(200 + 4 * (i + 1), 180, 55, seed=i + 1), 55, None, 600.0)
-    assert seen[-1] == [corrected[0]], seen[-1]
+    assert seen[-1][0] == pytest.approx((mx + vx, my + vy)), seen[-1]
+    assert (mx, my) in seen[-1][1:]  # then the corrected fix itself
