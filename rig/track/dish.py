@@ -41,25 +41,27 @@ image's gain.
 The work per white frame is bounded: at most `pass_budget` units, a unit being one
 ray pass (each bounded by its window) or the whole-frame vote. Lost (confidence low,
 or no prior): a gradient Hough vote for dish-sized circles on a 1/8-scale image, each
-candidate probed at once by a coarse ray fit (the vote and its probes two units: a
-candidate is stale a frame later), then the tracker from the best probe over the next
-frames; a start that the full ray fit does not confirm (confidence below the
-threshold) is followed from the fit's centre while it is dish-like (up to `passes`
-times), else dropped and the frame voted again (a static dish-sized circle, a
-photograph of a cup, can win the vote when no pose prediction is given; a candidate
-in a region that has not moved lately counts half). Frames spent searching are not
-found, with confidence 0. A fix that has held still for a while, with no pose
-prediction, is checked against the moving candidates of a vote, one per frame from
-the budget left; one that moves and fits takes over, and the hand-over is a jump,
-not motion (no velocity from it). Every `reband_every` guided fixes the whole radius
-band is searched too and the surer fix kept.
+candidate probed at once by a coarse ray fit (the vote and its probes one unit: a
+candidate is stale a frame later), then the best probe verified by the tracker at full
+tracking resolution in the same frame, so a search that succeeds costs no frame; a
+start that the full fit does not confirm is followed from the fit's centre while it
+is dish-like (up to `passes` times), else the next candidate is verified, and when
+none is left the frame is voted again. The probe only ranks: a look-alike (a print of
+a cup on the table) can win it, so at the next frame the vote's other candidates are
+verified too, and one that fits surer than the first pick did takes over (a jump, no
+velocity from it). A candidate in a region that has not moved lately counts half.
+Frames spent searching without a fix are not found, with confidence 0. A fix that has
+held still for a while, with no pose prediction, is checked against the moving
+candidates of a vote, one per frame from the budget left; one that moves and fits
+takes over. Every `reband_every` guided fixes the whole radius band is searched too
+and the surer fix kept; a correction it makes moves the position, not the velocity.
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -100,6 +102,9 @@ class TrackerConfig:
     # not fit is carried on at the next frame (bench_track prints the CPU time per frame)
     pass_budget: int = 2
     search_candidates: int = 3  # the whole-frame vote's peaks probed
+    # a vote's other candidate verified after the first one's fix takes over when this
+    # much surer (the dark-red dish 1.0 against a print of a cup and saucer's 0.69)
+    rival_margin: float = 0.1
     # the probe of a vote's candidate: the same ray fit at ~1/3 the work resolution,
     # colour edges only, no sub-pixel refinement (it ranks candidates; the tracker
     # then tracks from the best): the vote and its probes together cost about two passes
@@ -129,19 +134,19 @@ class _Budget:
 
 @dataclass
 class _Search:
-    """A whole-frame search carried over frames: where to track from next (the best
-    probe of the last vote, or the last weak fit from it), and how often it was."""
+    """A whole-frame search carried over frames: the vote's candidates still to verify
+    (best probe first: where to track from, and how often it was), and whether the
+    search is due at the next frame."""
 
-    start: tuple[float, float] | None = None  # the best probe's centre, to track from
-    tries: int = 0  # tracks from it so far
+    candidates: list[tuple[tuple[float, float], int]] = field(default_factory=list)
     due: bool = False  # tracking failed with no budget left: search at the next frame
 
     @property
     def active(self) -> bool:
-        return self.start is not None or self.due
+        return bool(self.candidates) or self.due
 
     def clear(self) -> None:
-        self.start, self.tries, self.due = None, 0, False
+        self.candidates, self.due = [], False
 
 
 @dataclass(frozen=True)
@@ -222,6 +227,8 @@ class DishTracker:
         self._track_path: deque[tuple[float, float]] = deque(maxlen=self.cfg.static_frames)
         self._search = _Search()
         self._moving: list[tuple[float, float]] | None = None  # look-alike check pending
+        self._rivals: list[tuple[float, float]] = []  # a search's other candidates to verify
+        self._rival_ref = 0.0  # the search's fix's confidence
         self.spent = 0  # budget units the last `follow` used
         self._guided = 0  # fixes in a row from guided passes
         self._retried = False  # the last frame's priors are tried once more
@@ -266,8 +273,12 @@ class DishTracker:
         shape = self._shape if self.last is not None and moving_known else None
         shape = shape if self.cfg.guide_reach > 0 else None
         guided = False
+        # the frame after a search's fix keeps a unit for the vote's runner-up
+        reserve = 1 if self._rivals and budget.units > 1 else 0
+        budget.units -= reserve
         if not self._search.active:
             fix, guided = self._track_priors(image, priors[:2], r_exp, shape, budget)
+        budget.units += reserve
         corrected: DishFix | None = None  # the guided fix a re-band replaced
         if guided and self._guided >= self.cfg.reband_every and budget.left:
             tracked = fix
@@ -279,10 +290,17 @@ class DishTracker:
             guided = False
         if not fix.found:
             before = budget.spent
+            self._rivals = []
             fix = self._search_step(image, r_exp, budget)
             # a search the budget did not reach starts at the next frame, ahead of the
             # priors that failed here (one that ran and failed: the priors come first)
             self._search.due = budget.spent == before and not fix.found
+            # a fix from the search: the velocity starts with the next fix
+            jumped = True
+        elif self._rivals:
+            tracked = fix
+            fix = self._check_rivals(image, r_exp, fix, budget)
+            jumped |= fix is not tracked  # another object: no velocity between the two
         elif predicted_px is None:
             tracked = fix
             fix = self._check_moving(image, r_exp, fix, budget)
@@ -296,6 +314,7 @@ class DishTracker:
         else:
             self._track_path.clear()
             self._moving = None  # a look-alike check's candidates are stale by the next fix
+            self._rivals = []
         self._before = self.last if fix.found and not jumped else None
         if self._before is not None and corrected is not None and self.last is not None:
             # the velocity kept through the correction: without it the next prior is the
@@ -380,45 +399,80 @@ class DishTracker:
 
     def _search_step(self, image: np.ndarray, r_exp: float, budget: _Budget) -> DishFix:
         """The whole-frame search, spread over frames: a Hough vote for dish-sized
-        circles and a probe from each of its candidates (one unit each, in the same
-        frame: a candidate is stale a frame later), then the tracker from the best
-        probe (a candidate in a region that has not moved lately, a print of the dish
-        on the table, counts half: the dish moves with its robot), up to `passes`
-        times while it gets surer; then a vote again."""
+        circles and a coarse probe from each of its candidates (one unit together, in
+        the same frame: a candidate is stale a frame later), then each candidate, best
+        probe first, verified by the tracker at full tracking resolution (a candidate
+        in a region that has not moved lately, a print of the dish on the table,
+        counts half: the dish moves with its robot). The probe only ranks: at a third
+        of the resolution a look-alike's ring can outscore the dish's, so the first
+        verified candidate is a fix, and the others the vote found nearly as likely
+        are verified over the next frames (`_check_rivals`). A candidate the full fit
+        does not confirm is followed from the fit's centre while it is dish-like (up
+        to `passes` times), else the next is tried; none left: a vote again."""
         sr = self._search
         sr.due = False
-        prober = self._prober
-        assert prober is not None
+        voted = False
         while budget.left:
-            if sr.start is None:
-                if budget.units - budget.spent < 2:
-                    break  # the vote and its probes: the next frame
+            if not sr.candidates:
+                if voted:
+                    break  # every candidate failed: vote again at the next frame
                 budget.take()
-                best_score = 0.0
-                # the probe weighs edges by the floor model too, where it is known
-                prober.floor, prober._view = self.floor, self._view
-                for c in hough_candidates(image, r_exp, self.cfg.search_candidates):
-                    fix, _ = prober._pass(image, c, r_exp)
-                    still = self.motion.moved(c, r_exp) is False
-                    score = fix.confidence * (0.5 if still else 1.0)
-                    if score > max(0.2, best_score):
-                        ok = math.isfinite(fix.centre_px[0])
-                        sr.start, best_score = (fix.centre_px if ok else c), score
-                budget.take()
-                sr.tries = 0
-                if sr.start is None:
+                sr.candidates = [(c, 0) for c, _ in self._vote(image, r_exp)]
+                voted = True
+                if not sr.candidates:
                     break  # nothing dish-like: vote again at the next frame
                 continue
-            fix = self._track(image, sr.start, r_exp, None, budget)
-            sr.tries += 1
+            start, tries = sr.candidates.pop(0)
+            fix = self._track(image, start, r_exp, None, budget)
             if fix.found:
+                # the other candidates, to be verified over the next frames; their
+                # positions are the vote's (a static look-alike's stay true)
+                self._rivals = [c for c, _ in sr.candidates if math.dist(c, fix.centre_px) > r_exp]
+                self._rival_ref = fix.confidence
                 sr.clear()
                 return fix
-            if fix.confidence <= 0.2 or sr.tries >= self.cfg.passes:
-                sr.clear()
-                break
-            sr.start = fix.centre_px  # surer: on from there at the next frame
+            if fix.confidence > 0.2 and tries + 1 < self.cfg.passes:
+                sr.candidates.insert(0, (fix.centre_px, tries + 1))  # surer: on from there
         return DishFix.none()
+
+    def _vote(self, image: np.ndarray, r_exp: float) -> list[tuple[tuple[float, float], float]]:
+        """The vote's candidates probed, dish-like ones only, best first: (centre, score)."""
+        prober = self._prober
+        assert prober is not None
+        # the probe weighs edges by the floor model too, where it is known
+        prober.floor, prober._view = self.floor, self._view
+        out = []
+        for c in hough_candidates(image, r_exp, self.cfg.search_candidates):
+            fix, _ = prober._pass(image, c, r_exp)
+            still = self.motion.moved(c, r_exp) is False
+            score = fix.confidence * (0.5 if still else 1.0)
+            if score > 0.2:
+                out.append((fix.centre_px if math.isfinite(fix.centre_px[0]) else c, score))
+        out.sort(key=lambda x: -x[1])
+        return out
+
+    def _check_rivals(
+        self, image: np.ndarray, r_exp: float, fix: DishFix, budget: _Budget
+    ) -> DishFix:
+        """The vote's other candidates after a search's fix, verified at the next frame
+        from the budget left (later their positions are stale): one that fits surer
+        than the first pick did (by `rival_margin`) takes over. At the probe's third of
+        the resolution a look-alike on the table (a print of a cup on a dark-red
+        saucer) can outscore the dish, and the full fit still finds a ring on it, less
+        sure than on the dish (0.69 against 1.0). Not motion: a glare spot moving over
+        a print makes it move too; `_check_moving` asks the fix to have held still."""
+        rivals, self._rivals = self._rivals, []  # the next frame only: then they are stale
+        ref = self._rival_ref  # as sure as the first pick was when verified
+        for c in rivals:
+            if not budget.left:
+                break
+            state = self._state
+            other = self._track(image, c, r_exp, None, budget)
+            far = other.found and math.dist(other.centre_px, fix.centre_px) > r_exp
+            if far and other.confidence > ref + self.cfg.rival_margin:
+                return other
+            self._state = state
+        return fix
 
     def _check_moving(
         self, image: np.ndarray, r_exp: float, fix: DishFix, budget: _Budget
@@ -941,8 +995,13 @@ def hough_candidates(
     ray fit, which decides."""
     s = 8
     h, w = image.shape[:2]
-    small = cv2.resize(image, (max(8, w // s), max(8, h // s)), interpolation=cv2.INTER_AREA)
-    small = small.astype(np.float32)
+    # every other pixel averaged 4×4: a third of the cost of averaging all 8×8, and
+    # the vote is coarse by nature (its peaks are checked by the ray fit)
+    half = image[::2, ::2] if h >= 32 and w >= 32 else image
+    k = s // 2 if half is not image else s
+    small = cv2.resize(
+        half, (max(8, half.shape[1] // k), max(8, half.shape[0] // k)), interpolation=cv2.INTER_AREA
+    ).astype(np.float32)
     gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)
     # per pixel, the channel with the largest step gives the direction
@@ -957,13 +1016,14 @@ def hough_candidates(
     ux, uy = gxm[ys, xs] / mag[ys, xs], gym[ys, xs] / mag[ys, xs]
     r0 = expected_radius_px / s
     hs, ws = small.shape[:2]
-    acc = np.zeros(hs * ws, np.float32)
-    for r in np.linspace(0.8 * r0, 1.3 * r0, 6):
-        for sign in (1.0, -1.0):
-            vx = np.rint(xs + sign * r * ux).astype(np.int64)
-            vy = np.rint(ys + sign * r * uy).astype(np.int64)
-            ok = (vx >= 0) & (vx < ws) & (vy >= 0) & (vy < hs)
-            acc += np.bincount(vy[ok] * ws + vx[ok], minlength=hs * ws).astype(np.float32)
+    # every radius, both ways along the gradient, in one vote (one bincount, not twelve)
+    radii = np.linspace(0.8 * r0, 1.3 * r0, 6, dtype=np.float32)
+    reach = np.concatenate([radii, -radii])[:, None]
+    fx = xs.astype(np.float32)[None] + reach * ux.astype(np.float32)[None] + 0.5
+    fy = ys.astype(np.float32)[None] + reach * uy.astype(np.float32)[None] + 0.5
+    ok = (fx >= 0) & (fx < ws) & (fy >= 0) & (fy < hs)
+    flat = fy.astype(np.int32) * ws + fx.astype(np.int32)  # rounded: both >= 0 where ok
+    acc = np.bincount(flat[ok], minlength=hs * ws).astype(np.float32)
     a = cv2.GaussianBlur(acc.reshape(hs, ws), (0, 0), max(1.0, r0 / 6))
     out: list[tuple[float, float]] = []
     sup = max(2, int(r0 * 0.8))

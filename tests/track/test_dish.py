@@ -101,11 +101,10 @@ def test_no_dish_is_not_found_and_acquisition_finds_one_without_a_prior():
     r = 55 * rng.uniform(0.95, 1.05)
     fix = DishTracker().acquire(img, r)  # the whole search at once
     assert fix.found and math.dist(fix.centre_px, (470, 120)) < 1.0
-    # spread over frames by `follow`: the vote and its probes, then the track
+    # by `follow`, on its budget: the vote and its probes, then the best verified
     tr = DishTracker()
-    first, fix = tr.follow(img, r), tr.follow(img, r)
-    assert not first.found and first.confidence == 0.0
-    assert fix.found and math.dist(fix.centre_px, (470, 120)) < 1.0
+    first = tr.follow(img, r)
+    assert first.found and math.dist(first.centre_px, (470, 120)) < 1.0
 
 
 def test_dish_partly_out_of_the_frame_uses_the_rays_inside():
@@ -346,14 +345,13 @@ def test_work_per_frame_is_bounded_whatever_happens(monkeypatch):
     for img in frames:
         work.update(passes=0, votes=0, probes=0)
         fix = tr.follow(img, 55, None, 600.0)
-        # a vote and its probes (a third of a pass each) count two units
-        assert work["passes"] + 2 * work["votes"] == tr.spent <= tr.cfg.pass_budget
+        # a vote and its probes (at a third of the resolution) count one unit
+        assert work["passes"] + work["votes"] == tr.spent <= tr.cfg.pass_budget
         assert work["probes"] <= tr.cfg.search_candidates * work["votes"]
         if not fix.found:
             assert fix.confidence == 0.0
         found.append(fix.found)
-    assert not found[0]  # the first frame votes and probes: found at the second
-    assert all(found[1:6]) and not any(found[6:10])
+    assert all(found[:6]) and not any(found[6:10])  # the first frame votes and verifies
     assert all(found[13:]), found  # searching again takes at most three frames
     assert math.dist(fix.centre_px, (430 - 3 * 15, 150)) < 1.0
 
@@ -449,3 +447,28 @@ def test_a_re_band_correction_moves_the_position_not_the_velocity():
     tr.follow(_scene(200 + 4 * (i + 1), 180, 55, seed=i + 1), 55, None, 600.0)
     assert seen[-1][0] == pytest.approx((mx + vx, my + vy)), seen[-1]
     assert (mx, my) in seen[-1][1:]  # then the corrected fix itself
+
+
+def _photo_session(dish: str, bg: str, frames: int, width: int = 640):
+    from tests.photorig import PhotoRig, Scene
+
+    scene = Scene(
+        width=width, height=width * 9 // 16, dish=dish, background=bg, tilt_deg=12.0,
+        speed_px_per_frame=3.0, noise_sigma=2.0, glare_spots=2, seed=7,
+    )  # fmt: skip
+    rig = PhotoRig(scene)
+    for seq in range(0, 2 * frames, 2):  # the white frames
+        f = rig.frame(seq)
+        b = f.truth["box_px"]
+        yield scene, f.image, ((b[0] + b[2]) / 2, (b[1] + b[3]) / 2)
+
+
+@pytest.mark.parametrize("dish,bg", [("wood", "felt"), ("red", "rack"), ("brass", "black")])
+def test_the_first_frame_of_a_photo_session_is_found(dish, bg):
+    """No prior, no history: the first white frame's vote, probes and the verification
+    of the best candidate fit the frame's budget, so the first frame has its fix."""
+    tr = DishTracker()
+    for scene, image, truth in _photo_session(dish, bg, 1):
+        fix = tr.follow(image, scene.dish_radius_px, None, scene.camera_height_mm)
+        assert tr.spent <= tr.cfg.pass_budget
+        assert fix.found and math.dist(fix.centre_px, truth) < 2.0, (fix, truth)
