@@ -53,8 +53,10 @@ velocity from it). A candidate in a region that has not moved lately counts half
 Frames spent searching without a fix are not found, with confidence 0. A fix that has
 held still for a while, with no pose prediction, is checked against the moving
 candidates of a vote, one per frame from the budget left; one that moves and fits
-takes over. Every `reband_every` guided fixes the whole radius band is searched too
-and the surer fix kept; a correction it makes moves the position, not the velocity.
+takes over. Every `reband_every` guided fixes the whole radius band is searched
+instead of the guided pass (so that frame costs one pass too) and its ring taken when
+surer than the last guided fix; a correction it makes moves the position, not the
+velocity.
 """
 
 from __future__ import annotations
@@ -276,18 +278,21 @@ class DishTracker:
         # the frame after a search's fix keeps a unit for the vote's runner-up
         reserve = 1 if self._rivals and budget.units > 1 else 0
         budget.units -= reserve
-        if not self._search.active:
+        corrected = False  # a re-band moved the fix onto another ring
+        rebanded = False
+        if shape is not None and self._guided >= self.cfg.reband_every and budget.left:
+            # the whole band instead of the guided pass, not beside it: one pass, so the
+            # re-band frame costs what a guided frame does but for the band's extra
+            # samples; the guided pass only when the band's ring is not taken
+            rebanded = True
+            band = self._reband(image, priors[0], r_exp, budget)
+            if band is not None:
+                fix = band
+                r_then = self.last.radius_px * r_exp / shape[1] if self.last else band.radius_px
+                corrected = abs(band.radius_px - r_then) > 0.01 * r_then
+        if not self._search.active and not fix.found:
             fix, guided = self._track_priors(image, priors[:2], r_exp, shape, budget)
         budget.units += reserve
-        corrected: DishFix | None = None  # the guided fix a re-band replaced
-        if guided and self._guided >= self.cfg.reband_every and budget.left:
-            tracked = fix
-            fix = self._reband(image, r_exp, fix, budget)
-            # the band's ring instead of the guided one: a correction of the position,
-            # not motion (as velocity it would put the next prior as far off as the
-            # correction was); the motion is the guided fix's, on the edge it followed
-            corrected = tracked if fix is not tracked else None
-            guided = False
         if not fix.found:
             before = budget.spent
             self._rivals = []
@@ -315,16 +320,17 @@ class DishTracker:
             self._track_path.clear()
             self._moving = None  # a look-alike check's candidates are stale by the next fix
             self._rivals = []
+        v_prev = self._velocity()
         self._before = self.last if fix.found and not jumped else None
-        if self._before is not None and corrected is not None and self.last is not None:
-            # the velocity kept through the correction: without it the next prior is the
-            # last fix, a frame's motion off, and the whole-band pass from a prior more
-            # than ~1/7 of the radius off loses the ring (its radius may change by at
-            # most a work pixel from ray to ray); sim sauce dish on black lost 26 frames
-            vx = corrected.centre_px[0] - self.last.centre_px[0]
-            vy = corrected.centre_px[1] - self.last.centre_px[1]
+        if self._before is not None and corrected and v_prev is not None:
+            # the band's ring instead of the guided one: a correction of the position,
+            # not motion (as velocity it would put the next prior as far off as the
+            # correction was), so the velocity is kept through it; without one the next
+            # prior is the last fix, a frame's motion off, and the whole-band pass from
+            # a prior more than ~1/7 of the radius off loses the ring (its radius may
+            # change by at most a work pixel from ray to ray)
             cx, cy = fix.centre_px
-            self._before = replace(self.last, centre_px=(cx - vx, cy - vy))
+            self._before = replace(self._before, centre_px=(cx - v_prev[0], cy - v_prev[1]))
         # the budget ran out on the priors (a low-contrast dish near the threshold
         # needs more passes than a frame has): once more from the last fix, with no
         # velocity, at the next frame before the search, which would lose several
@@ -335,7 +341,7 @@ class DishTracker:
         self.last = fix if fix.found else self.last if retry else None
         if fix.found and self._state is not None:
             self._shape = (self._state.outline, r_exp)
-        self._guided = self._guided + 1 if fix.found and guided else 0
+        self._guided = self._guided + 1 if fix.found and guided and not rebanded else 0
         self._since_learned += 1
         if (
             fix.found
@@ -372,25 +378,38 @@ class DishTracker:
                 break
         return fix, False
 
-    def _reband(self, image: np.ndarray, r_exp: float, fix: DishFix, budget: _Budget) -> DishFix:
-        """After `reband_every` guided fixes in a row, the whole band searched too,
-        around the guided fix, and the surer of the two kept: the guide follows the edge it
-        was given, and the first was chosen before the floor model knew the floor (by
-        colour alone, which takes a multicoloured dish's inner rim for its outline).
-        Not the band's fix whatever it is: on a noisy rack (fog, glare, blur) the
-        band's strongest ring can be an inner edge that the guided outline rightly
+    def _velocity(self) -> tuple[float, float] | None:
+        """The last two fixes' step, per white frame (None: no velocity known)."""
+        if self.last is None or self._before is None:
+            return None
+        (x1, y1), (x0, y0) = self.last.centre_px, self._before.centre_px
+        return x1 - x0, y1 - y0
+
+    def _reband(
+        self, image: np.ndarray, prior: tuple[float, float], r_exp: float, budget: _Budget
+    ) -> DishFix | None:
+        """After `reband_every` guided fixes in a row, the whole band searched from the
+        prior, its fix taken when surer than the last guided fix: the guide follows the
+        edge it was given, and the first was chosen before the floor model knew the
+        floor (by colour alone, which takes a multicoloured dish's inner rim for its
+        outline). Not the band's fix whatever it is: on a noisy rack (fog, glare, blur)
+        the band's strongest ring can be an inner edge that the guided outline rightly
         passed over. A ring outside the guided one (by more than 1 %: not the same
-        edge) is kept when nearly as sure: the outline is the dish's outermost edge,
-        and an inner ring (a rim, a foot, a band of colour) is what the guide may
-        have been given."""
+        edge) is taken when nearly as sure: the outline is the dish's outermost edge,
+        and an inner ring (a rim, a foot, a band of colour) is what the guide may have
+        been given. None: the guided pass is to run (the band's ring not taken)."""
+        ref, shape = self.last, self._shape
+        if ref is None or shape is None:
+            return None
         state = self._state
-        other = self._track(image, fix.centre_px, r_exp, None, budget)
-        outer = other.radius_px > 1.01 * fix.radius_px
-        surer = other.confidence > fix.confidence
-        if other.found and (surer or (outer and other.confidence >= 0.9 * fix.confidence)):
+        other = self._track(image, prior, r_exp, None, budget)
+        r_ref = ref.radius_px * r_exp / shape[1]  # the last outline at this camera height
+        outer = other.radius_px > 1.01 * r_ref
+        surer = other.confidence > ref.confidence
+        if other.found and (surer or (outer and other.confidence >= 0.9 * ref.confidence)):
             return other
         self._state = state
-        return fix
+        return None
 
     @property
     def searching(self) -> bool:

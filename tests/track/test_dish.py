@@ -378,10 +378,11 @@ def test_the_dish_taking_over_from_a_look_alike_is_followed_from_the_next_frame(
 
 
 def test_the_periodic_whole_band_search_keeps_the_surer_or_the_outer_ring():
-    """Every `reband_every` guided fixes the whole band is searched too. Its ring
-    replaces the guided one when surer, or when outside it and nearly as sure (the
-    outline is the dish's outermost edge; the guide may have been given an inner
-    rim); an inner ring that is less sure (a noisy rack's inner edge) does not."""
+    """Every `reband_every` guided fixes the whole band is searched instead of the guided
+    pass. Its ring is taken when surer than the last guided fix, or when outside it and
+    nearly as sure (the outline is the dish's outermost edge; the guide may have been
+    given an inner rim); an inner ring that is less sure (a noisy rack's inner edge)
+    is not (None: the guided pass runs)."""
     from rig.track.dish import DishFix
 
     def fix(r, conf):
@@ -396,9 +397,15 @@ def test_the_periodic_whole_band_search_keeps_the_surer_or_the_outer_ring():
         (fix(55, 0.88), fix(55.2, 0.85), "guided"),  # the same edge, less sure
     ]:
         tr = DishTracker()
+        tr.last, tr._shape = guided, (np.zeros((2, 240)), 55.0)
         tr._track = lambda *a, b=band, **k: b  # type: ignore[method-assign]
-        got = tr._reband(img, 55, guided, _budget(tr))
-        assert got is (guided if kept == "guided" else band), (guided, band, kept)
+        got = tr._reband(img, (300.0, 180.0), 55, _budget(tr))
+        assert got is (None if kept == "guided" else band), (guided, band, kept)
+    # at another camera height the last outline is compared at this one's scale
+    tr = DishTracker()
+    tr.last, tr._shape = fix(55, 0.88), (np.zeros((2, 240)), 55.0)
+    tr._track = lambda *a, **k: fix(60.5, 0.84)  # type: ignore[method-assign]
+    assert tr._reband(img, (300.0, 180.0), 60.0, _budget(tr)) is None  # the same ring
 
 
 def _budget(tr):
@@ -407,24 +414,51 @@ def _budget(tr):
     return _Budget(tr.cfg.pass_budget)
 
 
+def test_a_re_band_frame_costs_one_pass_when_its_ring_is_taken():
+    """The periodic whole-band search replaces the frame's guided pass rather than
+    following it: a re-band frame whose ring is taken spends one unit, as a guided
+    frame does, so it is not the frame that exceeds the time budget."""
+    tr = DishTracker()
+    spent, rebands = [], []
+    real = tr._reband
+
+    def reband(*a):
+        got = real(*a)
+        rebands.append(got is not None)
+        return got
+
+    tr._reband = reband  # type: ignore[method-assign]
+    for i in range(24):
+        fix = tr.follow(_scene(200 + 4 * i, 180, 55, seed=i), 55, None, 600.0)
+        assert fix.found and math.dist(fix.centre_px, (200 + 4 * i, 180)) < 1.0
+        spent.append(tr.spent)
+    assert len(rebands) >= 2 and all(rebands), rebands  # a clean disc: the band's ring is taken
+    assert max(spent[2:]) == 1, spent  # from the first guided frame on: one pass a frame
+
+
 def test_a_re_band_correction_moves_the_position_not_the_velocity():
-    """When the periodic whole-band search replaces the guided ring, the step between
-    the two fixes is a correction, not the dish's motion: the next frame's prior is
-    the corrected fix moved on by the guided fixes' motion (the dish's, on the edge
-    they followed), neither the corrected fix alone (a frame's motion behind: the
-    whole-band pass from there loses a fast dish) nor an extrapolation through the
-    correction (as far beyond the dish as the correction was)."""
+    """When the periodic whole-band search takes another ring than the guided one, the
+    step between the two fixes is a correction, not the dish's motion: the next
+    frame's prior is the corrected fix moved on by the velocity the guided fixes had,
+    neither the corrected fix alone (a frame's motion behind: the whole-band pass
+    from there loses a fast dish) nor an extrapolation through the correction (as far
+    beyond the dish as the correction was)."""
     from dataclasses import replace
 
     tr = DishTracker()
     real = tr._reband
     corrected = []
 
-    def reband(image, r_exp, fix, budget):
-        real(image, r_exp, fix, budget)
-        moved = (fix.centre_px[0] + 5.0, fix.centre_px[1])
-        corrected.append((fix.centre_px, moved))
-        return replace(fix, centre_px=moved)
+    def reband(image, prior, r_exp, budget):
+        real(image, prior, r_exp, budget)
+        assert tr.last is not None and tr._before is not None
+        v = (
+            tr.last.centre_px[0] - tr._before.centre_px[0],
+            tr.last.centre_px[1] - tr._before.centre_px[1],
+        )
+        moved = (prior[0] + 5.0, prior[1])  # an outer ring, off by 5 px
+        corrected.append((moved, v))
+        return replace(tr.last, centre_px=moved, radius_px=1.05 * tr.last.radius_px)
 
     seen = []
     spy = tr._track_priors
@@ -436,13 +470,11 @@ def test_a_re_band_correction_moves_the_position_not_the_velocity():
     tr._reband = reband  # type: ignore[method-assign]
     tr._track_priors = track_priors  # type: ignore[method-assign]
     for i in range(16):
-        last = tr.last
         tr.follow(_scene(200 + 4 * i, 180, 55, seed=i), 55, None, 600.0)
         if corrected:
             break
-    assert corrected and last is not None, "no re-band within 16 frames"
-    (gx, gy), (mx, my) = corrected[0]
-    vx, vy = gx - last.centre_px[0], gy - last.centre_px[1]
+    assert corrected, "no re-band within 16 frames"
+    (mx, my), (vx, vy) = corrected[0]
     assert 3.0 < vx < 5.0 and abs(vy) < 1.0  # the guided fixes follow the dish: 4 px a frame
     tr.follow(_scene(200 + 4 * (i + 1), 180, 55, seed=i + 1), 55, None, 600.0)
     assert seen[-1][0] == pytest.approx((mx + vx, my + vy)), seen[-1]
