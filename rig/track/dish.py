@@ -451,7 +451,9 @@ class DishTracker:
                 sr.clear()
                 return fix
             if fix.confidence > 0.2 and tries + 1 < self.cfg.passes:
-                sr.candidates.insert(0, (fix.centre_px, tries + 1))  # surer: on from there
+                # dish-like: on from the fit's centre, after the other candidates (a rack's
+                # junction can look like a weak dish; the dish's own fit may be sure)
+                sr.candidates.append((fix.centre_px, tries + 1))
         return DishFix.none()
 
     def _vote(self, image: np.ndarray, r_exp: float) -> list[tuple[tuple[float, float], float]]:
@@ -1014,13 +1016,15 @@ def hough_candidates(
     ray fit, which decides."""
     s = 8
     h, w = image.shape[:2]
-    # every other pixel averaged 4×4: a third of the cost of averaging all 8×8, and
-    # the vote is coarse by nature (its peaks are checked by the ray fit)
-    half = image[::2, ::2] if h >= 32 and w >= 32 else image
-    k = s // 2 if half is not image else s
-    small = cv2.resize(
-        half, (max(8, half.shape[1] // k), max(8, half.shape[0] // k)), interpolation=cv2.INTER_AREA
-    ).astype(np.float32)
+    # every 4th pixel (a contiguous copy: cv2 copies a strided view anyway, slower)
+    # averaged 2×2: a third of the cost of averaging all 8×8 (0.2 against 0.65 ms), and
+    # the vote is coarse by nature (its peaks are probed and verified by the ray fit)
+    if h >= 32 and w >= 32:
+        sub, k = np.ascontiguousarray(image[::4, ::4]), s // 4
+    else:
+        sub, k = image, s
+    size = (max(8, sub.shape[1] // k), max(8, sub.shape[0] // k))
+    small = cv2.resize(sub, size, interpolation=cv2.INTER_AREA).astype(np.float32)
     gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)
     # per pixel, the channel with the largest step gives the direction
