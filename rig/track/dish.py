@@ -65,13 +65,16 @@ import math
 from collections import deque
 from dataclasses import dataclass, field, replace
 
-import cv2
 import numpy as np
 
-from rig.track.floor import FloorModel, View, Window
+from rig.track.floor import FloorModel, View
 from rig.track.motion import MotionHistory
+from rig.track.ringfit import DishFix, PassState, RingFit
+from rig.track.rings import (
+    guide_radii,
+)
+from rig.track.vote import hough_candidates
 
-ORDER = 3  # Fourier order of the outline
 CANDIDATES_PER_RAY = 3
 
 
@@ -151,56 +154,12 @@ class _Search:
         self.candidates, self.due = [], False
 
 
-@dataclass(frozen=True)
-class _Rays:
-    """Ray directions (counter-clockwise, y down) and the outline series' basis on them."""
-
-    cos: np.ndarray
-    sin: np.ndarray
-    basis: np.ndarray  # (rays, 2·ORDER+1)
-
-    @staticmethod
-    def around(n: int) -> _Rays:
-        theta = np.arange(n) * (2 * math.pi / n)
-        ang = theta[:, None] * np.arange(1, ORDER + 1)[None]
-        basis = np.hstack([np.ones((n, 1)), np.cos(ang), np.sin(ang)])
-        return _Rays(np.cos(theta), np.sin(theta), basis)
-
-
-@dataclass(frozen=True)
-class _PassState:
-    """What the floor model needs from the pass that gave a fix."""
-
-    win: Window
-    work: np.ndarray
-    centre: tuple[float, float]  # outline's centre, work pixels
-    r_max: float  # outline's largest radius, work pixels
-    outline: np.ndarray  # (2, points): the fitted outline, full-res px
-
-
-@dataclass(frozen=True)
-class DishFix:
-    """One white frame's answer, in full-resolution pixels."""
-
-    found: bool
-    centre_px: tuple[float, float]  # centre of the outline's box
-    radius_px: float  # mean radius of the outline
-    box_px: tuple[float, float, float, float]  # x0, y0, x1, y1 of the outline
-    confidence: float  # 0..1
-    edges: int  # rays whose edge agrees with the outline
-
-    @staticmethod
-    def none() -> DishFix:
-        return DishFix(False, (math.nan, math.nan), math.nan, (math.nan,) * 4, 0.0, 0)
-
-
 class DishTracker:
     """Stateless per call: `track(image, prior, expected_radius_px)`; `follow` keeps
     the last good fix as the next prior and re-acquires when it is lost."""
 
     def __init__(self, cfg: TrackerConfig | None = None, probe: bool = False) -> None:
         self.cfg = cfg or TrackerConfig()
-        self._is_probe = probe
         self._prober = (
             None
             if probe
@@ -209,20 +168,13 @@ class DishTracker:
                 probe=True,
             )
         )
-        self._coarse = _Rays.around(self.cfg.rays)
-        self._fine = _Rays.around(self.cfg.fine_rays * self.cfg.rays)
-        self._cos, self._sin = self._coarse.cos, self._coarse.sin
-        k = np.arange(1, ORDER + 1)
-        dense = np.linspace(0, 2 * math.pi, 240, endpoint=False)
-        dang = dense[:, None] * k[None]
-        self._dense_basis = np.hstack([np.ones((dense.size, 1)), np.cos(dang), np.sin(dang)])
-        self._dense_cs = np.cos(dense), np.sin(dense)
+        self._rings = RingFit(self.cfg, probe)
         self.last: DishFix | None = None
         self._before: DishFix | None = None
         self.lost = 0  # white frames since the last good fix
         self.floor: FloorModel | None = None
         self._view: View | None = None  # the frame being tracked (None: no floor model)
-        self._state: _PassState | None = None
+        self._state: PassState | None = None
         self._shape: tuple[np.ndarray, float] | None = None  # last outline, its r_exp
         self.motion = MotionHistory()
         self._since_learned = 0
@@ -263,12 +215,7 @@ class DishTracker:
         r_exp = expected_radius_px
         fix = DishFix.none()
         jumped = False
-        priors = [predicted_px] if predicted_px is not None else []
-        if self.last is not None:
-            priors.append(self.last.centre_px)
-            if self._before is not None:
-                (x1, y1), (x0, y0) = self.last.centre_px, self._before.centre_px
-                priors.insert(0 if predicted_px is None else 1, (2 * x1 - x0, 2 * y1 - y0))
+        priors = self._priors(predicted_px)
         # near the last outline only when the prior is good to a few pixels: a pose
         # prediction, or a velocity (the first frame after a search has neither)
         moving_known = predicted_px is not None or self._before is not None
@@ -313,6 +260,23 @@ class DishTracker:
             # not one dish's path, so no velocity from them (the constant-velocity
             # prior would land as far beyond the dish as the look-alike is from it)
             jumped |= fix is not tracked
+        self._keep(image, r_exp, fix, jumped, corrected, guided and not rebanded)
+        self._view = None
+        self.spent = budget.spent
+        return fix
+
+    def _keep(
+        self,
+        image: np.ndarray,
+        r_exp: float,
+        fix: DishFix,
+        jumped: bool,
+        corrected: bool,
+        guided: bool,
+    ) -> None:
+        """The frame's fix kept for the next: the priors (the last fix, and the one
+        before it for a velocity unless the two are not one dish's path), the outline
+        to guide from, and the floor model taught by a sure fix."""
         self.lost = 0 if fix.found else self.lost + 1
         if fix.found:
             self._track_path.append(fix.centre_px)
@@ -341,7 +305,7 @@ class DishTracker:
         self.last = fix if fix.found else self.last if retry else None
         if fix.found and self._state is not None:
             self._shape = (self._state.outline, r_exp)
-        self._guided = self._guided + 1 if fix.found and guided and not rebanded else 0
+        self._guided = self._guided + 1 if fix.found and guided else 0
         self._since_learned += 1
         if (
             fix.found
@@ -350,9 +314,6 @@ class DishTracker:
         ):
             self._learn(image, r_exp)
             self._since_learned = 0
-        self._view = None
-        self.spent = budget.spent
-        return fix
 
     def _track_priors(
         self,
@@ -378,6 +339,18 @@ class DishTracker:
                 break
         return fix, False
 
+    def _priors(self, predicted_px: tuple[float, float] | None) -> list[tuple[float, float]]:
+        """Where to track from, best first: the pose prediction, the last two fixes
+        extrapolated at constant velocity, the last fix."""
+        priors = [predicted_px] if predicted_px is not None else []
+        if self.last is not None:
+            priors.append(self.last.centre_px)
+            v = self._velocity()
+            if v is not None:
+                x1, y1 = self.last.centre_px
+                priors.insert(0 if predicted_px is None else 1, (x1 + v[0], y1 + v[1]))
+        return priors
+
     def _velocity(self) -> tuple[float, float] | None:
         """The last two fixes' step, per white frame (None: no velocity known)."""
         if self.last is None or self._before is None:
@@ -397,7 +370,9 @@ class DishTracker:
         passed over. A ring outside the guided one (by more than 1 %: not the same
         edge) is taken when nearly as sure: the outline is the dish's outermost edge,
         and an inner ring (a rim, a foot, a band of colour) is what the guide may have
-        been given. None: the guided pass is to run (the band's ring not taken)."""
+        been given. The guided ring found again (the same radius, at the prior) is
+        taken when nearly as sure: the guided pass would measure the same edge. None:
+        the guided pass is to run (the band's ring not taken)."""
         ref, shape = self.last, self._shape
         if ref is None or shape is None:
             return None
@@ -406,7 +381,12 @@ class DishTracker:
         r_ref = ref.radius_px * r_exp / shape[1]  # the last outline at this camera height
         outer = other.radius_px > 1.01 * r_ref
         surer = other.confidence > ref.confidence
-        if other.found and (surer or (outer and other.confidence >= 0.9 * ref.confidence)):
+        near = other.found and math.dist(other.centre_px, prior) < 0.1 * r_exp
+        # the guided ring itself (the same radius, where the prior put it): the band's
+        # measurement of it stands for the guided pass's, which need not run too
+        same = near and abs(other.radius_px - r_ref) <= 0.01 * r_ref
+        nearly = other.confidence >= 0.9 * ref.confidence
+        if other.found and (surer or ((outer or same) and nearly)):
             return other
         self._state = state
         return None
@@ -592,7 +572,7 @@ class DishTracker:
         if not budget.left:
             return DishFix.none()
         n = self.cfg.rays
-        guide = None if shape is None else _guide(shape[0], r_exp / shape[1], n)
+        guide = None if shape is None else guide_radii(shape[0], r_exp / shape[1], n)
         budget.take()
         fix, state = self._pass(image, prior_px, r_exp, guide)
         at = prior_px
@@ -605,7 +585,7 @@ class DishTracker:
             budget.take()
             # again from this pass's centre: the rays then cross the outline nearly
             # square, and the band is centred on it
-            g2 = None if guide is None else _guide(state.outline, 1.0, n)
+            g2 = None if guide is None else guide_radii(state.outline, 1.0, n)
             again, st2 = self._pass(image, fix.centre_px, r_exp, g2)
             if again.confidence < fix.confidence * 0.9:
                 break
@@ -614,447 +594,13 @@ class DishTracker:
         self._state = state
         return fix
 
-    # --- one pass ----------------------------------------------------------------------------
-
     def _pass(
         self,
         image: np.ndarray,
         centre: tuple[float, float],
         r_exp: float,
         guide: np.ndarray | None = None,
-    ) -> tuple[DishFix, _PassState | None]:
-        """One search around `centre`: over the whole radius band (a closed ring by
-        dynamic programming), or, given `guide` (the outline expected per ray, full-res
-        px: the last fix's shape), only within a few work pixels of it (each ray's
-        strongest outline edge there; the robust fit rejects the rest)."""
-        cfg = self.cfg
-        # small dishes (small frames, high camera) keep at least ~20 work pixels of radius;
-        # large ones (a dinner plate on a low camera) work coarser, keeping >= 40, so the
-        # cost (the window and the floor model's part of it) stays bounded
-        s = max(1, int(round(r_exp / cfg.work_radius)))
-        h, w = image.shape[:2]
-        if not (math.isfinite(centre[0]) and math.isfinite(centre[1])) or r_exp <= 2:
-            return DishFix.none(), None
-        r_hi_full = cfg.band[1] * r_exp + 2 * s
-        x0 = int(math.floor(centre[0] - r_hi_full)) // s * s
-        y0 = int(math.floor(centre[1] - r_hi_full)) // s * s
-        x1 = int(math.ceil(centre[0] + r_hi_full)) + s
-        y1 = int(math.ceil(centre[1] + r_hi_full)) + s
-        cx0, cy0, cx1, cy1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
-        cx1 = cx0 + (cx1 - cx0) // s * s
-        cy1 = cy0 + (cy1 - cy0) // s * s
-        if cx1 - cx0 < 4 * s or cy1 - cy0 < 4 * s:
-            return DishFix.none(), None
-        crop = image[cy0:cy1, cx0:cx1]
-        work = (
-            cv2.resize(crop, ((cx1 - cx0) // s, (cy1 - cy0) // s), interpolation=cv2.INTER_AREA)
-            if s > 1
-            else crop
-        )
-        # full-res coordinate of work pixel i: c0 + s·i + (s−1)/2
-        off = np.array([cx0 + (s - 1) / 2, cy0 + (s - 1) / 2])
-        pc = (np.asarray(centre, np.float64) - off) / s  # prior centre in work pixels
-        r_e = r_exp / s
-        step = 0.5
-        if guide is None:
-            band = np.arange(cfg.band[0] * r_e, cfg.band[1] * r_e + step, step)
-            radii = np.broadcast_to(band[None, :], (cfg.rays, band.size))
-        else:
-            reach = np.arange(-cfg.guide_reach, cfg.guide_reach + step / 2, step)
-            radii = guide[:, None] / s + reach[None, :]
-        px = pc[0] + radii * self._cos[:, None]
-        py = pc[1] - radii * self._sin[:, None]  # y down: angle counter-clockwise
-        prof = cv2.remap(
-            work,
-            px.astype(np.float32),
-            py.astype(np.float32),
-            cv2.INTER_LINEAR,
-            borderMode=cv2.BORDER_REPLICATE,
-        ).astype(np.float32)  # (rays, samples, 3)
-        wh = work.shape[1] - 1, work.shape[0] - 1
-        inside = (px >= 0) & (px <= wh[0]) & (py >= 0) & (py <= wh[1])
-        # the image border is not the dish's edge: candidates there are invalid
-        inside &= (cx0 > 0) | (px >= 1)
-        d = 2  # the colour step over ±1 work pixel
-        step_mag = np.zeros(px.shape, np.float32)
-        step_mag[:, d:-d] = np.linalg.norm(prof[:, 2 * d :] - prof[:, : -2 * d], axis=2)
-        step_mag[~inside] = 0
-        win = Window(cx0, cy0, s, work.shape[1], work.shape[0])
-        weight = self._outline_weight(prof, win, px, py, d + 1)
-        step_mag *= weight
-        if guide is None:
-            path = _ring_path(step_mag, prof, step, cfg.noise_floor)
-            path_r, path_s = _snap(step_mag, path, radii, step, cfg.noise_floor)
-        else:  # the same ring search, within a few work pixels of the guide only
-            path = _ring_path(step_mag, prof, step, cfg.noise_floor)
-            path_r, path_s = _snap(step_mag, path, radii, step, cfg.noise_floor)
-        fit = self._fit(path_r, path_s)
-        outer = step_mag
-        for _ in range(3):
-            if guide is not None or fit is None or fit[0][0] >= cfg.radius_range[0] * r_e:
-                break
-            # a ring smaller than the dish can look (a cup's inner rim, a pattern on a
-            # plate, both edges of a painted band): the outline lies outside it, so
-            # search again beyond it
-            ring = self._coarse.basis @ fit[0]
-            outer = np.where(radii > ring[:, None] + 1.0, outer, 0)
-            path = _ring_path(outer, prof, step, cfg.noise_floor)
-            fit = self._fit(*_snap(outer, path, radii, step, cfg.noise_floor))
-        if fit is None:
-            return DishFix.none(), None
-        coef, agree, resid, good = fit
-        # outline in work pixels around pc
-        rr = self._dense_basis @ coef
-        ox = pc[0] + rr * self._dense_cs[0]
-        oy = pc[1] - rr * self._dense_cs[1]
-        bx0, bx1 = float(ox.min()), float(ox.max())
-        by0, by1 = float(oy.min()), float(oy.max())
-        fine = (
-            self._refine(image, off + s * pc, s * coef, s, good, weight, s * radii[:, 0], s * step)
-            if s > 1 and not self._is_probe
-            else None
-        )
-        if fine is not None:  # the same outline located on the full-resolution pixels
-            rr = self._dense_basis @ fine
-            fx = off[0] + s * pc[0] + rr * self._dense_cs[0]
-            fy = off[1] + s * pc[1] - rr * self._dense_cs[1]
-            box = (float(fx.min()), float(fy.min()), float(fx.max()), float(fy.max()))
-        else:
-            box = (off[0] + s * bx0, off[1] + s * by0, off[0] + s * bx1, off[1] + s * by1)
-        valid_rays = int(np.count_nonzero(inside.any(axis=1)))
-        frac = agree / max(1, valid_rays)
-        conf = float(frac * math.exp(-((resid / max(0.5, 0.02 * coef[0])) ** 2) / 8))
-        if valid_rays < cfg.rays * 0.4:
-            conf *= valid_rays / (cfg.rays * 0.4)
-        lo, hi = cfg.radius_range
-        if not lo * r_e <= coef[0] <= hi * r_e:
-            conf = min(conf, 0.5 * cfg.min_confidence)  # not the dish: another ring
-        found = conf >= cfg.min_confidence
-        fix = DishFix(
-            found,
-            (float(box[0] + box[2]) / 2, float(box[1] + box[3]) / 2),
-            float(s * coef[0]),
-            (float(box[0]), float(box[1]), float(box[2]), float(box[3])),
-            conf,
-            agree,
-        )
-        outline = (
-            np.stack([fx, fy]) if fine is not None else np.stack([off[0] + s * ox, off[1] + s * oy])
-        )
-        state = _PassState(
-            win,
-            work,
-            ((bx0 + bx1) / 2, (by0 + by1) / 2),
-            float(np.hypot(ox - pc[0], oy - pc[1]).max()),
-            outline,
-        )
-        return fix, state
-
-    def _outline_weight(
-        self,
-        prof: np.ndarray,
-        win: Window,
-        px: np.ndarray,
-        py: np.ndarray,
-        off: int,
-    ) -> np.ndarray:
-        """Per ray sample, how much an edge there looks like the dish's outline: by
-        the floor model where it knows the floor on both sides, else by colour."""
-        weight = _silhouette_weight(prof, off)
-        if self.floor is None or self._view is None:
-            return weight
-        d, k = self.floor.distance(self._view, win, px, py, prof)
-        return _floor_weight(d, k, off, self.floor.scale(2 * self.cfg.noise_floor), weight)
-
-    def _fit(
-        self,
-        path_r: np.ndarray,
-        path_s: np.ndarray,
-        basis: np.ndarray | None = None,
-        tols: tuple[float, ...] | None = None,
-    ) -> tuple[np.ndarray, int, float, np.ndarray] | None:
-        """Polar Fourier outline through the ring path, by iteratively reweighted least
-        squares: rays where the path jumped onto clutter get no weight."""
-        basis = self._coarse.basis if basis is None else basis
-        ok = path_s > 0
-        if np.count_nonzero(ok) < 2 * ORDER + 6:
-            return None
-        w = ok.astype(np.float64)
-        coef = np.zeros(basis.shape[1])
-        res = np.zeros_like(path_r)
-        tol = 0.0
-        eye = 1e-9 * np.eye(basis.shape[1])
-        for it in range(4 if tols is None else len(tols)):
-            bw = basis * w[:, None]
-            coef = np.linalg.solve(bw.T @ basis + eye, bw.T @ path_r)
-            res = np.abs(path_r - basis @ coef)
-            # the tolerance tightens from a fraction of the radius to ~1 work pixel
-            tol = max(1.0, coef[0] * (0.08, 0.04, 0.025, 0.02)[it]) if tols is None else tols[it]
-            w = np.where(ok & (res < tol), (1 - (res / tol) ** 2) ** 2, 0.0)
-            if np.count_nonzero(w) < 2 * ORDER + 6:
-                return None
-        good = w > 0
-        agree = int(np.count_nonzero(good))
-        resid = float(np.sqrt(np.mean(res[good] ** 2)))
-        return coef, agree, resid, good
-
-    def _refine(
-        self,
-        image: np.ndarray,
-        centre: np.ndarray,
-        coef: np.ndarray,
-        s: int,
-        good: np.ndarray,
-        weight: np.ndarray,
-        start: np.ndarray,
-        step: float,
-    ) -> np.ndarray | None:
-        """The coarse outline (full-res px around `centre`) moved onto the full-resolution
-        edge: per ray that agreed with the coarse fit, the peak of the colour step
-        (weighted as the coarse pass weighed it) within about a coarse pixel of the
-        coarse radius, then the series fitted again. The coarse pass chose which edge
-        is the outline; this only says where it is to a fraction of a full pixel."""
-        rays = self._fine
-        r_c = rays.basis @ coef
-        reach = s + 1.0
-        k = np.arange(-reach, reach + 0.25, 0.5)
-        rr = r_c[:, None] + k[None]
-        px = centre[0] + rr * rays.cos[:, None]
-        py = centre[1] - rr * rays.sin[:, None]
-        h, w = image.shape[:2]
-        # fine ray j lies between coarse rays j // m and the next one
-        m = self.cfg.fine_rays
-        ok = np.repeat(good, m)
-        ok &= np.repeat(np.roll(good, -1), m) | (np.arange(ok.size) % m == 0)
-        ok &= (px.min(axis=1) >= 0) & (py.min(axis=1) >= 0)
-        ok &= (px.max(axis=1) <= w - 1) & (py.max(axis=1) <= h - 1)
-        if np.count_nonzero(ok) < 2 * ORDER + 6:
-            return None
-        prof = cv2.remap(
-            image, px.astype(np.float32), py.astype(np.float32), cv2.INTER_LINEAR
-        ).astype(np.float32)
-        d = 2  # ±1 full pixel
-        mag = np.zeros(px.shape, np.float32)
-        mag[:, d:-d] = np.linalg.norm(prof[:, 2 * d :] - prof[:, : -2 * d], axis=2)
-        # the coarse pass's outline weight (dish inside, floor outside) carried over, so
-        # the fine peak is the same edge, not a stronger bar or print edge beside it
-        wc = np.repeat(weight, m, axis=0)  # fine ray j weighed as coarse ray j // m
-        fi = (rr - np.repeat(start, m)[:, None]) / step
-        fi = np.clip(fi, 0, weight.shape[1] - 1.001)
-        i0 = fi.astype(np.int64)
-        t = (fi - i0).astype(np.float32)
-        rows2 = np.arange(wc.shape[0])[:, None]
-        mag *= wc[rows2, i0] * (1 - t) + wc[rows2, i0 + 1] * t
-        prior = np.exp(-0.5 * (k / (0.5 * s)) ** 2).astype(np.float32)
-        j = np.clip(np.argmax(mag * prior[None], axis=1), d + 1, k.size - d - 2)
-        rows = np.arange(mag.shape[0])
-        lo, md, hi = mag[rows, j - 1], mag[rows, j], mag[rows, j + 1]
-        den = lo - 2 * md + hi
-        delta = np.where(den < -1e-6, 0.5 * (lo - hi) / np.where(den < -1e-6, den, -1.0), 0.0)
-        r = r_c + k[0] + (j + np.clip(delta, -0.5, 0.5)) * 0.5
-        ok &= md > 0.2 * self.cfg.noise_floor  # weighted: the floor's own edges weigh 0.1
-        fit = self._fit(r, ok.astype(np.float64), rays.basis, (max(2.0, s), max(1.5, s / 2), 1.5))
-        return None if fit is None else fit[0]
-
-
-def _guide(outline: np.ndarray, scale: float, n: int) -> np.ndarray:
-    """Per ray of `n` from a prior centre, the radius (full-res px) of an earlier
-    outline (full-res px) whose box centre is moved onto that centre and which is
-    scaled by `scale` about it (the camera's height changed)."""
-    ox, oy = outline[:, ::2]  # 120 points: plenty for 48 rays
-    x = (ox - 0.5 * (ox.min() + ox.max())) * scale
-    y = (oy - 0.5 * (oy.min() + oy.max())) * scale
-    ang = np.arctan2(-y, x) % (2 * math.pi)
-    order = np.argsort(ang)
-    theta = np.arange(n) * (2 * math.pi / n)
-    return np.interp(theta, ang[order], np.hypot(x, y)[order], period=2 * math.pi)
-
-
-def _silhouette_weight(prof: np.ndarray, off: int) -> np.ndarray:
-    """How much each sample looks like the dish's own outline: dish inside, not dish
-    outside. The dish's colour is measured here, at the inner end of the rays (on the
-    dish whenever the prior is), and a colour is dish-like when it lies near the
-    line through black and that colour at no less than a fifth of its brightness:
-    shading scales a dish's colour, it does not change its hue, so the shaded wall
-    stays dish-like while green cloth, dark felt and grey-blue bars do not. Edges
-    inside the dish (shading bands, the foot ring) then weigh less than its outline,
-    and clutter outside it less still."""
-    ref = np.median(prof[:, :3].reshape(-1, 3), axis=0)
-    norm = float(np.linalg.norm(ref))
-    if norm < 20:
-        return np.ones(prof.shape[:2], np.float32)
-    u = ref / norm
-    k = prof @ u  # (rays, samples) brightness along the dish's colour
-    perp = np.linalg.norm(prof - k[..., None] * u, axis=2)
-    like = np.exp(-((perp / (6 + 0.06 * np.maximum(k, 0))) ** 2)) * (k > 0.2 * norm)
-    inside = np.empty_like(like)
-    outside = np.empty_like(like)
-    inside[:, off:] = like[:, :-off]
-    inside[:, :off] = like[:, :1]
-    outside[:, :-off] = like[:, off:]
-    outside[:, -off:] = like[:, -1:]
-    return np.asarray(0.2 + 0.8 * inside * (1 - outside), np.float32)
-
-
-def _floor_weight(
-    dist: np.ndarray, known: np.ndarray, off: int, scale: float, fallback: np.ndarray
-) -> np.ndarray:
-    """The outline is where the floor begins: not floor inside, floor outside. An
-    edge with floor on both sides (a rack bar, a print, a rail) or dish on both
-    (shading, the foot ring, a dish's own pattern) weighs little, whatever its
-    contrast. Where the model has not seen the outer side, `fallback` stays."""
-    floor = np.exp(-((dist / scale) ** 2))
-    inner = np.empty_like(floor)
-    outer = np.empty_like(floor)
-    inner[:, off:] = floor[:, :-off]
-    inner[:, :off] = floor[:, :1]
-    outer[:, :-off] = floor[:, off:]
-    outer[:, -off:] = floor[:, -1:]
-    k_in = np.empty_like(known)
-    k_out = np.empty_like(known)
-    k_in[:, off:] = known[:, :-off]
-    k_in[:, :off] = known[:, :1]
-    k_out[:, :-off] = known[:, off:]
-    k_out[:, -off:] = known[:, -1:]
-    both = 0.1 + 0.9 * (1 - inner) * outer
-    # inside not seen yet (the floor under where the dish has always been): the
-    # colour says dish inside, the model says floor outside
-    outside_only = fallback * (0.1 + 0.9 * outer)
-    w = np.where(k_out > 0.5, np.where(k_in > 0.5, both, outside_only), fallback)
-    return w.astype(np.float32)
-
-
-def _ring_path(
-    mag: np.ndarray,
-    prof: np.ndarray,
-    step: float,
-    floor: float,
-    max_jump: int = 2,
-    inside_px: float = 2.0,
-    colour_scale: float = 40.0,
-) -> np.ndarray:
-    """The closed ring of strongest edges around the centre: dynamic programming
-    over rays, the radius changing by at most `max_jump` samples between
-    neighbouring rays (a smooth outline). Each sample scores its saturating edge
-    strength (a few very strong clutter edges cannot outweigh a whole rim), and a
-    step between rays costs the colour change just inside the ring: the dish's
-    shading varies smoothly around it, while a path hopping onto rack bars or rails
-    passes from dish to background inside. Returns per ray the sub-sample radius
-    and strength (0: no edge there)."""
-    n, m = mag.shape
-    score = np.where(mag > floor, mag / (mag + 10 * floor), 0.0)
-    back_off = int(round(inside_px / step))
-    inside = np.empty_like(prof)
-    inside[:, back_off:] = prof[:, : m - back_off]
-    inside[:, :back_off] = prof[:, :1]
-    extra = n // 4  # go round 1¼ times and keep the last full turn: closes the ring
-    total = n + extra
-    f = score[0].copy()
-    back = np.zeros((total, m), np.int8)
-    width = 2 * max_jump + 1
-    penalty = 0.02 * np.abs(np.arange(width) - max_jump)
-    padded = np.full(m + 2 * max_jump, -1e9)
-    windows = np.lib.stride_tricks.sliding_window_view(padded, width)  # a view: sees updates
-    # the colour change inside the ring for every step (ray i−1, sample j+k−max_jump) →
-    # (ray i, sample j), computed at once: the loop below only adds and compares
-    in_pad = np.pad(inside, ((0, 0), (max_jump, max_jump), (0, 0)), mode="edge")
-    prev = np.roll(in_pad, 1, axis=0)  # ray i−1 beside ray i
-    trans = np.empty((n, m, width), np.float32)
-    for k in range(width):
-        d = prev[:, k : k + m] - inside
-        trans[:, :, k] = np.abs(d).sum(axis=2)
-    trans = penalty + 0.5 * np.minimum(1.0, trans / colour_scale)
-    cols = np.arange(m)
-    for i in range(1, total):
-        padded[max_jump : max_jump + m] = f
-        win = windows - trans[i % n]  # window k of sample j holds f[j + k - max_jump]
-        arg = win.argmax(axis=1)
-        f = win[cols, arg] + score[i % n]
-        back[i] = arg
-    back -= max_jump
-    j = int(np.argmax(f))
-    idx = np.zeros(total, np.int64)
-    for i in range(total - 1, -1, -1):
-        idx[i] = j
-        j += int(back[i, j])
-    path = np.zeros(n, np.int64)
-    for i in range(extra, total):
-        path[i % n] = idx[i]
-    return path
-
-
-def _snap(
-    mag: np.ndarray,
-    path: np.ndarray,
-    radii: np.ndarray,
-    step: float,
-    floor: float,
-    reach: int = 2,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per ray, the edge peak within `reach` samples of the path (the path may run
-    beside a peak where it bends), refined to sub-sample by a parabola: radius and
-    strength (0: no edge there). `radii`: each ray's sample radii, `step` apart."""
-    n, m = mag.shape
-    rows = np.arange(n)
-    win = np.clip(path[:, None] + np.arange(-reach, reach + 1)[None], 0, m - 1)
-    jm = np.clip(win[rows, np.argmax(mag[rows[:, None], win], axis=1)], 1, m - 2)
-    lo, md, hi = mag[rows, jm - 1], mag[rows, jm], mag[rows, jm + 1]
-    den = lo - 2 * md + hi
-    delta = np.where(den < -1e-6, 0.5 * (lo - hi) / np.where(den < -1e-6, den, -1.0), 0.0)
-    delta = np.clip(delta, -0.5, 0.5)
-    r = radii[:, 0] + (jm + delta) * step
-    s = np.where(md > floor, md, 0.0)
-    return r, s
-
-
-def hough_candidates(
-    image: np.ndarray, expected_radius_px: float, count: int
-) -> list[tuple[float, float]]:
-    """Centres of dish-sized circles by a gradient Hough vote at 1/8 scale: each
-    edge pixel votes along its gradient, both ways, at the radii the outline can
-    have. Votes are local evidence; the strongest few peaks are checked by the
-    ray fit, which decides."""
-    s = 8
-    h, w = image.shape[:2]
-    # every 4th pixel (a contiguous copy: cv2 copies a strided view anyway, slower)
-    # averaged 2×2: a third of the cost of averaging all 8×8 (0.2 against 0.65 ms), and
-    # the vote is coarse by nature (its peaks are probed and verified by the ray fit)
-    if h >= 32 and w >= 32:
-        sub, k = np.ascontiguousarray(image[::4, ::4]), s // 4
-    else:
-        sub, k = image, s
-    size = (max(8, sub.shape[1] // k), max(8, sub.shape[0] // k))
-    small = cv2.resize(sub, size, interpolation=cv2.INTER_AREA).astype(np.float32)
-    gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)
-    # per pixel, the channel with the largest step gives the direction
-    mag2 = gx * gx + gy * gy
-    ch = np.argmax(mag2, axis=2)
-    ii, jj = np.indices(ch.shape)
-    gxm, gym = gx[ii, jj, ch], gy[ii, jj, ch]
-    mag = np.sqrt(gxm * gxm + gym * gym)
-    ys, xs = np.nonzero(mag > 8 * 6.0)  # Sobel 3×3 gain 8 on the noise floor
-    if xs.size == 0:
-        return []
-    ux, uy = gxm[ys, xs] / mag[ys, xs], gym[ys, xs] / mag[ys, xs]
-    r0 = expected_radius_px / s
-    hs, ws = small.shape[:2]
-    # every radius, both ways along the gradient, in one vote (one bincount, not twelve)
-    radii = np.linspace(0.8 * r0, 1.3 * r0, 6, dtype=np.float32)
-    reach = np.concatenate([radii, -radii])[:, None]
-    fx = xs.astype(np.float32)[None] + reach * ux.astype(np.float32)[None] + 0.5
-    fy = ys.astype(np.float32)[None] + reach * uy.astype(np.float32)[None] + 0.5
-    ok = (fx >= 0) & (fx < ws) & (fy >= 0) & (fy < hs)
-    flat = fy.astype(np.int32) * ws + fx.astype(np.int32)  # rounded: both >= 0 where ok
-    acc = np.bincount(flat[ok], minlength=hs * ws).astype(np.float32)
-    a = cv2.GaussianBlur(acc.reshape(hs, ws), (0, 0), max(1.0, r0 / 6))
-    out: list[tuple[float, float]] = []
-    sup = max(2, int(r0 * 0.8))
-    for _ in range(count):
-        j = int(np.argmax(a))
-        if a.flat[j] <= 0:
-            break
-        yy, xx = divmod(j, ws)
-        out.append((xx * s + (s - 1) / 2, yy * s + (s - 1) / 2))
-        a[max(0, yy - sup) : yy + sup + 1, max(0, xx - sup) : xx + sup + 1] = 0
-    return out
+    ) -> tuple[DishFix, PassState | None]:
+        """One ring search around `centre` (rig.track.ringfit), the floor model weighing
+        the edges where it knows the floor."""
+        return self._rings.run(image, centre, r_exp, guide, self.floor, self._view)

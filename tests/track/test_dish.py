@@ -394,7 +394,8 @@ def test_the_periodic_whole_band_search_keeps_the_surer_or_the_outer_ring():
         (fix(55, 0.80), fix(52, 0.85), "band"),  # surer
         (fix(55, 0.88), fix(57, 0.81), "band"),  # outer, nearly as sure
         (fix(55, 0.88), fix(57, 0.70), "guided"),  # outer, far less sure
-        (fix(55, 0.88), fix(55.2, 0.85), "guided"),  # the same edge, less sure
+        (fix(55, 0.88), fix(55.2, 0.85), "band"),  # the same edge, nearly as sure
+        (fix(55, 0.88), fix(55.2, 0.70), "guided"),  # the same edge, far less sure
     ]:
         tr = DishTracker()
         tr.last, tr._shape = guided, (np.zeros((2, 240)), 55.0)
@@ -405,7 +406,9 @@ def test_the_periodic_whole_band_search_keeps_the_surer_or_the_outer_ring():
     tr = DishTracker()
     tr.last, tr._shape = fix(55, 0.88), (np.zeros((2, 240)), 55.0)
     tr._track = lambda *a, **k: fix(60.5, 0.84)  # type: ignore[method-assign]
-    assert tr._reband(img, (300.0, 180.0), 60.0, _budget(tr)) is None  # the same ring
+    assert tr._reband(img, (300.0, 180.0), 60.0, _budget(tr)) is not None  # the same ring
+    tr._track = lambda *a, **k: fix(55.2, 0.84)  # type: ignore[method-assign]
+    assert tr._reband(img, (300.0, 180.0), 60.0, _budget(tr)) is None  # an inner ring
 
 
 def _budget(tr):
