@@ -53,10 +53,8 @@ velocity from it). A candidate in a region that has not moved lately counts half
 Frames spent searching without a fix are not found, with confidence 0. A fix that has
 held still for a while, with no pose prediction, is checked against the moving
 candidates of a vote, one per frame from the budget left; one that moves and fits
-takes over. Every `reband_every` guided fixes the whole radius band is searched
-instead of the guided pass (so that frame costs one pass too) and its ring taken when
-surer than the last guided fix; a correction it makes moves the position, not the
-velocity.
+takes over. Every `reband_every` guided fixes the whole radius band is searched too
+and the surer fix kept; a correction it makes moves the position, not the velocity.
 """
 
 from __future__ import annotations
@@ -225,20 +223,15 @@ class DishTracker:
         # the frame after a search's fix keeps a unit for the vote's runner-up
         reserve = 1 if self._rivals and budget.units > 1 else 0
         budget.units -= reserve
+        if not self._search.active:
+            fix, guided = self._track_priors(image, priors[:2], r_exp, shape, budget)
         corrected = False  # a re-band moved the fix onto another ring
         rebanded = False
-        if shape is not None and self._guided >= self.cfg.reband_every and budget.left:
-            # the whole band instead of the guided pass, not beside it: one pass, so the
-            # re-band frame costs what a guided frame does but for the band's extra
-            # samples; the guided pass only when the band's ring is not taken
+        if guided and self._guided >= self.cfg.reband_every and budget.left:
             rebanded = True
-            band = self._reband(image, priors[0], r_exp, budget)
-            if band is not None:
-                fix = band
-                r_then = self.last.radius_px * r_exp / shape[1] if self.last else band.radius_px
-                corrected = abs(band.radius_px - r_then) > 0.01 * r_then
-        if not self._search.active and not fix.found:
-            fix, guided = self._track_priors(image, priors[:2], r_exp, shape, budget)
+            tracked = fix
+            fix = self._reband(image, r_exp, fix, budget)
+            corrected = fix is not tracked
         budget.units += reserve
         if not fix.found:
             before = budget.spent
@@ -358,38 +351,27 @@ class DishTracker:
         (x1, y1), (x0, y0) = self.last.centre_px, self._before.centre_px
         return x1 - x0, y1 - y0
 
-    def _reband(
-        self, image: np.ndarray, prior: tuple[float, float], r_exp: float, budget: _Budget
-    ) -> DishFix | None:
-        """After `reband_every` guided fixes in a row, the whole band searched from the
-        prior, its fix taken when surer than the last guided fix: the guide follows the
-        edge it was given, and the first was chosen before the floor model knew the
-        floor (by colour alone, which takes a multicoloured dish's inner rim for its
-        outline). Not the band's fix whatever it is: on a noisy rack (fog, glare, blur)
-        the band's strongest ring can be an inner edge that the guided outline rightly
+    def _reband(self, image: np.ndarray, r_exp: float, fix: DishFix, budget: _Budget) -> DishFix:
+        """After `reband_every` guided fixes in a row, the whole band searched too,
+        around the guided fix, and the surer of the two kept: the guide follows the edge it
+        was given, and the first was chosen before the floor model knew the floor (by
+        colour alone, which takes a multicoloured dish's inner rim for its outline).
+        Not the band's fix whatever it is: on a noisy rack (fog, glare, blur) the
+        band's strongest ring can be an inner edge that the guided outline rightly
         passed over. A ring outside the guided one (by more than 1 %: not the same
-        edge) is taken when nearly as sure: the outline is the dish's outermost edge,
-        and an inner ring (a rim, a foot, a band of colour) is what the guide may have
-        been given. The guided ring found again (the same radius, at the prior) is
-        taken when nearly as sure: the guided pass would measure the same edge. None:
-        the guided pass is to run (the band's ring not taken)."""
-        ref, shape = self.last, self._shape
-        if ref is None or shape is None:
-            return None
+        edge) is kept when nearly as sure: the outline is the dish's outermost edge,
+        and an inner ring (a rim, a foot, a band of colour) is what the guide may
+        have been given. (Run instead of the guided pass, compared with the last
+        frame's guided fix, it cost the noisy simulated rack 5-12 points within 2 px:
+        the guided confidence varies from frame to frame.)"""
         state = self._state
-        other = self._track(image, prior, r_exp, None, budget)
-        r_ref = ref.radius_px * r_exp / shape[1]  # the last outline at this camera height
-        outer = other.radius_px > 1.01 * r_ref
-        surer = other.confidence > ref.confidence
-        near = other.found and math.dist(other.centre_px, prior) < 0.1 * r_exp
-        # the guided ring itself (the same radius, where the prior put it): the band's
-        # measurement of it stands for the guided pass's, which need not run too
-        same = near and abs(other.radius_px - r_ref) <= 0.01 * r_ref
-        nearly = other.confidence >= 0.9 * ref.confidence
-        if other.found and (surer or ((outer or same) and nearly)):
+        other = self._track(image, fix.centre_px, r_exp, None, budget)
+        outer = other.radius_px > 1.01 * fix.radius_px
+        surer = other.confidence > fix.confidence
+        if other.found and (surer or (outer and other.confidence >= 0.9 * fix.confidence)):
             return other
         self._state = state
-        return None
+        return fix
 
     @property
     def searching(self) -> bool:

@@ -378,11 +378,10 @@ def test_the_dish_taking_over_from_a_look_alike_is_followed_from_the_next_frame(
 
 
 def test_the_periodic_whole_band_search_keeps_the_surer_or_the_outer_ring():
-    """Every `reband_every` guided fixes the whole band is searched instead of the guided
-    pass. Its ring is taken when surer than the last guided fix, or when outside it and
-    nearly as sure (the outline is the dish's outermost edge; the guide may have been
-    given an inner rim); an inner ring that is less sure (a noisy rack's inner edge)
-    is not (None: the guided pass runs)."""
+    """Every `reband_every` guided fixes the whole band is searched too. Its ring
+    replaces the guided one when surer, or when outside it and nearly as sure (the
+    outline is the dish's outermost edge; the guide may have been given an inner
+    rim); an inner ring that is less sure (a noisy rack's inner edge) does not."""
     from rig.track.dish import DishFix
 
     def fix(r, conf):
@@ -394,49 +393,18 @@ def test_the_periodic_whole_band_search_keeps_the_surer_or_the_outer_ring():
         (fix(55, 0.80), fix(52, 0.85), "band"),  # surer
         (fix(55, 0.88), fix(57, 0.81), "band"),  # outer, nearly as sure
         (fix(55, 0.88), fix(57, 0.70), "guided"),  # outer, far less sure
-        (fix(55, 0.88), fix(55.2, 0.85), "band"),  # the same edge, nearly as sure
-        (fix(55, 0.88), fix(55.2, 0.70), "guided"),  # the same edge, far less sure
+        (fix(55, 0.88), fix(55.2, 0.85), "guided"),  # the same edge, less sure
     ]:
         tr = DishTracker()
-        tr.last, tr._shape = guided, (np.zeros((2, 240)), 55.0)
         tr._track = lambda *a, b=band, **k: b  # type: ignore[method-assign]
-        got = tr._reband(img, (300.0, 180.0), 55, _budget(tr))
-        assert got is (None if kept == "guided" else band), (guided, band, kept)
-    # at another camera height the last outline is compared at this one's scale
-    tr = DishTracker()
-    tr.last, tr._shape = fix(55, 0.88), (np.zeros((2, 240)), 55.0)
-    tr._track = lambda *a, **k: fix(60.5, 0.84)  # type: ignore[method-assign]
-    assert tr._reband(img, (300.0, 180.0), 60.0, _budget(tr)) is not None  # the same ring
-    tr._track = lambda *a, **k: fix(55.2, 0.84)  # type: ignore[method-assign]
-    assert tr._reband(img, (300.0, 180.0), 60.0, _budget(tr)) is None  # an inner ring
+        got = tr._reband(img, 55, guided, _budget(tr))
+        assert got is (guided if kept == "guided" else band), (guided, band, kept)
 
 
 def _budget(tr):
     from rig.track.dish import _Budget
 
     return _Budget(tr.cfg.pass_budget)
-
-
-def test_a_re_band_frame_costs_one_pass_when_its_ring_is_taken():
-    """The periodic whole-band search replaces the frame's guided pass rather than
-    following it: a re-band frame whose ring is taken spends one unit, as a guided
-    frame does, so it is not the frame that exceeds the time budget."""
-    tr = DishTracker()
-    spent, rebands = [], []
-    real = tr._reband
-
-    def reband(*a):
-        got = real(*a)
-        rebands.append(got is not None)
-        return got
-
-    tr._reband = reband  # type: ignore[method-assign]
-    for i in range(24):
-        fix = tr.follow(_scene(200 + 4 * i, 180, 55, seed=i), 55, None, 600.0)
-        assert fix.found and math.dist(fix.centre_px, (200 + 4 * i, 180)) < 1.0
-        spent.append(tr.spent)
-    assert len(rebands) >= 2 and all(rebands), rebands  # a clean disc: the band's ring is taken
-    assert max(spent[2:]) == 1, spent  # from the first guided frame on: one pass a frame
 
 
 def test_a_re_band_correction_moves_the_position_not_the_velocity():
@@ -452,16 +420,16 @@ def test_a_re_band_correction_moves_the_position_not_the_velocity():
     real = tr._reband
     corrected = []
 
-    def reband(image, prior, r_exp, budget):
-        real(image, prior, r_exp, budget)
+    def reband(image, r_exp, fix, budget):
+        real(image, r_exp, fix, budget)
         assert tr.last is not None and tr._before is not None
         v = (
             tr.last.centre_px[0] - tr._before.centre_px[0],
             tr.last.centre_px[1] - tr._before.centre_px[1],
         )
-        moved = (prior[0] + 5.0, prior[1])  # an outer ring, off by 5 px
+        moved = (fix.centre_px[0] + 5.0, fix.centre_px[1])  # an outer ring, off by 5 px
         corrected.append((moved, v))
-        return replace(tr.last, centre_px=moved, radius_px=1.05 * tr.last.radius_px)
+        return replace(fix, centre_px=moved, radius_px=1.05 * fix.radius_px)
 
     seen = []
     spy = tr._track_priors
