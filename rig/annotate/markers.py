@@ -623,30 +623,77 @@ def _medians(v: np.ndarray, sel: np.ndarray, n: np.ndarray) -> np.ndarray:
     return out if multi else out[:, 0]
 
 
-def _blobs(
-    img: np.ndarray,
-    lm: LocalMaps,
-    peaks: Sequence[tuple[int, int, float]],
-    d: np.ndarray,
-    limits: MarkerLimits | None,
-    mask: np.ndarray | None,
-    glow_ch: int,
-) -> list[_Measure]:
-    """What the pixels around each peak say, its statistic aside (that is
-    _with_evidence's; a peak's z only decides, with the raw peak, whether the blob has
-    evidence of its own): for each peak (x, y, z), the blob at its weighted centroid or
-    None, the pixels it claims (or None) and the window (y0, y1, x0, x1) they lie in.
-    Each reads `img`, `lm.s` and `mask` within _patch_half(lm.inner) of its peak alone.
+@dataclass(frozen=True)
+class _Stack:
+    """The patches around the peaks, stacked: patch k is (2 R + 1)^2 pixels centred on
+    peak k, its pixels off the image padded (in nothing)."""
 
-    Every peak is measured at once, as a stack of patches: each step of the measure is a
-    NumPy or OpenCV call over all of them, with each patch's values computed as they
-    would be for the patch alone (the same operations in the same order and precision).
-    A patch cut by the image's edge is padded, its outside pixels in nothing."""
-    n = len(peaks)
+    R: int  # half-side (_patch_half)
+    px: np.ndarray  # (n,) each peak's column, row (int64) and statistic (float64)
+    py: np.ndarray
+    zv: np.ndarray
+    yi: np.ndarray  # (n, P, 1), (n, 1, P): each patch pixel's row, column, clipped to the image
+    xi: np.ndarray
+    xx_: np.ndarray  # (1, P), (P, 1): offsets from the peak
+    yy_: np.ndarray
+    valid: np.ndarray  # (n, P, P): in the image
+    inside: np.ndarray  # (n, P, P): in the image and in the mask
+    box: list[tuple[int, int, int, int]]  # each patch's window (y0, y1, x0, x1), clipped
+
+    def cut(self, a: np.ndarray, k: int | np.integer) -> np.ndarray:
+        """Patch k's pixels of a stacked (n, >= P, P) array that lie in the image (its
+        window's shape)."""
+        y0, y1, x0, x1 = self.box[k]
+        gy, gx = y0 - int(self.py[k]) + self.R, x0 - int(self.px[k]) + self.R
+        return a[k, gy : gy + y1 - y0, gx : gx + x1 - x0]
+
+
+@dataclass(frozen=True)
+class _Surround:
+    """Each blob's score above its surround's plane, and what the raw peak says."""
+
+    c: np.ndarray  # (n, P, P) float32: the score minus the plane, -inf off the image
+    cp: np.ndarray  # (n,) the raw peak: c's highest value in the peak's 3x3
+    ok: np.ndarray  # (n,) a plane was fitted, and the raw peak stands out on its own
+
+
+@dataclass(frozen=True)
+class _Extent:
+    """The pixels each blob claims: connected to its peak above a fraction of it."""
+
+    t: np.ndarray  # (n,) the fraction of the raw peak the blob's pixels stand above
+    own: np.ndarray  # (n, P, P) bool
+    area: np.ndarray  # (n,)
+    ok: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Colour:
+    """The colour step of each blob's core from its ring (the pixels 2 px or more off it)."""
+
+    pu: np.ndarray  # (n, P, P, 3) uint8: the patches' pixels
+    ring: np.ndarray  # (n, P, P) bool
+    nring: np.ndarray  # (n,) ring pixels, at least 1
+    ok: np.ndarray  # the ring is large enough, and the step is the ink's glow
+
+
+@dataclass(frozen=True)
+class _Moments:
+    """Each blob's weighted centroid and second moments."""
+
+    mass: np.ndarray
+    cx: np.ndarray
+    cy: np.ndarray
+    major: np.ndarray
+    minor: np.ndarray
+    ok: np.ndarray
+
+
+def _stack(
+    lm: LocalMaps, peaks: Sequence[tuple[int, int, float]], mask: np.ndarray | None
+) -> _Stack:
     hh, ww = lm.s.shape
     R = _patch_half(lm.inner)
-    if n == 0:
-        return []
     off = np.arange(-R, R + 1)
     pk = np.array([(p[0], p[1]) for p in peaks], np.int64)
     zv = np.array([p[2] for p in peaks], np.float64)
@@ -655,22 +702,30 @@ def _blobs(
     vy, vx = (ys >= 0) & (ys < hh), (xs >= 0) & (xs < ww)
     yi = np.minimum(np.maximum(ys, 0), hh - 1)[:, :, None]  # np.clip's, less overhead
     xi = np.minimum(np.maximum(xs, 0), ww - 1)[:, None, :]
-    inside = vy[:, :, None] & vx[:, None, :]  # in the image, and in the mask
+    valid = vy[:, :, None] & vx[:, None, :]
+    inside = valid.copy()
     if mask is not None:
         inside &= mask[yi, xi] > 0
     box = [
         (max(0, int(y) - R), min(hh, int(y) + R + 1), max(0, int(x) - R), min(ww, int(x) + R + 1))
         for x, y in pk
     ]
-    out: list[_Measure] = [(None, None, b) for b in box]
-    # the surround: a band just outside the annulus' inner edge (mask pixels only), its
-    # level fitted as a plane so that shading and a halo on a sloped surface do not pull
-    # the centroid. The band starts where the detection annulus does: inside it, an index
-    # marker (1.4x the radius) and its blur would be fitted as surround and lose mass
-    yy_, xx_ = off[:, None], off[None, :]
-    ann = (np.maximum(np.abs(yy_), np.abs(xx_)) >= lm.inner) & inside
+    return _Stack(R, px, py, zv, yi, xi, off[None, :], off[:, None], valid, inside, box)
+
+
+def _surround(lm: LocalMaps, st: _Stack) -> _Surround:
+    """The surround: a band just outside the annulus' inner edge (mask pixels only), its
+    level fitted as a plane so that shading and a halo on a sloped surface do not pull
+    the centroid. The band starts where the detection annulus does: inside it, an index
+    marker (1.4x the radius) and its blur would be fitted as surround and lose mass.
+    Then the raw peak's test: it stands K_RAW times the surround's spread about that
+    plane (pixel noise and texture; texture blobs pass the smoothed test, not this one),
+    and the blob has evidence of its own (_own_evidence)."""
+    n, R = len(st.px), st.R
+    xx_, yy_ = st.xx_, st.yy_
+    ann = (np.maximum(np.abs(yy_), np.abs(xx_)) >= lm.inner) & st.inside
     cnt = ann.sum(axis=(1, 2))
-    sw = lm.s[yi, xi].astype(np.float64)
+    sw = lm.s[st.yi, st.xi].astype(np.float64)
     fa = ann.astype(np.float64)
     xf, yf = xx_.astype(np.float64), yy_.astype(np.float64)
     fx, fy, v = fa * xf, fa * yf, fa * sw  # the normal equations' terms (_plane's)
@@ -693,58 +748,76 @@ def _blobs(
     a0, a1, a2 = coef[:, 0, None, None], coef[:, 1, None, None], coef[:, 2, None, None]
     diff = sw - (a0 + a1 * xx_ + a2 * yy_)
     c = diff.astype(np.float32)
-    c[~(vy[:, :, None] & vx[:, None, :])] = -np.inf  # outside the image: no pixel
+    c[~st.valid] = -np.inf  # outside the image: no pixel
     cp = c[:, R - 1 : R + 2, R - 1 : R + 2].max(axis=(1, 2)).astype(np.float64)
-    # the raw peak stands K_RAW times the surround's spread about that plane (pixel noise
-    # and texture): texture blobs pass the smoothed test, not this one
     cn = np.maximum(cnt, 1)
     dev = (diff - (_sum2(diff * fa) / cn)[:, None, None]) * fa  # _std's, on the band
     spread = np.maximum(SPREAD_FLOOR, np.sqrt(_sum2(dev * dev) / cn))
     ok &= ~(cp < K_RAW * spread)
-    ok &= _own_evidence(zv, cp / spread)
-    # extent: connected to the peak above a fraction of its own contrast (gain-invariant),
-    # labelled in one image of the patches stacked with blank rows between them
-    t = 0.3 * cp
-    grow = ((c > t.astype(np.float32)[:, None, None]) & inside).astype(np.uint8)
-    P = 2 * R + 1
-    S = P + 3  # an even stride, and >= 2 blank rows for the dilation below
-    stack = np.zeros((n, S, P), np.uint8)
-    stack[:, :P] = grow
+    ok &= _own_evidence(st.zv, cp / spread)
+    return _Surround(c, cp, ok)
+
+
+def _padded(a: np.ndarray) -> np.ndarray:
+    """(n, P, P) patches → (n, P + 3, P) uint8, blank rows below each: stacked into one
+    image, an even stride and >= 2 blank rows keep each patch's labels and 5x5 dilation
+    its own."""
+    n, P = a.shape[0], a.shape[2]
+    out = np.zeros((n, P + 3, P), np.uint8)
+    out[:, :P] = a
+    return out
+
+
+def _extent(st: _Stack, su: _Surround, limits: MarkerLimits | None) -> _Extent:
+    """Connected to the peak above a fraction of its own contrast (gain-invariant),
+    labelled in one image of the patches stacked with blank rows between them. The
+    blob is the component most of the peak's 3x3 is in (the first of a tie)."""
+    n, R = len(st.px), st.R
+    c, ok = su.c, su.ok
+    t = 0.3 * su.cp
+    grow = ((c > t.astype(np.float32)[:, None, None]) & st.inside).astype(np.uint8)
+    stack = _padded(grow)
+    S, P = stack.shape[1:]
     lab = cv2.connectedComponents(stack.reshape(n * S, P), connectivity=8)[1].reshape(n, S, P)
     lab = lab[:, :P]
     sub = lab[:, R - 1 : R + 2, R - 1 : R + 2].reshape(n, 9)
     votes = (sub[:, :, None] == sub[:, None, :]).sum(axis=2) * (sub > 0)
     top = votes.max(axis=1)
-    ok &= top > 0
+    ok = ok & (top > 0)
     pick = np.where(votes == top[:, None], sub, np.iinfo(np.int32).max).min(axis=1)
     own = lab == pick[:, None, None]
     for k in np.flatnonzero(
         ok & (np.where(votes == top[:, None], sub, pick[:, None]) != pick[:, None]).any(axis=1)
     ):
         # two components tie in the peak's 3x3: the first in the patch's own labelling
-        y0, y1, x0, x1 = box[k]
-        gy, gx = y0 - int(py[k]) + R, x0 - int(px[k]) + R
-        g = grow[k, gy : gy + y1 - y0, gx : gx + x1 - x0]
-        lk = cv2.connectedComponents(g, connectivity=8)[1]
-        ly, lx = int(py[k]) - y0, int(px[k]) - x0
+        y0, _, x0, _ = st.box[k]
+        lk = cv2.connectedComponents(st.cut(grow, k), connectivity=8)[1]
+        ly, lx = int(st.py[k]) - y0, int(st.px[k]) - x0
         ids = lk[max(0, ly - 1) : ly + 2, max(0, lx - 1) : lx + 2]
         ids = ids[ids > 0]
         own[k] = False
-        own[k, gy : gy + y1 - y0, gx : gx + x1 - x0] = lk == int(np.bincount(ids).argmax())
+        st.cut(own, k)[...] = lk == int(np.bincount(ids).argmax())
     area = own.sum(axis=(1, 2))
     if limits is not None:
-        ok &= (limits.min_area <= area) & (area <= limits.max_area)
-    # the colour step from the surround points along the ink: texture, shading and clipped
-    # glare change the score too, but in other hues
-    pu = img[yi, xi]
+        ok = ok & (limits.min_area <= area) & (area <= limits.max_area)
+    return _Extent(t, own, area, ok)
+
+
+def _colour(
+    img: np.ndarray, st: _Stack, su: _Surround, ex: _Extent, d: np.ndarray, glow_ch: int
+) -> _Colour:
+    """The colour step from the surround points along the ink: texture, shading and
+    clipped glare change the score too, but in other hues. Judged where the ink glows
+    most (the blob's core): the blob's flanks lean onto whatever raises the score around
+    it, on a textured dish its darker grains."""
+    n, P = len(st.px), ex.own.shape[2]
+    c, own = su.c, ex.own
+    pu = img[st.yi, st.xi]
     roi = pu.astype(np.float32)
-    stack[:, :P] = own
-    grown = cv2.dilate(stack.reshape(n * S, P), np.ones((5, 5), np.uint8)).reshape(n, S, P)
-    ring = (grown[:, :P] == 0) & inside
+    grown = cv2.dilate(_padded(own).reshape(n * (P + 3), P), np.ones((5, 5), np.uint8))
+    ring = (grown.reshape(n, P + 3, P)[:, :P] == 0) & st.inside
     nring = ring.sum(axis=(1, 2))
-    ok &= nring >= 6
-    # the colour step where the ink glows most (the blob's core): the blob's flanks lean
-    # onto whatever raises the score around it, on a textured dish its darker grains
+    ok = ex.ok & (nring >= 6)
     cmax = np.where(own, c, -np.inf).max(axis=(1, 2)).astype(np.float64)
     core = own & (c >= (GLOW_CORE * cmax).astype(np.float32)[:, None, None])
     ncore = np.maximum(core.sum(axis=(1, 2)), 1)
@@ -764,23 +837,21 @@ def _blobs(
     along = np.matmul(step.astype(np.float64)[:, None, :], d[:, None])[:, 0, 0]
     ok &= nstep > 0
     ok &= ~(along / np.where(nstep > 0, nstep, 1.0) < HUE_COS)
-    # a washed-out blob is rejected before its (costly) centroid; it has claimed its pixels
-    for k in np.flatnonzero(ok):
-        y0, y1, x0, x1 = box[k]
-        gy, gx = y0 - int(py[k]) + R, x0 - int(px[k]) + R
-        out[k] = (None, own[k, gy : gy + y1 - y0, gx : gx + x1 - x0].copy(), box[k])
-    glare = _medians(pu.min(axis=3), ring, nr)
-    ok &= ~(glare >= GLARE_BAD)  # washed out to near clipping: the sensor's hues, not ink's
-    # centroid weights: a continuous function of the score (no threshold decides which
-    # pixel counts), over a disc the marker's size around the peak and the blob itself
+    return _Colour(pu, ring, nr, ok)
+
+
+def _moments(st: _Stack, lm: LocalMaps, su: _Surround, ex: _Extent, ok: np.ndarray) -> _Moments:
+    """Centroid weights: a continuous function of the score (no threshold decides which
+    pixel counts), over a disc the marker's size around the peak and the blob itself."""
+    xx_, yy_ = st.xx_, st.yy_
     rad = lm.inner - 1
-    near = ((xx_**2 + yy_**2 <= rad * rad) | own) & inside
-    half = (0.5 * t).astype(np.float32)[:, None, None]
-    wgt = np.where(near, np.maximum(c - half, 0), 0).astype(np.float64)
+    near = ((xx_**2 + yy_**2 <= rad * rad) | ex.own) & st.inside
+    half = (0.5 * ex.t).astype(np.float32)[:, None, None]
+    wgt = np.where(near, np.maximum(su.c - half, 0), 0).astype(np.float64)
     msum = _sum2(wgt)
-    ok &= msum > 0
+    ok = ok & (msum > 0)
     ms = np.where(msum > 0, msum, 1.0)
-    xx, yy = xx_ + px[:, None, None], yy_ + py[:, None, None]  # absolute pixel coordinates
+    xx, yy = xx_ + st.px[:, None, None], yy_ + st.py[:, None, None]  # absolute coordinates
     cx = _sum2(wgt * xx) / ms
     cy = _sum2(wgt * yy) / ms
     dx, dy = xx - cx[:, None, None], yy - cy[:, None, None]
@@ -791,22 +862,56 @@ def _blobs(
     tr, det = cxx + cyy, cxx * cyy - cxy * cxy
     disc = np.sqrt(np.maximum(0.0, tr * tr / 4 - det))
     l1, l2 = tr / 2 + disc, np.maximum(0.0, tr / 2 - disc)
-    major, minor = 4.0 * np.sqrt(l1), 4.0 * np.sqrt(l2)
-    for k in np.flatnonzero(ok):
+    return _Moments(msum, cx, cy, 4.0 * np.sqrt(l1), 4.0 * np.sqrt(l2), ok)
+
+
+def _blobs(
+    img: np.ndarray,
+    lm: LocalMaps,
+    peaks: Sequence[tuple[int, int, float]],
+    d: np.ndarray,
+    limits: MarkerLimits | None,
+    mask: np.ndarray | None,
+    glow_ch: int,
+) -> list[_Measure]:
+    """What the pixels around each peak say, its statistic aside (that is
+    _with_evidence's; a peak's z only decides, with the raw peak, whether the blob has
+    evidence of its own): for each peak (x, y, z), the blob at its weighted centroid or
+    None, the pixels it claims (or None) and the window (y0, y1, x0, x1) they lie in.
+    Each reads `img`, `lm.s` and `mask` within _patch_half(lm.inner) of its peak alone.
+
+    Every peak is measured at once, as a stack of patches (_stack): each stage (the
+    surround, the extent, the colour, the moments) is NumPy or OpenCV calls over all of
+    them, with each patch's values computed as they would be for the patch alone (the
+    same operations in the same order and precision)."""
+    if len(peaks) == 0:
+        return []
+    st = _stack(lm, peaks, mask)
+    su = _surround(lm, st)
+    ex = _extent(st, su, limits)
+    co = _colour(img, st, su, ex, d, glow_ch)
+    out: list[_Measure] = [(None, None, b) for b in st.box]
+    # a washed-out blob is rejected before its (costly) centroid; it has claimed its pixels
+    for k in np.flatnonzero(co.ok):
+        out[k] = (None, st.cut(ex.own, k).copy(), st.box[k])
+    glare = _medians(co.pu.min(axis=3), co.ring, co.nring)
+    ok = co.ok & ~(glare >= GLARE_BAD)  # washed out to near clipping: the sensor's hues
+    mo = _moments(st, lm, su, ex, ok)
+    for k in np.flatnonzero(mo.ok):
         out[k] = (
             Marker(  # at the blob's weighted centroid: detect_markers refines it
-                x=float(cx[k]),
-                y=float(cy[k]),
-                area=int(area[k]),
-                mass=float(msum[k]),  # the centroid weights: size and brightness (index ~2x)
-                peak=float(cp[k]),
-                major_px=float(major[k]),
-                minor_px=float(minor[k]),
+                x=float(mo.cx[k]),
+                y=float(mo.cy[k]),
+                area=int(ex.area[k]),
+                mass=float(mo.mass[k]),  # the centroid weights: size and brightness (index ~2x)
+                peak=float(su.cp[k]),
+                major_px=float(mo.major[k]),
+                minor_px=float(mo.minor[k]),
                 confidence=0.0,
                 glare=float(glare[k]),
             ),
             out[k][1],
-            box[k],
+            st.box[k],
         )
     return out
 
