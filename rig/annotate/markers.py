@@ -422,15 +422,23 @@ def _z_above(img_bgr: np.ndarray, model: ColourModel, radius_px: float, thr: flo
     z = np.zeros(s.shape, np.float32)
     if ys.size == 0:
         return z
-    dev = np.abs(lift) if on is None else np.abs(lift) * m
-    integ = cv2.integral(cv2.merge([dev, sm, sm * s]), sdepth=cv2.CV_64F)
-    ann = _box_at(integ, ys, xs, outer) - _box_at(integ, ys, xs, inner)
+    # the integral images over the candidates' bounding box and every pixel within
+    # `outer` of it alone (a third of a frame with one dish in it): the same sums
+    y0, y1 = max(0, int(ys[0]) - outer), min(h, int(ys[-1]) + outer + 1)
+    x0, x1 = max(0, int(xs.min()) - outer), min(w, int(xs.max()) + outer + 1)
+    box = (slice(y0, y1), slice(x0, x1))
+    sb, smb = s[box], sm[box]
+    dev = np.abs(lift[box]) if on is None else np.abs(lift[box]) * m[box]
+    integ = cv2.integral(cv2.merge([dev, smb, smb * sb]), sdepth=cv2.CV_64F)
+    by, bx = ys - y0, xs - x0
+    ann = _box_at(integ, by, bx, outer) - _box_at(integ, by, bx, inner)
     inv = 1.0 / np.maximum(n_ann[ys, xs].astype(np.float64), 1.0)
     noise = np.maximum(1.25 * ann[:, 0] * inv, NOISE_FLOOR)
     zc = lift[ys, xs] / noise
     bs = ann[:, 1] * inv
     vs = ann[:, 2] * inv - bs * bs
-    peak = cv2.dilate(s, np.ones((3, 3), np.uint8))[ys, xs]
+    # a candidate's 3x3 lies inside the box (or is cut by the frame's edge alike)
+    peak = cv2.dilate(sb, np.ones((3, 3), np.uint8))[by, bx]
     zr = (peak - bs) / np.maximum(np.sqrt(np.maximum(vs, 0.0)), SPREAD_FLOOR)
     zc[zr < K_RAW_MAP] = 0
     z[ys, xs] = np.where(zc >= thr, zc, 0)
