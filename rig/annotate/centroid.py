@@ -30,6 +30,9 @@ WINDOW_REFITS = 4  # background fits: the plane hardly moves with a sub-pixel sh
 WINDOW_TOL = 2e-4  # px
 WINDOW_FLOOR = 0.15  # of the windowed peak: the score's part below it carries no weight
 RAMP_PX = 1.0  # the background annulus fades in and out over this many pixels
+AITKEN_RATIO = 0.8  # successive steps' ratio up to which their limit is extrapolated,
+AITKEN_NEAR = 0.05  # px: ... where the last step was this short (near the fixed point, so an
+# extrapolation moves a marker by at most 4x that: it cannot walk it off its patch)
 
 
 def _ramp(d: np.ndarray, edge: float) -> np.ndarray:
@@ -181,19 +184,44 @@ def _refit(
     # the max of the windowed score runs over the image's pixels only (a patch cut by the
     # image's edge has no pixels there, not zeros)
     neg = None if valid.all() else np.where(valid, 0.0, -np.inf)
+    # the inputs of the last two window steps (each marker's), for the extrapolation
+    before: tuple[np.ndarray, np.ndarray] | None = None
+    last: tuple[np.ndarray, np.ndarray] | None = None
     for _ in range(WINDOW_ITER):
         if on.size == 0:
             break
+        start = (xa, ya)
         xa, ya, bad, moving = _steps(c, neg, xys, xi, yi, xa, ya, sg, lim)
         # a failed marker's position is never read again: only its failure counts
         x[on], y[on] = xa, ya
         failed[on] |= bad
         keep = ~bad & moving
+        before, last = last, start
+        if before is not None:
+            # three positions of plain steps: the next start is their fixed point's
+            # estimate (Aitken's); the stop is still a plain step shorter than WINDOW_TOL
+            xa, ya = _extrapolated(before[0], last[0], xa), _extrapolated(before[1], last[1], ya)
+            before = last = None
         if not keep.all():
             on, xa, ya = on[keep], xa[keep], ya[keep]
             c, xys, xi, yi = c[keep], xys[keep], xi[keep], yi[keep]
             neg = None if neg is None else neg[keep]
+            if last is not None:
+                last = (last[0][keep], last[1][keep])
     return x, y, failed
+
+
+def _extrapolated(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray) -> np.ndarray:
+    """Aitken's estimate of the limit of p0, p1, p2 (successive positions of one
+    coordinate under the window's step), where the steps shrink steadily (their ratio
+    within AITKEN_RATIO) and are short (AITKEN_NEAR); p2 elsewhere. Near its fixed point
+    the step is a contraction (each step a third to two thirds of the one before on the
+    README session), so the estimate saves a third of the steps to the tolerance."""
+    d1, d2 = p1 - p0, p2 - p1
+    ok = (np.abs(d1) > 0) & (np.abs(d2) <= AITKEN_NEAR)
+    r = np.where(ok, d2 / np.where(ok, d1, 1.0), 0.0)
+    ok &= np.abs(r) <= AITKEN_RATIO
+    return np.where(ok, p2 + d2 * r / (1.0 - np.where(ok, r, 0.0)), p2)
 
 
 def _steps(

@@ -48,3 +48,33 @@ def test_symmetric_blob_is_found_to_a_few_thousandths():
     (got,) = windowed_centroids(s, None, [(19.0, 21.0)], 2.0, 5)
     assert got is not None
     assert abs(got[0] - cx) < 5e-3 and abs(got[1] - cy) < 5e-3
+
+
+@settings(max_examples=20, derandomize=True, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    starts=st.lists(st.tuples(st.floats(8, 88), st.floats(8, 56)), min_size=1, max_size=6),
+    r=st.floats(1.2, 3.0),
+)
+def test_extrapolated_steps_end_where_plain_steps_do(seed, starts, r):
+    """The window's steps extrapolated to their limit (Aitken's) end at the fixed point
+    plain steps reach, within the stopping tolerance of it, for markers apart (where
+    blobs overlap, plain steps shrink slowly and stop short of it)."""
+    import rig.annotate.centroid as ce
+
+    apart = all(
+        np.hypot(a[0] - b[0], a[1] - b[1]) > 6 * r for i, a in enumerate(starts) for b in starts[:i]
+    )
+    rng = np.random.default_rng(seed)
+    s = _blob_field(rng, [(x + 0.4, y - 0.3) for x, y in starts], r)
+    got = windowed_centroids(s, None, starts, r, 5)
+    saved = ce.AITKEN_RATIO
+    try:
+        ce.AITKEN_RATIO = -1.0  # no ratio qualifies: plain steps only
+        plain = windowed_centroids(s, None, starts, r, 5)
+    finally:
+        ce.AITKEN_RATIO = saved
+    for a, b in zip(got, plain, strict=True):
+        assert (a is None) == (b is None)
+        if a is not None and b is not None and apart:
+            assert abs(a[0] - b[0]) + abs(a[1] - b[1]) < 4 * ce.WINDOW_TOL
