@@ -25,6 +25,7 @@ from typing import Any
 
 from rig.annotate import tasks
 from rig.annotate.accuracy import Accuracy
+from rig.annotate.batching import Batching
 from rig.annotate.dedup import Deduper, DedupInput
 from rig.annotate.dispatch import (
     DaskExecutor,
@@ -218,6 +219,8 @@ class SessionRun:
         self._finalise_ready()
 
     def _block(self) -> None:
+        if isinstance(self.ex, Batching):  # what it gathered must be sent to be waited on
+            self.ex.flush()
         futs = self.lights.pending() + self.window.pending()
         if futs:
             wait(futs, return_when=FIRST_COMPLETED)
@@ -510,6 +513,8 @@ class Annotator:
             # fork that fails still shuts the pool and closes the exporter
             payloads = make_payloads(ex, opts.workers)
             _start_workers(ex)
+            # a process pool's cost per task is the main process's: its pairs go in batches
+            work = Batching(ex) if isinstance(ex, ProcessPoolExecutor) else ex
             for info, reader in infos:
                 if info.sim and accuracy is None:
                     accuracy = Accuracy(opts.dedup.px)
@@ -518,7 +523,17 @@ class Annotator:
                 if self.index_images and info.path not in self.images:  # once a file
                     index = self.images[info.path] = ImageIndex()
                 run = SessionRun(
-                    opts, info, reader, ex, payloads, out, splitter, balancer, pose, accuracy, index
+                    opts,
+                    info,
+                    reader,
+                    work,
+                    payloads,
+                    out,
+                    splitter,
+                    balancer,
+                    pose,
+                    accuracy,
+                    index,
                 )
                 self.sessions.append(run.st)
                 run.run(self.progress)
