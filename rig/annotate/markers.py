@@ -140,6 +140,24 @@ class Marker:
     def xy(self) -> tuple[float, float]:
         return (self.x, self.y)
 
+    # dataclasses.replace costs several constructor calls: these two are made for every
+    # blob of every crop
+    def moved(self, x: float, y: float) -> Marker:
+        """The same marker at (x, y)."""
+        return Marker(
+            x=x, y=y, area=self.area, mass=self.mass, peak=self.peak,
+            major_px=self.major_px, minor_px=self.minor_px, confidence=self.confidence,
+            glare=self.glare, z=self.z,
+        )  # fmt: skip
+
+    def judged(self, confidence: float, z: float) -> Marker:
+        """The same marker with its peak's statistic and the confidence it gives."""
+        return Marker(
+            x=self.x, y=self.y, area=self.area, mass=self.mass, peak=self.peak,
+            major_px=self.major_px, minor_px=self.minor_px, confidence=confidence,
+            glare=self.glare, z=z,
+        )  # fmt: skip
+
 
 @dataclass(frozen=True)
 class MarkerLimits:
@@ -255,6 +273,19 @@ def _annulus(a: np.ndarray, inner: int, outer: int) -> np.ndarray:
     return _box(a, outer) - _box(a, inner)
 
 
+def _clipped(img_bgr: np.ndarray, model: ColourModel) -> np.ndarray:
+    """Where a channel the ink lacks (negative in the score's direction) is clipped. Most
+    frames have no such pixel: each channel's maximum says so before any mask is made."""
+    d = model.direction_bgr()
+    lacking = [c for c in range(3) if d[c] < 0]
+    planes = cv2.split(img_bgr)
+    clipped = np.zeros(img_bgr.shape[:2], bool)
+    for c in lacking:
+        if cv2.minMaxLoc(planes[c])[1] >= CLIP_LEVEL:
+            clipped |= planes[c] >= CLIP_LEVEL
+    return clipped
+
+
 def local_maps(
     img_bgr: np.ndarray, model: ColourModel, radius_px: float, mask: np.ndarray | None = None
 ) -> LocalMaps:
@@ -270,10 +301,7 @@ def local_maps(
         s = s * m
         f = cv2.GaussianBlur(s, (0, 0), sg) / np.maximum(cv2.GaussianBlur(m, (0, 0), sg), 1e-3)
     # a channel the ink lacks that is clipped lifts the score without any ink: no evidence
-    d = model.direction_bgr()
-    clipped = np.zeros(s.shape, bool)
-    for c in (c for c in range(3) if d[c] < 0):
-        clipped |= img_bgr[..., c] >= CLIP_LEVEL
+    clipped = _clipped(img_bgr, model)
     clipped &= m > 0
     # s is already s * m (with a mask; without one m is all ones), and m is 0 or 1, so a
     # second product changes no bit: only a clipped spot, which changes m, needs it again
@@ -397,10 +425,7 @@ def _z_above(img_bgr: np.ndarray, model: ColourModel, radius_px: float, thr: flo
     sg, inner, outer = _radii(radius_px)
     h, w = s.shape
     f = cv2.GaussianBlur(s, (0, 0), sg)
-    d = model.direction_bgr()
-    clipped = np.zeros(s.shape, bool)
-    for c in (c for c in range(3) if d[c] < 0):
-        clipped |= img_bgr[..., c] >= CLIP_LEVEL
+    clipped = _clipped(img_bgr, model)
     if clipped.any():  # as local_maps: no evidence by a JPEG chroma block of a clipped spot
         clipped = cv2.dilate(clipped.astype(np.uint8), np.ones((11, 11), np.uint8)).astype(bool)
         m = np.where(clipped, 0.0, 1.0).astype(np.float32)
@@ -551,7 +576,7 @@ def detect_markers(
     for i, m in enumerate(blobs):
         if m is not None:
             w = next(wins) or m.xy()
-            done[i] = replace(m, x=w[0] + offset[0], y=w[1] + offset[1])
+            done[i] = m.moved(w[0] + offset[0], w[1] + offset[1])
     if memo is not None:
         for i, key, mwin, own in record:
             memo.seen[key] = _Seen(mwin, done[i] if i >= 0 else None, own)
@@ -601,7 +626,7 @@ def _with_evidence(m: Marker, zv: float, limits: MarkerLimits | None) -> Marker:
             conf *= math.exp(-0.5 * math.log(ratio / 4) ** 2)
         elif ratio < 0.25:
             conf *= ratio / 0.25
-    return replace(m, confidence=round(conf, 4), z=round(zv, 2))
+    return m.judged(round(conf, 4), round(zv, 2))
 
 
 _Measure = tuple[Marker | None, np.ndarray | None, tuple[int, int, int, int]]

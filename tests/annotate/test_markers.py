@@ -177,3 +177,32 @@ def test_index_marker_weighs_about_twice_a_normal_one(r):
     assert len(found) == 2
     normal, index = nearest(found, *pts[0][:2]), nearest(found, *pts[1][:2])
     assert 1.6 <= index.mass / normal.mass <= 2.6
+
+
+def test_a_moved_or_judged_marker_keeps_every_other_field():
+    """Marker.moved / judged (the detector's cheap replace) carry every field they do not
+    set, including any field added later."""
+    from dataclasses import fields, replace
+
+    from rig.annotate.markers import Marker
+
+    m = Marker(**{f.name: float(i + 1) for i, f in enumerate(fields(Marker))})
+    assert m.moved(-1.0, -2.0) == replace(m, x=-1.0, y=-2.0)
+    assert m.judged(0.25, 9.5) == replace(m, confidence=0.25, z=9.5)
+
+
+def test_clipped_marks_the_lacking_channels_at_the_clip_level_alone():
+    """markers._clipped: a pixel whose channel the ink lacks is at CLIP_LEVEL or above;
+    the ink's own channel clipped (glowing ink) is not."""
+    from rig.annotate.markers import CLIP_LEVEL, _clipped
+
+    green = ColourModel.from_catalog((90, 255, 120))  # lacks blue and red (BGR 0 and 2)
+    img = np.full((20, 30, 3), 100, np.uint8)
+    assert not _clipped(img, green).any()
+    img[2, 3, 0] = CLIP_LEVEL
+    img[5, 6, 2] = 255
+    img[7, 8, 1] = 255  # green: the ink's own
+    img[9, 9, 0] = CLIP_LEVEL - 1
+    want = np.zeros((20, 30), bool)
+    want[2, 3] = want[5, 6] = True
+    assert np.array_equal(_clipped(img, green), want)
