@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import shutil
 import subprocess
 import sys
@@ -79,6 +80,16 @@ def run(session: Path, out: Path, **kw: Any) -> dict[str, Any]:
     if out.exists():
         shutil.rmtree(out)
     return annotate([session], Options(out=out, **kw))
+
+
+def _cpu() -> tuple[float, float]:
+    """CPU seconds so far of this process and of its finished children (the pool's
+    workers, reaped when each run shuts its pool)."""
+    me, kids = (
+        resource.getrusage(resource.RUSAGE_SELF),
+        resource.getrusage(resource.RUSAGE_CHILDREN),
+    )
+    return me.ru_utime + me.ru_stime, kids.ru_utime + kids.ru_stime
 
 
 def fmt(stats: dict[str, Any], key: str = "median") -> str:
@@ -152,6 +163,7 @@ def main() -> None:
     kinds = [("process", 2, 3)] + ([] if a.speed else [("thread", 2, 1), ("inline", 0, 1)])
     for executor, workers, repeat in kinds:
         for _ in range(repeat):
+            c0 = _cpu()
             s = run(
                 session,
                 work / "main" / f"ds_{executor}",
@@ -159,13 +171,18 @@ def main() -> None:
                 executor=executor,
                 coco=True,
             )
+            main_s, kids_s = (b - a for a, b in zip(c0, _cpu(), strict=True))
             t = s["timing"]
             if executor == "process":
                 runs.append(t["pairs_per_s"])
             speed.setdefault(executor, []).append(t)
+            n = max(1, int(s["pairs_seen"]))
+            # CPU/wall near the core count: the run is CPU-bound, its CPU per pair sets it
             print(
                 f"  annotate, {workers} {executor} workers: {t['seconds']:.2f} s, "
-                f"{t['pairs_per_s']:.1f} pairs/s, {t['frames_per_s']:.1f} frames/s"
+                f"{t['pairs_per_s']:.1f} pairs/s, {t['frames_per_s']:.1f} frames/s; CPU ms "
+                f"per pair: main process {1e3 * main_s / n:.2f}, workers {1e3 * kids_s / n:.2f}; "
+                f"CPU/wall {(main_s + kids_s) / max(t['seconds'], 1e-9):.2f}"
             )
     # the decode limits in the same run, so that the ratio holds on a noisy machine
     limits = decode_limits(session, a.frames)
