@@ -217,7 +217,8 @@ def main() -> None:
         return
     speed: dict[str, list[float]] = {"base": [], "this": []}
     cpu: dict[str, list[float]] = {"base": [], "this": []}
-    print(f"{a.frames} frames at 1280x720; base = {a.base}")
+    what = f"session {session}" if a.session is not None else f"{a.frames} frames at 1280x720"
+    print(f"{what}; base = {a.base}")
     for i in range(a.runs):
         for name in ("base", "this") if i % 2 == 0 else ("this", "base"):
             load = os.getloadavg()[0]
