@@ -143,6 +143,12 @@ class SessionRun:
     def run(self, progress: Progress | None) -> SessionStats:
         st, t_start = self.st, time.perf_counter()
         max_inflight = max(4, 6 * slots(self.ex, self.opts.workers))
+        if isinstance(self.ex, Batching):
+            # 5 batches a worker pair: at 3 (12 pairs) a worker waited for the main process
+            # to gather its next batch (CPU/wall 1.12 against 1.37 unbatched, measured);
+            # within the shared-memory ring's 8 slots a worker + 8
+            n = slots(self.ex, self.opts.workers)
+            max_inflight = max(max_inflight, self.ex.size * 5 * n // 2)
         for fr in self.stream:
             st.frames += 1
             if self.t_first is None:
