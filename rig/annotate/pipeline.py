@@ -26,6 +26,7 @@ from typing import Any
 
 from rig.annotate import tasks
 from rig.annotate.accuracy import Accuracy
+from rig.annotate.batching import Batching
 from rig.annotate.dedup import Deduper, DedupInput
 from rig.annotate.dispatch import (
     DaskExecutor,
@@ -143,6 +144,12 @@ class SessionRun:
     def run(self, progress: Progress | None) -> SessionStats:
         st, t_start = self.st, time.perf_counter()
         max_inflight = max(4, 6 * slots(self.ex, self.opts.workers))
+        if isinstance(self.ex, Batching):
+            # 5 batches a worker pair: at 3 (12 pairs) a worker waited for the main process
+            # to gather its next batch (CPU/wall 1.12 against 1.37 unbatched, measured);
+            # within the shared-memory ring's 8 slots a worker + 8
+            n = slots(self.ex, self.opts.workers)
+            max_inflight = max(max_inflight, self.ex.size * 5 * n // 2)
         for fr in self.stream:
             st.frames += 1
             if self.t_first is None:
@@ -219,6 +226,8 @@ class SessionRun:
         self._finalise_ready()
 
     def _block(self) -> None:
+        if isinstance(self.ex, Batching):  # what it gathered must be sent to be waited on
+            self.ex.flush()
         futs = self.lights.pending() + self.window.pending()
         if futs:
             wait(futs, return_when=FIRST_COMPLETED)
@@ -511,6 +520,8 @@ class Annotator:
             # fork that fails still shuts the pool and closes the exporter
             payloads = make_payloads(ex, opts.workers)
             _start_workers(ex, opts.workers)
+            # a process pool's cost per task is the main process's: its pairs go in batches
+            work = Batching(ex) if isinstance(ex, ProcessPoolExecutor) else ex
             for info, reader in infos:
                 if info.sim and accuracy is None:
                     accuracy = Accuracy(opts.dedup.px)
@@ -519,7 +530,17 @@ class Annotator:
                 if self.index_images and info.path not in self.images:  # once a file
                     index = self.images[info.path] = ImageIndex()
                 run = SessionRun(
-                    opts, info, reader, ex, payloads, out, splitter, balancer, pose, accuracy, index
+                    opts,
+                    info,
+                    reader,
+                    work,
+                    payloads,
+                    out,
+                    splitter,
+                    balancer,
+                    pose,
+                    accuracy,
+                    index,
                 )
                 self.sessions.append(run.st)
                 run.run(self.progress)
