@@ -573,6 +573,7 @@ def _start_workers(ex: Executor, workers: int) -> None:
     release is the main process's) to its end, several MB each."""
     if not isinstance(ex, ProcessPoolExecutor):
         return
+    before = set(multiprocessing.active_children())  # a library caller's own, if any
     try:
         ex.submit(os.getpid)  # with fork, the first submit forks every worker
     except BaseException as e:
@@ -580,7 +581,7 @@ def _start_workers(ex: Executor, workers: int) -> None:
         # fork succeeded: those forked before the failure would outlive the pool and
         # hold this process's exit (multiprocessing joins its children then)
         # and a child started but not yet entered in the pool's table (a Ctrl-C there)
-        for p in {*ex._processes.values(), *multiprocessing.active_children()}:
+        for p in {*ex._processes.values(), *set(multiprocessing.active_children()) - before}:
             p.terminate()
             p.join()
         if isinstance(e, OSError):  # fork's EAGAIN (the process limit) or ENOMEM

@@ -18,6 +18,7 @@ finishes the file with what it was given: a linear reader recovers all of it.
 
 from __future__ import annotations
 
+import contextlib
 import mmap
 import os
 import resource
@@ -143,6 +144,8 @@ class RecorderProcess:
     def _check_alive(self) -> None:
         # a worker that died (at its start, say) is said at the next record, not at the
         # first batch the forwarding thread fails to send
+        if self._closed:
+            raise RecorderError(f"recording to {self.path}: the recorder is closed")
         if self._error is None and (code := self._proc.poll()) is not None:
             self._error = f"the recorder's process ended (exit code {code}; its stderr says why)"
         self._check()
@@ -218,15 +221,16 @@ class RecorderProcess:
         except subprocess.TimeoutExpired:
             self._proc.kill()
             code = self._proc.wait()
-        if code != 0 and self.path.exists() and self.path.stat().st_size == 0:
-            # the worker never wrote the header: an empty file is no session, and
-            # nothing recorded is lost with it
-            self.path.unlink()
-            self._error = (self._error or f"exit code {code}") + "; the empty file was removed"
         self._conn.close()
         self._sock.close()
         if self._ring is not None:
             self._ring.close()
+        with contextlib.suppress(OSError):  # a drive gone: the error below says enough
+            if self.path.stat().st_size == 0:
+                # the worker never wrote the header (it died, or could not open the
+                # file): an empty file is no session, and nothing recorded goes with it
+                self.path.unlink(missing_ok=True)
+                self._error = (self._error or f"exit code {code}") + "; the empty file was removed"
 
     # --- plumbing -------------------------------------------------------------------------
 

@@ -198,11 +198,12 @@ def run_sweep(
         tracker_close = tracking.close if tracking is not None else None
         if tracker_close is None and started is not None:
             tracker_close = started.runner.close
-        for close in (tracker_close, recorder.close):
-            if close is not None:
-                late = _close_aside(close)()
-                if late is not None:
-                    e.add_note(f"closing after the failed set-up also failed: {late!r}")
+        # both begun at once: a tracker that hangs in its close does not hold the recorder's
+        waits = [_close_aside(c) for c in (tracker_close, recorder.close) if c is not None]
+        for wait in waits:
+            late = wait()
+            if late is not None:
+                e.add_note(f"closing after the failed set-up also failed: {late!r}")
         raise
     stopped_by = "limit"
     error: BaseException | None = None
@@ -232,13 +233,18 @@ def run_sweep(
             _end_session(log, lights, stopped_by, problems)
             recorder.close()
         except BaseException as e:  # the recorder's error (a damaged session) stays first
+            if error is not None:
+                e.add_note(f"the sweep had stopped on: {error!r}")
             late = tracker_closed()
             if late is not None:
                 e.add_note(f"the tracker's close also failed: {late!r}")
             raise
         late = tracker_closed()
-        if late is not None and error is None:
-            error = late  # raised as SweepFailed below, with the whole sweep's result
+        if late is not None:
+            if error is None:
+                error = late  # raised as SweepFailed below, with the whole sweep's result
+            else:
+                error.add_note(f"the tracker's close also failed: {late!r}")
     if progress is not None:
         progress(capture.progress)
     result = SweepResult(
