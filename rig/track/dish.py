@@ -531,7 +531,9 @@ class DishTracker:
         run to its end on one image)."""
         self._search.clear()
         budget = _Budget(1 << 30)
-        return self._search_step(image, expected_radius_px, budget)
+        fix = self._search_step(image, expected_radius_px, budget)
+        self._rivals = []  # its runner-ups are this image's: not to be checked on another
+        return fix
 
     def track(
         self, image: np.ndarray, prior_px: tuple[float, float], expected_radius_px: float
