@@ -5,14 +5,11 @@ origin, inside the dish, are the dish's own and never count as background."""
 
 from __future__ import annotations
 
-import base64
-
 import numpy as np
+from ann_photo import photo_job
 
 from rig.annotate import tasks
-from rig.annotate.boxes import iou, rim_radius_range
-from rig.annotate.dispatch import DISH_SPAN_MM
-from rig.annotate.markers import DEFAULT_MARKER_RADIUS_MM, ColourModel, MarkerLimits
+from rig.annotate.boxes import iou
 from rig.annotate.outline import _background
 from tests.photorig import PhotoRig, Scene
 
@@ -24,29 +21,12 @@ def test_a_tilted_pebbled_dish_among_prints_keeps_its_box() -> None:
     scene = Scene(dish="gravel", background="clutter", hidden_fraction=0.2, seed=5, tilt_deg=25.0)
     rig = PhotoRig(scene)
     frames = [rig.frame(s) for s in range(32)]  # in order: the nuisances' draws are sequential
-    fx, h, r = scene.fx_px, scene.camera_height_mm, scene.dish_radius_px
-    lo = MarkerLimits.for_scale(fx / h, DEFAULT_MARKER_RADIUS_MM)
-    hi = MarkerLimits.for_scale(fx / (h - DISH_SPAN_MM), DEFAULT_MARKER_RADIUS_MM)
-    lim = MarkerLimits(lo.min_area * 0.5, hi.max_area, (lo.expected_area + hi.expected_area) / 2)
-    rim = rim_radius_range(scene.dish_diameter_mm, fx, h, DISH_SPAN_MM - 20.0)
     ious = []
     for ws in range(0, 31, 2):
         white, uv = frames[ws], frames[ws + 1]
         if uv.truth["grasp_px"] is None:
             continue
-        job = tasks.PairJob(
-            base64.b64encode(rig.encode(uv.image)),
-            base64.b64encode(rig.encode(white.image)),
-            scene.width,
-            scene.height,
-            ColourModel.from_catalog(scene.ink_rgb),
-            lim,
-            "grasp",
-            1,
-            True,
-            r,
-            rim_radius_px=rim,
-        )
+        job = photo_job(rig, scene, white, uv)
         out = tasks.process_pair(job)
         assert out.tight is not None and out.tight.box is not None, ws
         ious.append(iou(out.tight.box, white.truth["box_px"]))

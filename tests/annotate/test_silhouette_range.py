@@ -9,6 +9,7 @@ from __future__ import annotations
 import base64
 
 import pytest
+from ann_photo import photo_job
 from ann_synth import jpeg_bytes, uv_frame, white_frame
 
 from rig.annotate import tasks
@@ -16,11 +17,10 @@ from rig.annotate.boxes import (
     SILHOUETTE_FIT,
     dish_silhouette,
     iou,
-    rim_radius_range,
     silhouette_bounds,
 )
 from rig.annotate.dispatch import DISH_SPAN_MM, JobMaker
-from rig.annotate.markers import DEFAULT_MARKER_RADIUS_MM, ColourModel, MarkerLimits
+from rig.annotate.markers import DEFAULT_MARKER_RADIUS_MM, ColourModel
 from rig.annotate.source import CameraInfo, DishInfo, Frame
 from tests.photorig import PhotoRig, Scene
 
@@ -128,22 +128,8 @@ def test_the_silhouette_does_not_shrink_into_a_pebbled_dish() -> None:
     rig = PhotoRig(scene)
     frames = [rig.frame(s) for s in range(8)]  # in order: the nuisances' draws are sequential
     white, uv = frames[6], frames[7]
-    fx, h, r = scene.fx_px, scene.camera_height_mm, scene.dish_radius_px
-    lo = MarkerLimits.for_scale(fx / h, DEFAULT_MARKER_RADIUS_MM)
-    hi = MarkerLimits.for_scale(fx / (h - DISH_SPAN_MM), DEFAULT_MARKER_RADIUS_MM)
-    job = tasks.PairJob(
-        base64.b64encode(rig.encode(uv.image)),
-        base64.b64encode(rig.encode(white.image)),
-        scene.width,
-        scene.height,
-        ColourModel.from_catalog(scene.ink_rgb),
-        MarkerLimits(lo.min_area * 0.5, hi.max_area, (lo.expected_area + hi.expected_area) / 2),
-        "grasp",
-        1,
-        True,
-        r,
-        rim_radius_px=rim_radius_range(scene.dish_diameter_mm, fx, h, DISH_SPAN_MM - 20.0),
-    )
+    r = scene.dish_radius_px
+    job = photo_job(rig, scene, white, uv)
     out = tasks.process_pair(job)
     assert out.silhouette is not None
     assert max(out.silhouette.a, out.silhouette.b) >= SILHOUETTE_FIT[0] * r
