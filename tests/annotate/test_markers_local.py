@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ann_markers import FAST, GREEN, limits
+from ann_markers import DISH_SURFACES, FAST, GREEN, crops, limits
 from photorig.crops import SURFACES, Crop, render, render_float
 
 from rig.annotate.markers import (
@@ -25,28 +25,12 @@ from rig.annotate.markers import (
     influence_radius,
 )
 
-# gravel (stoneware with stone-sized grain) is in the 5x recall property (found on the
-# marker), not in the 1 px ones (see docs/detection.md, Limits)
-DISH_SURFACES = ("cup", "red", "dark-red", "brass", "wood")
 BARE_SURFACES = SURFACES
 
 
 def near(found, x, y, tol=1.0):
     ok = [m for m in found if math.hypot(m.x - x, m.y - y) <= tol]
     return ok[0] if ok else None
-
-
-crops = st.builds(
-    Crop,
-    surface=st.sampled_from(DISH_SURFACES),
-    pick=st.integers(0, 50),
-    x=st.floats(36, 44),
-    y=st.floats(36, 44),
-    radius=st.floats(2.0, 4.5),
-    contrast=st.floats(8.0, 30.0),
-    halo=st.booleans(),
-    noise=st.sampled_from([0.0, 1.0, 2.0, 4.0]),
-)
 
 
 @FAST

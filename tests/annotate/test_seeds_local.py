@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ann_markers import FAST, GREEN, limits
+from ann_markers import FAST, GREEN, crops, limits
 from photorig.crops import Crop, render, render_float
 
 from rig.annotate.markers import (
@@ -78,17 +78,7 @@ def test_a_marker_the_detector_finds_is_seeded(c):
 
 @FAST
 @given(
-    c=st.builds(
-        Crop,
-        surface=st.sampled_from(("cup", "red", "dark-red", "brass", "wood")),
-        pick=st.integers(0, 50),
-        x=st.floats(36, 44),
-        y=st.floats(36, 44),
-        radius=st.floats(2.0, 4.5),
-        contrast=st.floats(8.0, 30.0),
-        halo=st.booleans(),
-        noise=st.sampled_from([0.0, 1.0, 2.0, 4.0]),
-    ),
+    c=crops,
     gain=st.floats(0.75, 1.33),
     offset=st.floats(-10, 10),
 )
