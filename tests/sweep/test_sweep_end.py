@@ -4,18 +4,31 @@ and the session whole before its error is raised."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from pathlib import Path
+
 import pytest
 from mcap.reader import make_reader
 
 from rig.config import load_config
 from rig.devices import Light
-from rig.rig import open_sim_rig
+from rig.rig import Rig, open_sim_rig
 from rig.robots.select import choose_robot
 from rig.session import SessionReader
 from rig.session import channels as ch
 from rig.sweep import SweepFailed, run_sweep
 from rig.sweep.tracking import Tracking
 from tests.simrig import small_config
+
+
+def _soup_sweep(tmp_path: Path) -> tuple[Rig, Callable[[], object], Path]:
+    """A simulated soup-bowl rig, and a 12-frame sweep of it recorded to the path given."""
+    cfg = load_config(small_config(tmp_path))
+    d = cfg.catalog.get("soup-bowl")
+    robot = choose_robot(d, cfg.robots)
+    rig = open_sim_rig(cfg, d, robot, use_tilt=True)
+    out = tmp_path / "s.mcap"
+    return rig, lambda: run_sweep(rig, cfg, d, robot, out, frames=12, sim=True), out
 
 
 def test_a_tracker_failing_to_close_leaves_the_rig_stopped_and_the_session_whole(
@@ -28,14 +41,10 @@ def test_a_tracker_failing_to_close_leaves_the_rig_stopped_and_the_session_whole
         raise RuntimeError("tracker close failed")
 
     monkeypatch.setattr(Tracking, "close", broken_close)
-    cfg = load_config(small_config(tmp_path))
-    d = cfg.catalog.get("soup-bowl")
-    robot = choose_robot(d, cfg.robots)
-    rig = open_sim_rig(cfg, d, robot, use_tilt=True)
-    out = tmp_path / "s.mcap"
+    rig, sweep, out = _soup_sweep(tmp_path)
     try:
         with pytest.raises(SweepFailed, match="tracker close failed") as failed:
-            run_sweep(rig, cfg, d, robot, out, frames=12, sim=True)
+            sweep()
         assert failed.value.result.progress.frames == 12  # what was recorded is said
     finally:
         rig.close()
@@ -69,14 +78,10 @@ def test_a_failed_set_up_whose_tracker_close_fails_still_closes_the_recorder(tmp
     monkeypatch.setattr(process.RecorderProcess, "close", counted_close)
     monkeypatch.setattr(Tracking, "close", broken_close)
     monkeypatch.setattr(loop, "_health", broken_health)
-    cfg = load_config(small_config(tmp_path))
-    d = cfg.catalog.get("soup-bowl")
-    robot = choose_robot(d, cfg.robots)
-    rig = open_sim_rig(cfg, d, robot, use_tilt=True)
-    out = tmp_path / "s.mcap"
+    rig, sweep, out = _soup_sweep(tmp_path)
     try:
         with pytest.raises(OSError, match="the set-up failed") as failed:
-            run_sweep(rig, cfg, d, robot, out, frames=12, sim=True)
+            sweep()
     finally:
         rig.close()
     assert closed == ["recorder"]
